@@ -1,0 +1,48 @@
+"""optik: constrained inverse kinematics of robot manipulators, posed as optimization.
+
+One kinematic model, written once in CasADi, evaluated by every solver through compiled
+functions.
+
+Example:
+    >>> import optik
+    >>> robot = optik.robots.load("ur5")
+    >>> T = robot.fk([0.1, -1.0, 1.2, 0.0, 0.5, 0.0])
+    >>> J = robot.jacobian([0.1, -1.0, 1.2, 0.0, 0.5, 0.0])
+"""
+
+from . import robots, spatial
+from .exceptions import (
+    FrameNotFoundError,
+    InvalidInputError,
+    InvalidOptionError,
+    NonFiniteError,
+    OptikError,
+    ShapeError,
+    SolverNotFoundError,
+    UnknownRobotError,
+    UnsupportedJointError,
+    URDFError,
+)
+from .model import Joint, KinematicModel
+from .robot import Robot
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "FrameNotFoundError",
+    "InvalidInputError",
+    "InvalidOptionError",
+    "Joint",
+    "KinematicModel",
+    "NonFiniteError",
+    "OptikError",
+    "Robot",
+    "ShapeError",
+    "SolverNotFoundError",
+    "URDFError",
+    "UnknownRobotError",
+    "UnsupportedJointError",
+    "__version__",
+    "robots",
+    "spatial",
+]

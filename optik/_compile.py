@@ -1,0 +1,251 @@
+"""Compiled evaluation of CasADi functions: generated C code, cached on disk, called via ctypes.
+
+A ``casadi.Function`` called from Python costs ~18 µs of overhead whatever it computes. For the
+kinematics that is most of the time, so optik generates C code for each function once, compiles
+it into a shared library cached under ``$OPTIK_CACHE_DIR`` (default ``~/.cache/optik``), and
+calls it through ctypes with preallocated buffers (~2 µs). A batch entry point loops over many
+inputs in C. Where no C compiler is available (or ``OPTIK_COMPILE=0``), the CasADi virtual
+machine is used instead; results are identical.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["CompiledFunction", "cache_dir", "compiler"]
+
+_FLAGS = ("-O2", "-fPIC", "-shared")
+_VERSION = "1"
+
+
+def cache_dir() -> Path:
+    """The folder where compiled kinematics libraries are cached."""
+    d = os.environ.get("OPTIK_CACHE_DIR")
+    return Path(d) if d else Path.home() / ".cache" / "optik"
+
+
+def compiler() -> str | None:
+    """The C compiler optik uses, or ``None`` if compilation is disabled or impossible."""
+    if os.environ.get("OPTIK_COMPILE", "1").strip().lower() in ("0", "false", "no", "off"):
+        return None
+    cc = os.environ.get("CC")
+    for c in ([cc] if cc else []) + ["cc", "gcc", "clang"]:
+        path = shutil.which(c)
+        if path:
+            return path
+    return None
+
+
+_DRIVER = """
+/* optik batch driver: evaluates {name} on n inputs; stride 0 broadcasts an input. */
+int {name}_optik_batch(const casadi_real** in, casadi_real** out, const casadi_int* in_stride,
+                       const casadi_int* out_stride, casadi_int n, casadi_int* iw,
+                       casadi_real* w) {{
+  const casadi_real* arg[{sz_arg}];
+  casadi_real* res[{sz_res}];
+  casadi_int k, i;
+  for (i = 0; i < {sz_arg}; ++i) arg[i] = 0;
+  for (i = 0; i < {sz_res}; ++i) res[i] = 0;
+  for (k = 0; k < n; ++k) {{
+    for (i = 0; i < {n_in}; ++i) arg[i] = in[i] + k * in_stride[i];
+    for (i = 0; i < {n_out}; ++i) res[i] = out[i] + k * out_stride[i];
+    if ({name}(arg, res, iw, w, 0)) return 1;
+  }}
+  return 0;
+}}
+"""
+
+_build_lock = threading.Lock()
+
+
+def _build_library(f: ca.Function) -> ctypes.CDLL | None:
+    cc = compiler()
+    if cc is None:
+        return None
+    name = f.name()
+    cg = ca.CodeGenerator(f"{name}.c", {"with_header": False, "casadi_int": "long long int"})
+    cg.add(f)
+    src = cg.dump() + _DRIVER.format(
+        name=name, sz_arg=max(1, f.sz_arg()), sz_res=max(1, f.sz_res()),
+        n_in=f.n_in(), n_out=f.n_out(),
+    )
+    key = hashlib.sha256((src + " ".join(_FLAGS) + cc + _VERSION).encode()).hexdigest()[:24]
+    d = cache_dir()
+    lib = d / f"{name}_{key}.so"
+    with _build_lock:
+        if not lib.exists():
+            try:
+                d.mkdir(parents=True, exist_ok=True)
+                with tempfile.TemporaryDirectory(dir=d) as tmp:
+                    c_file = Path(tmp) / f"{name}.c"
+                    c_file.write_text(src)
+                    out = Path(tmp) / "lib.so"
+                    subprocess.run(
+                        [cc, *_FLAGS, str(c_file), "-o", str(out), "-lm"],
+                        check=True, capture_output=True, timeout=300,
+                    )
+                    os.replace(out, lib)
+            except (OSError, subprocess.SubprocessError):
+                return None
+        try:
+            return ctypes.CDLL(str(lib))
+        except OSError:
+            return None
+
+
+class CompiledFunction:
+    """A dense CasADi function evaluated from numpy, compiled to C where possible.
+
+    Every input and output must be dense. Inputs are given as numpy arrays (already validated
+    by the caller); outputs are returned as new float arrays of the function's shapes.
+
+    Args:
+        f: The CasADi function (dense inputs/outputs).
+        compile: ``True`` to compile to C when a compiler is available (the default),
+            ``False`` to always use the CasADi virtual machine.
+
+    Attributes:
+        function: The wrapped ``casadi.Function`` (also usable symbolically).
+        backend: ``"c"`` or ``"casadi"``.
+    """
+
+    def __init__(self, f: ca.Function, *, compile: bool = True) -> None:
+        self.function = f
+        self._in_shapes = [(f.size1_in(i), f.size2_in(i)) for i in range(f.n_in())]
+        self._out_shapes = [(f.size1_out(i), f.size2_out(i)) for i in range(f.n_out())]
+        self._lock = threading.Lock()
+        self._lib = None
+        self._compile = compile
+        self._ready = False
+        self.backend = "casadi"
+        self._maps: dict[int, ca.Function] = {}
+
+    # Compilation is lazy: nothing is built until the first numeric call.
+    def _prepare(self) -> None:
+        f = self.function
+        lib = _build_library(f) if self._compile else None
+        if lib is not None:
+            fn = getattr(lib, f.name())
+            fn.restype = ctypes.c_int
+            fn.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int]
+            batch = getattr(lib, f.name() + "_optik_batch")
+            batch.restype = ctypes.c_int
+            batch.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_longlong] + [ctypes.c_void_p] * 2
+            self._fn, self._batch = fn, batch
+            self._iw = np.zeros(max(1, f.sz_iw()), dtype=np.int64)
+            self._w = np.zeros(max(1, f.sz_w()))
+            # Persistent single-call buffers, stored transposed (CasADi is column-major).
+            self._in_bufs = [np.zeros((c, r)) for r, c in self._in_shapes]
+            self._out_bufs = [np.zeros((c, r)) for r, c in self._out_shapes]
+            self._arg = (ctypes.c_void_p * max(1, f.sz_arg()))()
+            self._res = (ctypes.c_void_p * max(1, f.sz_res()))()
+            for i, b in enumerate(self._in_bufs):
+                self._arg[i] = b.ctypes.data
+            for i, b in enumerate(self._out_bufs):
+                self._res[i] = b.ctypes.data
+            self._iw_p, self._w_p = self._iw.ctypes.data, self._w.ctypes.data
+            self._lib = lib
+            self.backend = "c"
+        self._ready = True
+
+    def __call__(self, *inputs: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Evaluate once.
+
+        Args:
+            *inputs: One array per function input, of the input's shape (vectors may be 1-D).
+
+        Returns:
+            One array per output, of the output's shape; (n, 1) outputs are returned as (n,).
+        """
+        if not self._ready:
+            self._prepare()
+        if self._lib is None:
+            res = self.function.call([np.asarray(x, dtype=float).reshape(s, order="F")
+                                      for x, s in zip(inputs, self._in_shapes, strict=True)])
+            return tuple(self._shape_out(np.array(r), s) for r, s in zip(res, self._out_shapes,
+                                                                          strict=True))
+        with self._lock:
+            for b, x in zip(self._in_bufs, inputs, strict=True):
+                b[...] = np.reshape(x, b.shape[::-1]).T
+            if self._fn(self._arg, self._res, self._iw_p, self._w_p, 0):
+                raise FloatingPointError(f"evaluation of {self.function.name()} failed")
+            return tuple(
+                b[0].copy() if b.shape[0] == 1 else b.T.copy() for b in self._out_bufs
+            )
+
+    @staticmethod
+    def _shape_out(r: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+        r = r.reshape(shape)
+        return r[:, 0] if shape[1] == 1 else r
+
+    def batch(self, *inputs: np.ndarray, broadcast: tuple[bool, ...] | None = None
+              ) -> tuple[np.ndarray, ...]:
+        """Evaluate on ``N`` inputs at once.
+
+        Args:
+            *inputs: One array per input, each of shape (N, *input_shape); an input marked in
+                ``broadcast`` is given once, of the input's shape, and shared by all N.
+            broadcast: Per input, whether it is shared.
+
+        Returns:
+            One array per output, of shape (N, *output_shape) ((N, n) for column outputs).
+        """
+        if not self._ready:
+            self._prepare()
+        bc = broadcast or (False,) * len(inputs)
+        n = next(np.shape(x)[0] for x, b in zip(inputs, bc, strict=True) if not b)
+        if self._lib is None:
+            return self._batch_casadi(inputs, bc, n)
+        ins, in_strides = [], []
+        for x, (r, c), b in zip(inputs, self._in_shapes, bc, strict=True):
+            x = np.asarray(x, dtype=float)
+            if b:
+                arr = np.ascontiguousarray(np.reshape(x, (r, c)).T)
+                in_strides.append(0)
+            else:
+                arr = np.ascontiguousarray(np.reshape(x, (n, r, c)).transpose(0, 2, 1))
+                in_strides.append(r * c)
+            ins.append(arr)
+        outs = [np.empty((n, c, r)) for r, c in self._out_shapes]
+        in_p = (ctypes.c_void_p * len(ins))(*[a.ctypes.data for a in ins])
+        out_p = (ctypes.c_void_p * len(outs))(*[a.ctypes.data for a in outs])
+        in_s = (ctypes.c_longlong * len(ins))(*in_strides)
+        out_s = (ctypes.c_longlong * len(outs))(*[r * c for r, c in self._out_shapes])
+        iw = np.zeros_like(self._iw)
+        w = np.zeros_like(self._w)
+        if self._batch(in_p, out_p, in_s, out_s, n, iw.ctypes.data, w.ctypes.data):
+            raise FloatingPointError(f"batch evaluation of {self.function.name()} failed")
+        return tuple(
+            o[:, 0, :] if c == 1 else o.transpose(0, 2, 1)
+            for o, (_, c) in zip(outs, self._out_shapes, strict=True)
+        )
+
+    def _batch_casadi(self, inputs: tuple, bc: tuple[bool, ...], n: int) -> tuple[np.ndarray, ...]:
+        fm = self._maps.get(n)
+        if fm is None:
+            if len(self._maps) > 16:
+                self._maps.clear()
+            fm = self._maps[n] = self.function.map(n, "serial")
+        args = []
+        for x, (r, c), b in zip(inputs, self._in_shapes, bc, strict=True):
+            x = np.asarray(x, dtype=float)
+            if b:
+                args.append(np.tile(np.reshape(x, (r, c)), (1, n)))
+            else:
+                args.append(np.reshape(x, (n, r, c)).transpose(1, 0, 2).reshape(r, n * c))
+        res = fm.call(args)
+        outs = []
+        for o, (r, c) in zip(res, self._out_shapes, strict=True):
+            a = np.array(o).reshape(r, n, c).transpose(1, 0, 2)
+            outs.append(a[:, :, 0] if c == 1 else a)
+        return tuple(outs)

@@ -1,0 +1,44 @@
+"""Input validation shared by the public API: shapes and finiteness, with clear errors."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .exceptions import InvalidInputError, NonFiniteError, ShapeError
+
+__all__ = ["as_array", "as_configuration", "as_configurations"]
+
+
+def as_array(x: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
+    """``x`` as a finite float array of ``shape`` (-1 matches any length).
+
+    Raises:
+        ShapeError: Wrong shape.
+        NonFiniteError: NaN or inf entries.
+        InvalidInputError: Not numeric.
+    """
+    try:
+        a = np.asarray(x, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(f"{name} must be a numeric array ({exc})") from exc
+    if a.ndim != len(shape) or any(s != -1 and s != t for s, t in zip(shape, a.shape,
+                                                                      strict=True)):
+        raise ShapeError(name, str(tuple("N" if s == -1 else s for s in shape)), a.shape)
+    if not np.isfinite(a).all():
+        raise NonFiniteError(name, np.flatnonzero(~np.isfinite(a)).tolist())
+    return a
+
+
+def as_configuration(q: ArrayLike, dof: int, name: str = "q") -> NDArray[np.float64]:
+    """``q`` as a finite (dof,) float array (see :func:`as_array`)."""
+    if type(q) is np.ndarray and q.shape == (dof,) and q.dtype == np.float64:
+        if np.isfinite(q).all():  # fast path
+            return q
+        raise NonFiniteError(name, np.flatnonzero(~np.isfinite(q)).tolist())
+    return as_array(q, (dof,), name)
+
+
+def as_configurations(q: ArrayLike, dof: int, name: str = "q") -> NDArray[np.float64]:
+    """``q`` as a finite (N, dof) float array (see :func:`as_array`)."""
+    return as_array(q, (-1, dof), name)

@@ -1,0 +1,424 @@
+"""The :class:`Robot`: one kinematic model in CasADi, evaluated through compiled functions.
+
+The symbolic forward kinematics of every frame is built once per robot (CasADi ``SX``). From it,
+``casadi.Function`` objects are made on demand -- per frame and kind -- cached, and compiled to C
+(see :mod:`optik._compile`). Every solver in optik evaluates these same functions; nothing is
+derived twice.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from collections.abc import Sequence
+from typing import Literal
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ._compile import CompiledFunction
+from ._validate import as_configuration, as_configurations
+from .exceptions import InvalidInputError, InvalidOptionError
+from .model import Joint, KinematicModel
+
+__all__ = ["FUNCTION_KINDS", "Robot"]
+
+Reference = Literal["world", "local"]
+
+#: Kinds of compiled function a robot provides per frame, with their outputs.
+FUNCTION_KINDS: dict[str, tuple[str, ...]] = {
+    "fk": ("T",),
+    "jacobian": ("J",),
+    "jacobian_local": ("J",),
+    "fk_jacobian": ("T", "J", "J_local"),
+}
+
+
+def _axis_motion(joint: Joint, qi: ca.SX) -> ca.SX:
+    """The (4, 4) motion of a joint at position ``qi`` (a symbolic scalar)."""
+    a = np.asarray(joint.axis, dtype=float)
+    M = ca.SX.eye(4)
+    if joint.revolute:
+        c, s = ca.cos(qi), ca.sin(qi)
+        K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+        aa = np.outer(a, a)
+        for r in range(3):
+            for k in range(3):
+                # R = c I + s K + (1 - c) a a^T, written so that zero terms vanish.
+                coef_c = (1.0 if r == k else 0.0) - aa[r, k]
+                M[r, k] = aa[r, k] + coef_c * c + K[r, k] * s
+    else:
+        for r in range(3):
+            M[r, 3] = a[r] * qi
+    return M
+
+
+def _cname(text: str) -> str:
+    s = re.sub(r"[^0-9A-Za-z_]", "_", text)
+    return s if s and not s[0].isdigit() else "f_" + s
+
+
+class Robot:
+    """A robot manipulator: kinematic model plus compiled kinematics.
+
+    Build one with :meth:`from_urdf`, :meth:`from_dh` or :func:`optik.robots.load`.
+
+    Args:
+        model: The kinematic model.
+        compile: Compile the kinematics to C (cached on disk) when a compiler is available.
+            ``None`` (default) follows the environment variable ``OPTIK_COMPILE`` (on unless
+            it is ``0``). Results are identical either way; compiled calls are ~10x faster.
+        name: Robot name (default: the model's).
+
+    Attributes:
+        model: The kinematic model.
+        name: Robot name.
+        params: The parameters a built-in robot was made with (empty otherwise).
+    """
+
+    def __init__(
+        self, model: KinematicModel, *, compile: bool | None = None, name: str | None = None
+    ) -> None:
+        if model.dof == 0:
+            raise InvalidInputError(f"model {model.name!r} has no moving joint")
+        self.model = model
+        self.name = name or model.name
+        self.params: dict = dict(model.meta.get("params", {}))
+        if compile is None:
+            compile = os.environ.get("OPTIK_COMPILE", "1").strip().lower() not in (
+                "0", "false", "no", "off")
+        self._compile = bool(compile)
+        joints = model.moving_joints
+        self._lower = np.array([j.lower for j in joints], dtype=float)
+        self._upper = np.array([j.upper for j in joints], dtype=float)
+        self._vel = np.array([j.velocity for j in joints], dtype=float)
+        self._revolute = np.array([j.revolute for j in joints], dtype=bool)
+        self._q = ca.SX.sym("q", model.dof)
+        self._T: dict[str, ca.SX] | None = None
+        self._axes: dict[str, tuple[ca.SX, ca.SX]] = {}
+        self._functions: dict[tuple[str, str], CompiledFunction] = {}
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_urdf(
+        cls,
+        path: str | os.PathLike,
+        base: str | None = None,
+        tip: str | Sequence[str] | None = None,
+        *,
+        compile: bool | None = None,
+    ) -> Robot:
+        """Load a robot from a URDF file (or XML string).
+
+        Args:
+            path: File path, or the URDF XML text.
+            base: Base link (default: the root link).
+            tip: End link, or several (default: every link below ``base``; the single
+                leaf is then the default frame).
+            compile: See :class:`Robot`.
+
+        Raises:
+            URDFError: Malformed file (the message names the file and the cause).
+            UnsupportedJointError: Mimic, floating or planar joint, or a closed loop.
+        """
+        from .urdf import load_urdf
+
+        return cls(load_urdf(path, base=base, tip=tip), compile=compile)
+
+    @classmethod
+    def from_dh(
+        cls,
+        a: ArrayLike,
+        d: ArrayLike,
+        alpha: ArrayLike,
+        theta: ArrayLike | None = None,
+        *,
+        convention: Literal["standard", "modified"] = "standard",
+        joint_types: str | Sequence[str] | None = None,
+        lower: ArrayLike | None = None,
+        upper: ArrayLike | None = None,
+        velocity: ArrayLike | None = None,
+        base: ArrayLike | None = None,
+        tool: ArrayLike | None = None,
+        name: str = "dh",
+        joint_names: Sequence[str] | None = None,
+        compile: bool | None = None,
+    ) -> Robot:
+        """Build a robot from a Denavit-Hartenberg table; see :func:`optik.dh.dh_model`."""
+        from .dh import dh_model
+
+        model = dh_model(
+            a, d, alpha, theta, convention=convention, joint_types=joint_types, lower=lower,
+            upper=upper, velocity=velocity, base=base, tool=tool, name=name,
+            joint_names=joint_names,
+        )
+        return cls(model, compile=compile)
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def dof(self) -> int:
+        """Number of degrees of freedom (length of ``q``)."""
+        return self.model.dof
+
+    @property
+    def joint_names(self) -> list[str]:
+        """Names of the moving joints, in the order of ``q``."""
+        return [j.name for j in self.model.moving_joints]
+
+    @property
+    def lower(self) -> NDArray[np.float64]:
+        """(dof,) lower joint limits [rad] or [m]; ``-inf`` where unlimited."""
+        return self._lower.copy()
+
+    @property
+    def upper(self) -> NDArray[np.float64]:
+        """(dof,) upper joint limits [rad] or [m]; ``+inf`` where unlimited."""
+        return self._upper.copy()
+
+    @property
+    def velocity_limits(self) -> NDArray[np.float64]:
+        """(dof,) joint velocity limits [rad/s] or [m/s]; ``+inf`` where unknown."""
+        return self._vel.copy()
+
+    @property
+    def revolute(self) -> NDArray[np.bool_]:
+        """(dof,) whether each joint rotates (angles are then taken modulo 2 pi)."""
+        return self._revolute.copy()
+
+    @property
+    def frames(self) -> tuple[str, ...]:
+        """Names of all frames (base first)."""
+        return self.model.frames
+
+    @property
+    def base(self) -> str:
+        """Name of the base frame, in which every pose is expressed."""
+        return self.model.base
+
+    @property
+    def tips(self) -> tuple[str, ...]:
+        """Names of the end frames."""
+        return self.model.tips
+
+    @property
+    def tip(self) -> str | None:
+        """The default frame: the single end frame (``None`` for a tree with several)."""
+        return self.model.tips[0] if len(self.model.tips) == 1 else None
+
+    @property
+    def backend(self) -> str:
+        """``"c"`` when kinematics is compiled to C, else ``"casadi"``."""
+        f = self.function("fk")
+        if not f._ready:
+            f._prepare()
+        return f.backend
+
+    def __repr__(self) -> str:
+        return f"Robot({self.name!r}, dof={self.dof}, base={self.base!r}, tip={self.tip!r})"
+
+    # ------------------------------------------------------------------ limits
+    def within_limits(self, q: ArrayLike, *, tol: float = 1e-9) -> bool:
+        """Whether ``q`` (dof,) is within the joint limits, with a slack ``tol``."""
+        qa = as_configuration(q, self.dof)
+        return bool(np.all(qa >= self._lower - tol) and np.all(qa <= self._upper + tol))
+
+    def clamp(self, q: ArrayLike) -> NDArray[np.float64]:
+        """``q`` (dof,) clipped to the joint limits."""
+        return np.clip(as_configuration(q, self.dof), self._lower, self._upper)
+
+    def sampling_bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Bounds for random configurations: the limits, or [-pi, pi] / [-1, 1] m if unlimited."""
+        span = np.where(self._revolute, math.pi, 1.0)
+        lo = np.where(np.isfinite(self._lower), self._lower, -span)
+        hi = np.where(np.isfinite(self._upper), self._upper, span)
+        if self._revolute.any():  # a revolute joint needs no more than one turn
+            lo = np.where(self._revolute & (hi - lo > 2 * math.pi), np.maximum(lo, -math.pi), lo)
+            hi = np.where(self._revolute & (hi - lo > 2 * math.pi), lo + 2 * math.pi, hi)
+        return lo, hi
+
+    def random_configurations(
+        self, n: int, *, rng: np.random.Generator | int | None = None
+    ) -> NDArray[np.float64]:
+        """(n, dof) configurations drawn uniformly within :meth:`sampling_bounds`."""
+        gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+        lo, hi = self.sampling_bounds()
+        return gen.uniform(lo, hi, size=(int(n), self.dof))
+
+    # ------------------------------------------------------------------ symbolic model
+    @property
+    def q_sym(self) -> ca.SX:
+        """The (dof, 1) CasADi symbol every expression of this robot is written in."""
+        return self._q
+
+    def _frames_sym(self) -> dict[str, ca.SX]:
+        if self._T is None:
+            T: dict[str, ca.SX] = {self.model.base: ca.SX.eye(4)}
+            for j in self.model.joints:
+                Tj = ca.mtimes(T[j.parent], ca.DM(j.origin))
+                if j.moving:
+                    qi = self._q[self.model.index[j.name]]
+                    self._axes[j.name] = (Tj[:3, 3], ca.mtimes(Tj[:3, :3], ca.DM(j.axis)))
+                    Tj = ca.mtimes(Tj, _axis_motion(j, qi))
+                T[j.child] = ca.mtimes(Tj, ca.DM(j.post)) if not np.allclose(j.post, np.eye(4),
+                                                                          atol=0, rtol=0) else Tj
+            self._T = T
+        return self._T
+
+    def _frame(self, frame: str | None) -> str:
+        if frame is None:
+            if self.tip is None:
+                raise InvalidInputError(
+                    f"robot {self.name!r} has several end frames {list(self.tips)}; "
+                    "pass frame=..."
+                )
+            return self.tip
+        return self.model.check_frame(frame)
+
+    def fk_expr(self, frame: str | None = None) -> ca.SX:
+        """The (4, 4) symbolic pose of ``frame`` in the base frame, in :attr:`q_sym`."""
+        return self._frames_sym()[self._frame(frame)]
+
+    def jacobian_expr(self, frame: str | None = None, reference: Reference = "world") -> ca.SX:
+        """The (6, dof) symbolic geometric Jacobian of ``frame``, rows [linear; angular].
+
+        Args:
+            frame: Frame name (default: the tip).
+            reference: ``"world"``: velocity of the frame origin and angular velocity, both in
+                base-frame coordinates (Pinocchio's LOCAL_WORLD_ALIGNED); ``"local"``: the body
+                Jacobian, both in the frame's own coordinates (Pinocchio's LOCAL).
+        """
+        f = self._frame(frame)
+        T = self._frames_sym()[f]
+        p = T[:3, 3]
+        J = ca.SX.zeros(6, self.dof)
+        for j in self.model.chain(f):
+            if not j.moving:
+                continue
+            i = self.model.index[j.name]
+            pj, zj = self._axes[j.name]
+            if j.revolute:
+                J[:3, i] = ca.cross(zj, p - pj)
+                J[3:, i] = zj
+            else:
+                J[:3, i] = zj
+        if reference == "world":
+            return J
+        if reference == "local":
+            Rt = T[:3, :3].T
+            return ca.vertcat(ca.mtimes(Rt, J[:3, :]), ca.mtimes(Rt, J[3:, :]))
+        raise InvalidOptionError(
+            f"reference must be 'world' or 'local', got {reference!r}",
+            option="reference", valid=("world", "local"),
+        )
+
+    def function(self, kind: str = "fk", frame: str | None = None) -> CompiledFunction:
+        """The cached compiled function of one kind for one frame.
+
+        Args:
+            kind: One of :data:`FUNCTION_KINDS`: ``"fk"`` (q -> T), ``"jacobian"`` (q -> J in
+                the world reference), ``"jacobian_local"`` (q -> body J), ``"fk_jacobian"``
+                (q -> T, J, J_local: everything one solver step needs, in one call).
+            frame: Frame name (default: the tip).
+
+        Returns:
+            A :class:`~optik._compile.CompiledFunction`; its ``.function`` attribute is the
+            ``casadi.Function`` (named input ``q``), usable on SX or MX symbols.
+        """
+        f = self._frame(frame)
+        key = (kind, f)
+        cf = self._functions.get(key)
+        if cf is not None:
+            return cf
+        if kind == "fk":
+            outs = [self.fk_expr(f)]
+        elif kind == "jacobian":
+            outs = [self.jacobian_expr(f, "world")]
+        elif kind == "jacobian_local":
+            outs = [self.jacobian_expr(f, "local")]
+        elif kind == "fk_jacobian":
+            outs = [self.fk_expr(f), self.jacobian_expr(f, "world"), self.jacobian_expr(f, "local")]
+        else:
+            raise InvalidOptionError(
+                f"unknown function kind {kind!r}; valid kinds: {sorted(FUNCTION_KINDS)}",
+                option="kind", valid=FUNCTION_KINDS,
+            )
+        fn = ca.Function(
+            _cname(f"optik_{self.name}_{kind}_{f}"), [self._q], [ca.densify(o) for o in outs],
+            ["q"], list(FUNCTION_KINDS[kind]), {"cse": True},
+        )
+        cf = self._functions[key] = CompiledFunction(fn, compile=self._compile)
+        return cf
+
+    # ------------------------------------------------------------------ numeric API
+    def fk(self, q: ArrayLike, frame: str | None = None) -> NDArray[np.float64]:
+        """Pose of ``frame`` in the base frame.
+
+        Args:
+            q: (dof,) joint positions [rad] or [m].
+            frame: Frame name (default: the tip).
+
+        Returns:
+            (4, 4) homogeneous transform.
+
+        Raises:
+            ShapeError: ``q`` is not (dof,) (use :meth:`fk_batch` for (N, dof)).
+            NonFiniteError: ``q`` contains NaN or inf.
+            FrameNotFoundError: Unknown frame (the message lists the valid ones).
+        """
+        qa = as_configuration(q, self.dof)
+        return self.function("fk", frame)(qa)[0]
+
+    def jacobian(
+        self, q: ArrayLike, frame: str | None = None, reference: Reference = "world"
+    ) -> NDArray[np.float64]:
+        """Geometric Jacobian of ``frame``: (6, dof), rows [linear; angular].
+
+        Args:
+            q: (dof,) joint positions.
+            frame: Frame name (default: the tip).
+            reference: ``"world"`` (base-frame coordinates, velocity of the frame origin) or
+                ``"local"`` (body Jacobian, the frame's own coordinates).
+        """
+        qa = as_configuration(q, self.dof)
+        return self.function(self._jac_kind(reference), frame)(qa)[0]
+
+    def fk_jacobian(
+        self, q: ArrayLike, frame: str | None = None, reference: Reference = "world"
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Pose (4, 4) and Jacobian (6, dof) of ``frame`` in one compiled call."""
+        qa = as_configuration(q, self.dof)
+        T, J, Jl = self.function("fk_jacobian", frame)(qa)
+        return T, (J if self._jac_kind(reference) == "jacobian" else Jl)
+
+    def fk_batch(self, q: ArrayLike, frame: str | None = None) -> NDArray[np.float64]:
+        """Poses for (N, dof) configurations: returns (N, 4, 4)."""
+        qa = as_configurations(q, self.dof)
+        return self.function("fk", frame).batch(qa)[0]
+
+    def jacobian_batch(
+        self, q: ArrayLike, frame: str | None = None, reference: Reference = "world"
+    ) -> NDArray[np.float64]:
+        """Jacobians for (N, dof) configurations: returns (N, 6, dof)."""
+        qa = as_configurations(q, self.dof)
+        return self.function(self._jac_kind(reference), frame).batch(qa)[0]
+
+    def fk_jacobian_batch(
+        self, q: ArrayLike, frame: str | None = None, reference: Reference = "world"
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Poses (N, 4, 4) and Jacobians (N, 6, dof) for (N, dof) configurations."""
+        qa = as_configurations(q, self.dof)
+        T, J, Jl = self.function("fk_jacobian", frame).batch(qa)
+        return T, (J if self._jac_kind(reference) == "jacobian" else Jl)
+
+    @staticmethod
+    def _jac_kind(reference: str) -> str:
+        if reference == "world":
+            return "jacobian"
+        if reference == "local":
+            return "jacobian_local"
+        raise InvalidOptionError(
+            f"reference must be 'world' or 'local', got {reference!r}",
+            option="reference", valid=("world", "local"),
+        )

@@ -1,0 +1,210 @@
+"""The built-in robot library: textbook arms and real manipulators.
+
+``optik.robots.load(name, **params)`` builds one; ``optik.robots.names()`` lists them. Every
+parameter has a default (the textbook value); an unknown parameter raises an error listing the
+valid ones.
+
+Sources of the tables: the UR CB3 DH parameters published by Universal Robots; Franka's
+published modified-DH table (flange at d = 0.107 m) and joint limits; the KUKA LBR iiwa 14 R820
+link lengths and limits; the PUMA 560 table as used in Corke's Robotics Toolbox.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from ..dh import dh_model
+from ..exceptions import InvalidInputError, InvalidOptionError, UnknownRobotError
+from ..robot import Robot
+from ..spatial import make_transform
+
+__all__ = ["describe", "load", "names"]
+
+pi = math.pi
+_deg = pi / 180.0
+_REGISTRY: dict[str, Callable[..., Robot]] = {}
+
+
+def _register(fn: Callable[..., Robot]) -> Callable[..., Robot]:
+    _REGISTRY[fn.__name__] = fn
+    return fn
+
+
+def names() -> list[str]:
+    """Names of the built-in robots, sorted."""
+    return sorted(_REGISTRY)
+
+
+def describe(name: str) -> str:
+    """The first docstring line of a built-in robot and its parameters with defaults."""
+    fn = _lookup(name)
+    sig = inspect.signature(fn)
+    doc = (fn.__doc__ or "").strip().splitlines()[0]
+    params = ", ".join(f"{p.name}={p.default!r}" for p in sig.parameters.values()
+                       if p.name != "compile")
+    return f"{name}({params}): {doc}"
+
+
+def _lookup(name: str) -> Callable[..., Robot]:
+    try:
+        return _REGISTRY[name]
+    except (KeyError, TypeError):
+        raise UnknownRobotError(str(name), _REGISTRY) from None
+
+
+def load(name: str, /, *, compile: bool | None = None, **params: float) -> Robot:
+    """Build a built-in robot.
+
+    Args:
+        name: One of :func:`names`.
+        compile: See :class:`optik.Robot`.
+        **params: The robot's parameters (see :func:`describe`); each has a default.
+
+    Raises:
+        UnknownRobotError: Unknown name (the message lists the built-in robots).
+        InvalidOptionError: Unknown parameter (the message lists the valid ones).
+    """
+    fn = _lookup(name)
+    valid = [p for p in inspect.signature(fn).parameters if p != "compile"]
+    bad = sorted(set(params) - set(valid))
+    if bad:
+        raise InvalidOptionError(
+            f"robot {name!r} has no parameter(s) {bad}; its parameters: {valid}",
+            option=bad[0], valid=valid,
+        )
+    for k, v in params.items():
+        if isinstance(v, float | int) and not math.isfinite(v):
+            raise InvalidInputError(f"parameter {k} of robot {name!r} must be finite, got {v}")
+    return fn(compile=compile, **params)
+
+
+def _dh(name: str, params: dict, compile: bool | None, **table) -> Robot:
+    model = dh_model(name=name, params=params, **table)
+    return Robot(model, compile=compile, name=name)
+
+
+def _positive(name: str, **vals: float) -> None:
+    for k, v in vals.items():
+        if not v > 0:
+            raise InvalidInputError(f"parameter {k} of robot {name!r} must be > 0, got {v}")
+
+
+# ---------------------------------------------------------------------------- textbook arms
+@_register
+def planar2r(*, l1: float = 1.0, l2: float = 1.0, compile: bool | None = None) -> Robot:
+    """Planar 2R arm in the xy-plane, link lengths l1, l2 [m]; joints unlimited."""
+    _positive("planar2r", l1=l1, l2=l2)
+    return _dh("planar2r", {"l1": l1, "l2": l2}, compile, a=[l1, l2], d=[0, 0], alpha=[0, 0])
+
+
+@_register
+def planar3r(*, l1: float = 1.0, l2: float = 1.0, l3: float = 1.0,
+             compile: bool | None = None) -> Robot:
+    """Planar 3R arm in the xy-plane, link lengths l1, l2, l3 [m]; joints unlimited."""
+    _positive("planar3r", l1=l1, l2=l2, l3=l3)
+    return _dh("planar3r", {"l1": l1, "l2": l2, "l3": l3}, compile, a=[l1, l2, l3],
+               d=[0] * 3, alpha=[0] * 3)
+
+
+@_register
+def planar_nr(*, n: int = 10, length: float = 1.0, compile: bool | None = None) -> Robot:
+    """Planar arm of n equal links (total length ``length`` [m]): the redundant case."""
+    if int(n) != n or not 1 <= n <= 100:
+        raise InvalidInputError(f"planar_nr: n must be an integer in [1, 100], got {n}")
+    _positive("planar_nr", length=length)
+    n = int(n)
+    return _dh("planar_nr", {"n": n, "length": length}, compile, a=[length / n] * n,
+               d=[0] * n, alpha=[0] * n)
+
+
+@_register
+def rrp_polar(*, d1: float = 0.5, compile: bool | None = None) -> Robot:
+    """RRP polar (spherical) arm: p = (q3 c2 c1, q3 c2 s1, d1 + q3 s2); joints unlimited."""
+    return _dh("rrp_polar", {"d1": d1}, compile, a=[0, 0, 0], d=[d1, 0, 0],
+               alpha=[pi / 2, pi / 2, 0], theta=[0, pi / 2, 0], joint_types="RRP")
+
+
+@_register
+def elbow_offset(*, d1: float = 0.5, a2: float = 1.0, a3: float = 1.0, d: float = 0.2,
+                 compile: bool | None = None) -> Robot:
+    """Articulated (elbow) arm with shoulder offset d [m] (Spong's table); tip = wrist centre."""
+    _positive("elbow_offset", a2=a2, a3=a3)
+    return _dh("elbow_offset", {"d1": d1, "a2": a2, "a3": a3, "d": d}, compile,
+               a=[0, a2, a3], d=[d1, d, 0], alpha=[pi / 2, 0, 0])
+
+
+@_register
+def puma560(*, d1: float = 0.6718, a2: float = 0.4318, d3: float = 0.15005, a3: float = 0.0203,
+            d4: float = 0.4318, d6: float = 0.0, compile: bool | None = None) -> Robot:
+    """PUMA 560-type 6R with spherical wrist (standard DH as in Corke's toolbox)."""
+    lim = np.array([[-160, 160], [-45, 225], [-225, 45], [-110, 170], [-100, 100],
+                    [-266, 266]]) * _deg
+    return _dh("puma560", {"d1": d1, "a2": a2, "d3": d3, "a3": a3, "d4": d4, "d6": d6},
+               compile, a=[0, a2, a3, 0, 0, 0], d=[d1, 0, d3, d4, 0, d6],
+               alpha=[pi / 2, 0, -pi / 2, pi / 2, -pi / 2, 0], lower=lim[:, 0], upper=lim[:, 1],
+               velocity=np.array([8, 10, 10, 5, 5, 5], dtype=float))
+
+
+@_register
+def rexarm4(*, l1: float = 0.12, l2: float = 0.1, l3: float = 0.1, l4: float = 0.11,
+            compile: bool | None = None) -> Robot:
+    """4-DOF arm: base yaw then three pitch joints (planar wrist), links L1..L4 [m].
+
+    At q = 0 the arm is horizontal; the tool pitch (elevation of the last link) is
+    q2 + q3 + q4.
+    """
+    _positive("rexarm4", l1=l1, l2=l2, l3=l3, l4=l4)
+    lim = np.full(4, 150 * _deg)
+    return _dh("rexarm4", {"l1": l1, "l2": l2, "l3": l3, "l4": l4}, compile,
+               a=[0, l2, l3, l4], d=[l1, 0, 0, 0], alpha=[pi / 2, 0, 0, 0],
+               lower=-lim, upper=lim, velocity=np.full(4, 2.0))
+
+
+# ---------------------------------------------------------------------------- real arms
+def _ur(name: str, a: list[float], d: list[float], vel: list[float],
+        compile: bool | None) -> Robot:
+    return _dh(name, {"a": a, "d": d}, compile, a=a, d=d,
+               alpha=[pi / 2, 0, 0, pi / 2, -pi / 2, 0],
+               lower=np.full(6, -2 * pi), upper=np.full(6, 2 * pi), velocity=np.array(vel))
+
+
+@_register
+def ur5(*, compile: bool | None = None) -> Robot:
+    """Universal Robots UR5 (CB3), standard DH as published by UR; limits +-2 pi."""
+    return _ur("ur5", [0, -0.425, -0.39225, 0, 0, 0],
+               [0.089159, 0, 0, 0.10915, 0.09465, 0.0823], [pi] * 6, compile)
+
+
+@_register
+def ur10(*, compile: bool | None = None) -> Robot:
+    """Universal Robots UR10 (CB3), standard DH as published by UR; limits +-2 pi."""
+    return _ur("ur10", [0, -0.6127, -0.5716, 0, 0, 0],
+               [0.118, 0, 0, 0.1639, 0.1157, 0.0922],
+               [2 * pi / 3, 2 * pi / 3, pi, pi, pi, pi], compile)
+
+
+@_register
+def panda(*, compile: bool | None = None) -> Robot:
+    """Franka Emika Panda: Franka's modified-DH table, flange (tip) at d = 0.107 m."""
+    upper = [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973]
+    lower = [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973]
+    return _dh("panda", {}, compile, a=[0, 0, 0, 0.0825, -0.0825, 0, 0.088],
+               d=[0.333, 0, 0.316, 0, 0.384, 0, 0],
+               alpha=[0, -pi / 2, pi / 2, pi / 2, -pi / 2, pi / 2, pi / 2],
+               convention="modified", lower=lower, upper=upper,
+               velocity=[2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61],
+               tool=make_transform(np.eye(3), [0, 0, 0.107]))
+
+
+@_register
+def iiwa14(*, compile: bool | None = None) -> Robot:
+    """KUKA LBR iiwa 14 R820: standard DH (0.36, 0.42, 0.40, 0.126 m), KUKA's limits."""
+    lim = np.array([170, 120, 170, 120, 170, 120, 175]) * _deg
+    vel = np.array([85, 85, 100, 75, 130, 135, 135]) * _deg
+    return _dh("iiwa14", {}, compile, a=[0] * 7, d=[0.36, 0, 0.42, 0, 0.4, 0, 0.126],
+               alpha=[-pi / 2, pi / 2, pi / 2, -pi / 2, -pi / 2, pi / 2, 0],
+               lower=-lim, upper=lim, velocity=vel)

@@ -1,0 +1,37 @@
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+SLOW = os.environ.get("OPTIK_SLOW", "0") == "1"
+
+
+def pytest_collection_modifyitems(config, items):
+    if SLOW:
+        return
+    skip = pytest.mark.skip(reason="slow: set OPTIK_SLOW=1 to run")
+    for item in items:
+        if "slow" in item.keywords:
+            item.add_marker(skip)
+
+
+def erd_robots_dir() -> Path | None:
+    """Folder of example-robot-data's robots (installed with the cmeel prefix)."""
+    for p in sys.path:
+        d = Path(p) / "cmeel.prefix" / "share" / "example-robot-data" / "robots"
+        if d.is_dir():
+            return d
+    try:
+        import example_robot_data  # type: ignore
+
+        d = Path(example_robot_data.getModelPath("panda_description/urdf/panda.urdf"))
+        return d if d.is_dir() else None
+    except Exception:
+        return None
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)

@@ -1,0 +1,112 @@
+"""FK and both Jacobians of URDF models vs Pinocchio (an independent implementation).
+
+Six real URDFs from example-robot-data, 100 seeded random configurations each, to 1e-10.
+"""
+
+import numpy as np
+import pytest
+
+import optik
+
+from .conftest import erd_robots_dir
+
+pin = pytest.importorskip("pinocchio")
+ROBOTS = erd_robots_dir()
+pytestmark = pytest.mark.skipif(ROBOTS is None, reason="example-robot-data not installed")
+
+# (file, base, tip) -- base None: the URDF root.
+CASES = {
+    "panda": ("panda_description/urdf/panda.urdf", "panda_link0", "panda_link8"),
+    "panda_hand_tcp": ("panda_description/urdf/panda.urdf", None, "panda_hand_tcp"),
+    "ur5": ("ur_description/urdf/ur5_robot.urdf", "base_link", "tool0"),
+    "ur10": ("ur_description/urdf/ur10_robot.urdf", "base_link", "tool0"),
+    "xarm7": ("xarm_description/urdf/xarm7.urdf", "link_base", "link_eef"),
+    "kinova": ("kinova_description/robots/kinova.urdf", None, "j2s6s200_end_effector"),
+    "talos_left_arm": ("talos_data/robots/talos_left_arm.urdf", None, "gripper_left_base_link"),
+    "z1": ("z1_description/urdf/z1.urdf", None, "link06"),
+}
+
+
+def _pin_configuration(model, robot, q):
+    """Pinocchio's q for our q: continuous joints are (cos, sin) there."""
+    qp = pin.neutral(model)
+    cols = []
+    for name, qi in zip(robot.joint_names, q, strict=True):
+        jm = model.joints[model.getJointId(name)]
+        if jm.nq == 2:
+            qp[jm.idx_q], qp[jm.idx_q + 1] = np.cos(qi), np.sin(qi)
+        else:
+            qp[jm.idx_q] = qi
+        cols.append(jm.idx_v)
+    return qp, cols
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_fk_and_jacobians_match_pinocchio(case):
+    rel, base, tip = CASES[case]
+    path = str(ROBOTS / rel)
+    robot = optik.Robot.from_urdf(path, base=base, tip=tip)
+    model = pin.buildModelFromUrdf(path)
+    data = model.createData()
+    fid = model.getFrameId(tip)
+    bid = model.getFrameId(robot.base)
+    Q = robot.random_configurations(100, rng=np.random.default_rng(7))
+    T_all, J_all = robot.fk_jacobian_batch(Q)
+    _, Jl_all = robot.fk_jacobian_batch(Q, reference="local")
+    for k, q in enumerate(Q):
+        qp, cols = _pin_configuration(model, robot, q)
+        pin.forwardKinematics(model, data, qp)
+        pin.updateFramePlacements(model, data)
+        pin.computeJointJacobians(model, data, qp)
+        oMb = data.oMf[bid]
+        bMf = oMb.actInv(data.oMf[fid])
+        np.testing.assert_allclose(T_all[k], bMf.homogeneous, atol=1e-10)
+        np.testing.assert_allclose(robot.fk(q), bMf.homogeneous, atol=1e-10)
+        J_lwa = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:, cols]
+        Rb = oMb.rotation.T
+        J_world = np.vstack([Rb @ J_lwa[:3], Rb @ J_lwa[3:]])
+        np.testing.assert_allclose(J_all[k], J_world, atol=1e-10)
+        J_loc = pin.getFrameJacobian(model, data, fid, pin.LOCAL)[:, cols]
+        np.testing.assert_allclose(Jl_all[k], J_loc, atol=1e-10)
+    # the single-call path agrees too
+    np.testing.assert_allclose(robot.jacobian(Q[0]), J_all[0], atol=1e-14)
+
+
+def test_whole_tree_with_several_end_frames():
+    path = str(ROBOTS / "panda_description/urdf/panda.urdf")
+    with pytest.raises(optik.UnsupportedJointError, match="panda_finger_joint2"):
+        optik.Robot.from_urdf(path)  # the whole tree includes the mimic finger
+
+
+def test_dh_panda_matches_urdf(rng):
+    urdf = optik.Robot.from_urdf(str(ROBOTS / CASES["panda"][0]), "panda_link0", "panda_link8")
+    dh = optik.robots.load("panda")
+    for q in dh.random_configurations(50, rng=rng):
+        np.testing.assert_allclose(dh.fk(q), urdf.fk(q), atol=1e-10)
+        np.testing.assert_allclose(dh.jacobian(q), urdf.jacobian(q), atol=1e-10)
+        for k in range(1, 8):  # the DH link frames are the URDF links
+            np.testing.assert_allclose(dh.fk(q, f"link{k}"), urdf.fk(q, f"panda_link{k}"),
+                                       atol=1e-10)
+    assert np.allclose(dh.lower, urdf.lower) and np.allclose(dh.upper, urdf.upper)
+
+
+# example-robot-data's UR10 URDF carries the pre-CB3 table (d1 = 0.1273, a2 = 0.612, ...),
+# not the CB3 one of the built-in ur10: compare it with a DH robot of its own table.
+UR10_PRE_CB3 = {"a": [0, -0.612, -0.5723, 0, 0, 0], "d": [0.1273, 0, 0, 0.163941, 0.1157, 0.0922]}
+
+
+@pytest.mark.parametrize("name", ["ur5", "ur10"])
+def test_dh_ur_matches_urdf(name, rng):
+    """UR URDFs express base_link rotated by pi about z from the DH base, and tool0 fixed."""
+    urdf = optik.Robot.from_urdf(str(ROBOTS / f"ur_description/urdf/{name}_robot.urdf"),
+                                 "base_link", "tool0")
+    if name == "ur5":
+        dh = optik.robots.load(name)
+    else:
+        dh = optik.Robot.from_dh(alpha=[np.pi / 2, 0, 0, np.pi / 2, -np.pi / 2, 0],
+                                 **UR10_PRE_CB3)
+    A = np.diag([-1.0, -1.0, 1.0, 1.0])  # Rz(pi)
+    B = np.linalg.inv(dh.fk(np.zeros(6))) @ np.linalg.inv(A) @ urdf.fk(np.zeros(6))
+    np.testing.assert_allclose(B[:3, 3], 0, atol=1e-9)  # tool0 is the DH flange, re-oriented
+    for q in dh.random_configurations(50, rng=rng):
+        np.testing.assert_allclose(A @ dh.fk(q) @ B, urdf.fk(q), atol=1e-9)

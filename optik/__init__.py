@@ -25,11 +25,13 @@ from .exceptions import (
 )
 from .model import Joint, KinematicModel
 from .robot import Robot
+from .solvers import IKResult, Status, method_options, solve, solve_all
 
 __version__ = "0.1.0"
 
 __all__ = [
     "FrameNotFoundError",
+    "IKResult",
     "InvalidInputError",
     "InvalidOptionError",
     "Joint",
@@ -39,10 +41,14 @@ __all__ = [
     "Robot",
     "ShapeError",
     "SolverNotFoundError",
+    "Status",
     "URDFError",
     "UnknownRobotError",
     "UnsupportedJointError",
     "__version__",
+    "method_options",
     "robots",
+    "solve",
+    "solve_all",
     "spatial",
 ]

@@ -154,6 +154,9 @@ class CompiledFunction:
             for i, b in enumerate(self._out_bufs):
                 self._res[i] = b.ctypes.data
             self._iw_p, self._w_p = self._iw.ctypes.data, self._w.ctypes.data
+            # Views with the functions' own shapes ((n,) for a column) onto those buffers.
+            self._in_views = [b[0] if b.shape[0] == 1 else b.T for b in self._in_bufs]
+            self._out_views = [b[0] if b.shape[0] == 1 else b.T for b in self._out_bufs]
             self._lib = lib
             self.backend = "c"
         self._ready = True
@@ -175,13 +178,11 @@ class CompiledFunction:
             return tuple(self._shape_out(np.array(r), s) for r, s in zip(res, self._out_shapes,
                                                                           strict=True))
         with self._lock:
-            for b, x in zip(self._in_bufs, inputs, strict=True):
-                b[...] = np.reshape(x, b.shape[::-1]).T
+            for v, x in zip(self._in_views, inputs, strict=True):
+                v[...] = x
             if self._fn(self._arg, self._res, self._iw_p, self._w_p, 0):
                 raise FloatingPointError(f"evaluation of {self.function.name()} failed")
-            return tuple(
-                b[0].copy() if b.shape[0] == 1 else b.T.copy() for b in self._out_bufs
-            )
+            return tuple([v.copy() for v in self._out_views])
 
     @staticmethod
     def _shape_out(r: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

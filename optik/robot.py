@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import os
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Literal
 
 import casadi as ca
@@ -32,7 +32,8 @@ FUNCTION_KINDS: dict[str, tuple[str, ...]] = {
     "fk": ("T",),
     "jacobian": ("J",),
     "jacobian_local": ("J",),
-    "fk_jacobian": ("T", "J", "J_local"),
+    "fk_jacobian": ("T", "J"),
+    "fk_jacobian_local": ("T", "J_local"),
 }
 
 
@@ -319,17 +320,22 @@ class Robot:
         Args:
             kind: One of :data:`FUNCTION_KINDS`: ``"fk"`` (q -> T), ``"jacobian"`` (q -> J in
                 the world reference), ``"jacobian_local"`` (q -> body J), ``"fk_jacobian"``
-                (q -> T, J, J_local: everything one solver step needs, in one call).
+                (q -> T, J: everything one solver step needs, in one call),
+                ``"fk_jacobian_local"`` (q -> T, body J).
             frame: Frame name (default: the tip).
 
         Returns:
             A :class:`~optik._compile.CompiledFunction`; its ``.function`` attribute is the
             ``casadi.Function`` (named input ``q``), usable on SX or MX symbols.
         """
+        cf = self._functions.get((kind, frame))  # fast path: frame=None or a known name
+        if cf is not None:
+            return cf
         f = self._frame(frame)
         key = (kind, f)
         cf = self._functions.get(key)
         if cf is not None:
+            self._functions[(kind, frame)] = cf
             return cf
         if kind == "fk":
             outs = [self.fk_expr(f)]
@@ -338,7 +344,9 @@ class Robot:
         elif kind == "jacobian_local":
             outs = [self.jacobian_expr(f, "local")]
         elif kind == "fk_jacobian":
-            outs = [self.fk_expr(f), self.jacobian_expr(f, "world"), self.jacobian_expr(f, "local")]
+            outs = [self.fk_expr(f), self.jacobian_expr(f, "world")]
+        elif kind == "fk_jacobian_local":
+            outs = [self.fk_expr(f), self.jacobian_expr(f, "local")]
         else:
             raise InvalidOptionError(
                 f"unknown function kind {kind!r}; valid kinds: {sorted(FUNCTION_KINDS)}",
@@ -348,7 +356,23 @@ class Robot:
             _cname(f"optik_{self.name}_{kind}_{f}"), [self._q], [ca.densify(o) for o in outs],
             ["q"], list(FUNCTION_KINDS[kind]), {"cse": True},
         )
-        cf = self._functions[key] = CompiledFunction(fn, compile=self._compile)
+        cf = self._functions[key] = self._functions[(kind, frame)] = CompiledFunction(
+            fn, compile=self._compile)
+        return cf
+
+    def cached_function(
+        self, key: tuple, build: Callable[[], ca.Function]
+    ) -> CompiledFunction:
+        """A compiled function built once per robot and ``key`` (solvers' own functions).
+
+        Args:
+            key: Hashable key (e.g. ``("task", frame, kind, error, rows)``).
+            build: Called once, on the first request, to make the ``casadi.Function``; it
+                should be written in :attr:`q_sym` and the expressions of this robot.
+        """
+        cf = self._functions.get(key)
+        if cf is None:
+            cf = self._functions[key] = CompiledFunction(build(), compile=self._compile)
         return cf
 
     # ------------------------------------------------------------------ numeric API
@@ -389,8 +413,8 @@ class Robot:
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Pose (4, 4) and Jacobian (6, dof) of ``frame`` in one compiled call."""
         qa = as_configuration(q, self.dof)
-        T, J, Jl = self.function("fk_jacobian", frame)(qa)
-        return T, (J if self._jac_kind(reference) == "jacobian" else Jl)
+        kind = "fk_jacobian" if self._jac_kind(reference) == "jacobian" else "fk_jacobian_local"
+        return self.function(kind, frame)(qa)  # type: ignore[return-value]
 
     def fk_batch(self, q: ArrayLike, frame: str | None = None) -> NDArray[np.float64]:
         """Poses for (N, dof) configurations: returns (N, 4, 4)."""
@@ -409,8 +433,8 @@ class Robot:
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Poses (N, 4, 4) and Jacobians (N, 6, dof) for (N, dof) configurations."""
         qa = as_configurations(q, self.dof)
-        T, J, Jl = self.function("fk_jacobian", frame).batch(qa)
-        return T, (J if self._jac_kind(reference) == "jacobian" else Jl)
+        kind = "fk_jacobian" if self._jac_kind(reference) == "jacobian" else "fk_jacobian_local"
+        return self.function(kind, frame).batch(qa)  # type: ignore[return-value]
 
     @staticmethod
     def _jac_kind(reference: str) -> str:

@@ -123,9 +123,15 @@ def planar_nr(*, n: int = 10, length: float = 1.0, compile: bool | None = None) 
 
 @_register
 def rrp_polar(*, d1: float = 0.5, compile: bool | None = None) -> Robot:
-    """RRP polar (spherical) arm: p = (q3 c2 c1, q3 c2 s1, d1 + q3 s2); joints unlimited."""
+    """RRP polar (spherical) arm: p = (q3 c2 c1, q3 c2 s1, d1 + q3 s2); q3 >= 0 [m].
+
+    The revolute joints are unlimited; the prismatic extension q3 cannot be negative, which
+    leaves the two regular solutions of the textbook (the closed form also reports the two
+    mirror images with q3 < 0, flagged outside the limits).
+    """
     return _dh("rrp_polar", {"d1": d1}, compile, a=[0, 0, 0], d=[d1, 0, 0],
-               alpha=[pi / 2, pi / 2, 0], theta=[0, pi / 2, 0], joint_types="RRP")
+               alpha=[pi / 2, pi / 2, 0], theta=[0, pi / 2, 0], joint_types="RRP",
+               lower=[-math.inf, -math.inf, 0.0], upper=[math.inf, math.inf, math.inf])
 
 
 @_register

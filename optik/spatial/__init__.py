@@ -299,9 +299,8 @@ def matrix_from_quat(q: ArrayLike) -> FloatArray:
         InvalidInputError: ``q`` is zero.
     """
     a = _arr(q, "q", (4,))
-    n2 = float(a @ a)
-    if not 1e-150 < n2 < 1e150:
-        m = float(np.abs(a).max())
+    m = float(np.abs(a).max())
+    if not 1e-100 < m < 1e100:
         if m == 0.0:
             raise InvalidInputError("q must be a nonzero quaternion, got all zeros")
         a = a / m  # avoid under/overflow of |q|^2
@@ -330,9 +329,12 @@ def quat_multiply(a: ArrayLike, b: ArrayLike) -> FloatArray:
 def rpy_from_matrix(R: ArrayLike) -> FloatArray:
     """Roll, pitch, yaw of ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)``.
 
-    At gimbal lock (``|pitch| = pi/2``, detected as ``cos(pitch)^2 < 1e-20``) only
-    ``yaw - roll`` (or ``yaw + roll``) is defined; the function returns ``roll = 0``
-    and the yaw that reproduces ``R``.
+    At gimbal lock (``|pitch| = pi/2``, detected as ``cos(pitch)^2 < 1e-30``, i.e. a
+    lock up to rounding) only ``yaw - roll`` (or ``yaw + roll``) is defined; the
+    function returns ``roll = 0``, ``pitch = ±pi/2`` exactly and the yaw that
+    reproduces ``R``. Next to the lock the individual angles are ill-conditioned
+    (as they must be), but ``matrix_from_rpy`` of the result still reproduces ``R``
+    to rounding: ``yaw ∓ roll`` is taken from the well-conditioned entries.
 
     Args:
         R: Rotation matrix, shape (3, 3).
@@ -370,8 +372,11 @@ def zyz_from_matrix(R: ArrayLike, *, branch: int = 1) -> FloatArray:
     Away from gimbal lock there are two solutions: ``branch=1`` returns the one with
     ``theta`` in (0, pi), ``branch=-1`` the other, ``(phi + pi, -theta, psi + pi)``
     wrapped, with ``theta`` in (-pi, 0). At gimbal lock (``theta`` in {0, pi},
-    detected as ``sin(theta)^2 < 1e-20``) only ``phi ± psi`` is defined; both branches
-    then return ``psi = 0``, ``theta`` = 0 or pi and the ``phi`` that reproduces ``R``.
+    detected as ``sin(theta)^2 < 1e-30``, i.e. a lock up to rounding) only
+    ``phi ± psi`` is defined; both branches then return ``psi = 0``, ``theta`` = 0 or
+    pi exactly and the ``phi`` that reproduces ``R``. Next to the lock the angles are
+    ill-conditioned, but ``matrix_from_zyz`` of the result reproduces ``R`` to
+    rounding.
 
     Args:
         R: Rotation matrix, shape (3, 3).

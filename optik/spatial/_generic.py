@@ -15,6 +15,8 @@ Numerical safety follows one pattern, the *safe argument + Taylor branch*::
 The untaken branch is always evaluated at an argument where it is finite, so neither
 its value nor its CasADi derivative can produce NaN or infinity (numpy evaluates both
 branches too, which doubles as a check: a division by zero there would raise).
+``casadi.if_else`` happens to mask a NaN in the untaken branch, but the formulas do not
+rely on that: the tests evaluate them with an ``if_else`` that propagates NaN/inf.
 
 Conventions (shared by the whole library): twists are ``[v; w]`` (linear first),
 quaternions are scalar first ``(w, x, y, z)``, RPY is ``Rz(yaw) @ Ry(pitch) @ Rx(roll)``
@@ -54,7 +56,10 @@ _VINV_TAYLOR = 1e-2
 # log from a quaternion: u = |v|^2 / w^2; series through u^3, remainder u^4 / 9.
 _ATAN_TAYLOR = 1e-6
 # Gimbal lock of the Euler-angle extractions: squared sine/cosine of the middle angle.
-_GIMBAL = 1e-20
+# The extraction stays accurate (for reconstruction) right up to the lock; within the
+# threshold (|s| < 1e-15, i.e. a lock up to rounding) the canonical lock answer is
+# returned, which reproduces the matrix to ~2e-15. Derivatives stay below ~1/s^4.
+_GIMBAL = 1e-30
 
 
 # --------------------------------------------------------------------------- backends
@@ -80,6 +85,11 @@ class NumpyBackend:
     def logic_and(a: Any, b: Any) -> Any:
         """Logical and of two conditions."""
         return a and b
+
+    @staticmethod
+    def logic_not(a: Any) -> Any:
+        """Logical negation of a condition."""
+        return not a
 
     @staticmethod
     def vector(xs: Sequence[Scalar]) -> np.ndarray:
@@ -125,6 +135,11 @@ class CasadiBackend:
     def logic_and(a: Any, b: Any) -> Any:
         """``casadi.logic_and``."""
         return ca.logic_and(a, b)
+
+    @staticmethod
+    def logic_not(a: Any) -> Any:
+        """``casadi.logic_not``."""
+        return ca.logic_not(a)
 
     @staticmethod
     def vector(xs: Sequence[Scalar]) -> Any:
@@ -401,15 +416,27 @@ def _matrix_from_rpy(B: Any, rpy: Vec) -> Mat:
 
 
 def _rpy_from_matrix(B: Any, R: Mat) -> Vec:
+    """(roll, pitch, yaw), accurate for reconstruction even next to gimbal lock.
+
+    Besides ``yaw = atan2(R10, R00)`` (entries scaled by cos(pitch)), the 2x2 block
+    of rows 0-1 / columns 1-2 gives ``yaw - roll`` from entries scaled by
+    ``1 + sin(pitch)`` and ``yaw + roll`` from entries scaled by ``1 - sin(pitch)``;
+    the better conditioned one is used, so ``matrix_from_rpy`` of the result
+    reproduces ``R`` to rounding for every pitch.
+    """
     c2 = R[0][0] * R[0][0] + R[1][0] * R[1][0]  # cos(pitch)^2
     lock = c2 < _GIMBAL
+    up = R[2][0] <= 0.0  # sin(pitch) >= 0
     cp = B.sqrt(B.if_else(lock, 1.0, c2))
-    pitch = B.if_else(lock, B.atan2(-R[2][0], 0.0), B.atan2(-R[2][0], cp))
-    # regular case; at gimbal lock (|pitch| = pi/2) roll = 0 and yaw absorbs the rest
-    roll = B.if_else(lock, 0.0, _safe_atan2(B, R[2][1], R[2][2], lock))
+    pitch = B.if_else(lock, B.if_else(up, 0.5 * PI, -0.5 * PI), B.atan2(-R[2][0], cp))
+    # yaw - roll = atan2((1 + sp) sin, (1 + sp) cos); yaw + roll likewise with (1 - sp)
+    d = _safe_atan2(B, R[1][2] - R[0][1], R[0][2] + R[1][1], B.logic_not(up))
+    s = _safe_atan2(B, -(R[1][2] + R[0][1]), R[1][1] - R[0][2], up)
     yaw_reg = _safe_atan2(B, R[1][0], R[0][0], lock)
-    yaw_lock = B.atan2(-R[0][1], R[1][1])
-    yaw = B.if_else(lock, yaw_lock, yaw_reg)
+    roll_reg = B.if_else(up, _wrap_angle(B, yaw_reg - d), _wrap_angle(B, s - yaw_reg))
+    # gimbal lock: only yaw -/+ roll is defined; return roll = 0
+    roll = B.if_else(lock, 0.0, roll_reg)
+    yaw = B.if_else(lock, B.if_else(up, d, s), yaw_reg)
     return [_wrap_angle(B, roll), pitch, _wrap_angle(B, yaw)]
 
 
@@ -425,19 +452,29 @@ def _matrix_from_zyz(B: Any, zyz: Vec) -> Mat:
 
 
 def _zyz_from_matrix(B: Any, R: Mat, branch: int) -> Vec:
+    """(phi, theta, psi), accurate for reconstruction even next to gimbal lock.
+
+    ``phi = atan2(R12, R02)`` (entries scaled by sin(theta)); ``psi`` then follows from
+    ``phi + psi`` (entries scaled by ``1 + cos(theta)``) or ``phi - psi`` (scaled by
+    ``1 - cos(theta)``), whichever is better conditioned.
+    """
     s2 = R[0][2] * R[0][2] + R[1][2] * R[1][2]  # sin(theta)^2
     lock = s2 < _GIMBAL
-    sgn = 1.0 if branch == 1 else -1.0
+    up = R[2][2] >= 0.0  # cos(theta) >= 0
     st = B.sqrt(B.if_else(lock, 1.0, s2))
-    theta_reg = B.atan2(sgn * st, R[2][2])
-    phi_reg = _safe_atan2(B, sgn * R[1][2], sgn * R[0][2], lock)
-    psi_reg = _safe_atan2(B, sgn * R[2][1], -sgn * R[2][0], lock)
-    # gimbal lock: theta in {0, pi}, psi = 0, phi = atan2(-R01, R11) (both branches)
-    theta_lock = B.if_else(R[2][2] >= 0.0, 0.0, PI)
-    phi_lock = B.atan2(-R[0][1], R[1][1])
-    theta = B.if_else(lock, theta_lock, theta_reg)
-    phi = B.if_else(lock, phi_lock, phi_reg)
+    theta = B.if_else(lock, B.if_else(up, 0.0, PI), B.atan2(st, R[2][2]))
+    # phi + psi = atan2((1 + ct) sin, (1 + ct) cos); phi - psi likewise with (1 - ct)
+    sigma = _safe_atan2(B, R[1][0] - R[0][1], R[0][0] + R[1][1], B.logic_not(up))
+    delta = _safe_atan2(B, -(R[1][0] + R[0][1]), R[1][1] - R[0][0], up)
+    phi_reg = _safe_atan2(B, R[1][2], R[0][2], lock)
+    psi_reg = B.if_else(up, _wrap_angle(B, sigma - phi_reg), _wrap_angle(B, phi_reg - delta))
+    # gimbal lock (theta = 0 or pi): only phi +/- psi is defined; return psi = 0
+    phi = B.if_else(lock, B.if_else(up, sigma, delta), phi_reg)
     psi = B.if_else(lock, 0.0, psi_reg)
+    if branch == -1:  # the other solution (phi + pi, -theta, psi + pi), not at lock
+        phi = B.if_else(lock, phi, _wrap_angle(B, phi + PI))
+        theta = B.if_else(lock, theta, -theta)
+        psi = B.if_else(lock, psi, _wrap_angle(B, psi + PI))
     return [_wrap_angle(B, phi), theta, _wrap_angle(B, psi)]
 
 

@@ -16,7 +16,7 @@ finiteness, and :func:`matrix_from_quat` maps a zero quaternion to the identity.
 
 from __future__ import annotations
 
-from typing import Any, Union
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -52,7 +52,7 @@ __all__ = [
     "zyz_rate_matrix",
 ]
 
-Sym = Union[ca.SX, ca.MX, ca.DM]  # noqa: UP007 - evaluated at runtime on py3.10
+Sym = ca.SX | ca.MX | ca.DM
 """A CasADi matrix type."""
 SymLike = Any
 """``SX``, ``MX``, ``DM`` or anything :func:`numpy.asarray` turns into floats."""

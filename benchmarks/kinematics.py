@@ -1,0 +1,83 @@
+"""FK + Jacobian timing: optik (compiled CasADi) vs Pinocchio, side by side in one run.
+
+    python3 benchmarks/kinematics.py [--quick]
+
+For Panda and UR5 (URDFs of example-robot-data, base -> tip chains), prints the time per call of
+FK + frame Jacobian for one configuration and per configuration in a batch of 1000, for
+optik and Pinocchio, and the ratio optik / Pinocchio (< 1: optik is faster). Goals: a single
+call within 10 us, a batch within 1 us per configuration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+sys.path.insert(0, __file__.rsplit("/", 1)[0])
+from _common import RACE, environment, erd_dir, per_call
+
+import optik
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="shorter timing runs")
+    args = ap.parse_args(argv)
+    min_time = 0.05 if args.quick else 0.3
+    import pinocchio as pin
+
+    print(environment())
+    rows = []
+    out = {}
+    for name in ("panda", "ur5"):
+        rel, base, tip = RACE[name]
+        path = str(erd_dir() / rel)
+        robot = optik.Robot.from_urdf(path, base=base, tip=tip)
+        model = pin.buildModelFromUrdf(path)
+        data = model.createData()
+        fid = model.getFrameId(tip)
+        Q = robot.random_configurations(1000, rng=np.random.default_rng(0))
+        # Pinocchio's q for each of ours (same joint order for these chains; check it).
+        idx = [model.joints[model.getJointId(j)].idx_q for j in robot.joint_names]
+        Qp = np.tile(pin.neutral(model), (len(Q), 1))
+        Qp[:, idx] = Q
+        q, qp = Q[0], Qp[0]
+        pin.framesForwardKinematics(model, data, qp)
+        np.testing.assert_allclose(robot.fk(q), data.oMf[fid].homogeneous, atol=1e-10)
+
+        def pin_one(qp=qp, model=model, data=data, fid=fid):
+            pin.framesForwardKinematics(model, data, qp)
+            pin.computeJointJacobians(model, data, qp)
+            return data.oMf[fid].homogeneous, pin.getFrameJacobian(
+                model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+
+        def pin_batch(Qp=Qp, model=model, data=data, fid=fid):
+            for x in Qp:
+                pin.framesForwardKinematics(model, data, x)
+                pin.computeJointJacobians(model, data, x)
+                _ = data.oMf[fid].homogeneous
+                pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+
+        t_o1 = per_call(lambda q=q, robot=robot: robot.fk_jacobian(q), min_time=min_time)
+        t_p1 = per_call(pin_one, min_time=min_time)
+        t_ob = per_call(lambda Q=Q, robot=robot: robot.fk_jacobian_batch(Q),
+                        min_time=min_time) / len(Q)
+        t_pb = per_call(pin_batch, min_time=min_time) / len(Q)
+        rows.append((name, t_o1, t_p1, t_ob, t_pb))
+        out[name] = {"single_optik": t_o1, "single_pin": t_p1, "batch_optik": t_ob,
+                     "batch_pin": t_pb, "backend": robot.backend}
+    print(f"\nFK + Jacobian, time per configuration [us] (optik backend: {robot.backend})")
+    print(f"{'robot':8s} {'single optik':>13s} {'pinocchio':>10s} {'ratio':>6s}   "
+          f"{'batch optik':>12s} {'pinocchio':>10s} {'ratio':>6s}")
+    for name, a, b, c, d in rows:
+        print(f"{name:8s} {a * 1e6:13.2f} {b * 1e6:10.2f} {a / b:6.2f}   "
+              f"{c * 1e6:12.3f} {d * 1e6:10.3f} {c / d:6.2f}")
+    print("\ngoals: single <= 10 us, batch <= 1 us per configuration; pinocchio's batch is a "
+          "Python loop (it has no batch call)")
+    return out
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

@@ -1,0 +1,105 @@
+"""The result every optik solver returns: solution, status, errors, history and evidence."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["History", "IKResult", "Status"]
+
+
+class Status(str, Enum):
+    """Why a solver stopped.
+
+    Attributes:
+        CONVERGED: The task error met the tolerance.
+        MAX_ITERATIONS: The iteration limit was reached first.
+        STALLED: The joint increment fell below ``tol_q`` before the error met ``tol``.
+        SINGULAR: The singularity check stopped the method before a step.
+        DIVERGED: The iteration blew up (non-finite or huge values); the last finite iterate
+            is returned.
+        UNREACHABLE: The target cannot be reached: proven by a closed form, or the iteration
+            came to rest at a least-squares stationary point (no joint motion reduces the
+            error to first order) with the error above tolerance -- the result is then the
+            least-squares best effort.
+        INFEASIBLE: The constraints cannot be met (QP/NLP methods).
+    """
+
+    CONVERGED = "converged"
+    MAX_ITERATIONS = "max_iterations"
+    STALLED = "stalled"
+    SINGULAR = "singular"
+    DIVERGED = "diverged"
+    UNREACHABLE = "unreachable"
+    INFEASIBLE = "infeasible"
+
+    def __str__(self) -> str:
+        return self.value
+
+
+@dataclass(frozen=True)
+class History:
+    """Per-iteration record: ``q[k]`` and ``error[k]`` for k = 0 .. iterations.
+
+    Attributes:
+        q: (iterations + 1, dof) iterates, ``q[0]`` is the start.
+        error: (iterations + 1,) task-error norm at each iterate (in the solver's norm).
+    """
+
+    q: NDArray[np.float64]
+    error: NDArray[np.float64]
+
+
+@dataclass
+class IKResult:
+    """The outcome of one IK solve (one solution).
+
+    Attributes:
+        q: (dof,) final joint positions; revolute angles are brought into the joint limits
+            (or to (-pi, pi] for unlimited joints) by multiples of 2 pi when that is possible.
+        success: Target reached within tolerance *and* ``q`` within the joint limits.
+        status: Why the solver stopped (:class:`Status`).
+        iterations: Number of updates q^k -> q^(k+1) (the start q^0 is not counted).
+        position_error: Norm of the tip position error at ``q`` [m].
+        orientation_error: Angle between the tip and target orientations at ``q`` [rad]
+            (0 for a position-only task).
+        error_norm: Norm of the weighted task error the solver drove, at ``q``.
+        within_limits: Whether ``q`` respects the joint limits.
+        history: Iterates and error norms.
+        time: Wall time of the solve [s].
+        method: The method name.
+        label: Name of the solution branch (closed-form solvers), else ``None``.
+        starts: Number of starts tried (1 + restarts used).
+        q0: (dof,) the start of the returned attempt.
+        info: Solver-specific evidence (e.g. ``det_J``, ``sigma_min``, damping, step sizes).
+        message: A human-readable summary.
+    """
+
+    q: NDArray[np.float64]
+    success: bool
+    status: Status
+    iterations: int
+    position_error: float
+    orientation_error: float
+    error_norm: float
+    within_limits: bool
+    history: History
+    time: float
+    method: str
+    label: str | None = None
+    starts: int = 1
+    q0: NDArray[np.float64] | None = None
+    info: dict[str, Any] = field(default_factory=dict)
+    message: str = ""
+
+    def __repr__(self) -> str:
+        lab = f", label={self.label!r}" if self.label else ""
+        return (
+            f"IKResult(success={self.success}, status={self.status.value!r}, "
+            f"iterations={self.iterations}, position_error={self.position_error:.3g}, "
+            f"orientation_error={self.orientation_error:.3g}, method={self.method!r}{lab})"
+        )

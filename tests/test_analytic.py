@@ -1,0 +1,363 @@
+"""Closed-form IK (optik.solvers.analytic): every solution checked by the robot's own FK."""
+
+import math
+
+import numpy as np
+import pytest
+
+from optik import robots
+from optik.dh import dh_model
+from optik.exceptions import InvalidOptionError, NonFiniteError, ShapeError, SolverNotFoundError
+from optik.robot import Robot
+from optik.solvers.analytic import (
+    AnalyticOutcome,
+    analytic_solve,
+    supported_robots,
+    supports,
+)
+from optik.spatial import make_transform, rot_x, rot_z
+
+N = 30
+POSE = ("puma560", "ur5", "ur10")
+ALL = ("planar2r", "rrp_polar", "elbow_offset", "puma560", "ur5", "ur10", "rexarm4")
+
+
+@pytest.fixture(scope="module")
+def bots():
+    return {n: robots.load(n, compile=False) for n in ALL}
+
+
+def wrap(x):
+    return np.pi - np.mod(np.pi - x, 2 * np.pi)
+
+
+def qdist(robot, q1, q2):
+    d = np.asarray(q1, float) - np.asarray(q2, float)
+    return float(np.max(np.where(robot.revolute, np.abs(wrap(d)), np.abs(d))))
+
+
+def rexarm_pitch(T):
+    """Tool pitch of a rexarm4 tip pose: elevation of the last link, measured from the
+    horizontal direction pointing from the base axis toward the tip."""
+    p, t = T[:3, 3], T[:3, 0]
+    h = math.hypot(p[0], p[1])
+    return math.atan2(t[2], (t[0] * p[0] + t[1] * p[1]) / h)
+
+
+def target_of(name, T):
+    """(target, phi) for the solver from the tip pose T."""
+    if name in POSE:
+        return T, None
+    if name == "planar2r":
+        return T[:2, 3], None
+    if name == "rexarm4":
+        return T[:3, 3], rexarm_pitch(T)
+    return T[:3, 3], None
+
+
+def reach_error(name, robot, q, T):
+    F = robot.fk(q)
+    err = np.abs(F[:3, 3] - T[:3, 3]).max()
+    if name in POSE:
+        err = max(err, np.abs(F[:3, :3] - T[:3, :3]).max())
+    elif name == "rexarm4":  # the tool direction (the last link, along x4)
+        err = max(err, np.abs(F[:3, 0] - T[:3, 0]).max())
+    return err
+
+
+EXPECTED = {"planar2r": {2}, "rrp_polar": {4}, "elbow_offset": {4}, "puma560": {8},
+            "ur5": {2, 4, 6, 8}, "ur10": {2, 4, 6, 8}, "rexarm4": {4}}
+
+
+# ---------------------------------------------------------------------------- round trips
+@pytest.mark.parametrize("name", ALL)
+def test_round_trip_random_configurations(bots, name):
+    robot = bots[name]
+    Q = robot.random_configurations(N, rng=np.random.default_rng(7))
+    counts = []
+    for q in Q:
+        T = robot.fk(q)
+        target, phi = target_of(name, T)
+        out = analytic_solve(robot, target, phi=phi)
+        assert isinstance(out, AnalyticOutcome)
+        assert out.reachable and out.best_effort is None and out.message
+        sols = out.solutions
+        counts.append(len(sols))
+        assert len(sols) in EXPECTED[name], (q, [s.q for s in sols])
+        for s in sols:
+            assert s.q.shape == (robot.dof,)
+            assert s.singular is None
+            rev = s.q[robot.revolute]
+            assert np.all(rev > -np.pi) and np.all(rev <= np.pi)
+            assert reach_error(name, robot, s.q, T) < 1e-9, (s.label, s.q)
+        assert min(qdist(robot, s.q, q) for s in sols) < 1e-8, "generating q* not found"
+        # distinct solutions with distinct labels
+        for i in range(len(sols)):
+            for j in range(i):
+                assert qdist(robot, sols[i].q, sols[j].q) > 1e-9
+        assert len({s.label for s in sols}) == len(sols)
+    if name in ("ur5", "ur10"):  # all 8 for most poses; a branch is dropped when out of reach
+        assert counts.count(8) >= N // 2
+
+
+def test_expected_labels(bots):
+    rng = np.random.default_rng(3)
+    q = bots["puma560"].random_configurations(1, rng=rng)[0]
+    labels = {s.label for s in analytic_solve(bots["puma560"], bots["puma560"].fk(q)).solutions}
+    assert labels == {f"shoulder {a}, elbow {b}, wrist {c}" for a in ("left", "right")
+                      for b in ("up", "down") for c in ("flip", "no flip")}
+    out = analytic_solve(bots["planar2r"], [1.0, 1.0])
+    assert {s.label for s in out.solutions} == {"elbow up", "elbow down"}
+    up = next(s for s in out.solutions if s.label == "elbow up")
+    assert up.q[1] < 0 and math.isclose(up.q[0], math.pi / 2)  # elbow at (0, 1), above
+
+
+def test_lengths_come_from_the_table():
+    robot = robots.load("planar2r", l1=2.0, l2=0.5, compile=False)
+    out = analytic_solve(robot, [1.8, 0.7])
+    assert len(out.solutions) == 2
+    for s in out.solutions:
+        assert np.allclose(robot.fk(s.q)[:2, 3], [1.8, 0.7], atol=1e-12)
+    robot = robots.load("elbow_offset", d1=0.3, a2=0.7, a3=0.4, d=-0.15, compile=False)
+    q = np.array([0.4, -0.3, 1.1])
+    out = analytic_solve(robot, robot.fk(q)[:3, 3])
+    assert len(out.solutions) == 4
+    assert min(qdist(robot, s.q, q) for s in out.solutions) < 1e-9
+
+
+def test_puma_with_base_tool_and_wrist_offset():
+    p = dict(d1=0.6718, a2=0.4318, d3=0.15005, a3=0.0203, d4=0.4318, d6=0.05)
+    base = make_transform(rot_z(0.4) @ rot_x(0.2), [0.1, -0.2, 0.3])
+    tool = make_transform(rot_x(0.3), [0.0, 0.02, 0.1])
+    model = dh_model(a=[0, p["a2"], p["a3"], 0, 0, 0], d=[p["d1"], 0, p["d3"], p["d4"], 0,
+                                                        p["d6"]],
+                     alpha=[math.pi / 2, 0, -math.pi / 2, math.pi / 2, -math.pi / 2, 0],
+                     base=base, tool=tool, name="puma560", params=p)
+    robot = Robot(model, compile=False, name="puma560")
+    assert supports(robot)
+    q = np.array([0.5, -0.4, 0.3, 1.0, -0.8, 0.2])
+    T = robot.fk(q)
+    out = analytic_solve(robot, T)
+    assert len(out.solutions) == 8
+    for s in out.solutions:
+        assert np.abs(robot.fk(s.q) - T).max() < 1e-9
+    assert min(qdist(robot, s.q, q) for s in out.solutions) < 1e-9
+
+
+# ---------------------------------------------------------------------------- unreachable
+@pytest.mark.parametrize(("name", "target", "phi"), [
+    ("planar2r", [2.5, 0.0], None),
+    ("planar2r", [0.0, 0.0, 0.0], None),  # l1 != l2 below
+    ("elbow_offset", [3.0, 0.0, 0.5], None),
+    ("elbow_offset", [0.1, 0.0, 0.5], None),  # closer to the axis than the offset d
+    ("rexarm4", [0.5, 0.0, 0.1], 0.2),
+    ("puma560", None, None),
+    ("ur5", None, None),
+    ("ur10", None, None),
+])
+def test_unreachable(bots, name, target, phi):
+    robot = bots[name]
+    if name == "planar2r" and target == [0.0, 0.0, 0.0]:
+        robot = robots.load("planar2r", l1=1.0, l2=0.6, compile=False)
+    if target is None:
+        T = robot.fk(np.array([0.3, -0.5, 0.4, 0.2, 0.7, -0.1]))
+        T[:3, 3] *= 4.0
+        target = T
+    out = analytic_solve(robot, target, phi=phi)
+    assert not out.reachable
+    assert out.solutions == []
+    assert out.best_effort is not None and out.best_effort.shape == (robot.dof,)
+    assert np.isfinite(out.best_effort).all()
+    assert out.message and ("reach" in out.message or "closer" in out.message)
+
+
+def test_planar2r_best_effort_points_at_target(bots):
+    robot = bots["planar2r"]
+    out = analytic_solve(robot, [0.0, 3.0])
+    assert "beyond reach l1+l2=2" in out.message
+    assert np.allclose(robot.fk(out.best_effort)[:2, 3], [0.0, 2.0], atol=1e-12)
+    robot = robots.load("planar2r", l1=1.0, l2=0.6, compile=False)
+    out = analytic_solve(robot, [0.0, -0.2])
+    assert not out.reachable and "inner" in out.message
+    assert np.allclose(robot.fk(out.best_effort)[:2, 3], [0.0, -0.4], atol=1e-12)
+
+
+def test_rrp_is_always_reachable(bots):
+    out = analytic_solve(bots["rrp_polar"], [5.0, -7.0, 30.0])
+    assert out.reachable and len(out.solutions) == 4
+
+
+# ---------------------------------------------------------------------------- singular cases
+def check_singular(name, robot, out, T, n):
+    assert out.reachable
+    assert len(out.solutions) == n, [s.q for s in out.solutions]
+    for s in out.solutions:
+        assert np.isfinite(s.q).all()
+        assert reach_error(name, robot, s.q, T) < 1e-9
+
+
+def test_rrp_on_axis(bots):
+    robot = bots["rrp_polar"]
+    out = analytic_solve(robot, [0.0, 0.0, 1.3])
+    T = np.eye(4)
+    T[:3, 3] = [0, 0, 1.3]
+    check_singular("rrp_polar", robot, out, T, 2)
+    for s in out.solutions:
+        assert s.singular and "q1 arbitrary" in s.singular and s.q[0] == 0.0
+    assert sorted(s.q[2] for s in out.solutions) == pytest.approx([-0.8, 0.8])
+    # and really arbitrary: any q1 works
+    for s in out.solutions:
+        assert reach_error("rrp_polar", robot, np.array([1.234, *s.q[1:]]), T) < 1e-12
+
+
+def test_rrp_at_shoulder_point(bots):
+    robot = bots["rrp_polar"]
+    out = analytic_solve(robot, [0.0, 0.0, 0.5])
+    T = np.eye(4)
+    T[:3, 3] = [0, 0, 0.5]
+    check_singular("rrp_polar", robot, out, T, 1)
+    s = out.solutions[0]
+    assert s.singular and "q1, q2 arbitrary" in s.singular and s.q[2] == 0.0
+
+
+def test_planar2r_full_stretch_and_fold(bots):
+    robot = bots["planar2r"]
+    T = robot.fk(np.array([0.3, 0.0]))
+    out = analytic_solve(robot, T[:3, 3])  # (3,) target, z ignored
+    check_singular("planar2r", robot, out, T, 1)
+    assert out.solutions[0].label == "elbow straight" and out.solutions[0].singular
+    assert qdist(robot, out.solutions[0].q, [0.3, 0.0]) < 1e-9
+    out = analytic_solve(robot, [0.0, 0.0])  # l1 == l2: q1 arbitrary
+    check_singular("planar2r", robot, out, np.eye(4), 1)
+    assert "q1 arbitrary" in out.solutions[0].singular
+
+
+def test_elbow_offset_shoulder_singular(bots):
+    robot = bots["elbow_offset"]
+    q = np.array([0.7, 0.4, 1.0])
+    T = robot.fk(q)
+    p = T[:3, 3]
+    # move the wrist centre onto the cylinder px^2 + py^2 = d^2 (u = 0)
+    T[:3, 3] = [0.2 * math.sin(0.7), -0.2 * math.cos(0.7), p[2]]
+    out = analytic_solve(robot, T[:3, 3])
+    check_singular("elbow_offset", robot, out, T, 2)
+    assert all("shoulder singular" in s.singular for s in out.solutions)
+
+
+@pytest.mark.parametrize("name", ["puma560", "ur10", "ur5"])
+def test_wrist_singular(bots, name):
+    robot = bots[name]
+    q = np.array([0.3, -1.0, 1.2, 0.4, 0.0, 0.7])
+    T = robot.fk(q)
+    out = analytic_solve(robot, T)
+    assert out.reachable and 4 <= len(out.solutions) <= 8
+    for s in out.solutions:
+        assert np.isfinite(s.q).all()
+        assert reach_error(name, robot, s.q, T) < 1e-9
+    sing = [s for s in out.solutions if s.singular]
+    assert sing and all("wrist singular" in s.singular for s in sing)
+    # the generating configuration belongs to one of the singular families
+    ok = False
+    for s in sing:
+        same = max(abs(wrap(s.q[i] - q[i])) for i in (0, 4)) < 1e-8
+        if name == "puma560":  # q4 + q6 fixed; q4 = 0 shown
+            assert s.q[3] == 0.0
+            same &= max(abs(wrap(s.q[i] - q[i])) for i in (1, 2)) < 1e-8
+            same &= abs(wrap(s.q[5] - (q[3] + q[5]))) < 1e-8
+            q_alt = s.q + np.array([0, 0, 0, 0.9, 0, -0.9])  # move along the family
+            assert np.abs(robot.fk(q_alt) - T).max() < 1e-9
+        else:  # q6 arbitrary (q2..q4 follow it); q6 = 0 shown while q* has q6 = 0.7
+            assert s.q[5] == 0.0
+        ok |= same
+    assert ok
+
+
+def test_rexarm_on_axis(bots):
+    robot = bots["rexarm4"]
+    out = analytic_solve(robot, [0.0, 0.0, 0.3], phi=0.2)
+    assert out.reachable and len(out.solutions) == 4
+    tool = np.array([math.cos(0.2), 0.0, math.sin(0.2)])
+    for s in out.solutions:
+        F = robot.fk(s.q)
+        assert np.abs(F[:3, 3] - [0, 0, 0.3]).max() < 1e-12
+        assert np.abs(F[:3, 0] - tool).max() < 1e-12
+        assert "q1 arbitrary" in s.singular
+
+
+def test_rexarm_forward_pitch_is_joint_sum(bots):
+    robot = bots["rexarm4"]
+    q = np.array([0.4, 0.3, -0.6, 0.5])  # reaching forward
+    T = robot.fk(q)
+    out = analytic_solve(robot, T[:3, 3], phi=q[1] + q[2] + q[3])
+    assert min(qdist(robot, s.q, q) for s in out.solutions) < 1e-9
+
+
+# ---------------------------------------------------------------------------- bad input
+def test_supported_robots():
+    assert supported_robots() == sorted(ALL)
+    assert supports(robots.load("ur5", compile=False))
+    assert not supports(robots.load("panda", compile=False))
+    assert not supports(robots.load("planar3r", compile=False))
+
+
+def test_unsupported_robot_raises():
+    with pytest.raises(SolverNotFoundError) as ei:
+        analytic_solve(robots.load("panda", compile=False), np.eye(4))
+    for n in ALL:
+        assert repr(n) in str(ei.value)
+    assert ei.value.available == sorted(ALL)
+    # a robot named like a built-in but with another structure is refused too
+    fake = Robot.from_dh(a=[1, 1], d=[0, 0], alpha=[0.3, 0], name="planar2r", compile=False)
+    fake.name = "planar2r"
+    with pytest.raises(SolverNotFoundError):
+        analytic_solve(fake, [1.0, 0.0])
+
+
+@pytest.mark.parametrize(("name", "target"), [
+    ("planar2r", [1.0]),
+    ("planar2r", [[1.0, 0.0]]),
+    ("rrp_polar", [1.0, 0.0]),
+    ("elbow_offset", np.eye(4)),
+    ("puma560", [0.1, 0.2, 0.3]),
+    ("ur5", np.eye(3)),
+])
+def test_wrong_shape(bots, name, target):
+    with pytest.raises(ShapeError):
+        analytic_solve(bots[name], target)
+
+
+def test_non_finite_and_phi(bots):
+    with pytest.raises(NonFiniteError):
+        analytic_solve(bots["planar2r"], [np.nan, 1.0])
+    T = np.eye(4)
+    T[0, 3] = np.inf
+    with pytest.raises(NonFiniteError):
+        analytic_solve(bots["ur10"], T)
+    with pytest.raises(InvalidOptionError):
+        analytic_solve(bots["rexarm4"], [0.2, 0.0, 0.1])
+    with pytest.raises(NonFiniteError):
+        analytic_solve(bots["rexarm4"], [0.2, 0.0, 0.1], phi=np.nan)
+    with pytest.raises(InvalidOptionError):
+        analytic_solve(bots["planar2r"], [1.0, 0.0], phi=0.3)
+
+
+def test_dedup_modulo_two_pi():
+    from optik.solvers.analytic import _Cand, _finalize
+
+    cands = [_Cand([math.pi, 0.1], ["a"]), _Cand([-math.pi + 1e-12, 0.1 + 2 * math.pi], ["b"]),
+             _Cand([3 * math.pi / 2, 0.1], ["c"], ["note"])]
+    sols = _finalize(cands, "RR")
+    assert [s.label for s in sols] == ["a", "c"]
+    assert sols[0].q[0] == math.pi and math.isclose(sols[1].q[0], -math.pi / 2)
+    assert sols[1].singular == "note"
+    # prismatic joints are not wrapped
+    sols = _finalize([_Cand([0.0, 0.0, 2 * math.pi]), _Cand([0.0, 0.0, 0.0])], "RRP")
+    assert len(sols) == 2
+
+
+def test_near_boundary_is_still_two_solutions(bots):
+    robot = bots["planar2r"]
+    q = np.array([0.2, 1e-4])
+    out = analytic_solve(robot, robot.fk(q)[:2, 3])
+    assert len(out.solutions) == 2 and all(s.singular is None for s in out.solutions)
+    assert min(qdist(robot, s.q, q) for s in out.solutions) < 1e-9

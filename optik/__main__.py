@@ -50,13 +50,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif args.cmd == "fk":
             _print_kinematics(args.robot, np.array(args.q) if args.q else None, args.frame)
         else:
+            from .demo import run_demo
+
             name = getattr(args, "robot", "ur5")
             _print_kinematics(name, None, None)
-            try:
-                from .demo import run_demo
-            except ImportError:
-                return 0
-            run_demo()
+            run_demo(name)
     except OptikError as exc:
         print(f"optik: error: {exc}", file=sys.stderr)
         return 2

@@ -36,8 +36,8 @@ METHODS: dict[str, dict[str, Any]] = {
     "newton": {**_COMMON, "singular_tol": None},
     "dls": {**_COMMON, "damping": "adaptive"},
     "transpose": {**_COMMON, "alpha": 1.0, "gain": None, "line_search": None},
-    "hybrid": {**_COMMON, "alpha": 1.0, "gain": None, "line_search": "armijo",
-               "singular_tol": 1e-3, "switch_tol": 0.5},
+    "hybrid": {**_COMMON, "alpha": 1.0, "gain": None, "line_search": None,
+               "singular_tol": 1e-3, "switch_tol": 1.0},
     "analytic": {"limits": "flag", "phi": None, "tol": 1e-9},
 }
 _SOLVE_ALL_EXTRA = {"dedup_tol": 1e-4}

@@ -12,7 +12,7 @@ compiled call per evaluation) and stop at the first ``k`` with ``||e(q^k)|| <= t
   ``damping`` lambda or ``"adaptive"`` (lambda^2 = 1/2 ||e||^2 + 1e-6, after Sugihara).
 - ``transpose``: the gradient method ``dq = alpha J^T K e`` (gain matrix ``K``), with an
   optional Armijo backtracking on ``1/2 e^T K e``.
-- ``hybrid``: gradient steps until ``||e|| <= switch_tol`` (default 0.5) and
+- ``hybrid``: gradient steps until ``||e|| <= switch_tol`` (default 1) and
   ``sigma_min(J) >= singular_tol``, then Newton steps (a Newton step that increases the
   error is replaced by a gradient step).
 """
@@ -125,7 +125,7 @@ def iterate(
     alpha: float = 1.0,
     gain: FArr | None = None,
     line_search: str | None = None,
-    switch_tol: float = 0.5,
+    switch_tol: float = 1.0,
 ) -> IterationOutcome:
     """Run one iterative method from ``q0``.
 

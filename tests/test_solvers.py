@@ -192,9 +192,12 @@ def test_hybrid_switches_to_newton(ur5):
     rng = np.random.default_rng(9)
     q_star = ur5.random_configurations(1, rng=rng)[0]
     T = ur5.fk(q_star)
-    res = optik.solve(ur5, T, method="hybrid", q0=q_star + 0.3, max_iter=500)
-    assert res.success
-    assert "newton" in res.info["phases"] and res.info["phases"][0] == "gradient"
+    res = optik.solve(ur5, T, method="hybrid", q0=q_star + 0.3, max_iter=500, switch_tol=0.5)
+    assert res.success and res.history.error[0] > 0.5
+    assert res.info["phases"][0] == "gradient" and res.info["phases"][-1] == "newton"
+    assert res.info["switched_at"] >= 1
+    near = optik.solve(ur5, T, method="hybrid", q0=q_star + 0.01)
+    assert near.info["phases"][0] == "newton"  # already small and well conditioned
 
 
 # ------------------------------------------------------------------------------- errors

@@ -41,35 +41,41 @@ def _pin_configuration(model, robot, q):
     return qp, cols
 
 
+def _compare(robot, model, frames, Q, atol=1e-10):
+    """Batch FK and both Jacobians of ``frames`` vs Pinocchio, relative to robot.base."""
+    data = model.createData()
+    bid = model.getFrameId(robot.base)
+    for frame in frames:
+        fid = model.getFrameId(frame)
+        T_all, J_all = robot.fk_jacobian_batch(Q, frame)
+        Jl_all = robot.jacobian_batch(Q, frame, reference="local")
+        for k, q in enumerate(Q):
+            qp, cols = _pin_configuration(model, robot, q)
+            pin.forwardKinematics(model, data, qp)
+            pin.updateFramePlacements(model, data)
+            pin.computeJointJacobians(model, data, qp)
+            oMb = data.oMf[bid]
+            np.testing.assert_allclose(T_all[k], oMb.actInv(data.oMf[fid]).homogeneous,
+                                       atol=atol)
+            J = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:, cols]
+            Rb = oMb.rotation.T
+            np.testing.assert_allclose(J_all[k], np.vstack([Rb @ J[:3], Rb @ J[3:]]), atol=atol)
+            Jl = pin.getFrameJacobian(model, data, fid, pin.LOCAL)[:, cols]
+            np.testing.assert_allclose(Jl_all[k], Jl, atol=atol)
+
+
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_fk_and_jacobians_match_pinocchio(case):
     rel, base, tip = CASES[case]
     path = str(ROBOTS / rel)
     robot = optik.Robot.from_urdf(path, base=base, tip=tip)
     model = pin.buildModelFromUrdf(path)
-    data = model.createData()
-    fid = model.getFrameId(tip)
-    bid = model.getFrameId(robot.base)
     Q = robot.random_configurations(100, rng=np.random.default_rng(7))
-    T_all, J_all = robot.fk_jacobian_batch(Q)
-    _, Jl_all = robot.fk_jacobian_batch(Q, reference="local")
-    for k, q in enumerate(Q):
-        qp, cols = _pin_configuration(model, robot, q)
-        pin.forwardKinematics(model, data, qp)
-        pin.updateFramePlacements(model, data)
-        pin.computeJointJacobians(model, data, qp)
-        oMb = data.oMf[bid]
-        bMf = oMb.actInv(data.oMf[fid])
-        np.testing.assert_allclose(T_all[k], bMf.homogeneous, atol=1e-10)
-        np.testing.assert_allclose(robot.fk(q), bMf.homogeneous, atol=1e-10)
-        J_lwa = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:, cols]
-        Rb = oMb.rotation.T
-        J_world = np.vstack([Rb @ J_lwa[:3], Rb @ J_lwa[3:]])
-        np.testing.assert_allclose(J_all[k], J_world, atol=1e-10)
-        J_loc = pin.getFrameJacobian(model, data, fid, pin.LOCAL)[:, cols]
-        np.testing.assert_allclose(Jl_all[k], J_loc, atol=1e-10)
-    # the single-call path agrees too
-    np.testing.assert_allclose(robot.jacobian(Q[0]), J_all[0], atol=1e-14)
+    _compare(robot, model, [tip], Q)
+    # the single-call path agrees with the batch one
+    T, J = robot.fk_jacobian_batch(Q[:1])
+    np.testing.assert_allclose(robot.fk(Q[0]), T[0], atol=1e-14)
+    np.testing.assert_allclose(robot.jacobian(Q[0]), J[0], atol=1e-14)
 
 
 def test_whole_tree_with_several_end_frames():
@@ -110,3 +116,28 @@ def test_dh_ur_matches_urdf(name, rng):
     np.testing.assert_allclose(B[:3, 3], 0, atol=1e-9)  # tool0 is the DH flange, re-oriented
     for q in dh.random_configurations(50, rng=rng):
         np.testing.assert_allclose(A @ dh.fk(q) @ B, urdf.fk(q), atol=1e-9)
+
+
+def test_tree_with_several_end_frames_matches_pinocchio():
+    """Talos upper body and a leg: one model, four end frames, a shared torso."""
+    path = str(ROBOTS / "talos_data/robots/talos_reduced.urdf")
+    tips = ["arm_left_7_link", "arm_right_7_link", "leg_left_6_link", "head_2_link"]
+    robot = optik.Robot.from_urdf(path, tip=tips)
+    assert robot.tip is None and robot.tips == tuple(tips) and robot.dof == 24
+    model = pin.buildModelFromUrdf(path)
+    Q = robot.random_configurations(20, rng=np.random.default_rng(3))
+    _compare(robot, model, [*tips, "torso_2_link"], Q)
+    # the legs do not move the arms
+    J = robot.jacobian(Q[0], "arm_left_7_link")
+    legs = [i for i, n in enumerate(robot.joint_names) if n.startswith("leg_")]
+    assert np.all(J[:, legs] == 0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_thorough_1000_configurations(case):
+    rel, base, tip = CASES[case]
+    path = str(ROBOTS / rel)
+    robot = optik.Robot.from_urdf(path, base=base, tip=tip)
+    model = pin.buildModelFromUrdf(path)
+    _compare(robot, model, [tip], robot.random_configurations(1000, rng=np.random.default_rng(1)))

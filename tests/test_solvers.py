@@ -283,3 +283,29 @@ def test_success_means_reached_and_in_limits(spec, method):
     again = optik.solve(robot, target, method=method, restarts=2, seed=seed, max_iter=60)
     np.testing.assert_array_equal(res.q, again.q)
     assert res.status == again.status
+
+
+@pytest.mark.parametrize("name", robots.names())
+def test_every_builtin_every_method_is_finite_from_zero_and_far(name):
+    """q = 0 is singular for most arms (stretched, wrist aligned); far targets are out of
+    reach. Neither may give NaN or an exception -- only a status."""
+    robot = robots.load(name) if name != "planar_nr" else robots.load(name, n=6)
+    rng = np.random.default_rng(0)
+    T = robot.fk(robot.random_configurations(1, rng=rng)[0])
+    far = T[:3, 3] * 0 + np.array([50.0, -40.0, 30.0])
+    if robot.name.startswith("planar"):
+        far = far[:2]
+    for method in ITERATIVE:
+        for target in (T[:3, 3], far):
+            res = optik.solve(robot, target, method=method, q0=np.zeros(robot.dof),
+                              max_iter=30)
+            assert np.isfinite(res.q).all() and np.isfinite(res.error_norm)
+            assert np.isfinite(res.history.q).all() and isinstance(res.status, optik.Status)
+            if target is far and name != "rrp_polar":  # its q3 is unbounded: reachable
+                assert not res.success
+            elif res.success:
+                check_reaches(robot, res, target)
+        res = optik.solve(robot, far, method="newton", q0=np.zeros(robot.dof),
+                          singular_tol=1e-6, max_iter=30)
+        assert np.isfinite(res.q).all()
+        assert res.success == (name == "rrp_polar" and res.status == "converged")

@@ -216,11 +216,11 @@ def iterate(
             elif method == "transpose":
                 q_new, e_new, J_new, T_new = gradient_step(q, e, J)
             elif method == "hybrid":
-                if not newton_phase and nrm(e) <= switch_tol and \
-                        _sigma_min(J) >= (singular_tol or 0.0):
+                well_conditioned = _sigma_min(J) >= (singular_tol or 0.0)
+                if not newton_phase and well_conditioned and nrm(e) <= switch_tol:
                     newton_phase = True
                     info.setdefault("switched_at", k)
-                if newton_phase and _sigma_min(J) < (singular_tol or 0.0):
+                elif newton_phase and not well_conditioned:
                     newton_phase = False  # conditioning lost: back to the gradient
                 if newton_phase:
                     q_new = project(q + _newton_step(J, e))

@@ -1,0 +1,81 @@
+"""The public surface: every name in __all__ imports, py.typed ships, the CLI runs, and the
+compiled backend falls back cleanly."""
+
+import importlib
+import inspect
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import optik
+
+MODULES = ["optik", "optik.spatial", "optik.spatial.sym", "optik.robots", "optik.solvers",
+           "optik.solvers.analytic", "optik.solvers.task", "optik.solvers.result",
+           "optik.exceptions", "optik.model", "optik.robot", "optik.dh", "optik.urdf"]
+
+
+@pytest.mark.parametrize("mod", MODULES)
+def test_every_name_in_all_exists(mod):
+    m = importlib.import_module(mod)
+    for name in m.__all__:
+        assert hasattr(m, name), f"{mod}.{name}"
+
+
+def test_py_typed_ships():
+    assert (Path(optik.__file__).parent / "py.typed").exists()
+
+
+def test_public_signatures_are_keyword_only_where_promised():
+    sig = inspect.signature(optik.solve)
+    assert sig.parameters["method"].kind is inspect.Parameter.KEYWORD_ONLY
+    assert sig.parameters["q0"].kind is inspect.Parameter.KEYWORD_ONLY
+    sig = inspect.signature(optik.solve_all)
+    assert sig.parameters["method"].kind is inspect.Parameter.KEYWORD_ONLY
+    sig = inspect.signature(optik.Robot.from_urdf)
+    assert list(sig.parameters)[:3] == ["path", "base", "tip"]
+    r = optik.robots.load("planar2r")
+    for name in ("dof", "joint_names", "lower", "upper", "velocity_limits"):
+        assert getattr(r, name) is not None
+    assert isinstance(r.lower, np.ndarray) and r.lower is not r.lower  # copies, not state
+
+
+def test_every_error_is_an_optik_error():
+    import optik.exceptions as ex
+
+    for name in ex.__all__:
+        assert issubclass(getattr(ex, name), optik.OptikError)
+
+
+def test_cli(capsys):
+    from optik.__main__ import main
+
+    assert main(["robots"]) == 0
+    assert "ur10" in capsys.readouterr().out
+    assert main(["fk", "planar2r", "0", "0"]) == 0
+    out = capsys.readouterr().out
+    assert "2." in out and "Jacobian" in out
+    assert main(["fk", "planar2r", "0"]) == 2
+    assert "shape" in capsys.readouterr().err
+    assert main(["fk", "nosuchrobot"]) == 2
+    assert "built-in robots" in capsys.readouterr().err
+
+
+def test_compile_fallbacks(monkeypatch, tmp_path):
+    q = np.array([0.1, 0.2])
+    ref = optik.robots.load("planar2r").fk(q)
+    monkeypatch.setenv("OPTIK_COMPILE", "0")
+    r = optik.robots.load("planar2r")
+    assert r.backend == "casadi"
+    np.testing.assert_allclose(r.fk(q), ref, atol=1e-15)
+    monkeypatch.setenv("OPTIK_COMPILE", "1")
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv("OPTIK_CACHE_DIR", str(blocker / "cache"))  # cannot be created
+    r = optik.robots.load("planar2r", l1=1.0 + 1e-9)  # a new function, not in any cache
+    assert r.backend == "casadi"
+    np.testing.assert_allclose(r.fk(q), ref, atol=1e-8)
+    monkeypatch.setenv("OPTIK_CACHE_DIR", str(tmp_path / "cache"))
+    r = optik.robots.load("planar2r", l1=1.0 + 2e-9)
+    assert r.backend == "c" or optik._compile.compiler() is None
+    assert any((tmp_path / "cache").glob("*.so")) or r.backend == "casadi"

@@ -124,7 +124,7 @@ class CompiledFunction:
         self._in_shapes = [(f.size1_in(i), f.size2_in(i)) for i in range(f.n_in())]
         self._out_shapes = [(f.size1_out(i), f.size2_out(i)) for i in range(f.n_out())]
         self._lock = threading.Lock()
-        self._lib = None
+        self._lib: ctypes.CDLL | None = None
         self._compile = compile
         self._ready = False
         self.backend = "casadi"

@@ -99,7 +99,7 @@ class Robot:
         self._q = ca.SX.sym("q", model.dof)
         self._T: dict[str, ca.SX] | None = None
         self._axes: dict[str, tuple[ca.SX, ca.SX]] = {}
-        self._functions: dict[tuple[str, str], CompiledFunction] = {}
+        self._functions: dict[tuple, CompiledFunction] = {}
 
     # ------------------------------------------------------------------ construction
     @classmethod

@@ -85,14 +85,15 @@ def load_urdf(
         raise URDFError(src, f"invalid XML ({exc})") from exc
     if root.tag != "robot":
         raise URDFError(src, f"root element is <{root.tag}>, expected <robot>")
-    links = [ln.get("name") for ln in root.findall("link")]
-    if any(n is None for n in links):
+    raw_links = [ln.get("name") for ln in root.findall("link")]
+    if any(n is None for n in raw_links):
         raise URDFError(src, "a <link> has no name")
+    links: list[str] = [n for n in raw_links if n is not None]
     if not links:
         raise URDFError(src, "no <link> elements")
     link_set = set(links)
 
-    children: dict[str, list[ET.Element]] = {n: [] for n in links}  # type: ignore[misc]
+    children: dict[str, list[ET.Element]] = {n: [] for n in links}
     parent_of: dict[str, str] = {}
     for el in root.findall("joint"):
         name = el.get("name")
@@ -113,13 +114,13 @@ def load_urdf(
     roots = [n for n in links if n not in parent_of]
     if len(roots) != 1:
         raise URDFError(src, f"expected one root link, found {roots or 'none (a cycle)'}")
-    base = roots[0] if base is None else base
-    if base not in link_set:
-        raise URDFError(src, f"base link {base!r} not found; links: {sorted(link_set)}")
+    base_link: str = roots[0] if base is None else base
+    if base_link not in link_set:
+        raise URDFError(src, f"base link {base_link!r} not found; links: {sorted(link_set)}")
 
-    # Depth-first pre-order traversal from base; collect every link below it.
+    # Depth-first pre-order traversal from base_link; collect every link below it.
     order: list[ET.Element] = []
-    below = {base}
+    below = {base_link}
 
     def visit(ln: str) -> None:
         for el in children[ln]:
@@ -128,7 +129,7 @@ def load_urdf(
             below.add(kid)  # type: ignore[arg-type]
             visit(kid)  # type: ignore[arg-type]
 
-    visit(base)
+    visit(base_link)
 
     joint_child = {el.get("name"): el.find("child").get("link") for el in order}  # type: ignore[union-attr]
     joint_parent = {el.find("child").get("link"): el for el in order}  # type: ignore[union-attr]
@@ -137,14 +138,14 @@ def load_urdf(
         tips = None
     else:
         tips = [tip] if isinstance(tip, str) else list(tip)
-        keep_links = {base}
+        keep_links = {base_link}
         for t in tips:
             if t not in link_set:
                 raise URDFError(src, f"tip link {t!r} not found; links: {sorted(link_set)}")
             if t not in below:
-                raise URDFError(src, f"tip link {t!r} is not below base link {base!r}")
+                raise URDFError(src, f"tip link {t!r} is not below base link {base_link!r}")
             f = t
-            while f != base:
+            while f != base_link:
                 keep_links.add(f)
                 f = joint_parent[f].find("parent").get("link")  # type: ignore[union-attr,assignment]
 
@@ -196,7 +197,7 @@ def load_urdf(
         )
     return KinematicModel(
         root.get("name") or "urdf",
-        base,
+        base_link,
         joints,
         tips=tips,
         meta={"source": "urdf", "file": src},

@@ -317,7 +317,7 @@ def _two_link(
             th1 = math.atan2(v, u) - math.atan2(b * math.sin(th2), a + b * math.cos(th2))
         return [(th1, th2, label, note)], fail
     c = min(1.0, max(-1.0, (r * r - a * a - b * b) / (2.0 * a * b)))
-    out = []
+    out: list[tuple[float, float, str, str | None]] = []
     for sgn in (1.0, -1.0):
         th2 = sgn * math.acos(c)
         th1 = math.atan2(v, u) - math.atan2(b * math.sin(th2), a + b * math.cos(th2))
@@ -354,7 +354,7 @@ def _shoulder(
         note = (f"shoulder singular: {what} at distance |{off_name}| from the base z axis "
                 "(px^2 + py^2 = " + off_name + "^2); left and right arm coincide")
         return [(phi + math.atan2(off, u), u, "shoulder left = right", note)], fail
-    out = []
+    out: list[tuple[float, float, str, str | None]] = []
     for uu in (u, -u):
         if off == 0:
             side = "shoulder front" if uu > 0 else "shoulder back"
@@ -376,7 +376,7 @@ def _zyz(M: FloatArray) -> list[tuple[float, float, float, str | None]]:
         if M[2, 2] > 0:
             return [(0.0, 0.0, math.atan2(M[1, 0], M[0, 0]), "theta = 0")]
         return [(0.0, _PI, math.atan2(M[1, 0], M[1, 1]), "theta = pi")]
-    out = []
+    out: list[tuple[float, float, float, str | None]] = []
     for sgn in (1.0, -1.0):
         phi = math.atan2(sgn * M[1, 2], sgn * M[0, 2])
         theta = sgn * math.atan2(s, M[2, 2])
@@ -493,7 +493,7 @@ def _solve_ur(t: _Table, T: np.ndarray, phi: float | None, tol: float,
         s5 = math.hypot(w[0], w[1])
         if s5 <= _ROT_TOL:
             q5 = math.atan2(0.0, w[2])
-            wrists = [(q5, 0.0, "wrist singular",
+            wrists: list[tuple[float, float, str, str | None]] = [(q5, 0.0, "wrist singular",
                        f"wrist singular (sin q5 = 0, q5 = {'0' if w[2] > 0 else 'pi'}): "
                        "q6 arbitrary (axis 6 parallel to axes 2, 3, 4; q2, q3, q4 follow q6); "
                        "q6 = 0 shown")]

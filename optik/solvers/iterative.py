@@ -32,7 +32,7 @@ from .task import Task
 
 __all__ = ["IterationOutcome", "iterate"]
 
-FArr = NDArray[np.float64]
+FArr = NDArray[Any]
 _DIVERGE = 1e8  # |e| or |q| beyond this is a blow-up
 
 

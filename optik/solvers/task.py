@@ -20,6 +20,7 @@ Orientation errors (option ``error``):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -39,7 +40,7 @@ ERRORS = ("rotvec", "cross", "quaternion", "rpy", "zyz", "body_twist")
 TASKS = ("pose", "position", "orientation")
 
 
-def _inv3(E: ca.SX) -> ca.SX:
+def _inv3(E: Any) -> Any:
     """Inverse of a symbolic 3x3 matrix by cofactors, with a guarded determinant."""
     c = [[E[(i + 1) % 3, (j + 1) % 3] * E[(i + 2) % 3, (j + 2) % 3]
           - E[(i + 1) % 3, (j + 2) % 3] * E[(i + 2) % 3, (j + 1) % 3] for j in range(3)]
@@ -55,13 +56,16 @@ def _build(robot: Robot, frame: str, error: str, rows: tuple[int, ...]) -> ca.Fu
     Td = ca.SX.sym("T_d", 4, 4)
     w = ca.SX.sym("w", len(rows))
     T = robot.fk_expr(frame)
+    e6: Any
+    J6: Any
+    J_o: Any
     if error == "body_twist":
         e6 = sym.body_twist(T, Td)
         J6 = robot.jacobian_expr(frame, "local")
     else:
         Jw = robot.jacobian_expr(frame, "world")
         R, Rd = T[:3, :3], Td[:3, :3]
-        e_o = sym.orientation_error(R, Rd, error)
+        e_o: Any = sym.orientation_error(R, Rd, error)
         J_o = Jw[3:, :]
         if error == "rpy":
             J_o = ca.mtimes(_inv3(sym.rpy_rate_matrix(sym.rpy_from_matrix(R))), J_o)
@@ -105,7 +109,8 @@ class Task:
 
     def evaluate(self, q: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
         """``(e, J, T)`` at ``q``: weighted error (m,), its Jacobian (m, dof), pose (4, 4)."""
-        return self.function(q, self.T_d, self.weights)
+        e, J, T = self.function(q, self.T_d, self.weights)
+        return e, J, T
 
     def errors(self, T: NDArray[np.float64]) -> tuple[float, float]:
         """Position error [m] and orientation error [rad] of pose ``T`` w.r.t. the target."""

@@ -380,17 +380,20 @@ class Robot:
         """Pose of ``frame`` in the base frame.
 
         Args:
-            q: (dof,) joint positions [rad] or [m].
+            q: (dof,) joint positions [rad] or [m]; an (N, dof) array is evaluated as a batch
+                (see :meth:`fk_batch`).
             frame: Frame name (default: the tip).
 
         Returns:
-            (4, 4) homogeneous transform.
+            (4, 4) homogeneous transform ((N, 4, 4) for a batch).
 
         Raises:
-            ShapeError: ``q`` is not (dof,) (use :meth:`fk_batch` for (N, dof)).
+            ShapeError: ``q`` is neither (dof,) nor (N, dof).
             NonFiniteError: ``q`` contains NaN or inf.
             FrameNotFoundError: Unknown frame (the message lists the valid ones).
         """
+        if np.ndim(q) == 2:
+            return self.fk_batch(q, frame)
         qa = as_configuration(q, self.dof)
         return self.function("fk", frame)(qa)[0]
 
@@ -400,18 +403,25 @@ class Robot:
         """Geometric Jacobian of ``frame``: (6, dof), rows [linear; angular].
 
         Args:
-            q: (dof,) joint positions.
+            q: (dof,) joint positions; an (N, dof) array gives (N, 6, dof).
             frame: Frame name (default: the tip).
             reference: ``"world"`` (base-frame coordinates, velocity of the frame origin) or
                 ``"local"`` (body Jacobian, the frame's own coordinates).
         """
+        if np.ndim(q) == 2:
+            return self.jacobian_batch(q, frame, reference)
         qa = as_configuration(q, self.dof)
         return self.function(self._jac_kind(reference), frame)(qa)[0]
 
     def fk_jacobian(
         self, q: ArrayLike, frame: str | None = None, reference: Reference = "world"
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Pose (4, 4) and Jacobian (6, dof) of ``frame`` in one compiled call."""
+        """Pose (4, 4) and Jacobian (6, dof) of ``frame`` in one compiled call.
+
+        An (N, dof) ``q`` gives (N, 4, 4) and (N, 6, dof), as :meth:`fk_jacobian_batch`.
+        """
+        if np.ndim(q) == 2:
+            return self.fk_jacobian_batch(q, frame, reference)
         qa = as_configuration(q, self.dof)
         kind = "fk_jacobian" if self._jac_kind(reference) == "jacobian" else "fk_jacobian_local"
         return self.function(kind, frame)(qa)  # type: ignore[return-value]

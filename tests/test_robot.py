@@ -109,6 +109,12 @@ def test_batch_matches_single(rng):
         np.testing.assert_allclose(Jl[k], r.jacobian(Q[k], reference="local"), atol=1e-14)
     np.testing.assert_allclose(T2, T, atol=1e-14)
     np.testing.assert_allclose(J2, J, atol=1e-14)
+    # the single-configuration calls batch a 2-D q
+    np.testing.assert_allclose(r.fk(Q), T, atol=0)
+    np.testing.assert_allclose(r.jacobian(Q, reference="local"), Jl, atol=0)
+    T3, J3 = r.fk_jacobian(Q)
+    np.testing.assert_allclose(T3, T, atol=0)
+    np.testing.assert_allclose(J3, J, atol=0)
 
 
 def test_uncompiled_backend_agrees(rng):
@@ -171,7 +177,11 @@ def test_bad_configurations():
     with pytest.raises(optik.ShapeError, match=r"q must have shape \(6,\)"):
         r.fk(np.zeros(5))
     with pytest.raises(optik.ShapeError):
-        r.fk(np.zeros((2, 6)))
+        r.fk(np.zeros((2, 5)))
+    with pytest.raises(optik.ShapeError):
+        r.fk(np.zeros((2, 6, 1)))
+    with pytest.raises(optik.ShapeError):
+        r.jacobian(np.zeros(7))
     with pytest.raises(optik.NonFiniteError, match="NaN"):
         r.fk([0, 0, np.nan, 0, 0, 0])
     with pytest.raises(optik.NonFiniteError):

@@ -48,6 +48,11 @@ def test_each_method_converges_from_a_near_start(method, ur5):
     check_reaches(ur5, res, T)
     assert res.iterations == len(res.history.q) - 1 == len(res.history.error) - 1
     np.testing.assert_allclose(res.history.q[0], q0)
+    assert len(res.history) == res.iterations + 1
+    q_last, e_last = res.history[-1]
+    np.testing.assert_array_equal(q_last, res.history.q[-1])
+    assert e_last == res.history.error[-1] == res.error_norm
+    assert [e for _, e in res.history] == list(res.history.error)
     assert res.history.error[-1] <= 1e-6
     assert res.time > 0 and res.method == method
     assert np.isfinite(res.position_error) and np.isfinite(res.orientation_error)

@@ -53,6 +53,17 @@ class History:
     q: NDArray[np.float64]
     error: NDArray[np.float64]
 
+    def __len__(self) -> int:
+        """Number of recorded iterates (iterations + 1)."""
+        return int(self.error.shape[0])
+
+    def __getitem__(self, k: int) -> tuple[NDArray[np.float64], float]:
+        """``(q[k], error[k])``."""
+        return self.q[k], float(self.error[k])
+
+    def __iter__(self):
+        return (self[k] for k in range(len(self)))
+
 
 @dataclass
 class IKResult:

@@ -72,8 +72,18 @@ EXPECTED = {"planar2r": {2}, "rrp_polar": {4}, "elbow_offset": {4}, "puma560": {
 # ---------------------------------------------------------------------------- round trips
 @pytest.mark.parametrize("name", ALL)
 def test_round_trip_random_configurations(bots, name):
+    _round_trip(bots, name, N, seed=7)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ALL)
+def test_round_trip_thorough(bots, name):
+    _round_trip(bots, name, 1000, seed=11)
+
+
+def _round_trip(bots, name, n, *, seed):
     robot = bots[name]
-    Q = robot.random_configurations(N, rng=np.random.default_rng(7))
+    Q = robot.random_configurations(n, rng=np.random.default_rng(seed))
     counts = []
     for q in Q:
         T = robot.fk(q)
@@ -97,7 +107,7 @@ def test_round_trip_random_configurations(bots, name):
                 assert qdist(robot, sols[i].q, sols[j].q) > 1e-9
         assert len({s.label for s in sols}) == len(sols)
     if name in ("ur5", "ur10"):  # all 8 for most poses; a branch is dropped when out of reach
-        assert counts.count(8) >= N // 2
+        assert counts.count(8) >= n // 2
 
 
 def test_expected_labels(bots):

@@ -17,6 +17,7 @@ import shutil
 import subprocess
 import tempfile
 import threading
+from collections.abc import Collection
 from pathlib import Path
 
 import casadi as ca
@@ -113,16 +114,23 @@ class CompiledFunction:
         f: The CasADi function (dense inputs/outputs).
         compile: ``True`` to compile to C when a compiler is available (the default),
             ``False`` to always use the CasADi virtual machine.
+        matrix_outputs: Names of outputs returned as matrices even when they have one
+            column (e.g. the Jacobian of a one-joint robot); other (n, 1) outputs are
+            returned as (n,) vectors.
 
     Attributes:
         function: The wrapped ``casadi.Function`` (also usable symbolically).
         backend: ``"c"`` or ``"casadi"``.
     """
 
-    def __init__(self, f: ca.Function, *, compile: bool = True) -> None:
+    def __init__(self, f: ca.Function, *, compile: bool = True,
+                 matrix_outputs: Collection[str] = ()) -> None:
         self.function = f
         self._in_shapes = [(f.size1_in(i), f.size2_in(i)) for i in range(f.n_in())]
         self._out_shapes = [(f.size1_out(i), f.size2_out(i)) for i in range(f.n_out())]
+        # per output: returned as a vector (a column output not named in matrix_outputs)
+        self._out_vec = [c == 1 and f.name_out(i) not in matrix_outputs
+                         for i, (_, c) in enumerate(self._out_shapes)]
         self._lock = threading.Lock()
         self._lib: ctypes.CDLL | None = None
         self._compile = compile
@@ -156,7 +164,8 @@ class CompiledFunction:
             self._iw_p, self._w_p = self._iw.ctypes.data, self._w.ctypes.data
             # Views with the functions' own shapes ((n,) for a column) onto those buffers.
             self._in_views = [b[0] if b.shape[0] == 1 else b.T for b in self._in_bufs]
-            self._out_views = [b[0] if b.shape[0] == 1 else b.T for b in self._out_bufs]
+            self._out_views = [b[0] if v else b.T
+                               for b, v in zip(self._out_bufs, self._out_vec, strict=True)]
             self._lib = lib
             self.backend = "c"
         self._ready = True
@@ -175,8 +184,8 @@ class CompiledFunction:
         if self._lib is None:
             res = self.function.call([np.asarray(x, dtype=float).reshape(s, order="F")
                                       for x, s in zip(inputs, self._in_shapes, strict=True)])
-            return tuple(self._shape_out(np.array(r), s) for r, s in zip(res, self._out_shapes,
-                                                                          strict=True))
+            return tuple(self._shape_out(np.array(r), s, v) for r, s, v in zip(
+                res, self._out_shapes, self._out_vec, strict=True))
         with self._lock:
             for v, x in zip(self._in_views, inputs, strict=True):
                 v[...] = x
@@ -185,9 +194,9 @@ class CompiledFunction:
             return tuple([v.copy() for v in self._out_views])
 
     @staticmethod
-    def _shape_out(r: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    def _shape_out(r: np.ndarray, shape: tuple[int, int], vec: bool) -> np.ndarray:
         r = r.reshape(shape)
-        return r[:, 0] if shape[1] == 1 else r
+        return r[:, 0] if vec else r
 
     def batch(self, *inputs: np.ndarray, broadcast: tuple[bool, ...] | None = None
               ) -> tuple[np.ndarray, ...]:
@@ -227,8 +236,8 @@ class CompiledFunction:
         if self._batch(in_p, out_p, in_s, out_s, n, iw.ctypes.data, w.ctypes.data):
             raise FloatingPointError(f"batch evaluation of {self.function.name()} failed")
         return tuple(
-            o[:, 0, :] if c == 1 else o.transpose(0, 2, 1)
-            for o, (_, c) in zip(outs, self._out_shapes, strict=True)
+            o[:, 0, :] if v else o.transpose(0, 2, 1)
+            for o, v in zip(outs, self._out_vec, strict=True)
         )
 
     def _batch_casadi(self, inputs: tuple, bc: tuple[bool, ...], n: int) -> tuple[np.ndarray, ...]:
@@ -246,7 +255,7 @@ class CompiledFunction:
                 args.append(np.reshape(x, (n, r, c)).transpose(1, 0, 2).reshape(r, n * c))
         res = fm.call(args)
         outs = []
-        for o, (r, c) in zip(res, self._out_shapes, strict=True):
+        for o, (r, c), v in zip(res, self._out_shapes, self._out_vec, strict=True):
             a = np.array(o).reshape(r, n, c).transpose(1, 0, 2)
-            outs.append(a[:, :, 0] if c == 1 else a)
+            outs.append(a[:, :, 0] if v else a)
         return tuple(outs)

@@ -357,11 +357,12 @@ class Robot:
             ["q"], list(FUNCTION_KINDS[kind]), {"cse": True},
         )
         cf = self._functions[key] = self._functions[(kind, frame)] = CompiledFunction(
-            fn, compile=self._compile)
+            fn, compile=self._compile, matrix_outputs=("J", "J_local"))
         return cf
 
     def cached_function(
-        self, key: tuple, build: Callable[[], ca.Function]
+        self, key: tuple, build: Callable[[], ca.Function], *,
+        matrix_outputs: Sequence[str] = ("J",),
     ) -> CompiledFunction:
         """A compiled function built once per robot and ``key`` (solvers' own functions).
 
@@ -369,10 +370,13 @@ class Robot:
             key: Hashable key (e.g. ``("task", frame, kind, error, rows)``).
             build: Called once, on the first request, to make the ``casadi.Function``; it
                 should be written in :attr:`q_sym` and the expressions of this robot.
+            matrix_outputs: Outputs kept as matrices even with one column (see
+                :class:`~optik._compile.CompiledFunction`).
         """
         cf = self._functions.get(key)
         if cf is None:
-            cf = self._functions[key] = CompiledFunction(build(), compile=self._compile)
+            cf = self._functions[key] = CompiledFunction(build(), compile=self._compile,
+                                                         matrix_outputs=matrix_outputs)
         return cf
 
     # ------------------------------------------------------------------ numeric API

@@ -89,6 +89,13 @@ def load_urdf(
     if any(n is None for n in raw_links):
         raise URDFError(src, "a <link> has no name")
     links: list[str] = [n for n in raw_links if n is not None]
+    dup = sorted({n for n in links if links.count(n) > 1})
+    if dup:
+        raise URDFError(src, f"duplicate link name(s) {dup}")
+    jnames = [el.get("name") for el in root.findall("joint")]
+    dupj = sorted({n for n in jnames if n is not None and jnames.count(n) > 1})
+    if dupj:
+        raise URDFError(src, f"duplicate joint name(s) {dupj}")
     if not links:
         raise URDFError(src, "no <link> elements")
     link_set = set(links)

@@ -226,3 +226,16 @@ def test_bad_dh_tables():
         optik.Robot.from_dh([1, np.nan], [0, 0], [0, 0])
     with pytest.raises(optik.InvalidOptionError):
         optik.Robot.from_dh([1], [0], [0], convention="craig")
+
+
+@pytest.mark.parametrize("compile", [True, False])
+def test_one_joint_robot_keeps_matrix_shapes(compile):
+    r = optik.Robot.from_dh([1.0], [0.0], [0.0], compile=compile)
+    assert r.jacobian([0.2]).shape == (6, 1)
+    assert r.jacobian([0.2], reference="local").shape == (6, 1)
+    assert r.fk_jacobian([0.2])[1].shape == (6, 1)
+    assert r.jacobian_batch(np.zeros((3, 1))).shape == (3, 6, 1)
+    assert r.fk_batch(np.zeros((3, 1))).shape == (3, 4, 4)
+    res = optik.solve(r, [0.0, 1.0], method="newton", q0=[0.1])
+    assert res.success
+    np.testing.assert_allclose(r.fk(res.q)[:2, 3], [0, 1], atol=1e-6)

@@ -119,6 +119,20 @@ def test_malformed_files(tmp_path):
     assert issubclass(optik.URDFError, optik.OptikError)
 
 
+def test_duplicate_names():
+    with pytest.raises(optik.URDFError, match="duplicate link"):
+        optik.Robot.from_urdf(urdf(J("j1", "revolute", "a", "b", LIM), ("a", "b", "b")))
+    with pytest.raises(optik.URDFError, match="duplicate joint"):
+        optik.Robot.from_urdf(urdf(J("j1", "revolute", "a", "b", LIM)
+                                   + J("j1", "revolute", "b", "c", LIM)))
+
+
+def test_base_frame_is_identity_and_still():
+    r = optik.Robot.from_urdf(urdf(J("j1", "revolute", "a", "b", LIM)))
+    np.testing.assert_array_equal(r.fk([0.3], "a"), np.eye(4))
+    np.testing.assert_array_equal(r.jacobian([0.3], "a"), np.zeros((6, 1)))
+
+
 def test_unsupported_joint_outside_chain_is_ignored():
     text = urdf(J("j1", "revolute", "a", "b", LIM) + J("fl", "floating", "a", "c"),
                 ("a", "b", "c"))

@@ -212,7 +212,8 @@ def _solve_iterative(robot: Robot, target: ArrayLike, method: str, q0: ArrayLike
     K = _gain(opts.get("gain"), len(task.rows))
     clamp = (robot._lower, robot._upper) if opts["clamp_limits"] else None
     kw: dict[str, Any] = {"tol": opts["tol"], "tol_q": opts["tol_q"],
-                          "max_iter": opts["max_iter"], "norm": opts["norm"], "clamp": clamp}
+                          "max_iter": opts["max_iter"], "norm": opts["norm"], "clamp": clamp,
+                          "revolute": robot._revolute}
     for name in ("singular_tol", "damping", "alpha", "line_search", "switch_tol"):
         if name in opts:
             kw[name] = opts[name]
@@ -307,7 +308,9 @@ def solve(robot: Robot, target: ArrayLike, *, method: str = "dls",
             (``"pose"``, ``"position"``, ``"orientation"``), ``weights`` (per component),
             ``error`` (orientation error: ``"rotvec"``, ``"cross"``, ``"quaternion"``,
             ``"rpy"``, ``"zyz"``, ``"body_twist"``), ``restarts`` (extra seeded random
-            starts, stopping at the first success), ``seed``, ``clamp_limits``;
+            starts, stopping at the first success), ``seed``, ``clamp_limits`` (keep every
+            iterate within the limits: revolute angles are first wrapped by multiples of
+            2 pi, then clipped);
             newton: ``singular_tol``; dls: ``damping`` (lambda or ``"adaptive"``);
             transpose: ``alpha``, ``gain`` (K), ``line_search`` (``"armijo"``);
             hybrid: those and ``switch_tol``; analytic: ``limits`` (``"flag"`` or

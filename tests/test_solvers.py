@@ -314,3 +314,19 @@ def test_every_builtin_every_method_is_finite_from_zero_and_far(name):
                           singular_tol=1e-6, max_iter=30)
         assert np.isfinite(res.q).all()
         assert res.success == (name == "rrp_polar" and res.status == "converged")
+
+
+def test_clamping_wraps_full_turn_joints_instead_of_pinning_them(ur5):
+    """UR joints span +-2 pi: an angle pushed past a limit is the same joint position as one
+    2 pi inside it, so clamping must wrap it, not pin it at the bound."""
+    rng = np.random.default_rng(12)
+    ok = 0
+    for _ in range(20):
+        T = ur5.fk(ur5.random_configurations(1, rng=rng)[0])
+        res = optik.solve(ur5, T, method="newton", q0=ur5.random_configurations(1, rng=rng)[0],
+                          clamp_limits=True, tol=1e-9)
+        assert np.all(np.abs(res.history.q) <= 2 * np.pi + 1e-12)
+        if res.success:
+            check_reaches(ur5, res, T)
+            ok += 1
+    assert ok >= 15  # pinned at +-2 pi, clamped Newton solved 4 % of such targets

@@ -4,8 +4,8 @@ N targets are the FK of seeded random configurations (so each is reachable withi
 limits); every method starts from the same seeded random configuration for a given target.
 A run counts as a success only if the final q reaches the target pose (position and rotation
 error each <= 1e-6, recomputed here by robot.fk) *and* lies within the joint limits: the
-iterative methods ignore the limits unless ``clamp_limits=True`` (projection onto the box
-after each step). ``restarts=5`` retries from up to 5 further seeded random starts.
+iterative methods ignore the limits unless ``clamp_limits=True`` (after each step, angles
+are wrapped by 2 pi into the limits where possible, then clipped to the box). ``restarts=5`` retries from up to 5 further seeded random starts.
 
 Run: python examples/05_panda_compare.py [--quick] [--out DIR]
 """
@@ -35,6 +35,7 @@ VARIANTS = {  # display name -> (method, options)
     "dls, restarts=5": ("dls", {"restarts": 5}),
     "dls, clamp_limits": ("dls", {"clamp_limits": True}),
     "dls, clamp_limits, restarts=5": ("dls", {"clamp_limits": True, "restarts": 5}),
+    "newton, clamp_limits, restarts=5": ("newton", {"clamp_limits": True, "restarts": 5}),
 }
 BASE = list(VARIANTS)[:4]
 

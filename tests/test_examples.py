@@ -124,7 +124,7 @@ def test_panda_compare(run):
     res, out = run("05_panda_compare")
     _check_figures(res, out)
     st = res["stats"]
-    assert res["n"] == 10 and len(st) == 7
+    assert res["n"] == 10 and len(st) == 8
     for name, s in st.items():
         assert 0 <= s["success_rate"] <= s["reached_rate"] <= 1, name
         assert s["disagreements"] == 0, name  # solver's success flag == independent FK check

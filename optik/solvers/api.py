@@ -252,8 +252,7 @@ def _solve_analytic(robot: Robot, target: ArrayLike, opts: dict[str, Any]) -> li
 
     t0 = time.perf_counter()
     outcome = analytic_solve(robot, target, phi=opts["phi"])
-    task = make_task(robot, target) if np.shape(target) != (3,) or opts["phi"] is None else \
-        make_task(robot, target, task="position")
+    task = make_task(robot, target)  # for the independent FK check of every solution
     results: list[IKResult] = []
     elapsed = time.perf_counter() - t0
     if not outcome.reachable:
@@ -280,9 +279,11 @@ def _solve_analytic(robot: Robot, target: ArrayLike, opts: dict[str, Any]) -> li
         info: dict[str, Any] = {"closed_form": True}
         if sol.singular:
             info["singular"] = sol.singular
+        if not reached:
+            info["fk_check_failed"] = True
         results.append(IKResult(
             q=q, success=reached and within,
-            status=Status.CONVERGED if reached else Status.MAX_ITERATIONS, iterations=0,
+            status=Status.CONVERGED if reached else Status.STALLED, iterations=0,
             position_error=pos, orientation_error=ang, error_norm=float(np.linalg.norm(e)),
             within_limits=within,
             history=History(q[None, :].copy(), np.array([np.linalg.norm(e)])),

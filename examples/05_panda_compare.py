@@ -5,7 +5,8 @@ limits); every method starts from the same seeded random configuration for a giv
 A run counts as a success only if the final q reaches the target pose (position and rotation
 error each <= 1e-6, recomputed here by robot.fk) *and* lies within the joint limits: the
 iterative methods ignore the limits unless ``clamp_limits=True`` (after each step, angles
-are wrapped by 2 pi into the limits where possible, then clipped to the box). ``restarts=5`` retries from up to 5 further seeded random starts.
+are wrapped by 2 pi into the limits where possible, then clipped to the box).
+``restarts=5`` retries from up to 5 further seeded random starts.
 
 Run: python examples/05_panda_compare.py [--quick] [--out DIR]
 """

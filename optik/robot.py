@@ -68,9 +68,9 @@ class Robot:
 
     Args:
         model: The kinematic model.
-        compile: Compile the kinematics to C (cached on disk) when a compiler is available.
-            ``None`` (default) follows the environment variable ``OPTIK_COMPILE`` (on unless
-            it is ``0``). Results are identical either way; compiled calls are ~10x faster.
+        compile: Compile the kinematics to C (cached on disk) when a C compiler is available
+            (default ``None``: yes). The environment variable ``OPTIK_COMPILE=0`` turns it off
+            everywhere. Results are identical either way; compiled calls are ~8x faster.
         name: Robot name (default: the model's).
 
     Attributes:
@@ -87,10 +87,8 @@ class Robot:
         self.model = model
         self.name = name or model.name
         self.params: dict = dict(model.meta.get("params", {}))
-        if compile is None:
-            compile = os.environ.get("OPTIK_COMPILE", "1").strip().lower() not in (
-                "0", "false", "no", "off")
-        self._compile = bool(compile)
+        # OPTIK_COMPILE=0 turns compilation off globally (see optik._compile.compiler).
+        self._compile = True if compile is None else bool(compile)
         joints = model.moving_joints
         self._lower = np.array([j.lower for j in joints], dtype=float)
         self._upper = np.array([j.upper for j in joints], dtype=float)

@@ -1,23 +1,27 @@
-"""Compiled evaluation of CasADi functions: generated C code, cached on disk, called via ctypes.
+"""Compiled evaluation of CasADi functions: generated C code, cached on disk.
 
 A ``casadi.Function`` called from Python costs ~18 µs of overhead whatever it computes. For the
 kinematics that is most of the time, so optik generates C code for each function once, compiles
 it into a shared library cached under ``$OPTIK_CACHE_DIR`` (default ``~/.cache/optik``), and
-calls it through ctypes with preallocated buffers (~2 µs). A batch entry point loops over many
+calls it through a small CPython entry point compiled into the same library (~0.5 µs a call).
+Where Python's or numpy's headers are missing (or ``OPTIK_EXTENSION=0``), the library is called
+through ctypes with preallocated buffers instead (~3 µs). A batch entry point loops over many
 inputs in C. Where no C compiler is available (or ``OPTIK_COMPILE=0``), the CasADi virtual
-machine is used instead; results are identical.
+machine is used; results are identical.
 """
 
 from __future__ import annotations
 
 import ctypes
 import hashlib
+import importlib.util
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 import threading
-from collections.abc import Collection
+from collections.abc import Callable, Collection, Sequence
 from pathlib import Path
 
 import casadi as ca
@@ -66,42 +70,162 @@ int {name}_optik_batch(const casadi_real** in, casadi_real** out, const casadi_i
 }}
 """
 
+# A CPython entry point appended to the generated code: `call(*inputs)` evaluates once with
+# the GIL held (so the static work arrays are safe) and returns new numpy arrays. It saves the
+# ~3 us that a ctypes call with buffer copies costs. Built only where Python.h and numpy's
+# headers are available; otherwise the ctypes path is used.
+_EXTENSION = """
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
+#include <numpy/arrayobject.h>
+
+static casadi_int optik_iw[{sz_iw}];
+static casadi_real optik_w[{sz_w}];
+static const npy_intp optik_in_numel[{n_in}] = {{{in_numel}}};
+static const int optik_out_nd[{n_out}] = {{{out_nd}}};
+static const npy_intp optik_out_dims[{n_out}][2] = {{{out_dims}}};
+
+static PyObject* optik_call(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {{
+  const casadi_real* arg[{sz_arg}] = {{0}};
+  casadi_real* res[{sz_res}] = {{0}};
+  PyObject* ins[{n_in}] = {{0}};
+  PyObject* outs[{n_out}] = {{0}};
+  PyObject* tuple = NULL;
+  Py_ssize_t i;
+  (void)self;
+  if (nargs != {n_in}) {{
+    PyErr_Format(PyExc_TypeError, "expected {n_in} inputs, got %zd", nargs);
+    return NULL;
+  }}
+  for (i = 0; i < {n_in}; ++i) {{
+    ins[i] = PyArray_FROM_OTF(args[i], NPY_DOUBLE, NPY_ARRAY_F_CONTIGUOUS | NPY_ARRAY_ALIGNED);
+    if (!ins[i]) goto fail;
+    if (PyArray_SIZE((PyArrayObject*)ins[i]) != optik_in_numel[i]) {{
+      PyErr_Format(PyExc_ValueError, "input %zd has %zd entries, expected %zd", i,
+                   (Py_ssize_t)PyArray_SIZE((PyArrayObject*)ins[i]),
+                   (Py_ssize_t)optik_in_numel[i]);
+      goto fail;
+    }}
+    arg[i] = (const casadi_real*)PyArray_DATA((PyArrayObject*)ins[i]);
+  }}
+  for (i = 0; i < {n_out}; ++i) {{
+    outs[i] = PyArray_New(&PyArray_Type, optik_out_nd[i], (npy_intp*)optik_out_dims[i],
+                          NPY_DOUBLE, NULL, NULL, 0, NPY_ARRAY_F_CONTIGUOUS, NULL);
+    if (!outs[i]) goto fail;
+    res[i] = (casadi_real*)PyArray_DATA((PyArrayObject*)outs[i]);
+  }}
+  if ({name}(arg, res, optik_iw, optik_w, 0)) {{
+    PyErr_SetString(PyExc_FloatingPointError, "evaluation of {name} failed");
+    goto fail;
+  }}
+  tuple = PyTuple_New({n_out});
+  if (!tuple) goto fail;
+  for (i = 0; i < {n_out}; ++i) {{ PyTuple_SET_ITEM(tuple, i, outs[i]); outs[i] = NULL; }}
+fail:
+  for (i = 0; i < {n_in}; ++i) Py_XDECREF(ins[i]);
+  for (i = 0; i < {n_out}; ++i) Py_XDECREF(outs[i]);
+  return tuple;
+}}
+
+static PyMethodDef optik_methods[] = {{
+  {{"call", (PyCFunction)(void (*)(void))optik_call, METH_FASTCALL, "evaluate once"}},
+  {{NULL, NULL, 0, NULL}}
+}};
+static struct PyModuleDef optik_module = {{PyModuleDef_HEAD_INIT, "{module}", NULL, -1,
+                                           optik_methods}};
+PyMODINIT_FUNC PyInit_{module}(void) {{
+  import_array();
+  return PyModule_Create(&optik_module);
+}}
+"""
+
 _build_lock = threading.Lock()
 
 
-def _build_library(f: ca.Function) -> ctypes.CDLL | None:
+def _extension_flags() -> list[str] | None:
+    """Compiler flags for the CPython entry point, or None if the headers are missing.
+
+    ``OPTIK_EXTENSION=0`` disables the entry point (the ctypes path is then used).
+    """
+    if os.environ.get("OPTIK_EXTENSION", "1").strip().lower() in ("0", "false", "no", "off"):
+        return None
+    try:
+        import sysconfig
+
+        inc = sysconfig.get_paths()["include"]
+        np_inc = np.get_include()
+    except (ImportError, KeyError, AttributeError):
+        return None
+    if not (Path(inc) / "Python.h").exists() or not Path(np_inc).is_dir():
+        return None
+    return [f"-I{inc}", f"-I{np_inc}"]
+
+
+def _compile_cached(cc: str, src: str, lib: Path, extra: list[str]) -> bool:
+    """Compile ``src`` into the shared library ``lib`` unless it is cached; True if it exists."""
+    if lib.exists():
+        return True
+    d = lib.parent
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=d) as tmp:
+            c_file = Path(tmp) / "src.c"
+            c_file.write_text(src)
+            out = Path(tmp) / "lib.so"
+            subprocess.run([cc, *_FLAGS, *extra, str(c_file), "-o", str(out), "-lm"],
+                           check=True, capture_output=True, timeout=300)
+            os.replace(out, lib)
+    except (OSError, subprocess.SubprocessError):
+        return False
+    return True
+
+
+def _build_library(f: ca.Function, out_vec: Sequence[bool]
+                   ) -> tuple[ctypes.CDLL | None, Callable[..., tuple] | None]:
+    """Generate, compile (cached on disk) and load ``f``: (ctypes library, Python entry)."""
     cc = compiler()
     if cc is None:
-        return None
+        return None, None
     name = f.name()
     cg = ca.CodeGenerator(f"{name}.c", {"with_header": False, "casadi_int": "long long int"})
     cg.add(f)
-    src = cg.dump() + _DRIVER.format(
-        name=name, sz_arg=max(1, f.sz_arg()), sz_res=max(1, f.sz_res()),
-        n_in=f.n_in(), n_out=f.n_out(),
-    )
-    key = hashlib.sha256((src + " ".join(_FLAGS) + cc + _VERSION).encode()).hexdigest()[:24]
+    sizes = {"name": name, "sz_arg": max(1, f.sz_arg()), "sz_res": max(1, f.sz_res()),
+             "n_in": f.n_in(), "n_out": f.n_out()}
+    src = cg.dump() + _DRIVER.format(**sizes)
     d = cache_dir()
+    ext_flags = _extension_flags()
+    if ext_flags is not None:
+        shapes = [(f.size1_out(i), f.size2_out(i)) for i in range(f.n_out())]
+        ext_src = _EXTENSION.format(
+            **sizes, sz_iw=max(1, f.sz_iw()), sz_w=max(1, f.sz_w()),
+            in_numel=", ".join(str(f.numel_in(i)) for i in range(f.n_in())),
+            out_nd=", ".join("1" if v else "2" for v in out_vec),
+            out_dims=", ".join(f"{{{r}, {c}}}" for r, c in shapes), module="MODULE")
+        tag = sys.version + np.__version__
+        key = hashlib.sha256((src + ext_src + " ".join(_FLAGS) + cc + _VERSION + tag)
+                             .encode()).hexdigest()[:24]
+        module = f"_optik_{key}"
+        lib = d / f"{name}_{key}.so"
+        with _build_lock:
+            if _compile_cached(cc, src + ext_src.replace("MODULE", module), lib, ext_flags):
+                try:
+                    spec = importlib.util.spec_from_file_location(module, lib)
+                    if spec is not None and spec.loader is not None:
+                        mod = importlib.util.module_from_spec(spec)
+                        spec.loader.exec_module(mod)
+                        return ctypes.CDLL(str(lib)), mod.call
+                except (ImportError, OSError):
+                    pass
+    key = hashlib.sha256((src + " ".join(_FLAGS) + cc + _VERSION).encode()).hexdigest()[:24]
     lib = d / f"{name}_{key}.so"
     with _build_lock:
-        if not lib.exists():
-            try:
-                d.mkdir(parents=True, exist_ok=True)
-                with tempfile.TemporaryDirectory(dir=d) as tmp:
-                    c_file = Path(tmp) / f"{name}.c"
-                    c_file.write_text(src)
-                    out = Path(tmp) / "lib.so"
-                    subprocess.run(
-                        [cc, *_FLAGS, str(c_file), "-o", str(out), "-lm"],
-                        check=True, capture_output=True, timeout=300,
-                    )
-                    os.replace(out, lib)
-            except (OSError, subprocess.SubprocessError):
-                return None
+        if not _compile_cached(cc, src, lib, []):
+            return None, None
         try:
-            return ctypes.CDLL(str(lib))
+            return ctypes.CDLL(str(lib)), None
         except OSError:
-            return None
+            return None, None
 
 
 class CompiledFunction:
@@ -121,6 +245,8 @@ class CompiledFunction:
     Attributes:
         function: The wrapped ``casadi.Function`` (also usable symbolically).
         backend: ``"c"`` or ``"casadi"``.
+        entry: How a single call reaches the C code: ``"extension"`` (a CPython entry point,
+            ~0.5 us), ``"ctypes"`` (~3 us), or ``None`` for the CasADi backend.
     """
 
     def __init__(self, f: ca.Function, *, compile: bool = True,
@@ -133,15 +259,17 @@ class CompiledFunction:
                          for i, (_, c) in enumerate(self._out_shapes)]
         self._lock = threading.Lock()
         self._lib: ctypes.CDLL | None = None
+        self._ext: Callable[..., tuple] | None = None
         self._compile = compile
         self._ready = False
         self.backend = "casadi"
+        self.entry: str | None = None
         self._maps: dict[int, ca.Function] = {}
 
     # Compilation is lazy: nothing is built until the first numeric call.
     def _prepare(self) -> None:
         f = self.function
-        lib = _build_library(f) if self._compile else None
+        lib, self._ext = _build_library(f, self._out_vec) if self._compile else (None, None)
         if lib is not None:
             fn = getattr(lib, f.name())
             fn.restype = ctypes.c_int
@@ -168,6 +296,7 @@ class CompiledFunction:
                                for b, v in zip(self._out_bufs, self._out_vec, strict=True)]
             self._lib = lib
             self.backend = "c"
+            self.entry = "extension" if self._ext is not None else "ctypes"
         self._ready = True
 
     def __call__(self, *inputs: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -181,6 +310,8 @@ class CompiledFunction:
         """
         if not self._ready:
             self._prepare()
+        if self._ext is not None:
+            return self._ext(*inputs)
         if self._lib is None:
             res = self.function.call([np.asarray(x, dtype=float).reshape(s, order="F")
                                       for x, s in zip(inputs, self._in_shapes, strict=True)])

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -32,10 +34,9 @@ def as_array(x: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.floa
 
 def as_configuration(q: ArrayLike, dof: int, name: str = "q") -> NDArray[np.float64]:
     """``q`` as a finite (dof,) float array (see :func:`as_array`)."""
-    if type(q) is np.ndarray and q.shape == (dof,) and q.dtype == np.float64:
-        if np.isfinite(q).all():  # fast path
-            return q
-        raise NonFiniteError(name, np.flatnonzero(~np.isfinite(q)).tolist())
+    if type(q) is np.ndarray and q.dtype.char == "d" and q.shape == (dof,) \
+            and math.isfinite(q.dot(q)):
+        return q  # fast path; anything else (including overflow of q.q) is checked in full
     return as_array(q, (dof,), name)
 
 

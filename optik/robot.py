@@ -394,7 +394,7 @@ class Robot:
             NonFiniteError: ``q`` contains NaN or inf.
             FrameNotFoundError: Unknown frame (the message lists the valid ones).
         """
-        if np.ndim(q) == 2:
+        if not (type(q) is np.ndarray and q.ndim == 1) and np.ndim(q) == 2:
             return self.fk_batch(q, frame)
         qa = as_configuration(q, self.dof)
         return self.function("fk", frame)(qa)[0]
@@ -410,7 +410,7 @@ class Robot:
             reference: ``"world"`` (base-frame coordinates, velocity of the frame origin) or
                 ``"local"`` (body Jacobian, the frame's own coordinates).
         """
-        if np.ndim(q) == 2:
+        if not (type(q) is np.ndarray and q.ndim == 1) and np.ndim(q) == 2:
             return self.jacobian_batch(q, frame, reference)
         qa = as_configuration(q, self.dof)
         return self.function(self._jac_kind(reference), frame)(qa)[0]
@@ -422,7 +422,7 @@ class Robot:
 
         An (N, dof) ``q`` gives (N, 4, 4) and (N, 6, dof), as :meth:`fk_jacobian_batch`.
         """
-        if np.ndim(q) == 2:
+        if not (type(q) is np.ndarray and q.ndim == 1) and np.ndim(q) == 2:
             return self.fk_jacobian_batch(q, frame, reference)
         qa = as_configuration(q, self.dof)
         kind = "fk_jacobian" if self._jac_kind(reference) == "jacobian" else "fk_jacobian_local"

@@ -79,3 +79,26 @@ def test_compile_fallbacks(monkeypatch, tmp_path):
     r = optik.robots.load("planar2r", l1=1.0 + 2e-9)
     assert r.backend == "c" or optik._compile.compiler() is None
     assert any((tmp_path / "cache").glob("*.so")) or r.backend == "casadi"
+
+
+def test_three_evaluation_paths_agree(monkeypatch):
+    """CPython entry point, ctypes, and the CasADi virtual machine give the same numbers."""
+    q = np.array([0.3, -0.2, 0.5, 1.0, -0.7, 0.4])
+    Q = np.tile(q, (3, 1)) + np.arange(3)[:, None]
+    paths = {}
+    for label, env, compile in [("extension", "1", True), ("ctypes", "0", True),
+                                ("casadi", "1", False)]:
+        monkeypatch.setenv("OPTIK_EXTENSION", env)
+        r = optik.robots.load("puma560", compile=compile)
+        paths[label] = (r.fk_jacobian(q), r.fk_jacobian_batch(Q), r.function("fk_jacobian"))
+    ext, cty, vm = paths["extension"], paths["ctypes"], paths["casadi"]
+    assert vm[2].backend == "casadi" and vm[2].entry is None
+    if optik._compile.compiler() is not None:
+        assert cty[2].entry == "ctypes"
+        assert ext[2].entry in ("extension", "ctypes")  # "ctypes" if Python.h is missing
+    for other in (cty, vm):
+        for single_a, single_b in zip(ext[0], other[0], strict=True):
+            assert single_a.shape == single_b.shape
+            np.testing.assert_allclose(single_a, single_b, atol=1e-14)
+        for batch_a, batch_b in zip(ext[1], other[1], strict=True):
+            np.testing.assert_allclose(batch_a, batch_b, atol=1e-14)

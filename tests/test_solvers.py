@@ -14,6 +14,8 @@ import optik
 from optik import robots
 from optik.spatial import angle_between
 
+from .conftest import SLOW
+
 ITERATIVE = ["newton", "dls", "transpose", "hybrid"]
 
 
@@ -270,17 +272,18 @@ def dh_robots(draw):
     return n, a, d, alpha, types, conv, draw(st.integers(0, 10_000))
 
 
-@settings(max_examples=25, deadline=None,
+@settings(max_examples=300 if SLOW else 30, deadline=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-@given(dh_robots(), st.sampled_from(["dls", "newton"]))
-def test_success_means_reached_and_in_limits(spec, method):
+@given(dh_robots(), st.sampled_from(["dls", "newton", "hybrid"]), st.booleans())
+def test_success_means_reached_and_in_limits(spec, method, pose):
     _, a, d, alpha, types, conv, seed = spec
     lim = np.where(np.array(list(types)) == "P", 1.0, 2.5)
     robot = optik.Robot.from_dh(a, d, alpha, joint_types=types, convention=conv,
                                 lower=-lim, upper=lim, compile=False)
     rng = np.random.default_rng(seed)
     q_star = robot.random_configurations(1, rng=rng)[0]
-    target = robot.fk(q_star)[:3, 3]  # reachable by construction
+    T = robot.fk(q_star)
+    target = T if pose else T[:3, 3]  # reachable by construction
     res = optik.solve(robot, target, method=method, restarts=2, seed=seed, max_iter=60)
     assert np.isfinite(res.q).all() and np.isfinite(res.error_norm)
     if res.success:

@@ -160,8 +160,10 @@ def rexarm4(*, l1: float = 0.12, l2: float = 0.1, l3: float = 0.1, l4: float = 0
             compile: bool | None = None) -> Robot:
     """4-DOF arm: base yaw then three pitch joints (planar wrist), links L1..L4 [m].
 
-    At q = 0 the arm is horizontal; the tool pitch (elevation of the last link) is
-    q2 + q3 + q4.
+    At q = 0 the arm is horizontal. The tool pitch phi used by the closed form is the
+    elevation of the last link above the horizontal direction that points from the base axis
+    toward the tool: phi = q2 + q3 + q4 when the arm reaches forward, pi - (q2 + q3 + q4) when
+    it reaches back over the base.
     """
     _positive("rexarm4", l1=l1, l2=l2, l3=l3, l4=l4)
     lim = np.full(4, 150 * _deg)

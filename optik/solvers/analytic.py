@@ -564,7 +564,8 @@ def _finalize(cands: list[_Cand], types: str) -> list[AnalyticSolution]:
         q = np.array([_wrap(x) if r else float(x) for x, r in zip(c.q, rev, strict=True)])
         dup = False
         for k in kept:
-            diff = np.where(rev, np.abs(np.vectorize(_wrap)(q - k)), np.abs(q - k))
+            d = q - k
+            diff = np.where(rev, np.abs(np.remainder(d + _PI, _TWO_PI) - _PI), np.abs(d))
             if np.all(diff <= _DEDUP_TOL):
                 dup = True
                 break

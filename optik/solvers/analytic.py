@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -205,13 +206,19 @@ def _inv(T: FloatArray) -> FloatArray:
 
 @dataclass(frozen=True)
 class _Table:
-    """The DH table of a robot, in numpy (standard convention)."""
+    """The DH table of a robot, in numpy (standard convention), and the robot itself.
+
+    Single link transforms (:meth:`row`) are part of the closed-form derivations; chains of
+    them (:meth:`fk`) are evaluated by the robot's own compiled kinematics.
+    """
 
     a: FloatArray
     d: FloatArray
     alpha: FloatArray
     theta: FloatArray
     types: str
+    robot: Any = None
+    base_inv: FloatArray | None = None
 
     def row(self, i: int, qi: float) -> FloatArray:
         """Transform of row ``i`` (0-based) at joint value ``qi``."""
@@ -221,11 +228,9 @@ class _Table:
 
     def fk(self, q: ArrayLike, upto: int | None = None) -> FloatArray:
         """(4, 4) pose of DH frame ``upto`` (default: the last) in DH frame 0."""
-        qa = np.asarray(q, dtype=float)
-        T = np.eye(4)
-        for i in range(len(self.types) if upto is None else upto):
-            T = T @ self.row(i, float(qa[i]))
-        return T
+        n = len(self.types) if upto is None else upto
+        T = self.robot.fk(np.asarray(q, dtype=float), f"link{n}")
+        return T if self.base_inv is None else self.base_inv @ T
 
     @property
     def size(self) -> float:
@@ -648,9 +653,11 @@ def analytic_solve(robot: object, target: ArrayLike, *, phi: float | None = None
     assert robot is not None
     meta_dh = robot.model.meta["dh"]  # type: ignore[attr-defined]
     spec = _SPECS[name]
+    base = meta_dh.get("base")
+    Tb_inv = np.eye(4) if base is None else _inv(np.asarray(base, float))
     table = _Table(np.asarray(meta_dh["a"], float), np.asarray(meta_dh["d"], float),
                    np.asarray(meta_dh["alpha"], float), np.asarray(meta_dh["theta"], float),
-                   spec.types)
+                   spec.types, robot, None if base is None else Tb_inv)
 
     if name == "rexarm4":
         if phi is None:
@@ -666,8 +673,6 @@ def analytic_solve(robot: object, target: ArrayLike, *, phi: float | None = None
         raise InvalidOptionError(f"phi is only used by rexarm4, not by {name!r}",
                                  option="phi", valid=())
 
-    base = meta_dh.get("base")
-    Tb_inv = np.eye(4) if base is None else _inv(np.asarray(base, float))
     if spec.pose:
         T = Tb_inv @ _target(target, ((4, 4),))
         tool = meta_dh.get("tool")

@@ -27,7 +27,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-__all__ = ["CompiledFunction", "cache_dir", "compiler"]
+__all__ = ["CompiledFunction", "cache_dir", "clear_cache", "compiler"]
 
 _FLAGS = ("-O2", "-fPIC", "-shared")
 _VERSION = "1"
@@ -37,6 +37,23 @@ def cache_dir() -> Path:
     """The folder where compiled kinematics libraries are cached."""
     d = os.environ.get("OPTIK_CACHE_DIR")
     return Path(d) if d else Path.home() / ".cache" / "optik"
+
+
+def clear_cache() -> int:
+    """Delete the compiled libraries in :func:`cache_dir`; returns how many were removed.
+
+    Libraries already loaded in this process stay usable; later ones are rebuilt on demand.
+    """
+    d = cache_dir()
+    n = 0
+    if d.is_dir():
+        for f in d.glob("*.so"):
+            try:
+                f.unlink()
+                n += 1
+            except OSError:
+                pass
+    return n
 
 
 def compiler() -> str | None:

@@ -102,3 +102,18 @@ def test_three_evaluation_paths_agree(monkeypatch):
             np.testing.assert_allclose(single_a, single_b, atol=1e-14)
         for batch_a, batch_b in zip(ext[1], other[1], strict=True):
             np.testing.assert_allclose(batch_a, batch_b, atol=1e-14)
+
+
+def test_clear_cache(monkeypatch, tmp_path):
+    from optik._compile import clear_cache
+
+    monkeypatch.setenv("OPTIK_CACHE_DIR", str(tmp_path))
+    r = optik.robots.load("planar2r", l1=1.5)
+    ref = r.fk([0.1, 0.2])
+    if r.backend == "c":
+        assert clear_cache() >= 1 and not any(tmp_path.glob("*.so"))
+        np.testing.assert_allclose(r.fk([0.1, 0.2]), ref)  # loaded libraries still work
+        r2 = optik.robots.load("planar2r", l1=1.5)
+        np.testing.assert_allclose(r2.fk([0.1, 0.2]), ref)  # rebuilt on demand
+        assert any(tmp_path.glob("*.so"))
+    assert clear_cache() >= 0

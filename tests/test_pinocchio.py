@@ -5,10 +5,12 @@ Six real URDFs from example-robot-data, 100 seeded random configurations each, t
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import optik
 
-from .conftest import erd_robots_dir
+from .conftest import SLOW, erd_robots_dir
 
 pin = pytest.importorskip("pinocchio")
 ROBOTS = erd_robots_dir()
@@ -57,10 +59,12 @@ def _compare(robot, model, frames, Q, atol=1e-10):
             oMb = data.oMf[bid]
             np.testing.assert_allclose(T_all[k], oMb.actInv(data.oMf[fid]).homogeneous,
                                        atol=atol)
-            J = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:, cols]
+            # (eigenpy returns a 6 x 1 Jacobian as a vector)
+            J = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED).reshape(6, -1)
+            J = J[:, cols]
             Rb = oMb.rotation.T
             np.testing.assert_allclose(J_all[k], np.vstack([Rb @ J[:3], Rb @ J[3:]]), atol=atol)
-            Jl = pin.getFrameJacobian(model, data, fid, pin.LOCAL)[:, cols]
+            Jl = pin.getFrameJacobian(model, data, fid, pin.LOCAL).reshape(6, -1)[:, cols]
             np.testing.assert_allclose(Jl_all[k], Jl, atol=atol)
 
 
@@ -141,3 +145,40 @@ def test_thorough_1000_configurations(case):
     robot = optik.Robot.from_urdf(path, base=base, tip=tip)
     model = pin.buildModelFromUrdf(path)
     _compare(robot, model, [tip], robot.random_configurations(1000, rng=np.random.default_rng(1)))
+
+
+@st.composite
+def random_urdf(draw):
+    """A random serial chain: any joint kind, origin (xyz, rpy) and axis direction."""
+    n = draw(st.integers(1, 7))
+    num = st.floats(-1.5, 1.5, allow_nan=False)
+    links = "".join(f'<link name="l{i}"/>' for i in range(n + 1))
+    joints = []
+    for i in range(n):
+        kind = draw(st.sampled_from(["revolute", "continuous", "prismatic", "fixed"]))
+        xyz = " ".join(f"{draw(num):.6f}" for _ in range(3))
+        rpy = " ".join(f"{2 * draw(num):.6f}" for _ in range(3))
+        axis = np.array([draw(num) for _ in range(3)])
+        if np.linalg.norm(axis) < 0.1:
+            axis = np.array([0.0, 0.0, 1.0])
+        ax = " ".join(f"{v:.6f}" for v in axis)
+        lim = '<limit lower="-2" upper="2" velocity="1" effort="1"/>' \
+            if kind in ("revolute", "prismatic") else ""
+        joints.append(f'<joint name="j{i}" type="{kind}"><parent link="l{i}"/>'
+                      f'<child link="l{i + 1}"/><origin xyz="{xyz}" rpy="{rpy}"/>'
+                      f'<axis xyz="{ax}"/>{lim}</joint>')
+    if all("fixed" in j for j in joints):
+        joints[0] = joints[0].replace('type="fixed"', 'type="continuous"')
+    return f'<robot name="rand">{links}{"".join(joints)}</robot>', f"l{n}"
+
+
+@settings(max_examples=200 if SLOW else 40, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(random_urdf(), st.integers(0, 1000))
+def test_random_urdf_chains_match_pinocchio(spec, seed):
+    xml, tip = spec
+    robot = optik.Robot.from_urdf(xml, compile=False)
+    assert robot.tip == tip
+    model = pin.buildModelFromXML(xml)
+    Q = robot.random_configurations(3, rng=np.random.default_rng(seed))
+    _compare(robot, model, [tip], Q, atol=1e-9)

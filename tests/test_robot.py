@@ -4,6 +4,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import optik
 from optik import robots
@@ -239,3 +241,48 @@ def test_one_joint_robot_keeps_matrix_shapes(compile):
     res = optik.solve(r, [0.0, 1.0], method="newton", q0=[0.1])
     assert res.success
     np.testing.assert_allclose(r.fk(res.q)[:2, 3], [0, 1], atol=1e-6)
+
+
+def _dh_reference(a, d, alpha, theta, types, q, convention):
+    """Textbook DH products, written out independently of optik's model."""
+
+    def rz(t):
+        c, s = math.cos(t), math.sin(t)
+        return np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+
+    def rx(t):
+        c, s = math.cos(t), math.sin(t)
+        return np.array([[1, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1.0]])
+
+    def tr(x, z):
+        T = np.eye(4)
+        T[0, 3], T[2, 3] = x, z
+        return T
+
+    T = np.eye(4)
+    for i in range(len(a)):
+        th = theta[i] + (q[i] if types[i] == "R" else 0.0)
+        di = d[i] + (q[i] if types[i] == "P" else 0.0)
+        if convention == "standard":
+            T = T @ rz(th) @ tr(0, di) @ tr(a[i], 0) @ rx(alpha[i])
+        else:
+            T = T @ rx(alpha[i]) @ tr(a[i], 0) @ rz(th) @ tr(0, di)
+    return T
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 8).flatmap(lambda n: st.tuples(
+    st.lists(st.floats(-1, 1), min_size=n, max_size=n),
+    st.lists(st.floats(-1, 1), min_size=n, max_size=n),
+    st.lists(st.floats(-3.2, 3.2), min_size=n, max_size=n),
+    st.lists(st.floats(-3.2, 3.2), min_size=n, max_size=n),
+    st.text(alphabet="RP", min_size=n, max_size=n),
+    st.lists(st.floats(-2, 2), min_size=n, max_size=n))),
+    st.sampled_from(["standard", "modified"]))
+def test_random_dh_tables_match_the_textbook_products(table, convention):
+    a, d, alpha, theta, types, q = table
+    r = optik.Robot.from_dh(a, d, alpha, theta, joint_types=types, convention=convention,
+                            compile=False)
+    np.testing.assert_allclose(r.fk(q), _dh_reference(a, d, alpha, theta, types, q,
+                                                      convention), atol=1e-12)
+    np.testing.assert_allclose(r.jacobian(np.array(q)), fd_jacobian(r, np.array(q)), atol=1e-6)

@@ -219,13 +219,14 @@ def test_unknown_method_and_options(ur5):
     for bad in [{"tol": -1}, {"tol": float("nan")}, {"max_iter": 0}, {"max_iter": 2.5},
                 {"norm": "inf"}, {"restarts": -1}, {"line_search": "wolfe"},
                 {"gain": np.ones((2, 2))}, {"gain": -np.eye(6)}, {"error": "euler"},
-                {"task": "speed"}, {"clamp_limits": "yes"}]:
-        method = "transpose" if {"gain", "line_search"} & set(bad) else "dls"
-        if "gain" in bad or "line_search" in bad:
-            method = "transpose"
+                {"task": "speed"}, {"clamp_limits": "yes"}, {"seed": "abc"}, {"seed": -1},
+                {"damping": -0.1}, {"alpha": 0}]:
+        method = "transpose" if {"gain", "line_search", "alpha"} & set(bad) else "dls"
         with pytest.raises(optik.InvalidOptionError):
             optik.solve(ur5, T, method=method, **bad)
     assert optik.method_options("newton")["singular_tol"] is None
+    with pytest.raises(TypeError):
+        optik.solvers.METHODS["newton"]["tol"] = 1.0  # the defaults are read-only
     assert issubclass(optik.InvalidOptionError, optik.OptikError)
 
 

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -31,15 +32,17 @@ _COMMON: dict[str, Any] = {
     "clamp_limits": False,
 }
 
-#: Options each method takes, with their defaults.
-METHODS: dict[str, dict[str, Any]] = {
-    "newton": {**_COMMON, "singular_tol": None},
-    "dls": {**_COMMON, "damping": "adaptive"},
-    "transpose": {**_COMMON, "alpha": 1.0, "gain": None, "line_search": None},
-    "hybrid": {**_COMMON, "alpha": 1.0, "gain": None, "line_search": None,
-               "singular_tol": 1e-3, "switch_tol": 1.0},
-    "analytic": {"limits": "flag", "phi": None, "tol": 1e-9},
-}
+#: Options each method takes, with their defaults (read-only; see :func:`method_options`).
+METHODS: Mapping[str, Mapping[str, Any]] = MappingProxyType({
+    name: MappingProxyType(spec) for name, spec in {
+        "newton": {**_COMMON, "singular_tol": None},
+        "dls": {**_COMMON, "damping": "adaptive"},
+        "transpose": {**_COMMON, "alpha": 1.0, "gain": None, "line_search": None},
+        "hybrid": {**_COMMON, "alpha": 1.0, "gain": None, "line_search": None,
+                   "singular_tol": 1e-3, "switch_tol": 1.0},
+        "analytic": {"limits": "flag", "phi": None, "tol": 1e-9},
+    }.items()
+})
 _SOLVE_ALL_EXTRA = {"dedup_tol": 1e-4}
 _SOLVE_ALL_RESTARTS = 50
 
@@ -108,6 +111,11 @@ def _check(o: dict[str, Any]) -> None:
     if "limits" in o and o["limits"] not in ("flag", "filter"):
         raise InvalidOptionError(f"option limits must be 'flag' or 'filter', got "
                                  f"{o['limits']!r}", option="limits", valid=("flag", "filter"))
+    seed = o.get("seed")
+    if seed is not None and (not isinstance(seed, int | np.integer) or isinstance(seed, bool)
+                             or seed < 0):
+        raise InvalidOptionError(f"option seed must be an integer >= 0 or None, got {seed!r}",
+                                 option="seed")
     if "clamp_limits" in o and not isinstance(o["clamp_limits"], bool | np.bool_):
         raise InvalidOptionError("option clamp_limits must be True or False",
                                  option="clamp_limits")

@@ -228,13 +228,20 @@ class Robot:
         return np.clip(as_configuration(q, self.dof), self._lower, self._upper)
 
     def sampling_bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Bounds for random configurations: the limits, or [-pi, pi] / [-1, 1] m if unlimited."""
+        """Bounds for random configurations.
+
+        The joint limits; [-pi, pi] (revolute) or [-1, 1] m (prismatic) where unlimited. A
+        revolute range wider than a full turn is narrowed to the turn centred in it, which
+        still contains every angle once.
+        """
         span = np.where(self._revolute, math.pi, 1.0)
         lo = np.where(np.isfinite(self._lower), self._lower, -span)
         hi = np.where(np.isfinite(self._upper), self._upper, span)
-        if self._revolute.any():  # a revolute joint needs no more than one turn
-            lo = np.where(self._revolute & (hi - lo > 2 * math.pi), np.maximum(lo, -math.pi), lo)
-            hi = np.where(self._revolute & (hi - lo > 2 * math.pi), lo + 2 * math.pi, hi)
+        wide = self._revolute & (hi - lo > 2 * math.pi)
+        if wide.any():
+            mid = 0.5 * (lo + hi)
+            lo = np.where(wide, mid - math.pi, lo)
+            hi = np.where(wide, mid + math.pi, hi)
         return lo, hi
 
     def random_configurations(

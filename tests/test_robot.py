@@ -286,3 +286,15 @@ def test_random_dh_tables_match_the_textbook_products(table, convention):
     np.testing.assert_allclose(r.fk(q), _dh_reference(a, d, alpha, theta, types, q,
                                                       convention), atol=1e-12)
     np.testing.assert_allclose(r.jacobian(np.array(q)), fd_jacobian(r, np.array(q)), atol=1e-6)
+
+
+def test_sampling_bounds_cover_every_angle_once():
+    r = optik.Robot.from_dh([1, 1, 1], [0, 0, 0], [0, 0, 0], joint_types="RRP",
+                            lower=[-2 * np.pi, -2 * np.pi, 0.0], upper=[2 * np.pi, 0.5, 0.3])
+    lo, hi = r.sampling_bounds()
+    np.testing.assert_allclose(hi[:2] - lo[:2], 2 * np.pi)  # one whole turn each
+    assert np.all(lo >= r.lower) and np.all(hi <= r.upper)  # and inside the limits
+    np.testing.assert_allclose([lo[2], hi[2]], [0.0, 0.3])
+    Q = r.random_configurations(2000, rng=np.random.default_rng(0))
+    assert all(r.within_limits(q) for q in Q[:50])
+    assert np.all(Q >= lo) and np.all(Q <= hi)

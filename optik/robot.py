@@ -94,6 +94,8 @@ class Robot:
         self._upper = np.array([j.upper for j in joints], dtype=float)
         self._vel = np.array([j.velocity for j in joints], dtype=float)
         self._revolute = np.array([j.revolute for j in joints], dtype=bool)
+        self._free_revolute = self._revolute & ~np.isfinite(self._lower) & ~np.isfinite(
+            self._upper)
         self._q = ca.SX.sym("q", model.dof)
         self._T: dict[str, ca.SX] | None = None
         self._axes: dict[str, tuple[ca.SX, ca.SX]] = {}

@@ -138,21 +138,25 @@ def _gain(g: Any, m: int) -> NDArray[np.float64] | None:
 
 
 def wrap_into_limits(robot: Robot, q: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Shift revolute angles by multiples of 2 pi into the limits (or to (-pi, pi])."""
-    out = q.copy()
+    """Shift revolute angles by multiples of 2 pi into the limits (or to (-pi, pi]).
+
+    An angle already within its limits is kept; one outside is moved to the equivalent angle
+    nearest to the middle of the limits (or to the finite bound), if that one is within them.
+    """
     lo, hi, rev = robot._lower, robot._upper, robot._revolute
+    if not robot._free_revolute.any() and bool(np.all((q >= lo - 1e-12) & (q <= hi + 1e-12))):
+        return q.copy()  # the common case: nothing to wrap
     two_pi = 2 * math.pi
-    for i in np.flatnonzero(rev):
-        if not (np.isfinite(lo[i]) or np.isfinite(hi[i])):
-            out[i] = math.remainder(out[i], two_pi)
-            if out[i] == -math.pi:
-                out[i] = math.pi
-        elif not lo[i] - 1e-12 <= out[i] <= hi[i] + 1e-12:
-            mid = 0.5 * (lo[i] + hi[i]) if np.isfinite(lo[i]) and np.isfinite(hi[i]) else \
-                (lo[i] if np.isfinite(lo[i]) else hi[i])
-            cand = out[i] + two_pi * round((mid - out[i]) / two_pi)
-            if lo[i] - 1e-12 <= cand <= hi[i] + 1e-12:
-                out[i] = cand
+    fin_lo, fin_hi = np.isfinite(lo), np.isfinite(hi)
+    free = rev & ~fin_lo & ~fin_hi
+    out = np.where(free, math.pi - np.mod(math.pi - q, two_pi), q)  # to (-pi, pi]
+    outside = rev & ~free & ((q < lo - 1e-12) | (q > hi + 1e-12))
+    if outside.any():
+        with np.errstate(invalid="ignore"):
+            mid = np.where(fin_lo & fin_hi, 0.5 * (lo + hi), np.where(fin_lo, lo, hi))
+        cand = q + two_pi * np.round((mid - q) / two_pi)
+        ok = outside & (cand >= lo - 1e-12) & (cand <= hi + 1e-12)
+        out = np.where(ok, cand, out)
     return out
 
 
@@ -194,11 +198,12 @@ def _package(robot: Robot, task: Task, out: IterationOutcome, method: str, q0: N
 def _starts(robot: Robot, q0: ArrayLike | None, seed: int | None, *, random_first: bool
             ) -> tuple[NDArray[np.float64], Callable[[], NDArray[np.float64]]]:
     """The first start and a generator of seeded random starts within the limits."""
-    rng = np.random.default_rng(seed)
-    lo, hi = robot.sampling_bounds()
+    state: list = []  # the generator and bounds, made on the first draw
 
     def draw() -> NDArray[np.float64]:
-        return rng.uniform(lo, hi)
+        if not state:
+            state.extend([np.random.default_rng(seed), *robot.sampling_bounds()])
+        return state[0].uniform(state[1], state[2])
 
     if q0 is not None:
         first = as_configuration(q0, robot.dof, "q0")

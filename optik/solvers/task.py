@@ -38,6 +38,7 @@ __all__ = ["ERRORS", "TASKS", "Task", "make_task"]
 ERRORS = ("rotvec", "cross", "quaternion", "rpy", "zyz", "body_twist")
 #: Task kinds.
 TASKS = ("pose", "position", "orientation")
+_I3 = np.eye(3)
 
 
 def _inv3(E: Any) -> Any:
@@ -173,7 +174,10 @@ def make_task(
     elif arr.shape == (4, 4):
         T_d = as_array(arr, (4, 4), "target")
         Rd = T_d[:3, :3]
-        if not np.allclose(Rd.T @ Rd, np.eye(3), atol=1e-6) or np.linalg.det(Rd) < 0:
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = Rd.tolist()
+        det = (r00 * (r11 * r22 - r12 * r21) - r01 * (r10 * r22 - r12 * r20)
+               + r02 * (r10 * r21 - r11 * r20))
+        if float(np.abs(Rd.T @ Rd - _I3).max()) > 1e-6 or det < 0:
             raise InvalidOptionError("target pose: the rotation block is not a rotation matrix",
                                      option="target")
         default_kind = "pose"

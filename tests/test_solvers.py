@@ -334,3 +334,23 @@ def test_clamping_wraps_full_turn_joints_instead_of_pinning_them(ur5):
             check_reaches(ur5, res, T)
             ok += 1
     assert ok >= 15  # pinned at +-2 pi, clamped Newton solved 4 % of such targets
+
+
+def test_wrap_into_limits():
+    from optik.solvers.api import wrap_into_limits
+
+    r = optik.Robot.from_dh([1, 1, 1, 1], [0, 0, 0, 0], [0, 0, 0, 0], joint_types="RRRP",
+                            lower=[-np.inf, -1.0, 0.0, -1.0], upper=[np.inf, 1.0, 0.5, 1.0],
+                            compile=False)
+    q = np.array([3 * np.pi + 0.1, 0.5 + 2 * np.pi, 1.0, 5.0])
+    w = wrap_into_limits(r, q)
+    np.testing.assert_allclose(w[0], -np.pi + 0.1)  # unlimited: to (-pi, pi]
+    np.testing.assert_allclose(w[1], 0.5)  # outside, with an equivalent angle inside
+    assert w[2] == 1.0  # outside, no equivalent inside [0, 0.5]: kept (and flagged later)
+    assert w[3] == 5.0  # prismatic: never wrapped
+    inside = np.array([0.3, -0.9, 0.2, 0.1])
+    np.testing.assert_array_equal(wrap_into_limits(r, inside), inside)
+    assert wrap_into_limits(r, inside) is not inside
+    np.testing.assert_allclose(wrap_into_limits(r, np.array([np.pi, 0, 0, 0]))[0], np.pi)
+    for qq in (q, inside):  # same pose, whatever the wrapping
+        np.testing.assert_allclose(r.fk(wrap_into_limits(r, qq)), r.fk(qq), atol=1e-12)

@@ -149,7 +149,8 @@ def wrap_into_limits(robot: Robot, q: NDArray[np.float64]) -> NDArray[np.float64
     two_pi = 2 * math.pi
     fin_lo, fin_hi = np.isfinite(lo), np.isfinite(hi)
     free = rev & ~fin_lo & ~fin_hi
-    out = np.where(free, math.pi - np.mod(math.pi - q, two_pi), q)  # to (-pi, pi]
+    wrap = free & ((q <= -math.pi) | (q > math.pi))
+    out = np.where(wrap, math.pi - np.mod(math.pi - q, two_pi), q)  # to (-pi, pi]
     outside = rev & ~free & ((q < lo - 1e-12) | (q > hi + 1e-12))
     if outside.any():
         with np.errstate(invalid="ignore"):

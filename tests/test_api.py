@@ -117,3 +117,22 @@ def test_clear_cache(monkeypatch, tmp_path):
         np.testing.assert_allclose(r2.fk([0.1, 0.2]), ref)  # rebuilt on demand
         assert any(tmp_path.glob("*.so"))
     assert clear_cache() >= 0
+
+
+@pytest.mark.parametrize("compile", [True, False])
+def test_batch_with_broadcast_inputs(compile):
+    """A compiled task over many configurations with one shared target: (q_i, T_d, w)."""
+    from optik.solvers.task import make_task
+
+    r = optik.robots.load("ur5", compile=compile)
+    Q = r.random_configurations(20, rng=np.random.default_rng(1))
+    T = r.fk(Q[0])
+    task = make_task(r, T)
+    e, J, Tq = task.function.batch(Q, task.T_d, task.weights, broadcast=(False, True, True))
+    assert e.shape == (20, 6) and J.shape == (20, 6, 6) and Tq.shape == (20, 4, 4)
+    for k in range(20):
+        ek, Jk, Tk = task.evaluate(Q[k])
+        np.testing.assert_allclose(e[k], ek, atol=1e-14)
+        np.testing.assert_allclose(J[k], Jk, atol=1e-14)
+        np.testing.assert_allclose(Tq[k], Tk, atol=1e-14)
+    np.testing.assert_allclose(e[0], 0, atol=1e-12)  # q_0 is on target

@@ -33,7 +33,7 @@ from .task import Task
 __all__ = ["IterationOutcome", "iterate"]
 
 FArr = NDArray[Any]
-_DIVERGE = 1e8  # |e| or |q| beyond this is a blow-up
+_DIVERGE = 1e8  # ||e|| or ||q|| beyond this is a blow-up
 
 
 @dataclass
@@ -251,9 +251,9 @@ def iterate(
                     phases.append("gradient")
             else:  # pragma: no cover - guarded by the API
                 raise ValueError(method)
-            if not (np.isfinite(q_new).all() and np.isfinite(e_new).all()
-                    and np.isfinite(J_new).all()) or nrm(e_new) > _DIVERGE \
-                    or float(np.max(np.abs(q_new))) > _DIVERGE:
+            # one cheap test for NaN, inf and blow-up (NaN fails every comparison)
+            if not (float(q_new @ q_new) < _DIVERGE**2 and float(e_new @ e_new) < _DIVERGE**2
+                    and math.isfinite(float(J_new.sum()))):
                 status = Status.DIVERGED
                 info["diverged_at"] = k
                 with np.errstate(all="ignore"):

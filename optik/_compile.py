@@ -297,6 +297,10 @@ class CompiledFunction:
             self._fn, self._batch = fn, batch
             self._iw = np.zeros(max(1, f.sz_iw()), dtype=np.int64)
             self._w = np.zeros(max(1, f.sz_w()))
+            self._lib = lib
+            self.backend = "c"
+            self.entry = "extension" if self._ext is not None else "ctypes"
+        if lib is not None and self._ext is None:
             # Persistent single-call buffers, stored transposed (CasADi is column-major).
             self._in_bufs = [np.zeros((c, r)) for r, c in self._in_shapes]
             self._out_bufs = [np.zeros((c, r)) for r, c in self._out_shapes]
@@ -311,9 +315,6 @@ class CompiledFunction:
             self._in_views = [b[0] if b.shape[0] == 1 else b.T for b in self._in_bufs]
             self._out_views = [b[0] if v else b.T
                                for b, v in zip(self._out_bufs, self._out_vec, strict=True)]
-            self._lib = lib
-            self.backend = "c"
-            self.entry = "extension" if self._ext is not None else "ctypes"
         self._ready = True
 
     def __call__(self, *inputs: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -362,6 +363,9 @@ class CompiledFunction:
             self._prepare()
         bc = broadcast or (False,) * len(inputs)
         n = next(np.shape(x)[0] for x, b in zip(inputs, bc, strict=True) if not b)
+        if n == 0:
+            return tuple(np.empty((0, r) if v else (0, r, c))
+                         for (r, c), v in zip(self._out_shapes, self._out_vec, strict=True))
         if self._lib is None:
             return self._batch_casadi(inputs, bc, n)
         ins, in_strides = [], []

@@ -298,3 +298,10 @@ def test_sampling_bounds_cover_every_angle_once():
     Q = r.random_configurations(2000, rng=np.random.default_rng(0))
     assert all(r.within_limits(q) for q in Q[:50])
     assert np.all(Q >= lo) and np.all(Q <= hi)
+
+
+@pytest.mark.parametrize("compile", [True, False])
+def test_empty_batch(compile):
+    r = robots.load("ur5", compile=compile)
+    assert r.fk_batch(np.zeros((0, 6))).shape == (0, 4, 4)
+    assert r.jacobian_batch(np.zeros((0, 6))).shape == (0, 6, 6)

@@ -354,3 +354,15 @@ def test_wrap_into_limits():
     np.testing.assert_allclose(wrap_into_limits(r, np.array([np.pi, 0, 0, 0]))[0], np.pi)
     for qq in (q, inside):  # same pose, whatever the wrapping
         np.testing.assert_allclose(r.fk(wrap_into_limits(r, qq)), r.fk(qq), atol=1e-12)
+
+
+def test_failed_runs_return_the_best_iterate():
+    r = robots.load("planar2r")
+    res = optik.solve(r, [3.0, 0.5], method="newton", q0=[0.3, 0.2], max_iter=100)
+    assert res.status == "max_iterations" and not res.success
+    assert res.error_norm == pytest.approx(res.history.error.min())
+    k = res.info["best_iteration"]
+    np.testing.assert_allclose(r.fk(res.q), r.fk(res.history.q[k]), atol=1e-12)
+    np.testing.assert_allclose(r.fk(res.info["last_q"]), r.fk(res.history.q[-1]), atol=1e-12)
+    assert res.position_error == pytest.approx(
+        np.linalg.norm(r.fk(res.q)[:2, 3] - [3.0, 0.5]), abs=1e-12)

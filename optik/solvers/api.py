@@ -188,7 +188,7 @@ def _package(robot: Robot, task: Task, out: IterationOutcome, method: str, q0: N
     }.get(out.status, "")
     return IKResult(
         q=q, success=success, status=out.status, iterations=out.iterations,
-        position_error=pos, orientation_error=ang, error_norm=out.e_hist[-1],
+        position_error=pos, orientation_error=ang, error_norm=out.error_norm,
         within_limits=within,
         history=History(np.array(out.q_hist), np.array(out.e_hist)),
         time=time.perf_counter() - t0, method=method, starts=starts, q0=q0.copy(),

@@ -49,6 +49,7 @@ class IterationOutcome:
     J: FArr
     T: FArr
     info: dict[str, Any] = field(default_factory=dict)
+    error_norm: float = 0.0  # norm of e at q
 
 
 def _norm_fn(norm: str) -> Callable[[FArr], float]:
@@ -270,6 +271,15 @@ def iterate(
             if nrm(dq) <= tol_q:
                 status = Status.STALLED
                 break
+    if status in (Status.MAX_ITERATIONS, Status.DIVERGED):
+        # The last iterate of a run that neither converged nor came to rest is arbitrary
+        # (a cycle, a blow-up): the best effort is the iterate with the smallest error.
+        kbest = int(np.argmin(e_hist))
+        if e_hist[kbest] < e_hist[-1]:
+            info["best_iteration"] = kbest
+            info["last_q"] = q.copy()
+            q = q_hist[kbest].copy()
+            e, J, T = ev(q)
     if status in (Status.STALLED, Status.MAX_ITERATIONS):
         # Evidence of a least-squares stationary point: e is orthogonal to range(J).
         g = J.T @ e
@@ -293,4 +303,4 @@ def iterate(
         info["damping"] = lambdas
     if phases:
         info["phases"] = phases
-    return IterationOutcome(q, status, k, q_hist, e_hist, e, J, T, info)
+    return IterationOutcome(q, status, k, q_hist, e_hist, e, J, T, info, nrm(e))

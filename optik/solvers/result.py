@@ -70,8 +70,11 @@ class IKResult:
     """The outcome of one IK solve (one solution).
 
     Attributes:
-        q: (dof,) final joint positions; revolute angles are brought into the joint limits
-            (or to (-pi, pi] for unlimited joints) by multiples of 2 pi when that is possible.
+        q: (dof,) final joint positions: the last iterate or, when the run hit ``max_iter``
+            or diverged, the iterate with the smallest error (the best effort; its index is
+            ``info["best_iteration"]`` and the last iterate ``info["last_q"]``). Revolute
+            angles are brought into the joint limits (or to (-pi, pi] for unlimited joints) by
+            multiples of 2 pi when that is possible.
         success: Target reached within tolerance *and* ``q`` within the joint limits.
         status: Why the solver stopped (:class:`Status`).
         iterations: Number of updates q^k -> q^(k+1) (the start q^0 is not counted).

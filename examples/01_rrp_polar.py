@@ -93,15 +93,18 @@ def main(argv: list[str] | None = None) -> dict:
                 if max_iter == LONG and runs[sname, mname, SHORT].status != \
                         optik.Status.MAX_ITERATIONS:
                     continue  # the longer run only matters where 15 iterations ran out
-                pos, _ = fk_errors(robot, res.q, TARGET)
+                # the textbook's "final q" is the last iterate (res.q is the best one when
+                # a run ends at max_iter)
+                q_last = res.history.q[-1]
+                pos, _ = fk_errors(robot, q_last, TARGET)
                 reached = pos <= COMMON["tol"]
-                sol = which(res.q) if reached else "-"
+                sol = which(q_last) if reached else "-"
                 results[sname, mname, max_iter] = {
                     "status": str(res.status), "iterations": res.iterations,
-                    "q": res.q.copy(), "position_error": pos, "solution": sol,
+                    "q": q_last.copy(), "position_error": pos, "solution": sol,
                     "reached": reached}
                 rows.append([f"{sname} {q0_str(q0)}", mname, max_iter, str(res.status),
-                             res.iterations, res.q, pos, sol, note(res)])
+                             res.iterations, q_last, pos, sol, note(res)])
     for a in analytic:
         rows.append(["(closed form)", "analytic", "-", a["status"], 0, a["q"],
                      a["position_error"], a["id"], a["label"]])

@@ -271,8 +271,7 @@ def _solve_analytic(robot: Robot, target: ArrayLike, opts: dict[str, Any]) -> li
     elapsed = time.perf_counter() - t0
     if not outcome.reachable:
         q = outcome.best_effort if outcome.best_effort is not None else _default_q0(robot)
-        T = robot.fk(q)
-        e = task.evaluate(q)[0]
+        e, _, T = task.evaluate(q)
         pos, ang = task.errors(T)
         return [IKResult(q=q, success=False, status=Status.UNREACHABLE, iterations=0,
                          position_error=pos, orientation_error=ang,
@@ -286,8 +285,7 @@ def _solve_analytic(robot: Robot, target: ArrayLike, opts: dict[str, Any]) -> li
         within = robot.within_limits(q)
         if opts["limits"] == "filter" and not within:
             continue
-        T = robot.fk(q)
-        e = task.evaluate(q)[0]
+        e, _, T = task.evaluate(q)  # one compiled call: error and pose
         pos, ang = task.errors(T)
         reached = pos <= opts["tol"] and ang <= opts["tol"]
         info: dict[str, Any] = {"closed_form": True}

@@ -4,8 +4,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 SLOW = os.environ.get("OPTIK_SLOW", "0") == "1"
+
+# CI runs the property tests on a fixed sequence of examples (reproducible); locally they
+# explore new examples on every run.
+settings.register_profile("ci", derandomize=True, print_blob=True)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 
 def pytest_collection_modifyitems(config, items):

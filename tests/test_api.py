@@ -136,3 +136,25 @@ def test_batch_with_broadcast_inputs(compile):
         np.testing.assert_allclose(J[k], Jk, atol=1e-14)
         np.testing.assert_allclose(Tq[k], Tk, atol=1e-14)
     np.testing.assert_allclose(e[0], 0, atol=1e-12)  # q_0 is on target
+
+
+def test_model_and_spatial_twins_compose_on_mx():
+    """What the NLP will do: the robot's function and the spatial twins on MX symbols."""
+    import casadi as ca
+
+    from optik.solvers.task import make_task
+    from optik.spatial import sym
+
+    r = optik.robots.load("panda")
+    q = ca.MX.sym("q", r.dof)
+    Td = ca.MX.sym("T_d", 4, 4)
+    T = r.function("fk").function(q)
+    e = ca.vertcat(Td[:3, 3] - T[:3, 3], sym.orientation_error(T[:3, :3], Td[:3, :3]))
+    f = ca.Function("e", [q, Td], [e, ca.jacobian(e, q)])
+    q0 = np.array([0.1, -0.3, 0.2, -1.8, 0.1, 1.6, 0.4])
+    target = r.fk(q0 + 0.05)
+    e_mx, de_mx = (np.array(v) for v in f(q0, target))
+    e_ref, J_ref, _ = make_task(r, target).evaluate(q0)
+    np.testing.assert_allclose(e_mx.ravel(), e_ref, atol=1e-12)
+    # de/dq = -J for the position rows (the orientation rows use the geometric J_omega)
+    np.testing.assert_allclose(de_mx[:3], -J_ref[:3], atol=1e-10)

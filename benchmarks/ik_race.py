@@ -3,7 +3,7 @@
     python3 benchmarks/ik_race.py [--n N] [--robots panda,ur5,xarm7] [--seed S] [--quick]
 
 The protocol of ``/work/shared/PEERS.md`` (TRAC-IK style). For each robot (the URDF chains of
-``_common.RACE``, trimmed to the base -> tip chain so that every library loads exactly the same
+``_benchlib.RACE``, trimmed to the base -> tip chain so that every library loads exactly the same
 kinematics): ``numpy.random.default_rng(seed)`` draws N joint configurations uniformly within
 the URDF limits, then N starts the same way (the same starts for every solver). The target is
 the full pose of the tip in the base frame by Pinocchio's FK. Each answer is re-checked outside
@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
-from _common import RACE, environment, erd_dir
+from _benchlib import RACE, environment, erd_dir
 
 import optik
 

@@ -16,7 +16,7 @@ import sys
 import numpy as np
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
-from _common import RACE, environment, erd_dir, per_call
+from _benchlib import RACE, environment, erd_dir, per_call
 
 import optik
 

@@ -12,6 +12,7 @@ BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
 
 
 def load(name):
+    """Import a benchmark script by path, without leaving its folder on sys.path."""
     sys.path.insert(0, str(BENCH))
     try:
         spec = importlib.util.spec_from_file_location(f"bench_{name}", BENCH / f"{name}.py")
@@ -20,6 +21,7 @@ def load(name):
         return mod
     finally:
         sys.path.remove(str(BENCH))
+        sys.modules.pop("_benchlib", None)
 
 
 def test_kinematics_benchmark_runs(capsys):

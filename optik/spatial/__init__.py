@@ -24,7 +24,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from optik.exceptions import InvalidInputError, NonFiniteError, ShapeError
+from optik._validate import as_array
+from optik.exceptions import InvalidInputError
 from optik.spatial import _generic as _g
 from optik.spatial._generic import ORIENTATION_ERRORS
 
@@ -61,17 +62,7 @@ FloatArray = NDArray[np.float64]
 
 def _arr(x: ArrayLike, name: str, shape: tuple[int, ...]) -> FloatArray:
     """``x`` as a finite float64 array of exactly ``shape``, else a specific error."""
-    try:
-        a = np.asarray(x, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInputError(
-            f"{name} must be a real numeric array of shape {shape}: {exc}"
-        ) from exc
-    if a.shape != shape:
-        raise ShapeError(name, str(shape), a.shape)
-    if not np.isfinite(a).all():
-        raise NonFiniteError(name, np.flatnonzero(~np.isfinite(a)).tolist())
-    return a
+    return as_array(x, shape, name)
 
 
 def _angle(a: ArrayLike, name: str) -> float:

@@ -337,7 +337,7 @@ def test_clamping_wraps_full_turn_joints_instead_of_pinning_them(ur5):
 
 
 def test_wrap_into_limits():
-    from optik.solvers.api import wrap_into_limits
+    from optik.joints import wrap_into_limits
 
     r = optik.Robot.from_dh([1, 1, 1, 1], [0, 0, 0, 0], [0, 0, 0, 0], joint_types="RRRP",
                             lower=[-np.inf, -1.0, 0.0, -1.0], upper=[np.inf, 1.0, 0.5, 1.0],

@@ -13,6 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .._validate import as_configuration
 from ..exceptions import InvalidOptionError, SolverNotFoundError
+from ..joints import Projector, default_start, same_configuration, wrap_into_limits
 from ..robot import Robot
 from .iterative import IterationOutcome, iterate
 from .result import History, IKResult, Status
@@ -137,39 +138,6 @@ def _gain(g: Any, m: int) -> NDArray[np.float64] | None:
     return K
 
 
-def wrap_into_limits(robot: Robot, q: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Shift revolute angles by multiples of 2 pi into the limits (or to (-pi, pi]).
-
-    An angle already within its limits is kept; one outside is moved to the equivalent angle
-    nearest to the middle of the limits (or to the finite bound), if that one is within them.
-    """
-    lo, hi, rev = robot._lower, robot._upper, robot._revolute
-    if not robot._free_revolute.any() and bool(np.all((q >= lo - 1e-12) & (q <= hi + 1e-12))):
-        return q.copy()  # the common case: nothing to wrap
-    two_pi = 2 * math.pi
-    fin_lo, fin_hi = np.isfinite(lo), np.isfinite(hi)
-    free = rev & ~fin_lo & ~fin_hi
-    wrap = free & ((q <= -math.pi) | (q > math.pi))
-    out = np.where(wrap, math.pi - np.mod(math.pi - q, two_pi), q)  # to (-pi, pi]
-    outside = rev & ~free & ((q < lo - 1e-12) | (q > hi + 1e-12))
-    if outside.any():
-        with np.errstate(invalid="ignore"):
-            mid = np.where(fin_lo & fin_hi, 0.5 * (lo + hi), np.where(fin_lo, lo, hi))
-        cand = q + two_pi * np.round((mid - q) / two_pi)
-        ok = outside & (cand >= lo - 1e-12) & (cand <= hi + 1e-12)
-        out = np.where(ok, cand, out)
-    return out
-
-
-def _default_q0(robot: Robot) -> NDArray[np.float64]:
-    """The middle of the limits; 0 (or the finite bound nearest to 0) where unlimited."""
-    lo, hi = robot._lower, robot._upper
-    q0 = np.clip(np.zeros(robot.dof), lo, hi)
-    both = np.isfinite(lo) & np.isfinite(hi)
-    q0[both] = 0.5 * (lo[both] + hi[both])
-    return q0
-
-
 def _package(robot: Robot, task: Task, out: IterationOutcome, method: str, q0: NDArray,
              t0: float, starts: int, tol: float) -> IKResult:
     q = wrap_into_limits(robot, out.q)
@@ -209,7 +177,7 @@ def _starts(robot: Robot, q0: ArrayLike | None, seed: int | None, *, random_firs
     if q0 is not None:
         first = as_configuration(q0, robot.dof, "q0")
     else:
-        first = draw() if random_first else _default_q0(robot)
+        first = draw() if random_first else default_start(robot)
     return first, draw
 
 
@@ -224,10 +192,9 @@ def _solve_iterative(robot: Robot, target: ArrayLike, method: str, q0: ArrayLike
     task = make_task(robot, target, frame=opts["frame"], task=opts["task"],
                      error=opts["error"], weights=opts["weights"])
     K = _gain(opts.get("gain"), len(task.rows))
-    clamp = (robot._lower, robot._upper) if opts["clamp_limits"] else None
+    clamp = Projector(robot) if opts["clamp_limits"] else None
     kw: dict[str, Any] = {"tol": opts["tol"], "tol_q": opts["tol_q"],
-                          "max_iter": opts["max_iter"], "norm": opts["norm"], "clamp": clamp,
-                          "revolute": robot._revolute}
+                          "max_iter": opts["max_iter"], "norm": opts["norm"], "clamp": clamp}
     for name in ("singular_tol", "damping", "alpha", "line_search", "switch_tol"):
         if name in opts:
             kw[name] = opts[name]
@@ -270,7 +237,7 @@ def _solve_analytic(robot: Robot, target: ArrayLike, opts: dict[str, Any]) -> li
     results: list[IKResult] = []
     elapsed = time.perf_counter() - t0
     if not outcome.reachable:
-        q = outcome.best_effort if outcome.best_effort is not None else _default_q0(robot)
+        q = outcome.best_effort if outcome.best_effort is not None else default_start(robot)
         e, _, T = task.evaluate(q)
         pos, ang = task.errors(T)
         return [IKResult(q=q, success=False, status=Status.UNREACHABLE, iterations=0,
@@ -347,13 +314,6 @@ def solve(robot: Robot, target: ArrayLike, *, method: str = "dls",
     return _solve_iterative(robot, target, method, q0, opts)[0]
 
 
-def _same(robot: Robot, a: NDArray, b: NDArray, tol: float) -> bool:
-    d = a - b
-    rev = robot._revolute
-    d[rev] = np.remainder(d[rev] + math.pi, 2 * math.pi) - math.pi
-    return bool(np.max(np.abs(d)) <= tol)
-
-
 def solve_all(robot: Robot, target: ArrayLike, *, method: str,
               q0: ArrayLike | None = None, **options: Any) -> list[IKResult]:
     """Every distinct solution found.
@@ -382,6 +342,7 @@ def solve_all(robot: Robot, target: ArrayLike, *, method: str,
     runs = _solve_iterative(robot, target, method, q0, opts, keep_all=True)
     found: list[IKResult] = []
     for r in runs:
-        if r.success and not any(_same(robot, r.q, f.q, opts["dedup_tol"]) for f in found):
+        if r.success and not any(same_configuration(robot, r.q, f.q, opts["dedup_tol"])
+                                 for f in found):
             found.append(r)
     return found

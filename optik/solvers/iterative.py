@@ -120,8 +120,7 @@ def iterate(
     tol_q: float,
     max_iter: int,
     norm: str,
-    clamp: tuple[FArr, FArr] | None,
-    revolute: FArr | None = None,
+    clamp: Callable[[FArr], FArr] | None,
     singular_tol: float | None = None,
     damping: float | str = "adaptive",
     alpha: float = 1.0,
@@ -139,9 +138,8 @@ def iterate(
         tol_q: Joint-increment tolerance (in ``norm``).
         max_iter: Maximum number of updates.
         norm: ``"2"`` or ``"max"``.
-        clamp: (lower, upper) to keep every iterate within, or ``None``.
-        revolute: (dof,) bool, the revolute joints: with ``clamp``, their angles are wrapped
-            by multiples of 2 pi into the limits where possible before clipping.
+        clamp: Projection keeping every iterate within the limits
+            (:class:`optik.joints.Projector`), or ``None``.
         singular_tol: Singularity threshold (newton: ``None`` disables the check; hybrid:
             the conditioning needed to switch to Newton).
         damping: DLS damping lambda, or ``"adaptive"``.
@@ -156,21 +154,8 @@ def iterate(
     nrm = _norm_fn(norm)
     ev = task.evaluate
 
-    if clamp is not None:
-        lo, hi = clamp[0], clamp[1]
-        # revolute joints with finite limits: an angle outside them is first shifted by a
-        # multiple of 2 pi into them (the same configuration), and only clipped if none fits
-        turn = np.asarray(revolute if revolute is not None else np.zeros(lo.shape, bool)) \
-            & np.isfinite(lo) & np.isfinite(hi)
-        lo_t = np.where(turn, lo, 0.0)
-
     def project(q: FArr) -> FArr:
-        if clamp is None:
-            return q
-        if turn.any():
-            shifted = lo_t + np.mod(q - lo_t, 2 * math.pi)
-            q = np.where(turn & ((q < lo) | (q > hi)) & (shifted <= hi), shifted, q)
-        return np.clip(q, lo, hi)
+        return q if clamp is None else clamp(q)
 
     q = project(np.array(q0, dtype=float))
     e, J, T = ev(q)

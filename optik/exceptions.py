@@ -148,11 +148,14 @@ class SolverNotFoundError(OptikError, ValueError):
 
     Attributes:
         name: The name asked for.
+        kind: What was asked for (``"method"``, ``"QP backend"``, ...).
         available: The names that can be used.
     """
 
-    def __init__(self, name: str, available: Iterable[str], hint: str = "") -> None:
+    def __init__(self, name: str, available: Iterable[str], hint: str = "", *,
+                 kind: str = "method") -> None:
         self.name = name
+        self.kind = kind
         self.available = sorted(available)
-        msg = f"unknown method {name!r}; available: [{_listing(self.available)}]"
+        msg = f"unknown {kind} {name!r}; available: [{_listing(self.available)}]"
         super().__init__(msg + (f". {hint}" if hint else ""))

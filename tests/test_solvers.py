@@ -226,7 +226,7 @@ def test_unknown_method_and_options(ur5):
             optik.solve(ur5, T, method=method, **bad)
     assert optik.method_options("newton")["singular_tol"] is None
     with pytest.raises(TypeError):
-        optik.solvers.METHODS["newton"]["tol"] = 1.0  # the defaults are read-only
+        optik.solvers.get("newton").options.defaults["tol"] = 1.0  # read-only
     assert issubclass(optik.InvalidOptionError, optik.OptikError)
 
 

@@ -1,8 +1,18 @@
-"""IK solvers. Every one returns an :class:`~optik.solvers.result.IKResult`."""
+"""IK solvers. Every one returns an :class:`~optik.solvers.result.IKResult`.
 
-from .api import METHODS, method_options, solve, solve_all
+Methods are registered by name (:mod:`.registry`); importing this package registers the
+built-in ones, one module each.
+"""
+
+from . import closed_form, dls, hybrid, newton, transpose
+from .api import method_options, solve, solve_all
+from .iterative import COMMON_OPTIONS, Context, Stepper, iterative_method
+from .options import Option, OptionSpec
+from .registry import Method, get, method_names, register, unregister
 from .result import History, IKResult, Status
 from .task import ERRORS, TASKS, Task, make_task
 
-__all__ = ["ERRORS", "METHODS", "TASKS", "History", "IKResult", "Status", "Task", "make_task",
-           "method_options", "solve", "solve_all"]
+__all__ = ["COMMON_OPTIONS", "ERRORS", "TASKS", "Context", "History", "IKResult", "Method",
+           "Option", "OptionSpec", "Status", "Stepper", "Task", "closed_form", "dls", "get",
+           "hybrid", "iterative_method", "make_task", "method_names", "method_options",
+           "newton", "register", "solve", "solve_all", "transpose", "unregister"]

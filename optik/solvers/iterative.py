@@ -1,39 +1,117 @@
-"""The classical iterative IK methods, exactly as the textbooks write them.
+"""The engine every classical iterative method runs on: loop, stopping rule, restarts, result.
 
-All methods iterate ``q^(k+1) = q^k + dq^k`` on the compiled task ``(e, J) = task(q)`` (one
-compiled call per evaluation) and stop at the first ``k`` with ``||e(q^k)|| <= tol``, or
-``||q^k - q^(k-1)|| <= tol_q``, or ``k = max_iter``:
+A method supplies only its update rule, as a :class:`Stepper` (see :mod:`.newton`,
+:mod:`.dls`, :mod:`.transpose`, :mod:`.hybrid`); this module owns what they share:
 
-- ``newton``: ``dq = J^-1 e`` (square ``J``), ``J^+ e`` otherwise. With ``singular_tol`` set,
-  it stops with status ``singular`` *before* a step where ``|det J|`` (square) or the smallest
-  singular value (non-square) is below it. Without the check an exactly singular ``J`` is
-  handled by the pseudo-inverse, so the iteration never produces NaN.
-- ``dls``: damped least squares ``dq = J^T (J J^T + lambda^2 I)^-1 e``, with a fixed
-  ``damping`` lambda or ``"adaptive"`` (lambda^2 = 1/2 ||e||^2 + 1e-6, after Sugihara).
-- ``transpose``: the gradient method ``dq = alpha J^T K e`` (gain matrix ``K``), with an
-  optional Armijo backtracking on ``1/2 e^T K e``.
-- ``hybrid``: gradient steps until ``||e|| <= switch_tol`` (default 1) and
-  ``sigma_min(J) >= singular_tol``, then Newton steps (a Newton step that increases the
-  error is replaced by a gradient step).
+- ``q^(k+1) = q^k + dq^k`` on the compiled task ``(e, J) = task(q)`` (one compiled call per
+  evaluation), optionally projected into the joint limits (``clamp_limits``);
+- the stopping rule: the first ``k`` with ``||e(q^k)|| <= tol`` *and* the target reached in
+  task units (metres and radians on the components the task constrains, whatever the weights
+  or the orientation-error kind), or ``||q^k - q^(k-1)|| <= tol_q``, or ``k = max_iter``, or
+  the ``timeout``;
+- the evidence: a blow-up test, the best iterate of a run that did not come to rest, the
+  least-squares stationarity test behind ``unreachable``, a bounded history;
+- seeded restarts within the limits and the packaging into an :class:`IKResult`.
+
+:func:`iterative_method` turns a stepper class into a registered :class:`Method`.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from .result import Status
-from .task import Task
+from .._validate import as_configuration
+from ..joints import Projector, default_start, same_configuration, wrap_into_limits
+from ..robot import Robot
+from . import options as op
+from .registry import Method
+from .result import History, IKResult, Status
+from .task import ERRORS, TASKS, Task, make_task
 
-__all__ = ["IterationOutcome", "iterate"]
+__all__ = ["COMMON_OPTIONS", "Context", "IterationOutcome", "Stepper", "iterate",
+           "iterative_method"]
 
 FArr = NDArray[Any]
 _DIVERGE = 1e8  # ||e|| or ||q|| beyond this is a blow-up
+#: At most this many iterates are kept in a result's history (the last one always is).
+HISTORY_CAP = 10_000
+
+#: Options every iterative method takes.
+COMMON_OPTIONS = op.OptionSpec(
+    op.Option("frame", None, op.optional(op.anything), "driven frame (default: the tip)"),
+    op.Option("task", None, op.optional(op.choice(*TASKS)),
+              "'pose' (default for a (4, 4) target), 'position' or 'orientation'"),
+    op.Option("error", "rotvec", op.choice(*ERRORS), "orientation-error kind"),
+    op.Option("weights", None, op.anything, "per-component weights (6,) or (3,)"),
+    op.Option("tol", 1e-6, op.number(), "task-error tolerance (and [m] / [rad] for success)"),
+    op.Option("tol_q", 1e-10, op.number(strict=False), "joint-increment tolerance"),
+    op.Option("max_iter", 100, op.integer(minimum=1), "maximum number of updates"),
+    op.Option("norm", "2", op.choice("2", "max"), "norm of the stopping rule"),
+    op.Option("restarts", 0, op.integer(minimum=0), "extra seeded random starts"),
+    op.Option("seed", 0, op.seed, "seed of the random starts"),
+    op.Option("clamp_limits", False, op.boolean, "keep every iterate within the limits"),
+    op.Option("timeout", None, op.optional(op.number()),
+              "wall-time budget of the whole solve [s] (None: none)"),
+    op.Option("history", True, op.boolean,
+              f"keep the iterates (at most {HISTORY_CAP}); False keeps the first and last"),
+)
+#: What :func:`optik.solve_all` adds for an iterative method.
+_ALL_OPTIONS = (op.Option("dedup_tol", 1e-4, op.number(),
+                          "two solutions closer than this [rad] / [m] are one"),)
+_ALL_RESTARTS = 50
+
+
+# ---------------------------------------------------------------------------- update rules
+@dataclass
+class Context:
+    """What an update rule may use during one run.
+
+    Attributes:
+        evaluate: ``evaluate(q) -> (e, J)``, the compiled task.
+        project: Keeps a configuration within the limits (identity without clamping).
+        norm: The norm of the stopping rule.
+        options: The validated options of the call.
+        dim: The number of rows of ``e``.
+        info: The run's evidence; a stepper adds its own entries.
+    """
+
+    evaluate: Callable[[FArr], tuple[FArr, FArr]]
+    project: Callable[[FArr], FArr]
+    norm: Callable[[FArr], float]
+    options: dict[str, Any]
+    dim: int
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+class Stepper:
+    """One method's update rule; a new instance per run (it may keep state).
+
+    Subclasses implement :meth:`step`; they may read ``ctx.options`` in ``__init__``.
+
+    Args:
+        ctx: The run's :class:`Context`.
+    """
+
+    #: Gain matrix K of the merit 1/2 e^T K e (None: identity), for the stationarity test.
+    gain: FArr | None = None
+
+    def __init__(self, ctx: Context) -> None:
+        self.ctx = ctx
+
+    def step(self, q: FArr, e: FArr, J: FArr, k: int
+             ) -> tuple[FArr, FArr, FArr] | Status:
+        """The next iterate ``(q, e, J)``, or a :class:`Status` to stop before stepping."""
+        raise NotImplementedError
+
+    def finish(self) -> None:
+        """Called once at the end of the run (to move per-step records into ``ctx.info``)."""
 
 
 @dataclass
@@ -47,7 +125,6 @@ class IterationOutcome:
     e_hist: list[float]
     e: FArr
     J: FArr
-    T: FArr
     info: dict[str, Any] = field(default_factory=dict)
     error_norm: float = 0.0  # norm of e at q
 
@@ -56,34 +133,6 @@ def _norm_fn(norm: str) -> Callable[[FArr], float]:
     if norm == "max":
         return lambda v: float(np.max(np.abs(v))) if v.size else 0.0
     return lambda v: float(math.sqrt(float(v @ v)))
-
-
-def _pinv_step(J: FArr, e: FArr) -> FArr:
-    return np.linalg.lstsq(J, e, rcond=None)[0]
-
-
-def _newton_step(J: FArr, e: FArr) -> FArr:
-    if J.shape[0] == J.shape[1]:
-        try:
-            dq = np.linalg.solve(J, e)
-            if np.isfinite(dq).all():
-                return dq
-        except np.linalg.LinAlgError:
-            pass
-    return _pinv_step(J, e)
-
-
-def _singularity(J: FArr) -> tuple[str, float]:
-    """The textbook singularity measure: |det J| (square) or sigma_min (otherwise)."""
-    if J.shape[0] == J.shape[1]:
-        return "det", float(abs(np.linalg.det(J)))
-    s = np.linalg.svd(J, compute_uv=False)
-    return "sigma_min", float(s[-1]) if s.size else 0.0
-
-
-def _sigma_min(J: FArr) -> float:
-    s = np.linalg.svd(J, compute_uv=False)
-    return float(s[-1]) if s.size else 0.0
 
 
 def _min_curvature(ev: Callable, q: FArr, K: FArr | None, h: float = 1e-5) -> float:
@@ -96,7 +145,7 @@ def _min_curvature(ev: Callable, q: FArr, K: FArr | None, h: float = 1e-5) -> fl
     for i in range(n):
         dq = np.zeros(n)
         dq[i] = h
-        gp = [(-J.T @ (K @ e if K is not None else e)) for e, J, _ in (ev(q + dq), ev(q - dq))]
+        gp = [(-J.T @ (K @ e if K is not None else e)) for e, J in (ev(q + dq), ev(q - dq))]
         H[:, i] = (gp[0] - gp[1]) / (2 * h)
     H = 0.5 * (H + H.T)
     lam = np.linalg.eigvalsh(H)
@@ -104,139 +153,52 @@ def _min_curvature(ev: Callable, q: FArr, K: FArr | None, h: float = 1e-5) -> fl
     return float(lam[0] / scale)
 
 
-def _dls_step(J: FArr, e: FArr, lam2: float) -> FArr:
-    m, n = J.shape
-    if m <= n:
-        return J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(m), e)
-    return np.linalg.solve(J.T @ J + lam2 * np.eye(n), J.T @ e)
-
-
-def iterate(
-    task: Task,
-    q0: FArr,
-    method: str,
-    *,
-    tol: float,
-    tol_q: float,
-    max_iter: int,
-    norm: str,
-    clamp: Callable[[FArr], FArr] | None,
-    singular_tol: float | None = None,
-    damping: float | str = "adaptive",
-    alpha: float = 1.0,
-    gain: FArr | None = None,
-    line_search: str | None = None,
-    switch_tol: float = 1.0,
-) -> IterationOutcome:
-    """Run one iterative method from ``q0``.
+def iterate(stepper_cls: type[Stepper], ctx: Context, q0: FArr, *,
+            accept: Callable[[FArr], bool] | None = None, deadline: float | None = None
+            ) -> IterationOutcome:
+    """Run one update rule from ``q0`` to a stop.
 
     Args:
-        task: The compiled task.
+        stepper_cls: The method's update rule.
+        ctx: Task evaluation, projection, norm and options (``tol``, ``tol_q``,
+            ``max_iter``, ``history``).
         q0: (dof,) start.
-        method: ``"newton"``, ``"dls"``, ``"transpose"`` or ``"hybrid"``.
-        tol: Task-error tolerance (in ``norm``).
-        tol_q: Joint-increment tolerance (in ``norm``).
-        max_iter: Maximum number of updates.
-        norm: ``"2"`` or ``"max"``.
-        clamp: Projection keeping every iterate within the limits
-            (:class:`optik.joints.Projector`), or ``None``.
-        singular_tol: Singularity threshold (newton: ``None`` disables the check; hybrid:
-            the conditioning needed to switch to Newton).
-        damping: DLS damping lambda, or ``"adaptive"``.
-        alpha: Gradient step (transpose, hybrid).
-        gain: (m, m) gain matrix K (default identity).
-        line_search: ``"armijo"`` or ``None``.
-        switch_tol: Hybrid: error norm below which Newton steps start.
+        accept: ``accept(q)``: whether ``q`` reaches the target in task units; tested only
+            once the error norm meets ``tol`` (``None``: the norm test alone).
+        deadline: ``time.perf_counter()`` value at which to stop with ``timeout``.
 
     Returns:
-        The outcome, with the whole history.
+        The outcome, with the (bounded) history.
     """
-    nrm = _norm_fn(norm)
-    ev = task.evaluate
+    o = ctx.options
+    tol, tol_q, max_iter = o["tol"], o["tol_q"], o["max_iter"]
+    keep = o.get("history", True)
+    nrm, ev, info = ctx.norm, ctx.evaluate, ctx.info
+    stepper = stepper_cls(ctx)
 
-    def project(q: FArr) -> FArr:
-        return q if clamp is None else clamp(q)
+    q = ctx.project(np.array(q0, dtype=float))
+    e, J = ev(q)
+    en = nrm(e)
+    q_hist, e_hist = [q.copy()], [en]
+    best_q, best_en, best_k = q, en, 0
 
-    q = project(np.array(q0, dtype=float))
-    e, J, T = ev(q)
-    q_hist, e_hist = [q.copy()], [nrm(e)]
-    info: dict[str, Any] = {}
-    measures: list[float] = []
-    steps: list[float] = []
-    lambdas: list[float] = []
-    phases: list[str] = []
-    K = gain
-
-    def grad_dir(J: FArr, e: FArr) -> FArr:
-        return J.T @ (K @ e if K is not None else e)
-
-    def merit(e: FArr) -> float:
-        return 0.5 * float(e @ (K @ e if K is not None else e))
-
-    def gradient_step(q: FArr, e: FArr, J: FArr):
-        d = grad_dir(J, e)
-        t = alpha
-        if line_search == "armijo":
-            f0, slope = merit(e), float(d @ d)
-            for _ in range(40):
-                qt = project(q + t * d)
-                et, Jt, Tt = ev(qt)
-                if np.isfinite(et).all() and merit(et) <= f0 - 1e-4 * t * slope:
-                    steps.append(t)
-                    return qt, et, Jt, Tt
-                t *= 0.5
-            steps.append(t)
-            return qt, et, Jt, Tt
-        steps.append(t)
-        qt = project(q + t * d)
-        return (qt, *ev(qt))
+    def done(q: FArr, en: float) -> bool:
+        return en <= tol and (accept is None or accept(q))
 
     status = Status.MAX_ITERATIONS
     k = 0
-    if e_hist[0] <= tol:
+    if done(q, en):
         status = Status.CONVERGED
     else:
-        newton_phase = False
         while k < max_iter:
-            if method == "newton":
-                if singular_tol is not None:
-                    kind, val = _singularity(J)
-                    measures.append(val)
-                    info["singularity_measure"] = kind
-                    if val < singular_tol:
-                        status = Status.SINGULAR
-                        info[kind] = val
-                        break
-                q_new = project(q + _newton_step(J, e))
-                e_new, J_new, T_new = ev(q_new)
-            elif method == "dls":
-                lam2 = (0.5 * float(e @ e) + 1e-6) if damping == "adaptive" \
-                    else float(damping) ** 2
-                lambdas.append(math.sqrt(lam2))
-                q_new = project(q + _dls_step(J, e, lam2))
-                e_new, J_new, T_new = ev(q_new)
-            elif method == "transpose":
-                q_new, e_new, J_new, T_new = gradient_step(q, e, J)
-            elif method == "hybrid":
-                well_conditioned = _sigma_min(J) >= (singular_tol or 0.0)
-                if not newton_phase and well_conditioned and nrm(e) <= switch_tol:
-                    newton_phase = True
-                    info.setdefault("switched_at", k)
-                elif newton_phase and not well_conditioned:
-                    newton_phase = False  # conditioning lost: back to the gradient
-                if newton_phase:
-                    q_new = project(q + _newton_step(J, e))
-                    e_new, J_new, T_new = ev(q_new)
-                    if not (np.isfinite(e_new).all() and nrm(e_new) < nrm(e)):
-                        q_new, e_new, J_new, T_new = gradient_step(q, e, J)
-                        phases.append("gradient")
-                    else:
-                        phases.append("newton")
-                else:
-                    q_new, e_new, J_new, T_new = gradient_step(q, e, J)
-                    phases.append("gradient")
-            else:  # pragma: no cover - guarded by the API
-                raise ValueError(method)
+            if deadline is not None and time.perf_counter() > deadline:
+                status = Status.TIMEOUT
+                break
+            nxt = stepper.step(q, e, J, k)
+            if isinstance(nxt, Status):
+                status = nxt
+                break
+            q_new, e_new, J_new = nxt
             # one cheap test for NaN, inf and blow-up (NaN fails every comparison)
             if not (float(q_new @ q_new) < _DIVERGE**2 and float(e_new @ e_new) < _DIVERGE**2
                     and math.isfinite(float(J_new.sum()))):
@@ -246,25 +208,32 @@ def iterate(
                     info["rejected_step_norm"] = float(np.linalg.norm(q_new - q))
                 break
             dq = q_new - q
-            q, e, J, T = q_new, e_new, J_new, T_new
+            q, e, J = q_new, e_new, J_new
             k += 1
-            q_hist.append(q.copy())
-            e_hist.append(nrm(e))
-            if e_hist[-1] <= tol:
+            en = nrm(e)
+            if keep and len(q_hist) < HISTORY_CAP:
+                q_hist.append(q.copy())
+                e_hist.append(en)
+            if en < best_en:
+                best_q, best_en, best_k = q, en, k
+            if done(q, en):
                 status = Status.CONVERGED
                 break
             if nrm(dq) <= tol_q:
                 status = Status.STALLED
                 break
-    if status in (Status.MAX_ITERATIONS, Status.DIVERGED):
+    if len(q_hist) - 1 != k:  # the history was capped or not kept: the last iterate closes it
+        info["history_truncated"] = True
+        q_hist.append(q.copy())
+        e_hist.append(en)
+    if status in (Status.MAX_ITERATIONS, Status.DIVERGED, Status.TIMEOUT) and best_en < en:
         # The last iterate of a run that neither converged nor came to rest is arbitrary
         # (a cycle, a blow-up): the best effort is the iterate with the smallest error.
-        kbest = int(np.argmin(e_hist))
-        if e_hist[kbest] < e_hist[-1]:
-            info["best_iteration"] = kbest
-            info["last_q"] = q.copy()
-            q = q_hist[kbest].copy()
-            e, J, T = ev(q)
+        info["best_iteration"] = best_k
+        info["last_q"] = q.copy()
+        q = best_q.copy()
+        e, J = ev(q)
+        en = nrm(e)
     if status in (Status.STALLED, Status.MAX_ITERATIONS):
         # Evidence of a least-squares stationary point: e is orthogonal to range(J).
         g = J.T @ e
@@ -274,18 +243,142 @@ def iterate(
         if cosine <= 1e-6 and status == Status.STALLED:
             # Stationary: a local minimum of 1/2 ||e||^2 (the least-squares best effort) or a
             # saddle (typically a singular configuration from which the target is reachable).
-            lam = _min_curvature(ev, q, K)
+            lam = _min_curvature(ev, q, stepper.gain)
             info["min_curvature"] = lam
             if lam >= -1e-6:
                 status = Status.UNREACHABLE
             else:
                 info["saddle"] = True
-    if measures:
-        info["singularity_history"] = measures
-    if steps:
-        info["step_sizes"] = steps
-    if lambdas:
-        info["damping"] = lambdas
-    if phases:
-        info["phases"] = phases
-    return IterationOutcome(q, status, k, q_hist, e_hist, e, J, T, info, nrm(e))
+    stepper.finish()
+    return IterationOutcome(q, status, k, q_hist, e_hist, e, J, info, en)
+
+
+# ---------------------------------------------------------------------------- one solve
+_MESSAGES = {
+    Status.MAX_ITERATIONS: "max_iter reached before the error met tol",
+    Status.STALLED: "joint increment below tol_q before the error met tol",
+    Status.SINGULAR: "singularity check stopped the method before the step",
+    Status.DIVERGED: "the iteration blew up; the last finite iterate is returned",
+    Status.UNREACHABLE: "came to rest at a least-squares stationary point with the error "
+                        "above tol (target out of reach, or a local minimum): best effort",
+    Status.TIMEOUT: "the time budget ran out before the error met tol: best effort",
+}
+
+
+def _package(robot: Robot, task: Task, out: IterationOutcome, method: str, q0: FArr,
+             t0: float, starts: int, tol: float) -> IKResult:
+    q = wrap_into_limits(robot, out.q)
+    within = robot.within_limits(q)
+    pos, ang = task.errors(robot.fk(q, task.frame))
+    success = out.status == Status.CONVERGED and within
+    msg = ("task error below tol" + ("" if within else ", but q is outside the joint limits")
+           if out.status == Status.CONVERGED else _MESSAGES.get(out.status, ""))
+    return IKResult(
+        q=q, success=success, status=out.status, iterations=out.iterations,
+        position_error=pos, orientation_error=ang, error_norm=out.error_norm,
+        within_limits=within,
+        history=History(np.array(out.q_hist), np.array(out.e_hist)),
+        time=time.perf_counter() - t0, method=method, starts=starts, q0=q0.copy(),
+        info={**out.info, "tol": tol}, message=msg,
+    )
+
+
+def _starts(robot: Robot, q0: ArrayLike | None, seed: int | None, *, random_first: bool
+            ) -> tuple[FArr, Callable[[], FArr]]:
+    """The first start and a generator of seeded random starts within the limits."""
+    state: list = []  # the generator and bounds, made on the first draw
+
+    def draw() -> FArr:
+        if not state:
+            state.extend([np.random.default_rng(seed), *robot.sampling_bounds()])
+        return state[0].uniform(state[1], state[2])
+
+    if q0 is not None:
+        first = as_configuration(q0, robot.dof, "q0")
+    else:
+        first = draw() if random_first else default_start(robot)
+    return first, draw
+
+
+def run_iterative(stepper_cls: type[Stepper], name: str, robot: Robot, target: ArrayLike,
+                  q0: ArrayLike | None, opts: dict[str, Any], *, keep_all: bool = False
+                  ) -> list[IKResult]:
+    """Run ``stepper_cls`` from q0 and up to ``restarts`` seeded random starts.
+
+    With ``keep_all`` every run is returned (and, without ``q0``, every start is random);
+    otherwise the first success, or the best attempt.
+    """
+    t0 = time.perf_counter()
+    deadline = None if opts["timeout"] is None else t0 + opts["timeout"]
+    task = make_task(robot, target, frame=opts["frame"], task=opts["task"],
+                     error=opts["error"], weights=opts["weights"])
+    tol = opts["tol"]
+
+    def evaluate(q: FArr) -> tuple[FArr, FArr]:
+        e, J, _ = task.evaluate(q)
+        return e, J
+
+    def accept(q: FArr) -> bool:
+        return task.reached(robot.fk(q, task.frame), tol_p=tol, tol_r=tol)
+
+    project = Projector(robot) if opts["clamp_limits"] else (lambda q: q)
+    nrm = _norm_fn(opts["norm"])
+    first, draw = _starts(robot, q0, opts["seed"], random_first=keep_all)
+    results: list[IKResult] = []
+    best: IKResult | None = None
+    total_iter = 0
+    s = 0
+    for s in range(opts["restarts"] + 1):
+        if s > 0 and deadline is not None and time.perf_counter() > deadline:
+            break
+        start = first if s == 0 else draw()
+        ts = time.perf_counter()
+        ctx = Context(evaluate, project, nrm, opts, len(task.rows))
+        out = iterate(stepper_cls, ctx, start, accept=accept, deadline=deadline)
+        total_iter += out.iterations
+        res = _package(robot, task, out, name, start, ts if keep_all else t0, s + 1, tol)
+        if keep_all:
+            results.append(res)
+            continue
+        if best is None or (res.success and not best.success) or (
+                res.success == best.success and res.error_norm < best.error_norm):
+            best = res
+        if res.success:
+            break
+    if keep_all:
+        return results
+    assert best is not None
+    best.starts = s + 1
+    best.time = time.perf_counter() - t0
+    best.info["total_iterations"] = total_iter
+    return [best]
+
+
+def iterative_method(name: str, stepper_cls: type[Stepper], *options: op.Option,
+                     summary: str = "") -> Method:
+    """A :class:`Method` from an update rule: the common options plus ``options``.
+
+    :func:`optik.solve` runs it from ``q0`` and the restarts, returning the first success or
+    the best attempt; :func:`optik.solve_all` runs every start (``restarts`` default 50) and
+    returns the distinct successes (``dedup_tol``, angles modulo 2 pi).
+    """
+    spec = COMMON_OPTIONS.extend(*options)
+    all_spec = spec.extend(*_ALL_OPTIONS).extend(
+        op.Option("restarts", _ALL_RESTARTS, op.integer(minimum=0), "seeded random starts"),
+        replace=True)
+
+    def run(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[str, Any]
+            ) -> IKResult:
+        return run_iterative(stepper_cls, name, robot, target, q0, opts)[0]
+
+    def run_all(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[str, Any]
+                ) -> list[IKResult]:
+        runs = run_iterative(stepper_cls, name, robot, target, q0, opts, keep_all=True)
+        found: list[IKResult] = []
+        for r in runs:
+            if r.success and not any(same_configuration(robot, r.q, f.q, opts["dedup_tol"])
+                                     for f in found):
+                found.append(r)
+        return found
+
+    return Method(name, spec, run, run_all, all_spec, summary)

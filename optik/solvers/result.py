@@ -27,6 +27,7 @@ class Status(str, Enum):
             error to first order) with the error above tolerance -- the result is then the
             least-squares best effort.
         INFEASIBLE: The constraints cannot be met (QP/NLP methods).
+        TIMEOUT: The time budget (``timeout``) ran out first; the best effort is returned.
     """
 
     CONVERGED = "converged"
@@ -36,6 +37,7 @@ class Status(str, Enum):
     DIVERGED = "diverged"
     UNREACHABLE = "unreachable"
     INFEASIBLE = "infeasible"
+    TIMEOUT = "timeout"
 
     def __str__(self) -> str:
         return self.value

@@ -1,0 +1,228 @@
+"""Method options that validate themselves: one :class:`Option` per name, grouped in a spec.
+
+A method declares its options once (name, default, checker, one line of documentation); the
+spec rejects unknown names with the list of valid ones, checks each value, and shows the
+defaults (:func:`optik.method_options`). Checkers are small reusable functions, so the same
+rule ("a finite number > 0") is written once for every option and every method.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from ..exceptions import InvalidOptionError
+
+__all__ = [
+    "Option",
+    "OptionSpec",
+    "anything",
+    "boolean",
+    "choice",
+    "either",
+    "integer",
+    "mapping_or_none",
+    "number",
+    "optional",
+    "seed",
+]
+
+Checker = Callable[[str, Any], Any]
+
+
+@dataclass(frozen=True)
+class Option:
+    """One option of a method.
+
+    Attributes:
+        name: The keyword name.
+        default: The default value (must pass ``check``).
+        check: ``check(name, value) -> value``: returns the (normalised) value or raises
+            :class:`~optik.exceptions.InvalidOptionError`.
+        doc: One line: meaning and units.
+    """
+
+    name: str
+    default: Any
+    check: Checker
+    doc: str = ""
+
+
+class OptionSpec:
+    """The options one method takes.
+
+    Args:
+        *options: The options, in documentation order.
+    """
+
+    def __init__(self, *options: Option) -> None:
+        names = [o.name for o in options]
+        if len(set(names)) != len(names):
+            raise ValueError(f"duplicate option names in {names}")
+        self._options: dict[str, Option] = {o.name: o for o in options}
+        self.defaults: Mapping[str, Any] = MappingProxyType({o.name: o.default for o in options})
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._options
+
+    def __iter__(self):
+        return iter(self._options.values())
+
+    @property
+    def names(self) -> list[str]:
+        """The option names, sorted."""
+        return sorted(self._options)
+
+    def doc(self, name: str) -> str:
+        """The documentation line of option ``name``."""
+        return self._options[name].doc
+
+    def extend(self, *options: Option, replace: bool = False) -> OptionSpec:
+        """A new spec with more options (``replace=True``: same-named ones are replaced)."""
+        merged = dict(self._options)
+        for o in options:
+            if o.name in merged and not replace:
+                raise ValueError(f"option {o.name!r} already exists")
+            merged[o.name] = o
+        return OptionSpec(*merged.values())
+
+    def without(self, *names: str) -> OptionSpec:
+        """A new spec without the named options."""
+        return OptionSpec(*(o for n, o in self._options.items() if n not in names))
+
+    def validate(self, given: Mapping[str, Any], *, method: str) -> dict[str, Any]:
+        """Every option's value: the given ones checked, the others their defaults.
+
+        Raises:
+            InvalidOptionError: An unknown option (the message lists the valid ones), or a
+                value its checker refuses.
+        """
+        bad = sorted(set(given) - set(self._options))
+        if bad:
+            raise InvalidOptionError(
+                f"method {method!r} does not take option(s) {bad}; it takes: {self.names}",
+                option=bad[0], valid=self._options,
+            )
+        out = dict(self.defaults)
+        for name, value in given.items():
+            out[name] = self._options[name].check(name, value)
+        return out
+
+
+# ---------------------------------------------------------------------------- checkers
+def _is_real(v: Any) -> bool:
+    return isinstance(v, numbers.Real) and not isinstance(v, bool | np.bool_)
+
+
+def number(*, minimum: float | None = 0.0, strict: bool = True,
+           maximum: float | None = None) -> Checker:
+    """A finite real number (numpy scalars of any float/int type accepted) in a range.
+
+    Args:
+        minimum: Lower bound (``None``: none).
+        strict: Whether the lower bound is excluded (``> minimum``) or included (``>=``).
+        maximum: Upper bound, included (``None``: none).
+    """
+    rel = ">" if strict else ">="
+
+    def check(name: str, v: Any) -> float:
+        ok = _is_real(v) and math.isfinite(float(v))
+        if ok and minimum is not None:
+            ok = float(v) > minimum if strict else float(v) >= minimum
+        if ok and maximum is not None:
+            ok = float(v) <= maximum
+        if not ok:
+            rng = (f" {rel} {minimum:g}" if minimum is not None else "") + (
+                f" and <= {maximum:g}" if maximum is not None else "")
+            raise InvalidOptionError(f"option {name} must be a finite number{rng}, got {v!r}",
+                                     option=name)
+        return float(v)
+
+    return check
+
+
+def integer(*, minimum: int = 0) -> Checker:
+    """An integer (Python or numpy) ``>= minimum``."""
+
+    def check(name: str, v: Any) -> int:
+        if not isinstance(v, numbers.Integral) or isinstance(v, bool | np.bool_) or v < minimum:
+            raise InvalidOptionError(f"option {name} must be an integer >= {minimum}, got {v!r}",
+                                     option=name)
+        return int(v)
+
+    return check
+
+
+def choice(*values: Any) -> Checker:
+    """One of ``values`` (compared with ``==``, after checking the value is hashable)."""
+
+    def check(name: str, v: Any) -> Any:
+        try:
+            ok = v in values
+        except TypeError:
+            ok = False
+        if not ok or (isinstance(v, bool | np.bool_)
+                      and not any(isinstance(x, bool) for x in values)):
+            raise InvalidOptionError(f"option {name} must be one of {list(values)}, got {v!r}",
+                                     option=name, valid=[str(x) for x in values])
+        return v
+
+    return check
+
+
+def boolean(name: str, v: Any) -> bool:
+    """``True`` or ``False`` (numpy booleans accepted)."""
+    if not isinstance(v, bool | np.bool_):
+        raise InvalidOptionError(f"option {name} must be True or False, got {v!r}", option=name)
+    return bool(v)
+
+
+def seed(name: str, v: Any) -> int | None:
+    """A seed: an integer ``>= 0`` or ``None``."""
+    if v is None:
+        return None
+    return integer(minimum=0)(name, v)
+
+
+def optional(check: Checker) -> Checker:
+    """``None`` or a value ``check`` accepts."""
+
+    def wrapped(name: str, v: Any) -> Any:
+        return None if v is None else check(name, v)
+
+    return wrapped
+
+
+def either(*checks: Checker, doc: str) -> Checker:
+    """A value accepted by the first of ``checks`` that accepts it; ``doc`` says what is valid."""
+
+    def check(name: str, v: Any) -> Any:
+        for c in checks:
+            try:
+                return c(name, v)
+            except InvalidOptionError:
+                continue
+        raise InvalidOptionError(f"option {name} must be {doc}, got {v!r}", option=name)
+
+    return check
+
+
+def mapping_or_none(name: str, v: Any) -> dict[str, Any] | None:
+    """``None`` or a mapping with string keys (e.g. ``solver_options``)."""
+    if v is None:
+        return None
+    if not isinstance(v, Mapping) or not all(isinstance(k, str) for k in v):
+        raise InvalidOptionError(f"option {name} must be a mapping with string keys or None, "
+                                 f"got {type(v).__name__}", option=name)
+    return dict(v)
+
+
+def anything(name: str, v: Any) -> Any:
+    """Any value; checked later, where its meaning is known (e.g. a target's weights)."""
+    return v

@@ -10,7 +10,7 @@ Example:
     >>> J = robot.jacobian([0.1, -1.0, 1.2, 0.0, 0.5, 0.0])
 """
 
-from . import robots, spatial
+from . import limits, robots, spatial
 from .exceptions import (
     FrameNotFoundError,
     InvalidInputError,
@@ -23,6 +23,7 @@ from .exceptions import (
     UnsupportedJointError,
     URDFError,
 )
+from .limits import JointPositionLimit, JointVelocityLimit, LinearConstraint
 from .model import Joint, KinematicModel
 from .robot import Robot
 from .solvers import IKResult, Status, method_options, solve, solve_all
@@ -35,7 +36,10 @@ __all__ = [
     "InvalidInputError",
     "InvalidOptionError",
     "Joint",
+    "JointPositionLimit",
+    "JointVelocityLimit",
     "KinematicModel",
+    "LinearConstraint",
     "NonFiniteError",
     "OptikError",
     "Robot",
@@ -46,6 +50,7 @@ __all__ = [
     "UnknownRobotError",
     "UnsupportedJointError",
     "__version__",
+    "limits",
     "method_options",
     "robots",
     "solve",

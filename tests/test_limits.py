@@ -268,6 +268,19 @@ def test_custom_limit_rows_are_stacked_in_order():
     assert s.active(np.array([3.0, -2.0, 0.0]))["rows"] == [0, 1]
 
 
+def test_as_inequalities_is_the_same_set():
+    rng = np.random.default_rng(1)
+    r = PLANAR[3]
+    lims = [JointPositionLimit(lower=[-1.0, -np.inf, -2.0], upper=[1.0, 0.5, np.inf]),
+            LinearConstraint(np.array([[1.0, 1.0, 1.0]]), [0.2])]
+    s = step_constraints(r, np.zeros(3), 0.1, lims)
+    G, h = s.as_inequalities()
+    assert G.shape == (2 + 2 + 1, 3)  # two finite upper, two finite lower, one user row
+    for _ in range(200):
+        x = rng.uniform(-30, 30, 3)
+        assert bool(np.all(G @ x <= h)) == (s.violation(x) == 0.0)
+
+
 def test_position_bounds_and_projector():
     lim = JointPositionLimit()
     lb, ub = lim.position_bounds(PANDA)

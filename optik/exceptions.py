@@ -12,6 +12,7 @@ __all__ = [
     "FrameNotFoundError",
     "InvalidInputError",
     "InvalidOptionError",
+    "NoClosedFormError",
     "NonFiniteError",
     "OptikError",
     "ShapeError",
@@ -156,3 +157,25 @@ class SolverNotFoundError(OptikError, ValueError):
         self.available = sorted(available)
         msg = f"unknown method {name!r}; available: [{_listing(self.available)}]"
         super().__init__(msg + (f". {hint}" if hint else ""))
+
+
+class NoClosedFormError(InvalidInputError):
+    """The robot has no closed-form (analytic) IK: its kinematic structure is not supported.
+
+    Attributes:
+        robot: The robot's name.
+        reason: Why: not built from a DH table, or which DH entries break which structure.
+        nearest: The supported structure the robot's DH table is closest to (or ``None``).
+        structures: The structures that have a closed form.
+    """
+
+    def __init__(self, robot: str, reason: str, *, nearest: str | None = None,
+                 structures: Iterable[str] = ()) -> None:
+        self.robot = robot
+        self.reason = reason
+        self.nearest = nearest
+        self.structures = list(structures)
+        super().__init__(
+            f"no closed-form IK for robot {robot!r}: {reason}. Closed forms exist for the DH "
+            f"structures [{_listing(self.structures)}] (optik.solvers.analytic.structures())"
+        )

@@ -7,12 +7,13 @@ import pytest
 
 from optik import robots
 from optik.dh import dh_model
-from optik.exceptions import InvalidOptionError, NonFiniteError, ShapeError, SolverNotFoundError
+from optik.exceptions import InvalidOptionError, NoClosedFormError, NonFiniteError, ShapeError
 from optik.robot import Robot
 from optik.solvers.analytic import (
     AnalyticOutcome,
     analytic_solve,
-    supported_robots,
+    structure_of,
+    structures,
     supports,
 )
 from optik.spatial import make_transform, rot_x, rot_z
@@ -303,24 +304,54 @@ def test_rexarm_forward_pitch_is_joint_sum(bots):
 
 
 # ---------------------------------------------------------------------------- bad input
-def test_supported_robots():
-    assert supported_robots() == sorted(ALL)
-    assert supports(robots.load("ur5", compile=False))
-    assert not supports(robots.load("panda", compile=False))
-    assert not supports(robots.load("planar3r", compile=False))
+STRUCTURE = {"planar2r": "planar_2r", "rrp_polar": "rrp_polar", "elbow_offset": "elbow_offset",
+             "rexarm4": "planar_wrist_4r", "puma560": "spherical_wrist_6r", "ur5": "ur_6r",
+             "ur10": "ur_6r", "planar3r": None, "planar_nr": None, "panda": None,
+             "iiwa14": None}
+
+
+def test_structures_and_structure_of_every_builtin():
+    assert structures() == ["planar_2r", "rrp_polar", "elbow_offset", "planar_wrist_4r",
+                            "spherical_wrist_6r", "ur_6r"]
+    assert sorted(STRUCTURE) == robots.names()  # a new built-in must be classified here
+    for name, want in STRUCTURE.items():
+        robot = robots.load(name, compile=False)
+        assert structure_of(robot) == want, name
+        assert supports(robot) == (want is not None)
 
 
 def test_unsupported_robot_raises():
-    with pytest.raises(SolverNotFoundError) as ei:
+    with pytest.raises(NoClosedFormError) as ei:
         analytic_solve(robots.load("panda", compile=False), np.eye(4))
-    for n in ALL:
-        assert repr(n) in str(ei.value)
-    assert ei.value.available == sorted(ALL)
-    # a robot named like a built-in but with another structure is refused too
+    msg = str(ei.value)
+    assert "'panda'" in msg and "7 joints" in msg and "modified" in msg
+    assert "unknown method" not in msg
+    for s in structures():
+        assert repr(s) in msg
+    assert ei.value.structures == structures() and ei.value.nearest is None
+    with pytest.raises(NoClosedFormError, match="7 joints") as ei:
+        analytic_solve(robots.load("iiwa14", compile=False), np.eye(4))
+    assert "'iiwa14'" in str(ei.value) and "standard DH" in str(ei.value)
+    # a robot named like a built-in but with another structure is refused, the entry named
     fake = Robot.from_dh(a=[1, 1], d=[0, 0], alpha=[0.3, 0], name="planar2r", compile=False)
-    fake.name = "planar2r"
-    with pytest.raises(SolverNotFoundError):
+    with pytest.raises(NoClosedFormError, match=r"'planar_2r'.*alpha\[0\] = 0 \(it is 0.3 rad\)"):
         analytic_solve(fake, [1.0, 0.0])
+    # planar3r: nearest is the 3-joint elbow arm, with what breaks it
+    with pytest.raises(NoClosedFormError, match=r"'elbow_offset'.*alpha\[0\] = pi/2"):
+        analytic_solve(robots.load("planar3r", compile=False), [1.0, 0.0, 0.0])
+
+
+def test_not_from_dh_is_refused():
+    text = ('<robot name="t"><link name="a"/><link name="b"/><link name="c"/>'
+            '<joint name="j1" type="continuous"><parent link="a"/><child link="b"/>'
+            '<axis xyz="0 0 1"/></joint>'
+            '<joint name="j2" type="continuous"><parent link="b"/><child link="c"/>'
+            '<origin xyz="1 0 0"/><axis xyz="0 0 1"/></joint></robot>')
+    r = Robot.from_urdf(text, compile=False)
+    assert structure_of(r) is None and not supports(r)
+    with pytest.raises(NoClosedFormError, match="not built from a DH table") as ei:
+        analytic_solve(r, [1.0, 1.0])
+    assert ei.value.nearest is None
 
 
 @pytest.mark.parametrize(("name", "target"), [
@@ -351,17 +382,17 @@ def test_non_finite_and_phi(bots):
         analytic_solve(bots["planar2r"], [1.0, 0.0], phi=0.3)
 
 
-def test_dedup_modulo_two_pi():
-    from optik.solvers.analytic import _Cand, _finalize
+def test_dedup_modulo_two_pi(bots):
+    from optik.solvers.analytic._base import Cand, finalize
 
-    cands = [_Cand([math.pi, 0.1], ["a"]), _Cand([-math.pi + 1e-12, 0.1 + 2 * math.pi], ["b"]),
-             _Cand([3 * math.pi / 2, 0.1], ["c"], ["note"])]
-    sols = _finalize(cands, "RR")
+    cands = [Cand([math.pi, 0.1], ["a"]), Cand([-math.pi + 1e-12, 0.1 + 2 * math.pi], ["b"]),
+             Cand([3 * math.pi / 2, 0.1], ["c"], ["note"])]
+    sols = finalize(cands, bots["planar2r"])
     assert [s.label for s in sols] == ["a", "c"]
     assert sols[0].q[0] == math.pi and math.isclose(sols[1].q[0], -math.pi / 2)
     assert sols[1].singular == "note"
     # prismatic joints are not wrapped
-    sols = _finalize([_Cand([0.0, 0.0, 2 * math.pi]), _Cand([0.0, 0.0, 0.0])], "RRP")
+    sols = finalize([Cand([0.0, 0.0, 2 * math.pi]), Cand([0.0, 0.0, 0.0])], bots["rrp_polar"])
     assert len(sols) == 2
 
 

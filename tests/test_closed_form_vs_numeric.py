@@ -84,8 +84,9 @@ def test_analytic_unreachable_and_unsupported():
     assert len(res) == 1 and res[0].status == "unreachable" and not res[0].success
     assert np.isfinite(res[0].q).all()
     np.testing.assert_allclose(res[0].position_error, 0.5, atol=1e-9)
-    with pytest.raises(optik.SolverNotFoundError, match="ur10"):
+    with pytest.raises(optik.NoClosedFormError, match="7 joints") as ei:
         optik.solve(robots.load("panda"), np.eye(4), method="analytic")
+    assert "unknown method" not in str(ei.value) and "ur_6r" in str(ei.value)
     with pytest.raises(optik.InvalidOptionError, match="phi"):
         optik.solve(robots.load("rexarm4"), [0.2, 0.0, 0.2], method="analytic")
     with pytest.raises(optik.InvalidOptionError):

@@ -402,3 +402,167 @@ def test_near_boundary_is_still_two_solutions(bots):
     out = analytic_solve(robot, robot.fk(q)[:2, 3])
     assert len(out.solutions) == 2 and all(s.singular is None for s in out.solutions)
     assert min(qdist(robot, s.q, q) for s in out.solutions) < 1e-9
+
+
+# ---------------------------------------------------------------------------- by structure
+H = math.pi / 2
+UR_ALPHA = [H, 0, 0, H, -H, 0]
+UR_TABLES = {  # the published CB3 tables, written here independently of optik.robots
+    "ur5": ([0, -0.425, -0.39225, 0, 0, 0], [0.089159, 0, 0, 0.10915, 0.09465, 0.0823]),
+    "ur10": ([0, -0.6127, -0.5716, 0, 0, 0], [0.118, 0, 0, 0.1639, 0.1157, 0.0922]),
+}
+
+
+def same_solutions(robot, a, b):
+    """Two solution lists hold the same configurations (any order, angles modulo 2 pi)."""
+    assert len(a) == len(b)
+    for s in a:
+        assert min(qdist(robot, s.q, t.q) for t in b) < 1e-9
+    assert {s.label for s in a} == {s.label for s in b}
+
+
+@pytest.mark.parametrize("name", ["ur5", "ur10"])
+def test_user_ur_from_dh_solves_like_the_builtin(bots, name):
+    a, d = UR_TABLES[name]
+    mine = Robot.from_dh(a=a, d=d, alpha=UR_ALPHA, name=f"my_{name}", compile=False)
+    assert mine.name != name and structure_of(mine) == "ur_6r"
+    builtin = bots[name]
+    rng = np.random.default_rng(5)
+    for q in mine.random_configurations(8, rng=rng):
+        T = mine.fk(q)
+        np.testing.assert_allclose(T, builtin.fk(q), atol=1e-15)  # the same arm
+        out = analytic_solve(mine, T)
+        assert out.reachable and len(out.solutions) >= 2
+        for s in out.solutions:
+            assert np.abs(mine.fk(s.q) - T).max() < 1e-9
+        assert min(qdist(mine, s.q, q) for s in out.solutions) < 1e-8
+        same_solutions(mine, out.solutions, analytic_solve(builtin, T).solutions)
+
+
+def test_user_ur5_through_solve_all():
+    import optik
+
+    a, d = UR_TABLES["ur5"]
+    mine = Robot.from_dh(a=a, d=d, alpha=UR_ALPHA, name="arm", compile=False)
+    q = np.array([0.3, -1.1, 1.4, -0.2, 0.9, 0.4])
+    T = mine.fk(q)
+    sols = optik.solve_all(mine, T, method="analytic")
+    assert len(sols) == 8 and all(s.success for s in sols)
+    for s in sols:
+        assert np.abs(mine.fk(s.q) - T).max() < 1e-9
+    best = optik.solve(mine, T, method="analytic")
+    assert best.success and np.abs(mine.fk(best.q) - T).max() < 1e-9
+
+
+def test_user_puma_type_from_dh():
+    # a PUMA-type arm with other lengths and a negative shoulder offset, base and tool
+    base = make_transform(rot_x(0.1), [0.0, 0.3, 0.2])
+    tool = make_transform(rot_z(0.5), [0.01, 0.0, 0.12])
+    r = Robot.from_dh(a=[0, 0.5, -0.04, 0, 0, 0], d=[0.4, 0, -0.12, 0.45, 0, 0.08],
+                      alpha=[H, 0, -H, H, -H, 0], base=base, tool=tool, name="six",
+                      compile=False)
+    assert structure_of(r) == "spherical_wrist_6r"
+    for q in r.random_configurations(10, rng=np.random.default_rng(2)):
+        T = r.fk(q)
+        out = analytic_solve(r, T)
+        assert len(out.solutions) == 8
+        for s in out.solutions:
+            assert np.abs(r.fk(s.q) - T).max() < 1e-9
+        assert min(qdist(r, s.q, q) for s in out.solutions) < 1e-8
+
+
+def test_planar_wrist_phi_is_keyed_on_the_structure():
+    r = Robot.from_dh(a=[0, 0.3, 0.25, 0.1], d=[0.2, 0, 0, 0], alpha=[H, 0, 0, 0],
+                      name="arm4", compile=False)
+    assert structure_of(r) == "planar_wrist_4r"
+    with pytest.raises(InvalidOptionError, match=r"planar_wrist_4r.*phi"):
+        analytic_solve(r, [0.3, 0.1, 0.2])
+    q = np.array([-0.4, 0.5, -0.7, 0.3])
+    T = r.fk(q)
+    out = analytic_solve(r, T[:3, 3], phi=q[1] + q[2] + q[3])
+    assert len(out.solutions) == 4
+    for s in out.solutions:
+        assert reach_error("rexarm4", r, s.q, T) < 1e-9
+    assert min(qdist(r, s.q, q) for s in out.solutions) < 1e-9
+    ur = Robot.from_dh(*UR_TABLES["ur5"], alpha=UR_ALPHA, name="u", compile=False)
+    with pytest.raises(InvalidOptionError, match="only used by the planar_wrist_4r"):
+        analytic_solve(ur, np.eye(4), phi=0.1)
+
+
+@pytest.mark.parametrize(("change", "named"), [
+    ({"alpha": [H, 0.2, 0, H, -H, 0]}, r"alpha\[1\] = 0 \(it is 0.2 rad\)"),
+    ({"alpha": [H, 0, 0, -H, -H, 0]}, r"alpha\[3\] = pi/2 \(it is -pi/2\)"),
+    ({"d": [0.089159, 0.05, 0, 0.10915, 0.09465, 0.0823]}, r"d\[1\] = 0 \(it is 0.05 m\)"),
+    ({"a": [0, 0, -0.39225, 0, 0, 0]}, r"a\[1\] != 0"),
+    ({"theta": [0, 0, 0, 0, 0.3, 0]}, r"theta\[4\] = 0"),
+])
+def test_broken_condition_is_named(change, named):
+    a, d = UR_TABLES["ur5"]
+    table = {"a": a, "d": d, "alpha": UR_ALPHA, **change}
+    r = Robot.from_dh(**table, name="almost_ur", compile=False)
+    assert structure_of(r) is None
+    with pytest.raises(NoClosedFormError, match="'almost_ur'.*'ur_6r'.*" + named) as ei:
+        analytic_solve(r, np.eye(4))
+    assert ei.value.nearest == "ur_6r"
+    assert "unknown method" not in str(ei.value)
+
+
+def test_position_structure_refuses_a_tool_but_folds_a_length():
+    rot_tool = make_transform(rot_z(0.2), [0.1, 0, 0])
+    r = Robot.from_dh(a=[0, 1.0, 0.8], d=[0.5, 0.2, 0], alpha=[H, 0, 0], tool=rot_tool,
+                      name="e", compile=False)
+    with pytest.raises(NoClosedFormError, match="no tool transform"):
+        analytic_solve(r, [1.0, 0.0, 0.5])
+    # a tool that only extends the last link along x is that link's length
+    ext = Robot.from_dh(a=[0, 1.0, 0.5], d=[0.5, 0.2, 0], alpha=[H, 0, 0],
+                        tool=make_transform(np.eye(3), [0.3, 0, 0]), name="e2", compile=False)
+    assert structure_of(ext) == "elbow_offset"
+    q = np.array([0.4, -0.3, 1.1])
+    p = ext.fk(q)[:3, 3]
+    out = analytic_solve(ext, p)
+    assert len(out.solutions) == 4
+    for s in out.solutions:
+        assert np.abs(ext.fk(s.q)[:3, 3] - p).max() < 1e-12
+    assert min(qdist(ext, s.q, q) for s in out.solutions) < 1e-9
+
+
+# ---------------------------------------------------------------------------- modified DH
+def test_modified_dh_ur5_and_puma(bots):
+    # Craig's convention: a[i], alpha[i] of row i are the standard a[i-1], alpha[i-1]
+    a, d = UR_TABLES["ur5"]
+    ur = Robot.from_dh(a=[0, *a[:5]], d=d, alpha=[0, *UR_ALPHA[:5]], convention="modified",
+                       name="ur5_craig", compile=False)
+    p = dict(d1=0.6718, a2=0.4318, d3=0.15005, a3=0.0203, d4=0.4318, d6=0.0)
+    puma = Robot.from_dh(a=[0, 0, p["a2"], p["a3"], 0, 0],
+                         d=[p["d1"], 0, p["d3"], p["d4"], 0, p["d6"]],
+                         alpha=[0, H, 0, -H, H, -H], convention="modified", name="puma_craig",
+                         compile=False)
+    rng = np.random.default_rng(9)
+    for mine, name in ((ur, "ur5"), (puma, "puma560")):
+        assert structure_of(mine) == STRUCTURE[name]
+        for q in mine.random_configurations(6, rng=rng):
+            T = mine.fk(q)
+            np.testing.assert_allclose(T, bots[name].fk(q), atol=1e-14)  # the same arm
+            out = analytic_solve(mine, T)
+            for s in out.solutions:
+                assert np.abs(mine.fk(s.q) - T).max() < 1e-9
+            assert min(qdist(mine, s.q, q) for s in out.solutions) < 1e-8
+            same_solutions(mine, out.solutions, analytic_solve(bots[name], T).solutions)
+
+
+def test_modified_dh_first_row_goes_into_the_base():
+    # a modified planar 2R with a nonzero a[0], alpha[0] (a base offset) and the last link
+    # length given as a tool along x
+    r = Robot.from_dh(a=[0.2, 1.0], d=[0, 0], alpha=[0.0, 0.0], convention="modified",
+                      tool=make_transform(np.eye(3), [0.7, 0, 0]), name="p2", compile=False)
+    assert structure_of(r) == "planar_2r"
+    q = np.array([0.6, -1.2])
+    out = analytic_solve(r, r.fk(q)[:2, 3])
+    assert len(out.solutions) == 2
+    for s in out.solutions:
+        assert np.abs(r.fk(s.q)[:2, 3] - r.fk(q)[:2, 3]).max() < 1e-12
+    # without the tool the second link has no length: refused, naming why
+    bare = Robot.from_dh(a=[0.2, 1.0], d=[0, 0], alpha=[0.0, 0.0], convention="modified",
+                         name="p2", compile=False)
+    with pytest.raises(NoClosedFormError, match="nonzero length after the last joint"):
+        analytic_solve(bare, [1.0, 0.0])

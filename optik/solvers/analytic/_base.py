@@ -112,8 +112,8 @@ class DHTable:
             ``"modified"``); the arrays above are standard in both cases.
         base: (4, 4) world -> standard DH frame 0, or ``None`` for the identity.
         tool: (4, 4) last DH frame -> tip, or ``None``.
-        posts: For a modified table, ``{k: P}`` with the standard frame ``k`` equal to the
-            robot's frame ``link<k>`` times ``P`` (k < n; the last frames coincide).
+        posts: ``{k: P}``: the standard frame ``k`` is the robot's frame ``link<k>`` times
+            ``P`` (for a modified table, k < n; for a tool folded into the last row, k = n).
         robot: The robot (for :meth:`fk`); ``None`` for a bare table.
     """
 

@@ -6,7 +6,8 @@ be. Any robot built from a DH table (a built-in, or a user's :meth:`optik.Robot.
 table has one of these shapes is solved by that structure's closed form, whatever its name and
 lengths. A DH ``base`` transform is honoured by every structure; a ``tool`` transform by the
 6R structures (whose target is a pose), not by the position structures (whose target is the
-origin of the last DH frame).
+origin of the last DH frame), except a tool that only translates along the last ``x`` axis,
+which is the last link's length (``a[n-1]`` grows by it; the tip is then the last DH frame).
 
 The structures (0-based indices into the arrays of the table, standard DH):
 
@@ -40,7 +41,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -102,23 +103,23 @@ def _forearm(t: DHTable, tol: float) -> str | None:
 
 
 STRUCTURES: tuple[Structure, ...] = (
-    Structure("planar_2r", "planar 2R arm (parallel axes), target the tip position",
+    Structure("planar_2r", "planar 2R arm, target the tip position",
               "RR", (0, 0), (0, 0), (), (0, 1), (0, 1), "planar", examples=("planar2r",)),
-    Structure("rrp_polar", "RRP polar arm (yaw, pitch, prismatic reach), target the tip",
+    Structure("rrp_polar", "RRP polar arm: yaw, pitch, prismatic reach; target the tip",
               "RRP", (_h, _h, 0), (0, _h, 0), (0, 1, 2), (1, 2), (), "point",
               examples=("rrp_polar",)),
-    Structure("elbow_offset", "3R elbow arm with shoulder offset, target the wrist centre",
+    Structure("elbow_offset", "3R elbow arm with shoulder offset; target the wrist centre",
               "RRR", (_h, 0, 0), (0, 0, 0), (0,), (2,), (1, 2), "point",
               examples=("elbow_offset",)),
-    Structure("planar_wrist_4r", "yaw + 3 parallel pitch joints, target the tip and the "
-              "tool pitch phi", "RRRR", (_h, 0, 0, 0), (0,) * 4, (0,), (1, 2, 3), (1, 2),
+    Structure("planar_wrist_4r", "yaw, then 3 parallel pitch joints; target the tip and "
+              "the tool pitch phi", "RRRR", (_h, 0, 0, 0), (0,) * 4, (0,), (1, 2, 3), (1, 2),
               "pitch", examples=("rexarm4",)),
-    Structure("spherical_wrist_6r", "6R elbow arm with a spherical wrist (PUMA type), target "
+    Structure("spherical_wrist_6r", "PUMA type: 6R elbow arm with a spherical wrist; target "
               "the tip pose", "R" * 6, (_h, 0, -_h, _h, -_h, 0), (0,) * 6, (0, 3, 4, 5),
               (1, 4), (1,), "pose", extra=_forearm, examples=("puma560",)),
-    Structure("ur_6r", "6R with axes 2, 3, 4 parallel (Universal Robots type), target the tip "
-              "pose", "R" * 6, (_h, 0, 0, _h, -_h, 0), (0,) * 6, (0, 3, 4, 5), (1, 2),
-              (1, 2), "pose", examples=("ur5", "ur10")),
+    Structure("ur_6r", "Universal Robots type: 6R with axes 2, 3, 4 parallel; target the tip "
+              "pose", "R" * 6, (_h, 0, 0, _h, -_h, 0), (0,) * 6, (0, 3, 4, 5), (1, 2), (1, 2),
+              "pose", examples=("ur5", "ur10")),
 )
 _BY_NAME = {s.name: s for s in STRUCTURES}
 
@@ -193,13 +194,34 @@ def read_table(robot: Any) -> DHTable:
     return DHTable(a, d, alpha, theta, types, convention, base, tool, posts, robot)
 
 
+def _fold_tool(t: DHTable) -> DHTable | None:
+    """``t`` with a tool that is a pure translation ``b`` along the last ``x`` folded into ``a``.
+
+    ``Tx(a) Rx(alpha) Tx(b) = Tx(a + b) Rx(alpha)``, so the last row's ``a`` grows by ``b`` and
+    the tool frame becomes the last DH frame (the usual way to give the last link length of
+    a modified-DH table). ``None`` when there is no such tool.
+    """
+    T = t.tool
+    if T is None or np.abs(T[:3, :3] - np.eye(3)).max() > _ANGLE_TOL:
+        return None
+    tol = _LEN_TOL * max(1.0, t.size)
+    if abs(T[1, 3]) > tol or abs(T[2, 3]) > tol:
+        return None
+    a = t.a.copy()
+    a[-1] += T[0, 3]
+    # the robot's frame link<n> times P is the standard last frame; then the tool follows
+    P = t.posts.get(t.n, np.eye(4))
+    posts = {**t.posts, t.n: P @ T}
+    return replace(t, a=a, tool=None, posts=posts)
+
+
 def _entry(t: DHTable, what: str, i: int) -> str:
     """The name of the standard entry ``what[i]`` in the table as the user wrote it."""
     if t.convention != "modified" or what not in ("a", "alpha"):
         return f"{what}[{i}]"
     if i + 1 < t.n:
         return f"{what}[{i + 1}] (modified DH)"
-    return f"the {what} after the last joint (not in a modified table: 0)"
+    return f"the {what} after the last joint (0 in a modified table)"
 
 
 def _angle(x: float) -> str:
@@ -224,14 +246,21 @@ def violations(s: Structure, t: DHTable) -> list[str]:
     for what, have, idx in (("a", t.a, s.zero_a), ("d", t.d, s.zero_d)):
         out += [f"{_entry(t, what, i)} = 0 (it is {fmt(have[i])} m)" for i in idx
                 if abs(have[i]) > tol]
-    out += [f"{_entry(t, 'a', i)} != 0 (it is 0)" for i in s.nonzero_a if abs(t.a[i]) <= tol]
+    for i in s.nonzero_a:
+        if abs(t.a[i]) > tol:
+            continue
+        if t.convention == "modified" and i == t.n - 1:
+            out.append("a nonzero length after the last joint (a modified table has none: "
+                       "give it as a tool translating along the last x axis)")
+        else:
+            out.append(f"{_entry(t, 'a', i)} != 0 (it is 0)")
     if s.extra is not None and not out:
         bad = s.extra(t, tol)
         if bad:
             out.append(bad)
     if t.tool is not None and not s.pose:
-        out.append("no tool transform (the target of this structure is the origin of the "
-                   "last DH frame)")
+        out.append("no tool transform, or one that only translates along the last x axis "
+                   "(the target of this structure is the origin of the last DH frame)")
     return out
 
 
@@ -247,6 +276,11 @@ def match(robot: Any) -> tuple[Structure, DHTable]:
     for s in STRUCTURES:
         if not found[s.name]:
             return s, t
+    folded = _fold_tool(t)
+    if folded is not None:
+        for s in STRUCTURES:
+            if not s.pose and not violations(s, folded):
+                return s, folded
     name = _robot_name(robot)
     table = f"joint types {t.types!r}, {t.convention} DH"
     same = [s for s in STRUCTURES if len(s.types) == t.n]
@@ -260,8 +294,9 @@ def match(robot: Any) -> tuple[Structure, DHTable]:
             structures=structures())
     nearest = min(same, key=lambda s: len(found[s.name]))
     raise NoClosedFormError(
-        name, f"its DH table ({table}) has no supported structure; the nearest, "
-        f"{nearest.name!r} ({nearest.description}), needs " + "; ".join(found[nearest.name]),
+        name, f"its DH table ({table}) has no supported structure; the nearest is "
+        f"{nearest.name!r} ({nearest.description}), which needs "
+        + "; ".join(found[nearest.name]),
         nearest=nearest.name, structures=structures())
 
 

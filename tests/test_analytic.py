@@ -566,3 +566,17 @@ def test_modified_dh_first_row_goes_into_the_base():
                          name="p2", compile=False)
     with pytest.raises(NoClosedFormError, match="nonzero length after the last joint"):
         analytic_solve(bare, [1.0, 0.0])
+
+
+def test_classified_once_per_robot():
+    from optik.solvers.analytic.structure import match
+
+    r = Robot.from_dh(*UR_TABLES["ur5"], alpha=UR_ALPHA, name="u", compile=False)
+    assert match(r)[1] is match(r)[1]  # the table is read once
+    bad = robots.load("panda", compile=False)
+    errs = []
+    for _ in range(2):
+        with pytest.raises(NoClosedFormError) as ei:
+            match(bad)
+        errs.append(ei.value)
+    assert errs[0] is not errs[1] and str(errs[0]) == str(errs[1])

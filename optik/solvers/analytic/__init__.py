@@ -170,7 +170,7 @@ def analytic_solve(robot: object, target: ArrayLike, *, phi: float | None = None
     structure, table = match(robot)
     name = str(getattr(robot, "name", robot))
     phi = _pitch(structure, name, phi)
-    Tb_inv = np.eye(4) if table.base is None else inv(table.base)
+    Tb_inv = np.eye(4) if table.base_inv is None else table.base_inv
 
     kind = structure.target
     if structure.pose:

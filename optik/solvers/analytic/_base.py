@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ...joints import same_configuration, wrap_angle
+from ...joints import difference, wrap_angle
 
 __all__ = ["AnalyticOutcome", "AnalyticSolution"]
 
@@ -133,7 +134,7 @@ class DHTable:
         """Number of joints."""
         return len(self.types)
 
-    @property
+    @cached_property
     def base_inv(self) -> FloatArray | None:
         """Inverse of :attr:`base` (``None`` for the identity)."""
         return None if self.base is None else inv(self.base)
@@ -150,7 +151,7 @@ class DHTable:
         T = self.robot.fk(np.asarray(q, dtype=float), f"link{n}")
         if n in self.posts:
             T = T @ self.posts[n]
-        return T if self.base is None else inv(self.base) @ T
+        return T if self.base_inv is None else self.base_inv @ T
 
     @property
     def size(self) -> float:
@@ -182,15 +183,17 @@ def failure(fails: list[str]) -> str:
 
 def finalize(cands: list[Cand], robot: Any) -> list[AnalyticSolution]:
     """Wrap, deduplicate (angles modulo 2 pi) and freeze the candidates of ``robot``."""
-    rev = robot.revolute
+    if not cands:
+        return []
+    raw = np.array([c.q for c in cands], dtype=float)
+    Q = np.where(robot.revolute, wrap_angle(raw), raw)
     sols: list[AnalyticSolution] = []
-    kept: list[np.ndarray] = []
-    for c in cands:
-        raw = np.asarray(c.q, dtype=float)
-        q = np.where(rev, wrap_angle(raw), raw)
-        if any(same_configuration(robot, q, k, _DEDUP_TOL) for k in kept):
+    kept: list[int] = []
+    for i, c in enumerate(cands):
+        q = Q[i]
+        if kept and np.min(np.max(np.abs(difference(robot, Q[kept], q)), axis=1)) <= _DEDUP_TOL:
             continue
-        kept.append(q)
+        kept.append(i)
         notes = list(dict.fromkeys(c.notes))
         sols.append(AnalyticSolution(q=q, label=", ".join(c.labels),
                                      singular="; ".join(notes) if notes else None))

@@ -39,7 +39,9 @@ user wrote it.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
@@ -264,13 +266,39 @@ def violations(s: Structure, t: DHTable) -> list[str]:
     return out
 
 
+# robot -> (its model, the match or the error): classified once per robot, not per call
+_CACHE: weakref.WeakKeyDictionary[Any, tuple[Any, tuple[Structure, DHTable] | NoClosedFormError]]
+_CACHE = weakref.WeakKeyDictionary()
+
+
 def match(robot: Any) -> tuple[Structure, DHTable]:
-    """The structure of ``robot`` and its (standard) DH table.
+    """The structure of ``robot`` and its (standard) DH table (computed once per robot).
 
     Raises:
         NoClosedFormError: No structure fits; the message says why (no DH table, or which
             entries break the nearest structure) and lists the supported structures.
     """
+    model = getattr(robot, "model", None)
+    try:
+        hit = _CACHE.get(robot)
+    except TypeError:  # not weak-referenceable: no cache
+        hit = None
+    if hit is None or hit[0] is not model:
+        try:
+            found: tuple[Structure, DHTable] | NoClosedFormError = _match(robot)
+        except NoClosedFormError as exc:
+            found = exc
+        with contextlib.suppress(TypeError):
+            _CACHE[robot] = (model, found)
+    else:
+        found = hit[1]
+    if isinstance(found, NoClosedFormError):
+        raise NoClosedFormError(found.robot, found.reason, nearest=found.nearest,
+                                structures=found.structures)
+    return found
+
+
+def _match(robot: Any) -> tuple[Structure, DHTable]:
     t = read_table(robot)
     found = {s.name: violations(s, t) for s in STRUCTURES}
     for s in STRUCTURES:

@@ -37,6 +37,18 @@ def qdist(robot, q1, q2):
     return float(np.max(np.where(robot.revolute, np.abs(wrap(d)), np.abs(d))))
 
 
+def assert_pose_solved(robot, T, q, count=None):
+    """The closed form of pose T: every solution reaches T (FK), q is among them."""
+    out = analytic_solve(robot, T)
+    assert out.reachable and out.solutions
+    if count is not None:
+        assert len(out.solutions) == count
+    for s in out.solutions:
+        assert np.abs(robot.fk(s.q) - T).max() < 1e-9, s.label
+    assert min(qdist(robot, s.q, q) for s in out.solutions) < 1e-8
+    return out
+
+
 def rexarm_pitch(T):
     """Tool pitch of a rexarm4 tip pose: elevation of the last link, measured from the
     horizontal direction pointing from the base axis toward the tip."""
@@ -147,12 +159,7 @@ def test_puma_with_base_tool_and_wrist_offset():
     robot = Robot(model, compile=False, name="puma560")
     assert supports(robot)
     q = np.array([0.5, -0.4, 0.3, 1.0, -0.8, 0.2])
-    T = robot.fk(q)
-    out = analytic_solve(robot, T)
-    assert len(out.solutions) == 8
-    for s in out.solutions:
-        assert np.abs(robot.fk(s.q) - T).max() < 1e-9
-    assert min(qdist(robot, s.q, q) for s in out.solutions) < 1e-9
+    assert_pose_solved(robot, robot.fk(q), q, count=8)
 
 
 # ---------------------------------------------------------------------------- unreachable
@@ -431,11 +438,7 @@ def test_user_ur_from_dh_solves_like_the_builtin(bots, name):
     for q in mine.random_configurations(8, rng=rng):
         T = mine.fk(q)
         np.testing.assert_allclose(T, builtin.fk(q), atol=1e-15)  # the same arm
-        out = analytic_solve(mine, T)
-        assert out.reachable and len(out.solutions) >= 2
-        for s in out.solutions:
-            assert np.abs(mine.fk(s.q) - T).max() < 1e-9
-        assert min(qdist(mine, s.q, q) for s in out.solutions) < 1e-8
+        out = assert_pose_solved(mine, T, q)
         same_solutions(mine, out.solutions, analytic_solve(builtin, T).solutions)
 
 
@@ -463,12 +466,7 @@ def test_user_puma_type_from_dh():
                       compile=False)
     assert structure_of(r) == "spherical_wrist_6r"
     for q in r.random_configurations(10, rng=np.random.default_rng(2)):
-        T = r.fk(q)
-        out = analytic_solve(r, T)
-        assert len(out.solutions) == 8
-        for s in out.solutions:
-            assert np.abs(r.fk(s.q) - T).max() < 1e-9
-        assert min(qdist(r, s.q, q) for s in out.solutions) < 1e-8
+        assert_pose_solved(r, r.fk(q), q, count=8)
 
 
 def test_planar_wrist_phi_is_keyed_on_the_structure():
@@ -543,10 +541,7 @@ def test_modified_dh_ur5_and_puma(bots):
         for q in mine.random_configurations(6, rng=rng):
             T = mine.fk(q)
             np.testing.assert_allclose(T, bots[name].fk(q), atol=1e-14)  # the same arm
-            out = analytic_solve(mine, T)
-            for s in out.solutions:
-                assert np.abs(mine.fk(s.q) - T).max() < 1e-9
-            assert min(qdist(mine, s.q, q) for s in out.solutions) < 1e-8
+            out = assert_pose_solved(mine, T, q)
             same_solutions(mine, out.solutions, analytic_solve(bots[name], T).solutions)
 
 

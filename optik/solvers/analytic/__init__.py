@@ -23,6 +23,14 @@ Conventions shared by the solvers:
 * Tolerances: lengths within ``1e-12`` times the robot's size (sum of ``|a|`` and ``|d|``, or the
   target distance if larger) are treated as equal; a wrist with ``|sin q5| <= 1e-12`` is
   singular.
+* A robot is classified once (:func:`.structure.match` keeps the result per robot object).
+
+Adding a structure: one :class:`~.structure.Structure` in ``structure.STRUCTURES`` (its DH
+conditions and its kind of target) and one solver in ``_SOLVERS`` with the signature
+:data:`Solver`. A solver sees the robot through its :class:`~._base.DHTable` only (the
+standard-equivalent ``a, d, alpha, theta``, base, tool, and :meth:`~._base.DHTable.fk` for
+chains), so one compiled function per structure, with the table's entries as inputs, can serve
+every robot of that structure.
 """
 
 from __future__ import annotations

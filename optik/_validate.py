@@ -18,12 +18,23 @@ def as_array(x: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.floa
     Raises:
         ShapeError: Wrong shape.
         NonFiniteError: NaN or inf entries.
-        InvalidInputError: Not numeric.
+        InvalidInputError: Not numeric: complex numbers (their imaginary part would be lost),
+            text, or objects that are not real numbers.
     """
     try:
-        a = np.asarray(x, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInputError(f"{name} must be a numeric array ({exc})") from exc
+        raw = np.asarray(x)
+        if raw.dtype.kind == "c":
+            raise InvalidInputError(
+                f"{name} must be real, got complex values (dtype {raw.dtype})")
+        if raw.dtype.kind in "USV":
+            raise InvalidInputError(f"{name} must be a numeric array, got {raw.dtype.kind!r} "
+                                    f"data of dtype {raw.dtype}")
+        a = np.asarray(raw, dtype=float)
+    except (TypeError, ValueError, OverflowError) as exc:
+        if isinstance(exc, InvalidInputError):
+            raise
+        raise InvalidInputError(f"{name} must be a numeric array of real numbers ({exc})") \
+            from exc
     if a.ndim != len(shape) or any(s != -1 and s != t for s, t in zip(shape, a.shape,
                                                                       strict=True)):
         raise ShapeError(name, str(tuple("N" if s == -1 else s for s in shape)), a.shape)

@@ -10,6 +10,12 @@ Every joint moves its child frame relative to its parent frame as::
 where ``motion`` is a rotation about ``axis`` (revolute, continuous) or a translation along it
 (prismatic), and ``post`` is a constant transform (identity for URDF joints; the trailing part
 of a DH row).
+
+A *mimic* joint moves but has no coordinate of its own: its position is
+``multiplier * q[master] + offset`` (a chain of mimics is resolved to the independent joint at
+its end), and its motion enters the Jacobians through the master's column. Its own limits are
+kept on the :class:`Joint` but not enforced: the robot's limits are those of the independent
+joints.
 """
 
 from __future__ import annotations
@@ -45,6 +51,8 @@ class Joint:
         lower: Lower position limit [rad] or [m] (``-inf`` when unlimited).
         upper: Upper position limit [rad] or [m] (``+inf`` when unlimited).
         velocity: Velocity limit [rad/s] or [m/s] (``+inf`` when unknown).
+        mimic: ``(master, multiplier, offset)`` when the joint follows another one
+            (position ``multiplier * q_master + offset``, offset in [rad] or [m]), else ``None``.
     """
 
     name: str
@@ -57,11 +65,17 @@ class Joint:
     lower: float = -math.inf
     upper: float = math.inf
     velocity: float = math.inf
+    mimic: tuple[str, float, float] | None = None
 
     @property
     def moving(self) -> bool:
-        """Whether the joint has a degree of freedom."""
+        """Whether the joint moves (a mimic joint moves, with no coordinate of its own)."""
         return self.kind != "fixed"
+
+    @property
+    def independent(self) -> bool:
+        """Whether the joint has a coordinate of its own in ``q`` (moving and not a mimic)."""
+        return self.kind != "fixed" and self.mimic is None
 
     @property
     def revolute(self) -> bool:
@@ -79,8 +93,15 @@ class KinematicModel:
         tips: Names of the end frames (default: the leaves of the tree).
         meta: Source information (e.g. the DH table) for solvers that need it.
 
+    Attributes:
+        moving_joints: The independent moving joints, in the order of ``q``.
+        index: Column of each independent joint in ``q``.
+        mimic_joints: For each mimic joint, ``(master, multiplier, offset)`` with ``master``
+            an independent joint (chains of mimics resolved).
+
     Raises:
-        InvalidInputError: The joints do not form a tree rooted at ``base``.
+        InvalidInputError: The joints do not form a tree rooted at ``base``, or a mimic joint
+            follows a joint that is not a moving joint of the model (or a cycle of mimics).
     """
 
     def __init__(
@@ -114,9 +135,10 @@ class KinematicModel:
         self.joints: tuple[Joint, ...] = tuple(joints)
         self.frames: tuple[str, ...] = tuple(frames)
         self._parent_joint = parent_joint
-        moving = [j for j in joints if j.moving]
+        moving = [j for j in joints if j.independent]
         self.moving_joints: tuple[Joint, ...] = tuple(moving)
         self.index: dict[str, int] = {j.name: i for i, j in enumerate(moving)}
+        self.mimic_joints: dict[str, tuple[str, float, float]] = _resolve_mimics(joints)
         has_child = {j.parent for j in joints}
         leaves = [f for f in frames if f not in has_child]
         self.tips: tuple[str, ...] = tuple(tips) if tips is not None else tuple(leaves)
@@ -125,7 +147,7 @@ class KinematicModel:
 
     @property
     def dof(self) -> int:
-        """Number of degrees of freedom."""
+        """Number of degrees of freedom (independent moving joints; mimics excluded)."""
         return len(self.moving_joints)
 
     def check_frame(self, frame: str) -> str:
@@ -149,3 +171,34 @@ class KinematicModel:
             f = j.parent
         out.reverse()
         return out
+
+
+def _resolve_mimics(joints: Sequence[Joint]) -> dict[str, tuple[str, float, float]]:
+    """Each mimic joint as ``(independent master, multiplier, offset)``."""
+    by_name = {j.name: j for j in joints}
+    out: dict[str, tuple[str, float, float]] = {}
+    for j in joints:
+        if j.mimic is None:
+            continue
+        if j.kind == "fixed":
+            raise InvalidInputError(f"joint {j.name!r}: a fixed joint cannot be a mimic joint")
+        a, b = 1.0, 0.0  # q_j = a * q_cur + b
+        cur, seen = j, [j.name]
+        while cur.mimic is not None:
+            master, mult, off = cur.mimic
+            if not (math.isfinite(mult) and math.isfinite(off)):
+                raise InvalidInputError(
+                    f"joint {cur.name!r}: mimic multiplier and offset must be finite")
+            m = by_name.get(master)
+            if m is None or not m.moving:
+                why = "not in the model" if m is None else "a fixed joint"
+                raise InvalidInputError(
+                    f"joint {cur.name!r} mimics {master!r}, which is {why}; a mimic joint must "
+                    "follow a moving joint of the model")
+            a, b = a * mult, a * off + b
+            if master in seen:
+                raise InvalidInputError(f"joints {seen} mimic each other in a cycle")
+            seen.append(master)
+            cur = m
+        out[j.name] = (cur.name, a, b)
+    return out

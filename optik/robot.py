@@ -83,7 +83,11 @@ class Robot:
         self, model: KinematicModel, *, compile: bool | None = None, name: str | None = None
     ) -> None:
         if model.dof == 0:
-            raise InvalidInputError(f"model {model.name!r} has no moving joint")
+            src = model.meta.get("file")
+            where = f" (URDF {src})" if src else ""
+            raise InvalidInputError(
+                f"model {model.name!r}{where} has no moving joint below base {model.base!r} "
+                "(fixed joints only): nothing to solve for")
         self.model = model
         self.name = name or model.name
         self.params: dict = dict(model.meta.get("params", {}))
@@ -165,8 +169,25 @@ class Robot:
 
     @property
     def joint_names(self) -> list[str]:
-        """Names of the moving joints, in the order of ``q``."""
+        """Names of the independent moving joints, in the order of ``q`` (mimics excluded)."""
         return [j.name for j in self.model.moving_joints]
+
+    @property
+    def mimic_joints(self) -> dict[str, tuple[str, float, float]]:
+        """The joints that follow another one: ``{name: (master, multiplier, offset)}``.
+
+        A mimic joint has no entry in ``q``: its position is ``multiplier * q[master] + offset``
+        ([rad] or [m]), ``master`` being one of :attr:`joint_names` (chains of mimics are
+        resolved), and its motion is part of the master's column of every Jacobian. Its own
+        limits are not enforced (:attr:`lower` and :attr:`upper` are the masters').
+        """
+        return dict(self.model.mimic_joints)
+
+    def mimic_positions(self, q: ArrayLike) -> dict[str, float]:
+        """The position of every mimic joint at ``q`` (dof,): ``{name: value}`` [rad] or [m]."""
+        qa = as_configuration(q, self.dof)
+        ix = self.model.index
+        return {n: float(a * qa[ix[m]] + b) for n, (m, a, b) in self.model.mimic_joints.items()}
 
     @property
     def lower(self) -> NDArray[np.float64]:
@@ -266,13 +287,22 @@ class Robot:
             for j in self.model.joints:
                 Tj = ca.mtimes(T[j.parent], ca.DM(j.origin))
                 if j.moving:
-                    qi = self._q[self.model.index[j.name]]
+                    qi = self._joint_position(j)
                     self._axes[j.name] = (Tj[:3, 3], ca.mtimes(Tj[:3, :3], ca.DM(j.axis)))
                     Tj = ca.mtimes(Tj, _axis_motion(j, qi))
                 T[j.child] = ca.mtimes(Tj, ca.DM(j.post)) if not np.allclose(j.post, np.eye(4),
                                                                           atol=0, rtol=0) else Tj
             self._T = T
         return self._T
+
+    def _joint_position(self, j: Joint) -> ca.SX:
+        """The symbolic position of a moving joint (a mimic's through its master)."""
+        mim = self.model.mimic_joints.get(j.name)
+        if mim is None:
+            return self._q[self.model.index[j.name]]
+        master, a, b = mim
+        qm = self._q[self.model.index[master]]
+        return qm if (a == 1.0 and b == 0.0) else a * qm + b
 
     def _frame(self, frame: str | None) -> str:
         if frame is None:
@@ -301,16 +331,28 @@ class Robot:
         T = self._frames_sym()[f]
         p = T[:3, 3]
         J = ca.SX.zeros(6, self.dof)
+        mimics = self.model.mimic_joints
+        filled: set[int] = set()
         for j in self.model.chain(f):
             if not j.moving:
                 continue
-            i = self.model.index[j.name]
             pj, zj = self._axes[j.name]
-            if j.revolute:
-                J[:3, i] = ca.cross(zj, p - pj)
-                J[3:, i] = zj
+            lin = ca.cross(zj, p - pj) if j.revolute else zj
+            ang = zj if j.revolute else ca.SX.zeros(3, 1)
+            if j.name in mimics:  # d q_j / d q_master = multiplier
+                master, a, _ = mimics[j.name]
+                i = self.model.index[master]
+                if a != 1.0:
+                    lin, ang = a * lin, a * ang
             else:
-                J[:3, i] = zj
+                i = self.model.index[j.name]
+            if i in filled:  # a master and its mimic(s) on one chain: the motions add
+                J[:3, i] = J[:3, i] + lin
+                J[3:, i] = J[3:, i] + ang
+            else:
+                J[:3, i] = lin
+                J[3:, i] = ang
+                filled.add(i)
         if reference == "world":
             return J
         if reference == "local":

@@ -1,7 +1,7 @@
 """URDF parsing into a :class:`~optik.model.KinematicModel`.
 
-Only kinematics is read: joint types, origins, axes and limits. Geometry, inertia and
-transmissions are ignored.
+Only kinematics is read: joint types, origins, axes, limits and mimic relations. Geometry,
+inertia and transmissions are ignored.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .exceptions import UnsupportedJointError, URDFError
+from .exceptions import InvalidInputError, UnsupportedJointError, URDFError
 from .model import Joint, KinematicModel
 from .spatial import make_transform, matrix_from_rpy
 
@@ -46,8 +46,42 @@ def _attr_float(el: ET.Element | None, key: str, default: float, src: str, what:
     return v
 
 
+def _read(urdf: object) -> tuple[str, str]:
+    """(source name, XML text) of a path (str, bytes, os.PathLike) or of the XML text."""
+    try:
+        text = os.fspath(urdf)  # type: ignore[call-overload]
+    except TypeError as exc:
+        raise InvalidInputError(
+            f"urdf must be a file path (str, bytes or os.PathLike) or the XML text, "
+            f"got {type(urdf).__name__}") from exc
+    if isinstance(text, bytes):
+        if text.lstrip().startswith(b"<"):
+            return "<string>", _decode(text, "<string>")
+        text = os.fsdecode(text)
+    if text.lstrip().startswith("<"):
+        return "<string>", text
+    try:
+        with open(text, "rb") as fh:
+            data = fh.read()
+    except OSError as exc:
+        raise URDFError(text, f"cannot read file ({exc.strerror or exc})") from exc
+    except ValueError as exc:  # e.g. an embedded NUL character
+        raise URDFError(text, f"cannot read file ({exc})") from exc
+    return text, _decode(data, text)
+
+
+def _decode(data: bytes, src: str) -> str:
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise URDFError(
+            src, f"not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}); "
+            "optik reads URDF files encoded in UTF-8 (whatever the XML declaration says): "
+            "convert the file, e.g. `iconv -f ISO-8859-1 -t UTF-8`") from exc
+
+
 def load_urdf(
-    urdf: str | os.PathLike,
+    urdf: str | bytes | os.PathLike,
     *,
     base: str | None = None,
     tip: str | Sequence[str] | None = None,
@@ -55,33 +89,32 @@ def load_urdf(
     """Read a URDF file (or XML string) into a kinematic model.
 
     Args:
-        urdf: Path of a ``.urdf`` file, or the XML text itself.
+        urdf: Path of a ``.urdf`` file (UTF-8), or the XML text itself.
         base: Root frame of the model (default: the URDF's root link).
         tip: End frame, or several end frames. The model keeps the chains from ``base`` to
             them. Default: every link below ``base`` (a single chain when the tree has one leaf).
+
+    Mimic joints (``<mimic joint= multiplier= offset=>``, defaults 1 and 0) follow their
+    master and have no coordinate of their own; when a selected chain holds a mimic joint whose
+    master is outside it, the master's branch (from ``base``) is kept too, so that its
+    coordinate is part of ``q``.
 
     Returns:
         The model, with joints ordered depth-first from the base.
 
     Raises:
-        URDFError: The file is missing or malformed, or the frames are not connected
-            (the message names the file and the cause).
-        UnsupportedJointError: A selected joint is mimic, floating or planar, or the tree
-            has a closed loop (the message names the joint).
+        InvalidInputError: ``urdf`` is neither a path nor XML text.
+        URDFError: The file is missing, not UTF-8 or malformed, or the frames are not
+            connected (the message names the file and the cause).
+        UnsupportedJointError: A selected joint is floating or planar (the message says which
+            base link selects the fixed-base part), a mimic joint follows a joint that is
+            missing, fixed or not below ``base``, or the tree has a closed loop (the message
+            names the joint).
     """
-    text = os.fspath(urdf)
-    if text.lstrip().startswith("<"):
-        src, xml = "<string>", text
-    else:
-        src = text
-        try:
-            with open(text, encoding="utf-8") as fh:
-                xml = fh.read()
-        except OSError as exc:
-            raise URDFError(src, f"cannot read file ({exc.strerror or exc})") from exc
+    src, xml = _read(urdf)
     try:
         root = ET.fromstring(xml)
-    except ET.ParseError as exc:
+    except (ET.ParseError, ValueError) as exc:
         raise URDFError(src, f"invalid XML ({exc})") from exc
     if root.tag != "robot":
         raise URDFError(src, f"root element is <{root.tag}>, expected <robot>")
@@ -121,52 +154,112 @@ def load_urdf(
     roots = [n for n in links if n not in parent_of]
     if len(roots) != 1:
         raise URDFError(src, f"expected one root link, found {roots or 'none (a cycle)'}")
-    base_link: str = roots[0] if base is None else base
+    root_link = roots[0]
+
+    def child_of(el: ET.Element) -> str:
+        return el.find("child").get("link")  # type: ignore[union-attr,return-value]
+
+    def parent_link(el: ET.Element) -> str:
+        return el.find("parent").get("link")  # type: ignore[union-attr,return-value]
+
+    def preorder(top: str) -> list[ET.Element]:
+        """The joints below ``top``, depth first, in file order (iterative: any depth)."""
+        out: list[ET.Element] = []
+        stack = list(reversed(children[top]))
+        while stack:
+            el = stack.pop()
+            out.append(el)
+            stack.extend(reversed(children[child_of(el)]))
+        return out
+
+    reached = {root_link} | {child_of(el) for el in preorder(root_link)}
+    lost = [n for n in links if n not in reached]
+    if lost:  # every link has one parent, yet some do not hang from the root: a loop
+        raise UnsupportedJointError(
+            src, parent_of[lost[0]],
+            f"closed loop: links {lost} form a cycle not connected to the root link "
+            f"{root_link!r}")
+    base_link: str = root_link if base is None else base
     if base_link not in link_set:
         raise URDFError(src, f"base link {base_link!r} not found; links: {sorted(link_set)}")
 
-    # Depth-first pre-order traversal from base_link; collect every link below it.
-    order: list[ET.Element] = []
-    below = {base_link}
+    order = preorder(base_link)
+    below = {base_link} | {child_of(el) for el in order}
+    joint_el = {el.get("name"): el for el in root.findall("joint")}
+    joint_above = {child_of(el): el for el in order}
 
-    def visit(ln: str) -> None:
-        for el in children[ln]:
-            order.append(el)
-            kid = el.find("child").get("link")  # type: ignore[union-attr]
-            below.add(kid)  # type: ignore[arg-type]
-            visit(kid)  # type: ignore[arg-type]
+    def add_path(link: str, keep: set[str]) -> None:
+        while link != base_link and link not in keep:
+            keep.add(link)
+            link = parent_link(joint_above[link])
 
-    visit(base_link)
-
-    joint_child = {el.get("name"): el.find("child").get("link") for el in order}  # type: ignore[union-attr]
-    joint_parent = {el.find("child").get("link"): el for el in order}  # type: ignore[union-attr]
     if tip is None:
-        keep_links = below
+        keep_links = set(below)
         tips = None
     else:
         tips = [tip] if isinstance(tip, str) else list(tip)
+        if not all(isinstance(t, str) for t in tips):
+            raise InvalidInputError(f"tip must be a link name or a list of link names, got {tip!r}")
         keep_links = {base_link}
         for t in tips:
             if t not in link_set:
                 raise URDFError(src, f"tip link {t!r} not found; links: {sorted(link_set)}")
             if t not in below:
                 raise URDFError(src, f"tip link {t!r} is not below base link {base_link!r}")
-            f = t
-            while f != base_link:
-                keep_links.add(f)
-                f = joint_parent[f].find("parent").get("link")  # type: ignore[union-attr,assignment]
+            add_path(t, keep_links)
+
+    # Mimic joints: read them, and keep the branch of a master outside the selected part.
+    mimic: dict[str, tuple[str, float, float]] = {}
+    todo = [el for el in order if child_of(el) in keep_links]
+    while todo:
+        el = todo.pop()
+        name = el.get("name")  # type: ignore[assignment]
+        m_el = el.find("mimic")
+        if m_el is None or el.get("type") == "fixed" or name in mimic:
+            continue
+        what = f"joint {name!r} mimic"
+        master = m_el.get("joint")
+        if not master:
+            raise URDFError(src, f"{what}: <mimic> has no joint attribute")
+        mult = _attr_float(m_el, "multiplier", 1.0, src, what)
+        off = _attr_float(m_el, "offset", 0.0, src, what)
+        if not (math.isfinite(mult) and math.isfinite(off)):
+            raise URDFError(src, f"{what}: multiplier and offset must be finite")
+        mimic[name] = (master, mult, off)  # type: ignore[index]
+        m = joint_el.get(master)
+        if m is None:
+            raise UnsupportedJointError(
+                src, name, f"mimic of {master!r}, which is not a joint of the file")  # type: ignore[arg-type]
+        if m.get("type") == "fixed":
+            raise UnsupportedJointError(
+                src, name, f"mimic of {master!r}, which is a fixed joint")  # type: ignore[arg-type]
+        mc = child_of(m)
+        if mc not in keep_links:
+            if mc not in below:
+                raise UnsupportedJointError(
+                    src, name,  # type: ignore[arg-type]
+                    f"mimic of {master!r}, which is not below base link {base_link!r}: choose "
+                    "a base link above both joints")
+            before = set(keep_links)
+            add_path(mc, keep_links)  # the master's coordinate drives this joint
+            todo.extend(e for e in order if child_of(e) in keep_links - before)
 
     joints: list[Joint] = []
     for el in order:
         name = el.get("name")
-        child = joint_child[name]
+        child = child_of(el)
         if child not in keep_links:
             continue
         jtype = el.get("type")
-        if el.find("mimic") is not None:
-            raise UnsupportedJointError(src, name, "mimic joint")  # type: ignore[arg-type]
+        if jtype in ("floating", "planar"):
+            raise UnsupportedJointError(
+                src, name,  # type: ignore[arg-type]
+                f"type {jtype!r}: optik models fixed-base kinematics; select the part below "
+                f"it with base={child!r} (or another link below the joint)")
         if jtype not in _SUPPORTED:
-            raise UnsupportedJointError(src, name, f"type {jtype!r}")  # type: ignore[arg-type]
+            raise UnsupportedJointError(
+                src, name,  # type: ignore[arg-type]
+                f"type {jtype!r}; supported: revolute, continuous, prismatic, fixed")
         what = f"joint {name!r}"
         o = el.find("origin")
         xyz = _floats(o.get("xyz") if o is not None else None, 3, (0, 0, 0), src, what + " origin")
@@ -184,28 +277,35 @@ def load_urdf(
                 raise URDFError(src, f"{what}: lower limit {lower} > upper limit {upper}")
         if lim is not None and jtype != "fixed":
             vel = _attr_float(lim, "velocity", math.inf, src, what)
+            if vel < 0:
+                raise URDFError(src, f"{what}: velocity limit {vel} is negative (must be >= 0)")
         if jtype != "fixed":
-            nrm = float(np.linalg.norm(axis))
-            if nrm < 1e-12:
+            big = float(np.max(np.abs(axis)))
+            if big == 0.0:
                 raise URDFError(src, f"{what} has a zero axis")
-            axis = axis / nrm
+            axis = axis / big  # scale first: the norm of 1e200-sized entries overflows
+            axis = axis / float(np.linalg.norm(axis))
         joints.append(
             Joint(
                 name=name,  # type: ignore[arg-type]
                 kind=jtype,  # type: ignore[arg-type]
-                parent=el.find("parent").get("link"),  # type: ignore[union-attr,arg-type]
-                child=child,  # type: ignore[arg-type]
+                parent=parent_link(el),
+                child=child,
                 origin=make_transform(matrix_from_rpy(rpy), xyz),
                 axis=axis,
                 lower=lower,
                 upper=upper,
                 velocity=vel,
+                mimic=mimic.get(name),  # type: ignore[arg-type]
             )
         )
-    return KinematicModel(
-        root.get("name") or "urdf",
-        base_link,
-        joints,
-        tips=tips,
-        meta={"source": "urdf", "file": src},
-    )
+    try:
+        return KinematicModel(
+            root.get("name") or "urdf",
+            base_link,
+            joints,
+            tips=tips,
+            meta={"source": "urdf", "file": src},
+        )
+    except InvalidInputError as exc:  # e.g. mimic joints that follow each other in a cycle
+        raise URDFError(src, str(exc)) from exc

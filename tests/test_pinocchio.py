@@ -84,8 +84,11 @@ def test_fk_and_jacobians_match_pinocchio(case):
 
 def test_whole_tree_with_several_end_frames():
     path = str(ROBOTS / "panda_description/urdf/panda.urdf")
-    with pytest.raises(optik.UnsupportedJointError, match="panda_finger_joint2"):
-        optik.Robot.from_urdf(path)  # the whole tree includes the mimic finger
+    robot = optik.Robot.from_urdf(path)  # the whole tree: the arm and both fingers (a mimic)
+    assert robot.tip is None and robot.dof == 8 and "panda_finger_joint2" in robot.mimic_joints
+    model = pin.buildModelFromUrdf(path, mimic=True)
+    Q = robot.random_configurations(5, rng=np.random.default_rng(5))
+    _compare(robot, model, ["panda_hand_tcp", "panda_rightfinger"], Q)
 
 
 def test_dh_panda_matches_urdf(rng):

@@ -109,7 +109,7 @@ class Robot:
     @classmethod
     def from_urdf(
         cls,
-        path: str | os.PathLike,
+        path: str | bytes | os.PathLike,
         base: str | None = None,
         tip: str | Sequence[str] | None = None,
         *,
@@ -118,15 +118,20 @@ class Robot:
         """Load a robot from a URDF file (or XML string).
 
         Args:
-            path: File path, or the URDF XML text.
+            path: File path (a UTF-8 file), or the URDF XML text.
             base: Base link (default: the root link).
-            tip: End link, or several (default: every link below ``base``; the single
-                leaf is then the default frame).
+            tip: End link, or several (default: every link below ``base``, each leaf an end
+                frame; a single leaf is then the default frame).
             compile: See :class:`Robot`.
 
+        Mimic joints follow their master and have no entry in ``q`` (see
+        :attr:`mimic_joints`).
+
         Raises:
-            URDFError: Malformed file (the message names the file and the cause).
-            UnsupportedJointError: Mimic, floating or planar joint, or a closed loop.
+            URDFError: Malformed or non-UTF-8 file (the message names the file and the cause).
+            UnsupportedJointError: A floating or planar joint (the message names the link to
+                pass as ``base``), a mimic of a missing or fixed joint, or a closed loop.
+            InvalidInputError: No moving joint below ``base`` (the message names the file).
         """
         from .urdf import load_urdf
 

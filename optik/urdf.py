@@ -58,8 +58,8 @@ def _read(urdf: object) -> tuple[str, str]:
         if text.lstrip().startswith(b"<"):
             return "<string>", _decode(text, "<string>")
         text = os.fsdecode(text)
-    if text.lstrip().startswith("<"):
-        return "<string>", text
+    if text.lstrip(" \t\r\n\ufeff").startswith("<"):
+        return "<string>", text.lstrip("\ufeff")
     try:
         with open(text, "rb") as fh:
             data = fh.read()

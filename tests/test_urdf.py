@@ -293,3 +293,8 @@ def test_complex_and_string_input_refused():
     with pytest.raises(optik.InvalidInputError, match="numeric"):
         r.fk(["0.5"])
     np.testing.assert_array_equal(r.fk(np.array([0.5 + 0j]).real), r.fk([0.5]))
+
+
+def test_xml_text_with_a_byte_order_mark():
+    r = optik.Robot.from_urdf("\ufeff" + urdf(J("j1", "revolute", "a", "b", LIM)))
+    assert r.dof == 1

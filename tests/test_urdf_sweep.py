@@ -1,5 +1,5 @@
-"""Every URDF of example-robot-data, loaded whole, vs Pinocchio: FK and Jacobians of every frame
-to 1e-9 (mimic joints included), and one IK solve per file verified by FK.
+"""Every URDF of example-robot-data, loaded whole, vs Pinocchio: FK and both Jacobians of every
+frame to 1e-9 (mimic joints included), and one IK solve per file verified by FK.
 
 Pinocchio is built with ``mimic=True`` (mimic joints without a coordinate of their own, as in
 optik). For the few files it refuses that way (a mimic listed before its master), it is built
@@ -30,6 +30,7 @@ FAST = {
     "talos_data/robots/talos_left_arm.urdf",  # a gripper of mimic joints (multiplier -1)
     "double_pendulum_description/urdf/double_pendulum_continuous.urdf",
     "so_arm_description/urdf/so100.urdf",
+    "hector_description/robots/quadrotor_base.urdf",  # one link: refused, naming the file
 }
 NAME_ERROR = "Function name is not valid"
 
@@ -74,7 +75,8 @@ def _all_frames(robot):
     frames = list(robot.frames)
     T = ca.vertcat(*[robot.fk_expr(f) for f in frames])
     J = ca.vertcat(*[robot.jacobian_expr(f) for f in frames])
-    fn = ca.Function("sweep", [robot.q_sym], [ca.densify(T), ca.densify(J)])
+    Jl = ca.vertcat(*[robot.jacobian_expr(f, "local") for f in frames])
+    fn = ca.Function("sweep", [robot.q_sym], [ca.densify(T), ca.densify(J), ca.densify(Jl)])
     return frames, fn
 
 
@@ -90,7 +92,7 @@ def _check_against_pinocchio(robot, model, folded, Q):
         pin.forwardKinematics(model, data, qp)
         pin.updateFramePlacements(model, data)
         pin.computeJointJacobians(model, data, qp)
-        T_all, J_all = (np.asarray(x) for x in fn(q))
+        T_all, J_all, Jl_all = (np.asarray(x) for x in fn(q))
         oMb = data.oMf[bid]
         Rb = oMb.rotation.T
         for k, f in enumerate(frames):
@@ -101,6 +103,8 @@ def _check_against_pinocchio(robot, model, folded, Q):
             Jp = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED).reshape(6, -1)
             Jp = np.vstack([Rb @ Jp[:3], Rb @ Jp[3:]]) @ M
             np.testing.assert_allclose(J_all[6 * k:6 * k + 6], Jp, atol=1e-9, err_msg=f)
+            Jp = pin.getFrameJacobian(model, data, fid, pin.LOCAL).reshape(6, -1) @ M
+            np.testing.assert_allclose(Jl_all[6 * k:6 * k + 6], Jp, atol=1e-9, err_msg=f)
 
 
 def _arm_frame(robot):

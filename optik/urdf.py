@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import os
 import xml.etree.ElementTree as ET
+from collections import Counter
 from collections.abc import Sequence
 
 import numpy as np
@@ -122,11 +123,11 @@ def load_urdf(
     if any(n is None for n in raw_links):
         raise URDFError(src, "a <link> has no name")
     links: list[str] = [n for n in raw_links if n is not None]
-    dup = sorted({n for n in links if links.count(n) > 1})
+    dup = sorted(n for n, k in Counter(links).items() if k > 1)
     if dup:
         raise URDFError(src, f"duplicate link name(s) {dup}")
     jnames = [el.get("name") for el in root.findall("joint")]
-    dupj = sorted({n for n in jnames if n is not None and jnames.count(n) > 1})
+    dupj = sorted(n for n, k in Counter(jnames).items() if n is not None and k > 1)
     if dupj:
         raise URDFError(src, f"duplicate joint name(s) {dupj}")
     if not links:
@@ -179,6 +180,8 @@ def load_urdf(
             src, parent_of[lost[0]],
             f"closed loop: links {lost} form a cycle not connected to the root link "
             f"{root_link!r}")
+    if base is not None and not isinstance(base, str):
+        raise InvalidInputError(f"base must be a link name, got {base!r}")
     base_link: str = root_link if base is None else base
     if base_link not in link_set:
         raise URDFError(src, f"base link {base_link!r} not found; links: {sorted(link_set)}")
@@ -197,8 +200,8 @@ def load_urdf(
         keep_links = set(below)
         tips = None
     else:
-        tips = [tip] if isinstance(tip, str) else list(tip)
-        if not all(isinstance(t, str) for t in tips):
+        tips = [tip] if isinstance(tip, str) else list(tip) if isinstance(tip, Sequence) else []
+        if not tips or not all(isinstance(t, str) for t in tips):
             raise InvalidInputError(f"tip must be a link name or a list of link names, got {tip!r}")
         keep_links = {base_link}
         for t in tips:

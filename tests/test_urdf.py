@@ -298,3 +298,9 @@ def test_complex_and_string_input_refused():
 def test_xml_text_with_a_byte_order_mark():
     r = optik.Robot.from_urdf("\ufeff" + urdf(J("j1", "revolute", "a", "b", LIM)))
     assert r.dof == 1
+
+
+@pytest.mark.parametrize("kw", [{"tip": 5}, {"tip": []}, {"tip": ["b", 3]}, {"base": 1.5}])
+def test_bad_base_or_tip_type(kw):
+    with pytest.raises(optik.InvalidInputError, match="link name"):
+        optik.Robot.from_urdf(urdf(J("j1", "revolute", "a", "b", LIM)), **kw)

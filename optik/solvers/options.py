@@ -66,7 +66,8 @@ class OptionSpec:
         if len(set(names)) != len(names):
             raise ValueError(f"duplicate option names in {names}")
         self._options: dict[str, Option] = {o.name: o for o in options}
-        self.defaults: Mapping[str, Any] = MappingProxyType({o.name: o.default for o in options})
+        self._defaults = {o.name: o.default for o in options}
+        self.defaults: Mapping[str, Any] = MappingProxyType(self._defaults)
 
     def __contains__(self, name: object) -> bool:
         return name in self._options
@@ -103,13 +104,15 @@ class OptionSpec:
             InvalidOptionError: An unknown option (the message lists the valid ones), or a
                 value its checker refuses.
         """
-        bad = sorted(set(given) - set(self._options))
+        if not given:
+            return self._defaults.copy()
+        bad = sorted(set(given) - self._options.keys())
         if bad:
             raise InvalidOptionError(
                 f"method {method!r} does not take option(s) {bad}; it takes: {self.names}",
                 option=bad[0], valid=self._options,
             )
-        out = dict(self.defaults)
+        out = self._defaults.copy()
         for name, value in given.items():
             out[name] = self._options[name].check(name, value)
         return out

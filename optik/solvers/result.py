@@ -43,7 +43,6 @@ class Status(str, Enum):
         return self.value
 
 
-@dataclass(frozen=True)
 class History:
     """Per-iteration record: ``q[k]`` and ``error[k]`` for k = 0 .. iterations.
 
@@ -52,8 +51,39 @@ class History:
         error: (iterations + 1,) task-error norm at each iterate (in the solver's norm).
     """
 
-    q: NDArray[np.float64]
-    error: NDArray[np.float64]
+    __slots__ = ("_error", "_q", "_single")
+
+    def __init__(self, q: NDArray[np.float64], error: NDArray[np.float64]) -> None:
+        self._q = q
+        self._error = error
+        self._single: tuple | None = None
+
+    @classmethod
+    def single(cls, q: NDArray[np.float64], error: float) -> History:
+        """The history of a solver that reports its final iterate only (arrays made lazily)."""
+        h = cls.__new__(cls)
+        h._single = (q, error)
+        return h
+
+    def _materialize(self) -> None:
+        q, e = self._single  # type: ignore[misc]
+        self._q = np.asarray(q, dtype=float).reshape(1, -1)
+        self._error = np.array([float(e)])
+        self._single = None
+
+    @property
+    def q(self) -> NDArray[np.float64]:
+        """(iterations + 1, dof) iterates."""
+        if self._single is not None:
+            self._materialize()
+        return self._q
+
+    @property
+    def error(self) -> NDArray[np.float64]:
+        """(iterations + 1,) task-error norms."""
+        if self._single is not None:
+            self._materialize()
+        return self._error
 
     def __len__(self) -> int:
         """Number of recorded iterates (iterations + 1)."""
@@ -65,6 +95,9 @@ class History:
 
     def __iter__(self):
         return (self[k] for k in range(len(self)))
+
+    def __repr__(self) -> str:
+        return f"History({len(self)} iterates)"
 
 
 @dataclass

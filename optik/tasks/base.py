@@ -1,0 +1,398 @@
+"""The task base class: a residual ``e(q; params)``, its Jacobian, and what solvers derive.
+
+Conventions (every task, every solver):
+
+- The residual is *target minus current*, ``e = x_d - x(q)`` (a posture task:
+  ``e = q_ref - q``).
+- The task Jacobian is ``J = -de/dq``, so that ``x_dot = J q_dot`` and the Newton step is
+  ``dq = J^+ e``. Two variants are compiled on request:
+
+  * ``jacobian="exact"`` (default): exactly ``-de/dq``, by CasADi's automatic differentiation of
+    the symbolic residual (what an NLP differentiates);
+  * ``jacobian="geometric"``: the textbook Jacobian a classical Newton iteration uses (for a
+    frame task: the geometric Jacobian, ``E^-1 J_omega`` for Euler angles, the body Jacobian
+    for ``body_twist``). It equals the exact one for positions and Euler angles only.
+
+- Weights ``w >= 0`` multiply the rows: the compiled function returns ``e_w = w * e`` and
+  ``J_w = w[:, None] * J``. Rows whose weight is 0 are *dropped* when the function is built
+  (they are not part of ``e``; :meth:`Task.dim` counts the others). In the QP objective this
+  is the norm ``||.||_W`` with ``W = diag(w**2)``.
+
+A task is a robot-free specification (like Pink's): the robot is given when it is evaluated.
+Its residual and Jacobian are written once, symbolically, and compiled into one function per
+robot and task *structure* (kind, frames, active rows, ...), cached on the robot with
+:meth:`optik.Robot.cached_function`. Targets and weights are inputs of that function, so
+setting ``task.target = T`` never rebuilds anything.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Literal
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .._compile import CompiledFunction
+from .._validate import as_array, as_configuration
+from ..exceptions import InvalidInputError, InvalidOptionError, ShapeError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..robot import Robot
+
+__all__ = ["JACOBIANS", "BoundTask", "Expressions", "Task"]
+
+#: The Jacobian variants a task compiles.
+JACOBIANS = ("exact", "geometric")
+
+JacobianKind = Literal["exact", "geometric"]
+
+
+@dataclass
+class Expressions:
+    """What a task kind writes symbolically (unweighted, all rows).
+
+    Attributes:
+        e: (n, 1) residual, target minus current.
+        J: (n, dof) Jacobian of the requested variant, or ``None`` to let the base take
+            ``-de/dq`` by automatic differentiation (the exact variant).
+        extras: Further named outputs of the compiled function (e.g. the pose ``"T"``).
+    """
+
+    e: Any
+    J: Any = None
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+def check_jacobian(jacobian: str) -> str:
+    """``jacobian`` if it is one of :data:`JACOBIANS`, else :class:`InvalidOptionError`."""
+    if not isinstance(jacobian, str) or jacobian not in JACOBIANS:
+        raise InvalidOptionError(
+            f"unknown jacobian {jacobian!r}; valid: {list(JACOBIANS)}",
+            option="jacobian", valid=JACOBIANS)
+    return jacobian
+
+
+def check_gain(gain: Any, name: str = "gain") -> float:
+    """A finite, non-negative scalar gain as a float."""
+    try:
+        g = float(gain)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(f"{name} must be a non-negative number, got {gain!r}") from exc
+    if not np.isfinite(g) or g < 0:
+        raise InvalidInputError(f"{name} must be finite and >= 0, got {gain!r}")
+    return g
+
+
+def _function_name(robot: Robot, key: tuple) -> str:
+    """A valid, deterministic C identifier for the function of ``key`` on ``robot``."""
+    digest = hashlib.sha1(repr((robot.name, robot.dof, key)).encode()).hexdigest()[:16]
+    return f"optik_task_{key[0]}_{digest}"
+
+
+class Task(ABC):
+    """A task: residual ``e(q; params)`` (target minus current) and its Jacobian ``-de/dq``.
+
+    Subclasses write the residual once, symbolically (:meth:`_expressions`), and say which of
+    its numeric values are inputs (:meth:`_parameter_specs`, :meth:`_parameter_values`) and
+    how the rows are weighted (:meth:`_raw_weights`). Everything a solver needs is derived
+    here: the compiled evaluation (:meth:`bind`), the symbolic residual of an NLP
+    (:meth:`symbolic`) and the QP terms (:meth:`qp_objective`, :meth:`qp_function`).
+
+    Attributes:
+        gain: Task gain ``K`` [1/s] of the QP objective (default 1).
+    """
+
+    gain: float = 1.0
+
+    def __init__(self, *, gain: float = 1.0) -> None:
+        self.gain = check_gain(gain)
+        self._version = 0  # bumped when the structure (active rows) may have changed
+
+    # ------------------------------------------------------------------ to implement
+    @abstractmethod
+    def _structure(self, robot: Robot) -> tuple:
+        """Hashable key of everything that shapes the expressions (not targets/weights)."""
+
+    @abstractmethod
+    def _raw_weights(self, robot: Robot) -> NDArray[np.float64]:
+        """(n,) row weights, ``>= 0``, of the full residual; zero rows are dropped."""
+
+    @abstractmethod
+    def _parameter_specs(self, robot: Robot) -> list[tuple[str, tuple[int, int]]]:
+        """Names and (rows, cols) shapes of the numeric inputs (targets), weights excluded."""
+
+    @abstractmethod
+    def _parameter_values(self, robot: Robot) -> list[NDArray[np.float64]]:
+        """Current values of the inputs of :meth:`_parameter_specs`, in order."""
+
+    @abstractmethod
+    def _expressions(self, robot: Robot, params: list[ca.SX], jacobian: str) -> Expressions:
+        """The symbolic residual in ``robot.q_sym`` and ``params`` (see :class:`Expressions`).
+
+        ``J`` must be given for ``jacobian == "geometric"``; for ``"exact"`` it is usually
+        ``None`` (automatic differentiation).
+        """
+
+    # ------------------------------------------------------------------ structure
+    def rows(self, robot: Robot) -> tuple[int, ...]:
+        """Indices of the rows of the full residual kept (nonzero weight)."""
+        return tuple(int(i) for i in np.flatnonzero(self._raw_weights(robot) > 0))
+
+    def dim(self, robot: Robot) -> int:
+        """Number of rows of ``e`` on ``robot`` (rows of zero weight excluded)."""
+        return len(self.rows(robot))
+
+    def weight_vector(self, robot: Robot) -> NDArray[np.float64]:
+        """(dim,) weights of the kept rows (the ``w`` input of the compiled function)."""
+        w = self._raw_weights(robot)
+        return np.ascontiguousarray(w[w > 0], dtype=float)
+
+    def _key(self, robot: Robot, what: str, jacobian: str) -> tuple:
+        return (what, type(self).__name__, self._structure(robot), self.rows(robot), jacobian)
+
+    def _symbols(self, robot: Robot, sym: Any = ca.SX) -> list:
+        return [sym.sym(n, *s) for n, s in self._parameter_specs(robot)]
+
+    def _weighted(self, robot: Robot, params: list[ca.SX], jacobian: str
+                  ) -> tuple[Any, Any, dict[str, Any]]:
+        """Weighted residual and Jacobian of the kept rows, symbolically, and ``w``."""
+        rows = list(self.rows(robot))
+        w = ca.SX.sym("w", len(rows))
+        ex = self._expressions(robot, params, jacobian)
+        e = ex.e[rows] * w
+        if ex.J is None:
+            J = -ca.jacobian(e, robot.q_sym)
+        else:
+            J = ca.mtimes(ca.diag(w), ex.J[rows, :])
+        return e, J, {"w": w, **ex.extras}
+
+    def _build(self, robot: Robot, key: tuple, jacobian: str) -> ca.Function:
+        params = self._symbols(robot)
+        e, J, extras = self._weighted(robot, params, jacobian)
+        w = extras.pop("w")
+        names_in = ["q", *(n for n, _ in self._parameter_specs(robot)), "w"]
+        return ca.Function(
+            _function_name(robot, key), [robot.q_sym, *params, w],
+            [ca.densify(e), ca.densify(J), *(ca.densify(x) for x in extras.values())],
+            names_in, ["e", "J", *extras], {"cse": True})
+
+    def compiled(self, robot: Robot, *, jacobian: JacobianKind = "exact") -> CompiledFunction:
+        """The compiled ``(q, *params, w) -> (e, J, *extras)`` function (cached on the robot).
+
+        Args:
+            robot: The robot.
+            jacobian: ``"exact"`` or ``"geometric"`` (see the module docs).
+        """
+        check_jacobian(jacobian)
+        key = self._key(robot, "eval", jacobian)
+        return robot.cached_function(key, lambda: self._build(robot, key, jacobian))
+
+    # ------------------------------------------------------------------ numeric use
+    def bind(self, robot: Robot, *, jacobian: JacobianKind = "exact") -> BoundTask:
+        """This task on ``robot``: a :class:`BoundTask` whose ``evaluate(q)`` is one call.
+
+        Args:
+            robot: The robot.
+            jacobian: ``"exact"`` (``-de/dq``) or ``"geometric"`` (the textbook one).
+
+        Raises:
+            InvalidOptionError: Unknown ``jacobian``.
+            InvalidInputError: The task does not fit the robot (frame, joint, shapes).
+        """
+        return BoundTask(self, robot, check_jacobian(jacobian))
+
+    def evaluate(self, robot: Robot, q: ArrayLike, *, jacobian: JacobianKind = "exact"
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Weighted residual ``e_w`` (dim,) and Jacobian ``J_w`` (dim, dof) at ``q`` (dof,).
+
+        A convenience for ``self.bind(robot, jacobian=jacobian).evaluate(q)``.
+        """
+        return self.bind(robot, jacobian=jacobian).evaluate(q)
+
+    # ------------------------------------------------------------------ NLP
+    def symbolic(self, robot: Robot, q: ca.SX | ca.MX) -> tuple[Any, list, list]:
+        """The weighted residual as a CasADi expression in ``q``, targets as parameters.
+
+        Args:
+            robot: The robot.
+            q: (dof, 1) ``SX`` or ``MX`` symbol (or expression) of the joint positions.
+
+        Returns:
+            ``(e, params, values)``: ``e`` (dim, 1), the weighted residual ``w * e(q; p)``, of
+            the type of ``q``; ``params`` the list of new symbols (same type) it depends on
+            besides ``q`` (the task's targets, then the weights ``w``); ``values`` their
+            current numeric values (numpy arrays), in the same order. Differentiate ``e``
+            freely (``casadi.jacobian``); set the values as NLP parameters.
+
+        Raises:
+            ShapeError: ``q`` is not (dof, 1).
+        """
+        if not isinstance(q, (ca.SX, ca.MX)):
+            raise InvalidInputError("q must be a casadi SX or MX (dof, 1) symbol")
+        if q.shape != (robot.dof, 1):
+            raise ShapeError("q", f"({robot.dof}, 1)", q.shape)
+        key = self._key(robot, "residual", "exact")
+
+        def build() -> ca.Function:
+            params = self._symbols(robot)
+            rows = list(self.rows(robot))
+            w = ca.SX.sym("w", len(rows))
+            e = self._expressions(robot, params, "exact").e[rows] * w
+            return ca.Function(_function_name(robot, key), [robot.q_sym, *params, w],
+                               [ca.densify(e)],
+                               ["q", *(n for n, _ in self._parameter_specs(robot)), "w"],
+                               ["e"], {"cse": True})
+
+        f = robot.cached_function(key, build).function
+        sym = ca.MX if isinstance(q, ca.MX) else ca.SX
+        params = [*self._symbols(robot, sym), sym.sym("w", self.dim(robot))]
+        values = [*self._parameter_values(robot), self.weight_vector(robot)]
+        return f.call([q, *params])[0], params, values
+
+    # ------------------------------------------------------------------ QP
+    def qp_objective(
+        self,
+        robot: Robot,
+        q: ArrayLike,
+        *,
+        gain: float | None = None,
+        feedforward: ArrayLike | None = None,
+        lm_damping: float = 0.0,
+        jacobian: JacobianKind = "exact",
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The terms ``(H, c)`` of this task in a QP over the joint velocity ``v`` (dof,).
+
+        The task contributes ``1/2 v^T H v + c^T v`` (plus a constant), the expansion of
+
+        ``1/2 || J v - (x_dot_d + K e) ||^2_W + 1/2 mu ||e_w||^2 ||v||^2``
+
+        with ``W = diag(w**2)`` (the row weights), ``K = gain`` and ``mu = lm_damping``:
+        ``H = J_w^T J_w + mu ||e_w||^2 I`` and ``c = -J_w^T (w * x_dot_d + K e_w)``, where
+        ``e_w = w * e`` and ``J_w = w * J`` are what :meth:`evaluate` returns. The second
+        term is the Levenberg-Marquardt regularization (large far from the target, zero on
+        it).
+
+        Args:
+            robot: The robot.
+            q: (dof,) joint positions.
+            gain: ``K`` [1/s] (default: the task's :attr:`gain`).
+            feedforward: Task velocity ``x_dot_d`` (dim,) in task units per second (the
+                unweighted rows kept by the task), or ``None`` for zero.
+            lm_damping: ``mu >= 0``.
+            jacobian: ``"exact"`` or ``"geometric"``.
+
+        Returns:
+            ``H`` (dof, dof), symmetric positive semi-definite, and ``c`` (dof,).
+        """
+        K = self.gain if gain is None else check_gain(gain)
+        mu = check_gain(lm_damping, "lm_damping")
+        e, J = self.evaluate(robot, q, jacobian=jacobian)
+        target = K * e
+        if feedforward is not None:
+            target = target + self.weight_vector(robot) * as_array(
+                feedforward, (e.shape[0],), "feedforward")
+        H = J.T @ J
+        if mu > 0:
+            H = H + (mu * float(e @ e)) * np.eye(robot.dof)
+        return H, -(J.T @ target)
+
+    def qp_function(self, robot: Robot, *, jacobian: JacobianKind = "exact"
+                    ) -> CompiledFunction:
+        """The symbolic twin of :meth:`qp_objective`, compiled: one call gives ``H`` and ``c``.
+
+        Inputs ``(q, *params, w, x_dot_d (dim,), gain (1,), lm_damping (1,))`` (``params``
+        and ``w`` as in :meth:`BoundTask.parameters`); outputs ``H`` (dof, dof), ``c``
+        (dof,), ``e`` (dim,) and ``J`` (dim, dof), weighted.
+        """
+        check_jacobian(jacobian)
+        key = self._key(robot, "qp", jacobian)
+
+        def build() -> ca.Function:
+            params = self._symbols(robot)
+            e, J, extras = self._weighted(robot, params, jacobian)
+            w = extras["w"]
+            m = e.shape[0]
+            xd, K, mu = ca.SX.sym("xdot_d", m), ca.SX.sym("gain"), ca.SX.sym("lm_damping")
+            H = ca.mtimes(J.T, J) + mu * ca.dot(e, e) * ca.SX.eye(robot.dof)
+            c = -ca.mtimes(J.T, w * xd + K * e)
+            names = ["q", *(n for n, _ in self._parameter_specs(robot)), "w", "xdot_d",
+                     "gain", "lm_damping"]
+            return ca.Function(_function_name(robot, key),
+                               [robot.q_sym, *params, w, xd, K, mu],
+                               [ca.densify(H), ca.densify(c), ca.densify(e), ca.densify(J)],
+                               names, ["H", "c", "e", "J"], {"cse": True})
+
+        return robot.cached_function(key, build, matrix_outputs=("H", "J"))
+
+
+class BoundTask:
+    """A task on one robot, with one Jacobian variant: ``evaluate(q)`` is one compiled call.
+
+    The task's current targets and weights are read at each call, so ``task.target = T``
+    retargets a bound task without rebuilding anything; a change of which rows are active
+    (a weight set to or from 0) picks the function of the new structure from the robot's
+    cache.
+
+    Attributes:
+        task: The task.
+        robot: The robot.
+        jacobian: ``"exact"`` or ``"geometric"``.
+    """
+
+    def __init__(self, task: Task, robot: Robot, jacobian: str) -> None:
+        self.task = task
+        self.robot = robot
+        self.jacobian = jacobian
+        self._dof = robot.dof
+        self._refresh()
+
+    def _refresh(self) -> None:
+        self._version = self.task._version
+        self._fn = self.task.compiled(self.robot, jacobian=self.jacobian)  # type: ignore[arg-type]
+        self._w = self.task.weight_vector(self.robot)
+
+    @property
+    def function(self) -> CompiledFunction:
+        """The compiled ``(q, *params, w) -> (e, J, *extras)`` function."""
+        if self._version != self.task._version:
+            self._refresh()
+        return self._fn
+
+    def dim(self) -> int:
+        """Rows of ``e``."""
+        if self._version != self.task._version:
+            self._refresh()
+        return int(self._w.shape[0])
+
+    def parameters(self) -> list[NDArray[np.float64]]:
+        """The current numeric inputs after ``q``: the task's targets, then the weights."""
+        if self._version != self.task._version:
+            self._refresh()
+        return [*self.task._parameter_values(self.robot), self._w]
+
+    def evaluate(self, q: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Weighted residual ``e_w`` (dim,) and Jacobian ``J_w`` (dim, dof) at ``q`` (dof,).
+
+        Raises:
+            ShapeError: ``q`` is not (dof,).
+            NonFiniteError: ``q`` has NaN or inf.
+        """
+        out = self.call(q)
+        return out[0], out[1]
+
+    def call(self, q: ArrayLike) -> tuple[NDArray[np.float64], ...]:
+        """Every output of the compiled function at ``q``: ``(e, J, *extras)``.
+
+        A frame task's extra output is its current pose ``T`` (4, 4).
+        """
+        if self._version != self.task._version:
+            self._refresh()
+        qa = as_configuration(q, self._dof)
+        return self._fn(qa, *self.task._parameter_values(self.robot), self._w)
+
+    def __repr__(self) -> str:
+        return f"BoundTask({self.task!r}, robot={self.robot.name!r}, jacobian={self.jacobian!r})"

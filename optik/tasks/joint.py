@@ -1,0 +1,255 @@
+"""Joint-space tasks: a posture, one joint, damping of the step.
+
+Revolute differences are taken modulo 2 pi, as :func:`optik.joints.difference` does: the
+residual ``q_ref - q`` of a revolute joint is wrapped to [-pi, pi), so the task pulls toward
+the nearest equivalent angle (``d - 2 pi floor((d + pi) / (2 pi))``, whose derivative is 1
+away from the jump at pi). Its Jacobian is the identity (rows of the constrained joints),
+exact and geometric alike.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .._validate import as_array
+from ..exceptions import InvalidInputError
+from .base import Expressions, Task
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..robot import Robot
+
+__all__ = ["DampingTask", "JointTask", "PostureTask"]
+
+_TWO_PI = 2.0 * math.pi
+
+
+def _wrap(d: Any) -> Any:
+    """Symbolic ``d`` wrapped to [-pi, pi) (the rule of :func:`optik.joints.difference`)."""
+    return d - _TWO_PI * ca.floor((d + math.pi) / _TWO_PI)
+
+
+def _weights(weight: ArrayLike, name: str) -> NDArray[np.float64]:
+    """A scalar or 1-D weight, finite and >= 0, not all zero (as a 1-D array)."""
+    if isinstance(weight, (str, bytes)):
+        raise InvalidInputError(f"{name} must be a number or an array of numbers, got "
+                                f"{weight!r:.40}")
+    try:
+        w = np.asarray(weight, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(f"{name} must be numeric ({exc})") from exc
+    if w.ndim > 1:
+        raise InvalidInputError(f"{name} must be a scalar or a (dof,) vector, got shape "
+                                f"{w.shape}")
+    if not np.isfinite(w).all() or (w < 0).any() or not (w > 0).any():
+        raise InvalidInputError(f"{name} must be finite, >= 0, and not all zero, got "
+                                f"{w.tolist()}")
+    return w.reshape(-1)
+
+
+def _per_joint(w: NDArray[np.float64], robot: Robot, name: str) -> NDArray[np.float64]:
+    if w.shape == (1,):
+        return np.full(robot.dof, float(w[0]))
+    if w.shape != (robot.dof,):
+        raise InvalidInputError(f"{name} must be a scalar or ({robot.dof},) for robot "
+                                f"{robot.name!r}, got shape {w.shape}")
+    return w
+
+
+class PostureTask(Task):
+    """Pull the configuration toward ``q_ref``: ``e = q_ref - q`` (revolute wrapped), ``J = I``.
+
+    Args:
+        q_ref: (dof,) reference configuration [rad] / [m] (settable: ``task.q_ref = ...``,
+            or ``task.target``; nothing is rebuilt).
+        weight: Row weight ``w`` (scalar, or (dof,) per joint; 0 drops a joint): the QP cost
+            is ``1/2 w^2 ||v - K e||^2``.
+        gain: QP task gain [1/s].
+    """
+
+    def __init__(self, q_ref: ArrayLike, *, weight: ArrayLike = 1.0, gain: float = 1.0) -> None:
+        super().__init__(gain=gain)
+        self.q_ref = q_ref  # type: ignore[assignment]
+        self._w = _weights(weight, "weight")
+
+    @property
+    def q_ref(self) -> NDArray[np.float64]:
+        """(dof,) reference configuration."""
+        return self._q_ref.copy()
+
+    @q_ref.setter
+    def q_ref(self, value: ArrayLike) -> None:
+        self._q_ref = np.array(as_array(value, (-1,), "q_ref"), dtype=float)
+
+    target = q_ref
+
+    @property
+    def weight(self) -> NDArray[np.float64]:
+        """Weights: (1,) for a scalar, else (dof,)."""
+        return self._w.copy()
+
+    @weight.setter
+    def weight(self, value: ArrayLike) -> None:
+        self._w = _weights(value, "weight")
+        self._version += 1
+
+    def _structure(self, robot: Robot) -> tuple:
+        return (tuple(bool(r) for r in robot.revolute),)
+
+    def _raw_weights(self, robot: Robot) -> NDArray[np.float64]:
+        return _per_joint(self._w, robot, "weight")
+
+    def _parameter_specs(self, robot: Robot) -> list[tuple[str, tuple[int, int]]]:
+        return [("q_ref", (robot.dof, 1))]
+
+    def _parameter_values(self, robot: Robot) -> list[NDArray[np.float64]]:
+        if self._q_ref.shape != (robot.dof,):
+            raise InvalidInputError(f"q_ref must have shape ({robot.dof},) for robot "
+                                    f"{robot.name!r}, got {self._q_ref.shape}")
+        return [self._q_ref]
+
+    def _expressions(self, robot: Robot, params: list[ca.SX], jacobian: str) -> Expressions:
+        (q_ref,) = params
+        d = q_ref - robot.q_sym
+        e = ca.vertcat(*[_wrap(d[i]) if r else d[i] for i, r in enumerate(robot.revolute)])
+        return Expressions(e, ca.SX.eye(robot.dof) if jacobian == "geometric" else None)
+
+    def __repr__(self) -> str:
+        return f"PostureTask(weight={self._w.tolist()})"
+
+
+class JointTask(Task):
+    """Drive one joint to ``value``: ``e = value - q_i`` (wrapped if revolute), ``J = e_i^T``.
+
+    Args:
+        joint: Joint name (see :attr:`optik.Robot.joint_names`) or index in ``q``.
+        value: Target position [rad] / [m] (settable).
+        weight: Row weight ``w > 0``.
+        gain: QP task gain [1/s].
+    """
+
+    def __init__(self, joint: str | int, value: float, *, weight: float = 1.0,
+                 gain: float = 1.0) -> None:
+        super().__init__(gain=gain)
+        if isinstance(joint, bool) or not isinstance(joint, (str, int, np.integer)):
+            raise InvalidInputError(f"joint must be a joint name or an index, got {joint!r:.60}")
+        self.joint = joint
+        self.value = value  # type: ignore[assignment]
+        w = _weights(weight, "weight")
+        if w.shape != (1,):
+            raise InvalidInputError(f"weight must be a scalar, got shape {w.shape}")
+        self._w = w
+
+    @property
+    def value(self) -> float:
+        """Target position of the joint [rad] / [m]."""
+        return float(self._value[0])
+
+    @value.setter
+    def value(self, v: float) -> None:
+        self._value = np.array(as_array(v, (), "value"), dtype=float).reshape(1)
+
+    target = value
+
+    @property
+    def weight(self) -> float:
+        """Row weight."""
+        return float(self._w[0])
+
+    @weight.setter
+    def weight(self, value: float) -> None:
+        w = _weights(value, "weight")
+        if w.shape != (1,):
+            raise InvalidInputError(f"weight must be a scalar, got shape {w.shape}")
+        self._w = w
+        self._version += 1
+
+    def index(self, robot: Robot) -> int:
+        """The index of the joint in ``q``.
+
+        Raises:
+            InvalidInputError: No such joint (the message lists the valid names).
+        """
+        names = robot.joint_names
+        if isinstance(self.joint, str):
+            if self.joint not in names:
+                raise InvalidInputError(f"unknown joint {self.joint!r}; valid joints: {names}")
+            return names.index(self.joint)
+        i = int(self.joint)
+        if not 0 <= i < robot.dof:
+            raise InvalidInputError(f"joint index {i} out of range [0, {robot.dof}) for "
+                                    f"robot {robot.name!r} (joints: {names})")
+        return i
+
+    def _structure(self, robot: Robot) -> tuple:
+        i = self.index(robot)
+        return (i, bool(robot.revolute[i]))
+
+    def _raw_weights(self, robot: Robot) -> NDArray[np.float64]:
+        return self._w
+
+    def _parameter_specs(self, robot: Robot) -> list[tuple[str, tuple[int, int]]]:
+        return [("value", (1, 1))]
+
+    def _parameter_values(self, robot: Robot) -> list[NDArray[np.float64]]:
+        return [self._value]
+
+    def _expressions(self, robot: Robot, params: list[ca.SX], jacobian: str) -> Expressions:
+        i, revolute = self._structure(robot)
+        d = params[0] - robot.q_sym[i]
+        e = _wrap(d) if revolute else d
+        J = ca.SX.zeros(1, robot.dof)
+        J[0, i] = 1.0
+        return Expressions(e, J if jacobian == "geometric" else None)
+
+    def __repr__(self) -> str:
+        return f"JointTask({self.joint!r}, weight={self.weight})"
+
+
+class DampingTask(Task):
+    """Damp the step: ``e = 0``, ``J = sqrt(w) I``, i.e. ``1/2 w ||v||^2`` in a QP.
+
+    Not a function of ``q``: it regularizes the step (the damping of damped least squares),
+    so its Jacobian is ``I`` by definition, in both variants, and its symbolic residual is 0.
+
+    Args:
+        weight: ``w >= 0`` [cost / (rad/s)^2], scalar or (dof,) per joint (0 drops a joint).
+            Unlike the other tasks' weights it is the cost itself: the rows are weighted by
+            ``sqrt(w)``.
+    """
+
+    def __init__(self, weight: ArrayLike = 1.0) -> None:
+        super().__init__(gain=0.0)
+        self._w = _weights(weight, "weight")
+
+    @property
+    def weight(self) -> NDArray[np.float64]:
+        """Cost weights: (1,) for a scalar, else (dof,)."""
+        return self._w.copy()
+
+    @weight.setter
+    def weight(self, value: ArrayLike) -> None:
+        self._w = _weights(value, "weight")
+        self._version += 1
+
+    def _structure(self, robot: Robot) -> tuple:
+        return ()
+
+    def _raw_weights(self, robot: Robot) -> NDArray[np.float64]:
+        return np.sqrt(_per_joint(self._w, robot, "weight"))
+
+    def _parameter_specs(self, robot: Robot) -> list[tuple[str, tuple[int, int]]]:
+        return []
+
+    def _parameter_values(self, robot: Robot) -> list[NDArray[np.float64]]:
+        return []
+
+    def _expressions(self, robot: Robot, params: list[ca.SX], jacobian: str) -> Expressions:
+        return Expressions(ca.SX.zeros(robot.dof, 1), ca.SX.eye(robot.dof))
+
+    def __repr__(self) -> str:
+        return f"DampingTask(weight={self._w.tolist()})"

@@ -10,7 +10,7 @@ Example:
     >>> J = robot.jacobian([0.1, -1.0, 1.2, 0.0, 0.5, 0.0])
 """
 
-from . import robots, spatial
+from . import robots, spatial, tasks
 from .exceptions import (
     FrameNotFoundError,
     InvalidInputError,
@@ -26,22 +26,29 @@ from .exceptions import (
 from .model import Joint, KinematicModel
 from .robot import Robot
 from .solvers import IKResult, Status, method_options, solve, solve_all
+from .tasks import DampingTask, FrameTask, JointTask, PostureTask, RelativeFrameTask, Task
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "DampingTask",
     "FrameNotFoundError",
+    "FrameTask",
     "IKResult",
     "InvalidInputError",
     "InvalidOptionError",
     "Joint",
+    "JointTask",
     "KinematicModel",
     "NonFiniteError",
     "OptikError",
+    "PostureTask",
+    "RelativeFrameTask",
     "Robot",
     "ShapeError",
     "SolverNotFoundError",
     "Status",
+    "Task",
     "URDFError",
     "UnknownRobotError",
     "UnsupportedJointError",
@@ -51,4 +58,5 @@ __all__ = [
     "solve",
     "solve_all",
     "spatial",
+    "tasks",
 ]

@@ -339,6 +339,16 @@ def test_tiny_weights_do_not_make_a_missed_target_reached(bots):
     assert pos == pytest.approx(np.linalg.norm(T[:3, 3] - T0[:3, 3]), rel=1e-12)
     assert rot == pytest.approx(angle_between(T0[:3, :3], T[:3, :3]), rel=1e-12)
     assert pos > 0.01 and not task.reached(robot, q0, tol_p=1e-3, tol_r=1e-3)
+    assert not task.pose_reached(T0, tol_p=1e-3, tol_r=1e-3)
+    assert task.pose_errors(T0) == (pos, rot)
+    # the solver-loop call gives the same numbers as the checked one
+    b = task.bind(robot)
+    for x, y in zip(b.call(q0), b.call_unchecked(q0), strict=True):
+        np.testing.assert_array_equal(x, y)
+    with pytest.raises(ShapeError):
+        b.evaluate(q0[:3])
+    with pytest.raises(NonFiniteError):
+        b.evaluate(np.full(7, np.nan))
     assert task.reached(robot, q, tol_p=1e-9, tol_r=1e-9)
 
 
@@ -397,6 +407,9 @@ def test_make_task_validation(bots):
             make_task(robot, junk)
     with pytest.raises(InvalidInputError):
         make_task(robot, "abc")
+    for cplx in (np.array([1j, 0, 0]), [1j, 0.0, 0.0]):  # never drop an imaginary part
+        with pytest.raises(InvalidInputError):
+            make_task(robot, cplx)
     with pytest.raises(ShapeError):
         make_task(robot, np.zeros(5))
     with pytest.raises(NonFiniteError):

@@ -394,5 +394,14 @@ class BoundTask:
         qa = as_configuration(q, self._dof)
         return self._fn(qa, *self.task._parameter_values(self.robot), self._w)
 
+    def call_unchecked(self, q: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
+        """:meth:`call` without the check of ``q``, for a solver's inner loop.
+
+        ``q`` must be a finite float64 (dof,) array (an iterate the solver made itself).
+        """
+        if self._version != self.task._version:
+            self._refresh()
+        return self._fn(q, *self.task._parameter_values(self.robot), self._w)
+
     def __repr__(self) -> str:
         return f"BoundTask({self.task!r}, robot={self.robot.name!r}, jacobian={self.jacobian!r})"

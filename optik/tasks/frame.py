@@ -48,8 +48,8 @@ def _numeric(x: ArrayLike, name: str) -> NDArray[np.float64]:
     if isinstance(x, np.ndarray) and x.dtype.kind in "fiu":
         return x
     if isinstance(x, (str, bytes)) or (isinstance(x, np.ndarray) and x.dtype.kind not in "fiu"):
-        raise InvalidInputError(f"{name} must be a numeric array, got {type(x).__name__} "
-                                f"{x!r:.60}")
+        raise InvalidInputError(f"{name} must be a real numeric array, got "
+                                f"{type(x).__name__} {x!r:.60}")
     try:
         return np.asarray(x, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -273,7 +273,7 @@ class _PoseTask(Task):
           frame's own for ``body_twist``) or, for Euler angles, of the wrapped angle
           differences.
         """
-        T = np.asarray(T, dtype=float)
+        T = as_array(T, (4, 4), "T")
         R, p, Rd, pd = T[:3, :3], T[:3, 3], self._T_d[:3, :3], self._T_d[:3, 3]
         rows = [r for r, w in zip(self._base_rows(), self._w_full, strict=True) if w > 0]
         lin = [r for r in rows if r < 3]
@@ -296,6 +296,12 @@ class _PoseTask(Task):
             rot = float(np.linalg.norm(d[ang]))
         return pos, float(rot)
 
+    def pose_reached(self, T: ArrayLike, *, tol_p: float, tol_r: float) -> bool:
+        """:meth:`reached` for a pose ``T`` (4, 4) already computed (see :meth:`pose_errors`)."""
+        tp, tr = check_gain(tol_p, "tol_p"), check_gain(tol_r, "tol_r")
+        pos, rot = self.pose_errors(T)
+        return pos <= tp and rot <= tr
+
     def errors(self, robot: Robot, q: ArrayLike) -> tuple[float, float]:
         """Unweighted ``(position error [m], orientation error [rad])`` at ``q`` (dof,).
 
@@ -310,9 +316,7 @@ class _PoseTask(Task):
         most ``tol_r`` [rad] (see :meth:`pose_errors`); the weights and the error kind do not
         enter, so a tiny weight never makes a missed target "reached".
         """
-        tp, tr = check_gain(tol_p, "tol_p"), check_gain(tol_r, "tol_r")
-        pos, rot = self.errors(robot, q)
-        return pos <= tp and rot <= tr
+        return self.pose_reached(self.current_pose(robot, q), tol_p=tol_p, tol_r=tol_r)
 
     def _repr_fields(self) -> str:
         return f"kind={self.kind!r}, error={self.error!r}, weights={self._w_full.tolist()}"

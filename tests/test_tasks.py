@@ -63,12 +63,12 @@ def rotated(T, angle, rng):
 
 
 def targets(robot, q, rng):
-    """A far target, one near the current pose, and one a near half turn away."""
+    """A far target, one near the current pose, one a near half turn away, the pose itself."""
     far = robot.fk(robot.random_configurations(1, rng=rng)[0])
     near = rotated(robot.fk(q), 1e-3, rng)
     near[:3, 3] += 1e-3
     half = rotated(robot.fk(q), math.pi - 0.05, rng)
-    return {"far": far, "near": near, "half": half}
+    return {"far": far, "near": near, "half": half, "zero": robot.fk(q)}
 
 
 # ---------------------------------------------------------------------- exact Jacobians
@@ -99,6 +99,10 @@ def test_exact_jacobian_relative_task(bots, error):
             for T in (rotated(Tr, 0.7, rng), rotated(Tr, 1e-3, rng),
                       rotated(Tr, math.pi - 0.05, rng)):
                 check_exact(RelativeFrameTask(T, f, r, error=error), robot, q)
+            if error != "body_twist":
+                check_exact(RelativeFrameTask(T, f, r, kind="orientation", error=error),
+                            robot, q)
+        check_exact(RelativeFrameTask(T[:3, 3], f, r), robot, q)
 
 
 def test_exact_jacobian_joint_tasks(bots):

@@ -60,7 +60,23 @@ def _per_joint(w: NDArray[np.float64], robot: Robot, name: str) -> NDArray[np.fl
     return w
 
 
-class PostureTask(Task):
+class _PerJointWeights(Task):
+    """A joint-space task with a scalar or per-joint weight (settable ``.weight``)."""
+
+    _w: NDArray[np.float64]
+
+    @property
+    def weight(self) -> NDArray[np.float64]:
+        """Weights: (1,) for a scalar, else (dof,)."""
+        return self._w.copy()
+
+    @weight.setter
+    def weight(self, value: ArrayLike) -> None:
+        self._w = _weights(value, "weight")
+        self._version += 1
+
+
+class PostureTask(_PerJointWeights):
     """Pull the configuration toward ``q_ref``: ``e = q_ref - q`` (revolute wrapped), ``J = I``.
 
     Args:
@@ -86,16 +102,6 @@ class PostureTask(Task):
         self._q_ref = np.array(as_array(value, (-1,), "q_ref"), dtype=float)
 
     target = q_ref
-
-    @property
-    def weight(self) -> NDArray[np.float64]:
-        """Weights: (1,) for a scalar, else (dof,)."""
-        return self._w.copy()
-
-    @weight.setter
-    def weight(self, value: ArrayLike) -> None:
-        self._w = _weights(value, "weight")
-        self._version += 1
 
     def _structure(self, robot: Robot) -> tuple:
         return (tuple(bool(r) for r in robot.revolute),)
@@ -210,7 +216,7 @@ class JointTask(Task):
         return f"JointTask({self.joint!r}, weight={self.weight})"
 
 
-class DampingTask(Task):
+class DampingTask(_PerJointWeights):
     """Damp the step: ``e = 0``, ``J = sqrt(w) I``, i.e. ``1/2 w ||v||^2`` in a QP.
 
     Not a function of ``q``: it regularizes the step (the damping of damped least squares),
@@ -225,16 +231,6 @@ class DampingTask(Task):
     def __init__(self, weight: ArrayLike = 1.0) -> None:
         super().__init__(gain=0.0)
         self._w = _weights(weight, "weight")
-
-    @property
-    def weight(self) -> NDArray[np.float64]:
-        """Cost weights: (1,) for a scalar, else (dof,)."""
-        return self._w.copy()
-
-    @weight.setter
-    def weight(self, value: ArrayLike) -> None:
-        self._w = _weights(value, "weight")
-        self._version += 1
 
     def _structure(self, robot: Robot) -> tuple:
         return ()

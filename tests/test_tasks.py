@@ -27,6 +27,7 @@ from optik.tasks import (
     JointTask,
     PostureTask,
     RelativeFrameTask,
+    StackedObjective,
     make_task,
 )
 
@@ -260,6 +261,36 @@ def test_qp_objective_by_hand_and_min_norm(bots):
         np.testing.assert_allclose(Js, b.evaluate(q)[1], atol=1e-14)
         np.testing.assert_allclose(Hs, Hn, atol=1e-12)
         np.testing.assert_allclose(cs, cn, atol=1e-12)
+
+
+def test_stacked_objective_is_the_sum_in_one_call():
+    robot = robots.load("panda", compile=False)
+    q, q1, q2 = robot.random_configurations(3, rng=21)
+    frame = FrameTask(robot.fk(q1), weights=[1, 1, 1, 0.5, 0.5, 0.5], gain=0.8)
+    tasks = [frame, PostureTask(q2, weight=1e-3), DampingTask(1e-4)]
+    stack = StackedObjective(robot, tasks)
+    ff = [np.arange(6.0), None, None]
+    H, c, es = stack.evaluate(q, feedforward=ff, lm_damping=[0.1, 0.0, 0.0])
+    parts = [t.qp_objective(robot, q, feedforward=f, lm_damping=mu)
+             for t, f, mu in zip(tasks, ff, [0.1, 0.0, 0.0], strict=True)]
+    np.testing.assert_allclose(H, sum(p[0] for p in parts), atol=1e-12)
+    np.testing.assert_allclose(c, sum(p[1] for p in parts), atol=1e-12)
+    for t, e in zip(tasks, es, strict=True):
+        np.testing.assert_array_equal(e, t.evaluate(robot, q)[0])
+    n = len(robot._functions)
+    for qq in robot.random_configurations(10, rng=1):
+        frame.target = robot.fk(qq)
+        tasks[1].q_ref = qq
+        H, c, es = stack.evaluate(qq)
+        np.testing.assert_allclose(es[0], 0.0, atol=1e-12)
+        np.testing.assert_allclose(c, 0.0, atol=1e-12)  # every task met: a zero step
+    assert len(robot._functions) == n
+    frame.weights = [1, 1, 1, 0, 0, 0]
+    assert stack.evaluate(q)[2][0].shape == (3,)
+    with pytest.raises(InvalidInputError):
+        StackedObjective(robot, [])
+    with pytest.raises(InvalidInputError, match="one entry per task"):
+        stack.evaluate(q, lm_damping=[0.0])
 
 
 def test_damping_and_posture_qp_terms(bots):

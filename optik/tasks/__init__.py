@@ -23,7 +23,7 @@ Example:
     >>> task.target = T_next               # retarget: nothing rebuilt
 """
 
-from .base import JACOBIANS, BoundTask, Expressions, Task
+from .base import JACOBIANS, BoundTask, Expressions, StackedObjective, Task
 from .frame import ERRORS, KINDS, FrameTask, RelativeFrameTask, make_task, parse_target
 from .joint import DampingTask, JointTask, PostureTask
 
@@ -38,6 +38,7 @@ __all__ = [
     "JointTask",
     "PostureTask",
     "RelativeFrameTask",
+    "StackedObjective",
     "Task",
     "make_task",
     "parse_target",

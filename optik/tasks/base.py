@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import hashlib
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -43,7 +44,7 @@ from ..exceptions import InvalidInputError, InvalidOptionError, ShapeError
 if TYPE_CHECKING:  # pragma: no cover
     from ..robot import Robot
 
-__all__ = ["JACOBIANS", "BoundTask", "Expressions", "Task"]
+__all__ = ["JACOBIANS", "BoundTask", "Expressions", "StackedObjective", "Task"]
 
 #: The Jacobian variants a task compiles.
 JACOBIANS = ("exact", "geometric")
@@ -312,21 +313,25 @@ class Task(ABC):
         key = self._key(robot, "qp", jacobian)
 
         def build() -> ca.Function:
-            params = self._symbols(robot)
-            e, J, extras = self._weighted(robot, params, jacobian)
-            w = extras["w"]
-            m = e.shape[0]
-            xd, K, mu = ca.SX.sym("xdot_d", m), ca.SX.sym("gain"), ca.SX.sym("lm_damping")
-            H = ca.mtimes(J.T, J) + mu * ca.dot(e, e) * ca.SX.eye(robot.dof)
-            c = -ca.mtimes(J.T, w * xd + K * e)
-            names = ["q", *(n for n, _ in self._parameter_specs(robot)), "w", "xdot_d",
-                     "gain", "lm_damping"]
-            return ca.Function(_function_name(robot, key),
-                               [robot.q_sym, *params, w, xd, K, mu],
+            ins, names, (H, c, e, J) = self._qp_expressions(robot, jacobian, "")
+            return ca.Function(_function_name(robot, key), [robot.q_sym, *ins],
                                [ca.densify(H), ca.densify(c), ca.densify(e), ca.densify(J)],
-                               names, ["H", "c", "e", "J"], {"cse": True})
+                               ["q", *names], ["H", "c", "e", "J"], {"cse": True})
 
         return robot.cached_function(key, build, matrix_outputs=("H", "J"))
+
+    def _qp_expressions(self, robot: Robot, jacobian: str, prefix: str
+                        ) -> tuple[list, list[str], tuple[Any, Any, Any, Any]]:
+        """Symbolic QP terms: inputs after q, their names, and ``(H, c, e_w, J_w)``."""
+        params = self._symbols(robot)
+        e, J, extras = self._weighted(robot, params, jacobian)
+        w = extras["w"]
+        xd, K, mu = ca.SX.sym("xdot_d", e.shape[0]), ca.SX.sym("gain"), ca.SX.sym("lm")
+        H = ca.mtimes(J.T, J) + mu * ca.dot(e, e) * ca.SX.eye(robot.dof)
+        c = -ca.mtimes(J.T, w * xd + K * e)
+        names = [*(n for n, _ in self._parameter_specs(robot)), "w", "xdot_d", "gain",
+                 "lm_damping"]
+        return [*params, w, xd, K, mu], [prefix + n for n in names], (H, c, e, J)
 
 
 class BoundTask:
@@ -405,3 +410,96 @@ class BoundTask:
 
     def __repr__(self) -> str:
         return f"BoundTask({self.task!r}, robot={self.robot.name!r}, jacobian={self.jacobian!r})"
+
+
+class StackedObjective:
+    """The summed QP terms of several tasks, out of one compiled call.
+
+    ``H = sum_i H_i`` and ``c = sum_i c_i`` with each task's terms as in
+    :meth:`Task.qp_objective` (its current targets, weights and gain are read at each call).
+    What a QP step needs from its tasks, in one C call (the fast path of the QP method).
+
+    Args:
+        robot: The robot.
+        tasks: The tasks (at least one).
+        jacobian: ``"exact"`` or ``"geometric"``, for every task.
+
+    Attributes:
+        tasks: The tasks, in order.
+        function: The compiled function ``(q, <per task: *params, w, xdot_d, gain,
+            lm_damping>) -> (H, c, e_0, ..., e_{n-1})`` (each ``e_i`` weighted).
+    """
+
+    def __init__(self, robot: Robot, tasks: Sequence[Task], *,
+                 jacobian: JacobianKind = "exact") -> None:
+        self.robot = robot
+        self.tasks = list(tasks)
+        if not self.tasks or not all(isinstance(t, Task) for t in self.tasks):
+            raise InvalidInputError("tasks must be a non-empty sequence of optik.tasks.Task")
+        self.jacobian = check_jacobian(jacobian)
+        self._dof = robot.dof
+        self._refresh()
+
+    def _refresh(self) -> None:
+        robot, jac = self.robot, self.jacobian
+        self._versions = [t._version for t in self.tasks]
+        key = ("stack", tuple(t._key(robot, "qp", jac) for t in self.tasks))
+
+        def build() -> ca.Function:
+            ins: list = []
+            names: list[str] = []
+            H = ca.SX.zeros(robot.dof, robot.dof)
+            c = ca.SX.zeros(robot.dof, 1)
+            es = []
+            for i, t in enumerate(self.tasks):
+                xs, ns, (Hi, ci, ei, _) = t._qp_expressions(robot, jac, f"t{i}_")
+                ins += xs
+                names += ns
+                H, c = H + Hi, c + ci
+                es.append(ca.densify(ei))
+            return ca.Function(_function_name(robot, key), [robot.q_sym, *ins],
+                               [ca.densify(H), ca.densify(c), *es],
+                               ["q", *names], ["H", "c", *(f"e{i}" for i in range(len(es)))],
+                               {"cse": True})
+
+        self.function = robot.cached_function(key, build, matrix_outputs=("H",))
+        self._w = [t.weight_vector(robot) for t in self.tasks]
+        self._zero_ff = [np.zeros(w.shape[0]) for w in self._w]
+        # per-task 1-element inputs, refilled at each call (gains are read from the tasks)
+        self._gains = [np.ones(1) for _ in self.tasks]
+        self._mus = [np.zeros(1) for _ in self.tasks]
+
+    def evaluate(self, q: ArrayLike, *, feedforward: Sequence[ArrayLike | None] | None = None,
+                 lm_damping: float | Sequence[float] = 0.0
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64], list[NDArray[np.float64]]]:
+        """``(H (dof, dof), c (dof,), [e_w of each task])`` at ``q`` (dof,).
+
+        Args:
+            q: (dof,) joint positions.
+            feedforward: Per task, its ``x_dot_d`` (dim_i,) or ``None`` (default: none).
+            lm_damping: Levenberg-Marquardt ``mu >= 0``, one for all or one per task.
+        """
+        tasks, robot = self.tasks, self.robot
+        for t, v in zip(tasks, self._versions, strict=True):
+            if t._version != v:
+                self._refresh()
+                break
+        qa = as_configuration(q, self._dof)
+        n = len(tasks)
+        scalar_mu = np.ndim(lm_damping) == 0
+        mu_all = check_gain(lm_damping, "lm_damping") if scalar_mu else 0.0
+        if (feedforward is not None and len(feedforward) != n) or (
+                not scalar_mu and len(lm_damping) != n):  # type: ignore[arg-type]
+            raise InvalidInputError(f"feedforward and lm_damping need one entry per task ({n})")
+        args: list = [qa]
+        for i, t in enumerate(tasks):
+            args += t._parameter_values(robot)
+            g, m = self._gains[i], self._mus[i]
+            g[0] = t.gain
+            m[0] = mu_all if scalar_mu else check_gain(lm_damping[i],  # type: ignore[index]
+                                                       "lm_damping")
+            f = None if feedforward is None else feedforward[i]
+            z = self._zero_ff[i]
+            args += (self._w[i], z if f is None else as_array(f, z.shape, "feedforward"), g, m)
+        out = self.function(*args)
+        return out[0], out[1], list(out[2:])

@@ -525,3 +525,42 @@ def test_property_random_targets_and_weights(rv, p, w, error, seed):
     task.target = robot.fk(q)
     np.testing.assert_allclose(task.evaluate(robot, q)[0], 0.0, atol=1e-9)
     assert task.reached(robot, q, tol_p=1e-9, tol_r=1e-6)
+
+
+class HeightTask(optik.Task):
+    """A toy task written from scratch: the height of the tip toward h."""
+
+    def __init__(self, h):
+        super().__init__()
+        self.h = np.array([float(h)])
+
+    def _structure(self, robot):
+        return ()
+
+    def _raw_weights(self, robot):
+        return np.ones(1)
+
+    def _parameter_specs(self, robot):
+        return [("h", (1, 1))]
+
+    def _parameter_values(self, robot):
+        return [self.h]
+
+    def _expressions(self, robot, params, jacobian):
+        return optik.tasks.Expressions(params[0] - robot.fk_expr()[2, 3])
+
+
+def test_a_new_task_kind_gets_everything_from_the_base(bots):
+    robot = bots["ur5"]
+    q = robot.random_configurations(1, rng=0)[0]
+    task = HeightTask(0.3)
+    check_exact(task, robot, q)
+    e, J = task.evaluate(robot, q)
+    np.testing.assert_allclose(e, [0.3 - robot.fk(q)[2, 3]], atol=1e-14)
+    np.testing.assert_allclose(J, robot.jacobian(q)[2:3], atol=1e-12)  # dz/dq
+    np.testing.assert_array_equal(task.evaluate(robot, q, jacobian="geometric")[1], J)
+    H, c = task.qp_objective(robot, q)
+    np.testing.assert_allclose(H, J.T @ J, atol=1e-14)
+    np.testing.assert_allclose(c, -J.T @ e, atol=1e-14)
+    x = ca.SX.sym("x", 6)
+    assert task.symbolic(robot, x)[0].shape == (1, 1)

@@ -91,7 +91,7 @@ def check_gain(gain: Any, name: str = "gain") -> float:
 def _function_name(robot: Robot, key: tuple) -> str:
     """A valid, deterministic C identifier for the function of ``key`` on ``robot``."""
     digest = hashlib.sha1(repr((robot.name, robot.dof, key)).encode()).hexdigest()[:16]
-    return f"optik_task_{key[0]}_{digest}"
+    return f"optik_task_{key[0]}_{digest}"  # key[0]: "eval", "residual", "qp" or "stack"
 
 
 class Task(ABC):
@@ -134,8 +134,9 @@ class Task(ABC):
     def _expressions(self, robot: Robot, params: list[ca.SX], jacobian: str) -> Expressions:
         """The symbolic residual in ``robot.q_sym`` and ``params`` (see :class:`Expressions`).
 
-        ``J`` must be given for ``jacobian == "geometric"``; for ``"exact"`` it is usually
-        ``None`` (automatic differentiation).
+        ``J`` is the geometric Jacobian for ``jacobian == "geometric"``; for ``"exact"`` it is
+        usually ``None`` (automatic differentiation of ``e``). A task without a distinct
+        geometric Jacobian may return ``None`` for both: the two variants then coincide.
         """
 
     # ------------------------------------------------------------------ structure
@@ -153,7 +154,8 @@ class Task(ABC):
         return np.ascontiguousarray(w[w > 0], dtype=float)
 
     def _key(self, robot: Robot, what: str, jacobian: str) -> tuple:
-        return (what, type(self).__name__, self._structure(robot), self.rows(robot), jacobian)
+        kind = f"{type(self).__module__}.{type(self).__qualname__}"
+        return (what, kind, self._structure(robot), self.rows(robot), jacobian)
 
     def _symbols(self, robot: Robot, sym: Any = ca.SX) -> list:
         return [sym.sym(n, *s) for n, s in self._parameter_specs(robot)]

@@ -10,7 +10,7 @@ Example:
     >>> J = robot.jacobian([0.1, -1.0, 1.2, 0.0, 0.5, 0.0])
 """
 
-from . import limits, robots, spatial
+from . import limits, robots, spatial, tasks
 from .exceptions import (
     FrameNotFoundError,
     InvalidInputError,
@@ -28,26 +28,33 @@ from .limits import JointPositionLimit, JointVelocityLimit, LinearConstraint
 from .model import Joint, KinematicModel
 from .robot import Robot
 from .solvers import IKResult, Status, method_options, solve, solve_all
+from .tasks import DampingTask, FrameTask, JointTask, PostureTask, RelativeFrameTask, Task
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "DampingTask",
     "FrameNotFoundError",
+    "FrameTask",
     "IKResult",
     "InvalidInputError",
     "InvalidOptionError",
     "Joint",
     "JointPositionLimit",
+    "JointTask",
     "JointVelocityLimit",
     "KinematicModel",
     "LinearConstraint",
     "NoClosedFormError",
     "NonFiniteError",
     "OptikError",
+    "PostureTask",
+    "RelativeFrameTask",
     "Robot",
     "ShapeError",
     "SolverNotFoundError",
     "Status",
+    "Task",
     "URDFError",
     "UnknownRobotError",
     "UnsupportedJointError",
@@ -58,4 +65,5 @@ __all__ = [
     "solve",
     "solve_all",
     "spatial",
+    "tasks",
 ]

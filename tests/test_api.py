@@ -11,8 +11,10 @@ import pytest
 import optik
 
 MODULES = ["optik", "optik.spatial", "optik.spatial.sym", "optik.robots", "optik.solvers",
-           "optik.solvers.analytic", "optik.solvers.task", "optik.solvers.result",
-           "optik.exceptions", "optik.model", "optik.robot", "optik.dh", "optik.urdf"]
+           "optik.solvers.analytic", "optik.solvers.result", "optik.solvers.registry",
+           "optik.solvers.options", "optik.solvers.iterative", "optik.tasks", "optik.limits",
+           "optik.joints", "optik.exceptions", "optik.model", "optik.robot", "optik.dh",
+           "optik.urdf"]
 
 
 @pytest.mark.parametrize("mod", MODULES)
@@ -122,16 +124,16 @@ def test_clear_cache(monkeypatch, tmp_path):
 @pytest.mark.parametrize("compile", [True, False])
 def test_batch_with_broadcast_inputs(compile):
     """A compiled task over many configurations with one shared target: (q_i, T_d, w)."""
-    from optik.solvers.task import make_task
+    from optik.tasks import make_task
 
     r = optik.robots.load("ur5", compile=compile)
     Q = r.random_configurations(20, rng=np.random.default_rng(1))
     T = r.fk(Q[0])
-    task = make_task(r, T)
-    e, J, Tq = task.function.batch(Q, task.T_d, task.weights, broadcast=(False, True, True))
+    bound = make_task(r, T).bind(r, jacobian="geometric")
+    e, J, Tq = bound.function.batch(Q, *bound.parameters(), broadcast=(False, True, True))
     assert e.shape == (20, 6) and J.shape == (20, 6, 6) and Tq.shape == (20, 4, 4)
     for k in range(20):
-        ek, Jk, Tk = task.evaluate(Q[k])
+        ek, Jk, Tk = bound.call(Q[k])
         np.testing.assert_allclose(e[k], ek, atol=1e-14)
         np.testing.assert_allclose(J[k], Jk, atol=1e-14)
         np.testing.assert_allclose(Tq[k], Tk, atol=1e-14)
@@ -142,8 +144,8 @@ def test_model_and_spatial_twins_compose_on_mx():
     """What the NLP will do: the robot's function and the spatial twins on MX symbols."""
     import casadi as ca
 
-    from optik.solvers.task import make_task
     from optik.spatial import sym
+    from optik.tasks import make_task
 
     r = optik.robots.load("panda")
     q = ca.MX.sym("q", r.dof)
@@ -154,7 +156,6 @@ def test_model_and_spatial_twins_compose_on_mx():
     q0 = np.array([0.1, -0.3, 0.2, -1.8, 0.1, 1.6, 0.4])
     target = r.fk(q0 + 0.05)
     e_mx, de_mx = (np.array(v) for v in f(q0, target))
-    e_ref, J_ref, _ = make_task(r, target).evaluate(q0)
+    e_ref, J_ref = make_task(r, target).evaluate(r, q0)  # the exact Jacobian, -de/dq
     np.testing.assert_allclose(e_mx.ravel(), e_ref, atol=1e-12)
-    # de/dq = -J for the position rows (the orientation rows use the geometric J_omega)
-    np.testing.assert_allclose(de_mx[:3], -J_ref[:3], atol=1e-10)
+    np.testing.assert_allclose(de_mx, -J_ref, atol=1e-10)

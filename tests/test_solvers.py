@@ -239,8 +239,12 @@ def test_bad_targets_and_starts(ur5):
     T[0, 3] = np.inf
     with pytest.raises(optik.NonFiniteError):
         optik.solve(ur5, T, method="dls")
-    with pytest.raises(optik.InvalidOptionError, match="rotation"):
+    with pytest.raises(optik.InvalidInputError, match="rotation") as exc:  # a value error
         optik.solve(ur5, np.diag([2.0, 1, 1, 1]), method="dls")
+    assert isinstance(exc.value, ValueError) and not isinstance(exc.value, TypeError)
+    for method in ("dls", "analytic"):  # not a rigid transform: the last row
+        with pytest.raises(optik.InvalidInputError, match="last row"):
+            optik.solve(ur5, np.diag([1.0, 1, 1, 2]), method=method)
     with pytest.raises(optik.ShapeError, match="q0"):
         optik.solve(ur5, [0.3, 0.1, 0.2], method="dls", q0=np.zeros(5))
     with pytest.raises(optik.NonFiniteError):

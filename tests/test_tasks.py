@@ -18,7 +18,6 @@ from optik.exceptions import (
     OptikError,
     ShapeError,
 )
-from optik.solvers.task import make_task as classical_make_task
 from optik.spatial import angle_between, exp_so3, log_so3, orientation_error
 from optik.tasks import (
     ERRORS,
@@ -161,33 +160,46 @@ def test_relative_geometric_jacobian_is_relative_twist(bots):
     np.testing.assert_allclose(a[1], b[1], atol=1e-14)
 
 
-# ---------------------------------------------------------------------- classical twin
+# ---------------------------------------------------------------------- the textbook J
 @pytest.mark.parametrize("compiled", [False, True])
-def test_geometric_equals_classical_task(compiled):
+def test_geometric_variant_is_the_textbook_jacobian(compiled):
+    """Geometric J: the robot's world (or, for body_twist, body) Jacobian rows, weighted;
+    for Euler angles the analytical Jacobian, which is then the exact one. e: the numpy
+    spatial errors, weighted. An oracle independent of the task code."""
+    from optik.spatial import body_twist, orientation_error
+
     rng = np.random.default_rng(1)
     for name in ("ur5", "panda"):
         robot = robots.load(name, compile=compiled)
         q, q1 = robot.random_configurations(2, rng=rng)
-        T = robot.fk(q1)
+        T_d = robot.fk(q1)
+        T = robot.fk(q)
+        Jw, Jb = robot.jacobian(q), robot.jacobian(q, reference="local")
         w = rng.uniform(0.2, 2.0, 6)
-        w[4] = 0.0
-        cases = [dict(target=T[:3, 3]), dict(target=T[:2, 3]),
-                 dict(target=T, task="position", weights=[1, 0, 2])]
-        if compiled:  # one case per robot: a C build costs ~1 s on a cold cache
-            cases = [dict(target=T, error="rotvec", weights=w)]
-        for error in ERRORS if not compiled else ():
-            cases += [dict(target=T, error=error), dict(target=T, error=error, weights=w)]
-            if error != "body_twist":
-                cases.append(dict(target=T, task="orientation", error=error))
-        for kw in cases:
-            old = classical_make_task(robot, **kw)
-            new = make_task(robot, **kw)
-            assert new.rows(robot) == old.rows or new.dim(robot) == len(old.rows)
-            e0, J0, T0 = old.evaluate(q)
-            e, J, Tn = new.bind(robot, jacobian="geometric").call(q)
-            np.testing.assert_array_equal(e, e0)
-            np.testing.assert_array_equal(J, J0)
-            np.testing.assert_array_equal(Tn, T0)
+        errors = ("rotvec",) if compiled else ERRORS  # a C build costs ~1 s on a cold cache
+        for error in errors:
+            task = make_task(robot, T_d, error=error, weights=w)
+            e, J, Tn = task.bind(robot, jacobian="geometric").call(q)
+            np.testing.assert_array_equal(Tn, T)
+            if error == "body_twist":
+                e_ref, J_ref = body_twist(T, T_d), Jb
+            else:
+                e_ref = np.r_[T_d[:3, 3] - T[:3, 3], orientation_error(T[:3, :3], T_d[:3, :3],
+                                                                        error)]
+                J_ref = Jw
+            np.testing.assert_allclose(e, w * e_ref, atol=1e-12)
+            if error in ("rpy", "zyz"):
+                np.testing.assert_allclose(J[:3], w[:3, None] * Jw[:3], atol=1e-12)
+                _, J_exact = task.evaluate(robot, q)
+                np.testing.assert_allclose(J, J_exact, atol=1e-9)
+            else:
+                np.testing.assert_allclose(J, w[:, None] * J_ref, atol=1e-12)
+        # position and planar tasks: the linear rows
+        e, J, _ = make_task(robot, T_d[:3, 3]).bind(robot, jacobian="geometric").call(q)
+        np.testing.assert_allclose(J, Jw[:3], atol=1e-12)
+        e, J, _ = make_task(robot, T_d[:2, 3]).bind(robot, jacobian="geometric").call(q)
+        np.testing.assert_allclose(e, T_d[:2, 3] - T[:2, 3], atol=1e-12)
+        np.testing.assert_allclose(J, Jw[:2], atol=1e-12)
 
 
 # ---------------------------------------------------------------------- build once
@@ -451,15 +463,16 @@ def test_make_task_validation(bots):
         make_task(robot, [np.nan, 0, 0])
     with pytest.raises(optik.FrameNotFoundError):
         make_task(robot, T, frame="nope")
-    # the classical API's errors, word for word
-    for kw in (dict(task="twist"), dict(error="euler"), dict(task="orientation",
-                                                             error="body_twist"),
-               dict(weights=[1, 2]), dict(weights=[0] * 6), dict(weights=[-1] * 6)):
-        with pytest.raises(InvalidOptionError) as new:
+    # the classical API's errors name the option and what is valid
+    for kw, option, text in ((dict(task="twist"), "task", "valid tasks"),
+                             (dict(error="euler"), "error", "valid"),
+                             (dict(task="orientation", error="body_twist"), "error", "pose"),
+                             (dict(weights=[1, 2]), "weights", "6 entries"),
+                             (dict(weights=[0] * 6), "weights", "not all zero"),
+                             (dict(weights=[-1] * 6), "weights", ">= 0")):
+        with pytest.raises(InvalidOptionError, match=text) as new:
             make_task(robot, T, **kw)
-        with pytest.raises(InvalidOptionError) as old:
-            classical_make_task(robot, T, **kw)
-        assert str(new.value) == str(old.value) and new.value.option == old.value.option
+        assert new.value.option == option
     with pytest.raises(InvalidOptionError, match="needs a"):
         make_task(robot, T[:3, 3], task="pose")
     with pytest.raises(InvalidOptionError, match="jacobian"):

@@ -10,9 +10,8 @@ from .iterative import COMMON_OPTIONS, Context, Stepper, iterative_method
 from .options import Option, OptionSpec
 from .registry import Method, get, method_names, register, unregister
 from .result import History, IKResult, Status
-from .task import ERRORS, TASKS, Task, make_task
 
-__all__ = ["COMMON_OPTIONS", "ERRORS", "TASKS", "Context", "History", "IKResult", "Method",
-           "Option", "OptionSpec", "Status", "Stepper", "Task", "closed_form", "dls", "get",
-           "hybrid", "iterative_method", "make_task", "method_names", "method_options",
-           "newton", "register", "solve", "solve_all", "transpose", "unregister"]
+__all__ = ["COMMON_OPTIONS", "Context", "History", "IKResult", "Method", "Option", "OptionSpec",
+           "Status", "Stepper", "closed_form", "dls", "get", "hybrid", "iterative_method",
+           "method_names", "method_options", "newton", "register", "solve", "solve_all",
+           "transpose", "unregister"]

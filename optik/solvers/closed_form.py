@@ -14,10 +14,10 @@ from numpy.typing import ArrayLike
 
 from ..joints import default_start, wrap_into_limits
 from ..robot import Robot
+from ..tasks import make_task
 from . import options as op
 from .registry import Method, register
 from .result import History, IKResult, Status
-from .task import make_task
 
 __all__ = ["METHOD"]
 
@@ -35,11 +35,12 @@ def _results(robot: Robot, target: ArrayLike, opts: dict[str, Any]) -> list[IKRe
     t0 = time.perf_counter()
     outcome = analytic_solve(robot, target, phi=opts["phi"])
     task = make_task(robot, target)  # for the independent FK check of every solution
+    bound = task.bind(robot, jacobian="geometric")
     elapsed = time.perf_counter() - t0
 
     def evidence(q: np.ndarray) -> tuple[float, float, float]:
-        e, _, T = task.evaluate(q)  # one compiled call: error and pose
-        pos, ang = task.errors(T)
+        e, _, T = bound.call(q)  # one compiled call: error and pose
+        pos, ang = task.pose_errors(T)
         return pos, ang, float(np.linalg.norm(e))
 
     if not outcome.reachable:

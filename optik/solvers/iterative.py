@@ -30,10 +30,10 @@ from numpy.typing import ArrayLike, NDArray
 from .._validate import as_configuration
 from ..joints import Projector, default_start, same_configuration, wrap_into_limits
 from ..robot import Robot
+from ..tasks import ERRORS, JACOBIANS, KINDS, FrameTask, make_task
 from . import options as op
 from .registry import Method
 from .result import History, IKResult, Status
-from .task import ERRORS, TASKS, Task, make_task
 
 __all__ = ["COMMON_OPTIONS", "Context", "IterationOutcome", "Stepper", "iterate",
            "iterative_method"]
@@ -46,10 +46,12 @@ HISTORY_CAP = 10_000
 #: Options every iterative method takes.
 COMMON_OPTIONS = op.OptionSpec(
     op.Option("frame", None, op.optional(op.anything), "driven frame (default: the tip)"),
-    op.Option("task", None, op.optional(op.choice(*TASKS)),
+    op.Option("task", None, op.optional(op.choice(*KINDS)),
               "'pose' (default for a (4, 4) target), 'position' or 'orientation'"),
     op.Option("error", "rotvec", op.choice(*ERRORS), "orientation-error kind"),
     op.Option("weights", None, op.anything, "per-component weights (6,) or (3,)"),
+    op.Option("jacobian", "geometric", op.choice(*JACOBIANS),
+              "'geometric' (the textbook J) or 'exact' (-de/dq of the error kind)"),
     op.Option("tol", 1e-6, op.number(), "task-error tolerance (and [m] / [rad] for success)"),
     op.Option("tol_q", 1e-10, op.number(strict=False), "joint-increment tolerance"),
     op.Option("max_iter", 100, op.integer(minimum=1), "maximum number of updates"),
@@ -265,11 +267,11 @@ _MESSAGES = {
 }
 
 
-def _package(robot: Robot, task: Task, out: IterationOutcome, method: str, q0: FArr,
+def _package(robot: Robot, task: FrameTask, out: IterationOutcome, method: str, q0: FArr,
              t0: float, starts: int, tol: float) -> IKResult:
     q = wrap_into_limits(robot, out.q)
     within = robot.within_limits(q)
-    pos, ang = task.errors(robot.fk(q, task.frame))
+    pos, ang = task.errors(robot, q)
     success = out.status == Status.CONVERGED and within
     msg = ("task error below tol" + ("" if within else ", but q is outside the joint limits")
            if out.status == Status.CONVERGED else _MESSAGES.get(out.status, ""))
@@ -313,13 +315,15 @@ def run_iterative(stepper_cls: type[Stepper], name: str, robot: Robot, target: A
     task = make_task(robot, target, frame=opts["frame"], task=opts["task"],
                      error=opts["error"], weights=opts["weights"])
     tol = opts["tol"]
+    bound = task.bind(robot, jacobian=opts["jacobian"])
+    fn, params = bound.function, bound.parameters()  # the target is fixed for this solve
 
     def evaluate(q: FArr) -> tuple[FArr, FArr]:
-        e, J, _ = task.evaluate(q)
-        return e, J
+        out = fn(q, *params)
+        return out[0], out[1]
 
     def accept(q: FArr) -> bool:
-        return task.reached(robot.fk(q, task.frame), tol_p=tol, tol_r=tol)
+        return task.reached(robot, q, tol_p=tol, tol_r=tol)
 
     project = Projector(robot) if opts["clamp_limits"] else (lambda q: q)
     nrm = _norm_fn(opts["norm"])
@@ -333,7 +337,7 @@ def run_iterative(stepper_cls: type[Stepper], name: str, robot: Robot, target: A
             break
         start = first if s == 0 else draw()
         ts = time.perf_counter()
-        ctx = Context(evaluate, project, nrm, opts, len(task.rows))
+        ctx = Context(evaluate, project, nrm, opts, bound.dim())
         out = iterate(stepper_cls, ctx, start, accept=accept, deadline=deadline)
         total_iter += out.iterations
         res = _package(robot, task, out, name, start, ts if keep_all else t0, s + 1, tol)

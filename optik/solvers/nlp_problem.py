@@ -1,0 +1,358 @@
+"""A prototype IK nonlinear program: built once per robot and constraint structure, re-solved.
+
+``minimize_q  ½ (q - q_ref)ᵀ W (q - q_ref)``
+``subject to  lbg <= g_i(q, p_i) <= ubg_i``  (the hard constraints of :mod:`optik.constraints`)
+``            lower <= q <= upper``           (the joint limits, as simple bounds)
+
+One CasADi ``nlpsol`` is made in the constructor (the kinematics inlined as ``SX``, so the
+solver's derivative functions are plain expression graphs); :meth:`NLPProblem.solve` only
+passes numbers: the start, ``q_ref`` and the constraints' parameters ``p`` and bounds. Targets
+are re-solved by passing constraints of the same structure (see
+:meth:`optik.constraints.Constraint.structure`).
+
+Success is decided outside the solver: :meth:`NLPProblem.check` recomputes every constraint's
+:meth:`~optik.constraints.Constraint.violation` from :meth:`optik.Robot.fk` and the joint limits.
+
+Not registered as an ``optik.solve`` method (yet): a building block for ``method="nlp"``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .._compile import CompiledFunction, _compile_cached, cache_dir, compiler
+from .._validate import as_array, as_configuration
+from ..constraints import Constraint, PoseEquality, PositionBox
+from ..exceptions import InvalidInputError, InvalidOptionError, SolverNotFoundError
+from ..robot import Robot
+
+__all__ = ["NLP_SOLVERS", "NLPProblem", "default_solver_options"]
+
+#: The nlpsol plugins the prototype knows defaults for.
+NLP_SOLVERS = ("sqpmethod", "ipopt")
+#: QP plugins of the casadi wheel usable by ``sqpmethod`` (option ``qpsol``).
+QP_SOLVERS = ("qrqp", "qpoases", "osqp", "proxqp", "daqp")
+
+FloatArray = NDArray[np.float64]
+
+# Quiet, non-raising options of the QP plugins (sqpmethod's "qpsol_options").
+_QP_DEFAULTS: dict[str, dict[str, Any]] = {
+    "qrqp": {"print_iter": False, "print_header": False, "error_on_fail": False},
+    "qpoases": {"printLevel": "none", "error_on_fail": False},
+    "daqp": {"error_on_fail": False},
+    "osqp": {"verbose": False, "error_on_fail": False},
+    "proxqp": {"error_on_fail": False},
+}
+
+
+def default_solver_options(solver: str) -> dict[str, Any]:
+    """The options the prototype passes to ``casadi.nlpsol`` for ``solver`` (quiet, tight).
+
+    ``sqpmethod``: exact Hessian made positive definite by eigenvalue reflection, the QP
+    solved by ``qrqp``; ``ipopt``: silent, ``tol`` 1e-10.
+
+    Raises:
+        SolverNotFoundError: ``solver`` is not in :data:`NLP_SOLVERS`.
+    """
+    if solver == "sqpmethod":
+        return {
+            "qpsol": "qrqp",
+            "qpsol_options": dict(_QP_DEFAULTS["qrqp"]),
+            "hessian_approximation": "exact",
+            "convexify_strategy": "eigen-reflect",
+            "max_iter": 50,
+            "tol_pr": 1e-10,
+            "tol_du": 1e-10,
+            "min_step_size": 1e-12,
+            "print_header": False,
+            "print_iteration": False,
+            "print_status": False,
+            "print_time": False,
+            "error_on_fail": False,
+        }
+    if solver == "ipopt":
+        return {
+            "print_time": False,
+            "error_on_fail": False,
+            "ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-10, "max_iter": 200,
+                      "acceptable_tol": 1e-8},
+        }
+    raise SolverNotFoundError(solver, NLP_SOLVERS, "nlpsol plugins with defaults in optik")
+
+
+def _merge(base: dict[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in extra.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+class NLPProblem:
+    """IK as one CasADi nonlinear program, built once and solved many times.
+
+    Args:
+        robot: The robot.
+        constraints: Hard constraints (:class:`~optik.constraints.Constraint`), possibly none.
+        target: Optional target of ``frame``, added as a hard constraint: a (4, 4) pose
+            (:class:`~optik.constraints.PoseEquality`) or a (3,) position [m] (a
+            :class:`~optik.constraints.PositionBox` with equal corners).
+        frame: Frame of ``target`` (default: the robot's tip).
+        W: Weights of the objective: (dof,) diagonal or (dof, dof) symmetric positive
+            semidefinite (default: identity) [1/rad²].
+        solver: ``"sqpmethod"`` or ``"ipopt"`` (see :data:`NLP_SOLVERS`).
+        solver_options: Options merged over :func:`default_solver_options` (nested dicts
+            merge), passed to ``casadi.nlpsol``; e.g. ``{"qpsol": "daqp"}`` or
+            ``{"jit": True, "compiler": "shell"}``.
+
+    Attributes:
+        robot: The robot.
+        constraints: The constraints (the target's first, when given).
+        solver: The nlpsol plugin.
+        nlpsol: The ``casadi.Function`` made by ``nlpsol``.
+        n_g: Number of constraint rows.
+        n_p: Length of the parameter vector ``[q_ref, p_1, ..., p_m]``.
+        builds: How many times the program was built (1: the constructor).
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        constraints: Sequence[Constraint] = (),
+        *,
+        target: ArrayLike | None = None,
+        frame: str | None = None,
+        W: ArrayLike | None = None,
+        solver: str = "sqpmethod",
+        solver_options: Mapping[str, Any] | None = None,
+        elastic: bool | None = None,
+        penalty: float = 100.0,
+        codegen: bool | None = None,
+    ) -> None:
+        self.robot = robot
+        cons = list(constraints)
+        for i, c in enumerate(cons):
+            if not isinstance(c, Constraint):
+                raise InvalidInputError(
+                    f"constraints[{i}] must be an optik.constraints.Constraint, got {c!r}")
+        if target is not None:
+            cons.insert(0, self._target_constraint(target, frame))
+        self._has_target = target is not None
+        self.constraints = cons
+        if solver not in NLP_SOLVERS:
+            raise SolverNotFoundError(solver, NLP_SOLVERS, "nlpsol plugins with defaults in optik")
+        self.solver = solver
+        opts = default_solver_options(solver)
+        if solver_options is not None:
+            if not isinstance(solver_options, Mapping):
+                raise InvalidOptionError("solver_options must be a dict", option="solver_options")
+            if solver_options.get("qpsol", "qrqp") != "qrqp":  # qrqp's own options do not apply
+                opts["qpsol_options"] = dict(_QP_DEFAULTS.get(solver_options["qpsol"], {}))
+            opts = _merge(opts, solver_options)
+        if solver == "sqpmethod" and opts.get("qpsol") not in QP_SOLVERS:
+            raise InvalidOptionError(
+                f"unknown qpsol {opts.get('qpsol')!r}; valid: {list(QP_SOLVERS)}",
+                option="qpsol", valid=QP_SOLVERS)
+        self.options = opts
+        self.elastic = (solver == "sqpmethod") if elastic is None else bool(elastic)
+        self.penalty = float(as_array(penalty, (), "penalty"))
+        if self.penalty <= 0:
+            raise InvalidInputError(f"penalty must be > 0, got {self.penalty}")
+        self._codegen = codegen
+        n = robot.dof
+        self._W = self._weights(W, n)
+        self.builds = 0
+        self._build()
+
+    # ------------------------------------------------------------------ construction
+    @staticmethod
+    def _target_constraint(target: ArrayLike, frame: str | None) -> Constraint:
+        t = np.asarray(target, dtype=float)
+        if t.shape == (4, 4):
+            return PoseEquality(t, frame)
+        if t.shape == (3,):
+            p = as_array(t, (3,), "target")
+            return PositionBox(p, p, frame)
+        raise InvalidInputError(f"target must be a (4, 4) pose or a (3,) position, got "
+                                f"shape {t.shape}")
+
+    @staticmethod
+    def _weights(W: ArrayLike | None, n: int) -> FloatArray:
+        if W is None:
+            return np.eye(n)
+        w = np.asarray(W, dtype=float)
+        if w.shape == (n,):
+            w = np.diag(as_array(w, (n,), "W"))
+        else:
+            w = as_array(w, (n, n), "W")
+        if not np.allclose(w, w.T) or np.linalg.eigvalsh(0.5 * (w + w.T)).min() < -1e-12:
+            raise InvalidInputError("W must be symmetric positive semidefinite")
+        return 0.5 * (w + w.T)
+
+    def _build(self) -> None:
+        robot = self.robot
+        n = robot.dof
+        q = ca.SX.sym("q", n)
+        q_ref = ca.SX.sym("q_ref", n)
+        ps, gs, self._slices = [q_ref], [], []
+        k = 0
+        for c in self.constraints:
+            p = ca.SX.sym(f"p{len(ps)}", c.n_params)
+            e = c.expression(robot, q, p)
+            ps.append(p)
+            gs.append(e.g)
+            self._slices.append((k, k + e.g.numel()))
+            k += e.g.numel()
+        d = q - q_ref
+        f = 0.5 * ca.dot(d, ca.mtimes(ca.DM(self._W), d))
+        P = ca.vertcat(*ps)
+        G = ca.vertcat(*gs) if gs else ca.SX(0, 1)
+        self.n_g, self.n_p = int(G.numel()), int(P.numel())
+        self._structure = tuple(c.structure() for c in self.constraints)
+        self._g = CompiledFunction(ca.Function("optik_nlp_g", [q, P], [G]),
+                                   compile=robot._compile)
+        x = q
+        if self.elastic and self.n_g:
+            # l1 elastic rows: g(q) + s+ - s- within the bounds, s+- >= 0, penalty * sum(s):
+            # every linearised subproblem is feasible, and s = 0 at a solution once the
+            # penalty exceeds the multipliers (an exact penalty).
+            sp, sn = ca.SX.sym("s_plus", self.n_g), ca.SX.sym("s_minus", self.n_g)
+            x = ca.vertcat(q, sp, sn)
+            f = f + self.penalty * (ca.sum1(sp) + ca.sum1(sn))
+            G = G + sp - sn
+        self.nlpsol = self._make_solver({"x": x, "p": P, "f": f, "g": G})
+        nx = int(x.numel())
+        self._lbx = np.concatenate([robot.lower, np.zeros(nx - n)])
+        self._ubx = np.concatenate([robot.upper, np.full(nx - n, math.inf)])
+        self._values(self.constraints)
+        self.builds += 1
+
+    def _make_solver(self, nlp: dict[str, Any]) -> ca.Function:
+        """The nlpsol, its functions generated as C and compiled (cached on disk) if possible."""
+        solver = ca.nlpsol("optik_nlp", self.solver, nlp, self.options)
+        self.backend = "casadi"
+        use_c = self.robot._compile if self._codegen is None else self._codegen
+        cc = compiler() if use_c and not self.options.get("jit", False) else None
+        if cc is None:
+            return solver
+        # what solver.generate_dependencies writes, kept in memory: the oracle and the
+        # derivative functions the plugin evaluates
+        cg = ca.CodeGenerator("optik_nlp", {"with_header": False})
+        cg.add(solver.oracle())
+        for name in solver.get_function():
+            cg.add(solver.get_function(name))
+        src = cg.dump()
+        key = hashlib.sha256((src + cc).encode()).hexdigest()[:24]
+        lib = cache_dir() / f"optik_nlp_{key}.so"
+        if not _compile_cached(cc, src, lib, []):
+            return solver
+        try:
+            compiled = ca.nlpsol("optik_nlp", self.solver, str(lib), self.options)
+        except RuntimeError:
+            return solver
+        self.backend = "c"
+        return compiled
+
+    def _values(self, constraints: Sequence[Constraint]) -> None:
+        """Store the parameters and bounds of ``constraints`` (same structure as built)."""
+        ps, lb, ub = [], [], []
+        for c in constraints:
+            ps.append(c.parameters())
+            lo, hi = c.bounds()
+            lb.append(lo)
+            ub.append(hi)
+        self._p = np.concatenate(ps) if ps else np.zeros(0)
+        self._lbg = np.concatenate(lb) if lb else np.zeros(0)
+        self._ubg = np.concatenate(ub) if ub else np.zeros(0)
+        if self._lbg.shape != (self.n_g,):  # an Expression's scalar bounds
+            lb = [np.broadcast_to(lo, (b - a,)) for lo, (a, b) in zip(lb, self._slices,
+                                                                       strict=True)]
+            ub = [np.broadcast_to(hi, (b - a,)) for hi, (a, b) in zip(ub, self._slices,
+                                                                       strict=True)]
+            self._lbg, self._ubg = np.concatenate(lb), np.concatenate(ub)
+
+    # ------------------------------------------------------------------ solving
+    def update(self, constraints: Sequence[Constraint] | None = None, *,
+               target: ArrayLike | None = None) -> None:
+        """New values for the same structure: new constraints and/or a new target.
+
+        Args:
+            constraints: Constraints with the same :meth:`~Constraint.structure` as those the
+                problem was built with (without the target's).
+            target: A new target of the same kind (when the problem was built with one).
+
+        Raises:
+            InvalidInputError: A different structure (build a new :class:`NLPProblem`).
+        """
+        cons = list(self.constraints[1:] if self._has_target else self.constraints)
+        if constraints is not None:
+            cons = list(constraints)
+        head = []
+        if self._has_target:
+            old = self.constraints[0]
+            head = [self._target_constraint(target, getattr(old, "frame", None))
+                    if target is not None else old]
+        elif target is not None:
+            raise InvalidInputError("the problem was built without a target")
+        new = head + cons
+        if tuple(c.structure() for c in new) != self._structure:
+            raise InvalidInputError(
+                "the constraints differ in structure from those the problem was built with; "
+                "build a new NLPProblem")
+        self.constraints = new
+        self._values(new)
+
+    def solve(self, q0: ArrayLike, *, q_ref: ArrayLike | None = None,
+              constraints: Sequence[Constraint] | None = None,
+              target: ArrayLike | None = None) -> tuple[FloatArray, dict[str, Any]]:
+        """Solve from ``q0``.
+
+        Args:
+            q0: (dof,) start [rad]/[m] (clipped into the joint limits).
+            q_ref: (dof,) reference of the objective (default: ``q0``).
+            constraints: New constraint values of the same structure (see :meth:`update`).
+            target: A new target (see :meth:`update`).
+
+        Returns:
+            ``(q, stats)``: the solver's final (dof,) ``q`` and its statistics
+            (``casadi`` ``stats()``) plus ``"violation"`` (the largest constraint violation,
+            m or rad, from :meth:`check`), ``"within_limits"`` and ``"f"``.
+        """
+        if constraints is not None or target is not None:
+            self.update(constraints, target=target)
+        robot = self.robot
+        n = robot.dof
+        x0 = np.clip(as_configuration(q0, n, "q0"), self._lbx[:n], self._ubx[:n])
+        ref = x0 if q_ref is None else as_configuration(q_ref, n, "q_ref")
+        P = np.concatenate([ref, self._p])
+        if self._lbx.shape[0] > n:  # elastic: start the slacks where the rows are satisfied
+            g0 = self._g(x0, P)[0]
+            x0 = np.concatenate([x0, np.maximum(self._lbg - g0, 0.0),
+                                 np.maximum(g0 - self._ubg, 0.0)])
+        sol = self.nlpsol(x0=x0, p=P, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg,
+                          ubg=self._ubg)
+        stats = dict(self.nlpsol.stats())
+        xs = np.array(sol["x"], dtype=float).ravel()
+        qs = xs[:n]
+        stats["slack"] = float(np.abs(xs[n:]).max()) if xs.shape[0] > n else 0.0
+        stats["f"] = float(sol["f"])
+        if np.isfinite(qs).all():
+            stats["violation"] = self.check(qs)
+            stats["within_limits"] = robot.within_limits(qs, tol=1e-9)
+        else:
+            stats["violation"] = math.inf
+            stats["within_limits"] = False
+        return qs, stats
+
+    def check(self, q: ArrayLike) -> float:
+        """Largest :meth:`~optik.constraints.Constraint.violation` at ``q`` (0 if none)."""
+        return max([0.0, *(c.violation(self.robot, q) for c in self.constraints)])

@@ -1,0 +1,151 @@
+"""The prototype NLPProblem: built once, constraints met (checked by FK), infeasible found."""
+
+import numpy as np
+import pytest
+
+import optik
+from optik.constraints import (
+    AxisCone,
+    Expression,
+    Gaze,
+    HalfSpace,
+    KeepOut,
+    Orientation,
+    PoseEquality,
+    PositionBall,
+    PositionBox,
+)
+from optik.joints import distance
+from optik.solvers.nlp_problem import NLPProblem
+from optik.spatial import angle_between
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return optik.robots.load("panda")
+
+
+def _pose_error(robot, q, T):
+    Tq = robot.fk(q)
+    return np.linalg.norm(Tq[:3, 3] - T[:3, 3]), angle_between(Tq[:3, :3], T[:3, :3])
+
+
+def test_pose_targets_reached_with_one_build(panda, rng):
+    prob = NLPProblem(panda, target=np.eye(4) @ panda.fk(np.full(7, 0.1)), codegen=False)
+    lo, hi = panda.sampling_bounds()
+    n_ok = 0
+    for q_t in panda.random_configurations(6, rng=rng):
+        T = panda.fk(q_t)
+        q0 = np.clip(q_t + 0.2 * rng.normal(size=7), lo, hi)
+        q, st = prob.solve(q0, target=T)
+        dp, da = _pose_error(panda, q, T)
+        ok = dp < 1e-8 and da < 1e-8 and panda.within_limits(q)
+        n_ok += ok
+        assert ok == (st["violation"] < 1e-8 and st["within_limits"])
+    assert n_ok >= 5
+    assert prob.builds == 1
+
+
+def test_each_constraint_type_is_met(panda, rng):
+    """A constrained reach; every condition re-checked from FK here, not by the solver."""
+    q_t = np.array([0.3, 0.4, -0.2, -1.8, 0.1, 2.0, 0.5])
+    T = panda.fk(q_t)
+    p, z = T[:3, 3], T[:3, 2]
+    elbow = panda.fk(q_t, "link4")[:3, 3]
+    cons = [
+        PositionBox(p - 0.02, p + 0.02),
+        PositionBall(p + np.array([0.0, 0.0, 0.03]), 0.04),
+        Orientation(T[:3, :3], np.radians(10)),
+        AxisCone([0, 0, 1], z, np.radians(5)),
+        Gaze([0, 0, 1], p + 0.5 * z, max_angle=np.radians(3)),
+        KeepOut(elbow + np.array([0.0, 0.0, 0.25]), 0.12, points=[("link4", (0, 0, 0)),
+                                                        ("link5", (0, 0, 0))]),
+        HalfSpace([0, 0, -1], -0.05, points=[(None, (0, 0, 0)), ("link4", (0, 0, 0))]),
+        Expression(lambda q: q[0] - q[2], 0.3, 1.0),
+    ]
+    prob = NLPProblem(panda, cons, codegen=False)
+    n_ok = 0
+    for q0 in np.clip(q_t + 0.15 * rng.normal(size=(4, 7)), *panda.sampling_bounds()):
+        q, st = prob.solve(q0)
+        if st["violation"] > 1e-7:  # a local failure: possible, and then reported
+            assert max(c.violation(panda, q) for c in cons) > 1e-7
+            continue
+        n_ok += 1
+        Tq = panda.fk(q)
+        x, zq = Tq[:3, 3], Tq[:3, 2]
+        assert np.all(x >= p - 0.02 - 1e-7) and np.all(x <= p + 0.02 + 1e-7)
+        assert np.linalg.norm(x - p - [0, 0, 0.03]) <= 0.04 + 1e-7
+        assert angle_between(Tq[:3, :3], T[:3, :3]) <= np.radians(10) + 1e-7
+        assert np.arccos(np.clip(zq @ z, -1, 1)) <= np.radians(5) + 1e-6
+        v = p + 0.5 * z - x
+        assert np.arccos(np.clip(zq @ v / np.linalg.norm(v), -1, 1)) <= np.radians(3) + 1e-6
+        for f in ("link4", "link5"):
+            assert np.linalg.norm(panda.fk(q, f)[:3, 3] - elbow - [0, 0, 0.25]) >= 0.12 - 1e-7
+        assert x[2] >= 0.05 - 1e-7 and panda.fk(q, "link4")[2, 3] >= 0.05 - 1e-7
+        assert 0.3 - 1e-7 <= q[0] - q[2] <= 1.0 + 1e-7
+        assert panda.within_limits(q)
+    assert n_ok >= 3
+
+
+def test_infeasible_set_is_not_reported_as_met(panda):
+    cons = [PositionBall([3.0, 0.0, 0.5], 0.1)]  # 3 m away: out of reach
+    for solver in ("sqpmethod", "ipopt"):
+        prob = NLPProblem(panda, cons, solver=solver, codegen=False)
+        q, st = prob.solve(np.array([0, 0, 0, -1.5, 0, 1.5, 0.0]))
+        assert st["violation"] > 1.5  # metres outside the ball, from FK
+        assert prob.check(q) == pytest.approx(
+            np.linalg.norm(panda.fk(q)[:3, 3] - [3.0, 0.0, 0.5]) - 0.1)
+
+
+def test_ur5_pose_equality_lands_on_a_closed_form_solution(rng):
+    ur5 = optik.robots.load("ur5")
+    prob = NLPProblem(ur5, [PoseEquality(np.eye(4))], codegen=False)
+    hits = 0
+    for q_t in ur5.random_configurations(4, rng=rng):
+        T = ur5.fk(q_t)
+        q, st = prob.solve(q_t + 0.3 * rng.normal(size=6), constraints=[PoseEquality(T)])
+        if st["violation"] > 1e-8:
+            continue
+        closed = [r.q for r in optik.solve_all(ur5, T, method="analytic")]
+        assert min(distance(ur5, q, c) for c in closed) < 1e-6
+        hits += 1
+    assert hits >= 3
+
+
+def test_compiled_program_matches_the_virtual_machine():
+    ur5 = optik.robots.load("ur5")
+    q_t = np.array([0.3, -1.0, 1.2, 0.1, 0.5, 0.2])
+    cons = [PositionBox(ur5.fk(q_t)[:3, 3] - 0.01, ur5.fk(q_t)[:3, 3] + 0.01)]
+    a = NLPProblem(ur5, cons, codegen=True)
+    b = NLPProblem(ur5, cons, codegen=False)
+    assert b.backend == "casadi"
+    if optik._compile.compiler() is not None:
+        assert a.backend == "c"
+    q0 = q_t + 0.2
+    qa, sa = a.solve(q0)
+    qb, _ = b.solve(q0)
+    assert sa["violation"] < 1e-9 and np.allclose(qa, qb, atol=1e-9)
+
+
+def test_options_and_structure_are_checked(panda):
+    T = panda.fk(np.zeros(7))
+    with pytest.raises(optik.SolverNotFoundError, match="sqpmethod"):
+        NLPProblem(panda, target=T, solver="snopt")
+    with pytest.raises(optik.InvalidOptionError, match="qrqp"):
+        NLPProblem(panda, target=T, solver_options={"qpsol": "nope"})
+    with pytest.raises(optik.InvalidInputError):
+        NLPProblem(panda, ["not a constraint"])
+    with pytest.raises(optik.InvalidInputError):
+        NLPProblem(panda, target=np.zeros(5))
+    prob = NLPProblem(panda, [PositionBall([0.3, 0, 0.5], 0.1)], codegen=False)
+    with pytest.raises(optik.InvalidInputError, match="structure"):
+        prob.solve(np.zeros(7), constraints=[PositionBox([0] * 3, [1] * 3)])
+    with pytest.raises(optik.InvalidInputError, match="target"):
+        prob.solve(np.zeros(7), target=T)
+    with pytest.raises(optik.ShapeError):
+        prob.solve(np.zeros(6))
+    # a new value of the same structure is used
+    q, _ = prob.solve(np.array([0, 0, 0, -1.5, 0, 1.5, 0.0]),
+                      constraints=[PositionBall([0.4, 0.1, 0.4], 0.05)])
+    assert np.linalg.norm(panda.fk(q)[:3, 3] - [0.4, 0.1, 0.4]) <= 0.05 + 1e-7
+    assert prob.builds == 1

@@ -5,10 +5,20 @@
 ``            lower <= q <= upper``           (the joint limits, as simple bounds)
 
 One CasADi ``nlpsol`` is made in the constructor (the kinematics inlined as ``SX``, so the
-solver's derivative functions are plain expression graphs); :meth:`NLPProblem.solve` only
-passes numbers: the start, ``q_ref`` and the constraints' parameters ``p`` and bounds. Targets
-are re-solved by passing constraints of the same structure (see
-:meth:`optik.constraints.Constraint.structure`).
+solver's derivative functions are plain expression graphs); the functions the plugin evaluates
+(objective, constraints, their Jacobian, the Hessian of the Lagrangian) are generated as C and
+compiled into a library cached on disk (the key is a hash of the code), which ``nlpsol`` then
+loads. :meth:`NLPProblem.solve` only passes numbers: the start, ``q_ref`` and the constraints'
+parameters ``p`` and bounds. Targets are re-solved by passing constraints of the same structure
+(see :meth:`optik.constraints.Constraint.structure`).
+
+Elastic rows (default with ``sqpmethod``): with joint limits as bounds, the linearised
+constraints of a far start are often inconsistent, and a QP solver then returns a meaningless
+step (measured: 7 % success on Panda poses instead of ~50 %). Each row ``i`` gets two slacks
+``s+_i, s-_i >= 0``, ``lbg <= g(q) + s+ - s- <= ubg``, with ``penalty * sum(s+ + s-)`` in the
+objective: an exact l1 penalty (``s = 0`` at a solution when the penalty exceeds the
+multipliers), and every subproblem is feasible. A run that ends with a nonzero slack has not
+met the constraints, and :meth:`NLPProblem.check` says so.
 
 Success is decided outside the solver: :meth:`NLPProblem.check` recomputes every constraint's
 :meth:`~optik.constraints.Constraint.violation` from :meth:`optik.Robot.fk` and the joint limits.
@@ -113,6 +123,11 @@ class NLPProblem:
         solver_options: Options merged over :func:`default_solver_options` (nested dicts
             merge), passed to ``casadi.nlpsol``; e.g. ``{"qpsol": "daqp"}`` or
             ``{"jit": True, "compiler": "shell"}``.
+        elastic: l1-elastic constraint rows (see the module docstring); default: on for
+            ``sqpmethod``, off for ``ipopt``.
+        penalty: Weight of the l1 penalty of the elastic slacks (> 0).
+        codegen: Generate the program's functions as C and compile them (cached on disk);
+            default: when the robot compiles its kinematics and a C compiler is found.
 
     Attributes:
         robot: The robot.
@@ -122,6 +137,8 @@ class NLPProblem:
         n_g: Number of constraint rows.
         n_p: Length of the parameter vector ``[q_ref, p_1, ..., p_m]``.
         builds: How many times the program was built (1: the constructor).
+        backend: ``"c"`` (generated, compiled functions) or ``"casadi"`` (virtual machine).
+        elastic: Whether the rows are elastic.
     """
 
     def __init__(
@@ -338,13 +355,23 @@ class NLPProblem:
             g0 = self._g(x0, P)[0]
             x0 = np.concatenate([x0, np.maximum(self._lbg - g0, 0.0),
                                  np.maximum(g0 - self._ubg, 0.0)])
-        sol = self.nlpsol(x0=x0, p=P, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg,
-                          ubg=self._ubg)
-        stats = dict(self.nlpsol.stats())
-        xs = np.array(sol["x"], dtype=float).ravel()
+        try:
+            sol = self.nlpsol(x0=x0, p=P, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg,
+                              ubg=self._ubg)
+            xs = np.array(sol["x"], dtype=float).ravel()
+            f_val = float(sol["f"])
+            error = ""
+        except RuntimeError as exc:  # a plugin that raises instead of returning a status
+            xs, f_val, error = x0, math.nan, str(exc)
+        try:
+            stats = dict(self.nlpsol.stats())
+        except RuntimeError:  # casadi leaves no status after some internal failures
+            stats = {"return_status": "unknown", "success": False}
+        if error:
+            stats.update(return_status="error", success=False, error=error)
         qs = xs[:n]
         stats["slack"] = float(np.abs(xs[n:]).max()) if xs.shape[0] > n else 0.0
-        stats["f"] = float(sol["f"])
+        stats["f"] = f_val
         if np.isfinite(qs).all():
             stats["violation"] = self.check(qs)
             stats["within_limits"] = robot.within_limits(qs, tol=1e-9)

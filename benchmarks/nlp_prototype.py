@@ -1,8 +1,9 @@
-"""Prototype NLP IK (optik.solvers.nlp_problem) on Panda pose targets: success and time.
+"""Prototype NLP IK (optik.solvers.nlp_problem) on reachable targets: success and time.
 
 Protocol of shared/PEERS.md: seeded reachable targets (FK of random configurations), one
 random start each, tight success (1e-6 m, 1e-5 rad, within limits) re-checked by robot.fk.
-Run: python3 benchmarks/nlp_prototype.py [--n 100] [--case pose|box_cone]
+Run: python3 benchmarks/nlp_prototype.py [--n 100] [--case pose|box_cone|box_axis|keepout]
+     [--restarts 20] [--robot panda] [--configs sqp-qrqp,ipopt]
 """
 
 import argparse
@@ -97,17 +98,18 @@ def main(argv=None):
     ap.add_argument("--n", type=int, default=100)
     ap.add_argument("--case", default="pose", help="pose, box_cone, box_axis or keepout")
     ap.add_argument("--restarts", type=int, default=0)
+    ap.add_argument("--robot", default="panda", help="a built-in robot (keepout: panda only)")
     ap.add_argument("--configs", default="sqp-qrqp,sqp-qrqp-vm,sqp-daqp,ipopt,ipopt-vm")
     args = ap.parse_args(argv)
-    robot = optik.robots.load("panda")
+    robot = optik.robots.load(args.robot)
     out = {}
     for name in args.configs.split(","):
         rate, ms, it, build, worst = run(robot, args.case, name, args.n,
                                          restarts=args.restarts)
         out[name] = (rate, ms)
-        print(f"{args.case:9s} {name:14s} restarts {args.restarts:2d} success {100 * rate:5.1f} %"
-              f"  median {ms:6.3f} ms  median iters {it:4.0f}  build {build:5.2f} s  largest "
-              f"violation of a success {worst:.1e}", flush=True)
+        print(f"{args.robot:6s} {args.case:9s} {name:14s} restarts {args.restarts:2d} success "
+              f"{100 * rate:5.1f} %  median {ms:6.3f} ms  median iters {it:4.0f}  "
+              f"build {build:5.2f} s  largest violation of a success {worst:.1e}", flush=True)
     return out
 
 

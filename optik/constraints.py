@@ -270,6 +270,11 @@ class Constraint:
     def _q(self, robot: Robot, q: ArrayLike) -> FloatArray:
         return as_configuration(q, robot.dof)
 
+    def __repr__(self) -> str:
+        lbg, ubg = self.bounds()
+        return (f"{type(self).__name__}(structure={self.structure()[1:]}, "
+                f"rows={lbg.shape[0]}, n_params={self.n_params})")
+
 
 # --------------------------------------------------------------------------- position
 class PositionBox(Constraint):

@@ -139,6 +139,21 @@ class NLPProblem:
         builds: How many times the program was built (1: the constructor).
         backend: ``"c"`` (generated, compiled functions) or ``"casadi"`` (virtual machine).
         elastic: Whether the rows are elastic.
+
+    Example:
+        >>> import numpy as np, optik
+        >>> from optik.constraints import KeepOut
+        >>> robot = optik.robots.load("panda")
+        >>> T = robot.fk(np.full(7, 0.3) - [0, 0, 0, 2.0, 0, -1.5, 0])
+        >>> prob = NLPProblem(robot, [KeepOut([0.6, 0.0, 0.8], 0.1, points=[("link4", (0, 0, 0))])],
+        ...                   target=T)
+        >>> q, stats = prob.solve(np.full(7, 0.2) - [0, 0, 0, 2.0, 0, -1.5, 0])
+        >>> bool(stats["violation"] < 1e-9 and stats["within_limits"])
+        True
+        >>> T2 = robot.fk(np.full(7, 0.25) - [0, 0, 0, 2.0, 0, -1.5, 0])
+        >>> q2, _ = prob.solve(q, target=T2)  # same program, new target
+        >>> prob.builds
+        1
     """
 
     def __init__(

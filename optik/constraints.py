@@ -271,9 +271,7 @@ class Constraint:
         return as_configuration(q, robot.dof)
 
     def __repr__(self) -> str:
-        lbg, ubg = self.bounds()
-        return (f"{type(self).__name__}(structure={self.structure()[1:]}, "
-                f"rows={lbg.shape[0]}, n_params={self.n_params})")
+        return f"{type(self).__name__}(structure={self.structure()[1:]}, n_params={self.n_params})"
 
 
 # --------------------------------------------------------------------------- position
@@ -454,7 +452,7 @@ class AxisCone(Constraint):
 
     def structure(self) -> tuple:
         """See :meth:`Constraint.structure`."""
-        return ("AxisCone", self.frame, tuple(self.axis), self._exact)
+        return ("AxisCone", self.frame, tuple(self.axis.tolist()), self._exact)
 
     def parameters(self) -> FloatArray:
         """``[d, b1, b2]`` (9,): the direction and two unit vectors orthogonal to it."""
@@ -513,7 +511,7 @@ class Gaze(Constraint):
 
     def structure(self) -> tuple:
         """See :meth:`Constraint.structure`."""
-        return ("Gaze", self.frame, tuple(self.axis), self._exact)
+        return ("Gaze", self.frame, tuple(self.axis.tolist()), self._exact)
 
     def parameters(self) -> FloatArray:
         """``point`` (3,) [m]."""
@@ -567,7 +565,7 @@ class KeepOut(Constraint):
 
     def structure(self) -> tuple:
         """See :meth:`Constraint.structure`."""
-        return ("KeepOut", tuple((f, tuple(o)) for f, o in self.points))
+        return ("KeepOut", tuple((f, tuple(o.tolist())) for f, o in self.points))
 
     def parameters(self) -> FloatArray:
         """``center`` (3,) [m]."""
@@ -613,7 +611,7 @@ class HalfSpace(Constraint):
 
     def structure(self) -> tuple:
         """See :meth:`Constraint.structure`."""
-        return ("HalfSpace", tuple((f, tuple(o)) for f, o in self.points))
+        return ("HalfSpace", tuple((f, tuple(o.tolist())) for f, o in self.points))
 
     def parameters(self) -> FloatArray:
         """``normal`` (3,), unit."""

@@ -30,8 +30,13 @@ def _pose_error(robot, q, T):
     return np.linalg.norm(Tq[:3, 3] - T[:3, 3]), angle_between(Tq[:3, :3], T[:3, :3])
 
 
-def test_pose_targets_reached_with_one_build(panda, rng):
+def test_pose_targets_reached_with_one_build(panda, rng, monkeypatch):
     prob = NLPProblem(panda, target=np.eye(4) @ panda.fk(np.full(7, 0.1)), codegen=False)
+    import casadi
+
+    made = []
+    real = casadi.nlpsol
+    monkeypatch.setattr(casadi, "nlpsol", lambda *a, **k: made.append(a) or real(*a, **k))
     lo, hi = panda.sampling_bounds()
     n_ok = 0
     for q_t in panda.random_configurations(6, rng=rng):
@@ -43,7 +48,7 @@ def test_pose_targets_reached_with_one_build(panda, rng):
         n_ok += ok
         assert ok == (st["violation"] < 1e-8 and st["within_limits"])
     assert n_ok >= 5
-    assert prob.builds == 1
+    assert prob.builds == 1 and made == []  # no solver made per target
 
 
 def test_each_constraint_type_is_met(panda, rng):

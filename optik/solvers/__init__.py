@@ -4,7 +4,7 @@ Methods are registered by name (:mod:`.registry`); importing this package regist
 built-in ones, one module each.
 """
 
-from . import closed_form, dls, hybrid, newton, transpose
+from . import closed_form, dls, hybrid, newton, nlp, transpose
 from .api import method_options, solve, solve_all
 from .iterative import COMMON_OPTIONS, Context, Stepper, iterative_method
 from .options import Option, OptionSpec
@@ -13,5 +13,5 @@ from .result import History, IKResult, Status
 
 __all__ = ["COMMON_OPTIONS", "Context", "History", "IKResult", "Method", "Option", "OptionSpec",
            "Status", "Stepper", "closed_form", "dls", "get", "hybrid", "iterative_method",
-           "method_names", "method_options", "newton", "register", "solve", "solve_all",
+           "method_names", "method_options", "newton", "nlp", "register", "solve", "solve_all",
            "transpose", "unregister"]

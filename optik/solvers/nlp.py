@@ -1,0 +1,269 @@
+"""The ``nlp`` method: IK as one CasADi nonlinear program with hard constraints.
+
+``minimize 1/2 ||q - q_ref||^2_W`` subject to the target (a pose equality, or a position),
+the constraints of :mod:`optik.constraints`, and the joint limits as bounds; solved by
+``sqpmethod`` (exact Hessian, eigen-reflected, QP plugin ``qrqp`` by default) or IPOPT.
+
+One :class:`~optik.solvers.nlp_problem.NLPProblem` is built per robot, constraint structure,
+solver and options, and cached: a new target or new constraint values of the same structure
+re-solve the same program (parameters and bounds change, nothing is rebuilt). Seeded restarts
+within the limits stop at the first success.
+
+Success is decided outside the solver: the target reached in metres and radians (FK), every
+constraint's violation (numpy, from FK) at most ``tol_constraints``, the joint limits met.
+Statuses: ``converged`` (success); ``infeasible`` (at least three starts, or the solver
+itself, found no point meeting the constraints: the largest violation and the slack are in
+``info``); ``stalled`` (one or two starts came to rest where the constraints are not met);
+``max_iterations`` (the solver's limit); ``timeout``.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+import weakref
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .._validate import as_configuration
+from ..constraints import Constraint
+from ..exceptions import InvalidInputError, InvalidOptionError
+from ..joints import default_start, same_configuration, wrap_into_limits
+from ..robot import Robot
+from ..tasks import make_task
+from . import options as op
+from .nlp_problem import NLP_SOLVERS, NLPProblem
+from .registry import Method, register
+from .result import History, IKResult, Status
+
+__all__ = ["METHOD", "problem_for"]
+
+FArr = NDArray[np.float64]
+#: A problem no start could satisfy is called infeasible after this many starts.
+_INFEASIBLE_AFTER = 3
+
+
+def _constraints(name: str, v: Any) -> tuple[Constraint, ...]:
+    if v is None:
+        return ()
+    if isinstance(v, Constraint):
+        return (v,)
+    if not isinstance(v, Sequence) or isinstance(v, str) or not all(
+            isinstance(c, Constraint) for c in v):
+        raise InvalidOptionError(f"option {name} must be a list of optik.constraints "
+                                 f"objects, got {v!r}", option=name)
+    return tuple(v)
+
+
+OPTIONS = op.OptionSpec(
+    op.Option("frame", None, op.optional(op.anything), "frame of the target (default: tip)"),
+    op.Option("constraints", (), _constraints, "hard constraints (optik.constraints)"),
+    op.Option("solver", "sqpmethod", op.choice(*NLP_SOLVERS), "the nlpsol plugin"),
+    op.Option("solver_options", None, op.mapping_or_none,
+              "options merged into the plugin's (e.g. {'qpsol': 'qpoases'})"),
+    op.Option("W", None, op.anything, "objective weights: (dof,) or (dof, dof)"),
+    op.Option("q_ref", None, op.anything, "reference of the objective (default: the start)"),
+    op.Option("tol", 1e-6, op.number(), "position tolerance of the target [m]"),
+    op.Option("tol_angle", 1e-5, op.number(), "rotation-angle tolerance of the target [rad]"),
+    op.Option("tol_constraints", 1e-6, op.number(), "largest constraint violation [m]/[rad]"),
+    op.Option("restarts", 0, op.integer(minimum=0), "extra seeded random starts"),
+    op.Option("seed", 0, op.seed, "seed of the random starts"),
+    op.Option("timeout", None, op.optional(op.number()), "time budget of the solve [s]"),
+    op.Option("elastic", None, op.optional(op.boolean),
+              "l1-elastic constraint rows (default: on for sqpmethod)"),
+)
+_ALL = OPTIONS.extend(
+    op.Option("dedup_tol", 1e-4, op.number(), "two solutions closer than this are one"),
+).extend(op.Option("restarts", 20, op.integer(minimum=0), "seeded random starts"),
+         replace=True)
+
+_cache: weakref.WeakKeyDictionary[Robot, dict[tuple, NLPProblem]] = weakref.WeakKeyDictionary()
+_lock = threading.Lock()
+
+
+def _freeze(x: Any) -> Any:
+    if isinstance(x, Mapping):
+        return tuple(sorted((k, _freeze(v)) for k, v in x.items()))
+    if isinstance(x, list | tuple):
+        return tuple(_freeze(v) for v in x)
+    if isinstance(x, np.ndarray):
+        return (x.shape, x.tobytes())
+    return x
+
+
+def problem_for(robot: Robot, target_kind: str | None, frame: str | None,
+                constraints: Sequence[Constraint], *, solver: str,
+                solver_options: Mapping[str, Any] | None, W: Any, elastic: bool | None
+                ) -> NLPProblem:
+    """The cached program for this structure (built on first use).
+
+    ``target_kind`` is ``"pose"``, ``"position"`` or ``None`` (constraints only).
+    """
+    w = None if W is None else np.asarray(W, dtype=float)
+    key = (target_kind, frame, tuple(c.structure() for c in constraints), solver,
+           _freeze(solver_options or {}), _freeze(w), elastic)
+    per = _cache.get(robot)
+    if per is not None and key in per:
+        return per[key]
+    with _lock:
+        per = _cache.setdefault(robot, {})
+        if key not in per:
+            dummy = None
+            if target_kind == "pose":
+                dummy = np.eye(4)
+            elif target_kind == "position":
+                dummy = np.zeros(3)
+            per[key] = NLPProblem(robot, constraints, target=dummy, frame=frame, W=w,
+                                  solver=solver, solver_options=solver_options,
+                                  elastic=elastic)
+        return per[key]
+
+
+def _status(stats: dict[str, Any]) -> Status:
+    rs = str(stats.get("return_status", "")).lower()
+    if "maximum" in rs or "max_iter" in rs:
+        return Status.MAX_ITERATIONS
+    if "infeasible" in rs:
+        return Status.INFEASIBLE
+    return Status.STALLED
+
+
+def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
+          opts: dict[str, Any], *, keep_all: bool) -> list[IKResult]:
+    t0 = time.perf_counter()
+    deadline = None if opts["timeout"] is None else t0 + opts["timeout"]
+    task = None
+    kind = None
+    if target is not None:
+        task = make_task(robot, target, frame=opts["frame"])
+        kind = task.kind
+        if kind not in ("pose", "position") or np.shape(target) == (2,):
+            raise InvalidInputError("method 'nlp' takes a (4, 4) pose or a (3,) position "
+                                    "target, or None with constraints")
+    cons = opts["constraints"]
+    if task is None and not cons:
+        raise InvalidInputError("method 'nlp' needs a target or constraints (or both)")
+    prob = problem_for(robot, kind, opts["frame"], cons, solver=opts["solver"],
+                       solver_options=opts["solver_options"], W=opts["W"],
+                       elastic=opts["elastic"])
+    tgt = None if task is None else np.asarray(target, dtype=float)
+    prob.update(cons, target=tgt)
+    q_ref = None if opts["q_ref"] is None else as_configuration(opts["q_ref"], robot.dof,
+                                                                 "q_ref")
+    first = default_start(robot) if q0 is None else as_configuration(q0, robot.dof, "q0")
+    if keep_all and q0 is None:
+        first = None
+    rng = None
+    out: list[IKResult] = []
+    best: IKResult | None = None
+    total_iter = 0
+    s = 0
+    for s in range(opts["restarts"] + 1):
+        if s > 0 and deadline is not None and time.perf_counter() > deadline:
+            break
+        if s == 0 and first is not None:
+            start = first
+        else:
+            if rng is None:
+                rng = np.random.default_rng(opts["seed"])
+                lo, hi = robot.sampling_bounds()
+            start = rng.uniform(lo, hi)
+        ts = time.perf_counter()
+        ref = q_ref if q_ref is not None else (first if first is not None else start)
+        q, stats = prob.solve(start, q_ref=ref)
+        res = _package(robot, task, prob, q, stats, start, opts, ts if keep_all else t0)
+        total_iter += res.iterations
+        if keep_all:
+            out.append(res)
+            continue
+        if best is None or (res.success and not best.success) or (
+                res.success == best.success and res.info["violation_total"]
+                < best.info["violation_total"]):
+            best = res
+        if res.success:
+            break
+    if keep_all:
+        return out
+    assert best is not None
+    best.starts = s + 1
+    best.time = time.perf_counter() - t0
+    best.info["total_iterations"] = total_iter
+    unmet = (best.info["constraint_violation"] > opts["tol_constraints"]
+             or best.info["slack"] > opts["tol_constraints"])
+    if not best.success and unmet and best.status != Status.MAX_ITERATIONS:
+        # every start came to rest where the constraints (or the target) are not met: a
+        # local minimum of the infeasibility; from enough starts, the set is infeasible
+        evidence = (f"largest violation {best.info['constraint_violation']:.3g} (m / rad), "
+                    f"slack {best.info['slack']:.3g}, from {s + 1} start(s)")
+        if s + 1 >= _INFEASIBLE_AFTER or best.status == Status.INFEASIBLE:
+            best.status = Status.INFEASIBLE
+            best.message = "no start met the constraints: " + evidence
+        else:
+            best.status = Status.STALLED
+            best.message = ("the solver came to rest where the constraints are not met (a "
+                            "local minimum of the violation; restarts may find a solution): "
+                            + evidence)
+    if deadline is not None and not best.success and time.perf_counter() > deadline:
+        best.status = Status.TIMEOUT
+    return [best]
+
+
+def _package(robot: Robot, task: Any, prob: NLPProblem, q: FArr, stats: dict[str, Any],
+             start: FArr, opts: dict[str, Any], t0: float) -> IKResult:
+    finite = bool(np.isfinite(q).all())
+    if not finite:
+        q = start.copy()
+    q = wrap_into_limits(robot, q)
+    within = robot.within_limits(q)
+    # the constraints other than the target, checked from FK
+    extra = prob.constraints[1:] if task is not None else prob.constraints
+    viol = max([0.0, *(c.violation(robot, q) for c in extra)])
+    if task is not None:
+        pos, ang = task.errors(robot, q)
+    else:
+        pos = ang = 0.0
+    reached = pos <= opts["tol"] and ang <= opts["tol_angle"]
+    ok = finite and within and reached and viol <= opts["tol_constraints"]
+    status = Status.CONVERGED if ok else _status(stats)
+    iters = int(stats.get("iter_count", 0) or 0)
+    err = math.hypot(pos, ang)
+    info = {"return_status": stats.get("return_status"), "solver_success":
+            bool(stats.get("success", False)), "constraint_violation": viol,
+            "slack": float(stats.get("slack", 0.0)), "objective": stats.get("f"),
+            "violation_total": viol + pos + ang, "solver": prob.solver, "backend": prob.backend,
+            "builds": prob.builds}
+    if ok:
+        msg = "target reached and every constraint met (checked by FK)"
+    elif not within:
+        msg = "outside the joint limits"
+    else:
+        msg = (f"solver: {stats.get('return_status')}; position error {pos:.3g} m, "
+               f"orientation error {ang:.3g} rad, constraint violation {viol:.3g}")
+    return IKResult(q=q, success=ok, status=status, iterations=iters, position_error=pos,
+                    orientation_error=ang, error_norm=err, within_limits=within,
+                    history=History.single(q, err), time=time.perf_counter() - t0,
+                    method="nlp", q0=start.copy(), info=info, message=msg)
+
+
+def _run(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None, opts: dict[str, Any]
+         ) -> IKResult:
+    return _runs(robot, target, q0, opts, keep_all=False)[0]
+
+
+def _run_all(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
+             opts: dict[str, Any]) -> list[IKResult]:
+    found: list[IKResult] = []
+    for r in _runs(robot, target, q0, opts, keep_all=True):
+        if r.success and not any(same_configuration(robot, r.q, f.q, opts["dedup_tol"])
+                                 for f in found):
+            found.append(r)
+    return found
+
+
+METHOD = register(Method("nlp", OPTIONS, _run, _run_all, _ALL,
+                         summary="one CasADi NLP: target and constraints hard, limits as "
+                                 "bounds (sqpmethod or IPOPT)"))

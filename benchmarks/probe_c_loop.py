@@ -15,17 +15,14 @@ from __future__ import annotations
 
 import argparse
 import ctypes
-import subprocess
 import sys
-import tempfile
 import time
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
 import optik
-from optik._compile import compiler
+from optik.build import Library, build, compiler
 from optik.spatial import angle_between, sym
 
 _DRIVER = r"""
@@ -38,8 +35,8 @@ static double optik_urand(void) {
 int probe_solve(const double* q0, const double* Td, const double* lo, const double* hi, int n,
                 int max_iter, int restarts, double tol, double* q_out, int* evals) {
   double q[64], qn[64], E = 0.0;
-  const casadi_real* arg[SZ_ARG]; casadi_real* res[SZ_RES];
-  casadi_int iw[SZ_IW]; casadi_real w[SZ_W];
+  const casadi_real* arg[lmstep_SZ_ARG]; casadi_real* res[lmstep_SZ_RES];
+  casadi_int iw[lmstep_SZ_IW]; casadi_real w[lmstep_SZ_W];
   int r, k, i, total = 0;
   memcpy(q, q0, (size_t)n * sizeof(double));
   for (r = 0; r <= restarts; ++r) {
@@ -57,7 +54,7 @@ int probe_solve(const double* q0, const double* Td, const double* lo, const doub
 """
 
 
-def build(robot: optik.Robot) -> ctypes.CDLL:
+def build_probe(robot: optik.Robot) -> Library:
     q = robot.q_sym
     Td = ca.SX.sym("T_d", 4, 4)
     T, J = robot.fk_expr(), robot.jacobian_expr()
@@ -66,23 +63,9 @@ def build(robot: optik.Robot) -> ctypes.CDLL:
     A = ca.mtimes(J.T, J) + (E + 1e-9) * ca.SX.eye(robot.dof)
     qn = ca.fmin(ca.fmax(q + ca.solve(A, ca.mtimes(J.T, e)), robot.lower), robot.upper)
     step = ca.Function("lmstep", [q, Td], [qn, E], {"cse": True})
-    cg = ca.CodeGenerator("lmstep.c", {"with_header": False, "casadi_int": "long long int"})
-    cg.add(step)
-    drv = (_DRIVER.replace("SZ_ARG", str(max(1, step.sz_arg())))
-           .replace("SZ_RES", str(max(1, step.sz_res())))
-           .replace("SZ_IW", str(max(1, step.sz_iw()))).replace("SZ_W", str(max(1, step.sz_w()))))
-    cc = compiler()
-    if cc is None:
+    if compiler() is None:
         raise SystemExit("needs a C compiler")
-    tmp = Path(tempfile.mkdtemp(prefix="optik_probe_"))
-    (tmp / "probe.c").write_text(cg.dump() + drv)
-    subprocess.run([cc, "-O2", "-fPIC", "-shared", str(tmp / "probe.c"), "-o",
-                    str(tmp / "probe.so"), "-lm"], check=True)
-    lib = ctypes.CDLL(str(tmp / "probe.so"))
-    lib.probe_solve.restype = ctypes.c_int
-    lib.probe_solve.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int] * 3 + [
-        ctypes.c_double, ctypes.c_void_p, ctypes.c_void_p]
-    return lib
+    return build([step], extra_c=_DRIVER, name=f"probe_{robot.name}")
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -91,7 +74,9 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--n", type=int, default=1000)
     args = ap.parse_args(argv)
     robot = optik.robots.load(args.robot)
-    lib = build(robot)
+    lib = build_probe(robot)
+    solve = lib.symbol("probe_solve", ctypes.c_int, [ctypes.c_void_p] * 4 + [ctypes.c_int] * 3
+                       + [ctypes.c_double, ctypes.c_void_p, ctypes.c_void_p])
     rng = np.random.default_rng(0)
     targets = robot.fk_batch(robot.random_configurations(args.n, rng=rng))
     starts = robot.random_configurations(args.n, rng=rng)
@@ -101,7 +86,7 @@ def main(argv: list[str] | None = None) -> dict:
     for T, q0 in zip(targets, starts, strict=True):
         TdF = np.asfortranarray(T)
         t = time.perf_counter()
-        r = lib.probe_solve(q0.ctypes.data, TdF.ctypes.data, lo.ctypes.data, hi.ctypes.data,
+        r = solve(q0.ctypes.data, TdF.ctypes.data, lo.ctypes.data, hi.ctypes.data,
                             robot.dof, 30, 50, 0.5e-13, q_out.ctypes.data, ctypes.byref(evals))
         times.append(time.perf_counter() - t)
         Tq = robot.fk(q_out)

@@ -2,7 +2,7 @@
 
 The symbolic forward kinematics of every frame is built once per robot (CasADi ``SX``). From it,
 ``casadi.Function`` objects are made on demand -- per frame and kind -- cached, and compiled to C
-(see :mod:`optik._compile`). Every solver in optik evaluates these same functions; nothing is
+(see :mod:`optik.build`). Every solver in optik evaluates these same functions; nothing is
 derived twice.
 """
 
@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 import os
-import re
 from collections.abc import Callable, Sequence
 from typing import Literal
 
@@ -18,8 +17,8 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._compile import CompiledFunction
 from ._validate import as_configuration, as_configurations
+from .build import CompiledFunction, c_name
 from .exceptions import InvalidInputError, InvalidOptionError
 from .model import Joint, KinematicModel
 
@@ -56,11 +55,6 @@ def _axis_motion(joint: Joint, qi: ca.SX) -> ca.SX:
     return M
 
 
-def _cname(text: str) -> str:
-    s = re.sub(r"[^0-9A-Za-z_]", "_", text)
-    return s if s and not s[0].isdigit() else "f_" + s
-
-
 class Robot:
     """A robot manipulator: kinematic model plus compiled kinematics.
 
@@ -87,7 +81,7 @@ class Robot:
         self.model = model
         self.name = name or model.name
         self.params: dict = dict(model.meta.get("params", {}))
-        # OPTIK_COMPILE=0 turns compilation off globally (see optik._compile.compiler).
+        # OPTIK_COMPILE=0 turns compilation off globally (see optik.build.backend).
         self._compile = True if compile is None else bool(compile)
         joints = model.moving_joints
         self._lower = np.array([j.lower for j in joints], dtype=float)
@@ -332,7 +326,7 @@ class Robot:
             frame: Frame name (default: the tip).
 
         Returns:
-            A :class:`~optik._compile.CompiledFunction`; its ``.function`` attribute is the
+            A :class:`~optik.build.CompiledFunction`; its ``.function`` attribute is the
             ``casadi.Function`` (named input ``q``), usable on SX or MX symbols.
         """
         cf = self._functions.get((kind, frame))  # fast path: frame=None or a known name
@@ -360,7 +354,7 @@ class Robot:
                 option="kind", valid=FUNCTION_KINDS,
             )
         fn = ca.Function(
-            _cname(f"optik_{self.name}_{kind}_{f}"), [self._q], [ca.densify(o) for o in outs],
+            c_name(f"optik_{self.name}_{kind}_{f}"), [self._q], [ca.densify(o) for o in outs],
             ["q"], list(FUNCTION_KINDS[kind]), {"cse": True},
         )
         cf = self._functions[key] = self._functions[(kind, frame)] = CompiledFunction(
@@ -378,7 +372,7 @@ class Robot:
             build: Called once, on the first request, to make the ``casadi.Function``; it
                 should be written in :attr:`q_sym` and the expressions of this robot.
             matrix_outputs: Outputs kept as matrices even with one column (see
-                :class:`~optik._compile.CompiledFunction`).
+                :class:`~optik.build.CompiledFunction`).
         """
         cf = self._functions.get(key)
         if cf is None:

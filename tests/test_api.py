@@ -77,7 +77,7 @@ def test_compile_fallbacks(monkeypatch, tmp_path):
     np.testing.assert_allclose(r.fk(q), ref, atol=1e-8)
     monkeypatch.setenv("OPTIK_CACHE_DIR", str(tmp_path / "cache"))
     r = optik.robots.load("planar2r", l1=1.0 + 2e-9)
-    assert r.backend == "c" or optik._compile.compiler() is None
+    assert r.backend == "c" or optik.build.compiler() is None
     assert any((tmp_path / "cache").glob("*.so")) or r.backend == "casadi"
 
 
@@ -93,7 +93,7 @@ def test_three_evaluation_paths_agree(monkeypatch):
         paths[label] = (r.fk_jacobian(q), r.fk_jacobian_batch(Q), r.function("fk_jacobian"))
     ext, cty, vm = paths["extension"], paths["ctypes"], paths["casadi"]
     assert vm[2].backend == "casadi" and vm[2].entry is None
-    if optik._compile.compiler() is not None:
+    if optik.build.compiler() is not None:
         assert cty[2].entry == "ctypes"
         assert ext[2].entry in ("extension", "ctypes")  # "ctypes" if Python.h is missing
     for other in (cty, vm):
@@ -105,7 +105,7 @@ def test_three_evaluation_paths_agree(monkeypatch):
 
 
 def test_clear_cache(monkeypatch, tmp_path):
-    from optik._compile import clear_cache
+    from optik.build import clear_cache
 
     monkeypatch.setenv("OPTIK_CACHE_DIR", str(tmp_path))
     r = optik.robots.load("planar2r", l1=1.5)

@@ -36,7 +36,7 @@ def test_kinematics_benchmark_runs(capsys):
 
 
 def test_c_loop_probe_runs():
-    from optik._compile import compiler
+    from optik.build import compiler
 
     if compiler() is None:
         pytest.skip("no C compiler")

@@ -26,8 +26,8 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._compile import CompiledFunction
 from .._validate import as_array
+from ..build import CompiledFunction, c_name
 from ..exceptions import InvalidOptionError, ShapeError
 from ..robot import Robot
 from ..spatial import angle_between, sym
@@ -78,9 +78,7 @@ def _build(robot: Robot, frame: str, error: str, rows: tuple[int, ...]) -> ca.Fu
     e = e6[idx] * w
     J = ca.mtimes(ca.diag(w), J6[idx, :])
     name = f"optik_{robot.name}_task_{frame}_{error}_" + "".join(str(r) for r in rows)
-    from ..robot import _cname
-
-    return ca.Function(_cname(name), [q, Td, w], [ca.densify(e), ca.densify(J), ca.densify(T)],
+    return ca.Function(c_name(name), [q, Td, w], [ca.densify(e), ca.densify(J), ca.densify(T)],
                        ["q", "T_d", "w"], ["e", "J", "T"], {"cse": True})
 
 

@@ -1,0 +1,36 @@
+"""The build layer: CasADi functions and hand-written C, compiled once, cached, loaded.
+
+A ``casadi.Function`` called from Python costs ~18 us of overhead whatever it computes. optik
+instead generates C for its functions (:func:`build`: any set of functions plus hand-written C
+such as a solver loop, in one translation unit), compiles it once into a shared library cached
+under :func:`cache_dir` by a hash of its source, and evaluates it through the path
+:func:`backend` picks once per process:
+
+- ``"extension"``: a CPython entry point compiled into the same library (~0.5 us a call);
+- ``"ctypes"``: where Python's or numpy's headers are missing, or ``OPTIK_EXTENSION=0``
+  (~3 us a call, preallocated buffers);
+- ``"casadi"``: CasADi's virtual machine, where no C compiler exists or ``OPTIK_COMPILE=0``.
+
+Every path returns C-contiguous float64 arrays with bit-identical values. A batch of inputs is
+looped over in C. Cached libraries are written atomically with a checksum file that is checked
+before each load; a damaged one is deleted and rebuilt. :func:`c_name` turns any robot, frame
+or link name into a valid, unique C name.
+"""
+
+from ._function import CompiledFunction
+from ._library import Library, build
+from ._names import c_name
+from ._toolchain import Backend, BuildError, backend, cache_dir, clear_cache, compiler
+
+__all__ = [
+    "Backend",
+    "BuildError",
+    "CompiledFunction",
+    "Library",
+    "backend",
+    "build",
+    "c_name",
+    "cache_dir",
+    "clear_cache",
+    "compiler",
+]

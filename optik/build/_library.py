@@ -67,7 +67,7 @@ def _wrappers(f: ca.Function) -> str:
         f"#define {n}_SZ_IW {max(1, f.sz_iw())}", f"#define {n}_SZ_W {max(1, f.sz_w())}",
         f"#define {n}_N_IN {f.n_in()}", f"#define {n}_N_OUT {f.n_out()}",
         "/* one evaluation on row-major (C-ordered) inputs and outputs; 0 on success */",
-        f"int {n}_optik_rm(const casadi_real** in, casadi_real** out, casadi_int* iw,",
+        f"static int {n}_optik_rm_(const casadi_real** in, casadi_real** out, casadi_int* iw,",
         "    casadi_real* w) {",
         f"  const casadi_real* arg[{sz_arg}]; casadi_real* res[{sz_res}];",
         f"  casadi_real t_in[{max(1, t_in)}]; casadi_real t_out[{max(1, t_out)}];",
@@ -96,7 +96,9 @@ def _wrappers(f: ca.Function) -> str:
             off += r * c
         else:
             lines.append(f"  res[{k}] = out[{k}];")
-    lines += [f"  if ({n}(arg, res, iw, w, 0)) return 1;", *post, "  return 0;", "}", ""]
+    lines += [f"  if ({n}(arg, res, iw, w, 0)) return 1;", *post, "  return 0;", "}",
+              f"int {n}_optik_rm(const casadi_real** in, casadi_real** out, casadi_int* iw,",
+              f"    casadi_real* w) {{ return {n}_optik_rm_(in, out, iw, w); }}", ""]
     lines += [
         "/* n evaluations; input/output i of evaluation k at in[i] + k * in_stride[i] (stride 0",
         "   broadcasts an input); 0 on success */",
@@ -108,7 +110,7 @@ def _wrappers(f: ca.Function) -> str:
         "  for (k = 0; k < n; ++k) {",
         f"    for (i = 0; i < {len(ins)}; ++i) a[i] = in[i] ? in[i] + k * in_stride[i] : 0;",
         f"    for (i = 0; i < {len(outs)}; ++i) r[i] = out[i] ? out[i] + k * out_stride[i] : 0;",
-        f"    if ({n}_optik_rm(a, r, iw, w)) return 1;",
+        f"    if ({n}_optik_rm_(a, r, iw, w)) return 1;",
         "  }",
         "  return 0;",
         "}",
@@ -163,7 +165,7 @@ static PyObject* {n}_optik_call(PyObject* self, PyObject* const* args, Py_ssize_
     if (!outs[i]) goto fail;
     out[i] = (casadi_real*)PyArray_DATA((PyArrayObject*)outs[i]);
   }}
-  if ({n}_optik_rm(in, out, {n}_optik_iw, {n}_optik_w)) {{
+  if ({n}_optik_rm_(in, out, {n}_optik_iw, {n}_optik_w)) {{
     PyErr_SetString(PyExc_FloatingPointError, "evaluation of {n} failed");
     goto fail;
   }}

@@ -182,6 +182,20 @@ def test_damaged_cache_heals_in_a_new_process(damage, tmp_path):
 
 
 @needs_cc
+def test_concurrent_first_builds(tmp_path):
+    """Three processes compile the same libraries into one fresh cache at the same time."""
+    env = _env(tmp_path)
+    procs = [subprocess.Popen([sys.executable, "-c", _UR5_FK], env=env, cwd=ROOT,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for _ in range(3)]
+    outs = [p.communicate(timeout=600) for p in procs]
+    assert all(p.returncode == 0 for p in procs), [e[-2000:] for _, e in outs]
+    res = [json.loads(o) for o, _ in outs]
+    assert all(r == res[0] and r[2] == "c" for r in res)
+    assert all(ob._library._verified(p) for p in tmp_path.glob("*.so"))
+
+
+@needs_cc
 @pytest.mark.parametrize("damage", ["truncate", "checksum", "no_checksum", "garbage"])
 def test_bad_library_is_rebuilt_not_loaded(damage, monkeypatch, tmp_path):
     """The same checks in-process (ctypes path: a fresh registry reloads from disk)."""

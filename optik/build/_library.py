@@ -466,7 +466,10 @@ def _load_verified(path: Path, cc: str, src: str, flags: list[str], b: str, modu
     err: Exception | None = None
     for _attempt in range(2):
         if not _verified(path):
-            _discard(path)
+            if _sidecar(path).exists():  # a damaged library (or checksum file): delete both
+                _discard(path)
+            # (a library without its checksum may be another process's write in progress: it
+            # is replaced atomically, never loaded)
             _compile_into(cc, src, path, flags)
         try:
             mod = None

@@ -92,8 +92,9 @@ class CompiledFunction:
         self._batch = lib.symbol(name + "_optik_batch", ctypes.c_int,
                                  [ctypes.c_void_p] * 4 + [ctypes.c_longlong]
                                  + [ctypes.c_void_p] * 2)
-        self._iw = np.zeros(max(1, f.sz_iw()), dtype=np.int64)
-        self._w = np.zeros(max(1, f.sz_w()))
+        sz_iw, sz_w = lib.work_sizes[name]
+        self._iw = np.zeros(sz_iw, dtype=np.int64)
+        self._w = np.zeros(sz_w)
         self.backend = "c"
         ext = lib.method(name) if lib.backend == "extension" else None
         if ext is not None and set(lib.matrix_outputs) != set(self.matrix_outputs):

@@ -48,34 +48,38 @@ def _is_matrix(r: int, c: int) -> bool:
     return r > 1 and c > 1
 
 
-def _wrappers(f: ca.Function) -> str:
-    """Size macros, a row-major wrapper ``<name>_optik_rm`` and a batch loop for ``f``.
+def _row_major_twin(f: ca.Function) -> ca.Function | None:
+    """``f`` with its matrix inputs and outputs stored row-major, or ``None``.
 
-    CasADi's generated code is column-major; numpy arrays are row-major (C order). The
-    wrapper transposes the matrix inputs and outputs through stack buffers, so that every
-    evaluation path reads and returns C-ordered arrays.
+    For an SX function, CasADi then generates code that reads and writes C-ordered arrays
+    directly (the same operations in the same order: bit-identical results). ``None`` when
+    ``f`` has no matrix input or output, or is not an SX function.
     """
-    n = f.name()
     ins = [(f.size1_in(i), f.size2_in(i)) for i in range(f.n_in())]
     outs = [(f.size1_out(i), f.size2_out(i)) for i in range(f.n_out())]
+    if not any(_is_matrix(r, c) for r, c in ins + outs) or not f.is_a("SXFunction"):
+        return None
+    syms = [ca.SX.sym(f"x{k}", c, r) if _is_matrix(r, c) else ca.SX.sym(f"x{k}", r, c)
+            for k, (r, c) in enumerate(ins)]
+    res = f.call([x.T if _is_matrix(r, c) else x for x, (r, c) in zip(syms, ins, strict=True)])
+    return ca.Function(f"{f.name()}_optik_rmf", syms,
+                       [o.T if _is_matrix(r, c) else o for o, (r, c) in zip(res, outs,
+                                                                            strict=True)])
+
+
+def work_sizes(f: ca.Function, twin: ca.Function | None) -> tuple[int, int, int, int]:
+    """(sz_arg, sz_res, sz_iw, sz_w) that fit both ``f`` and its row-major twin."""
+    gs = [f] if twin is None else [f, twin]
+    return (max(1, *(g.sz_arg() for g in gs)), max(1, *(g.sz_res() for g in gs)),
+            max(1, *(g.sz_iw() for g in gs)), max(1, *(g.sz_w() for g in gs)))
+
+
+def _transposing_body(n: str, ins: list[tuple[int, int]], outs: list[tuple[int, int]]
+                      ) -> list[str]:
+    """The body of ``<n>_optik_rm_`` that transposes matrices around CasADi's ``n``."""
     t_in = sum(r * c for r, c in ins if _is_matrix(r, c))
     t_out = sum(r * c for r, c in outs if _is_matrix(r, c))
-    sz_arg, sz_res = max(1, f.sz_arg()), max(1, f.sz_res())
-    lines = [
-        f"\n/* ---- optik wrappers of {n} ---- */",
-        f"#define {n}_SZ_ARG {sz_arg}", f"#define {n}_SZ_RES {sz_res}",
-        f"#define {n}_SZ_IW {max(1, f.sz_iw())}", f"#define {n}_SZ_W {max(1, f.sz_w())}",
-        f"#define {n}_N_IN {f.n_in()}", f"#define {n}_N_OUT {f.n_out()}",
-        "/* one evaluation on row-major (C-ordered) inputs and outputs; 0 on success */",
-        f"static int {n}_optik_rm_(const casadi_real** in, casadi_real** out, casadi_int* iw,",
-        "    casadi_real* w) {",
-        f"  const casadi_real* arg[{sz_arg}]; casadi_real* res[{sz_res}];",
-        f"  casadi_real t_in[{max(1, t_in)}]; casadi_real t_out[{max(1, t_out)}];",
-        "  casadi_int i, j;",
-        "  (void)t_in; (void)t_out; (void)i; (void)j;",
-        f"  for (i = 0; i < {sz_arg}; ++i) arg[i] = 0;",
-        f"  for (i = 0; i < {sz_res}; ++i) res[i] = 0;",
-    ]
+    lines = [f"  casadi_real t_in[{max(1, t_in)}]; casadi_real t_out[{max(1, t_out)}];"]
     off = 0
     for k, (r, c) in enumerate(ins):
         if _is_matrix(r, c):
@@ -96,8 +100,44 @@ def _wrappers(f: ca.Function) -> str:
             off += r * c
         else:
             lines.append(f"  res[{k}] = out[{k}];")
-    lines += [f"  if ({n}(arg, res, iw, w, 0)) return 1;", *post, "  return 0;", "}",
-              f"int {n}_optik_rm(const casadi_real** in, casadi_real** out, casadi_int* iw,",
+    lines += [f"  if ({n}(arg, res, iw, w, 0)) return 1;", *post, "  return 0;", "}"]
+    return lines
+
+
+def _wrappers(f: ca.Function, twin: ca.Function | None) -> str:
+    """Size macros, a row-major wrapper ``<name>_optik_rm`` and a batch loop for ``f``.
+
+    CasADi's generated code is column-major; numpy arrays are row-major (C order). The
+    wrapper calls the row-major twin where there is one, else transposes the matrix inputs
+    and outputs through stack buffers, so that every evaluation path reads and returns
+    C-ordered arrays.
+    """
+    n = f.name()
+    ins = [(f.size1_in(i), f.size2_in(i)) for i in range(f.n_in())]
+    outs = [(f.size1_out(i), f.size2_out(i)) for i in range(f.n_out())]
+    sz_arg, sz_res, sz_iw, sz_w = work_sizes(f, twin)
+    lines = [
+        f"\n/* ---- optik wrappers of {n} ---- */",
+        f"#define {n}_SZ_ARG {max(1, f.sz_arg())}", f"#define {n}_SZ_RES {max(1, f.sz_res())}",
+        f"#define {n}_SZ_IW {max(1, f.sz_iw())}", f"#define {n}_SZ_W {max(1, f.sz_w())}",
+        f"#define {n}_N_IN {f.n_in()}", f"#define {n}_N_OUT {f.n_out()}",
+        f"#define {n}_OPTIK_SZ_IW {sz_iw}", f"#define {n}_OPTIK_SZ_W {sz_w}",
+        "/* one evaluation on row-major (C-ordered) inputs and outputs; 0 on success */",
+        f"static int {n}_optik_rm_(const casadi_real** in, casadi_real** out, casadi_int* iw,",
+        "    casadi_real* w) {",
+        f"  const casadi_real* arg[{sz_arg}]; casadi_real* res[{sz_res}];",
+        "  casadi_int i, j;",
+        "  (void)i; (void)j;",
+        f"  for (i = 0; i < {sz_arg}; ++i) arg[i] = 0;",
+        f"  for (i = 0; i < {sz_res}; ++i) res[i] = 0;",
+    ]
+    if twin is not None:
+        lines += [f"  for (i = 0; i < {len(ins)}; ++i) arg[i] = in[i];",
+                  f"  for (i = 0; i < {len(outs)}; ++i) res[i] = out[i];",
+                  f"  return {twin.name()}(arg, res, iw, w, 0) ? 1 : 0;", "}"]
+    else:
+        lines += _transposing_body(n, ins, outs)
+    lines += [f"int {n}_optik_rm(const casadi_real** in, casadi_real** out, casadi_int* iw,",
               f"    casadi_real* w) {{ return {n}_optik_rm_(in, out, iw, w); }}", ""]
     lines += [
         "/* n evaluations; input/output i of evaluation k at in[i] + k * in_stride[i] (stride 0",
@@ -131,8 +171,8 @@ def _entry_point(f: ca.Function, vec: Sequence[bool]) -> str:
     nd = ", ".join("1" if v else "2" for v in vec) or "0"
     dims = ", ".join(f"{{{f.size1_out(i)}, {f.size2_out(i)}}}" for i in range(n_out)) or "{0, 0}"
     return f"""
-static casadi_int {n}_optik_iw[{n}_SZ_IW];
-static casadi_real {n}_optik_w[{n}_SZ_W];
+static casadi_int {n}_optik_iw[{n}_OPTIK_SZ_IW];
+static casadi_real {n}_optik_w[{n}_OPTIK_SZ_W];
 static const npy_intp {n}_optik_numel[{max(1, n_in)}] = {{{numel}}};
 static const int {n}_optik_nd[{max(1, n_out)}] = {{{nd}}};
 static npy_intp {n}_optik_dims[{max(1, n_out)}][2] = {{{dims}}};
@@ -289,6 +329,7 @@ class Library:
         self._compiled: dict[tuple, CompiledFunction] = {}
         self._lock = threading.Lock()
         self.matrix_outputs: frozenset[str] = frozenset()
+        self.work_sizes: dict[str, tuple[int, int]] = {}
 
     def __repr__(self) -> str:
         return f"Library({self.path.name!r}, backend={self.backend!r}, " \
@@ -413,9 +454,13 @@ def build(functions: ca.Function | Sequence[ca.Function], *, extra_c: str = "",
     if fs:
         cg = ca.CodeGenerator(f"{names[0]}.c", {"with_header": False,
                                                  "casadi_int": "long long int"})
-        for f in fs:
-            cg.add(f)
-        code = cg.dump() + "".join(_wrappers(f) for f in fs)
+        twins = [_row_major_twin(f) for f in fs]
+        for f, t in zip(fs, twins, strict=True):
+            if t is None or extra_c:  # extra C may call f itself, by name
+                cg.add(f)
+            if t is not None:
+                cg.add(t)
+        code = cg.dump() + "".join(_wrappers(f, t) for f, t in zip(fs, twins, strict=True))
     else:
         code = "#include <math.h>\n"
     stem = c_name(name)[:40] if name is not None else (names[0][:40] if names else "optik")
@@ -449,6 +494,8 @@ def build(functions: ca.Function | Sequence[ca.Function], *, extra_c: str = "",
         try:
             lib = _load_verified(path, cc, src, [*flags, *(ext or [])], b, module,
                                  dict(zip(names, fs, strict=True)))
+            lib.work_sizes = {f.name(): work_sizes(f, t)[2:] for f, t in zip(fs, twins,
+                                                                            strict=True)}
             lib.matrix_outputs = frozenset(matrix_outputs)
         except BuildError:
             if b != "extension" or backend == "extension":

@@ -124,7 +124,7 @@ def test_compiled_program_matches_the_virtual_machine():
     a = NLPProblem(ur5, cons, codegen=True)
     b = NLPProblem(ur5, cons, codegen=False)
     assert b.backend == "casadi"
-    if optik._compile.compiler() is not None:
+    if optik.build.compiler() is not None:
         assert a.backend == "c"
     q0 = q_t + 0.2
     qa, sa = a.solve(q0)

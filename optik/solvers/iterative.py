@@ -189,41 +189,43 @@ def iterate(stepper_cls: type[Stepper], ctx: Context, q0: FArr, *,
 
     status = Status.MAX_ITERATIONS
     k = 0
-    if done(q, en):
-        status = Status.CONVERGED
-    else:
-        while k < max_iter:
-            if deadline is not None and time.perf_counter() > deadline:
-                status = Status.TIMEOUT
-                break
-            nxt = stepper.step(q, e, J, k)
-            if isinstance(nxt, Status):
-                status = nxt
-                break
-            q_new, e_new, J_new = nxt
-            # one cheap test for NaN, inf and blow-up (NaN fails every comparison)
-            if not (float(q_new @ q_new) < _DIVERGE**2 and float(e_new @ e_new) < _DIVERGE**2
-                    and math.isfinite(float(J_new.sum()))):
-                status = Status.DIVERGED
-                info["diverged_at"] = k
-                with np.errstate(all="ignore"):
-                    info["rejected_step_norm"] = float(np.linalg.norm(q_new - q))
-                break
-            dq = q_new - q
-            q, e, J = q_new, e_new, J_new
-            k += 1
-            en = nrm(e)
-            if keep and len(q_hist) < HISTORY_CAP:
-                q_hist.append(q.copy())
-                e_hist.append(en)
-            if en < best_en:
-                best_q, best_en, best_k = q, en, k
-            if done(q, en):
-                status = Status.CONVERGED
-                break
-            if nrm(dq) <= tol_q:
-                status = Status.STALLED
-                break
+    # a blow-up may overflow on its way to the divergence test: that test reports it
+    with np.errstate(over="ignore", invalid="ignore"):
+        if done(q, en):
+            status = Status.CONVERGED
+        else:
+            while k < max_iter:
+                if deadline is not None and time.perf_counter() > deadline:
+                    status = Status.TIMEOUT
+                    break
+                nxt = stepper.step(q, e, J, k)
+                if isinstance(nxt, Status):
+                    status = nxt
+                    break
+                q_new, e_new, J_new = nxt
+                # one cheap test for NaN, inf and blow-up (NaN fails every comparison)
+                if not (float(q_new @ q_new) < _DIVERGE**2 and float(e_new @ e_new) < _DIVERGE**2
+                        and math.isfinite(float(J_new.sum()))):
+                    status = Status.DIVERGED
+                    info["diverged_at"] = k
+                    with np.errstate(all="ignore"):
+                        info["rejected_step_norm"] = float(np.linalg.norm(q_new - q))
+                    break
+                dq = q_new - q
+                q, e, J = q_new, e_new, J_new
+                k += 1
+                en = nrm(e)
+                if keep and len(q_hist) < HISTORY_CAP:
+                    q_hist.append(q.copy())
+                    e_hist.append(en)
+                if en < best_en:
+                    best_q, best_en, best_k = q, en, k
+                if done(q, en):
+                    status = Status.CONVERGED
+                    break
+                if nrm(dq) <= tol_q:
+                    status = Status.STALLED
+                    break
     if len(q_hist) - 1 != k:  # the history was capped or not kept: the last iterate closes it
         info["history_truncated"] = True
         q_hist.append(q.copy())

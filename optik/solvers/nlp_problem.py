@@ -28,7 +28,6 @@ Not registered as an ``optik.solve`` method (yet): a building block for ``method
 
 from __future__ import annotations
 
-import hashlib
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -37,8 +36,8 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._compile import CompiledFunction, _compile_cached, cache_dir, compiler
 from .._validate import as_array, as_configuration
+from ..build import BuildError, CompiledFunction, compile_source, compiler
 from ..constraints import Constraint, PoseEquality, PositionBox
 from ..exceptions import InvalidInputError, InvalidOptionError, SolverNotFoundError
 from ..robot import Robot
@@ -282,10 +281,9 @@ class NLPProblem:
         cg.add(solver.oracle())
         for name in solver.get_function():
             cg.add(solver.get_function(name))
-        src = cg.dump()
-        key = hashlib.sha256((src + cc).encode()).hexdigest()[:24]
-        lib = cache_dir() / f"optik_nlp_{key}.so"
-        if not _compile_cached(cc, src, lib, []):
+        try:
+            lib = compile_source(cg.dump(), name="optik_nlp")
+        except BuildError:
             return solver
         try:
             compiled = ca.nlpsol("optik_nlp", self.solver, str(lib), self.options)

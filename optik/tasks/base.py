@@ -37,8 +37,8 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._compile import CompiledFunction
 from .._validate import as_array, as_configuration
+from ..build import CompiledFunction
 from ..exceptions import InvalidInputError, InvalidOptionError, ShapeError
 
 if TYPE_CHECKING:  # pragma: no cover

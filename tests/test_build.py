@@ -356,3 +356,30 @@ def test_seeded_solves_identical_on_three_paths(tmp_path):
         for key, qs in runs["extension"].items():
             diff = sum(a != b for a, b in zip(qs, runs[label][key], strict=True))
             assert diff == 0, f"{key}: {diff} of {len(qs)} solves differ on {label}"
+
+
+@needs_cc
+@pytest.mark.parametrize("path", ["extension", "ctypes"])
+def test_mx_function_is_transposed_in_c(path, monkeypatch, tmp_path):
+    """A non-SX function (no row-major twin): the C wrapper transposes through buffers."""
+    monkeypatch.setenv("OPTIK_CACHE_DIR", str(tmp_path))
+    A = ca.MX.sym("A", 2, 3)
+    v = ca.MX.sym("v", 3)
+    f = ca.Function("bt_mx", [A, v], [ca.mtimes(A.T, A), ca.mtimes(A, v)], ["A", "v"],
+                    ["G", "y"])
+    cf = ob.build([f], backend=path).function("bt_mx")
+    vm = ob.CompiledFunction(f, compile=False)
+    M = np.array([[1.0, 2.0, 3.0], [-1.0, 0.5, 4.0]])
+    x = np.array([0.25, -1.0, 2.0])
+    G, y = cf(M, x)
+    np.testing.assert_allclose(G, M.T @ M, rtol=1e-15)
+    np.testing.assert_allclose(y, M @ x, rtol=1e-15)
+    assert G.flags.c_contiguous and y.shape == (2,)
+    for a, b in zip((G, y), vm(M, x), strict=True):
+        np.testing.assert_array_equal(a, b)
+    Ms = np.stack([M, 2 * M, -M])
+    Gs, ys = cf.batch(Ms, x, broadcast=(False, True))
+    np.testing.assert_allclose(Gs, np.einsum("nij,nik->njk", Ms, Ms), rtol=1e-15)
+    for a, b in zip((Gs, ys), vm.batch(Ms, x, broadcast=(False, True)), strict=True):
+        np.testing.assert_array_equal(a, b)
+        assert a.flags.c_contiguous and b.flags.c_contiguous

@@ -402,11 +402,13 @@ def build(functions: ca.Function | Sequence[ca.Function], *, extra_c: str = "",
 
     All functions go into one translation unit with, for each function ``f``: CasADi's
     ``f(arg, res, iw, w, mem)``, size macros (``f_SZ_ARG``, ``f_SZ_RES``, ``f_SZ_IW``,
-    ``f_SZ_W``), ``f_optik_rm`` (row-major inputs and outputs) and ``f_optik_batch`` (a C loop).
-    ``extra_c`` follows and may call all of them by name. On the extension backend the unit
-    starts with ``Python.h`` and numpy's headers and defines ``OPTIK_EXTENSION``; ``extra_c``
-    can then define its own ``METH_FASTCALL`` entry points (guarded by ``#ifdef
-    OPTIK_EXTENSION``) and list them in ``methods``.
+    ``f_SZ_W``), ``f_optik_rm`` (row-major inputs and outputs, work arrays of
+    ``f_OPTIK_SZ_IW`` / ``f_OPTIK_SZ_W``) and ``f_optik_batch`` (a C loop). ``extra_c``
+    follows and may call all of them by name (CasADi's column-major ``f`` itself is compiled
+    in only when ``extra_c`` is given; SX functions are otherwise generated row-major). On
+    the extension backend the unit starts with ``Python.h`` and numpy's headers and defines
+    ``OPTIK_EXTENSION``; ``extra_c`` can then define its own ``METH_FASTCALL`` entry points
+    (guarded by ``#ifdef OPTIK_EXTENSION``) and list them in ``methods``.
 
     The library is cached in :func:`~optik.build.cache_dir` under a hash of its whole source,
     the compiler and the flags, written atomically with a checksum file that is checked before

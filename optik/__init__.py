@@ -10,7 +10,7 @@ Example:
     >>> J = robot.jacobian([0.1, -1.0, 1.2, 0.0, 0.5, 0.0])
 """
 
-from . import limits, robots, spatial, tasks
+from . import build, constraints, joints, limits, robots, spatial, tasks
 from .exceptions import (
     FrameNotFoundError,
     InvalidInputError,
@@ -27,12 +27,13 @@ from .exceptions import (
 from .limits import JointPositionLimit, JointVelocityLimit, LinearConstraint
 from .model import Joint, KinematicModel
 from .robot import Robot
-from .solvers import IKResult, Status, method_options, solve, solve_all
+from .solvers import BatchResult, IKResult, Status, method_options, solve, solve_all, solve_batch
 from .tasks import DampingTask, FrameTask, JointTask, PostureTask, RelativeFrameTask, Task
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "BatchResult",
     "DampingTask",
     "FrameNotFoundError",
     "FrameTask",
@@ -59,11 +60,15 @@ __all__ = [
     "UnknownRobotError",
     "UnsupportedJointError",
     "__version__",
+    "build",
+    "constraints",
+    "joints",
     "limits",
     "method_options",
     "robots",
     "solve",
     "solve_all",
+    "solve_batch",
     "spatial",
     "tasks",
 ]

@@ -4,14 +4,17 @@ Methods are registered by name (:mod:`.registry`); importing this package regist
 built-in ones, one module each.
 """
 
-from . import closed_form, dls, hybrid, newton, nlp, transpose
+from . import closed_form, dls, fast, hybrid, newton, nlp, transpose
 from .api import method_options, solve, solve_all
+from .fast import BatchResult, solve_batch
 from .iterative import COMMON_OPTIONS, Context, Stepper, iterative_method
 from .options import Option, OptionSpec
 from .registry import Method, get, method_names, register, unregister
 from .result import History, IKResult, Status
 
-__all__ = ["COMMON_OPTIONS", "Context", "History", "IKResult", "Method", "Option", "OptionSpec",
-           "Status", "Stepper", "closed_form", "dls", "get", "hybrid", "iterative_method",
-           "method_names", "method_options", "newton", "nlp", "register", "solve", "solve_all",
-           "transpose", "unregister"]
+__all__ = [
+    "COMMON_OPTIONS", "BatchResult", "Context", "History", "IKResult", "Method", "Option",
+    "OptionSpec", "Status", "Stepper", "closed_form", "dls", "fast", "get", "hybrid",
+    "iterative_method", "method_names", "method_options", "newton", "nlp", "register",
+    "solve", "solve_all", "solve_batch", "transpose", "unregister",
+]

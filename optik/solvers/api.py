@@ -39,7 +39,7 @@ def _check_robot(robot: Any) -> Robot:
     return robot
 
 
-def solve(robot: Robot, target: ArrayLike, *, method: str = "dls",
+def solve(robot: Robot, target: ArrayLike, *, method: str = "auto",
           q0: ArrayLike | None = None, **options: Any) -> IKResult:
     """Solve one IK problem.
 
@@ -47,9 +47,12 @@ def solve(robot: Robot, target: ArrayLike, *, method: str = "dls",
         robot: The robot.
         target: (3,) position, (2,) planar x-y position, or (4, 4) pose of the tip (or of
             ``frame``) in the base frame [m].
-        method: A registered method (:func:`optik.solvers.method_names`): ``"newton"``,
-            ``"dls"``, ``"transpose"``, ``"hybrid"`` or ``"analytic"`` (closed form; returns
-            the first solution, see :func:`solve_all` for all).
+        method: A registered method (:func:`optik.solvers.method_names`): ``"auto"``
+            (default: the compiled ``"lm"`` loop for position and pose targets, with seeded
+            restarts, a 5 ms budget and early exit; ``res.method`` says what ran),
+            ``"lm"``, ``"nlp"`` (hard constraints), ``"newton"``, ``"dls"``,
+            ``"transpose"``, ``"hybrid"`` or ``"analytic"`` (closed form; returns the first
+            solution, see :func:`solve_all` for all).
         q0: (dof,) start (default: the middle of the joint limits, 0 where unlimited).
         **options: The method's options (:func:`method_options` lists them with their
             defaults). Iterative methods: ``tol`` (task-error tolerance; a success also

@@ -149,10 +149,13 @@ class SolverNotFoundError(OptikError, ValueError):
     Attributes:
         name: The name asked for.
         available: The names that can be used.
+        kind: What was asked for (``"method"``, ``"QP backend"``), for the message.
     """
 
-    def __init__(self, name: str, available: Iterable[str], hint: str = "") -> None:
+    def __init__(self, name: str, available: Iterable[str], hint: str = "", *,
+                 kind: str = "method") -> None:
         self.name = name
         self.available = sorted(available)
-        msg = f"unknown method {name!r}; available: [{_listing(self.available)}]"
+        self.kind = kind
+        msg = f"unknown {kind} {name!r}; available: [{_listing(self.available)}]"
         super().__init__(msg + (f". {hint}" if hint else ""))

@@ -409,3 +409,34 @@ def test_cost_and_public_names() -> None:
     assert isinstance(QPSolver("daqp").solve(problem), QPSolution)
     assert oq.solve_qp(problem, "daqp").status == "optimal"
     assert set(oq.STATUSES) >= {"optimal", "inaccurate", "infeasible", "max_iter"}
+
+
+def test_docstring_examples() -> None:
+    import doctest
+
+    import optik.qp.solver
+
+    for mod in (oq, optik.qp.solver):
+        res = doctest.testmod(mod, optionflags=doctest.NORMALIZE_WHITESPACE)
+        assert res.attempted > 0 and res.failed == 0
+
+
+def test_benchmark_script_runs(capsys) -> None:
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    bench = Path(__file__).resolve().parent.parent / "benchmarks"
+    sys.path.insert(0, str(bench))
+    try:
+        spec = importlib.util.spec_from_file_location("bench_qp_backends",
+                                                      bench / "qp_backends.py")
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        out = mod.main(["--quick", "--problems", "3"])
+    finally:
+        sys.path.remove(str(bench))
+        sys.modules.pop("_benchlib", None)
+    assert "daqp" in out and out["daqp"]["library direct"]["us"] > 0
+    assert out["daqp"]["optik checked"]["err"] == 0.0
+    assert "/qpsolvers" in capsys.readouterr().out

@@ -192,10 +192,13 @@ class DaqpBackend(Backend):
             C[m:] = A
         else:
             C = G if m else (A if p else self._C)
-        kw = self.options
         if x0 is not None:
-            kw = {**kw, "primal_start": x0}
-        x, _, flag, info = self._solve(H, c, C, bu, bl, self._sense, **kw)
+            x, _, flag, info = self._solve(H, c, C, bu, bl, self._sense, primal_start=x0,
+                                           **self.options)
+        elif self.options:
+            x, _, flag, info = self._solve(H, c, C, bu, bl, self._sense, **self.options)
+        else:
+            x, _, flag, info = self._solve(H, c, C, bu, bl, self._sense)
         status = self._FLAGS.get(flag, "numerical_error")
         if status != "optimal":
             return None, status, None, None, None, int(info.get("iterations", -1)), \

@@ -113,9 +113,10 @@ class QPSolver:
             verify: Re-check the constraints (and, for the approximate backends, the KKT
                 conditions from their multipliers: the exact active-set ones meet them by
                 construction when they report an optimum) and downgrade ``"optimal"`` to
-                ``"inaccurate"`` on failure; crossed bounds ``lb > ub`` give ``"infeasible"``
-                without calling the backend. False trusts the backend's status (sound for the
-                exact active-set backends daqp and quadprog, whose ``primal_tol`` is 1e-6);
+                ``"inaccurate"`` on failure; for the approximate backends crossed bounds
+                ``lb > ub`` give ``"infeasible"`` without calling the backend. False trusts
+                the backend's status (sound for the exact active-set backends daqp and
+                quadprog, whose ``primal_tol`` is 1e-6);
                 the residual properties of the answer still compute lazily on access. With
                 False, crossed bounds go to the backend as they are (ProxQP then iterates to
                 its limit: tens of ms).
@@ -128,9 +129,10 @@ class QPSolver:
     def _run(self, H: _Array, c: _Array, lb: _Array | None, ub: _Array | None,
              G: _Array | None, h: _Array | None, A: _Array | None, b: _Array | None,
              x0: _Array | None, verify: bool) -> QPSolution:
-        if verify and lb is not None and ub is not None and (lb > ub).any():
+        if verify and not self._exact and lb is not None and ub is not None \
+                and (lb > ub).any():
             # crossed bounds: infeasible by inspection (first-order solvers would iterate
-            # to their limit before saying so)
+            # to their limit before saying so; the active-set ones say so at once)
             return self._failed(None, "infeasible", 0, 0.0, "", H, c, lb, ub, G, h, A, b)
         t0 = _perf()
         raw: RawResult = self.backend.solve(H, c, lb, ub, G, h, A, b, x0)

@@ -440,3 +440,16 @@ def test_benchmark_script_runs(capsys) -> None:
     assert "daqp" in out and out["daqp"]["library direct"]["us"] > 0
     assert out["daqp"]["optik checked"]["err"] == 0.0
     assert "/qpsolvers" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_one_solver_across_structures(backend: str) -> None:
+    """One solver object through every reference problem twice (its structure caches change)."""
+    s = _solver(backend)
+    for _ in range(2):
+        for case in sorted(REFERENCE):
+            problem, x_star = REFERENCE[case]
+            sol = _quiet(s.solve, problem)
+            assert sol.found and np.allclose(sol.x, x_star, atol=s.backend.tolerance), case
+        bad = _quiet(s.solve, INFEASIBLE["inequalities"])
+        assert bad.status == "infeasible"

@@ -317,26 +317,49 @@ class QuadprogBackend(Backend):
 
         self._solve = quadprog.solve_qp
         _reject_unknown(self.options, [], self.name)
+        self._key: tuple[Any, ...] | None = None
+
+    def _layout(self, key: tuple[Any, ...], n: int, p: int, rows_g: _Array,
+                ilb: _Array, iub: _Array) -> None:
+        """Constraint rows [A; -G (finite h); I (finite lb); -I (finite ub)], once per key."""
+        self._key = key
+        mg, nl, nu = rows_g.size, ilb.size, iub.size
+        self._rows_g, self._ilb, self._iub = rows_g, ilb, iub
+        C = np.zeros((p + mg + nl + nu, n))
+        C[p + mg + np.arange(nl), ilb] = 1.0
+        C[p + mg + nl + np.arange(nu), iub] = -1.0
+        self._C = C
+        self._d = np.zeros(C.shape[0])
+        self._split = (p, p + mg, p + mg + nl)
 
     def solve(self, H: _Array, c: _Array, lb: _Opt, ub: _Opt, G: _Opt, h: _Opt,
               A: _Opt, b: _Opt, x0: _Opt) -> RawResult:
         """See :class:`Backend` (``x0`` is ignored: quadprog has no warm start)."""
         n = c.shape[0]
-        eye = np.eye(n)
-        rows = [A] if A is not None else []
-        rhs = [b] if b is not None else []
-        if G is not None:
-            keep = np.isfinite(h)
-            rows.append(-G[keep])
-            rhs.append(-h[keep])
-        ilb = np.flatnonzero(np.isfinite(lb)) if lb is not None else np.zeros(0, int)
-        iub = np.flatnonzero(np.isfinite(ub)) if ub is not None else np.zeros(0, int)
-        rows += [eye[ilb], -eye[iub]]
-        rhs += [lb[ilb] if lb is not None else np.zeros(0), -ub[iub] if ub is not None
-                else np.zeros(0)]
-        C = np.vstack(rows) if rows else np.zeros((0, n))
-        d = np.concatenate(rhs) if rhs else np.zeros(0)
         p = 0 if A is None else A.shape[0]
+        fl = None if lb is None else np.isfinite(lb)
+        fu = None if ub is None else np.isfinite(ub)
+        fh = None if G is None else np.isfinite(h)
+        key = (n, p, None if fl is None else fl.tobytes(), None if fu is None else fu.tobytes(),
+               None if fh is None else fh.tobytes())
+        if key != self._key:
+            empty = np.zeros(0, dtype=np.intp)
+            self._layout(key, n, p, empty if fh is None else np.flatnonzero(fh),
+                         empty if fl is None else np.flatnonzero(fl),
+                         empty if fu is None else np.flatnonzero(fu))
+        C, d = self._C, self._d
+        p_, g_, l_ = self._split
+        rg, ilb, iub = self._rows_g, self._ilb, self._iub
+        if p:
+            C[:p] = A
+            d[:p] = b
+        if rg.size:
+            np.negative(G[rg] if rg.size != G.shape[0] else G, out=C[p_:g_])  # type: ignore[index]
+            np.negative(h[rg] if rg.size != h.shape[0] else h, out=d[p_:g_])  # type: ignore[index]
+        if ilb.size:
+            d[g_:l_] = lb[ilb] if ilb.size != n else lb  # type: ignore[index]
+        if iub.size:
+            np.negative(ub[iub] if iub.size != n else ub, out=d[l_:])  # type: ignore[index]
         try:
             x, _, _, its, lam, _ = self._solve(H, -c, C.T, d, p)
         except ValueError as exc:
@@ -344,16 +367,15 @@ class QuadprogBackend(Backend):
             status = "infeasible" if "inconsistent" in text else (
                 "nonconvex" if "positive definite" in text else "numerical_error")
             return None, status, None, None, None, -1, f"quadprog: {text}"
-        m_rows = C.shape[0] - p - ilb.size - iub.size
         z = None
         if G is not None:
             z = np.zeros(G.shape[0])
-            z[np.flatnonzero(np.isfinite(h))] = lam[p:p + m_rows]
+            z[rg] = lam[p_:g_]
         z_box = None
         if lb is not None or ub is not None:
             z_box = np.zeros(n)
-            z_box[ilb] -= lam[p + m_rows:p + m_rows + ilb.size]
-            z_box[iub] += lam[p + m_rows + ilb.size:]
+            z_box[ilb] -= lam[g_:l_]
+            z_box[iub] += lam[l_:]
         return x, "optimal", z_box, z, (-lam[:p] if p else None), int(its[0]), ""
 
 

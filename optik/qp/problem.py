@@ -316,10 +316,9 @@ class QPSolution:
         plus :meth:`check`. None when the backend gave no duals (only :meth:`check` applies).
         """
         k = self._kkt
-        if k is None:
+        if k is None or self.H is None or self.c is None:
             return None
         t = self.tol if tol is None else tol
-        assert self.H is not None and self.c is not None
         scale = 1.0 + float(np.max(np.abs(self.c), initial=0.0)) + \
             float(np.max(np.abs(self.H), initial=0.0)) * float(np.max(np.abs(self.x),
                                                                      initial=0.0))

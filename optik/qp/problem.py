@@ -164,14 +164,19 @@ def violations(x: _Array, lb: _Array | None, ub: _Array | None, G: _Array | None
         return math.inf, math.inf, math.inf
     vb = vi = ve = 0.0
     if lb is not None:
-        vb = max(vb, (lb - x).max())
+        vb = max(vb, _amax(lb - x))
     if ub is not None:
-        vb = max(vb, (x - ub).max())
+        vb = max(vb, _amax(x - ub))
     if G is not None and G.shape[0]:
-        vi = max(0.0, (G.dot(x) - h).max())
+        vi = max(0.0, _amax(G.dot(x) - h))
     if A is not None and A.shape[0]:
-        ve = float(np.abs(A.dot(x) - b).max())
-    return float(vb), float(vi), ve
+        ve = _amax(np.abs(A.dot(x) - b))
+    return float(vb), float(vi), float(ve)
+
+
+def _amax(a: _Array) -> float:
+    # a Python max over a list beats ndarray.max's reduction setup below ~64 entries
+    return max(a.tolist()) if a.shape[0] <= 64 else float(a.max())
 
 
 _BIG = 1e300  # stands for an infinite slack: 0 * _BIG = 0 where inf would give NaN

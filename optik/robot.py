@@ -229,6 +229,15 @@ class Robot:
         return self.model.tips[0] if len(self.model.tips) == 1 else None
 
     @property
+    def compiles(self) -> bool:
+        """Whether this robot's functions are compiled to C when a compiler is available.
+
+        The ``compile`` argument of the constructor; ``OPTIK_COMPILE=0`` turns compilation
+        off everywhere.
+        """
+        return self._compile
+
+    @property
     def backend(self) -> str:
         """``"c"`` when kinematics is compiled to C, else ``"casadi"``."""
         f = self.function("fk")

@@ -250,7 +250,7 @@ class NLPProblem:
         self.n_g, self.n_p = int(G.numel()), int(P.numel())
         self._structure = tuple(c.structure() for c in self.constraints)
         self._g = CompiledFunction(ca.Function("optik_nlp_g", [q, P], [G]),
-                                   compile=robot._compile)
+                                   compile=robot.compiles)
         x = q
         if self.elastic and self.n_g:
             # l1 elastic rows: g(q) + s+ - s- within the bounds, s+- >= 0, penalty * sum(s):
@@ -271,7 +271,7 @@ class NLPProblem:
         """The nlpsol, its functions generated as C and compiled (cached on disk) if possible."""
         solver = ca.nlpsol("optik_nlp", self.solver, nlp, self.options)
         self.backend = "casadi"
-        use_c = self.robot._compile if self._codegen is None else self._codegen
+        use_c = self.robot.compiles if self._codegen is None else self._codegen
         cc = compiler() if use_c and not self.options.get("jit", False) else None
         if cc is None:
             return solver

@@ -32,7 +32,6 @@ FAST = {
     "so_arm_description/urdf/so100.urdf",
     "hector_description/robots/quadrotor_base.urdf",  # one link: refused, naming the file
 }
-NAME_ERROR = "Function name is not valid"
 
 
 def _pin_model(path: str):
@@ -136,14 +135,9 @@ def _check_ik(robot, rng, draws=3):
     for _ in range(draws):
         q_true = rng.uniform(0.9 * lo + 0.1 * hi, 0.1 * lo + 0.9 * hi)
         q0 = robot.random_configurations(1, rng=rng)[0]
-        try:
-            T = robot.fk(q_true, frame)
-            res = optik.solve(robot, T, method="dls", frame=frame, q0=q0, restarts=5,
-                              clamp_limits=True)
-        except Exception as exc:  # CasADi's name check, fixed on branch wt-build
-            if NAME_ERROR in str(exc):
-                pytest.xfail("name mangling (wt-build)")
-            raise
+        T = robot.fk(q_true, frame)
+        res = optik.solve(robot, T, method="dls", frame=frame, q0=q0, restarts=5,
+                          clamp_limits=True)
         T_got = robot.fk(res.q, frame)
         dp = np.linalg.norm(T_got[:3, 3] - T[:3, 3])
         R_err = T_got[:3, :3].T @ T[:3, :3]

@@ -1,6 +1,7 @@
-"""IK race: optik's classical methods against TRAC-IK and Robotics Toolbox, one protocol.
+"""IK race: optik's default solver against TRAC-IK, the Robotics Toolbox and Pink, one protocol.
 
     python3 benchmarks/ik_race.py [--n N] [--robots panda,ur5,xarm7] [--seed S] [--quick]
+                                  [--batch 1000,10000] [--workers 1,2] [--repeat R]
 
 The protocol of ``/work/shared/PEERS.md`` (TRAC-IK style). For each robot (the URDF chains of
 ``_benchlib.RACE``, trimmed to the base -> tip chain so that every library loads exactly the same
@@ -14,13 +15,27 @@ over in each solver's own format, prepared beforehand); failures count in the ti
 untimed warm-up solve per solver precedes its run. A success counts when the solver reports one
 *and* the checker agrees ("claimed %" is the solver's own verdict).
 
-Solvers: TRAC-IK (pytracik, Speed, eps 1e-7, timeout 5 ms), RTB ``ets.ik_LM`` (ilimit 30,
-slimit 100, tol 1e-12 on E = 1/2 e^T e, joint limits on; C ``rand()`` seeded with ``srand(0)``),
-and optik ``dls`` / ``newton`` (clamped to the limits, tol 1e-9, max_iter 100, 20 restarts or
-one start). A peer that fails to import is reported and skipped.
+Entrants:
 
-Per robot: a table of tight / loose success, median and 90th percentile time per solve, and
-each median over the fastest peer's median in the same run (> 1: slower than that peer).
+- optik's default, ``optik.solve(robot, T, q0=q0)`` (``method="auto"``, which runs the compiled
+  ``"lm"`` loop), and the same C loop called without the Python wrapper (its overhead);
+- TRAC-IK (pytracik, Speed, eps 1e-7, timeout 5 ms);
+- the Robotics Toolbox's C++ ``ets.ik_LM`` (ilimit 30, slimit 100, tol 1e-12 on
+  E = 1/2 e^T e, joint limits on; C ``rand()`` seeded with ``srand(0)``);
+- Pink (pin-pink): ``solve_ik`` with its default configuration and velocity limits (DAQP,
+  dt = 1 s so that the velocity limit is one step's bound), iterated and integrated until the
+  task error has not decreased for 5 steps or is below 1e-9 (at most 200 steps; the best
+  iterate is the answer).
+
+A peer that fails to import is reported and skipped. Per robot: tight / loose success, median,
+mean and 95th percentile time per solve [us], and optik's median over each peer's median.
+
+Batch throughput: ``optik.solve_batch`` on fresh seeded targets and starts (1,000 and 10,000
+by default), 1 and 2 worker threads, the best of ``--repeat`` runs in solves per second; every
+answer re-checked by Pinocchio, and the answers compared across worker counts (they must be
+identical).
+
+The machine may be shared: quote ratios measured in one run, not absolute times.
 """
 
 from __future__ import annotations
@@ -49,7 +64,10 @@ LOOSE = (1e-4, 1e-3)
 TRACIK_TIMEOUT = 5e-3  # s
 TRACIK_EPS = 1e-7
 RTB_KW = {"ilimit": 30, "slimit": 100, "tol": 1e-12, "joint_limits": True}
-OPTIK_KW = {"clamp_limits": True, "tol": 1e-9, "max_iter": 100}
+PINK_STEPS = 200
+PINK_DT = 1.0  # s: the velocity limit then bounds one step by v_max * 1 s
+PINK_TOL = 1e-9  # norm of Pink's 6D task error
+PINK_PATIENCE = 5  # steps without a decrease of the error before Pink stops
 # PEERS.md, 1000 targets, tight success and median time: (TRAC-IK eps 1e-7, RTB ik_LM 1e-12)
 PEERS_MD = {
     "panda": ((98.3, 0.35), (99.7, 0.12)),
@@ -205,34 +223,103 @@ def rtb_entrant(xml: str, base: str, tip: str) -> Entrant:
                    read, fk=lambda q: np.asarray(ets.eval(q)), before=lambda: libc.srand(0))
 
 
+def pink_entrant(xml: str, base: str, tip: str) -> Entrant:
+    import pink
+    import pinocchio as pin
+    from pink.tasks import FrameTask
+
+    model = pin.buildModelFromXML(xml)
+    data = model.createData()
+    task = FrameTask(tip, position_cost=1.0, orientation_cost=1.0)
+
+    def prepare(T: np.ndarray) -> object:
+        return pin.SE3(np.array(T[:3, :3]), np.array(T[:3, 3]))
+
+    def solve(target: object, q0: np.ndarray) -> tuple[float, np.ndarray]:
+        conf = pink.Configuration(model, data, q0)
+        task.set_target(target)
+        best, q, worse = np.inf, conf.q, 0
+        for _ in range(PINK_STEPS):
+            err = float(np.linalg.norm(task.compute_error(conf)))
+            if err < best:
+                best, q, worse = err, conf.q, 0
+            else:
+                worse += 1
+                if worse >= PINK_PATIENCE:
+                    break
+            if err < PINK_TOL:
+                break
+            try:
+                v = pink.solve_ik(conf, [task], PINK_DT, solver="daqp")
+            except Exception:  # NoSolutionFound, NotWithinConfigurationLimits: stop here
+                break
+            conf.integrate_inplace(v, PINK_DT)
+        return best, np.array(q)
+
+    def read(r: tuple[float, np.ndarray]) -> tuple[bool, np.ndarray]:
+        return bool(r[0] < TIGHT[0]), r[1]
+
+    def fk(q: np.ndarray) -> np.ndarray:
+        return pink.Configuration(model, data, q).get_transform_frame_to_world(tip).homogeneous
+
+    return Entrant(f"Pink (daqp) iterated <= {PINK_STEPS} steps", True, prepare, solve, read,
+                   fk=fk)
+
+
 def optik_entrants(robot: optik.Robot) -> list[Entrant]:
-    rows = [("dls", 20, "optik dls, 20 restarts"),
-            ("dls", 0, "optik dls, single start"),
-            ("newton", 20, "optik newton, 20 restarts")]
-    out = []
-    for method, restarts, label in rows:
-        counter = iter(range(1 << 62))  # a fresh restart seed per problem, repeatable
+    """optik's default, and the same compiled loop without the Python wrapper."""
+    from optik.solvers import fast
 
-        def solve(T: np.ndarray, q0: np.ndarray, method: str = method, restarts: int = restarts,
-                  counter: object = counter) -> optik.IKResult:
-            return optik.solve(robot, T, method=method, q0=q0, restarts=restarts,
-                               seed=next(counter), **OPTIK_KW)
+    def solve(T: np.ndarray, q0: np.ndarray) -> optik.IKResult:
+        return optik.solve(robot, T, q0=q0)
 
-        out.append(Entrant(label, False, lambda T: T, solve,
-                           lambda r: (bool(r.success), np.asarray(r.q, dtype=float)),
-                           fk=robot.fk))
-    return out
+    def read(r: optik.IKResult) -> tuple[bool, np.ndarray]:
+        return bool(r.success), np.asarray(r.q, dtype=float)
+
+    rows = [Entrant("optik default (auto -> lm)", False, lambda T: T, solve, read, fk=robot.fk)]
+    try:
+        solver = fast.compiled_ik(robot)
+    except optik.build.BuildError as e:
+        print(f"  no compiled loop: {e}")
+        return rows
+    o = fast.OPTIONS.validate({}, method="lm")
+    kw = {"max_iter": o["max_iter"], "starts": o["restarts"] + 1, "tol_p": o["tol"],
+          "tol_r": o["tol_angle"], "timeout": o["timeout"], "seed": o["seed"], "mode": 0}
+
+    def solve_c(td: np.ndarray, q0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return solver.solve(td, q0, **kw)
+
+    rows.append(Entrant("  its C loop alone (no Python wrapper)", False,
+                        lambda T: np.ascontiguousarray(T).reshape(16), solve_c,
+                        lambda r: (bool(r[1][0] == 0), r[0])))
+    return rows
 
 
 # ---------------------------------------------------------------------------------- the race
-def load_entrants(xml: str, base: str, tip: str, robot: optik.Robot) -> list[Entrant]:
+PEER_MAKERS = (("pytracik", tracik_entrant), ("roboticstoolbox", rtb_entrant),
+               ("pin-pink", pink_entrant))
+
+
+def load_entrants(xml: str, base: str, tip: str, robot: optik.Robot, *, pink: bool = True
+                  ) -> list[Entrant]:
     entrants = []
-    for name, make in (("pytracik", tracik_entrant), ("roboticstoolbox", rtb_entrant)):
+    for name, make in PEER_MAKERS:
+        if name == "pin-pink" and not pink:
+            continue
         try:
             entrants.append(make(xml, base, tip))
         except Exception as e:  # a peer missing or broken: say why, skip its row
             print(f"  skipping {name}: {type(e).__name__}: {e}")
-    return entrants + optik_entrants(robot)
+    return optik_entrants(robot) + entrants
+
+
+def check(ref: Reference, Q: list[np.ndarray], targets: list[np.ndarray]
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """Tight and loose success of each answer by the independent checker (claims aside)."""
+    errs = np.array([ref.errors(q, T) for q, T in zip(Q, targets, strict=True)])
+    pos, rot, within = errs[:, 0], errs[:, 1], errs[:, 2].astype(bool)
+    return (within & (pos < TIGHT[0]) & (rot < TIGHT[1]),
+            within & (pos < LOOSE[0]) & (rot < LOOSE[1]))
 
 
 def run(entrant: Entrant, ref: Reference, targets: list[np.ndarray], starts: np.ndarray
@@ -250,16 +337,16 @@ def run(entrant: Entrant, ref: Reference, targets: list[np.ndarray], starts: np.
         raws.append(raw)
     answers = [entrant.read(r) for r in raws]
     claimed = np.array([c for c, _ in answers])
-    errs = np.array([ref.errors(q, T) for (_, q), T in zip(answers, targets, strict=True)])
-    pos, rot, within = errs[:, 0], errs[:, 1], errs[:, 2].astype(bool)
+    tight, loose = check(ref, [q for _, q in answers], targets)
     # success: the solver says so *and* the checker agrees
-    tight = claimed & within & (pos < TIGHT[0]) & (rot < TIGHT[1])
-    loose = claimed & within & (pos < LOOSE[0]) & (rot < LOOSE[1])
-    return {"tight": 100 * float(tight.mean()), "loose": 100 * float(loose.mean()),
+    return {"tight": 100 * float((claimed & tight).mean()),
+            "loose": 100 * float((claimed & loose).mean()),
             "claimed": 100 * float(claimed.mean()),
-            "median_ms": 1e3 * float(np.median(times)),
-            "p90_ms": 1e3 * float(np.percentile(times, 90)),
-            "mean_ms": 1e3 * float(times.mean()), "total_s": float(times.sum())}
+            "false_claims": int((claimed & ~tight).sum()),
+            "median_us": 1e6 * float(np.median(times)),
+            "mean_us": 1e6 * float(times.mean()),
+            "p95_us": 1e6 * float(np.percentile(times, 95)),
+            "max_us": 1e6 * float(times.max()), "total_s": float(times.sum())}
 
 
 def check_fk(entrants: list[Entrant], ref: Reference, Q: np.ndarray) -> None:
@@ -273,7 +360,7 @@ def check_fk(entrants: list[Entrant], ref: Reference, Q: np.ndarray) -> None:
                              "libraries do not load the same chain")
 
 
-def race_robot(name: str, n: int, seed: int) -> dict:
+def setup(name: str) -> tuple[str, Reference, optik.Robot, str, str]:
     rel, base, tip = RACE[name]
     xml = trim_urdf(str(erd_dir() / rel), base, tip)
     ref = Reference(xml, tip)
@@ -281,43 +368,88 @@ def race_robot(name: str, n: int, seed: int) -> dict:
     if robot.joint_names != ref.joint_names:
         raise SystemExit(f"{name}: joint order differs: {robot.joint_names} vs "
                          f"{ref.joint_names}")
+    return xml, ref, robot, base, tip
+
+
+def problems(ref: Reference, n: int, seed: int) -> tuple[list[np.ndarray], np.ndarray]:
+    """N seeded targets (Pinocchio FK of configurations within limits) and N starts."""
     rng = np.random.default_rng(seed)
     Q = rng.uniform(ref.lower, ref.upper, size=(n, ref.dof))
     starts = rng.uniform(ref.lower, ref.upper, size=(n, ref.dof))
-    targets = [ref.fk(q) for q in Q]
-    entrants = load_entrants(xml, base, tip, robot)
-    check_fk(entrants, ref, Q[:5])
+    return [ref.fk(q) for q in Q], starts
+
+
+def race_robot(name: str, n: int, seed: int, *, pink: bool = True) -> dict:
+    xml, ref, robot, base, tip = setup(name)
+    targets, starts = problems(ref, n, seed)
+    entrants = load_entrants(xml, base, tip, robot, pink=pink)
+    check_fk(entrants, ref, starts[:5])
     rows = {}
     for e in entrants:
         t = time.perf_counter()
         rows[e.label] = {**run(e, ref, targets, starts), "peer": e.peer,
                          "wall_s": time.perf_counter() - t}
     peers = [k for k, v in rows.items() if v["peer"]]
-    fastest = min(peers, key=lambda k: rows[k]["median_ms"]) if peers else None
     for v in rows.values():
-        v["ratio"] = v["median_ms"] / rows[fastest]["median_ms"] if fastest else float("nan")
+        v["ratio"] = {p: v["median_us"] / rows[p]["median_us"] for p in peers}
+    fastest = min(peers, key=lambda k: rows[k]["median_us"]) if peers else None
     return {"dof": ref.dof, "n": n, "rows": rows, "fastest_peer": fastest}
 
 
+def batch_robot(name: str, sizes: list[int], workers: list[int], seed: int, repeat: int
+                ) -> dict:
+    """``optik.solve_batch`` throughput [solves/s], checked answers, worker-count invariance."""
+    _, ref, robot, _, _ = setup(name)
+    out = {}
+    optik.solve_batch(robot, np.eye(4)[None], workers=1)  # build outside the timing
+    for size in sizes:
+        targets, starts = problems(ref, size, seed + 1)
+        T = np.array(targets)
+        answers = {}
+        for w in workers:
+            best = np.inf
+            for _ in range(repeat):
+                B = optik.solve_batch(robot, T, q0=starts, workers=w)
+                best = min(best, B.time)
+            answers[w] = B
+            tight, _ = check(ref, list(B.q), targets)
+            out[(size, w)] = {"per_s": size / best, "tight": 100 * float((B.success & tight)
+                                                                         .mean()),
+                              "false_claims": int((B.success & ~tight).sum())}
+        first = answers[workers[0]]
+        same = all(np.array_equal(a.q, first.q) and np.array_equal(a.success, first.success)
+                   for a in answers.values())
+        for w in workers:
+            out[(size, w)]["identical"] = same
+    return out
+
+
 def print_robot(name: str, res: dict) -> None:
-    rows, fastest = res["rows"], res["fastest_peer"]
-    print(f"\n{name} ({res['dof']} dof, N = {res['n']}); ratio = median / median of the "
-          f"fastest peer ({fastest or 'none'})")
+    rows = res["rows"]
+    peers = [k for k, v in rows.items() if v["peer"]]
+    short = {p: p.split(" ")[0] for p in peers}
+    print(f"\n{name} ({res['dof']} dof, N = {res['n']}); times per solve in us; "
+          "x PEER = median / that peer's median")
     w = max(len(k) for k in rows)
-    print(f"{'solver':{w}s} {'tight %':>8s} {'loose %':>8s} {'median ms':>10s} "
-          f"{'p90 ms':>8s} {'ratio':>7s} {'claimed %':>10s}")
+    head = (f"{'solver':{w}s} {'tight %':>7s} {'loose %':>7s} {'claim %':>7s} "
+            f"{'median':>8s} {'mean':>8s} {'p95':>8s}")
+    print(head + "".join(f" {'x ' + short[p]:>9s}" for p in peers))
     for k, v in rows.items():
-        print(f"{k:{w}s} {v['tight']:8.1f} {v['loose']:8.1f} {v['median_ms']:10.3f} "
-              f"{v['p90_ms']:8.3f} {v['ratio']:7.2f} {v['claimed']:10.1f}")
-    ours = {k: v for k, v in rows.items() if not v["peer"]}
-    best = max(ours, key=lambda k: (ours[k]["tight"], -ours[k]["median_ms"]))
-    b = ours[best]
-    line = f"summary {name}: best optik row '{best}': {b['tight']:.1f} % tight, median " \
-           f"{b['median_ms']:.3f} ms"
+        line = (f"{k:{w}s} {v['tight']:7.1f} {v['loose']:7.1f} {v['claimed']:7.1f} "
+                f"{v['median_us']:8.1f} {v['mean_us']:8.1f} {v['p95_us']:8.1f}")
+        print(line + "".join(f" {v['ratio'][p]:9.3f}" for p in peers))
+    ours = rows["optik default (auto -> lm)"]
+    fastest = res["fastest_peer"]
+    line = (f"summary {name}: optik default {ours['tight']:.1f} % tight, median "
+            f"{ours['median_us']:.1f} us, p95 {ours['p95_us']:.1f} us")
     if fastest:
-        f = rows[fastest]
-        line += f" = {b['ratio']:.1f}x the fastest peer ('{fastest}': {f['tight']:.1f} % " \
-                f"tight, {f['median_ms']:.3f} ms)"
+        line += (f"; median = {ours['ratio'][fastest]:.2f}x the fastest peer's "
+                 f"({short[fastest]}, {rows[fastest]['median_us']:.1f} us)")
+    trac = [p for p in peers if p.startswith("TRAC-IK")]
+    if trac:
+        line += f"; p95 / TRAC-IK median = {ours['p95_us'] / rows[trac[0]]['median_us']:.2f}"
+    if ours["false_claims"]:
+        line += f"; {ours['false_claims']} FALSE SUCCESS CLAIMS"
     print(line)
     if name in PEERS_MD and res["n"] >= 500:  # flag a peer far from PEERS.md's figures
         for k, (ref_tight, _) in zip(
@@ -329,26 +461,57 @@ def print_robot(name: str, res: dict) -> None:
                       f"{ref_tight:.1f} %")
 
 
+def print_batch(name: str, res: dict) -> None:
+    print(f"\n{name}: optik.solve_batch throughput (best of the repeats; tight % re-checked "
+          "by Pinocchio)")
+    print(f"{'targets':>8s} {'workers':>8s} {'solves/s':>10s} {'tight %':>8s} "
+          f"{'identical':>10s}")
+    for (size, w), v in res.items():
+        print(f"{size:8d} {w:8d} {v['per_s']:10.0f} {v['tight']:8.1f} "
+              f"{'yes' if v['identical'] else 'NO':>10s}")
+
+
+def ints(text: str) -> list[int]:
+    return [int(x) for x in text.split(",") if x.strip()]
+
+
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=1000, help="targets per robot (default 1000)")
     ap.add_argument("--robots", default=",".join(RACE), help="comma-separated, of: "
                     + ", ".join(RACE))
     ap.add_argument("--seed", type=int, default=0, help="seed of targets and starts")
-    ap.add_argument("--quick", action="store_true", help="N = 50 (every robot and solver)")
+    ap.add_argument("--batch", default="1000,10000",
+                    help="batch sizes for the throughput runs ('' for none)")
+    ap.add_argument("--batch-robots", default="panda", help="robots of the throughput runs")
+    ap.add_argument("--workers", default="1,2", help="worker counts of the throughput runs")
+    ap.add_argument("--repeat", type=int, default=3, help="repeats of each throughput run")
+    ap.add_argument("--no-pink", action="store_true", help="skip Pink (the slowest peer)")
+    ap.add_argument("--quick", action="store_true",
+                    help="smoke run: N = 30, Panda and UR5, batch of 200, one repeat")
     args = ap.parse_args(argv)
-    n = 50 if args.quick else args.n
-    names = [r.strip() for r in args.robots.split(",") if r.strip()]
-    bad = [r for r in names if r not in RACE]
-    if bad or n < 1:
-        ap.error(f"unknown robot(s) {bad}; choose from {list(RACE)}" if bad else "--n >= 1")
+    n = 30 if args.quick else args.n
+    names = [r.strip() for r in ("panda,ur5" if args.quick else args.robots).split(",")
+             if r.strip()]
+    sizes = [200] if args.quick else ints(args.batch)
+    repeat = 1 if args.quick else args.repeat
+    batch_names = [r.strip() for r in args.batch_robots.split(",") if r.strip()]
+    bad = [r for r in names + batch_names if r not in RACE]
+    if bad or n < 1 or repeat < 1:
+        ap.error(f"unknown robot(s) {bad}; choose from {list(RACE)}" if bad else
+                 "--n, --repeat >= 1")
     t0 = time.perf_counter()
     print(environment())
-    out: dict = {"n": n, "seed": args.seed, "robots": {}}
+    print(f"load average: {os.getloadavg()[0]:.2f} (shared machine: quote ratios)")
+    out: dict = {"n": n, "seed": args.seed, "robots": {}, "batch": {}}
     for name in names:
-        res = race_robot(name, n, args.seed)
+        res = race_robot(name, n, args.seed, pink=not args.no_pink)
         out["robots"][name] = res
         print_robot(name, res)
+    for name in batch_names if sizes else []:
+        res = batch_robot(name, sizes, ints(args.workers), args.seed, repeat)
+        out["batch"][name] = res
+        print_batch(name, res)
     out["wall_s"] = time.perf_counter() - t0
     print(f"\ntotal {out['wall_s']:.1f} s")
     return out

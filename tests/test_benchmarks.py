@@ -17,11 +17,13 @@ def load(name):
     try:
         spec = importlib.util.spec_from_file_location(f"bench_{name}", BENCH / f"{name}.py")
         mod = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = mod  # dataclasses look their module up while it runs
         spec.loader.exec_module(mod)
         return mod
     finally:
         sys.path.remove(str(BENCH))
         sys.modules.pop("_benchlib", None)
+        sys.modules.pop(f"bench_{name}", None)
 
 
 def test_kinematics_benchmark_runs(capsys):
@@ -35,10 +37,26 @@ def test_kinematics_benchmark_runs(capsys):
     assert "ratio" in capsys.readouterr().out
 
 
-def test_c_loop_probe_runs():
-    from optik.build import compiler
+def test_ik_race_quick_runs(capsys):
+    """The race's smoke run: optik's default and whatever peers are installed, same checker."""
+    pytest.importorskip("pinocchio")
+    if erd_robots_dir() is None:
+        pytest.skip("example-robot-data not installed")
+    from optik.build import backend
 
-    if compiler() is None:
-        pytest.skip("no C compiler")
-    out = load("probe_c_loop").main(["ur5", "--n", "20"])
-    assert out["success"] >= 0.9  # every success re-checked by robot.fk inside the probe
+    if backend() == "casadi":
+        pytest.skip("the race of the compiled default needs a C compiler (dls is ~1000x slower)")
+    out = load("ik_race").main(["--quick", "--no-pink"])
+    assert set(out["robots"]) == {"panda", "ur5"}
+    for res in out["robots"].values():
+        rows = res["rows"]
+        ours = rows["optik default (auto -> lm)"]
+        assert ours["false_claims"] == 0  # every claimed success re-checked by Pinocchio
+        assert ours["tight"] == 100.0  # reachable targets, 500 seeded restarts
+        for row in rows.values():
+            assert row["median_us"] > 0 and row["p95_us"] >= row["median_us"]
+            assert set(row["ratio"]) == {k for k, v in rows.items() if v["peer"]}
+    for (_, _), row in out["batch"]["panda"].items():
+        assert row["identical"] and row["false_claims"] == 0 and row["per_s"] > 0
+    text = capsys.readouterr().out
+    assert "summary panda" in text and "solves/s" in text

@@ -1,7 +1,7 @@
 """The compiled one-shot solver (method "lm"), the default "auto", and solve_batch.
 
 Every success is re-checked outside the solver: FK of the answer against the target and the
-joint limits.
+joint limits (optik's own FK, and Pinocchio on the example-robot-data Panda URDF).
 """
 
 import time
@@ -11,10 +11,13 @@ import pytest
 
 import optik
 from optik import robots
+from optik.solvers import fast
 from optik.spatial import angle_between
 
-pytestmark = pytest.mark.skipif(optik.build.backend() == "casadi",
-                                reason="the compiled solver needs a C compiler")
+from .conftest import erd_robots_dir
+
+compiled = pytest.mark.skipif(optik.build.backend() == "casadi",
+                              reason="the compiled solver needs a C compiler")
 
 
 def reached(robot, q, T, tol_p=1e-6, tol_r=1e-5, frame=None):
@@ -34,6 +37,7 @@ def case(request):
     return robot, targets, starts
 
 
+@compiled
 def test_successes_are_real_and_failures_are_honest(case):
     robot, targets, starts = case
     n_ok = 0
@@ -46,13 +50,85 @@ def test_successes_are_real_and_failures_are_honest(case):
     assert n_ok == len(targets)  # reachable targets, 500 starts: every one is found
 
 
+@compiled
+def test_loose_tolerances_and_single_starts_never_overclaim(case):
+    """Success with tol 1e-3 / 1e-2 or from one start only: checked at those tolerances."""
+    robot, targets, starts = case
+    n_ok = 0
+    for T, q0 in zip(targets, starts, strict=True):
+        loose = optik.solve(robot, T, method="lm", q0=q0, tol=1e-3, tol_angle=1e-2)
+        assert loose.success == reached(robot, loose.q, T, 1e-3, 1e-2), loose
+        one = optik.solve(robot, T, method="lm", q0=q0, restarts=0, max_iter=3)
+        assert one.success == reached(robot, one.q, T), one
+        assert one.status in (optik.Status.CONVERGED, optik.Status.MAX_ITERATIONS)
+        n_ok += one.success
+    assert n_ok < len(targets)  # three steps from a random start: not always enough
+
+
+def test_pinocchio_panda_urdf_with_mimic_fingers():
+    """The example-robot-data Panda (finger joints, one a mimic, outside the chain)."""
+    pin = pytest.importorskip("pinocchio")
+    if erd_robots_dir() is None:
+        pytest.skip("needs example-robot-data")
+    compiled_here = optik.build.backend() != "casadi"  # else auto runs dls: fewer targets
+    path = str(erd_robots_dir() / "panda_description/urdf/panda.urdf")
+    robot = optik.Robot.from_urdf(path, base="panda_link0", tip="panda_link8")
+    model = pin.buildModelFromUrdf(path)
+    data = model.createData()
+    fid = model.getFrameId("panda_link8")
+    names = list(model.names)[1:]
+    idx = [names.index(j) for j in robot.joint_names]  # the arm joints in Pinocchio's q
+    lo, hi = model.lowerPositionLimit[idx], model.upperPositionLimit[idx]
+    rng = np.random.default_rng(3)
+
+    def fk(q):
+        full = pin.neutral(model)
+        full[idx] = q
+        pin.framesForwardKinematics(model, data, full)
+        return data.oMf[fid].homogeneous
+
+    n = 30 if compiled_here else 4
+    Q = rng.uniform(lo, hi, size=(n, robot.dof))
+    starts = rng.uniform(lo, hi, size=(n, robot.dof))
+    # a target whose own configuration breaks a limit (joint 4 above its upper bound)
+    bad = Q[0].copy()
+    bad[3] = hi[3] + 0.6
+    targets = [fk(q) for q in Q] + [fk(bad)]
+    starts = np.vstack([starts, starts[:1]])
+    batch = optik.solve_batch(robot, np.array(targets), q0=starts, workers=2)
+    for i, (T, q0) in enumerate(zip(targets, starts, strict=True)):
+        res = optik.solve(robot, T, q0=q0)
+        for q, ok in ((res.q, res.success), (batch.q[i], batch.success[i])):
+            Tq = fk(q)
+            real = (np.linalg.norm(Tq[:3, 3] - T[:3, 3]) < 1e-6
+                    and np.linalg.norm(pin.log3(Tq[:3, :3].T @ T[:3, :3])) < 1e-5
+                    and np.all(q >= lo) and np.all(q <= hi))
+            assert ok == real, (i, ok)
+        if compiled_here:
+            assert res.method == "lm"
+            assert res.success or i == len(Q)  # reachable within the limits
+
+
+@compiled
 def test_default_method_is_auto_and_says_what_ran(case):
     robot, targets, starts = case
     res = optik.solve(robot, targets[0], q0=starts[0])
     assert res.method == "lm" and res.info["requested"] == "auto"
     assert res.success and reached(robot, res.q, targets[0])
+    res = optik.solve(robot, targets[0][:3, 3], q0=starts[0])  # a position target
+    assert res.method == "lm" and res.success and reached(robot, res.q, targets[0][:3, 3])
 
 
+def test_auto_without_compiler_falls_back_to_dls(monkeypatch):
+    monkeypatch.setenv("OPTIK_COMPILE", "0")
+    robot = robots.load("ur5")  # a fresh robot: nothing compiled for it yet
+    T = robot.fk(np.array([0.3, -1.0, 1.2, -0.5, 0.8, 0.2]))
+    res = optik.solve(robot, T)
+    assert res.method == "dls" and res.info["requested"] == "auto"
+    assert res.success == reached(robot, res.q, T)
+
+
+@compiled
 def test_same_seed_same_answer_single_and_batch_any_workers(case):
     robot, targets, starts = case
     a = [optik.solve(robot, T, method="lm", q0=q0, seed=3, timeout=None).q
@@ -64,12 +140,36 @@ def test_same_seed_same_answer_single_and_batch_any_workers(case):
     for B in batches[1:]:
         np.testing.assert_array_equal(B.q, batches[0].q)
         np.testing.assert_array_equal(B.success, batches[0].success)
+        np.testing.assert_array_equal(B.iterations, batches[0].iterations)
     B = batches[0]
     assert B.success.all() and len(B) == len(targets)
     for q, T, ok in zip(B.q, targets, B.success, strict=True):
         assert ok == reached(robot, q, T)
+    other = optik.solve_batch(robot, targets, q0=starts, seed=4, workers=2)
+    assert not np.array_equal(other.q, B.q)  # the seed matters (the restarts differ)
 
 
+@compiled
+def test_ctypes_path_gives_the_same_answers(monkeypatch):
+    robot = robots.load("panda")
+    rng = np.random.default_rng(5)
+    T = robot.fk_batch(robot.random_configurations(8, rng=rng))
+    starts = robot.random_configurations(8, rng=rng)
+    ext = fast.compiled_ik(robot)
+    monkeypatch.setenv("OPTIK_EXTENSION", "0")
+    cty = fast.CompiledIK(robot)  # built again, on the ctypes path
+    assert cty._call is None
+    kw = {"max_iter": 20, "starts": 50, "tol_p": 1e-6, "tol_r": 1e-5, "timeout": 0.0,
+          "seed": 1, "mode": 0}
+    for Ti, q0 in zip(T, starts, strict=True):
+        td = np.ascontiguousarray(Ti).reshape(16)
+        qa, sa = ext.solve(td, q0, **kw)
+        qb, sb = cty.solve(td, q0, **kw)
+        np.testing.assert_array_equal(qa, qb)
+        np.testing.assert_array_equal(sa[:6], sb[:6])  # all but the time
+
+
+@compiled
 def test_selection_closest_and_manipulability(case):
     robot, targets, starts = case
     T, q0 = targets[1], starts[1]
@@ -90,6 +190,7 @@ def test_selection_closest_and_manipulability(case):
     assert abs(manip.info["manipulability_log"] - logm(manip.q)) < 1e-6
 
 
+@compiled
 def test_position_targets_and_other_frames():
     robot = robots.load("panda")
     rng = np.random.default_rng(2)
@@ -103,25 +204,36 @@ def test_position_targets_and_other_frames():
         assert res.success and reached(robot, res.q, T4, frame="link4")
     B = optik.solve_batch(robot, robot.fk_batch(q)[:, :3, 3])
     assert B.success.all()
+    for qi, p in zip(B.q, robot.fk_batch(q)[:, :3, 3], strict=True):
+        assert reached(robot, qi, p)
 
 
-def test_time_budget_and_unreachable_targets():
+@compiled
+@pytest.mark.parametrize("method", ["lm", "auto"])
+def test_time_budget_and_unreachable_targets(method):
+    """The budget is the solving thread's CPU time: checked with time.thread_time."""
     robot = robots.load("panda")
     T = np.eye(4)
     T[:3, 3] = [3.0, 0.0, 0.5]  # beyond reach
-    optik.solve(robot, T, method="lm", restarts=0)  # the first call builds the library
+    optik.solve(robot, T, method=method, restarts=0)  # the first call builds the library
     for budget in (0.002, 0.02):
-        t = time.perf_counter()
-        res = optik.solve(robot, T, method="lm", timeout=budget, restarts=10**6)
-        elapsed = time.perf_counter() - t
-        assert elapsed < 2 * budget + 0.002, elapsed
+        t, c = time.perf_counter(), time.thread_time()
+        res = optik.solve(robot, T, method=method, timeout=budget, restarts=10**6)
+        cpu, wall = time.thread_time() - c, time.perf_counter() - t
+        assert budget <= cpu < 2 * budget + 0.001, cpu
+        assert wall < 2 * budget + 0.1  # plus whatever the OS took away (a shared machine)
         assert res.status == optik.Status.TIMEOUT and not res.success
         assert np.isfinite(res.q).all() and robot.within_limits(res.q)
         assert res.position_error > 1.0  # the best effort says how far it is
-    res = optik.solve(robot, T, method="lm", timeout=None, restarts=5)
+    res = optik.solve(robot, T, method=method, timeout=None, restarts=5)
     assert res.status == optik.Status.MAX_ITERATIONS and not res.success and res.starts == 6
+    c = time.thread_time()
+    res = optik.solve(robot, T, method=method)  # the defaults: 500 restarts within 5 ms
+    assert time.thread_time() - c < 0.011 and not res.success
+    assert res.status in (optik.Status.TIMEOUT, optik.Status.MAX_ITERATIONS)
 
 
+@compiled
 @pytest.mark.parametrize("bad", [np.full((4, 4), np.nan), np.diag([1.0, 1.0, 1.0, 2.0]),
                                  np.diag([1.0, 2.0, 1.0, 1.0]), np.diag([-1.0, 1, 1, 1])])
 def test_invalid_targets_raise(bad):
@@ -129,11 +241,39 @@ def test_invalid_targets_raise(bad):
     with pytest.raises(optik.InvalidInputError):
         optik.solve(robot, bad, method="lm")
     with pytest.raises(optik.InvalidInputError):
+        optik.solve(robot, bad)
+    with pytest.raises(optik.InvalidInputError):
         optik.solve_batch(robot, np.stack([np.eye(4), bad]))
     with pytest.raises(optik.InvalidInputError):
         optik.solve(robot, "abc")
     with pytest.raises(optik.ShapeError):
         optik.solve_batch(robot, np.zeros((3, 4)))
+
+
+@compiled
+def test_nan_positions_and_starts_raise():
+    robot = robots.load("panda")
+    T = robot.fk(np.zeros(7))
+    with pytest.raises(optik.InvalidInputError):
+        optik.solve(robot, np.array([0.3, np.nan, 0.5]))
+    q0 = np.zeros(7)
+    q0[2] = np.nan
+    for method in ("lm", "auto"):
+        with pytest.raises(optik.InvalidInputError):
+            optik.solve(robot, T, method=method, q0=q0)
+        with pytest.raises(optik.InvalidInputError):
+            optik.solve(robot, T, method=method, q0=np.zeros(6))
+    with pytest.raises(optik.InvalidInputError):
+        optik.solve_batch(robot, np.stack([T, T]), q0=np.stack([np.zeros(7), q0]))
+
+
+@compiled
+def test_loop_parameters():
+    solver = fast.compiled_ik(robots.load("ur5"))
+    par = solver.tuned(active=0, lam_e=1.0)
+    assert par[list(fast.PARAMS).index("active")] == 0 and par is not solver.params
+    with pytest.raises(optik.InvalidInputError, match="lam_e"):
+        solver.tuned(damping=1.0)
 
 
 def test_batch_falls_back_to_any_method():

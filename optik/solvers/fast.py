@@ -46,7 +46,7 @@ from ..joints import default_start
 from ..robot import Robot
 from ..spatial import sym
 from . import options as op
-from ._fast_c import STATS, driver_source
+from ._fast_c import PARAMS, STATS, driver_source
 from .registry import Method, get, register
 from .result import History, IKResult, Status
 
@@ -75,6 +75,9 @@ class CompiledIK:
         BuildError: No C compiler (or ``OPTIK_COMPILE=0``).
     """
 
+    #: Extra compiler flags of the library (on top of the build layer's).
+    FLAGS: tuple[str, ...] = ()
+
     def __init__(self, robot: Robot, frame: str | None = None, kind: str = "pose") -> None:
         if kind not in ("pose", "position"):
             raise InvalidInputError(f"kind must be 'pose' or 'position', got {kind!r}")
@@ -98,44 +101,58 @@ class CompiledIK:
         else:
             e = td - T[:3, 3]
             J = Jw[:3, :]
-        E = 0.5 * ca.dot(e, e)
-        A = ca.mtimes(J.T, J) + (E + 1e-9) * ca.SX.eye(robot.dof)
-        q_next = ca.fmin(ca.fmax(q + ca.solve(A, ca.mtimes(J.T, e)), robot.lower), robot.upper)
         tag = c_name(f"optik_{robot.name}_lm_{self.frame}_{kind}")
-        step = ca.Function(f"{tag}_step", [q, td], [e, q_next], ["q", "T_d"], ["e", "q_next"],
+        step = ca.Function(f"{tag}_ej", [q, td], [e, J], ["q", "T_d"], ["e", "J"],
                            {"cse": True})
-        jac = ca.Function(f"{tag}_jac", [q], [J], ["q"], ["J"], {"cse": True})
         slo, shi = robot.sampling_bounds()
+        lo, hi = robot.lower, robot.upper
+        wrap = robot.revolute & (hi - lo > 2 * np.pi)
         self._prefix = f"{tag}_ik"
-        src = driver_source(self._prefix, step.name(), jac.name(), dof=robot.dof,
-                            rows=self.rows, tdim=self.tdim, lower=robot.lower,
-                            upper=robot.upper, sample_lower=slo, sample_upper=shi)
-        lib = build([step, jac], extra_c=src, name=tag, methods=[f"{self._prefix}_call"])
+        src = driver_source(self._prefix, step.name(), dof=robot.dof, rows=self.rows,
+                            tdim=self.tdim, lower=lo, upper=hi, sample_lower=slo,
+                            sample_upper=shi, wrap=wrap)
+        lib = build([step], extra_c=src, name=tag, methods=[f"{self._prefix}_call"],
+                    flags=self.FLAGS)
         self.library = lib
+        self.params = np.array(list(PARAMS.values()), dtype=float)
         self._call = lib.method(f"{self._prefix}_call")
         p, i, d, u = ctypes.c_void_p, ctypes.c_int, ctypes.c_double, ctypes.c_ulonglong
         self._solve = lib.symbol(f"{self._prefix}_solve", ctypes.c_int,
-                                 [p, p, i, i, d, d, d, u, i, p, p])
+                                 [p, p, i, i, d, d, d, u, i, p, p, p])
         self._batch = lib.symbol(f"{self._prefix}_batch", ctypes.c_int,
-                                 [p, i, p, i, i, i, i, i, d, d, d, u, i, p, p])
+                                 [p, i, p, i, i, i, i, i, d, d, d, u, i, p, p, p])
+
+    def tuned(self, **params: float) -> NDArray[np.float64]:
+        """The parameter vector of the C loop with some entries changed (see ``PARAMS``)."""
+        bad = sorted(set(params) - PARAMS.keys())
+        if bad:
+            raise InvalidInputError(f"unknown loop parameter(s) {bad}; valid: {list(PARAMS)}")
+        out = self.params.copy()
+        for k, v in params.items():
+            out[list(PARAMS).index(k)] = float(v)
+        return out
 
     def solve(self, target: FArr, q0: FArr, *, max_iter: int, starts: int, tol_p: float,
-              tol_r: float, timeout: float, seed: int, mode: int) -> tuple[FArr, FArr]:
+              tol_r: float, timeout: float, seed: int, mode: int,
+              params: FArr | None = None) -> tuple[FArr, FArr]:
         """One solve: returns ``q`` (dof,) and the statistics (see ``_fast_c.STATS``).
 
-        ``target`` is C-contiguous float64 with ``tdim`` entries, ``q0`` (dof,) likewise.
+        ``target`` is C-contiguous float64 with ``tdim`` entries, ``q0`` (dof,) likewise;
+        ``params`` the loop's tuning (default :attr:`params`, see :meth:`tuned`).
         """
+        par = self.params if params is None else params
         if self._call is not None:
-            return self._call(target, q0, max_iter, starts, tol_p, tol_r, timeout, seed, mode)
+            return self._call(target, q0, max_iter, starts, tol_p, tol_r, timeout, seed, mode,
+                              par)
         q = np.empty(self.robot.dof)
         st = np.empty(_N_STATS)
         self._solve(target.ctypes.data, q0.ctypes.data, max_iter, starts, tol_p, tol_r,
-                    timeout, seed, mode, q.ctypes.data, st.ctypes.data)
+                    timeout, seed, mode, par.ctypes.data, q.ctypes.data, st.ctypes.data)
         return q, st
 
     def batch(self, targets: FArr, q0: FArr, *, shared_start: bool, max_iter: int,
               starts: int, tol_p: float, tol_r: float, timeout: float, seed: int, mode: int,
-              workers: int) -> tuple[FArr, FArr]:
+              workers: int, params: FArr | None = None) -> tuple[FArr, FArr]:
         """N solves in C: targets (N, tdim) and starts (N, dof) (or one (dof,) start shared).
 
         Returns (N, dof) configurations and (N, n_stats) statistics.
@@ -145,12 +162,14 @@ class CompiledIK:
         Q = np.empty((n, dof))
         S = np.empty((n, _N_STATS))
         stride = 0 if shared_start else dof
+        par = self.params if params is None else params
 
         def chunk(a: int, b: int) -> None:
             q0p = q0.ctypes.data + (0 if shared_start else a * dof * 8)
             self._batch(targets.ctypes.data + a * self.tdim * 8, self.tdim, q0p, stride,
                         b - a, a, max_iter, starts, tol_p, tol_r, timeout, seed, mode,
-                        Q.ctypes.data + a * dof * 8, S.ctypes.data + a * _N_STATS * 8)
+                        par.ctypes.data, Q.ctypes.data + a * dof * 8,
+                        S.ctypes.data + a * _N_STATS * 8)
 
         workers = max(1, min(workers, n))
         if workers == 1:
@@ -185,7 +204,7 @@ OPTIONS = op.OptionSpec(
     op.Option("frame", None, op.optional(op.anything), "driven frame (default: the tip)"),
     op.Option("tol", 1e-6, op.number(), "position tolerance [m]"),
     op.Option("tol_angle", 1e-5, op.number(), "rotation-angle tolerance [rad]"),
-    op.Option("max_iter", 30, op.integer(minimum=1), "steps per start"),
+    op.Option("max_iter", 20, op.integer(minimum=1), "steps per start"),
     op.Option("restarts", 500, op.integer(minimum=0), "seeded random starts after q0"),
     op.Option("timeout", 0.005, op.optional(op.number()),
               "time budget of the solve [s] (None: the starts alone bound it)"),
@@ -214,31 +233,67 @@ def _target(robot: Robot, target: ArrayLike) -> tuple[FArr, str]:
 
 
 def _start(robot: Robot, q0: ArrayLike | None) -> FArr:
+    """q0 as a C-contiguous (dof,) float array (its finiteness is checked in C)."""
     if q0 is None:
         return default_start(robot)
+    if type(q0) is np.ndarray and q0.dtype == np.float64 and q0.shape == (robot.dof,) \
+            and q0.flags.c_contiguous:
+        return q0
     return np.ascontiguousarray(as_configuration(q0, robot.dof, "q0"))
 
 
-def _invalid(robot: Robot, target: ArrayLike) -> None:
-    """Raise the precise error for a target the C check refused."""
+def _invalid(robot: Robot, target: ArrayLike, q0: FArr) -> None:
+    """Raise the precise error for a target or start the C check refused."""
     from ..tasks import make_task
 
+    as_configuration(q0, robot.dof, "q0")  # raises for a non-finite start
     make_task(robot, target)  # raises for NaN, a non-rigid pose, ...
     raise InvalidInputError("target is not a finite position or rigid pose")
 
 
-def _result(robot: Robot, q: FArr, st: FArr, q0: FArr, t0: float) -> IKResult:
-    code, iters, starts, pos, ang, found, _, manip, sol_iter = st.tolist()
-    status = _STATUS[int(code)]
+_new_result = IKResult.__new__
+_new_history = History.__new__
+_OUTCOME = {code: (status, status is Status.CONVERGED, _MESSAGES[status])
+            for code, status in _STATUS.items()}
+
+
+def _result(q: FArr, st: list[float], q0: FArr, t0: float) -> IKResult:
+    code, iters, starts, pos, ang, found, _, manip, sol_iter = st
+    status, success, message = _OUTCOME[int(code)]
     err = (pos * pos + ang * ang) ** 0.5
-    return IKResult(
-        q=q, success=status is Status.CONVERGED, status=status, iterations=int(iters),
-        position_error=pos, orientation_error=ang, error_norm=err, within_limits=True,
-        history=History.single(q, err), time=time.perf_counter() - t0,
-        method="lm", starts=int(starts), q0=q0,
+    hist = _new_history(History)
+    hist._single = (q, err)  # History.single(q, err), inlined
+    # the dataclass's fields set directly: the same object as IKResult(...), ~1 us faster
+    res = _new_result(IKResult)
+    res.__dict__.update(
+        q=q, success=success, status=status, iterations=int(iters), position_error=pos,
+        orientation_error=ang, error_norm=err, within_limits=True, history=hist,
+        time=time.perf_counter() - t0, method="lm", label=None, starts=int(starts), q0=q0,
         info={"solutions": int(found), "manipulability_log": manip,
               "solution_iteration": int(sol_iter), "compiled": True},
-        message=_MESSAGES[status])
+        message=message)
+    return res
+
+
+def _solve_with(solver: CompiledIK, target: ArrayLike, td: FArr, start: FArr,
+                opts: dict[str, Any], t0: float) -> IKResult:
+    args = (opts["max_iter"], opts["restarts"] + 1, opts["tol"], opts["tol_angle"],
+            opts["timeout"] or 0.0, opts["seed"], _MODES[opts["select"]])
+    if solver._call is not None:
+        q, st = solver._call(td, start, *args, solver.params)
+    else:
+        q, st = solver.solve(td, start, max_iter=args[0], starts=args[1], tol_p=args[2],
+                             tol_r=args[3], timeout=args[4], seed=args[5], mode=args[6])
+    stats = st.tolist()
+    if stats[0] == 3:
+        _invalid(solver.robot, target, start)
+    return _result(q, stats, start, t0)
+
+
+def _cached(robot: Robot, frame: str | None, kind: str) -> CompiledIK | None:
+    """The robot's compiled solver if it was built already (no lock, no build)."""
+    per = _cache.get(robot)
+    return None if per is None else per.get((frame, kind))
 
 
 def _run(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[str, Any]
@@ -246,13 +301,8 @@ def _run(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[str, 
     t0 = time.perf_counter()
     td, kind = _target(robot, target)
     start = _start(robot, q0)
-    solver = compiled_ik(robot, opts["frame"], kind)
-    q, st = solver.solve(td, start, max_iter=opts["max_iter"], starts=opts["restarts"] + 1,
-                         tol_p=opts["tol"], tol_r=opts["tol_angle"], timeout=opts["timeout"] or 0.0,
-                         seed=opts["seed"], mode=_MODES[opts["select"]])
-    if st[0] == 3:
-        _invalid(robot, target)
-    return _result(robot, q, st, start, t0)
+    solver = _cached(robot, opts["frame"], kind) or compiled_ik(robot, opts["frame"], kind)
+    return _solve_with(solver, target, td, start, opts, t0)
 
 
 METHOD = register(Method("lm", OPTIONS, _run,
@@ -262,21 +312,25 @@ METHOD = register(Method("lm", OPTIONS, _run,
 # ---------------------------------------------------------------------------- auto
 def _auto(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[str, Any]
           ) -> IKResult:
-    lm_opts = {k: opts[k] for k in OPTIONS.names}
-    kind = opts["task"]
-    shape = np.shape(target)
-    plain = opts["weights"] is None and opts["error"] == "rotvec"
-    if kind == "position" and shape == (4, 4):
-        target, shape = np.asarray(target, dtype=float)[:3, 3], (3,)
-    if backend() != "casadi" and plain and kind in (None, "pose", "position") \
-            and shape in ((4, 4), (3,)) and not (kind == "pose" and shape == (3,)):
-        try:
-            res = _run(robot, target, q0, lm_opts)
-            res.info["requested"] = "auto"
-            return res
-        except BuildError:
-            pass  # no usable compiler after all: the Python fallback below
     t0 = time.perf_counter()
+    kind = opts["task"]
+    if opts["weights"] is None and opts["error"] == "rotvec" and kind != "orientation":
+        shape = target.shape if type(target) is np.ndarray else np.shape(target)
+        if kind == "position" and shape == (4, 4):
+            target, shape = np.asarray(target, dtype=float)[:3, 3], (3,)
+        if (shape == (4, 4) and kind != "position") or (shape == (3,) and kind != "pose"):
+            td, tkind = _target(robot, target)
+            # a solver built before is used as is; else only where C compiles
+            solver = _cached(robot, opts["frame"], tkind)
+            if solver is None and backend() != "casadi":
+                try:
+                    solver = compiled_ik(robot, opts["frame"], tkind)
+                except BuildError:
+                    pass  # no usable compiler after all: the Python fallback below
+            if solver is not None:
+                res = _solve_with(solver, target, td, _start(robot, q0), opts, t0)
+                res.info["requested"] = "auto"
+                return res
     dls = get("dls")
     budget = None if opts["timeout"] is None else 50 * opts["timeout"]
     sub = dls.validate({"frame": opts["frame"], "tol": min(opts["tol"], opts["tol_angle"]),
@@ -392,13 +446,15 @@ def solve_batch(robot: Robot, targets: ArrayLike, *, q0: ArrayLike | None = None
                                 workers=workers or os.cpu_count() or 1)
             bad = np.flatnonzero(S[:, 0] == 3)
             if bad.size:
-                _invalid(robot, arr[bad[0]])
+                _invalid(robot, arr[bad[0]], starts if shared else starts[bad[0]])
             codes = S[:, 0].astype(int)
             status = np.array([_STATUS[c] for c in codes], dtype=object)
             return BatchResult(Q, codes == 0, status, S[:, 1].astype(np.int64), S[:, 3].copy(),
                                S[:, 4].copy(), S[:, 2].astype(np.int64),
                                time.perf_counter() - t0, "lm")
     rows = []
+    if method in ("auto", "lm"):  # no time budget by default here either: repeatable
+        options = {"timeout": None, **options}
     for i in range(n):
         qi = starts if shared else starts[i]
         rows.append(solve(robot, arr[i], method=method, q0=qi, **options))

@@ -2,6 +2,7 @@
 
     python3 benchmarks/ik_race.py [--n N] [--robots panda,ur5,xarm7] [--seed S] [--quick]
                                   [--batch 1000,10000] [--workers 1,2] [--repeat R]
+                                  [--peers tracik,rtb,pink] [--batch-robots panda]
 
 The protocol of ``/work/shared/PEERS.md`` (TRAC-IK style). For each robot (the URDF chains of
 ``_benchlib.RACE``, trimmed to the base -> tip chain so that every library loads exactly the same
@@ -296,16 +297,14 @@ def optik_entrants(robot: optik.Robot) -> list[Entrant]:
 
 
 # ---------------------------------------------------------------------------------- the race
-PEER_MAKERS = (("pytracik", tracik_entrant), ("roboticstoolbox", rtb_entrant),
-               ("pin-pink", pink_entrant))
+PEER_MAKERS = {"tracik": tracik_entrant, "rtb": rtb_entrant, "pink": pink_entrant}
 
 
-def load_entrants(xml: str, base: str, tip: str, robot: optik.Robot, *, pink: bool = True
-                  ) -> list[Entrant]:
+def load_entrants(xml: str, base: str, tip: str, robot: optik.Robot, *,
+                  peers: tuple[str, ...] = tuple(PEER_MAKERS)) -> list[Entrant]:
     entrants = []
-    for name, make in PEER_MAKERS:
-        if name == "pin-pink" and not pink:
-            continue
+    for name in peers:
+        make = PEER_MAKERS[name]
         try:
             entrants.append(make(xml, base, tip))
         except Exception as e:  # a peer missing or broken: say why, skip its row
@@ -379,10 +378,11 @@ def problems(ref: Reference, n: int, seed: int) -> tuple[list[np.ndarray], np.nd
     return [ref.fk(q) for q in Q], starts
 
 
-def race_robot(name: str, n: int, seed: int, *, pink: bool = True) -> dict:
+def race_robot(name: str, n: int, seed: int, *, peers: tuple[str, ...] = tuple(PEER_MAKERS)
+               ) -> dict:
     xml, ref, robot, base, tip = setup(name)
     targets, starts = problems(ref, n, seed)
-    entrants = load_entrants(xml, base, tip, robot, pink=pink)
+    entrants = load_entrants(xml, base, tip, robot, peers=peers)
     check_fk(entrants, ref, starts[:5])
     rows = {}
     for e in entrants:
@@ -486,7 +486,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--batch-robots", default="panda", help="robots of the throughput runs")
     ap.add_argument("--workers", default="1,2", help="worker counts of the throughput runs")
     ap.add_argument("--repeat", type=int, default=3, help="repeats of each throughput run")
-    ap.add_argument("--no-pink", action="store_true", help="skip Pink (the slowest peer)")
+    ap.add_argument("--peers", default=",".join(PEER_MAKERS),
+                    help="comma-separated, of: " + ", ".join(PEER_MAKERS))
     ap.add_argument("--quick", action="store_true",
                     help="smoke run: N = 30, Panda and UR5, batch of 200, one repeat")
     args = ap.parse_args(argv)
@@ -497,6 +498,9 @@ def main(argv: list[str] | None = None) -> dict:
     repeat = 1 if args.quick else args.repeat
     batch_names = [r.strip() for r in args.batch_robots.split(",") if r.strip()]
     bad = [r for r in names + batch_names if r not in RACE]
+    peers = tuple(p.strip() for p in args.peers.split(",") if p.strip())
+    if any(p not in PEER_MAKERS for p in peers):
+        ap.error(f"unknown peer(s) in {peers}; choose from {list(PEER_MAKERS)}")
     if bad or n < 1 or repeat < 1:
         ap.error(f"unknown robot(s) {bad}; choose from {list(RACE)}" if bad else
                  "--n, --repeat >= 1")
@@ -505,7 +509,7 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"load average: {os.getloadavg()[0]:.2f} (shared machine: quote ratios)")
     out: dict = {"n": n, "seed": args.seed, "robots": {}, "batch": {}}
     for name in names:
-        res = race_robot(name, n, args.seed, pink=not args.no_pink)
+        res = race_robot(name, n, args.seed, peers=peers)
         out["robots"][name] = res
         print_robot(name, res)
     for name in batch_names if sizes else []:

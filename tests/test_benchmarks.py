@@ -46,7 +46,7 @@ def test_ik_race_quick_runs(capsys):
 
     if backend() == "casadi":
         pytest.skip("the race of the compiled default needs a C compiler (dls is ~1000x slower)")
-    out = load("ik_race").main(["--quick", "--no-pink"])
+    out = load("ik_race").main(["--quick", "--peers", "tracik"])
     assert set(out["robots"]) == {"panda", "ur5"}
     for res in out["robots"].values():
         rows = res["rows"]

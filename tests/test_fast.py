@@ -191,6 +191,23 @@ def test_selection_closest_and_manipulability(case):
 
 
 @compiled
+def test_fewer_joints_than_task_rows_and_prismatic_joints():
+    """rrp_polar (3 dof, a prismatic joint): pose targets take the n x n system."""
+    robot = robots.load("rrp_polar")
+    rng = np.random.default_rng(4)
+    for q, q0 in zip(robot.random_configurations(10, rng=rng),
+                     robot.random_configurations(10, rng=rng), strict=True):
+        T = robot.fk(q)
+        res = optik.solve(robot, T, method="lm", q0=q0)
+        assert res.success and reached(robot, res.q, T)
+        T[:3, 3] += [0.0, 0.0, 5.0]  # this orientation at this position: out of reach
+        res = optik.solve(robot, T, method="lm", q0=q0, restarts=3)
+        assert not res.success and res.status == optik.Status.MAX_ITERATIONS
+        assert not reached(robot, res.q, T) and robot.within_limits(res.q)
+        assert res.position_error > 1e-3 or res.orientation_error > 1e-3
+
+
+@compiled
 def test_position_targets_and_other_frames():
     robot = robots.load("panda")
     rng = np.random.default_rng(2)

@@ -3,6 +3,7 @@
     python3 benchmarks/ik_race.py [--n N] [--robots panda,ur5,xarm7] [--seed S] [--quick]
                                   [--batch 1000,10000] [--workers 1,2] [--repeat R]
                                   [--peers tracik,rtb,pink] [--batch-robots panda]
+                                  [--ablation]
 
 The protocol of ``/work/shared/PEERS.md`` (TRAC-IK style). For each robot (the URDF chains of
 ``_benchlib.RACE``, trimmed to the base -> tip chain so that every library loads exactly the same
@@ -28,13 +29,17 @@ Entrants:
   task error has not decreased for 5 steps or is below 1e-9 (at most 200 steps; the best
   iterate is the answer).
 
+``--ablation``: the C loop alone on the same problems with each change of its tuning undone
+in turn (see ``ABLATION``): success, evaluations of the error and Jacobian per solve, times.
+
 A peer that fails to import is reported and skipped. Per robot: tight / loose success, median,
 mean and 95th percentile time per solve [us], and optik's median over each peer's median.
 
 Batch throughput: ``optik.solve_batch`` on fresh seeded targets and starts (1,000 and 10,000
-by default), 1 and 2 worker threads, the best of ``--repeat`` runs in solves per second; every
-answer re-checked by Pinocchio, and the answers compared across worker counts (they must be
-identical).
+by default), 1 and 2 worker threads, the best of ``--repeat`` runs in solves per second of
+wall-clock time and per second of CPU time (summed over the threads: what unshared cores would
+give); every answer re-checked by Pinocchio, and the answers compared across worker counts
+(they must be identical).
 
 The machine may be shared: quote ratios measured in one run, not absolute times.
 """
@@ -407,14 +412,16 @@ def batch_robot(name: str, sizes: list[int], workers: list[int], seed: int, repe
         T = np.array(targets)
         answers = {}
         for w in workers:
-            best = np.inf
+            best, best_cpu = np.inf, np.inf
             for _ in range(repeat):
+                c = time.process_time()  # CPU time of every thread of the process
                 B = optik.solve_batch(robot, T, q0=starts, workers=w)
+                best_cpu = min(best_cpu, time.process_time() - c)
                 best = min(best, B.time)
             answers[w] = B
             tight, _ = check(ref, list(B.q), targets)
-            out[(size, w)] = {"per_s": size / best, "tight": 100 * float((B.success & tight)
-                                                                         .mean()),
+            out[(size, w)] = {"per_s": size / best, "per_cpu_s": size / max(best_cpu, 1e-9),
+                              "tight": 100 * float((B.success & tight).mean()),
                               "false_claims": int((B.success & ~tight).sum())}
         first = answers[workers[0]]
         same = all(np.array_equal(a.q, first.q) and np.array_equal(a.success, first.success)
@@ -422,6 +429,67 @@ def batch_robot(name: str, sizes: list[int], workers: list[int], seed: int, repe
         for w in workers:
             out[(size, w)]["identical"] = same
     return out
+
+
+ABLATION = (  # label, loop parameters, max_iter (None: the default)
+    ("default", {}, None),
+    ("no active set (plain clipping)", {"active": 0}, None),
+    ("no 2 pi wrapping", {"wrap": 0}, None),
+    ("rotation weight 1 (not 0.5)", {"w_rot": 1.0}, None),
+    ("damping E (lam_e 1, not 0.1)", {"lam_e": 1.0}, None),
+    ("stall 6 x 0.999, max_iter 30", {"stall": 6, "stall_ratio": 0.999}, 30),
+    ("step acceptance, adaptive lambda", {"accept": 1, "stall": 3}, None),
+    ("first version (all of the above undone)",
+     {"active": 0, "wrap": 0, "w_rot": 1.0, "lam_e": 1.0, "stall": 6, "stall_ratio": 0.999},
+     30),
+)
+
+
+def ablation_robot(name: str, n: int, seed: int, repeat: int) -> dict:
+    """The C loop with one change of its tuning undone at a time, on the race's problems."""
+    from optik.solvers import fast
+
+    _, ref, robot, _, _ = setup(name)
+    targets, starts = problems(ref, n, seed)
+    tds = [np.ascontiguousarray(T).reshape(16) for T in targets]
+    solver = fast.compiled_ik(robot)
+    o = fast.OPTIONS.validate({}, method="lm")
+    out: dict = {}
+    for _ in range(repeat):  # interleaved: the configurations share the machine's load
+        for label, params, max_iter in ABLATION:
+            par = solver.tuned(**params)
+            kw = {"max_iter": max_iter or o["max_iter"], "starts": o["restarts"] + 1,
+                  "tol_p": o["tol"], "tol_r": o["tol_angle"], "timeout": o["timeout"],
+                  "seed": o["seed"], "mode": 0, "params": par}
+            times, evals, qs, ok = np.empty(n), np.empty(n), [], np.empty(n, bool)
+            for i, (td, q0) in enumerate(zip(tds, starts, strict=True)):
+                t = time.perf_counter()
+                q, st = solver.solve(td, q0, **kw)
+                times[i] = time.perf_counter() - t
+                evals[i], ok[i] = st[1], st[0] == 0
+                qs.append(q)
+            tight, _ = check(ref, qs, targets)
+            row = {"tight": 100 * float((ok & tight).mean()), "evals": float(evals.mean()),
+                   "median_us": 1e6 * float(np.median(times)),
+                   "p95_us": 1e6 * float(np.percentile(times, 95)),
+                   "false_claims": int((ok & ~tight).sum())}
+            prev = out.get(label)
+            if prev is not None:  # the fastest of the repeats
+                row["median_us"] = min(row["median_us"], prev["median_us"])
+                row["p95_us"] = min(row["p95_us"], prev["p95_us"])
+            out[label] = row
+    return out
+
+
+def print_ablation(name: str, res: dict) -> None:
+    print(f"\n{name}: the C loop alone, one change undone at a time (same problems; "
+          "evaluations of e and J per solve)")
+    w = max(len(k) for k in res)
+    print(f"{'configuration':{w}s} {'tight %':>7s} {'evals':>7s} {'median':>8s} {'p95':>8s}")
+    for k, v in res.items():
+        print(f"{k:{w}s} {v['tight']:7.1f} {v['evals']:7.1f} {v['median_us']:8.1f} "
+              f"{v['p95_us']:8.1f}" + (f"  {v['false_claims']} FALSE CLAIMS"
+                                      if v["false_claims"] else ""))
 
 
 def print_robot(name: str, res: dict) -> None:
@@ -464,11 +532,13 @@ def print_robot(name: str, res: dict) -> None:
 def print_batch(name: str, res: dict) -> None:
     print(f"\n{name}: optik.solve_batch throughput (best of the repeats; tight % re-checked "
           "by Pinocchio)")
-    print(f"{'targets':>8s} {'workers':>8s} {'solves/s':>10s} {'tight %':>8s} "
-          f"{'identical':>10s}")
+    print(f"{'targets':>8s} {'workers':>8s} {'solves/s':>10s} {'per CPU-s':>10s} "
+          f"{'tight %':>8s} {'identical':>10s}")
     for (size, w), v in res.items():
-        print(f"{size:8d} {w:8d} {v['per_s']:10.0f} {v['tight']:8.1f} "
+        print(f"{size:8d} {w:8d} {v['per_s']:10.0f} {v['per_cpu_s']:10.0f} {v['tight']:8.1f} "
               f"{'yes' if v['identical'] else 'NO':>10s}")
+    print("(solves/s: wall clock; per CPU-s: solves per second of CPU time summed over the "
+          "threads, the rate on unshared cores)")
 
 
 def ints(text: str) -> list[int]:
@@ -488,6 +558,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--repeat", type=int, default=3, help="repeats of each throughput run")
     ap.add_argument("--peers", default=",".join(PEER_MAKERS),
                     help="comma-separated, of: " + ", ".join(PEER_MAKERS))
+    ap.add_argument("--ablation", action="store_true",
+                    help="also run the C loop with each tuning change undone")
     ap.add_argument("--quick", action="store_true",
                     help="smoke run: N = 30, Panda and UR5, batch of 200, one repeat")
     args = ap.parse_args(argv)
@@ -512,6 +584,12 @@ def main(argv: list[str] | None = None) -> dict:
         res = race_robot(name, n, args.seed, peers=peers)
         out["robots"][name] = res
         print_robot(name, res)
+    if args.ablation:
+        out["ablation"] = {}
+        for name in names:
+            res = ablation_robot(name, n, args.seed, max(repeat, 2))
+            out["ablation"][name] = res
+            print_ablation(name, res)
     for name in batch_names if sizes else []:
         res = batch_robot(name, sizes, ints(args.workers), args.seed, repeat)
         out["batch"][name] = res

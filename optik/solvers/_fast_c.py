@@ -40,6 +40,7 @@ PARAMS = {
     "lam_up": 10.0,
     "lam_down": 0.1,
     "active": 3.0,  # passes of the active set (joints the step pushes through a limit)
+    "wrap": 1.0,  # 1: wrap revolute joints with a range wider than a turn (else clip only)
 }
 
 
@@ -210,11 +211,11 @@ static int @P@_step(const double* J, const double* e, double lam, const int* fix
 
 /* q + dq into the limits: revolute joints with a range wider than a turn are first wrapped
    by whole turns, then everything is clipped. */
-static void @P@_project(double* q) {
+static void @P@_project(double* q, int wrap) {
   int i;
   for (i = 0; i < @P@_N; ++i) {
     double v = q[i];
-    if (@P@_wrap[i] && (v < @P@_lo[i] || v > @P@_hi[i]) && isfinite(v)) {
+    if (wrap && @P@_wrap[i] && (v < @P@_lo[i] || v > @P@_hi[i]) && isfinite(v)) {
       if (v > @P@_hi[i]) v -= @P@_TWO_PI * ceil((v - @P@_hi[i]) / @P@_TWO_PI);
       else v += @P@_TWO_PI * ceil((@P@_lo[i] - v) / @P@_TWO_PI);
     }
@@ -244,13 +245,14 @@ static double @P@_logmanip(const double* J /* col-major @P@_M x @P@_N */) {
 /* Tuning of the iteration (see PARAMS in _fast_c.py). */
 typedef struct {
   double lam_e, lam_0, w_rot, max_step, stall_ratio, lam_up, lam_down;
-  int stall, accept, active;
+  int stall, accept, active, wrap;
 } @P@_par;
 
 static void @P@_read_par(const double* p, @P@_par* o) {
   o->lam_e = p[0]; o->lam_0 = p[1]; o->w_rot = p[2]; o->max_step = p[3];
   o->stall_ratio = p[4]; o->stall = (int)p[5]; o->accept = (int)p[6];
   o->lam_up = p[7]; o->lam_down = p[8]; o->active = (int)p[9];
+  o->wrap = (int)p[10];
 }
 
 static void @P@_errors(const double* e, double* ep, double* er) {
@@ -300,7 +302,7 @@ int @P@_solve(const double* Td, const double* q0, int max_iter, int max_starts, 
   for (i = 0; i < @STEP_SZ@_ARG; ++i) arg[i] = 0;
   for (i = 0; i < @STEP_SZ@_RES; ++i) res[i] = 0;
   memcpy(q, q0, sizeof(q));
-  @P@_project(q);
+  @P@_project(q, P.wrap);
   memcpy(best_q, q, sizeof(q));
   arg[1] = Td;
   for (r = 0; r < max_starts; ++r) {
@@ -356,7 +358,8 @@ int @P@_solve(const double* Td, const double* q0, int max_iter, int max_starts, 
         int more = 0;
         for (i = 0; i < @P@_N; ++i) {
           double v = q[i] + dq[i], d;
-          if (fixed[i] || @P@_wrap[i] || (v >= @P@_lo[i] && v <= @P@_hi[i])) continue;
+          if (fixed[i] || (P.wrap && @P@_wrap[i]) || (v >= @P@_lo[i] && v <= @P@_hi[i]))
+            continue;
           d = (v < @P@_lo[i] ? @P@_lo[i] : @P@_hi[i]) - q[i];
           for (m = 0; m < @P@_M; ++m) we[m] -= Jw[m + i * @P@_M] * d;
           fixed[i] = 1; fix_d[i] = d; more = 1;
@@ -371,7 +374,7 @@ int @P@_solve(const double* Td, const double* q0, int max_iter, int max_starts, 
         if (mx > P.max_step) for (i = 0; i < @P@_N; ++i) dq[i] *= P.max_step / mx;
       }
       for (i = 0; i < @P@_N; ++i) qn[i] = q[i] + dq[i];
-      @P@_project(qn);
+      @P@_project(qn, P.wrap);
       arg[0] = qn; res[0] = en; res[1] = Jn;
       if (@STEP@(arg, res, iw, w, 0)) { status = 1; goto done; }
       ++total;

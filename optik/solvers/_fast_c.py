@@ -1,13 +1,16 @@
-"""The C side of the compiled one-shot solver: a loop with restarts around one compiled step.
+"""The C side of the compiled one-shot solver: a loop with restarts around one compiled function.
 
-:func:`driver_source` returns the hand-written C appended to the CasADi-generated step
-function (see :mod:`optik.solvers.fast`). It holds, per robot/frame/task structure:
+:func:`driver_source` returns the hand-written C appended to the CasADi-generated function
+``(q, T_d) -> (e, J)`` (see :mod:`optik.solvers.fast`). It holds, per robot/frame/task
+structure:
 
-- ``<P>_solve``: one target; Levenberg-Marquardt steps of the compiled step function from
-  ``q0`` and then from seeded random starts within the sampling bounds, until the target is
-  reached (position and rotation-angle tolerances, iterates always within the joint limits),
-  the starts are used up or the time budget is spent; three ways to choose among the
-  solutions (first found, closest to ``q0``, highest manipulability);
+- ``<P>_solve``: one target; damped least-squares steps (a Cholesky solve of the smaller of
+  ``J J^T + lambda I`` and ``J^T J + lambda I``, an active set for the joint limits, wrapping
+  of wide revolute joints) from ``q0`` and then from seeded random starts within the sampling
+  bounds, until the target is reached (position and rotation-angle tolerances, iterates always
+  within the joint limits), the starts are used up or the time budget (CPU time of the
+  thread) is spent; three ways to choose among the solutions (first found, closest to ``q0``,
+  highest manipulability); the tuning is a runtime vector (:data:`PARAMS`);
 - ``<P>_batch``: the same over ``N`` targets, each with its own seed derived from the
   target's index (so a chunked or threaded run gives the same answers);
 - ``<P>_call``: a CPython fast-call entry point around ``<P>_solve`` (extension backend).

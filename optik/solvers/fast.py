@@ -1,26 +1,37 @@
 """The compiled one-shot solver (``method="lm"``), the default ``"auto"``, and batches.
 
 Python costs ~16 us per iteration; a whole IK solve of the peers takes 60-350 us. So here the
-*whole* solve runs in C: one CasADi function per robot, frame and task kind computes a
-Levenberg-Marquardt step of the robot's own compiled model,
+*whole* solve runs in C: one CasADi function per robot, frame and task kind evaluates the task
+error and its Jacobian from the robot's own model,
 
-    e = [p_d - p; log(R_d R^T)],   dq = (J^T J + (1/2 e^T e + 1e-9) I)^-1 J^T e,
-    q <- clip(q + dq, lower, upper),
+    e = [p_d - p; log(R_d R^T)] (3 or 6 rows),   J = de/dq (geometric),
 
 and a hand-written C loop (:mod:`optik.solvers._fast_c`, built through :mod:`optik.build`)
-iterates it from ``q0`` and then from seeded random starts within the limits, with early exit
-at the tolerances (metres for the position, radians for the rotation angle), a restart when
-the error stops decreasing, and a time budget. ``select`` chooses among the solutions found:
-the first (speed), the closest to ``q0`` (continuity) or the highest manipulability.
+takes damped least-squares steps on the weighted error ``W e`` (rotation rows times 0.5 m/rad),
+
+    dq = J_W^T (J_W J_W^T + lambda I)^-1 W e   (a 6 x 6 Cholesky for n >= 6),
+    lambda = 0.1 * 1/2 |W e|^2 + 1e-9,
+
+with the joint limits as bounds: a joint the step pushes through a limit stops there and the
+other joints are solved again for the rest of the error (an active set, up to 3 passes);
+revolute joints with a range wider than a turn are wrapped by whole turns instead of clipped.
+It iterates from ``q0`` and then from seeded random starts within the limits, with early exit
+at the tolerances (metres for the position, radians for the rotation angle), a restart after
+two steps in a row that cut the error by less than 10 % or after ``max_iter`` steps, and a time
+budget (the solving thread's CPU time, so that a solve the OS preempts is not cut short).
+``select`` chooses among the solutions found: the first (speed), the closest to ``q0``
+(continuity) or the highest manipulability. ``benchmarks/ik_race.py --ablation`` measures what
+each of these choices is worth.
 
 :func:`solve_batch` loops over many targets in C, on several threads (ctypes releases the
 GIL), each target with its own seed derived from its index: the same answers for any number
 of workers.
 
 ``method="auto"`` (the default of :func:`optik.solve`) runs ``"lm"`` for position and pose
-targets whenever a C compiler is available, and otherwise -- no compiler, an orientation-only
-task, weights or another orientation-error kind -- damped least squares with clamped iterates
-and restarts; the result's ``method`` says which ran.
+targets whenever a C compiler is available (a robot whose loop is built keeps using it), and
+otherwise -- no compiler, an orientation-only task, weights or another orientation-error kind
+-- damped least squares with clamped iterates and restarts; the result's ``method`` says which
+ran.
 """
 
 from __future__ import annotations
@@ -207,7 +218,8 @@ OPTIONS = op.OptionSpec(
     op.Option("max_iter", 20, op.integer(minimum=1), "steps per start"),
     op.Option("restarts", 500, op.integer(minimum=0), "seeded random starts after q0"),
     op.Option("timeout", 0.005, op.optional(op.number()),
-              "time budget of the solve [s] (None: the starts alone bound it)"),
+              "time budget of the solve [s], CPU time of the solving thread (None: the starts "
+              "alone bound it)"),
     op.Option("seed", 0, op.integer(minimum=0), "seed of the random starts"),
     op.Option("select", "first", op.choice(*_MODES),
               "'first' solution found, 'closest' to q0, or highest 'manipulability' "

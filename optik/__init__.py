@@ -11,6 +11,7 @@ Example:
 """
 
 from . import build, constraints, joints, limits, robots, spatial, tasks
+from .diffik import DiffIK
 from .exceptions import (
     FrameNotFoundError,
     InvalidInputError,
@@ -35,6 +36,7 @@ __version__ = "0.1.0"
 __all__ = [
     "BatchResult",
     "DampingTask",
+    "DiffIK",
     "FrameNotFoundError",
     "FrameTask",
     "IKResult",

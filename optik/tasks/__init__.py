@@ -26,6 +26,7 @@ Example:
 from .base import JACOBIANS, BoundTask, Expressions, StackedObjective, Task
 from .frame import ERRORS, KINDS, FrameTask, RelativeFrameTask, make_task, parse_target
 from .joint import DampingTask, JointTask, PostureTask
+from .objectives import GradientTask, JointCenteringTask, ManipulabilityTask
 
 __all__ = [
     "ERRORS",
@@ -35,7 +36,10 @@ __all__ = [
     "DampingTask",
     "Expressions",
     "FrameTask",
+    "GradientTask",
+    "JointCenteringTask",
     "JointTask",
+    "ManipulabilityTask",
     "PostureTask",
     "RelativeFrameTask",
     "StackedObjective",

@@ -1,0 +1,675 @@
+r"""Per-step QP differential IK: one small QP for the joint velocity at every control step.
+
+At a configuration ``q`` (dof,) and period ``dt`` [s], :class:`DiffIK` solves
+
+.. math::
+
+    \min_v \tfrac12 v^\top (W + \lambda I) v
+      + \sum_i \tfrac12 \| J_i v - (\dot x_{d,i} + K_i e_i) \|^2_{W_i}
+    \quad\text{s.t.}\quad l_b(q, dt) \le v \le u_b(q, dt),\; G v \le h,\;
+    J_j v = \dot x_{d,j} + K_j e_j \;(j \text{ hard}),
+
+with each task's residual ``e_i`` (target minus current), Jacobian ``J_i = -de_i/dq``, row
+weights ``W_i = diag(w_i^2)`` and gain ``K_i`` (see :mod:`optik.tasks`), the joint-weight
+matrix ``W`` of the user, a Tikhonov ``damping`` ``lambda``, the box of the limits (position
+limits approached with a gain, velocity limits; :mod:`optik.limits`) and the rows of the
+:class:`~optik.limits.LinearConstraint` s. Hard tasks (``equality=[...]``) are equalities.
+With one hard task, no other task and no active limit the answer is the weighted
+minimum-norm velocity ``W^-1 J^T (J W^-1 J^T)^-1 (x_dot_d + K e)``.
+
+Priorities: a task's integer attribute ``priority`` (default 0, the highest; set it on the
+task, e.g. ``posture.priority = 1``) puts it on a level. Level ``k`` is solved with the
+velocities ``J_l v`` of every level ``l < k`` held as equalities at their achieved values and
+the limits at every level, so a lower level can never change what a higher one achieved.
+Tasks on the same level are weighted (summed). With every task on level 0 (the default)
+one QP is solved per step.
+
+Everything a step needs from the tasks (the summed ``H`` and ``c`` of every level, the hard
+rows ``A``, ``b``, each task's weighted error) comes out of one compiled C call, built once
+per robot and task structure; ``task.target = T`` (or ``q_ref``, gains, feed-forward) changes
+only its inputs. :attr:`DiffIK.builds` counts the builds.
+
+Example:
+    >>> robot = optik.robots.load("panda")
+    >>> frame = optik.FrameTask(robot.fk(q_goal))
+    >>> ik = optik.DiffIK(robot, [frame, optik.PostureTask(q0, weight=1e-3)])
+    >>> for k in range(100):
+    ...     q = q + ik.step(q, 0.01) * 0.01
+    ...     frame.target = next_target        # nothing rebuilt
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ._validate import as_array, as_configuration
+from .exceptions import InvalidInputError, OptikError
+from .limits import Limit, LimitSet, LinearConstraint, StepConstraints, check_dt
+from .qp import QPSolution, QPSolver
+from .spatial import orientation_error
+from .tasks import FrameTask, Task
+from .tasks.base import check_gain, check_jacobian
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .robot import Robot
+
+__all__ = ["DiffIK", "InfeasibleStepError", "StepResult", "TrackResult", "projection_step"]
+
+FArr = NDArray[np.float64]
+
+
+class InfeasibleStepError(OptikError, RuntimeError):
+    """:meth:`DiffIK.step` found no velocity (the QP failed); ``.result`` holds the evidence.
+
+    Attributes:
+        result: The :class:`StepResult` (status, best-effort velocity, QP evidence).
+    """
+
+    def __init__(self, result: StepResult) -> None:
+        self.result = result
+        super().__init__(f"differential-IK step failed ({result.status}): {result.message}")
+
+
+@dataclass(eq=False)
+class StepResult:
+    """One step of :class:`DiffIK`, with its evidence.
+
+    Attributes:
+        v: (dof,) joint velocity [rad/s] or [m/s] (a best effort within the box when not
+            ``found``).
+        status: The QP status of the first level (``"optimal"``, ``"inaccurate"``,
+            ``"infeasible"``, ...; see :data:`optik.qp.STATUSES`).
+        found: Whether a velocity meeting the constraints was found.
+        errors: Each task's weighted error ``e_w`` (dim_i,), in the order of
+            :attr:`DiffIK.tasks` then the hard tasks.
+        error_norms: ``||e_w||`` of each, same order.
+        active: ``{"lower": joints, "upper": joints, "rows": rows of G}`` met with equality.
+        active_limits: The names of the limits that set the active bounds.
+        constraints: The step's :class:`~optik.limits.StepConstraints` (with evidence).
+        qp: The :class:`~optik.qp.QPSolution` of each level solved (first: level 0).
+        levels: The priority levels, highest first.
+        message: A summary; the evidence when not found.
+    """
+
+    v: FArr
+    status: str
+    found: bool
+    errors: list[FArr]
+    error_norms: list[float]
+    active: dict[str, list[int]]
+    active_limits: list[str]
+    constraints: StepConstraints
+    qp: list[QPSolution]
+    levels: tuple[int, ...]
+    message: str = ""
+
+
+@dataclass(eq=False)
+class TrackResult:
+    """Time series of :meth:`DiffIK.track` (``N`` steps).
+
+    Attributes:
+        t: (N + 1,) times [s].
+        q: (N + 1, dof) configurations.
+        v: (N, dof) joint velocities commanded.
+        position_error: (N + 1,) position error of the tracked task at ``t`` [m].
+        orientation_error: (N + 1,) orientation error at ``t`` [rad].
+        position_margin: (N + 1,) smallest distance of a joint to its position limit
+            (negative: outside) [rad] / [m].
+        velocity_margin: (N,) smallest ``vmax - |v|`` over the joints [rad/s] / [m/s]
+            (``inf`` without velocity limits).
+        status: (N,) the QP status of every step.
+        step_time: (N,) wall time of each step [s].
+    """
+
+    t: FArr
+    q: FArr
+    v: FArr
+    position_error: FArr
+    orientation_error: FArr
+    position_margin: FArr
+    velocity_margin: FArr
+    status: list[str]
+    step_time: FArr = field(default_factory=lambda: np.zeros(0))
+
+
+def _fname(robot: Robot, key: tuple) -> str:
+    digest = hashlib.sha1(repr((robot.name, robot.dof, key)).encode()).hexdigest()[:16]
+    return f"optik_diffik_{digest}"
+
+
+class DiffIK:
+    """Differential IK by one QP per control step (built once, called every step).
+
+    Args:
+        robot: The robot.
+        tasks: The soft tasks (:mod:`optik.tasks`: FrameTask, PostureTask, objectives, ...),
+            each with its ``priority`` attribute (default 0, the highest level).
+        limits: The limits of every step; ``None`` = the robot's position and velocity limits
+            (:func:`optik.limits.default_limits`), ``[]`` = none.
+        solver: QP backend (:func:`optik.qp.available_backends`).
+        solver_options: The backend's options.
+        W: Joint weights of ``1/2 v^T W v``: (dof,) diagonal or (dof, dof) symmetric positive
+            (semi)definite; ``None`` = 0.
+        equality: Hard tasks: ``J v = x_dot_d + K e`` as QP equalities (above every level).
+        constraints: Extra :class:`~optik.limits.LinearConstraint` s ``A v <= b``, added to
+            ``limits``.
+        damping: Tikhonov ``lambda >= 0`` added to the diagonal of every level's Hessian
+            [cost / (rad/s)^2] (keeps the QP strictly convex).
+        lm_damping: Levenberg-Marquardt ``mu >= 0`` of every soft task
+            (``mu ||e_w||^2 ||v||^2``; large far from the target, zero on it).
+        jacobian: ``"exact"`` or ``"geometric"`` task Jacobians.
+        verify: Re-check every QP answer against the constraints (``None``: only for the
+            approximate backends; the exact active-set ones, daqp and quadprog, meet them by
+            construction).
+        tol: Tolerance of the QP check and of the active sets.
+
+    Raises:
+        InvalidInputError: Bad tasks, limits, weights or damping.
+        SolverNotFoundError: Unknown or missing backend (lists the installed ones).
+        InvalidOptionError: Unknown backend option.
+
+    Attributes:
+        tasks: The soft tasks (retarget them in place: ``ik.tasks[0].target = T``).
+        equality: The hard tasks.
+        builds: How many times the compiled function was built (or taken from the robot's
+            cache) by this object.
+    """
+
+    def __init__(self, robot: Robot, tasks: Sequence[Task], *,
+                 limits: Sequence[Limit] | None = None,
+                 solver: str = "daqp", solver_options: Mapping[str, Any] | None = None,
+                 W: ArrayLike | None = None, equality: Sequence[Task] = (),
+                 constraints: Sequence[LinearConstraint] = (), damping: float = 1e-12,
+                 lm_damping: float = 0.0, jacobian: str = "exact",
+                 verify: bool | None = None, tol: float = 1e-6) -> None:
+        self.robot = robot
+        if isinstance(tasks, Task):
+            tasks = [tasks]
+        if isinstance(equality, Task):
+            equality = [equality]
+        self.tasks: list[Task] = list(tasks)
+        self.equality: list[Task] = list(equality)
+        for name, ts in (("tasks", self.tasks), ("equality", self.equality)):
+            for i, t in enumerate(ts):
+                if not isinstance(t, Task):
+                    raise InvalidInputError(f"{name}[{i}] must be an optik.tasks.Task, got "
+                                            f"{type(t).__name__}")
+        if not self.tasks and not self.equality:
+            raise InvalidInputError("DiffIK needs at least one task (tasks or equality)")
+        n = robot.dof
+        self._dof = n
+        self.W = self._check_W(W, n)
+        self.damping = check_gain(damping, "damping")
+        self.lm_damping = check_gain(lm_damping, "lm_damping")
+        self.jacobian = check_jacobian(jacobian)
+        lims = list(limits) if limits is not None else None
+        if constraints:
+            from .limits import default_limits
+
+            lims = (default_limits(robot) if lims is None else lims) + list(constraints)
+        self.limits = LimitSet(robot, lims)
+        self.qp = QPSolver(solver, options=solver_options, tol=tol)
+        self.solver = self.qp.name
+        self._verify = (not self.qp._exact) if verify is None else bool(verify)
+        self.builds = 0
+        self._Hreg = self.W + self.damping * np.eye(n)
+        self._structure_key: tuple | None = None
+        self._refresh()
+
+    # ------------------------------------------------------------------ build
+    @staticmethod
+    def _check_W(W: ArrayLike | None, n: int) -> FArr:
+        if W is None:
+            return np.zeros((n, n))
+        try:
+            a = np.array(W, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInputError(f"W must be numeric ({exc})") from exc
+        if a.shape == (n,):
+            a = np.diag(a)
+        if a.shape != (n, n) or not np.isfinite(a).all():
+            raise InvalidInputError(f"W must be a finite ({n},) or ({n}, {n}) array, got "
+                                    f"shape {a.shape}")
+        if not np.allclose(a, a.T, atol=1e-12) or np.linalg.eigvalsh(0.5 * (a + a.T)).min() \
+                < -1e-12:
+            raise InvalidInputError("W must be symmetric positive semidefinite")
+        return 0.5 * (a + a.T)
+
+    def _levels(self) -> tuple[int, ...]:
+        levels = set()
+        for i, t in enumerate(self.tasks):
+            p = getattr(t, "priority", 0)
+            if isinstance(p, bool) or not isinstance(p, (int, np.integer)) or p < 0:
+                raise InvalidInputError(f"tasks[{i}].priority must be an integer >= 0 (0 is "
+                                        f"the highest), got {p!r}")
+            levels.add(int(p))
+        return tuple(sorted(levels)) or (0,)
+
+    def _key(self) -> tuple:
+        robot, jac = self.robot, self.jacobian
+        return (tuple((t._key(robot, "qp", jac), int(getattr(t, "priority", 0)))
+                      for t in self.tasks),
+                tuple(t._key(robot, "qp", jac) for t in self.equality))
+
+    def _refresh(self) -> None:
+        """(Re)bind the compiled function for the current task structure (from the cache)."""
+        robot, jac, n = self.robot, self.jacobian, self._dof
+        self._levels_t = self._levels()
+        key = ("diffik", self._key())
+        self._structure_key = key
+        levels = self._levels_t
+        multi = len(levels) > 1
+        n_eq = len(self.equality)
+
+        def build() -> ca.Function:
+            ins: list = []
+            names: list[str] = []
+            Hs = {lv: ca.SX.zeros(n, n) for lv in levels}
+            cs = {lv: ca.SX.zeros(n, 1) for lv in levels}
+            Js: dict[int, list] = {lv: [] for lv in levels}
+            es = []
+            for i, t in enumerate(self.tasks):
+                xs, ns, (Hi, ci, ei, Ji) = t._qp_expressions(robot, jac, f"t{i}_")
+                lv = int(getattr(t, "priority", 0))
+                ins += xs
+                names += ns
+                Hs[lv] += Hi
+                cs[lv] += ci
+                Js[lv].append(Ji)
+                es.append(ca.densify(ei))
+            A_rows, b_rows = [], []
+            for j, t in enumerate(self.equality):
+                xs, ns, (_, _, ej, Jj) = t._qp_expressions(robot, jac, f"eq{j}_")
+                ins += xs
+                names += ns
+                w, xd, K = xs[-4], xs[-3], xs[-2]
+                A_rows.append(Jj)
+                b_rows.append(w * xd + K * ej)
+                es.append(ca.densify(ej))
+            outs = []
+            onames = []
+            for lv in levels:
+                outs += [ca.densify(Hs[lv]), ca.densify(cs[lv])]
+                onames += [f"H{lv}", f"c{lv}"]
+            if multi:
+                for lv in levels:
+                    outs.append(ca.densify(ca.vertcat(*Js[lv])))
+                    onames.append(f"J{lv}")
+            if n_eq:
+                outs += [ca.densify(ca.vertcat(*A_rows)), ca.densify(ca.vertcat(*b_rows))]
+                onames += ["A", "b"]
+            outs += es
+            onames += [f"e{i}" for i in range(len(es))]
+            return ca.Function(_fname(robot, key), [robot.q_sym, *ins], outs, ["q", *names],
+                               onames, {"cse": True})
+
+        mats = tuple([f"H{lv}" for lv in levels] + [f"J{lv}" for lv in levels] + ["A"])
+        self._fn = robot.cached_function(key, build, matrix_outputs=mats)
+        self.builds += 1
+        self._all = self.tasks + self.equality
+        self._versions = [t._version for t in self._all]
+        self._w = [t.weight_vector(robot) for t in self._all]
+        self._zero_ff = [np.zeros(w.shape[0]) for w in self._w]
+        self._gains = [np.ones(1) for _ in self._all]
+        self._mus = [np.full(1, self.lm_damping if i < len(self.tasks) else 0.0)
+                     for i in range(len(self._all))]
+        self._updaters = [t for t in self._all if callable(getattr(t, "update", None))]
+        self._nL = len(levels)
+        self._n_eq = n_eq
+        self._ntasks = len(self._all)
+
+    def _stale(self) -> bool:
+        for t, v in zip(self._all, self._versions, strict=True):
+            if t._version != v:
+                return True
+        return self._levels() != self._levels_t or len(self._all) != \
+            len(self.tasks) + len(self.equality)
+
+    # ------------------------------------------------------------------ evaluation
+    def _feedforward(self, feedforward: Any) -> list[FArr]:
+        """Per task (soft, then hard), the x_dot_d input."""
+        ffs = list(self._zero_ff)
+        if feedforward is None:
+            return ffs
+        items: Any
+        if isinstance(feedforward, Mapping):
+            items = feedforward.items()
+        else:
+            if len(feedforward) != self._ntasks:
+                raise InvalidInputError(f"feedforward: one entry per task ({self._ntasks}: "
+                                        "tasks then equality), or a mapping {task: x_dot_d}")
+            items = enumerate(feedforward)
+        for k, f in items:
+            if isinstance(k, Task):
+                idx = next((i for i, t in enumerate(self._all) if t is k), None)
+                if idx is None:
+                    raise InvalidInputError("feedforward names a task that is not in this "
+                                            "DiffIK")
+            else:
+                idx = int(k)
+                if not 0 <= idx < self._ntasks:
+                    raise InvalidInputError(f"feedforward index {idx} out of range "
+                                            f"[0, {self._ntasks})")
+            if f is not None:
+                ffs[idx] = as_array(f, ffs[idx].shape, "feedforward")
+        return ffs
+
+    def evaluate(self, q: ArrayLike, *, feedforward: Any = None) -> tuple[FArr, ...]:
+        """Every output of the compiled call at ``q`` (dof,), in order.
+
+        ``(H_l, c_l per level, [J_l per level if several], [A, b if hard tasks], e_w per
+        task)``.
+
+        ``H_l`` does not include ``W`` and the damping (see :meth:`solve_step`).
+
+        Raises:
+            ShapeError, NonFiniteError: ``q`` is not a finite (dof,) array.
+        """
+        qa = as_configuration(q, self._dof)
+        if self._stale():
+            self._refresh()
+        return self._call(qa, self._feedforward(feedforward))
+
+    def _call(self, qa: FArr, ffs: list[FArr] | None) -> tuple[FArr, ...]:
+        robot = self.robot
+        for t in self._updaters:
+            t.update(qa)
+        args: list = [qa]
+        zero = self._zero_ff
+        for i, t in enumerate(self._all):
+            args += t._parameter_values(robot)
+            g = self._gains[i]
+            g[0] = t.gain
+            args += (self._w[i], zero[i] if ffs is None else ffs[i], g, self._mus[i])
+        return self._fn(*args)
+
+    # ------------------------------------------------------------------ the step
+    def step(self, q: ArrayLike, dt: float, *, feedforward: Any = None) -> FArr:
+        """The joint velocity of one step, (dof,) [rad/s] / [m/s]: the fast path.
+
+        Args:
+            q: (dof,) current configuration.
+            dt: Period [s].
+            feedforward: Task velocities ``x_dot_d``: a sequence with one entry (or None)
+                per task (soft tasks, then hard ones), or a mapping ``{task or index:
+                x_dot_d}`` (each (dim_i,), unweighted task units per second).
+
+        Raises:
+            ShapeError, NonFiniteError: ``q`` is not a finite (dof,) array.
+            InvalidInputError: ``dt`` not positive and finite.
+            InfeasibleStepError: The QP failed (infeasible hard tasks, ...); its ``result``
+                has the evidence.
+        """
+        qa = as_configuration(q, self._dof)
+        dt_ = check_dt(dt)
+        assert dt_ is not None
+        if self._stale():
+            self._refresh()
+        ffs = None if feedforward is None else self._feedforward(feedforward)
+        if self._nL == 1:  # the fast path
+            out = self._call(qa, ffs)
+            sc = self.limits(qa, dt_, evidence=False)
+            H = out[0]
+            H += self._Hreg
+            if self._n_eq:
+                sol = self.qp.solve_arrays(H, out[1], sc.lb, sc.ub, sc.G, sc.h, out[2], out[3],
+                                           verify=self._verify)
+            else:
+                sol = self.qp.solve_arrays(H, out[1], sc.lb, sc.ub, sc.G, sc.h,
+                                           verify=self._verify)
+            if sol.found and sol.status == "optimal":
+                return sol.x
+        res = self.solve_step(qa, dt_, feedforward=feedforward)
+        if not res.found:
+            raise InfeasibleStepError(res)
+        return res.v
+
+    def solve_step(self, q: ArrayLike, dt: float, *, feedforward: Any = None,
+                   warm_start: ArrayLike | None = None) -> StepResult:
+        """One step with its evidence (status, active constraints, each task's error).
+
+        Never raises on a failed QP: the result's ``found`` is false, ``v`` is the best effort
+        (within the box) and ``message`` says why.
+
+        Args:
+            q: (dof,) current configuration.
+            dt: Period [s].
+            feedforward: As for :meth:`step`.
+            warm_start: (dof,) initial guess for the backend, or None.
+
+        Raises:
+            ShapeError, NonFiniteError: ``q`` (or ``warm_start``) is not a finite (dof,)
+                array.
+            InvalidInputError: ``dt`` not positive and finite.
+        """
+        n = self._dof
+        qa = as_configuration(q, n)
+        dt_ = check_dt(dt)
+        assert dt_ is not None
+        x0 = None if warm_start is None else as_configuration(warm_start, n, "warm_start")
+        if self._stale():
+            self._refresh()
+        out = self._call(qa, self._feedforward(feedforward))
+        sc = self.limits(qa, dt_, evidence=True)
+        nL = self._nL
+        Hs = [out[2 * k] + self._Hreg for k in range(nL)]
+        cs = [out[2 * k + 1] for k in range(nL)]
+        pos = 2 * nL
+        Js: list[FArr] = []
+        if nL > 1:
+            Js = list(out[pos:pos + nL])
+            pos += nL
+        A = b = None
+        if self._n_eq:
+            A, b = out[pos], out[pos + 1]
+            pos += 2
+        errors = [np.asarray(e, dtype=float).reshape(-1) for e in out[pos:]]
+        sols: list[QPSolution] = []
+        v: FArr | None = None
+        for k in range(nL):
+            if k > 0:
+                # the levels above held at what they achieved (an orthonormal basis of their
+                # rows, so that redundant rows never make the active set degenerate)
+                Jk = np.vstack([J for J in (A, *Js[:k]) if J is not None and J.size])
+                _, s, vt = np.linalg.svd(Jk, full_matrices=False)
+                r = int((s > 1e-10 * max(1.0, s[0] if s.size else 1.0)).sum())
+                if r >= n:
+                    break  # no freedom left below
+                Ak = vt[:r]
+                assert v is not None
+                bk = Ak @ v
+                sol = self.qp.solve_arrays(Hs[k], cs[k], sc.lb, sc.ub, sc.G, sc.h, Ak, bk,
+                                           warm_start=v, verify=True)
+                sols.append(sol)
+                if sol.found and sol.status == "optimal":
+                    v = sol.x
+                continue  # a failed lower level keeps the higher levels' answer
+            sol = self.qp.solve_arrays(Hs[0], cs[0], sc.lb, sc.ub, sc.G, sc.h, A, b,
+                                       warm_start=x0, verify=True)
+            sols.append(sol)
+            v = sol.x
+            if not sol.found:
+                break
+        assert v is not None
+        first = sols[0]
+        active = sc.active(v, tol=max(self.qp.tol, 1e-9))
+        names = []
+        for j in active["lower"]:
+            s_ = -1 if sc.lb_source is None else int(sc.lb_source[j])
+            names.append(f"{sc.names[s_]} lower (joint {j})" if s_ >= 0 else f"lower {j}")
+        for j in active["upper"]:
+            s_ = -1 if sc.ub_source is None else int(sc.ub_source[j])
+            names.append(f"{sc.names[s_]} upper (joint {j})" if s_ >= 0 else f"upper {j}")
+        for r_ in active["rows"]:
+            nm = next((nm for nm, a, z in sc.rows if a <= r_ < z), "G")
+            names.append(f"{nm} row {r_}")
+        if first.found:
+            msg = f"{first.status}; {len(names)} active constraint(s)"
+        else:
+            hard = ", ".join(repr(t) for t in self.equality) or "none"
+            msg = (f"the QP is {first.status} (hard tasks: {hard}; resolved joints: "
+                   f"{np.flatnonzero(sc.resolved).tolist() if sc.resolved is not None else []}"
+                   f"): {first.message}")
+        return StepResult(v=np.array(v, dtype=float), status=first.status, found=first.found,
+                          errors=errors, error_norms=[float(np.linalg.norm(e)) for e in errors],
+                          active=active, active_limits=names, constraints=sc, qp=sols,
+                          levels=self._levels_t, message=msg)
+
+    # ------------------------------------------------------------------ tracking
+    def track(self, q0: ArrayLike, trajectory: Callable[[float], Any], dt: float, *,
+              steps: int, task: int = 0, feedforward: bool = True,
+              on_failure: str = "hold") -> TrackResult:
+        """Follow a reference ``r_d(t)`` at a fixed period, closed loop, with feed-forward.
+
+        At ``t_k = k dt``: set ``tasks[task].target = r_d(t_k)``, solve the step with the
+        feed-forward ``x_dot_d(t_k)`` and integrate ``q_{k+1} = q_k + v_k dt``.
+
+        Args:
+            q0: (dof,) start.
+            trajectory: ``trajectory(t) -> target`` (whatever the task's ``target`` takes) or
+                ``-> (target, x_dot_d)`` with ``x_dot_d`` the task velocity (the task's kept
+                rows). Without ``x_dot_d`` and with ``feedforward``, a frame task's is the
+                finite difference ``(r_d(t + dt) - r_d(t)) / dt`` (for a rotation
+                ``log(R_d(t + dt) R_d(t)^T) / dt``, world frame).
+            dt: Period [s].
+            steps: Number of steps ``N``.
+            task: Index in :attr:`tasks` of the tracked task.
+            feedforward: Use ``x_dot_d`` (False: feedback ``K e`` only).
+            on_failure: ``"hold"`` (a failed step commands ``v = 0``) or ``"raise"``.
+
+        Returns:
+            The :class:`TrackResult`.
+
+        Raises:
+            InfeasibleStepError: A failed step with ``on_failure="raise"``.
+        """
+        import time as _time
+
+        dt_ = check_dt(dt)
+        assert dt_ is not None
+        if not isinstance(steps, (int, np.integer)) or steps < 1:
+            raise InvalidInputError(f"steps must be an integer >= 1, got {steps!r}")
+        if on_failure not in ("hold", "raise"):
+            raise InvalidInputError(f"on_failure must be 'hold' or 'raise', got {on_failure!r}")
+        tk = self.tasks[task]
+        robot, n = self.robot, self._dof
+        q = as_configuration(q0, n).copy()
+        N = int(steps)
+        qs = np.zeros((N + 1, n))
+        vs = np.zeros((N, n))
+        pe = np.zeros(N + 1)
+        oe = np.zeros(N + 1)
+        pm = np.zeros(N + 1)
+        vm = np.full(N, np.inf)
+        times = np.zeros(N)
+        status: list[str] = []
+        lo, hi = self.limits.position_bounds()
+        vmax = self.limits._vmax
+        rows = list(tk.rows(robot))
+
+        def split(ref: Any) -> tuple[Any, Any]:
+            if isinstance(ref, tuple) and len(ref) == 2:
+                return ref
+            return ref, None
+
+        ff_all: list[Any] = [None] * self._ntasks
+        prev_v = None
+        for k in range(N + 1):
+            t = k * dt_
+            ref, xd = split(trajectory(t))
+            tk.target = ref
+            qs[k] = q
+            if isinstance(tk, FrameTask):
+                pe[k], oe[k] = tk.errors(robot, q)
+            else:
+                e = tk.evaluate(robot, q)[0]
+                pe[k] = float(np.linalg.norm(e))
+            pm[k] = float(np.min(np.minimum(q - lo, hi - q)))
+            if k == N:
+                break
+            if feedforward and xd is None and isinstance(tk, FrameTask):
+                nxt, _ = split(trajectory(t + dt_))
+                xd = _frame_rate(tk, ref, nxt, dt_)[rows]
+            ff_all[task] = xd if feedforward else None
+            t0 = _time.perf_counter()
+            res = self.solve_step(q, dt_, feedforward=ff_all, warm_start=prev_v)
+            times[k] = _time.perf_counter() - t0
+            status.append(res.status)
+            if not res.found:
+                if on_failure == "raise":
+                    raise InfeasibleStepError(res)
+                v = np.zeros(n)
+            else:
+                v = res.v
+            vs[k] = v
+            prev_v = v
+            if vmax is not None:
+                vm[k] = float(np.min(vmax - np.abs(v)))
+            q = q + v * dt_
+        return TrackResult(t=np.arange(N + 1) * dt_, q=qs, v=vs, position_error=pe,
+                           orientation_error=oe, position_margin=pm, velocity_margin=vm,
+                           status=status, step_time=times)
+
+    def __repr__(self) -> str:
+        return (f"DiffIK(robot={self.robot.name!r}, tasks={self.tasks!r}, "
+                f"equality={self.equality!r}, solver={self.solver!r}, levels={self._levels_t})")
+
+
+def _frame_rate(task: FrameTask, a: Any, b: Any, dt: float) -> FArr:
+    """The 6-row task velocity ``[p_dot; omega]`` (world) between two targets ``dt`` apart."""
+    from .tasks.frame import parse_target
+
+    Ta, _, _ = parse_target(a)
+    Tb, _, _ = parse_target(b)
+    out = np.zeros(6)
+    out[:3] = (Tb[:3, 3] - Ta[:3, 3]) / dt
+    if task.error == "body_twist":
+        out[:3] = Ta[:3, :3].T @ out[:3]
+        out[3:] = orientation_error(np.eye(3), Ta[:3, :3].T @ Tb[:3, :3], "rotvec") / dt
+    elif task.kind != "position":
+        out[3:] = orientation_error(Ta[:3, :3], Tb[:3, :3], "rotvec") / dt
+    return out
+
+
+def projection_step(robot: Robot, task: Task, q: ArrayLike, *, v0: ArrayLike | None = None,
+                    feedforward: ArrayLike | None = None, damping: float = 0.0) -> FArr:
+    """The classical null-space projection ``v = J^+ (x_dot_d + K e) + (I - J^+ J) v0``.
+
+    A baseline of the lecture notes (no limits): ``J^+`` is the Moore-Penrose pseudo-inverse
+    (``damping > 0``: the damped one ``J^T (J J^T + damping^2 I)^-1``), ``e`` and ``J`` the
+    task's weighted residual and Jacobian at ``q``, ``K`` its gain.
+
+    Args:
+        robot: The robot.
+        task: The primary task.
+        q: (dof,) configuration.
+        v0: (dof,) secondary velocity (e.g. ``K_0 g(q)`` of an objective), or None.
+        feedforward: The task's ``x_dot_d`` (dim,), unweighted, or None.
+        damping: Damping of the pseudo-inverse [task units].
+
+    Returns:
+        (dof,) joint velocity.
+    """
+    qa = as_configuration(q, robot.dof)
+    e, J = task.evaluate(robot, qa)
+    xd = task.gain * e
+    if feedforward is not None:
+        xd = xd + task.weight_vector(robot) * as_array(feedforward, e.shape, "feedforward")
+    lam = check_gain(damping, "damping")
+    if lam > 0:
+        Jp = J.T @ np.linalg.inv(J @ J.T + lam * lam * np.eye(J.shape[0]))
+    else:
+        Jp = np.linalg.pinv(J)
+    v = Jp @ xd
+    if v0 is not None:
+        v0a = as_array(v0, (robot.dof,), "v0")
+        v = v + v0a - Jp @ (J @ v0a)
+    return v

@@ -1,0 +1,280 @@
+"""The ``qp`` method: IK to convergence by iterated differential-IK QPs (:class:`optik.DiffIK`).
+
+Each iteration solves the per-step QP at the position level (``dt = 1``, the step is the
+increment ``dq``): ``min 1/2 ||J dq - e||^2 + 1/2 mu ||e||^2 ||dq||^2 + 1/2 lambda ||dq||^2``
+subject to ``q + dq`` within the joint limits, ``|dq_i| <= max_step`` (a trust region) and
+the user's ``A dq <= b`` rows; ``hard=True`` makes the target an equality ``J dq = e`` of
+every QP instead. One :class:`~optik.DiffIK` is built per robot and option structure and
+cached; a new target only sets the task's input.
+
+Success is checked in task units (:meth:`optik.FrameTask.reached`: metres and radians, by FK)
+with ``q`` within the limits. Statuses: ``converged``; ``max_iterations``; ``stalled`` (the
+increment fell below ``tol_q``); ``infeasible`` (the QP of some step has no solution: hard
+target or user rows that the limits exclude; the QP's evidence is in ``info["qp_message"]``);
+``timeout``. A start outside the limits is brought back by the box of the limits (the
+trust region wins; see :mod:`optik.limits`).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+import weakref
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..diffik import DiffIK
+from ..exceptions import InvalidOptionError
+from ..joints import same_configuration, wrap_into_limits
+from ..limits import JointPositionLimit, JointVelocityLimit, LinearConstraint
+from ..robot import Robot
+from ..tasks import ERRORS, KINDS, FrameTask
+from . import options as op
+from .iterative import _starts
+from .registry import Method, register
+from .result import History, IKResult, Status
+
+__all__ = ["METHOD", "OPTIONS", "diffik_for"]
+
+FArr = NDArray[np.float64]
+
+
+def _constraints(name: str, v: Any) -> tuple[LinearConstraint, ...]:
+    if v is None:
+        return ()
+    if isinstance(v, LinearConstraint):
+        return (v,)
+    if not isinstance(v, Sequence) or isinstance(v, str) or not all(
+            isinstance(c, LinearConstraint) for c in v):
+        raise InvalidOptionError(f"option {name} must be a list of "
+                                 f"optik.limits.LinearConstraint, got {v!r:.80}", option=name)
+    return tuple(v)
+
+
+OPTIONS = op.OptionSpec(
+    op.Option("frame", None, op.optional(op.anything), "driven frame (default: the tip)"),
+    op.Option("task", None, op.optional(op.choice(*KINDS)),
+              "'pose' (default for a (4, 4) target), 'position' or 'orientation'"),
+    op.Option("error", "rotvec", op.choice(*ERRORS), "orientation-error kind"),
+    op.Option("weights", None, op.anything, "per-component weights (6,) or (3,)"),
+    op.Option("solver", "daqp", op.anything, "QP backend (optik.qp.available_backends())"),
+    op.Option("solver_options", None, op.mapping_or_none, "the QP backend's options"),
+    op.Option("W", None, op.anything, "joint weights of 1/2 dq^T W dq: (dof,) or (dof, dof)"),
+    op.Option("lm_damping", 1e-3, op.number(strict=False),
+              "Levenberg-Marquardt mu of mu ||e||^2 ||dq||^2"),
+    op.Option("damping", 1e-12, op.number(strict=False), "Tikhonov lambda on ||dq||^2"),
+    op.Option("max_step", 0.5, op.number(), "trust region: |dq_i| <= max_step [rad] / [m]"),
+    op.Option("limit_gain", 1.0, op.number(maximum=1.0),
+              "fraction of the distance to a joint bound one step may cover"),
+    op.Option("hard", False, op.boolean, "the target as an equality of every QP"),
+    op.Option("constraints", (), _constraints, "extra rows A dq <= b (LinearConstraint)"),
+    op.Option("tol", 1e-6, op.number(), "position tolerance of the target [m]"),
+    op.Option("tol_angle", 1e-5, op.number(), "orientation tolerance of the target [rad]"),
+    op.Option("tol_q", 1e-12, op.number(strict=False), "increment tolerance (stalled)"),
+    op.Option("max_iter", 100, op.integer(minimum=1), "maximum number of QP steps per start"),
+    op.Option("restarts", 0, op.integer(minimum=0), "extra seeded random starts"),
+    op.Option("seed", 0, op.seed, "seed of the random starts"),
+    op.Option("timeout", None, op.optional(op.number()), "wall-time budget [s]"),
+    op.Option("history", True, op.boolean, "keep the iterates (False: first and last)"),
+)
+_ALL = OPTIONS.extend(
+    op.Option("dedup_tol", 1e-4, op.number(), "two solutions closer than this are one"),
+).extend(op.Option("restarts", 20, op.integer(minimum=0), "seeded random starts"),
+         replace=True)
+
+#: Backend options that make each step accurate enough for a 1e-6 convergence.
+_ACCURATE: dict[str, dict[str, Any]] = {
+    "proxqp": {"eps_abs": 1e-10},
+    "osqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 20000},
+    "qpsolvers:osqp": {"eps_abs": 1e-10, "eps_rel": 1e-10,
+                       "max_iter": 20000},
+    "clarabel": {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12},
+}
+
+_cache: weakref.WeakKeyDictionary[Robot, dict[tuple, tuple[DiffIK, FrameTask]]] = \
+    weakref.WeakKeyDictionary()
+_lock = threading.Lock()
+
+
+def _freeze(x: Any) -> Any:
+    if isinstance(x, dict):
+        return tuple(sorted((k, _freeze(v)) for k, v in x.items()))
+    if isinstance(x, np.ndarray):
+        return (x.shape, x.tobytes())
+    if isinstance(x, list | tuple):
+        return tuple(_freeze(v) for v in x)
+    return x
+
+
+def diffik_for(robot: Robot, task: FrameTask, opts: dict[str, Any]) -> tuple[DiffIK, FrameTask]:
+    """The cached :class:`DiffIK` of this option structure, its frame task retargeted."""
+    W = None if opts["W"] is None else np.asarray(opts["W"], dtype=float)
+    name = opts["solver"]
+    sopts = opts["solver_options"]
+    if sopts is None:
+        sopts = _ACCURATE.get(str(name).lower())
+    key = (task._key(robot, "qp", "exact"), str(name), _freeze(sopts), _freeze(W),
+           opts["lm_damping"], opts["damping"], opts["max_step"], opts["limit_gain"],
+           opts["hard"], tuple(id(c) for c in opts["constraints"]))
+    per = _cache.get(robot)
+    if per is None or key not in per:
+        with _lock:
+            per = _cache.setdefault(robot, {})
+            if key not in per:
+                limits = [JointPositionLimit(gain=opts["limit_gain"]),
+                          JointVelocityLimit(velocity=opts["max_step"]),
+                          *opts["constraints"]]
+                t = FrameTask(task.target_pose, frame=task.frame, kind=task.kind,
+                              error=task.error, weights=task.weights)
+                hard = opts["hard"]
+                ik = DiffIK(robot, [] if hard else [t], equality=[t] if hard else [],
+                            limits=limits, solver=name, solver_options=sopts, W=W,
+                            damping=opts["damping"], lm_damping=opts["lm_damping"])
+                per[key] = (ik, t)
+    ik, t = per[key]
+    t.target = task.target_pose if task.kind != "position" or not task.planar else task.target
+    return ik, t
+
+
+def _run_once(ik: DiffIK, task: FrameTask, robot: Robot, start: FArr, opts: dict[str, Any],
+              deadline: float | None) -> tuple[FArr, Status, int, list[FArr], str, float]:
+    tol_p, tol_r, tol_q = opts["tol"], opts["tol_angle"], opts["tol_q"]
+    keep = opts["history"]
+    q = start.copy()
+    hist = [q.copy()]
+    qp, limits = ik.qp, ik.limits
+    Hreg = ik._Hreg
+    eq = ik._n_eq
+    verify = ik._verify
+    msg = ""
+    for k in range(opts["max_iter"]):
+        if task.reached(robot, q, tol_p=tol_p, tol_r=tol_r) and robot.within_limits(q):
+            return q, Status.CONVERGED, k, hist, msg, 0.0
+        if deadline is not None and time.perf_counter() > deadline:
+            return q, Status.TIMEOUT, k, hist, msg, 0.0
+        out = ik._call(q, None)
+        sc = limits(q, 1.0, evidence=False)
+        H = out[0]
+        H += Hreg
+        if eq:
+            sol = qp.solve_arrays(H, out[1], sc.lb, sc.ub, sc.G, sc.h, out[2], out[3],
+                                  verify=verify)
+        else:
+            sol = qp.solve_arrays(H, out[1], sc.lb, sc.ub, sc.G, sc.h, verify=verify)
+        if not sol.found:
+            return q, Status.INFEASIBLE if sol.status == "infeasible" else \
+                Status.STALLED, k, hist, sol.message, sol.primal_residual
+        dq = sol.x
+        q = q + dq
+        if keep:
+            hist.append(q.copy())
+        if float(dq @ dq) <= tol_q * tol_q:
+            ok = task.reached(robot, q, tol_p=tol_p, tol_r=tol_r) and robot.within_limits(q)
+            return q, Status.CONVERGED if ok else Status.STALLED, k + 1, hist, msg, 0.0
+    ok = task.reached(robot, q, tol_p=tol_p, tol_r=tol_r) and robot.within_limits(q)
+    return q, Status.CONVERGED if ok else Status.MAX_ITERATIONS, opts["max_iter"], hist, \
+        msg, 0.0
+
+
+def _runs(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[str, Any], *,
+          keep_all: bool) -> list[IKResult]:
+    from ..tasks import make_task
+
+    t0 = time.perf_counter()
+    deadline = None if opts["timeout"] is None else t0 + opts["timeout"]
+    spec = make_task(robot, target, frame=opts["frame"], task=opts["task"],
+                     error=opts["error"], weights=opts["weights"])
+    ik, task = diffik_for(robot, spec, opts)
+    first, draw = _starts(robot, q0, opts["seed"], random_first=keep_all)
+    out: list[IKResult] = []
+    best: IKResult | None = None
+    infeasible = 0
+    total = 0
+    s = 0
+    for s in range(opts["restarts"] + 1):
+        if s > 0 and deadline is not None and time.perf_counter() > deadline:
+            break
+        start = first if s == 0 else draw()
+        ts = time.perf_counter()
+        q, status, its, hist, qmsg, viol = _run_once(ik, task, robot, start, opts, deadline)
+        total += its
+        infeasible += status == Status.INFEASIBLE
+        res = _package(robot, task, ik, q, status, its, hist, start, qmsg, viol,
+                       ts if keep_all else t0)
+        if keep_all:
+            out.append(res)
+            continue
+        if best is None or (res.success and not best.success) or (
+                res.success == best.success and res.error_norm < best.error_norm):
+            best = res
+        if res.success:
+            break
+    if keep_all:
+        return out
+    assert best is not None
+    best.starts = s + 1
+    best.time = time.perf_counter() - t0
+    best.info["total_iterations"] = total
+    best.info["infeasible_starts"] = infeasible
+    if not best.success and infeasible == s + 1:
+        best.status = Status.INFEASIBLE
+        best.message = (f"the step QP was infeasible from every start ({s + 1}): "
+                        f"{best.info.get('qp_message', '')}")
+    if deadline is not None and not best.success and time.perf_counter() > deadline:
+        best.status = Status.TIMEOUT
+    return [best]
+
+
+def _package(robot: Robot, task: FrameTask, ik: DiffIK, q: FArr, status: Status, its: int,
+             hist: list[FArr], start: FArr, qmsg: str, viol: float, t0: float) -> IKResult:
+    finite = bool(np.isfinite(q).all())
+    if not finite:
+        q, status = start.copy(), Status.DIVERGED
+    q = wrap_into_limits(robot, q)
+    within = robot.within_limits(q)
+    pos, ang = task.errors(robot, q)
+    success = status == Status.CONVERGED and within
+    if len(hist) < 2 or not np.array_equal(hist[-1], q):
+        hist = [*hist, q]
+    qh = np.array(hist)
+    eh = np.array([math.hypot(*task.errors(robot, x)) for x in qh])
+    info: dict[str, Any] = {"solver": ik.solver, "builds": ik.builds}
+    if qmsg:
+        info["qp_message"] = qmsg
+        info["qp_violation"] = viol
+    msg = {Status.CONVERGED: "target reached within the limits (checked by FK)",
+           Status.MAX_ITERATIONS: "the iteration limit came first",
+           Status.STALLED: "the increment vanished before the target was reached (a local "
+                           "minimum, or pinned at a joint limit)",
+           Status.INFEASIBLE: f"the step QP is infeasible: {qmsg}",
+           Status.TIMEOUT: "the time budget ran out",
+           Status.DIVERGED: "non-finite iterate"}.get(status, str(status))
+    return IKResult(q=q, success=success, status=status, iterations=its,
+                    position_error=pos, orientation_error=ang, error_norm=math.hypot(pos, ang),
+                    within_limits=within, history=History(qh, eh),
+                    time=time.perf_counter() - t0, method="qp", q0=start.copy(), info=info,
+                    message=msg)
+
+
+def _run(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[str, Any]
+         ) -> IKResult:
+    return _runs(robot, target, q0, opts, keep_all=False)[0]
+
+
+def _run_all(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[str, Any]
+             ) -> list[IKResult]:
+    found: list[IKResult] = []
+    for r in _runs(robot, target, q0, opts, keep_all=True):
+        if r.success and not any(same_configuration(robot, r.q, f.q, opts["dedup_tol"])
+                                 for f in found):
+            found.append(r)
+    return found
+
+
+METHOD = register(Method("qp", OPTIONS, _run, _run_all, _ALL,
+                         summary="iterated differential-IK QPs (optik.DiffIK): joint limits "
+                                 "and linear rows hard, any QP backend"))

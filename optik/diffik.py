@@ -472,6 +472,9 @@ class DiffIK:
             A, b = out[pos], out[pos + 1]
             pos += 2
         errors = [np.asarray(e, dtype=float).reshape(-1) for e in out[pos:]]
+        hard_residual = 0.0
+        if A is not None and b is not None:
+            A, b, hard_residual = _reduce_equalities(A, b)
         sols: list[QPSolution] = []
         v: FArr | None = None
         for k in range(nL):
@@ -482,7 +485,7 @@ class DiffIK:
                 _, s, vt = np.linalg.svd(Jk, full_matrices=False)
                 r = int((s > 1e-10 * max(1.0, s[0] if s.size else 1.0)).sum())
                 if r >= n:
-                    break  # no freedom left below
+                    break  # no freedom left: the lower levels are skipped
                 Ak = vt[:r]
                 assert v is not None
                 bk = Ak @ v
@@ -492,8 +495,16 @@ class DiffIK:
                 if sol.found and sol.status == "optimal":
                     v = sol.x
                 continue  # a failed lower level keeps the higher levels' answer
-            sol = self.qp.solve_arrays(Hs[0], cs[0], sc.lb, sc.ub, sc.G, sc.h, A, b,
-                                       warm_start=x0, verify=True)
+            if b is not None and hard_residual > self.qp.tol * (1.0 + float(np.abs(b).max(
+                    initial=0.0))):
+                sol = self.qp._failed(None, "infeasible", 0, 0.0,
+                                      f"the hard tasks are inconsistent: least-squares "
+                                      f"residual of J v = x_dot_d + K e is "
+                                      f"{hard_residual:.3g}", Hs[0], cs[0], sc.lb, sc.ub,
+                                      sc.G, sc.h, A, b)
+            else:
+                sol = self.qp.solve_arrays(Hs[0], cs[0], sc.lb, sc.ub, sc.G, sc.h, A, b,
+                                           warm_start=x0, verify=True)
             sols.append(sol)
             v = sol.x
             if not sol.found:
@@ -621,6 +632,19 @@ class DiffIK:
     def __repr__(self) -> str:
         return (f"DiffIK(robot={self.robot.name!r}, tasks={self.tasks!r}, "
                 f"equality={self.equality!r}, solver={self.solver!r}, levels={self._levels_t})")
+
+
+def _reduce_equalities(A: FArr, b: FArr) -> tuple[FArr, FArr, float]:
+    """``A v = b`` as independent orthonormal rows, and the residual of its least squares.
+
+    Redundant rows (two hard tasks on the same frame, ...) would make an active-set solver's
+    working set degenerate; the reduced system has the same solutions when it is consistent.
+    """
+    U, s, Vt = np.linalg.svd(A, full_matrices=False)
+    r = int((s > 1e-10 * max(1.0, float(s[0]) if s.size else 1.0)).sum())
+    Ub = U[:, :r].T @ b
+    residual = float(np.linalg.norm(b - U[:, :r] @ Ub))
+    return np.ascontiguousarray(Vt[:r]), Ub / s[:r], residual
 
 
 def _frame_rate(task: FrameTask, a: Any, b: Any, dt: float) -> FArr:

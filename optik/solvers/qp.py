@@ -92,7 +92,6 @@ _ACCURATE: dict[str, dict[str, Any]] = {
     "osqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 20000},
     "qpsolvers:osqp": {"eps_abs": 1e-10, "eps_rel": 1e-10,
                        "max_iter": 20000},
-    "clarabel": {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12},
 }
 
 _cache: weakref.WeakKeyDictionary[Robot, dict[tuple, tuple[DiffIK, FrameTask]]] = \

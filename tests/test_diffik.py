@@ -1,0 +1,285 @@
+"""optik.DiffIK: per-step QP differential IK, priorities, backends, tracking, method='qp'."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import optik
+from optik.diffik import InfeasibleStepError, projection_step
+from optik.exceptions import InvalidInputError, NonFiniteError, SolverNotFoundError
+from optik.limits import JointPositionLimit, JointVelocityLimit, LinearConstraint
+from optik.qp import available_backends
+from optik.solvers.qp import _ACCURATE
+from optik.tasks import GradientTask, JointCenteringTask, ManipulabilityTask
+
+PANDA = optik.robots.load("panda")
+UR5 = optik.robots.load("ur5")
+LO, HI, VMAX = PANDA.lower, PANDA.upper, PANDA.velocity_limits
+Q0 = np.array([0.1, -0.4, 0.2, -2.0, 0.1, 1.8, 0.6])
+QG = np.array([0.5, 0.1, -0.3, -1.6, 0.4, 2.2, -0.2])
+FAST = settings(max_examples=40, deadline=None)
+
+
+def panda_ik(**kw):
+    frame = optik.FrameTask(PANDA.fk(QG))
+    posture = optik.PostureTask(Q0, weight=1e-3)
+    return optik.DiffIK(PANDA, [frame, posture], **kw), frame, posture
+
+
+IK, FRAME, POSTURE = panda_ik()
+
+
+@FAST
+@given(u=st.lists(st.floats(0.0, 1.0), min_size=7, max_size=7),
+       g=st.lists(st.floats(0.0, 1.0), min_size=7, max_size=7),
+       dt=st.floats(1e-3, 0.2))
+def test_step_stays_within_position_and_velocity_bounds(u, g, dt):
+    q = LO + np.asarray(u) * (HI - LO)
+    FRAME.target = PANDA.fk(LO + np.asarray(g) * (HI - LO))
+    v = IK.step(q, dt)
+    assert np.isfinite(v).all()
+    assert np.all(np.abs(v) <= VMAX + 1e-9)
+    q1 = q + v * dt
+    assert np.all(q1 >= LO - 1e-9) and np.all(q1 <= HI + 1e-9)
+    res = IK.solve_step(q, dt)
+    assert res.found and np.allclose(res.v, v, atol=1e-9)
+    # what the evidence calls active is active
+    for j in res.active["upper"]:
+        assert abs(v[j] - res.constraints.ub[j]) <= 1e-6
+
+
+def test_met_task_gives_zero_step():
+    ik, frame, posture = panda_ik()
+    frame.target = PANDA.fk(Q0)
+    posture.q_ref = Q0
+    v = ik.step(Q0, 0.01)
+    assert np.abs(v).max() < 1e-9
+    res = ik.solve_step(Q0, 0.01)
+    assert max(res.error_norms) < 1e-12 and res.active_limits == []
+
+
+def test_retarget_rebuilds_nothing():
+    ik, frame, _ = panda_ik()
+    v0 = ik.step(Q0, 0.01)
+    builds = ik.builds
+    for k in range(5):
+        frame.target = PANDA.fk(Q0 + 0.05 * (k + 1))
+        ik.tasks[1].q_ref = Q0 + 0.01 * k
+        v = ik.step(Q0, 0.01)
+    assert ik.builds == builds == 1
+    assert np.abs(v - v0).max() > 1e-3  # the new target was used
+    frame.weights = [1, 1, 1, 0.5, 0.5, 0.5]  # a structure change (weights) rebuilds once
+    ik.step(Q0, 0.01)
+    assert ik.builds == 2
+
+
+def test_weighted_minimum_norm_closed_form():
+    rng = np.random.default_rng(3)
+    for robot, q in ((PANDA, Q0), (UR5, np.array([0.3, -1.1, 1.2, -0.5, 0.8, 0.2]))):
+        n = robot.dof
+        task = optik.FrameTask(robot.fk(q + 0.02), gain=0.7)
+        M = rng.normal(size=(n, n))
+        W = M @ M.T + n * np.eye(n)
+        xd = rng.normal(size=6) * 0.1
+        ik = optik.DiffIK(robot, [], equality=[task], W=W, limits=[], damping=0.0)
+        v = ik.step(q, 0.01, feedforward=[xd])
+        e, J = task.evaluate(robot, q)
+        Wi = np.linalg.inv(W)
+        expected = Wi @ J.T @ np.linalg.solve(J @ Wi @ J.T, xd + 0.7 * e)
+        np.testing.assert_allclose(v, expected, atol=1e-9, rtol=1e-7)
+        # W = I: the pseudo-inverse, and the projection baseline agrees
+        ik = optik.DiffIK(robot, [], equality=[task], W=np.ones(n), limits=[], damping=0.0)
+        v = ik.step(q, 0.01)
+        np.testing.assert_allclose(v, np.linalg.pinv(J) @ (0.7 * e), atol=1e-9)
+        np.testing.assert_allclose(projection_step(robot, task, q), v, atol=1e-9)
+
+
+def test_projection_baseline_keeps_primary_velocity():
+    task = optik.FrameTask(PANDA.fk(QG))
+    v0 = np.linspace(-1, 1, 7)
+    J = task.evaluate(PANDA, Q0)[1]
+    a = projection_step(PANDA, task, Q0)
+    b = projection_step(PANDA, task, Q0, v0=v0)
+    np.testing.assert_allclose(J @ b, J @ a, atol=1e-9)
+    assert np.abs(b - a).max() > 1e-2
+
+
+def test_priorities_leave_the_primary_velocity_unchanged():
+    q = Q0
+    primary = optik.FrameTask(PANDA.fk(QG)[:3, 3], gain=2.0)  # position: 4 dof left
+    base = optik.DiffIK(PANDA, [primary], damping=1e-9)
+    v1 = base.step(q, 0.01)
+    J = primary.evaluate(PANDA, q)[1]
+    # two joints on level 1: level 0 (3 rows) + level 1 (2 rows) leave 2 dof to level 2
+    posture = optik.PostureTask(LO + 0.3 * (HI - LO), weight=[1, 0, 0, 0, 0, 0, 1])
+    posture.priority = 1
+    manip = ManipulabilityTask(weight=1.0, gain=5.0)
+    manip.priority = 2
+    center = JointCenteringTask(weight=1.0)
+    center.priority = 2
+    ik = optik.DiffIK(PANDA, [primary, posture, manip, center], damping=1e-9)
+    assert ik.solve_step(q, 0.01).levels == (0, 1, 2)
+    for dt in (0.01, 0.05):  # at 0.05 s some velocity limits are active
+        v1 = base.step(q, dt)
+        res = ik.solve_step(q, dt)
+        assert res.found and len(res.qp) == 3
+        np.testing.assert_allclose(J @ res.v, J @ v1, atol=1e-8)
+        assert np.abs(res.v - v1).max() > 1e-3  # the lower levels did move the null space
+        assert np.all(np.abs(res.v) <= VMAX + 1e-9)
+    # weighted instead: the primary velocity changes
+    weighted = optik.DiffIK(PANDA, [primary, optik.PostureTask(LO + 0.3 * (HI - LO))],
+                            damping=1e-9)
+    vw = weighted.step(q, 0.01)
+    assert np.abs(J @ vw - J @ base.step(q, 0.01)).max() > 1e-4
+
+
+BACKENDS = available_backends()
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_every_backend_gives_the_same_step(backend):
+    opts = _ACCURATE.get(backend)
+    ik, frame, _ = panda_ik(solver=backend, solver_options=opts)
+    ref = IK
+    FRAME.target = frame.target
+    tol = 1e-6 if ik.qp.backend.exact else ik.qp.backend.tolerance
+    for dt in (0.01, 0.1):  # free, then with active velocity limits
+        v = ik.step(Q0, dt)
+        np.testing.assert_allclose(v, ref.step(Q0, dt), atol=tol)
+
+
+def test_unknown_backend_lists_the_installed_ones():
+    with pytest.raises(SolverNotFoundError, match="daqp"):
+        optik.DiffIK(PANDA, [FRAME], solver="nope")
+
+
+def test_infeasible_hard_tasks_give_evidence():
+    p = PANDA.fk(Q0)[:3, 3]
+    a = optik.FrameTask(p + np.array([0.1, 0, 0]), kind="position")
+    b = optik.FrameTask(p - np.array([0.1, 0, 0]), kind="position", gain=3.0)
+    ik = optik.DiffIK(PANDA, [optik.PostureTask(Q0, weight=1e-3)], equality=[a, b])
+    res = ik.solve_step(Q0, 0.01)
+    assert not res.found and res.status == "infeasible"
+    assert "inconsistent" in res.message and "FrameTask" in res.message
+    with pytest.raises(InfeasibleStepError) as info:
+        ik.step(Q0, 0.01)
+    assert info.value.result.status == "infeasible"
+    # a hard task asking more than the velocity limits allow
+    far = optik.FrameTask(p + np.array([1.0, 0, 0]), kind="position", gain=100.0)
+    ik = optik.DiffIK(PANDA, [], equality=[far])
+    assert ik.solve_step(Q0, 0.01).status == "infeasible"
+    # method="qp": user rows the limits exclude
+    bad = LinearConstraint(np.array([[1.0] + [0] * 6, [-1.0] + [0] * 6]), np.array([-1, -1]))
+    res = optik.solve(PANDA, PANDA.fk(QG), method="qp", constraints=[bad], restarts=2)
+    assert res.status == optik.Status.INFEASIBLE and not res.success
+    assert "infeasible" in res.message and res.info["infeasible_starts"] == 3
+
+
+def test_start_outside_the_limits_recovers():
+    q = Q0.copy()
+    q[0] = HI[0] + 0.4
+    q[3] = LO[3] - 0.2
+    ik = optik.DiffIK(PANDA, [optik.PostureTask(Q0)])
+    excess = []
+    for _ in range(150):
+        q = q + ik.step(q, 0.01) * 0.01
+        excess.append(max(0.0, float(np.max(q - HI)), float(np.max(LO - q))))
+    assert np.all(np.diff(excess) <= 1e-12)
+    assert PANDA.within_limits(q)
+    q0 = Q0.copy()
+    q0[0] = HI[0] + 0.6
+    res = optik.solve(PANDA, PANDA.fk(QG), method="qp", q0=q0)
+    assert res.success and res.starts == 1 and PANDA.within_limits(res.q)
+
+
+def test_singular_configuration_keeps_the_step_bounded():
+    q = np.zeros(6)  # UR5: arm stretched, wrist aligned
+    target = UR5.fk(q)
+    target[:3, 3] *= 1.5  # out of reach, along the singular direction
+    task = optik.FrameTask(target)
+    v = optik.DiffIK(UR5, [task]).step(q, 0.01)
+    assert np.isfinite(v).all() and np.all(np.abs(v) <= UR5.velocity_limits + 1e-9)
+    v = optik.DiffIK(UR5, [task], limits=[], lm_damping=1e-2).step(q, 0.01)
+    assert np.isfinite(v).all() and np.linalg.norm(v) < 1e3
+
+
+def test_non_finite_input_raises():
+    with pytest.raises(NonFiniteError):
+        IK.step(np.full(7, np.nan), 0.01)
+    with pytest.raises(InvalidInputError):
+        IK.step(Q0, 0.0)
+    with pytest.raises(InvalidInputError):
+        IK.step(Q0, float("nan"))
+    with pytest.raises(InvalidInputError):
+        IK.solve_step(Q0, 0.01, feedforward=[np.full(6, np.inf), None])
+    with pytest.raises(InvalidInputError):
+        optik.DiffIK(PANDA, [FRAME], W=-np.eye(7))
+    with pytest.raises(InvalidInputError):
+        optik.DiffIK(PANDA, ["not a task"])
+
+
+def test_objectives_gradients():
+    m = ManipulabilityTask()
+    g = m.evaluate(PANDA, Q0)[0]
+    h = 1e-6
+    fd = np.array([(m.manipulability(PANDA, Q0 + h * e) - m.manipulability(PANDA, Q0 - h * e))
+                   / (2 * h) for e in np.eye(7)])
+    np.testing.assert_allclose(g, fd, atol=1e-6)
+    user = GradientTask(lambda q: 2 * (q - QG), weight=1.0)
+    ik = optik.DiffIK(PANDA, [user], limits=[], damping=0.0)
+    np.testing.assert_allclose(ik.step(Q0, 0.01), -2 * (Q0 - QG), atol=1e-9)
+    c = JointCenteringTask()
+    mid, r = 0.5 * (LO + HI), 0.5 * (HI - LO)
+    np.testing.assert_allclose(c.evaluate(PANDA, Q0)[0], (mid - Q0) / r**2, atol=1e-12)
+
+
+def test_extra_linear_constraint_is_met():
+    A = np.zeros((1, 7))
+    A[0, 1] = 1.0
+    ik = optik.DiffIK(PANDA, [optik.FrameTask(PANDA.fk(QG))],
+                      constraints=[LinearConstraint(A, np.array([0.0]))])
+    res = ik.solve_step(Q0, 0.01)
+    assert res.found and res.v[1] <= 1e-9
+    assert any("LinearConstraint" in s for s in res.active_limits)
+
+
+def test_track_circle_with_feedforward():
+    T0 = PANDA.fk(Q0)
+
+    def circle(t):
+        T = T0.copy()
+        T[:3, 3] += 0.05 * np.array([np.cos(2 * t) - 1, np.sin(2 * t), 0])
+        return T
+
+    ik = optik.DiffIK(PANDA, [optik.FrameTask(T0, gain=20.0), optik.PostureTask(Q0, weight=1e-2)])
+    out = ik.track(Q0, circle, 0.01, steps=60)
+    assert out.q.shape == (61, 7) and out.v.shape == (60, 7)
+    assert out.position_error.max() < 2e-3 and np.all(out.position_margin > 0)
+    assert np.all(out.velocity_margin >= -1e-9) and set(out.status) == {"optimal"}
+    fb = ik.track(Q0, circle, 0.01, steps=60, feedforward=False)
+    assert fb.position_error[10:].mean() > 2 * out.position_error[10:].mean()
+
+
+@pytest.mark.parametrize("robot", [PANDA, UR5], ids=["panda", "ur5"])
+def test_method_qp_reaches_poses_verified_by_fk(robot):
+    qs = robot.random_configurations(8, rng=11)
+    for i, qg in enumerate(qs):
+        T = robot.fk(qg)
+        res = optik.solve(robot, T, method="qp", restarts=20, seed=i)
+        assert res.success and res.status == optik.Status.CONVERGED, res
+        Tq = robot.fk(res.q)
+        assert np.linalg.norm(Tq[:3, 3] - T[:3, 3]) <= 1e-6
+        assert optik.spatial.angle_between(Tq[:3, :3], T[:3, :3]) <= 1e-5
+        assert robot.within_limits(res.q) and res.method == "qp"
+
+
+def test_method_qp_options_and_limits():
+    with pytest.raises(optik.InvalidOptionError):
+        optik.solve(PANDA, PANDA.fk(QG), method="qp", max_step=-1)
+    res = optik.solve(PANDA, PANDA.fk(QG)[:3, 3], method="qp", q0=Q0)
+    assert res.success and res.orientation_error == 0.0
+    lim = [JointPositionLimit(), JointVelocityLimit()]
+    assert optik.DiffIK(PANDA, [FRAME], limits=lim).step(Q0, 0.01).shape == (7,)

@@ -325,13 +325,24 @@ class DiffIK:
         self._nL = len(levels)
         self._n_eq = n_eq
         self._ntasks = len(self._all)
+        self._n_soft = len(self.tasks)
+        self._prio = [getattr(t, "priority", 0) for t in self.tasks]
+        lim = self.limits
+        self._box = lim._fast_call if lim._fast else None  # LimitSet's fast path
 
     def _stale(self) -> bool:
+        """Whether the task structure changed since the last build (cheap: every step)."""
+        tasks = self.tasks
+        if len(tasks) != self._n_soft or len(self.equality) != self._n_eq:
+            return True
         for t, v in zip(self._all, self._versions, strict=True):
             if t._version != v:
                 return True
-        return self._levels() != self._levels_t or len(self._all) != \
-            len(self.tasks) + len(self.equality)
+        prio = self._prio
+        for i, t in enumerate(tasks):
+            if getattr(t, "priority", 0) != prio[i]:
+                return True
+        return False
 
     # ------------------------------------------------------------------ evaluation
     def _feedforward(self, feedforward: Any) -> list[FArr]:
@@ -416,7 +427,8 @@ class DiffIK:
         ffs = None if feedforward is None else self._feedforward(feedforward)
         if self._nL == 1:  # the fast path
             out = self._call(qa, ffs)
-            sc = self.limits(qa, dt_, evidence=False)
+            box = self._box
+            sc = box(qa, dt_) if box is not None else self.limits(qa, dt_, evidence=False)
             H = out[0]
             H += self._Hreg
             if self._n_eq:

@@ -18,7 +18,8 @@ SCRIPTS = sorted(p.stem for p in EXAMPLES.glob("[0-9][0-9]_*.py"))
 
 def test_scripts_found():
     assert SCRIPTS == ["01_rrp_polar", "02_planar2r_basins", "03_planar2r_body_twist",
-                       "04_ur10_closed_form", "05_panda_compare"]
+                       "04_ur10_closed_form", "05_panda_compare", "06_panda_circle_diffik",
+                       "07_planar20_redundancy", "08_priorities"]
 
 
 @pytest.fixture(scope="module")
@@ -132,3 +133,37 @@ def test_panda_compare(run):
     assert st["dls, clamp_limits, restarts=5"]["success_rate"] >= 0.9
     assert st["newton"]["median_iterations"] < st["transpose (alpha 0.5, Armijo)"][
         "median_iterations"]
+
+
+def test_panda_circle_diffik(run):
+    res, out = run("06_panda_circle_diffik")
+    _check_figures(res, out)
+    lo = res["bounds"][0]
+    for dt, r in res["runs"].items():
+        qj = r.q[:, res["joint"]]
+        assert qj.min() >= lo - 1e-9  # the narrowed bound holds ...
+        assert np.sum(qj - lo < 1e-3) > 5  # ... and is active
+        assert r.position_error.max() < (3e-3 if dt > 0.01 else 1e-4), dt
+        assert set(r.status) == {"optimal"}
+
+
+def test_planar20_redundancy(run):
+    res, out = run("07_planar20_redundancy")
+    _check_figures(res, out)
+    r = res["runs"]
+    none, weighted, strict = (r[k] for k in ("no objective", "posture, weighted",
+                                             "posture, priority 1"))
+    # the posture objective uses the redundancy: far closer to q_ref than without it
+    assert strict["posture_distance"][-1] < 0.2 * none["posture_distance"][-1]
+    assert weighted["posture_distance"][-1] < 0.2 * none["posture_distance"][-1]
+    # weighting trades tip accuracy for it; strict priority far less
+    assert strict["tip_error"][5:].max() < weighted["tip_error"][5:].max()
+
+
+def test_priorities(run):
+    res, out = run("08_priorities")
+    _check_figures(res, out)
+    r = res["runs"]
+    assert res["primary_velocity_change"] < 1e-8
+    assert r["strict"]["primary_error"].max() < 0.1 * r["weighted"]["primary_error"].max()
+    assert r["weighted"]["posture_distance"][-1] < r["strict"]["posture_distance"][-1]

@@ -426,23 +426,25 @@ class DiffIK:
             self._refresh()
         ffs = None if feedforward is None else self._feedforward(feedforward)
         if self._nL == 1:  # the fast path
-            out = self._call(qa, ffs)
-            box = self._box
-            sc = box(qa, dt_) if box is not None else self.limits(qa, dt_, evidence=False)
-            H = out[0]
-            H += self._Hreg
-            if self._n_eq:
-                sol = self.qp.solve_arrays(H, out[1], sc.lb, sc.ub, sc.G, sc.h, out[2], out[3],
-                                           verify=self._verify)
-            else:
-                sol = self.qp.solve_arrays(H, out[1], sc.lb, sc.ub, sc.G, sc.h,
-                                           verify=self._verify)
+            sol = self._fast(qa, dt_, ffs)
             if sol.found and sol.status == "optimal":
                 return sol.x
         res = self.solve_step(qa, dt_, feedforward=feedforward)
         if not res.found:
             raise InfeasibleStepError(res)
         return res.v
+
+    def _fast(self, qa: FArr, dt: float, ffs: list[FArr] | None) -> QPSolution:
+        """One level: compiled call, the limits' fast box, one QP (inputs already checked)."""
+        out = self._call(qa, ffs)
+        box = self._box
+        sc = box(qa, dt) if box is not None else self.limits(qa, dt, evidence=False)
+        H = out[0]
+        H += self._Hreg
+        if self._n_eq:
+            return self.qp.solve_arrays(H, out[1], sc.lb, sc.ub, sc.G, sc.h, out[2], out[3],
+                                        verify=self._verify)
+        return self.qp.solve_arrays(H, out[1], sc.lb, sc.ub, sc.G, sc.h, verify=self._verify)
 
     def solve_step(self, q: ArrayLike, dt: float, *, feedforward: Any = None,
                    warm_start: ArrayLike | None = None) -> StepResult:
@@ -604,7 +606,6 @@ class DiffIK:
             return ref, None
 
         ff_all: list[Any] = [None] * self._ntasks
-        prev_v = None
         for k in range(N + 1):
             t = k * dt_
             ref, xd = split(trajectory(t))
@@ -623,17 +624,23 @@ class DiffIK:
                 xd = _frame_rate(tk, ref, nxt, dt_)[rows]
             ff_all[task] = xd if feedforward else None
             t0 = _time.perf_counter()
-            res = self.solve_step(q, dt_, feedforward=ff_all, warm_start=prev_v)
+            v = None
+            if self._nL == 1 and not self._stale():  # the fast path, then the full one
+                sol = self._fast(q, dt_, self._feedforward(ff_all))
+                if sol.found and sol.status == "optimal":
+                    v, st_ = sol.x, sol.status
+            if v is None:
+                res = self.solve_step(q, dt_, feedforward=ff_all)
+                st_ = res.status
+                if not res.found:
+                    if on_failure == "raise":
+                        raise InfeasibleStepError(res)
+                    v = np.zeros(n)
+                else:
+                    v = res.v
             times[k] = _time.perf_counter() - t0
-            status.append(res.status)
-            if not res.found:
-                if on_failure == "raise":
-                    raise InfeasibleStepError(res)
-                v = np.zeros(n)
-            else:
-                v = res.v
+            status.append(st_)
             vs[k] = v
-            prev_v = v
             if vmax is not None:
                 vm[k] = float(np.min(vmax - np.abs(v)))
             q = q + v * dt_

@@ -116,7 +116,7 @@ def test_priorities_leave_the_primary_velocity_unchanged():
     # two joints on level 1: level 0 (3 rows) + level 1 (2 rows) leave 2 dof to level 2
     posture = optik.PostureTask(LO + 0.3 * (HI - LO), weight=[1, 0, 0, 0, 0, 0, 1])
     posture.priority = 1
-    manip = ManipulabilityTask(weight=1.0, gain=5.0)
+    manip = ManipulabilityTask(rows="position", weight=1.0, gain=5.0)
     manip.priority = 2
     center = JointCenteringTask(weight=1.0)
     center.priority = 2
@@ -222,7 +222,7 @@ def test_non_finite_input_raises():
 
 
 def test_objectives_gradients():
-    m = ManipulabilityTask()
+    m = ManipulabilityTask(rows="position")
     g = m.evaluate(PANDA, Q0)[0]
     h = 1e-6
     fd = np.array([(m.manipulability(PANDA, Q0 + h * e) - m.manipulability(PANDA, Q0 - h * e))
@@ -283,3 +283,13 @@ def test_method_qp_options_and_limits():
     assert res.success and res.orientation_error == 0.0
     lim = [JointPositionLimit(), JointVelocityLimit()]
     assert optik.DiffIK(PANDA, [FRAME], limits=lim).step(Q0, 0.01).shape == (7,)
+
+
+def test_method_qp_solve_all_and_options_listing():
+    T = UR5.fk(np.array([0.3, -1.1, 1.2, -0.5, 0.8, 0.2]))
+    sols = optik.solve_all(UR5, T, method="qp", restarts=12)
+    assert sols
+    for r in sols:
+        Tq = UR5.fk(r.q)
+        assert np.linalg.norm(Tq[:3, 3] - T[:3, 3]) <= 1e-6 and r.success
+    assert "solver" in optik.method_options("qp")

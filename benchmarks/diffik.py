@@ -80,7 +80,11 @@ def pink_steps(backends: list[str], seed: int, retarget: bool
     except ImportError:
         print("  Pink not installed: pip install pin-pink (the 'bench' extra)")
         return None
-    urdf = erd_dir() / "panda_description/urdf/panda.urdf"
+    try:
+        urdf = erd_dir() / "panda_description/urdf/panda.urdf"
+    except SystemExit as exc:
+        print(f"  Pink skipped: {exc}")
+        return None
     model = pin.buildModelFromUrdf(str(urdf))
     # the 7 arm joints only (the fingers locked), as optik's Panda
     lock = [model.getJointId(n) for n in ("panda_finger_joint1", "panda_finger_joint2")

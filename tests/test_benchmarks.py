@@ -42,3 +42,10 @@ def test_c_loop_probe_runs():
         pytest.skip("no C compiler")
     out = load("probe_c_loop").main(["ur5", "--n", "20"])
     assert out["success"] >= 0.9  # every success re-checked by robot.fk inside the probe
+
+
+def test_diffik_benchmark_runs(capsys):
+    out = load("diffik").main(["--quick", "--poses", "3", "--backends", "daqp"])
+    assert out["steps"]["fixed"]["optik_us"]["daqp"] > 0
+    assert out["convergence"]["daqp"]["success"] == 1.0  # FK-checked inside the script
+    assert "Part 2" in capsys.readouterr().out

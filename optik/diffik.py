@@ -327,8 +327,55 @@ class DiffIK:
         self._ntasks = len(self._all)
         self._n_soft = len(self.tasks)
         self._prio = [getattr(t, "priority", 0) for t in self.tasks]
-        lim = self.limits
-        self._box = lim._fast_call if lim._fast else None  # LimitSet's fast path
+        self._box = self._compiled_box()
+
+    def _compiled_box(self) -> Callable[[FArr, float], Any] | None:
+        """The step's box as one compiled call, for the usual limits; else LimitSet's fast path.
+
+        For at most one :class:`~optik.limits.JointPositionLimit`, any number of
+        :class:`~optik.limits.JointVelocityLimit` s and constant rows, the box of
+        :class:`~optik.limits.LimitSet` (rules 1-3 of :mod:`optik.limits`) is
+        ``clip(gain (lower - q) / dt, -vmax, vmax)`` / ``clip(gain (upper - q) / dt, ...)``,
+        written once symbolically; the rows are LimitSet's pre-stacked constant ones.
+        """
+        from .limits import JointPositionLimit, JointVelocityLimit
+
+        lim, robot, n = self.limits, self.robot, self._dof
+        if not lim._fast:
+            return None
+        pos = lim._pos
+        if len(pos) > 1 or any(type(x) not in (JointPositionLimit, JointVelocityLimit,
+                                               LinearConstraint) for x in lim.limits):
+            return lim._fast_call
+        vmax = lim._vmax
+        G, h = lim._G_const, lim._h_const
+        key = ("diffik_box", tuple((g, lo.tobytes(), hi.tobytes()) for g, lo, hi in pos),
+               None if vmax is None else vmax.tobytes())
+
+        def build() -> ca.Function:
+            q, inv = robot.q_sym, ca.SX.sym("dt_inv")
+            if pos:
+                g, lo, hi = pos[0]
+                lb = g * inv * (ca.DM(lo) - q)
+                ub = g * inv * (ca.DM(hi) - q)
+            else:
+                lb, ub = ca.DM(np.full(n, -np.inf)), ca.DM(np.full(n, np.inf))
+            if vmax is not None:
+                lb = ca.fmin(ca.fmax(lb, ca.DM(-vmax)), ca.DM(vmax))
+                ub = ca.fmin(ca.fmax(ub, ca.DM(-vmax)), ca.DM(vmax))
+            lb, ub = ca.SX(lb), ca.SX(ub)
+            return ca.Function(_fname(robot, key), [q, inv], [ca.densify(lb), ca.densify(ub)],
+                               ["q", "dt_inv"], ["lb", "ub"], {"cse": True})
+
+        fn = robot.cached_function(key, build)
+        inv = np.ones(1)
+
+        def box(qa: FArr, dt: float) -> tuple[FArr, FArr, FArr | None, FArr | None]:
+            inv[0] = 1.0 / dt
+            lb, ub = fn(qa, inv)
+            return lb, ub, G, h
+
+        return box
 
     def _stale(self) -> bool:
         """Whether the task structure changed since the last build (cheap: every step)."""
@@ -437,14 +484,28 @@ class DiffIK:
     def _fast(self, qa: FArr, dt: float, ffs: list[FArr] | None) -> QPSolution:
         """One level: compiled call, the limits' fast box, one QP (inputs already checked)."""
         out = self._call(qa, ffs)
-        box = self._box
-        sc = box(qa, dt) if box is not None else self.limits(qa, dt, evidence=False)
+        lb, ub, G, h = self.box(qa, dt)
         H = out[0]
         H += self._Hreg
         if self._n_eq:
-            return self.qp.solve_arrays(H, out[1], sc.lb, sc.ub, sc.G, sc.h, out[2], out[3],
+            return self.qp.solve_arrays(H, out[1], lb, ub, G, h, out[2], out[3],
                                         verify=self._verify)
-        return self.qp.solve_arrays(H, out[1], sc.lb, sc.ub, sc.G, sc.h, verify=self._verify)
+        return self.qp.solve_arrays(H, out[1], lb, ub, G, h, verify=self._verify)
+
+    def box(self, qa: FArr, dt: float) -> tuple[FArr, FArr, FArr | None, FArr | None]:
+        """``(lb, ub, G, h)`` of one step, no evidence (``qa`` a finite (dof,) float array).
+
+        The same bounds as ``self.limits(qa, dt)`` (:class:`~optik.limits.LimitSet`), by the
+        fastest route available (a compiled call for the usual limits).
+        """
+        box = self._box
+        if box is not None:
+            b = box(qa, dt)
+            if type(b) is tuple:
+                return b
+            return b.lb, b.ub, b.G, b.h
+        sc = self.limits(qa, dt, evidence=False)
+        return sc.lb, sc.ub, sc.G, sc.h
 
     def solve_step(self, q: ArrayLike, dt: float, *, feedforward: Any = None,
                    warm_start: ArrayLike | None = None) -> StepResult:

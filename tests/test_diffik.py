@@ -293,3 +293,14 @@ def test_method_qp_solve_all_and_options_listing():
         Tq = UR5.fk(r.q)
         assert np.linalg.norm(Tq[:3, 3] - T[:3, 3]) <= 1e-6 and r.success
     assert "solver" in optik.method_options("qp")
+
+
+@FAST
+@given(u=st.lists(st.floats(-0.2, 1.2), min_size=7, max_size=7), dt=st.floats(1e-3, 1.0))
+def test_compiled_box_equals_limit_set(u, dt):
+    q = LO + np.asarray(u) * (HI - LO)  # inside and outside the limits
+    sc = IK.limits(q, dt)
+    lb, ub, G, h = IK.box(q, dt)
+    np.testing.assert_allclose(lb, sc.lb, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(ub, sc.ub, rtol=1e-12, atol=1e-12)
+    assert G is None and h is None

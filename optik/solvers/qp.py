@@ -145,7 +145,7 @@ def _run_once(ik: DiffIK, task: FrameTask, robot: Robot, start: FArr, opts: dict
     keep = opts["history"]
     q = start.copy()
     hist = [q.copy()]
-    qp, limits = ik.qp, ik.limits
+    qp, box = ik.qp, ik.box
     Hreg = ik._Hreg
     eq = ik._n_eq
     verify = ik._verify
@@ -156,14 +156,13 @@ def _run_once(ik: DiffIK, task: FrameTask, robot: Robot, start: FArr, opts: dict
         if deadline is not None and time.perf_counter() > deadline:
             return q, Status.TIMEOUT, k, hist, msg, 0.0
         out = ik._call(q, None)
-        sc = limits(q, 1.0, evidence=False)
+        lb, ub, G, h = box(q, 1.0)
         H = out[0]
         H += Hreg
         if eq:
-            sol = qp.solve_arrays(H, out[1], sc.lb, sc.ub, sc.G, sc.h, out[2], out[3],
-                                  verify=verify)
+            sol = qp.solve_arrays(H, out[1], lb, ub, G, h, out[2], out[3], verify=verify)
         else:
-            sol = qp.solve_arrays(H, out[1], sc.lb, sc.ub, sc.G, sc.h, verify=verify)
+            sol = qp.solve_arrays(H, out[1], lb, ub, G, h, verify=verify)
         if not sol.found:
             return q, Status.INFEASIBLE if sol.status == "infeasible" else \
                 Status.STALLED, k, hist, sol.message, sol.primal_residual

@@ -460,6 +460,9 @@ class DiffIK:
                 per task (soft tasks, then hard ones), or a mapping ``{task or index:
                 x_dot_d}`` (each (dim_i,), unweighted task units per second).
 
+        An approximate backend's answer that misses the check (status ``"inaccurate"``) is
+        still returned; :meth:`solve_step` gives the status.
+
         Raises:
             ShapeError, NonFiniteError: ``q`` is not a finite (dof,) array.
             InvalidInputError: ``dt`` not positive and finite.
@@ -474,7 +477,7 @@ class DiffIK:
         ffs = None if feedforward is None else self._feedforward(feedforward)
         if self._nL == 1:  # the fast path
             sol = self._fast(qa, dt_, ffs)
-            if sol.found and sol.status == "optimal":
+            if sol.found:  # "optimal", or "inaccurate" (see solve_step for the status)
                 return sol.x
         res = self.solve_step(qa, dt_, feedforward=feedforward)
         if not res.found:
@@ -688,7 +691,7 @@ class DiffIK:
             v = None
             if self._nL == 1 and not self._stale():  # the fast path, then the full one
                 sol = self._fast(q, dt_, self._feedforward(ff_all))
-                if sol.found and sol.status == "optimal":
+                if sol.found:
                     v, st_ = sol.x, sol.status
             if v is None:
                 res = self.solve_step(q, dt_, feedforward=ff_all)

@@ -60,3 +60,10 @@ def test_ik_race_quick_runs(capsys):
         assert row["identical"] and row["false_claims"] == 0 and row["per_s"] > 0
     text = capsys.readouterr().out
     assert "summary panda" in text and "solves/s" in text
+
+
+def test_diffik_benchmark_runs(capsys):
+    out = load("diffik").main(["--quick", "--poses", "3", "--backends", "daqp"])
+    assert out["steps"]["fixed"]["optik_us"]["daqp"] > 0
+    assert out["convergence"]["daqp"]["success"] == 1.0  # FK-checked inside the script
+    assert "Part 2" in capsys.readouterr().out

@@ -10,7 +10,7 @@ Example:
     >>> J = robot.jacobian([0.1, -1.0, 1.2, 0.0, 0.5, 0.0])
 """
 
-from . import build, constraints, joints, limits, robots, spatial, tasks
+from . import build, clik, constraints, joints, limits, robots, spatial, tasks
 from .exceptions import (
     FrameNotFoundError,
     InvalidInputError,
@@ -61,6 +61,7 @@ __all__ = [
     "UnsupportedJointError",
     "__version__",
     "build",
+    "clik",
     "constraints",
     "joints",
     "limits",

@@ -1,0 +1,262 @@
+"""Closed-loop IK schemes (optik.clik): pseudo-inverses, CLIK decay rates, the stuck transpose,
+on-line Newton, and the tracking loop. Every claim is checked from the FK / Jacobian."""
+
+import math
+
+import numpy as np
+import pytest
+
+import optik
+from optik import clik
+
+
+@pytest.fixture(scope="module")
+def arm5():
+    return optik.robots.load("planar_nr", n=5)
+
+
+@pytest.fixture(scope="module")
+def arm2():
+    return optik.robots.load("planar2r")
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return optik.robots.load("panda")
+
+
+# ---------------------------------------------------------------------- pseudo-inverses
+def test_left_right_pinv_match_numpy(arm5, arm2):
+    rng = np.random.default_rng(0)
+    tall, wide = rng.normal(size=(6, 4)), rng.normal(size=(2, 5))
+    np.testing.assert_allclose(clik.left_pinv(tall), np.linalg.pinv(tall), atol=1e-12)
+    np.testing.assert_allclose(clik.right_pinv(wide), np.linalg.pinv(wide), atol=1e-12)
+    # the robots' own: the 5-link arm's (2, 5) position Jacobian, the 2R arm's (3, 2) x-y-phi
+    q = np.array([0.3, -0.4, 0.8, 0.2, -0.1])
+    Jw = arm5.jacobian(q)[:2]
+    np.testing.assert_allclose(clik.right_pinv(Jw), np.linalg.pinv(Jw), atol=1e-12)
+    np.testing.assert_allclose(Jw @ clik.right_pinv(Jw), np.eye(2), atol=1e-12)
+    Jt = arm2.jacobian([0.4, 1.1])[[0, 1, 5]]
+    np.testing.assert_allclose(clik.left_pinv(Jt), np.linalg.pinv(Jt), atol=1e-12)
+    np.testing.assert_allclose(clik.left_pinv(Jt) @ Jt, np.eye(2), atol=1e-12)
+    assert not np.allclose(Jt @ clik.left_pinv(Jt), np.eye(3))  # a projector, not I
+
+
+def test_pinv_refuses_rank_deficient_and_wrong_shape(arm2):
+    J = arm2.jacobian([0.0, 0.0])[:2]  # stretched: rank 1
+    with pytest.raises(optik.InvalidInputError, match="rank 1 < 2"):
+        clik.right_pinv(J)
+    with pytest.raises(optik.InvalidInputError, match="tall"):
+        clik.left_pinv(np.ones((2, 5)))
+    with pytest.raises(optik.InvalidInputError, match="wide"):
+        clik.right_pinv(np.ones((5, 2)))
+
+
+# ---------------------------------------------------------------------- CLIK decay rate
+def _fit_rate(t, e):
+    """Slope of log(e) against t (least squares)."""
+    return float(np.polyfit(t, np.log(e), 1)[0])
+
+
+@pytest.mark.parametrize("jacobian", ["geometric", "exact"])
+def test_pinv_clik_decays_at_the_gain_rate(arm5, jacobian):
+    q0 = np.array([0.3, 0.4, 0.3, 0.2, 0.1])
+    x = arm5.fk(q0 + np.array([0.2, -0.1, 0.15, 0.1, -0.2]))[:2, 3]
+    T, steps = 1e-3, 600
+    K = np.array([3.0, 8.0])  # diagonal gain: each error component at its own rate
+    res = clik.track(arm5, clik.PseudoInverse(gain=K, jacobian=jacobian), clik.constant(x),
+                     q0=q0, T=T, steps=steps)
+    assert res.position_error[-1] < 0.2 * res.position_error[0]
+    # the error components from the FK, independently of the scheme
+    p = np.array([arm5.fk(q)[:2, 3] for q in res.q])
+    e = np.abs(x - p)
+    sel = slice(5, 400)
+    for i in range(2):
+        rate = _fit_rate(res.t[sel], e[sel, i])
+        expected = math.log(1 - K[i] * T) / T  # Euler: e_{k+1} = (1 - K T) e_k
+        assert abs(rate - expected) < 0.01 * K[i], (i, rate, expected)
+        assert abs(rate + K[i]) < 0.02 * K[i]  # the continuous-time rate, within O(K T)
+    st = res.info["stability"]
+    assert st.continuous and st.discrete and math.isclose(st.spectral_radius, 1 - 3.0 * T)
+
+
+def test_pinv_gain_conditions_measured(arm5):
+    q0 = np.array([0.3, 0.4, 0.3, 0.2, 0.1])
+    x = arm5.fk(q0 + 0.1)[:2, 3]
+    ref = clik.constant(x)
+    bad = clik.PseudoInverse(gain=-2.0)  # -K not Hurwitz: the error grows
+    res = clik.track(arm5, bad, ref, q0=q0, T=0.01, steps=40)
+    st = res.info["stability"]
+    assert not st.continuous and not st.discrete
+    assert res.position_error[-1] > 1.5 * res.position_error[0]
+    fast = clik.PseudoInverse(gain=250.0)  # Hurwitz, but T K = 2.5 > 2: the sampled loop fails
+    res = clik.track(arm5, fast, ref, q0=q0, T=0.01, steps=30)
+    st = res.info["stability"]
+    assert st.continuous and not st.discrete and st.spectral_radius > 1
+    assert res.position_error[1] > res.position_error[0]
+    ok = clik.track(arm5, clik.PseudoInverse(gain=50.0), ref, q0=q0, T=0.01, steps=60)
+    assert ok.info["stability"].discrete and ok.status == "reached"
+
+
+def test_null_space_term_keeps_the_task_and_centres_the_joints(panda):
+    q0 = np.array([0.5, -0.3, 0.4, -2.0, 0.3, 1.8, 0.8])
+    target = panda.fk(q0 + 0.05)[:3, 3]  # a position: a 4-dimensional null space
+    ref = clik.constant(target)
+    plain = clik.track(panda, clik.PseudoInverse(gain=5.0), ref, q0=q0, T=0.02, steps=300)
+    cent = clik.JointCentering(gain=500.0)
+    with_ns = clik.track(panda, clik.PseudoInverse(gain=5.0, secondary=cent), ref, q0=q0,
+                         T=0.02, steps=300)
+    assert plain.status == "reached" and with_ns.status == "reached"
+    assert cent.cost(with_ns.q[-1]) < 0.8 * cent.cost(plain.q[-1])
+    # Siciliano's w(q), computed here from the limits
+    lo, hi = panda.lower, panda.upper
+    mid = 0.5 * (lo + hi)
+
+    def w(q):
+        return -np.mean(((q - mid) / (hi - lo)) ** 2) / 2
+
+    assert w(with_ns.q[-1]) > w(plain.q[-1])
+    g = cent(q0)
+    eps = 1e-6
+    fd = np.array([(w(q0 + eps * d) - w(q0 - eps * d)) / (2 * eps) for d in np.eye(7)])
+    np.testing.assert_allclose(g, 500.0 * fd, rtol=1e-6, atol=1e-9)
+
+
+# ---------------------------------------------------------------------- transpose
+def test_transpose_stuck_when_Pe_in_null_space_of_JT(arm2):
+    q0 = np.zeros(2)  # stretched along x: null(J^T) = the radial direction
+    x = np.array([1.2, 0.6])
+    P = np.array([[1.0, 0.3], [0.3, 0.4]])  # symmetric positive definite
+    e = x - arm2.fk(q0)[:2, 3]
+    J = arm2.jacobian(q0)[:2]
+    assert np.linalg.norm(J.T @ P @ e) < 1e-12 < np.linalg.norm(e)  # the stuck condition
+    res = clik.track(arm2, clik.Transpose(gain=P), clik.constant(x), q0=q0, T=0.05, steps=50)
+    assert res.info["stability"].continuous  # P is PD: stuck despite the Lyapunov condition
+    assert res.status == "stuck" and set(res.step_status) == {"stuck"}
+    np.testing.assert_allclose(res.position_error, np.linalg.norm(e), rtol=1e-12)
+    # the same start with P = I moves (J^T e != 0) and converges
+    free = clik.track(arm2, clik.Transpose(gain=1.0), clik.constant(x), q0=q0, T=0.05,
+                      steps=3000, tol=1e-6, stop_at_tol=True)
+    assert free.status == "reached" and "stuck" not in free.step_status
+    p = arm2.fk(free.q[-1])[:2, 3]
+    assert np.linalg.norm(p - x) <= 1e-6
+
+
+def test_transpose_at_T1_is_the_classical_gradient_iteration(arm5):
+    q0 = np.array([0.3, 0.4, 0.3, 0.2, 0.1])
+    x = arm5.fk(q0 + 0.3)[:2, 3]
+    gamma = 0.8
+    res = clik.track(arm5, clik.Transpose(gain=gamma), clik.constant(x), q0=q0, T=1.0,
+                     steps=20)
+    ref = optik.solve(arm5, x, method="transpose", alpha=gamma, q0=q0, max_iter=20, tol=1e-14,
+                      tol_q=0.0)
+    np.testing.assert_allclose(res.q, ref.history.q[:21], atol=1e-12)
+
+
+# ---------------------------------------------------------------------- on-line Newton
+def test_online_newton_warm_start_needs_at_most_two_iterations(panda):
+    q0 = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8])
+    T0 = panda.fk(q0)
+    ref = clik.circle(T0[:3, 3] - [0.1, 0.0, 0.0], 0.1, 4.0, orientation=T0[:3, :3])
+    res = clik.track(panda, clik.OnlineNewton(max_iter=10, tol=1e-6), ref, q0=q0, T=0.04,
+                     duration=4.0)
+    assert res.steps == 100 and res.status == "reached"
+    assert set(res.step_status) == {"converged"}
+    assert res.iterations.max() <= 2 and res.iterations.min() >= 1
+    for k in (10, 50, 100):  # independent check: FK of the configuration vs the circle
+        Td = ref(res.t[k])[0]
+        assert np.linalg.norm(panda.fk(res.q[k])[:3, 3] - Td[:3, 3]) < 1e-6
+    assert res.min_limit_margin.min() > 0
+
+
+def test_online_newton_fails_across_the_singularity(arm2):
+    # a line through the base of the 2R arm (l1 = l2): q1 must flip by pi at the origin
+    ref = clik.line([-0.5, 0.0], [0.5, 0.0], 2.0)
+    q0 = optik.solve(arm2, [-0.5, 0.0], method="newton", q0=[0.1, 2.5]).q
+    res = clik.track(arm2, clik.OnlineNewton(max_iter=2), ref, q0=q0, T=0.04, duration=2.0)
+    bad = [k for k, s in enumerate(res.step_status) if s != "converged"]
+    assert bad  # some steps do not converge in two iterations ...
+    t_bad = res.t[np.array(bad) + 1]
+    assert np.all(np.abs(t_bad - 1.0) < 0.5)  # ... and only near the crossing (t = 1 s)
+    far = np.abs(res.t[1:] - 1.0) > 0.5
+    assert res.iterations[far].max() <= 2
+
+
+def _around_base(robot, q0, rate):
+    """The pose of q0 turned about the base z axis at ``rate`` [rad/s]: (T_d, twist)."""
+    T0 = robot.fk(q0)
+
+    def ref(t):
+        c, s = math.cos(rate * t), math.sin(rate * t)
+        Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = Rz @ T0[:3, :3], Rz @ T0[:3, 3]
+        p = T[:3, 3]
+        return T, np.array([-rate * p[1], rate * p[0], 0.0, 0.0, 0.0, rate])
+
+    return ref
+
+
+def test_online_newton_at_joint_limits(panda):
+    q0 = np.array([2.75, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8])  # joint 1 near its limit 2.8973
+    ref = _around_base(panda, q0, 0.5)  # turning about the base needs joint 1 past it
+    free = clik.track(panda, clik.OnlineNewton(), ref, q0=q0, T=0.04, duration=2.0)
+    clamp = clik.track(panda, clik.OnlineNewton(clamp_limits=True), ref, q0=q0, T=0.04,
+                       duration=2.0)
+    assert free.status == "reached" and free.position_error.max() < 1e-6
+    assert free.min_limit_margin.min() < -0.1  # unconstrained Newton leaves the limits ...
+    assert clamp.min_limit_margin.min() >= 0.0  # clamped, it stays inside ...
+    assert clamp.step_status.count("max_iterations") > 10  # ... and then cannot converge
+    assert clamp.position_error.max() > 1e-4
+
+
+# ---------------------------------------------------------------------- loop, trajectories, hook
+def test_trajectories_velocity_is_the_derivative():
+    for ref in (clik.circle([0.3, 0.1, 0.5], 0.2, 3.0), clik.line([0, 0], [1, 2], 2.0),
+                clik.circle([0.3, 0.1, 0.5], 0.2, 3.0, orientation=np.eye(3))):
+        for t in (0.3, 1.1):
+            h = 1e-6
+            xa, xb = ref(t - h)[0], ref(t + h)[0]
+            pa, pb = (xa[:3, 3], xb[:3, 3]) if np.ndim(xa) == 2 else (xa, xb)
+            v = ref(t)[1]
+            np.testing.assert_allclose(v[: pa.shape[0]], (pb - pa) / (2 * h), atol=1e-7)
+    np.testing.assert_allclose(clik.line([0, 0], [1, 2], 2.0)(5.0)[0], [1, 2])
+
+
+def test_track_rejects_bad_input(arm5):
+    s = clik.PseudoInverse()
+    ref = clik.constant([0.5, 0.2])
+    with pytest.raises(optik.InvalidInputError, match="exactly one"):
+        clik.track(arm5, s, ref, q0=np.zeros(5))
+    with pytest.raises(optik.InvalidInputError, match="period"):
+        clik.track(arm5, s, ref, q0=np.zeros(5), T=0.0, steps=3)
+    with pytest.raises(optik.ShapeError):
+        clik.track(arm5, s, ref, q0=np.zeros(4), steps=3)
+    with pytest.raises(optik.InvalidInputError, match="gain"):
+        clik.track(arm5, clik.PseudoInverse(gain=np.ones(3)), ref, q0=np.zeros(5), steps=3)
+    with pytest.raises(optik.InvalidInputError, match="not bound"):
+        clik.Transpose().step(np.zeros(5), [0.5, 0.2], None, 0.01)
+    with pytest.raises(optik.InvalidInputError, match="finite joint limits"):
+        clik.JointCentering().bind(arm5)
+
+
+def test_diverged_run_is_a_status_not_nan(arm2):
+    q0 = optik.solve(arm2, [-0.5, 0.0], method="newton", q0=[0.1, 2.5]).q
+    res = clik.track(arm2, clik.PseudoInverse(gain=1.0), clik.constant([0.0, 0.0]), q0=q0,
+                     T=1.0, steps=50, max_speed=50.0)
+    assert res.status in ("diverged", "not_reached", "reached")
+    assert np.isfinite(res.q).all() and np.isfinite(res.qdot).all()
+    assert res.q.shape[0] == res.qdot.shape[0] + 1 == res.t.shape[0]
+
+
+def test_diffik_hook(arm5):
+    ref = clik.circle([0.5, 0.2], 0.1, 2.0)
+    q0 = optik.solve(arm5, ref(0.0)[0], method="newton", q0=[0.3, 0.4, 0.3, 0.2, 0.1]).q
+    if not clik.diffik_available():
+        with pytest.raises(optik.SolverNotFoundError, match="DiffIK"):
+            clik.track(arm5, clik.DiffIKScheme(), ref, q0=q0, steps=2)
+        return
+    res = clik.track(arm5, clik.DiffIKScheme(gain=10.0), ref, q0=q0, T=0.04, duration=2.0)
+    pinv = clik.track(arm5, clik.PseudoInverse(gain=10.0), ref, q0=q0, T=0.04, duration=2.0)
+    # no limit is active on this arm: the QP's answer is the pseudo-inverse's
+    np.testing.assert_allclose(res.q, pinv.q, atol=1e-6)

@@ -626,6 +626,7 @@ class DiffIKScheme(Scheme):
         self.task.gain = self.gain
         opts = {"jacobian": self.jacobian, **self.options}
         self._ik = DiffIK(robot, [self.task, *self.tasks], **opts)
+        self._ik.evaluate(np.zeros(robot.dof))  # load the compiled code now, not in a step
         self._ff: list[Any] = [None] * (1 + len(self.tasks))
 
     def _step(self, q: FArr, xdot_d: FArr, dt: float) -> tuple[FArr, StepInfo]:

@@ -72,7 +72,7 @@ def time_per_call(f, reps):
 def main(argv: list[str] | None = None) -> dict:
     args = parse_args(argv, __doc__.splitlines()[0])
     robot = optik.robots.load("planar_nr", n=5)
-    max_iter = 1000 if args.quick else 5000
+    max_iter = 600 if args.quick else 5000
     loops = 2 if args.quick else 4
     J0 = robot.jacobian(Q0)[:2]
     lam_max = float(np.linalg.eigvalsh(J0 @ J0.T).max())

@@ -157,7 +157,7 @@ def main(argv: list[str] | None = None) -> dict:
         strows.append([name, "yes" if st.continuous else "no", res.step_status[0],
                        float(res.measure[0]), res.status, res.steps,
                        float(res.position_error[-1])])
-    table(["scheme", "gain PD", "first step", "||J^T P e|| / (||J|| ||P e||)", "status",
+    table(["scheme", "gain PD", "first step", "||J^T P e|| / (||J||_F ||P e||)", "status",
            "steps", "final error [m]"], strows,
           title=f"Planar 2R stretched along x (q = 0), target {tuple(x_s.tolist())}: "
                 f"e = {tuple(np.round(e, 3).tolist())}, P e = "

@@ -277,7 +277,7 @@ class StepInfo:
             ``"max_iterations"`` or ``"singular"``; the QP: its status.
         iterations: Newton iterations of the step (1 for a velocity scheme).
         measure: The scheme's evidence: ``sigma_min(J)`` (pseudo-inverse),
-            ``||J^T P e|| / (||J|| ||P e||)`` (transpose), the final error norm (Newton).
+            ``||J^T P e|| / (||J||_F ||P e||)`` (transpose), the final error norm (Newton).
     """
 
     status: str = "ok"
@@ -468,7 +468,8 @@ class Transpose(Scheme):
     Args:
         gain: ``P`` [1/s]: scalar, (dim,) diagonal or (dim, dim); stable (constant target)
             when symmetric positive definite (see :meth:`stability`; not required).
-        stuck_tol: The step reports ``"stuck"`` when ``||J^T P e|| <= stuck_tol ||J|| ||P e||``
+        stuck_tol: The step reports ``"stuck"`` when
+            ``||J^T P e|| <= stuck_tol ||J||_F ||P e||``
             (``P e`` in the null space of ``J^T``) while the target is not reached.
         tol, tol_angle: What "reached" means for that check [m], [rad] (default
             ``tol_angle = tol``).
@@ -492,8 +493,8 @@ class Transpose(Scheme):
         e, J, T = self._bound.call_unchecked(q)
         Pe = self.P @ e
         qdot = J.T @ Pe
-        den = float(np.linalg.norm(J, 2)) * float(np.linalg.norm(Pe))
-        ratio = float(np.linalg.norm(qdot)) / den if den > 0 else 0.0
+        den = math.sqrt(float(np.vdot(J, J)) * float(Pe @ Pe))  # ||J||_F ||P e||
+        ratio = math.sqrt(float(qdot @ qdot)) / den if den > 0 else 0.0
         status = "ok"
         if ratio <= self.stuck_tol and not self.task.pose_reached(  # type: ignore[union-attr]
                 T, tol_p=self.tol, tol_r=self.tol_angle):

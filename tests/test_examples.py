@@ -18,7 +18,9 @@ SCRIPTS = sorted(p.stem for p in EXAMPLES.glob("[0-9][0-9]_*.py"))
 
 def test_scripts_found():
     assert SCRIPTS == ["01_rrp_polar", "02_planar2r_basins", "03_planar2r_body_twist",
-                       "04_ur10_closed_form", "05_panda_compare"]
+                       "04_ur10_closed_form", "05_panda_compare",
+                       "09_planar5_jacobian_steps", "10_clik_schemes",
+                       "11_online_newton_compare"]
 
 
 @pytest.fixture(scope="module")
@@ -132,3 +134,73 @@ def test_panda_compare(run):
     assert st["dls, clamp_limits, restarts=5"]["success_rate"] >= 0.9
     assert st["newton"]["median_iterations"] < st["transpose (alpha 0.5, Armijo)"][
         "median_iterations"]
+
+
+def test_planar5_jacobian_steps(run):
+    res, out = run("09_planar5_jacobian_steps")
+    _check_figures(res, out)
+    assert len(res["figures"]) == 4
+    runs = res["runs"]
+    cons, aggr = runs["transpose gamma=0.5"], runs["transpose gamma=2"]
+    pinv = runs["pinv alpha=0.5"]
+    assert cons["status"] == "reached" and cons["increases"] == 0 and cons["error"] <= 1e-6
+    assert aggr["status"] != "reached" and aggr["increases"] > 100  # too large a step oscillates
+    assert 2.0 * res["lambda_max"] > 2 > 0.5 * res["lambda_max"]  # the linear step bound
+    assert pinv["status"] == "reached" and pinv["iterations"] * 5 < cons["iterations"]  # slow
+    assert pinv["path"] / pinv["chord"] < cons["path"] / cons["chord"]  # straighter in q
+    assert pinv["path"] / pinv["chord"] < 1.05
+    assert res["cost"]["J^T e (transpose)"] < res["cost"]["J^T (J J^T)^-1 e (right pinv)"]
+    drift = res["loop"]["pinv alpha=0.5"]["drift"]  # not conservative: drift per loop
+    assert res["loop"]["pinv alpha=0.5"]["all_reached"]
+    assert drift[0] > 1e-3 and all(np.diff(drift) > 0)
+    for p in res["pinv"].values():
+        assert p["max_diff_numpy"] < 1e-12
+    assert res["pinv"]["tall (2R, x-y-phi)"]["JpJ_identity"]
+    assert not res["pinv"]["tall (2R, x-y-phi)"]["JJp_identity"]
+    assert res["pinv"]["wide (5-link, x-y)"]["JJp_identity"]
+
+
+def test_clik_schemes(run):
+    res, out = run("10_clik_schemes")
+    _check_figures(res, out)
+    tr = res["track"]
+    ff, ff2 = tr["pinv + feed-forward, K=20"], tr["pinv + feed-forward, K=20, T/2"]
+    noff = tr["pinv, no feed-forward, K=20"]
+    assert 1.8 < ff["steady_max"] / ff2["steady_max"] < 2.2  # O(T) with the feed-forward
+    assert abs(noff["steady_max"] - res["speed"] / res["K"]) < 0.05 * noff["steady_max"]
+    assert tr["pinv + ff + null-space posture"]["drift"] < 1e-3 < ff["drift"]
+    st = res["stability"]
+    assert not st["pinv K=-2"]["continuous"] and not st["pinv K=-2"]["decays"]
+    assert st["pinv K=20"]["decays"] and st["pinv K=20"]["discrete"]
+    assert st["pinv K=[[5, 20], [0, 5]]"]["continuous"] and st["pinv K=[[5, 20], [0, 5]]"][
+        "decays"]
+    k250 = st["pinv K=250 (T K > 2)"]
+    assert k250["continuous"] and not k250["discrete"] and k250["status"] == "diverged"
+    assert not st["transpose P=diag(50, -5)"]["continuous"]
+    assert not st["transpose P=diag(50, -5)"]["decays"]
+    stuck = res["stuck"]
+    s = stuck["transpose P=10 [[1, .3], [.3, .4]]"]
+    assert s["pd"] and s["status"] == "stuck" and s["measure0"] < 1e-12
+    assert abs(s["final_error"] - 1.0) < 1e-9
+    assert stuck["transpose P=10 I"]["status"] == "reached"
+    assert stuck["long run"]["left_at"] is not None  # an unstable equilibrium
+
+
+def test_online_newton_compare(run):
+    res, out = run("11_online_newton_compare")
+    _check_figures(res, out)
+    it4 = res["iterations"][4.0]
+    assert it4["max"] <= 2 and it4["converged"] and it4["error_2"] < 1e-6
+    assert it4["error_1"] > 10 * it4["error_2"]  # one iteration is not enough at 1e-6
+    f = res["fails"]
+    assert f["2R line 2 cm from the base"]["failed_2"] > 0
+    assert f["2R line 2 cm from the base"]["max_iterations"] > 2
+    assert f["Panda turn past joint 1's limit"]["min_margin_2"] < 0
+    clamp = f["same, iterates clamped to the limits"]
+    assert clamp["min_margin_2"] >= 0 and clamp["failed_2"] > 10
+    c = res["compare"]
+    newton = c["Panda circle (4 s) | on-line Newton (2 it.)"]
+    pinv = c["Panda circle (4 s) | CLIK pinv + ff (K=10)"]
+    assert newton["max_position_error"] < 1e-6 < pinv["max_position_error"] < 1e-3
+    assert all(v["steps"] > 0 and v["median_step_time"] > 0 for v in c.values())
+    assert any("QP" in k for k in c) == res["diffik"]

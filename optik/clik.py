@@ -439,7 +439,7 @@ class PseudoInverse(Scheme):
         Jp = (Vt.T * inv) @ U.T
         qdot = Jp @ (self._w * xdot_d + self.K @ e)
         if self.secondary is not None:
-            q0 = np.asarray(self.secondary(q), dtype=float).reshape(-1)
+            q0 = as_array(self.secondary(q), (q.shape[0],), "qdot0 (the secondary velocity)")
             qdot = qdot + q0 - Jp @ (J @ q0)
         smin = float(s[-1]) if s.size else 0.0
         return qdot, StepInfo("singular" if smin < self.singular_tol else "ok", 1, smin)
@@ -802,6 +802,12 @@ class TrackingResult:
     position: FArr
     target: FArr
     info: dict[str, Any] = field(default_factory=dict)
+
+    def __repr__(self) -> str:
+        return (f"TrackingResult(scheme={self.scheme!r}, status={self.status!r}, "
+                f"steps={self.steps}, T={self.T:g}, max_position_error="
+                f"{float(self.position_error.max()):.3g}, max_orientation_error="
+                f"{float(self.orientation_error.max()):.3g})")
 
     @property
     def steps(self) -> int:

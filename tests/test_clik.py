@@ -238,6 +238,11 @@ def test_track_rejects_bad_input(arm5):
         clik.Transpose().step(np.zeros(5), [0.5, 0.2], None, 0.01)
     with pytest.raises(optik.InvalidInputError, match="finite joint limits"):
         clik.JointCentering().bind(arm5)
+    with pytest.raises(optik.ShapeError, match="qdot0"):
+        clik.track(arm5, clik.PseudoInverse(secondary=lambda q: np.ones(3)), ref,
+                   q0=np.full(5, 0.3), steps=3)
+    res = clik.track(arm5, s, ref, q0=np.full(5, 0.3), steps=3)
+    assert "status=" in repr(res) and len(repr(res)) < 200
 
 
 def test_diverged_run_is_a_status_not_nan(arm2):

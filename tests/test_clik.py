@@ -265,3 +265,19 @@ def test_diffik_hook(arm5):
     pinv = clik.track(arm5, clik.PseudoInverse(gain=10.0), ref, q0=q0, T=0.04, duration=2.0)
     # no limit is active on this arm: the QP's answer is the pseudo-inverse's
     np.testing.assert_allclose(res.q, pinv.q, atol=1e-6)
+
+
+def test_pose_feedforward_with_a_rotating_reference(panda):
+    # a reference that turns about the base: the twist's angular part is fed forward
+    q0 = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8])
+    ref = _around_base(panda, q0, 0.5)
+    ff = clik.track(panda, clik.PseudoInverse(gain=10.0), ref, q0=q0, T=0.01, duration=1.0)
+    fb = clik.track(panda, clik.PseudoInverse(gain=10.0), lambda t: (ref(t)[0], None), q0=q0,
+                    T=0.01, duration=1.0)
+    assert ff.orientation_error.max() < 1e-3 and ff.position_error.max() < 1e-3
+    assert fb.orientation_error.max() > 10 * ff.orientation_error.max()  # the lag w / K
+    # independent check of the last sample from the FK
+    R = panda.fk(ff.q[-1])[:3, :3]
+    Rd = ref(ff.t[-1])[0][:3, :3]
+    angle = math.acos(np.clip((np.trace(R.T @ Rd) - 1) / 2, -1, 1))
+    assert abs(angle - ff.orientation_error[-1]) < 1e-9

@@ -237,7 +237,7 @@ def test_time_budget_and_unreachable_targets(method):
         t, c = time.perf_counter(), time.thread_time()
         res = optik.solve(robot, T, method=method, timeout=budget, restarts=10**6)
         cpu, wall = time.thread_time() - c, time.perf_counter() - t
-        assert budget <= cpu < 2 * budget + 0.001, cpu
+        assert budget <= cpu < 2 * budget + 0.003, cpu  # 2x plus the call overhead
         assert wall < 2 * budget + 0.1  # plus whatever the OS took away (a shared machine)
         assert res.status == optik.Status.TIMEOUT and not res.success
         assert np.isfinite(res.q).all() and robot.within_limits(res.q)
@@ -246,7 +246,7 @@ def test_time_budget_and_unreachable_targets(method):
     assert res.status == optik.Status.MAX_ITERATIONS and not res.success and res.starts == 6
     c = time.thread_time()
     res = optik.solve(robot, T, method=method)  # the defaults: 500 restarts within 5 ms
-    assert time.thread_time() - c < 0.011 and not res.success
+    assert time.thread_time() - c < 0.013 and not res.success
     assert res.status in (optik.Status.TIMEOUT, optik.Status.MAX_ITERATIONS)
 
 

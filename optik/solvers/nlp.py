@@ -34,7 +34,7 @@ from ..constraints import Constraint
 from ..exceptions import InvalidInputError, InvalidOptionError
 from ..joints import default_start, same_configuration, wrap_into_limits
 from ..robot import Robot
-from ..tasks import make_task
+from ..tasks import Task, make_task
 from . import options as op
 from .nlp_problem import NLP_SOLVERS, NLPProblem
 from .registry import Method, register
@@ -59,6 +59,18 @@ def _constraints(name: str, v: Any) -> tuple[Constraint, ...]:
     return tuple(v)
 
 
+def _tasks(name: str, v: Any) -> tuple[Task, ...]:
+    if v is None:
+        return ()
+    if isinstance(v, Task):
+        return (v,)
+    if not isinstance(v, Sequence) or isinstance(v, str) or not all(
+            isinstance(t, Task) for t in v):
+        raise InvalidOptionError(f"option {name} must be a list of optik.tasks objects, got "
+                                 f"{v!r:.80}", option=name)
+    return tuple(v)
+
+
 OPTIONS = op.OptionSpec(
     op.Option("frame", None, op.optional(op.anything), "frame of the target (default: tip)"),
     op.Option("constraints", (), _constraints, "hard constraints (optik.constraints)"),
@@ -75,6 +87,10 @@ OPTIONS = op.OptionSpec(
     op.Option("timeout", None, op.optional(op.number()), "time budget of the solve [s]"),
     op.Option("elastic", None, op.optional(op.boolean),
               "l1-elastic constraint rows (default: on for sqpmethod)"),
+    op.Option("tasks", (), _tasks, "soft tasks (optik.tasks) added to the objective"),
+    op.Option("centering", 0.0, op.number(), "weight of the joint-centering term"),
+    op.Option("manipulability", 0.0, op.number(),
+              "weight of the manipulability term (maximised) of the target frame"),
 )
 _ALL = OPTIONS.extend(
     op.Option("dedup_tol", 1e-4, op.number(), "two solutions closer than this are one"),
@@ -97,15 +113,20 @@ def _freeze(x: Any) -> Any:
 
 def problem_for(robot: Robot, target_kind: str | None, frame: str | None,
                 constraints: Sequence[Constraint], *, solver: str,
-                solver_options: Mapping[str, Any] | None, W: Any, elastic: bool | None
-                ) -> NLPProblem:
+                solver_options: Mapping[str, Any] | None, W: Any, elastic: bool | None,
+                tasks: Sequence[Task] = (), centering: float = 0.0,
+                manipulability: float = 0.0) -> NLPProblem:
     """The cached program for this structure (built on first use).
 
-    ``target_kind`` is ``"pose"``, ``"position"`` or ``None`` (constraints only).
+    ``target_kind`` is ``"pose"``, ``"position"`` or ``None`` (constraints only). The key:
+    the target kind and frame, each constraint's and each soft task's structure, the solver
+    and its options, ``W``, ``elastic`` and the centering and manipulability weights.
     """
     w = None if W is None else np.asarray(W, dtype=float)
-    key = (target_kind, frame, tuple(c.structure() for c in constraints), solver,
-           _freeze(solver_options or {}), _freeze(w), elastic)
+    key = (target_kind, frame, tuple(c.structure() for c in constraints),
+           tuple(NLPProblem.task_structure(robot, t) for t in tasks), solver,
+           _freeze(solver_options or {}), _freeze(w), elastic, float(centering),
+           float(manipulability))
     per = _cache.get(robot)
     if per is not None and key in per:
         return per[key]
@@ -119,16 +140,40 @@ def problem_for(robot: Robot, target_kind: str | None, frame: str | None,
                 dummy = np.zeros(3)
             per[key] = NLPProblem(robot, constraints, target=dummy, frame=frame, W=w,
                                   solver=solver, solver_options=solver_options,
-                                  elastic=elastic)
+                                  elastic=elastic, tasks=tasks, centering=centering,
+                                  manipulability=manipulability, manipulability_frame=frame)
         return per[key]
 
 
+#: The solvers' return codes (``stats()["return_status"]``, lower case) and their statuses;
+#: every other code (a step too small, a failed QP or restoration phase, ...) is ``stalled``.
+#: A code of success whose answer fails the FK check is ``stalled`` too.
+RETURN_CODES: dict[str, Status] = {
+    # sqpmethod
+    "maximum_iterations_exceeded": Status.MAX_ITERATIONS,
+    "search_direction_becomes_too_small": Status.STALLED,
+    "solve_succeeded": Status.STALLED,
+    # IPOPT
+    "solved_to_acceptable_level": Status.STALLED,
+    # a local infeasibility (a stationary point of the violation) from this start, not a proof:
+    # infeasible is said only after _INFEASIBLE_AFTER starts
+    "infeasible_problem_detected": Status.STALLED,
+    "maximum_cputime_exceeded": Status.TIMEOUT,
+    "maximum_walltime_exceeded": Status.TIMEOUT,
+    "diverging_iterates": Status.DIVERGED,
+    "invalid_number_detected": Status.DIVERGED,
+    "restoration_failed": Status.STALLED,
+    "error_in_step_computation": Status.STALLED,
+}
+
+
 def _status(stats: dict[str, Any]) -> Status:
+    """The common status of a run the FK check rejected, from the solver's return code."""
     rs = str(stats.get("return_status", "")).lower()
-    if "maximum" in rs or "max_iter" in rs:
+    if rs in RETURN_CODES:
+        return RETURN_CODES[rs]
+    if "maximum" in rs and "iter" in rs:
         return Status.MAX_ITERATIONS
-    if "infeasible" in rs:
-        return Status.INFEASIBLE
     return Status.STALLED
 
 
@@ -149,9 +194,10 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
         raise InvalidInputError("method 'nlp' needs a target or constraints (or both)")
     prob = problem_for(robot, kind, opts["frame"], cons, solver=opts["solver"],
                        solver_options=opts["solver_options"], W=opts["W"],
-                       elastic=opts["elastic"])
+                       elastic=opts["elastic"], tasks=opts["tasks"],
+                       centering=opts["centering"], manipulability=opts["manipulability"])
     tgt = None if task is None else np.asarray(target, dtype=float)
-    prob.update(cons, target=tgt)
+    soft = list(opts["tasks"])
     q_ref = None if opts["q_ref"] is None else as_configuration(opts["q_ref"], robot.dof,
                                                                  "q_ref")
     first = default_start(robot) if q0 is None else as_configuration(q0, robot.dof, "q0")
@@ -174,8 +220,10 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
             start = rng.uniform(lo, hi)
         ts = time.perf_counter()
         ref = q_ref if q_ref is not None else (first if first is not None else start)
-        q, stats = prob.solve(start, q_ref=ref)
-        res = _package(robot, task, prob, q, stats, start, opts, ts if keep_all else t0)
+        # values and solve in one locked call: the cached program may be shared by threads
+        q, stats = prob.solve(start, q_ref=ref, constraints=cons, target=tgt, tasks=soft)
+        res = _package(robot, task, prob, cons, q, stats, start, opts,
+                       ts if keep_all else t0)
         total_iter += res.iterations
         if keep_all:
             out.append(res)
@@ -199,7 +247,7 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
         # local minimum of the infeasibility; from enough starts, the set is infeasible
         evidence = (f"largest violation {best.info['constraint_violation']:.3g} (m / rad), "
                     f"slack {best.info['slack']:.3g}, from {s + 1} start(s)")
-        if s + 1 >= _INFEASIBLE_AFTER or best.status == Status.INFEASIBLE:
+        if s + 1 >= _INFEASIBLE_AFTER:
             best.status = Status.INFEASIBLE
             best.message = "no start met the constraints: " + evidence
         else:
@@ -212,16 +260,15 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
     return [best]
 
 
-def _package(robot: Robot, task: Any, prob: NLPProblem, q: FArr, stats: dict[str, Any],
-             start: FArr, opts: dict[str, Any], t0: float) -> IKResult:
+def _package(robot: Robot, task: Any, prob: NLPProblem, cons: Sequence[Constraint], q: FArr,
+             stats: dict[str, Any], start: FArr, opts: dict[str, Any], t0: float) -> IKResult:
     finite = bool(np.isfinite(q).all())
     if not finite:
         q = start.copy()
     q = wrap_into_limits(robot, q)
     within = robot.within_limits(q)
     # the constraints other than the target, checked from FK
-    extra = prob.constraints[1:] if task is not None else prob.constraints
-    viol = max([0.0, *(c.violation(robot, q) for c in extra)])
+    viol = max([0.0, *(c.violation(robot, q) for c in cons)])
     if task is not None:
         pos, ang = task.errors(robot, q)
     else:
@@ -235,7 +282,7 @@ def _package(robot: Robot, task: Any, prob: NLPProblem, q: FArr, stats: dict[str
             bool(stats.get("success", False)), "constraint_violation": viol,
             "slack": float(stats.get("slack", 0.0)), "objective": stats.get("f"),
             "violation_total": viol + pos + ang, "solver": prob.solver, "backend": prob.backend,
-            "builds": prob.builds}
+            "builds": prob.builds, "stats": _plain_stats(stats)}
     if ok:
         msg = "target reached and every constraint met (checked by FK)"
     elif not within:
@@ -247,6 +294,11 @@ def _package(robot: Robot, task: Any, prob: NLPProblem, q: FArr, stats: dict[str
                     orientation_error=ang, error_norm=err, within_limits=within,
                     history=History.single(q, err), time=time.perf_counter() - t0,
                     method="nlp", q0=start.copy(), info=info, message=msg)
+
+
+def _plain_stats(stats: dict[str, Any]) -> dict[str, Any]:
+    """The solver's statistics without its per-iteration arrays (kept small)."""
+    return {k: v for k, v in stats.items() if k != "iterations"}
 
 
 def _run(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None, opts: dict[str, Any]

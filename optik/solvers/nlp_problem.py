@@ -29,6 +29,7 @@ Not registered as an ``optik.solve`` method (yet): a building block for ``method
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -41,6 +42,7 @@ from ..build import BuildError, CompiledFunction, compile_source, compiler
 from ..constraints import Constraint, PoseEquality, PositionBox
 from ..exceptions import InvalidInputError, InvalidOptionError, SolverNotFoundError
 from ..robot import Robot
+from ..tasks import Task
 
 __all__ = ["NLP_SOLVERS", "NLPProblem", "default_solver_options"]
 
@@ -168,6 +170,10 @@ class NLPProblem:
         elastic: bool | None = None,
         penalty: float = 100.0,
         codegen: bool | None = None,
+        tasks: Sequence[Task] = (),
+        centering: float = 0.0,
+        manipulability: float = 0.0,
+        manipulability_frame: str | None = None,
     ) -> None:
         self.robot = robot
         cons = list(constraints)
@@ -199,6 +205,17 @@ class NLPProblem:
         if self.penalty <= 0:
             raise InvalidInputError(f"penalty must be > 0, got {self.penalty}")
         self._codegen = codegen
+        self.tasks = list(tasks)
+        for i, t in enumerate(self.tasks):
+            if not isinstance(t, Task):
+                raise InvalidInputError(f"tasks[{i}] must be an optik.tasks.Task, got {t!r:.60}")
+        self.centering = float(as_array(centering, (), "centering"))
+        self.manipulability = float(as_array(manipulability, (), "manipulability"))
+        if self.centering < 0 or self.manipulability < 0:
+            raise InvalidInputError("centering and manipulability weights must be >= 0, got "
+                                    f"{self.centering} and {self.manipulability}")
+        self.manipulability_frame = manipulability_frame
+        self._lock = threading.Lock()
         n = robot.dof
         self._W = self._weights(W, n)
         self.builds = 0
@@ -244,7 +261,7 @@ class NLPProblem:
             self._slices.append((k, k + e.g.numel()))
             k += e.g.numel()
         d = q - q_ref
-        f = 0.5 * ca.dot(d, ca.mtimes(ca.DM(self._W), d))
+        f = 0.5 * ca.dot(d, ca.mtimes(ca.DM(self._W), d)) + self._secondary(q, ps)
         P = ca.vertcat(*ps)
         G = ca.vertcat(*gs) if gs else ca.SX(0, 1)
         self.n_g, self.n_p = int(G.numel()), int(P.numel())
@@ -266,6 +283,36 @@ class NLPProblem:
         self._ubx = np.concatenate([robot.upper, np.full(nx - n, math.inf)])
         self._values(self.constraints)
         self.builds += 1
+
+    def _secondary(self, q: ca.SX, ps: list[ca.SX]) -> ca.SX:
+        """Soft tasks, joint centering and manipulability terms; their parameters into ``ps``."""
+        robot = self.robot
+        f = ca.SX(0)
+        self._task_slices = []
+        for t in self.tasks:
+            e, params, _ = t.symbolic(robot, q)
+            self._task_slices.append(len(ps))
+            ps.extend(ca.vec(p) for p in params)
+            f = f + 0.5 * ca.sumsqr(e)
+        if self.centering > 0:
+            lo, hi = robot.lower, robot.upper
+            fin = np.isfinite(lo) & np.isfinite(hi) & (hi > lo)
+            idx = [int(i) for i in np.flatnonzero(fin)]
+            if idx:
+                mid = ca.DM(0.5 * (lo[idx] + hi[idx]))
+                span = ca.DM(hi[idx] - lo[idx])
+                f = f + 0.5 * self.centering * ca.sumsqr((q[idx] - mid) / span)
+        if self.manipulability > 0:
+            J = robot.jacobian_expr(self.manipulability_frame, "world")
+            m2 = ca.Function("m2", [robot.q_sym], [ca.det(ca.mtimes(J, J.T))])(q)
+            f = f - self.manipulability * m2
+        return f
+
+    @staticmethod
+    def task_structure(robot: Robot, task: Task) -> tuple:
+        """Hashable key of what shapes ``task``'s residual on ``robot`` (not its targets)."""
+        return (f"{type(task).__module__}.{type(task).__qualname__}", task._structure(robot),
+                task.rows(robot))
 
     def _make_solver(self, nlp: dict[str, Any]) -> ca.Function:
         """The nlpsol, its functions generated as C and compiled (cached on disk) if possible."""
@@ -296,11 +343,11 @@ class NLPProblem:
         """Store the parameters and bounds of ``constraints`` (same structure as built)."""
         ps, lb, ub = [], [], []
         for c in constraints:
-            ps.append(c.parameters())
+            ps.append(np.asarray(c.parameters(), dtype=float).ravel())
             lo, hi = c.bounds()
             lb.append(lo)
             ub.append(hi)
-        self._p = np.concatenate(ps) if ps else np.zeros(0)
+        self._p = np.concatenate(ps + [self._task_values()]) if ps else self._task_values()
         self._lbg = np.concatenate(lb) if lb else np.zeros(0)
         self._ubg = np.concatenate(ub) if ub else np.zeros(0)
         if self._lbg.shape != (self.n_g,):  # an Expression's scalar bounds
@@ -310,19 +357,35 @@ class NLPProblem:
                                                                        strict=True)]
             self._lbg, self._ubg = np.concatenate(lb), np.concatenate(ub)
 
+    def _task_values(self) -> FloatArray:
+        vals = [np.zeros(0)]
+        for t in self.tasks:
+            vals.extend(np.asarray(v, dtype=float).ravel(order="F")
+                        for v in [*t._parameter_values(self.robot), t.weight_vector(self.robot)])
+        return np.concatenate(vals)
+
     # ------------------------------------------------------------------ solving
     def update(self, constraints: Sequence[Constraint] | None = None, *,
-               target: ArrayLike | None = None) -> None:
+               target: ArrayLike | None = None, tasks: Sequence[Task] | None = None) -> None:
         """New values for the same structure: new constraints and/or a new target.
 
         Args:
             constraints: Constraints with the same :meth:`~Constraint.structure` as those the
                 problem was built with (without the target's).
             target: A new target of the same kind (when the problem was built with one).
+            tasks: Soft tasks of the same structure (see :meth:`task_structure`) with new
+                targets or weights.
 
         Raises:
             InvalidInputError: A different structure (build a new :class:`NLPProblem`).
         """
+        if tasks is not None:
+            tasks = list(tasks)
+            if [self.task_structure(self.robot, t) for t in tasks] != [
+                    self.task_structure(self.robot, t) for t in self.tasks]:
+                raise InvalidInputError("the tasks differ in structure from those the problem "
+                                        "was built with; build a new NLPProblem")
+            self.tasks = tasks
         cons = list(self.constraints[1:] if self._has_target else self.constraints)
         if constraints is not None:
             cons = list(constraints)
@@ -343,22 +406,32 @@ class NLPProblem:
 
     def solve(self, q0: ArrayLike, *, q_ref: ArrayLike | None = None,
               constraints: Sequence[Constraint] | None = None,
-              target: ArrayLike | None = None) -> tuple[FloatArray, dict[str, Any]]:
+              target: ArrayLike | None = None, tasks: Sequence[Task] | None = None
+              ) -> tuple[FloatArray, dict[str, Any]]:
         """Solve from ``q0``.
+
+        Thread-safe: an ``nlpsol`` object is not re-entrant, so the update of the values and
+        the solve hold the problem's lock (concurrent solves of one problem run one by one).
 
         Args:
             q0: (dof,) start [rad]/[m] (clipped into the joint limits).
             q_ref: (dof,) reference of the objective (default: ``q0``).
             constraints: New constraint values of the same structure (see :meth:`update`).
             target: A new target (see :meth:`update`).
+            tasks: New soft-task values of the same structure (see :meth:`update`).
 
         Returns:
             ``(q, stats)``: the solver's final (dof,) ``q`` and its statistics
             (``casadi`` ``stats()``) plus ``"violation"`` (the largest constraint violation,
             m or rad, from :meth:`check`), ``"within_limits"`` and ``"f"``.
         """
-        if constraints is not None or target is not None:
-            self.update(constraints, target=target)
+        with self._lock:
+            if constraints is not None or target is not None or tasks is not None:
+                self.update(constraints, target=target, tasks=tasks)
+            return self._solve(q0, q_ref)
+
+    def _solve(self, q0: ArrayLike, q_ref: ArrayLike | None
+               ) -> tuple[FloatArray, dict[str, Any]]:
         robot = self.robot
         n = robot.dof
         x0 = np.clip(as_configuration(q0, n, "q0"), self._lbx[:n], self._ubx[:n])

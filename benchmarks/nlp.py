@@ -1,0 +1,295 @@
+"""NLP IK: optik's ``method="nlp"`` against Drake's ``InverseKinematics`` (SNOPT, IPOPT).
+
+    python3 benchmarks/nlp.py [--n 100] [--seed 0] [--drake-python PATH] [--no-drake]
+                              [--configs default,qpoases,ipopt,ipopt-elastic] [--quick]
+
+Protocol of ``/work/shared/PEERS.md``: the Panda chain of example-robot-data, trimmed to
+``panda_link0 -> panda_link8`` (the same URDF text for optik, Pinocchio and Drake);
+``numpy.random.default_rng(seed)`` draws N configurations within the limits, then N starts (the
+same starts for every solver, one start each unless said otherwise); targets by Pinocchio's FK.
+Every answer is checked by Pinocchio, not by the solver: joint limits (1e-6 rad slack), and
+
+- ``pose``: the tip pose as an equality, position error < 1e-6 m, rotation error < 1e-5 rad;
+- ``box+orient``: the tip position in a 2 cm box around the target's and its orientation
+  within 5 deg of the target's (Drake: ``AddPositionConstraint`` + ``AddOrientationConstraint``);
+- ``keepout``: the 2 cm box, the tip z axis within 5 deg of the target's, and the origins of
+  links 4, 5, 6 outside a sphere placed 0.2 m from the target configuration's link 4 (Drake:
+  ``AddAngleBetweenVectorsConstraint`` + ``AddPointToPointDistanceConstraint``);
+
+constraints met to 1e-6 m / 1e-5 rad. Objective ``|q - q0|^2`` everywhere (optik's default
+``q_ref`` is the start). Time: ``perf_counter`` around ``optik.solve`` (all of the method:
+options, the cached program, the FK check) and around Drake's ``Solve`` only (its program is
+built untimed, per target). ``pose x20``: 20 seeded restarts inside ``optik.solve``.
+
+Drake runs in its own Python (``pip install drake`` in a venv) as a subprocess
+(``benchmarks/_nlp_drake.py``), so optik's environment needs no drake: give its interpreter
+with ``--drake-python`` or ``OPTIK_DRAKE_PYTHON``; without one the Drake rows are skipped.
+Ratios: each median time over Drake + SNOPT's in the same run (< 1: faster than Drake).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _benchlib import RACE, environment, erd_dir
+from ik_race import LIMIT_SLACK, Reference, trim_urdf
+
+import optik
+from optik.constraints import AxisCone, KeepOut, Orientation, PositionBox
+
+TOL_POS, TOL_ANG = 1e-6, 1e-5
+BOX = 0.01  # half side [m]: a 2 cm box
+ANGLE = np.deg2rad(5.0)
+KEEPOUT_LINKS = ("panda_link4", "panda_link5", "panda_link6")
+# name: options of optik.solve(method="nlp") (besides constraints, q0, restarts)
+CONFIGS: dict[str, dict] = {
+    "default": {},
+    "qrqp": {"solver": "sqpmethod", "solver_options": {"qpsol": "qrqp"}},
+    "qpoases": {"solver": "sqpmethod", "solver_options": {"qpsol": "qpoases"}},
+    "ipopt": {"solver": "ipopt"},
+    "ipopt-elastic": {"solver": "ipopt", "elastic": True},
+}
+# Drake's SNOPT defaults. Measured (40 pose targets): tightening "Major feasibility tolerance"
+# to 1e-9 left tight success at 10 %, adding "Major optimality tolerance" 1e-9 cut SNOPT's own
+# success to 2.5 %: its orientation equality (theta = 0) is degenerate at the solution.
+SNOPT_OPTIONS: dict[str, float] = {}
+HERE = Path(__file__).resolve().parent
+
+
+# ------------------------------------------------------------------------------ the problems
+def make_cases(ref: Reference, Q: np.ndarray, targets: list[np.ndarray], tip: str, seed: int
+               ) -> dict[str, list[dict]]:
+    """Per case, per target: the optik constraints, the Drake description, the checker's."""
+    rng = np.random.default_rng(seed + 1)
+    cases: dict[str, list[dict]] = {"pose": [], "box+orient": [], "keepout": []}
+    for q, T in zip(Q, targets, strict=True):
+        p, R = T[:3, 3], T[:3, :3]
+        cases["pose"].append({"target": T, "optik": [], "drake": [
+            {"kind": "position", "frame": tip, "lower": p.tolist(), "upper": p.tolist()},
+            {"kind": "orientation", "frame": tip, "R": R.tolist(), "max_angle": 0.0}]})
+        box = [{"kind": "position", "frame": tip, "lower": (p - BOX).tolist(),
+                "upper": (p + BOX).tolist()}]
+        cases["box+orient"].append({"target": None, "optik": [
+            PositionBox(p - BOX, p + BOX), Orientation(R, ANGLE)], "drake": [
+            *box, {"kind": "orientation", "frame": tip, "R": R.tolist(),
+                   "max_angle": float(ANGLE)}]})
+        pts = [frame_pose(ref, q, f)[:3, 3] for f in KEEPOUT_LINKS]
+        u = rng.normal(size=3)
+        c = pts[0] + 0.2 * u / np.linalg.norm(u)
+        r = float(min(0.15, 0.8 * min(np.linalg.norm(x - c) for x in pts)))
+        cases["keepout"].append({"target": None, "optik": [
+            PositionBox(p - BOX, p + BOX), AxisCone([0, 0, 1], R[:, 2], ANGLE),
+            KeepOut(c, r, points=[(f, (0.0, 0.0, 0.0)) for f in KEEPOUT_LINKS])], "drake": [
+            *box, {"kind": "axis", "frame": tip, "axis": [0.0, 0.0, 1.0],
+                   "direction": R[:, 2].tolist(), "max_angle": float(ANGLE)},
+            *({"kind": "keepout", "frame": f, "point": [0.0, 0.0, 0.0], "center": c.tolist(),
+               "radius": r} for f in KEEPOUT_LINKS)]})
+    return cases
+
+
+def frame_pose(ref: Reference, q: np.ndarray, name: str) -> np.ndarray:
+    """(4, 4) pose of frame ``name`` at ``q`` by Pinocchio."""
+    import pinocchio as pin
+
+    pin.framesForwardKinematics(ref.model, ref.data, np.asarray(q, dtype=float))
+    return ref.data.oMf[ref.model.getFrameId(name)].homogeneous.copy()
+
+
+def violation(ref: Reference, q: np.ndarray, drake_cons: list[dict]) -> float:
+    """Largest violation [m] or [rad] of the constraints at ``q``, by Pinocchio FK.
+
+    Position rows in metres, angles in radians; the joint limits (beyond the 1e-6 rad slack)
+    count as their excess.
+    """
+    import pinocchio as pin
+
+    q = np.asarray(q, dtype=float).reshape(-1)
+    if q.shape != (ref.dof,) or not np.isfinite(q).all():
+        return np.inf
+    v = max(0.0, float(np.max(ref.lower - LIMIT_SLACK - q)),
+            float(np.max(q - ref.upper - LIMIT_SLACK)))
+    for c in drake_cons:
+        T = frame_pose(ref, q, c["frame"])
+        if c["kind"] == "position":
+            x = T[:3, 3]
+            v = max(v, float(np.max(np.asarray(c["lower"]) - x)),
+                    float(np.max(x - np.asarray(c["upper"]))))
+        elif c["kind"] == "orientation":
+            ang = float(np.linalg.norm(pin.log3(T[:3, :3].T @ np.asarray(c["R"]))))
+            v = max(v, ang - c["max_angle"])
+        elif c["kind"] == "axis":
+            a = T[:3, :3] @ np.asarray(c["axis"])
+            d = np.asarray(c["direction"])
+            cosang = float(a @ d / (np.linalg.norm(a) * np.linalg.norm(d)))
+            v = max(v, float(np.arccos(np.clip(cosang, -1.0, 1.0))) - c["max_angle"])
+        elif c["kind"] == "keepout":
+            x = T[:3, :3] @ np.asarray(c["point"]) + T[:3, 3]
+            v = max(v, c["radius"] - float(np.linalg.norm(x - np.asarray(c["center"]))))
+    return v
+
+
+def success(ref: Reference, q: np.ndarray, problem: dict) -> tuple[bool, float]:
+    """(success, largest violation) of ``q`` for one problem, by Pinocchio."""
+    if problem["target"] is not None:
+        pos, rot, within = ref.errors(q, problem["target"])
+        return bool(pos < TOL_POS and rot < TOL_ANG and within), max(pos, rot)
+    v = violation(ref, q, problem["drake"])
+    # positions in m (1e-6) and angles in rad (1e-5): the angle rows get their own tolerance
+    return bool(v <= TOL_POS or (v <= TOL_ANG and _angles_only(ref, q, problem))), v
+
+
+def _angles_only(ref: Reference, q: np.ndarray, problem: dict) -> bool:
+    lin = [c for c in problem["drake"] if c["kind"] in ("position", "keepout")]
+    return violation(ref, q, lin) <= TOL_POS
+
+
+# ------------------------------------------------------------------------------ the runners
+def run_optik(robot: optik.Robot, ref: Reference, problems: list[dict], starts: np.ndarray,
+              opts: dict, restarts: int) -> dict:
+    """Success rate, times, iterations and the largest violation of optik's answers."""
+    def call(pb: dict, q0: np.ndarray) -> optik.IKResult:
+        return optik.solve(robot, pb["target"], method="nlp", q0=q0, constraints=pb["optik"],
+                           restarts=restarts, **opts)
+
+    call(problems[0], starts[0])  # untimed warm-up: builds (or loads) the program
+    times, ok, worst, claimed, iters = [], 0, 0.0, 0, []
+    for pb, q0 in zip(problems, starts, strict=True):
+        t = time.perf_counter()
+        res = call(pb, q0)
+        times.append(time.perf_counter() - t)
+        good, v = success(ref, res.q, pb)
+        ok += good
+        claimed += res.success
+        iters.append(res.info.get("total_iterations", res.iterations))
+        if res.success:
+            worst = max(worst, v)
+    return {"success": ok / len(problems), "claimed": claimed / len(problems),
+            "median_ms": 1e3 * float(np.median(times)),
+            "p90_ms": 1e3 * float(np.percentile(times, 90)),
+            "iters": float(np.median(iters)), "worst": worst}
+
+
+def run_drake(python: str, xml: str, base: str, tip: str, cases: dict[str, list[dict]],
+              starts: np.ndarray, fk_check: np.ndarray, ref: Reference) -> dict:
+    """Drake's rows, per case and solver (run in ``python``, checked here)."""
+    spec = {"urdf": xml, "base": base, "tip": tip, "starts": starts.tolist(),
+            "fk_check": fk_check.tolist(), "solvers": ["snopt", "ipopt"],
+            "snopt_options": SNOPT_OPTIONS,
+            "cases": {k: [pb["drake"] for pb in v] for k, v in cases.items()}}
+    with tempfile.TemporaryDirectory() as d:
+        src, dst = Path(d) / "in.json", Path(d) / "out.json"
+        src.write_text(json.dumps(spec))
+        subprocess.run([python, str(HERE / "_nlp_drake.py"), str(src), str(dst)], check=True)
+        out = json.loads(dst.read_text())
+    for q, T in zip(fk_check, out["fk_check"], strict=True):
+        if not np.allclose(ref.fk(q), np.asarray(T), atol=1e-9):
+            raise SystemExit("Drake and Pinocchio disagree on FK: not the same chain")
+    rows: dict[str, dict] = {}
+    for case, per in out["cases"].items():
+        for name, r in per.items():
+            if r is None:
+                continue
+            oks, worst = [], 0.0
+            for q, pb, cl in zip(r["q"], cases[case], r["claimed"], strict=True):
+                good, v = success(ref, np.asarray(q), pb)
+                oks.append(good)
+                if cl:
+                    worst = max(worst, v)
+            rows[f"{case}|drake-{name}"] = {
+                "success": float(np.mean(oks)), "claimed": float(np.mean(r["claimed"])),
+                "median_ms": 1e3 * float(np.median(r["time"])),
+                "p90_ms": 1e3 * float(np.percentile(r["time"], 90)), "iters": float("nan"),
+                "worst": worst}
+    return rows
+
+
+def drake_python(arg: str | None) -> str | None:
+    """The Drake interpreter from ``--drake-python`` or ``OPTIK_DRAKE_PYTHON``, if usable."""
+    path = arg or os.environ.get("OPTIK_DRAKE_PYTHON")
+    if not path or path == "none":
+        return None
+    if not Path(path).is_file():
+        print(f"drake: {path} not found, Drake rows skipped")
+        return None
+    probe = subprocess.run([path, "-c", "import pydrake.multibody.inverse_kinematics"],
+                           capture_output=True)
+    if probe.returncode != 0:
+        print(f"drake: {path} cannot import pydrake, Drake rows skipped")
+        return None
+    return path
+
+
+# ------------------------------------------------------------------------------ main
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--n", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--drake-python", default=None, help="Drake's interpreter ('none': skip)")
+    ap.add_argument("--no-drake", action="store_true")
+    ap.add_argument("--configs", default="default,qpoases,ipopt,ipopt-elastic")
+    ap.add_argument("--cases", default="pose,box+orient,keepout")
+    ap.add_argument("--restarts", type=int, default=20, help="restarts of the 'pose x' rows")
+    ap.add_argument("--restart-configs", default="default,ipopt")
+    ap.add_argument("--quick", action="store_true", help="5 targets, no Drake, no restarts")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.n, args.no_drake, args.restart_configs = 5, True, ""
+    print(environment())
+    rel, base, tip = RACE["panda"]
+    xml = trim_urdf(str(erd_dir() / rel), base, tip)
+    ref = Reference(xml, tip)
+    robot = optik.Robot.from_urdf(xml, base=base, tip=tip)
+    rng = np.random.default_rng(args.seed)
+    Q = rng.uniform(ref.lower, ref.upper, size=(args.n, ref.dof))
+    starts = rng.uniform(ref.lower, ref.upper, size=(args.n, ref.dof))
+    targets = [ref.fk(q) for q in Q]
+    for q in Q[:3]:
+        if not np.allclose(robot.fk(q), ref.fk(q), atol=1e-10):
+            raise SystemExit("optik and Pinocchio disagree on FK")
+    cases = make_cases(ref, Q, targets, tip, args.seed)
+    cases = {k: v for k, v in cases.items() if k in args.cases.split(",")}
+    rows: dict[str, dict] = {}
+    py = None if args.no_drake else drake_python(args.drake_python)
+    if py is not None:
+        t = time.perf_counter()
+        rows.update(run_drake(py, xml, base, tip, cases, starts, Q[:3], ref))
+        print(f"drake: {time.perf_counter() - t:.1f} s wall")
+    for case, problems in cases.items():
+        for name in args.configs.split(","):
+            rows[f"{case}|{name}"] = run_optik(robot, ref, problems, starts, CONFIGS[name], 0)
+    if "pose" in cases:
+        for name in filter(None, args.restart_configs.split(",")):
+            rows[f"pose x{args.restarts}|{name}"] = run_optik(
+                robot, ref, cases["pose"], starts, CONFIGS[name], args.restarts)
+    print_table(rows, args.n)
+    return rows
+
+
+def print_table(rows: dict[str, dict], n: int) -> None:
+    print(f"\nPanda, {n} targets, tight (1e-6 m, 1e-5 rad), Pinocchio-checked; ratio = median "
+          f"over Drake+SNOPT's of the same case (pose x: over the one-start pose row)")
+    print(f"{'case':12s} {'solver':16s} {'success':>8s} {'claimed':>8s} {'median ms':>10s} "
+          f"{'p90 ms':>8s} {'iters':>6s} {'ratio':>6s} {'worst viol.':>11s}")
+    for key, r in rows.items():
+        case, name = key.split("|")
+        base = rows.get(f"{case.split(' x')[0]}|drake-snopt")
+        ratio = r["median_ms"] / base["median_ms"] if base else float("nan")
+        print(f"{case:12s} {name:16s} {100 * r['success']:7.1f}% {100 * r['claimed']:7.1f}% "
+              f"{r['median_ms']:10.3f} {r['p90_ms']:8.3f} {r['iters']:6.0f} {ratio:6.2f} "
+              f"{r['worst']:11.1e}")
+    print("claimed: the solver's own verdict; worst viol.: the largest violation (Pinocchio) "
+          "among the answers the solver claimed")
+
+
+if __name__ == "__main__":
+    main()

@@ -42,3 +42,16 @@ def test_c_loop_probe_runs():
         pytest.skip("no C compiler")
     out = load("probe_c_loop").main(["ur5", "--n", "20"])
     assert out["success"] >= 0.9  # every success re-checked by robot.fk inside the probe
+
+
+def test_nlp_benchmark_runs_without_drake(capsys):
+    pytest.importorskip("pinocchio")
+    if erd_robots_dir() is None:
+        pytest.skip("example-robot-data not installed")
+    out = load("nlp").main(["--quick", "--cases", "pose,keepout", "--configs", "default"])
+    assert set(out) == {"pose|default", "keepout|default"}  # no Drake rows: skipped
+    for row in out.values():  # success re-checked by Pinocchio inside the script
+        assert 0.0 <= row["success"] <= 1.0 and row["median_ms"] > 0
+        assert row["worst"] <= 1e-5  # what the solver claimed met the constraints
+    assert "ratio" in capsys.readouterr().out
+    assert load("nlp").drake_python("/nonexistent/python") is None

@@ -118,3 +118,115 @@ def test_bad_options(panda):
         optik.solve(panda, T, method="nlp", constraints=["box"])
     with pytest.raises(optik.InvalidInputError, match="target or constraints"):
         optik.solve(panda, None, method="nlp")
+
+
+def test_soft_posture_task_pulls_the_redundancy(panda):
+    from optik.tasks import PostureTask
+
+    rng = np.random.default_rng(3)
+    q, q0 = panda.random_configurations(2, rng=rng)
+    p = panda.fk(q)[:3, 3]  # a position target: 4 redundant dof
+    q_p = np.clip(q + 0.4, panda.lower, panda.upper)
+    plain = optik.solve(panda, p, method="nlp", q0=q0, restarts=5)
+    pulled = optik.solve(panda, p, method="nlp", q0=q0, restarts=5,
+                         tasks=[PostureTask(q_p, weight=10.0)])
+    assert plain.success and pulled.success
+    for r in (plain, pulled):  # the hard target still holds, by FK
+        assert np.linalg.norm(panda.fk(r.q)[:3, 3] - p) <= 1e-6
+    assert np.linalg.norm(pulled.q - q_p) < np.linalg.norm(plain.q - q_p) - 0.1
+
+
+def test_centering_term(panda):
+    rng = np.random.default_rng(4)
+    q, q0 = panda.random_configurations(2, rng=rng)
+    p = panda.fk(q)[:3, 3]
+    mid, span = 0.5 * (panda.lower + panda.upper), panda.upper - panda.lower
+
+    def off_centre(x):
+        return float(np.sum(((x - mid) / span) ** 2))
+
+    plain = optik.solve(panda, p, method="nlp", q0=q0, restarts=5)
+    centred = optik.solve(panda, p, method="nlp", q0=q0, restarts=5, centering=100.0)
+    assert plain.success and centred.success
+    assert np.linalg.norm(panda.fk(centred.q)[:3, 3] - p) <= 1e-6
+    assert off_centre(centred.q) < off_centre(plain.q)
+
+
+def test_manipulability_term():
+    arm = robots.load("rexarm4")  # small: the Hessian of det(J^T J) stays cheap to build
+    rng = np.random.default_rng(4)
+    q, q0 = arm.random_configurations(2, rng=rng)
+    p = arm.fk(q)[:3, 3]
+
+    def manip(x):
+        J = arm.jacobian(x)
+        return float(np.linalg.det(J.T @ J))
+
+    plain = optik.solve(arm, p, method="nlp", q0=q0, restarts=5)
+    dext = optik.solve(arm, p, method="nlp", q0=q0, restarts=5, manipulability=10.0)
+    assert plain.success and dext.success
+    assert np.linalg.norm(arm.fk(dext.q)[:3, 3] - p) <= 1e-6
+    assert manip(dext.q) > manip(plain.q)
+
+
+def test_tasks_are_part_of_the_structure(monkeypatch):
+    from optik.tasks import PostureTask
+
+    built = []
+    orig = nlp.NLPProblem.__init__
+
+    def counting(self, *a, **k):
+        built.append(1)
+        orig(self, *a, **k)
+
+    monkeypatch.setattr(nlp.NLPProblem, "__init__", counting)
+    fresh = robots.load("panda")
+    Q = fresh.random_configurations(3, rng=np.random.default_rng(8))
+    for q in Q:  # new task targets: the same program
+        optik.solve(fresh, fresh.fk(q)[:3, 3], method="nlp", q0=q,
+                    tasks=[PostureTask(q + 0.1, weight=1.0)])
+    assert len(built) == 1
+    optik.solve(fresh, fresh.fk(Q[0])[:3, 3], method="nlp", q0=Q[0], centering=1.0,
+                tasks=[PostureTask(Q[0], weight=1.0)])
+    assert len(built) == 2
+    with pytest.raises(optik.InvalidOptionError, match="tasks"):
+        optik.solve(fresh, fresh.fk(Q[0]), method="nlp", tasks=["posture"])
+
+
+def test_status_mapping_stats_and_timeout(panda):
+    S = optik.Status
+    assert nlp._status({"return_status": "Maximum_Iterations_Exceeded"}) == S.MAX_ITERATIONS
+    assert nlp._status({"return_status": "Infeasible_Problem_Detected"}) == S.STALLED
+    assert nlp._status({"return_status": "Maximum_CpuTime_Exceeded"}) == S.TIMEOUT
+    assert nlp._status({"return_status": "Invalid_Number_Detected"}) == S.DIVERGED
+    far = [PositionBox([3.0, 3.0, 3.0], [3.1, 3.1, 3.1])]
+    res = optik.solve(panda, None, method="nlp", constraints=far, restarts=50, timeout=1e-9)
+    assert not res.success and res.status == S.TIMEOUT and res.starts == 1
+    q = np.array([0.1, 0.2, 0.0, -1.5, 0.0, 1.6, 0.3])
+    ok = optik.solve(panda, panda.fk(q), method="nlp", q0=q + 0.05)
+    assert ok.success and ok.info["stats"]["iter_count"] == ok.iterations > 0
+    assert ok.info["stats"]["return_status"] == ok.info["return_status"]
+    assert "iterations" not in ok.info["stats"]
+
+
+def test_shared_program_is_thread_safe(panda):
+    from concurrent.futures import ThreadPoolExecutor
+
+    rng = np.random.default_rng(21)
+    Q = panda.random_configurations(16, rng=rng)
+    starts = np.clip(Q + 0.05, panda.lower, panda.upper)
+
+    def one(i):
+        T = panda.fk(Q[i])
+        box = PositionBox(T[:3, 3] - 0.03, T[:3, 3] + 0.03)
+        return optik.solve(panda, T, method="nlp", q0=starts[i], constraints=[box])
+
+    sequential = [one(i) for i in range(len(Q))]
+    with ThreadPoolExecutor(4) as ex:
+        threaded = list(ex.map(one, range(len(Q))))
+    assert sum(r.success for r in sequential) >= len(Q) // 2
+    for i, (a, b) in enumerate(zip(sequential, threaded, strict=True)):
+        # the same answer as alone (a shared, unguarded nlpsol mixes up runs)
+        assert a.success == b.success and np.allclose(a.q, b.q, atol=1e-9), i
+        if b.success:  # and it reaches its own target (by FK)
+            assert np.linalg.norm(panda.fk(b.q)[:3, 3] - panda.fk(Q[i])[:3, 3]) <= 1e-6

@@ -155,18 +155,3 @@ def test_options_and_structure_are_checked(panda):
     assert np.linalg.norm(panda.fk(q)[:3, 3] - [0.4, 0.1, 0.4]) <= 0.05 + 1e-7
     assert prob.builds == 1
 
-
-def test_prototype_benchmark_runs(capsys):
-    import importlib.util
-    import sys
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parent.parent / "benchmarks" / "nlp_prototype.py"
-    spec = importlib.util.spec_from_file_location("bench_nlp_prototype", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    sys.modules.pop("bench_nlp_prototype", None)
-    out = mod.main(["--n", "3", "--case", "keepout", "--configs", "sqp-qrqp-vm"])
-    rate, ms = out["sqp-qrqp-vm"]
-    assert 0.0 <= rate <= 1.0 and ms > 0
-    assert "success" in capsys.readouterr().out

@@ -1,20 +1,52 @@
 """The ``nlp`` method: IK as one CasADi nonlinear program with hard constraints.
 
-``minimize 1/2 ||q - q_ref||^2_W`` subject to the target (a pose equality, or a position),
-the constraints of :mod:`optik.constraints`, and the joint limits as bounds; solved by
-``sqpmethod`` (exact Hessian, eigen-reflected, QP plugin ``qrqp`` by default) or IPOPT.
+``minimize 1/2 ||q - q_ref||^2_W + 1/2 sum ||e_task||^2 + centering + manipulability terms``
+subject to the target (a pose equality, or a position), the constraints of
+:mod:`optik.constraints`, and the joint limits as bounds; solved by ``sqpmethod`` (exact
+Hessian, eigen-reflected, QP plugin ``qrqp``; the default) or IPOPT.
+
+Options beyond the target: ``constraints=[...]`` (hard), ``tasks=[...]`` (soft, any
+:class:`optik.tasks.Task`: its weighted residual squared in the objective, targets as
+parameters), ``centering=w`` (``w/2 sum ((q_i - mid_i) / range_i)^2`` over the joints with
+finite limits), ``manipulability=w`` (``-w det(J J^T)`` of the target frame's Jacobian,
+Yoshikawa's measure squared, maximised), ``W``/``q_ref`` (the regularisation),
+``solver``/``solver_options``, ``penalty``/``penalty_updates`` (the elastic rows).
 
 One :class:`~optik.solvers.nlp_problem.NLPProblem` is built per robot, constraint structure,
-solver and options, and cached: a new target or new constraint values of the same structure
-re-solve the same program (parameters and bounds change, nothing is rebuilt). Seeded restarts
-within the limits stop at the first success.
+soft-task structure, secondary-term weights, solver and options, and cached: a new target or
+new constraint/task values of the same structure re-solve the same program (parameters and
+bounds change, nothing is rebuilt). The cached program is shared by threads; its solves are
+serialised by a lock (an ``nlpsol`` is not re-entrant). Seeded restarts within the limits
+stop at the first success; ``timeout`` is checked between solves (one solve is bounded by
+the solver's ``max_iter``).
+
+Elastic continuation: with ``sqpmethod`` the constraint rows are l1-elastic (see
+:mod:`~optik.solvers.nlp_problem`); a run that stops with a slack left (a local minimum of
+the penalty function) is continued from where it stopped with the penalty x10, up to
+``penalty_updates`` times (the penalty is a parameter of the program: nothing is rebuilt).
+
+Why the default is ``sqpmethod`` + ``qrqp`` (measured with ``benchmarks/nlp.py``, Panda, 100
+seeded targets, one start each, tight 1e-6 m / 1e-5 rad, Pinocchio-checked, one run, before
+the continuation was added; with it the sqpmethod rows rise to 55 % / 67 %):
+pose: qrqp 50 % at 0.98 ms median, qpOASES 55 % at 1.76 ms, IPOPT 52 % at 10.3 ms, IPOPT
+elastic 55 % at 3.2 ms; box (2 cm) + orientation (5 deg): qrqp 58 % at 1.12 ms, qpOASES 56 %
+at 1.22 ms, IPOPT 66 % at 19 ms; 20 restarts on the pose case: qrqp 100 % at 2.5 ms,
+qpOASES 99 % at 4.9 ms, IPOPT 100 % at 80 ms. Drake + SNOPT in the same run: 14 % at 2.9 ms
+(pose), 62 % at 2.0 ms (box + orientation). qrqp is the fastest per solve at a success rate
+within a few points of the best one-start rate, and the best with restarts; IPOPT's own work
+(~0.1 ms per iteration) makes it 5-10x slower. DAQP inside sqpmethod measured 35 % (it hits
+``max_iter`` often); OSQP and ProxQP are not exact enough at 1e-6 m.
 
 Success is decided outside the solver: the target reached in metres and radians (FK), every
 constraint's violation (numpy, from FK) at most ``tol_constraints``, the joint limits met.
-Statuses: ``converged`` (success); ``infeasible`` (at least three starts, or the solver
-itself, found no point meeting the constraints: the largest violation and the slack are in
-``info``); ``stalled`` (one or two starts came to rest where the constraints are not met);
-``max_iterations`` (the solver's limit); ``timeout``.
+Statuses: ``converged`` (success); ``infeasible`` (at least three starts found no point
+meeting the constraints: the largest violation and the slack are in ``info``); ``stalled``
+(one or two starts came to rest where the constraints are not met, or the solver's own
+success or local infeasibility (IPOPT) was rejected by the check); ``max_iterations``
+(the solver's limit); ``diverged`` (IPOPT's diverging iterates / invalid numbers);
+``timeout``. See :data:`RETURN_CODES`. ``res.info`` keeps the solver's ``return_status``, its
+statistics (``info["stats"]``, casadi's ``stats()`` without the per-iteration arrays), the
+largest constraint violation, the slack, the final penalty and the program's backend.
 """
 
 from __future__ import annotations
@@ -40,7 +72,7 @@ from .nlp_problem import NLP_SOLVERS, NLPProblem
 from .registry import Method, register
 from .result import History, IKResult, Status
 
-__all__ = ["METHOD", "problem_for"]
+__all__ = ["METHOD", "RETURN_CODES", "problem_for"]
 
 FArr = NDArray[np.float64]
 #: A problem no start could satisfy is called infeasible after this many starts.
@@ -87,6 +119,10 @@ OPTIONS = op.OptionSpec(
     op.Option("timeout", None, op.optional(op.number()), "time budget of the solve [s]"),
     op.Option("elastic", None, op.optional(op.boolean),
               "l1-elastic constraint rows (default: on for sqpmethod)"),
+    op.Option("penalty", 100.0, op.number(), "weight of the l1 penalty of the elastic slacks"),
+    op.Option("penalty_updates", 2, op.integer(minimum=0),
+              "re-solves from where an elastic run stopped with the constraints unmet, the "
+              "penalty x10 each"),
     op.Option("tasks", (), _tasks, "soft tasks (optik.tasks) added to the objective"),
     op.Option("centering", 0.0, op.number(), "weight of the joint-centering term"),
     op.Option("manipulability", 0.0, op.number(),
@@ -115,7 +151,7 @@ def problem_for(robot: Robot, target_kind: str | None, frame: str | None,
                 constraints: Sequence[Constraint], *, solver: str,
                 solver_options: Mapping[str, Any] | None, W: Any, elastic: bool | None,
                 tasks: Sequence[Task] = (), centering: float = 0.0,
-                manipulability: float = 0.0) -> NLPProblem:
+                manipulability: float = 0.0, penalty: float = 100.0) -> NLPProblem:
     """The cached program for this structure (built on first use).
 
     ``target_kind`` is ``"pose"``, ``"position"`` or ``None`` (constraints only). The key:
@@ -126,7 +162,7 @@ def problem_for(robot: Robot, target_kind: str | None, frame: str | None,
     key = (target_kind, frame, tuple(c.structure() for c in constraints),
            tuple(NLPProblem.task_structure(robot, t) for t in tasks), solver,
            _freeze(solver_options or {}), _freeze(w), elastic, float(centering),
-           float(manipulability))
+           float(manipulability), float(penalty))
     per = _cache.get(robot)
     if per is not None and key in per:
         return per[key]
@@ -141,7 +177,8 @@ def problem_for(robot: Robot, target_kind: str | None, frame: str | None,
             per[key] = NLPProblem(robot, constraints, target=dummy, frame=frame, W=w,
                                   solver=solver, solver_options=solver_options,
                                   elastic=elastic, tasks=tasks, centering=centering,
-                                  manipulability=manipulability, manipulability_frame=frame)
+                                  manipulability=manipulability, manipulability_frame=frame,
+                                  penalty=penalty)
         return per[key]
 
 
@@ -195,7 +232,8 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
     prob = problem_for(robot, kind, opts["frame"], cons, solver=opts["solver"],
                        solver_options=opts["solver_options"], W=opts["W"],
                        elastic=opts["elastic"], tasks=opts["tasks"],
-                       centering=opts["centering"], manipulability=opts["manipulability"])
+                       centering=opts["centering"], manipulability=opts["manipulability"],
+                       penalty=opts["penalty"])
     tgt = None if task is None else np.asarray(target, dtype=float)
     soft = list(opts["tasks"])
     q_ref = None if opts["q_ref"] is None else as_configuration(opts["q_ref"], robot.dof,
@@ -207,10 +245,11 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
     out: list[IKResult] = []
     best: IKResult | None = None
     total_iter = 0
-    s = 0
+    done = 0  # starts run
     for s in range(opts["restarts"] + 1):
         if s > 0 and deadline is not None and time.perf_counter() > deadline:
             break
+        done = s + 1
         if s == 0 and first is not None:
             start = first
         else:
@@ -222,6 +261,18 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
         ref = q_ref if q_ref is not None else (first if first is not None else start)
         # values and solve in one locked call: the cached program may be shared by threads
         q, stats = prob.solve(start, q_ref=ref, constraints=cons, target=tgt, tasks=soft)
+        pen, iters = prob.penalty, int(stats.get("iter_count", 0) or 0)
+        for _ in range(opts["penalty_updates"] if prob.elastic else 0):
+            # an elastic run that stopped with a slack left: a local minimum of the penalty
+            # function with this penalty; continue from there with a larger one
+            if stats["slack"] <= opts["tol_constraints"] or (
+                    deadline is not None and time.perf_counter() > deadline):
+                break
+            pen *= 10.0
+            q, stats = prob.solve(q, q_ref=ref, constraints=cons, target=tgt, tasks=soft,
+                                  penalty=pen)
+            iters += int(stats.get("iter_count", 0) or 0)
+        stats["iter_count"], stats["penalty"] = iters, pen
         res = _package(robot, task, prob, cons, q, stats, start, opts,
                        ts if keep_all else t0)
         total_iter += res.iterations
@@ -237,7 +288,7 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
     if keep_all:
         return out
     assert best is not None
-    best.starts = s + 1
+    best.starts = done
     best.time = time.perf_counter() - t0
     best.info["total_iterations"] = total_iter
     unmet = (best.info["constraint_violation"] > opts["tol_constraints"]
@@ -246,8 +297,8 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
         # every start came to rest where the constraints (or the target) are not met: a
         # local minimum of the infeasibility; from enough starts, the set is infeasible
         evidence = (f"largest violation {best.info['constraint_violation']:.3g} (m / rad), "
-                    f"slack {best.info['slack']:.3g}, from {s + 1} start(s)")
-        if s + 1 >= _INFEASIBLE_AFTER:
+                    f"slack {best.info['slack']:.3g}, from {done} start(s)")
+        if done >= _INFEASIBLE_AFTER:
             best.status = Status.INFEASIBLE
             best.message = "no start met the constraints: " + evidence
         else:

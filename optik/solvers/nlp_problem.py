@@ -93,6 +93,7 @@ def default_solver_options(solver: str) -> dict[str, Any]:
             "print_time": False,
             "error_on_fail": False,
             "ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-10, "max_iter": 200,
+                      "bound_relax_factor": 0.0,
                       "acceptable_tol": 1e-8},
         }
     raise SolverNotFoundError(solver, NLP_SOLVERS, "nlpsol plugins with defaults in optik")
@@ -136,7 +137,7 @@ class NLPProblem:
         solver: The nlpsol plugin.
         nlpsol: The ``casadi.Function`` made by ``nlpsol``.
         n_g: Number of constraint rows.
-        n_p: Length of the parameter vector ``[q_ref, p_1, ..., p_m]``.
+        n_p: Length of the parameter vector ``[q_ref, p_1, ..., p_m, task values, penalty]``.
         builds: How many times the program was built (1: the constructor).
         backend: ``"c"`` (generated, compiled functions) or ``"casadi"`` (virtual machine).
         elastic: Whether the rows are elastic.
@@ -262,6 +263,8 @@ class NLPProblem:
             k += e.g.numel()
         d = q - q_ref
         f = 0.5 * ca.dot(d, ca.mtimes(ca.DM(self._W), d)) + self._secondary(q, ps)
+        rho = ca.SX.sym("rho")  # the l1 penalty: a parameter (raised by a continuation)
+        ps.append(rho)
         P = ca.vertcat(*ps)
         G = ca.vertcat(*gs) if gs else ca.SX(0, 1)
         self.n_g, self.n_p = int(G.numel()), int(P.numel())
@@ -275,7 +278,7 @@ class NLPProblem:
             # penalty exceeds the multipliers (an exact penalty).
             sp, sn = ca.SX.sym("s_plus", self.n_g), ca.SX.sym("s_minus", self.n_g)
             x = ca.vertcat(q, sp, sn)
-            f = f + self.penalty * (ca.sum1(sp) + ca.sum1(sn))
+            f = f + rho * (ca.sum1(sp) + ca.sum1(sn))
             G = G + sp - sn
         self.nlpsol = self._make_solver({"x": x, "p": P, "f": f, "g": G})
         nx = int(x.numel())
@@ -303,8 +306,16 @@ class NLPProblem:
                 span = ca.DM(hi[idx] - lo[idx])
                 f = f + 0.5 * self.centering * ca.sumsqr((q[idx] - mid) / span)
         if self.manipulability > 0:
+            # det(J J^T) (Yoshikawa's measure squared) as the product of the squared diagonal
+            # of R in J^T = Q R: a small graph (ca.det's expansion of a 6 x 6 makes a Hessian
+            # that takes minutes to generate and compile)
             J = robot.jacobian_expr(self.manipulability_frame, "world")
-            m2 = ca.Function("m2", [robot.q_sym], [ca.det(ca.mtimes(J, J.T))])(q)
+            rows = min(J.shape)
+            _, R = ca.qr(J.T if J.shape[0] <= J.shape[1] else J)
+            m2 = ca.SX(1)
+            for i in range(rows):
+                m2 = m2 * R[i, i] ** 2
+            m2 = ca.Function("m2", [robot.q_sym], [m2])(q)
             f = f - self.manipulability * m2
         return f
 
@@ -347,7 +358,7 @@ class NLPProblem:
             lo, hi = c.bounds()
             lb.append(lo)
             ub.append(hi)
-        self._p = np.concatenate(ps + [self._task_values()]) if ps else self._task_values()
+        self._p = np.concatenate([*ps, self._task_values()]) if ps else self._task_values()
         self._lbg = np.concatenate(lb) if lb else np.zeros(0)
         self._ubg = np.concatenate(ub) if ub else np.zeros(0)
         if self._lbg.shape != (self.n_g,):  # an Expression's scalar bounds
@@ -406,8 +417,8 @@ class NLPProblem:
 
     def solve(self, q0: ArrayLike, *, q_ref: ArrayLike | None = None,
               constraints: Sequence[Constraint] | None = None,
-              target: ArrayLike | None = None, tasks: Sequence[Task] | None = None
-              ) -> tuple[FloatArray, dict[str, Any]]:
+              target: ArrayLike | None = None, tasks: Sequence[Task] | None = None,
+              penalty: float | None = None) -> tuple[FloatArray, dict[str, Any]]:
         """Solve from ``q0``.
 
         Thread-safe: an ``nlpsol`` object is not re-entrant, so the update of the values and
@@ -419,6 +430,8 @@ class NLPProblem:
             constraints: New constraint values of the same structure (see :meth:`update`).
             target: A new target (see :meth:`update`).
             tasks: New soft-task values of the same structure (see :meth:`update`).
+            penalty: The l1 penalty of the elastic slacks for this solve (a parameter of the
+                program; default: the ``penalty`` it was built with).
 
         Returns:
             ``(q, stats)``: the solver's final (dof,) ``q`` and its statistics
@@ -428,15 +441,15 @@ class NLPProblem:
         with self._lock:
             if constraints is not None or target is not None or tasks is not None:
                 self.update(constraints, target=target, tasks=tasks)
-            return self._solve(q0, q_ref)
+            return self._solve(q0, q_ref, self.penalty if penalty is None else float(penalty))
 
-    def _solve(self, q0: ArrayLike, q_ref: ArrayLike | None
+    def _solve(self, q0: ArrayLike, q_ref: ArrayLike | None, penalty: float
                ) -> tuple[FloatArray, dict[str, Any]]:
         robot = self.robot
         n = robot.dof
         x0 = np.clip(as_configuration(q0, n, "q0"), self._lbx[:n], self._ubx[:n])
         ref = x0 if q_ref is None else as_configuration(q_ref, n, "q_ref")
-        P = np.concatenate([ref, self._p])
+        P = np.concatenate([ref, self._p, [penalty]])
         if self._lbx.shape[0] > n:  # elastic: start the slacks where the rows are satisfied
             g0 = self._g(x0, P)[0]
             x0 = np.concatenate([x0, np.maximum(self._lbg - g0, 0.0),

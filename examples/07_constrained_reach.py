@@ -90,10 +90,17 @@ def main(argv=None) -> dict:
     for name, color in (("box + cone", "tab:red"), ("box + cone + keep-out", "tab:green")):
         P = chain_points(robot, out[name]["result"].q)
         ax.plot(P[:, 0], P[:, 1], P[:, 2], "o-", color=color, label=name)
-    c = CENTER
-    for dx in (-HALF, HALF):
-        for dy in (-HALF, HALF):
-            ax.plot([c[0] + dx] * 2, [c[1] + dy] * 2, [c[2] - HALF, c[2] + HALF], "b-", lw=0.8)
+    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
+    for i, a in enumerate(corners):  # the 12 edges of the box
+        for b in corners[i + 1:]:
+            if np.sum(a != b) == 1:
+                e = CENTER + HALF * np.array([a, b])
+                ax.plot(e[:, 0], e[:, 1], e[:, 2], "b-", lw=0.8)
+    pts = np.vstack([chain_points(robot, out[k]["result"].q) for k in
+                     ("box + cone", "box + cone + keep-out")] + [SPHERE_C + SPHERE_R,
+                                                                 SPHERE_C - SPHERE_R])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    ax.set_box_aspect(hi - lo)  # equal scales: the sphere looks round
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")

@@ -18,7 +18,8 @@ SCRIPTS = sorted(p.stem for p in EXAMPLES.glob("[0-9][0-9]_*.py"))
 
 def test_scripts_found():
     assert SCRIPTS == ["01_rrp_polar", "02_planar2r_basins", "03_planar2r_body_twist",
-                       "04_ur10_closed_form", "05_panda_compare"]
+                       "04_ur10_closed_form", "05_panda_compare",
+                       "07_constrained_reach", "08_one_pose_every_method"]
 
 
 @pytest.fixture(scope="module")
@@ -132,3 +133,40 @@ def test_panda_compare(run):
     assert st["dls, clamp_limits, restarts=5"]["success_rate"] >= 0.9
     assert st["newton"]["median_iterations"] < st["transpose (alpha 0.5, Armijo)"][
         "median_iterations"]
+
+
+def test_constrained_reach(run):
+    import optik
+    from optik.constraints import KeepOut
+
+    res, out = run("07_constrained_reach")
+    _check_figures(res, out)
+    robot = optik.robots.load("panda")
+    c, r = res["sphere"]
+    free, kept = res["box + cone"], res["box + cone + keep-out"]
+    assert free["met"] and kept["met"]  # box and cone by FK (the script's check)
+    assert free["clearance"] < 0  # the sphere sits on the free answer's elbow
+    assert kept["clearance"] >= -1e-6 and kept["result"].success
+    # independently of the script: FK of link 4 outside the sphere, the tip pointing down
+    q = kept["result"].q
+    assert np.linalg.norm(robot.fk(q, "link4")[:3, 3] - c) >= r - 1e-6
+    assert robot.fk(q)[2, 2] <= -math.cos(math.radians(10)) + 1e-6
+    assert KeepOut(c, r, points=[("link4", (0, 0, 0))]).violation(robot, q) <= 1e-6
+
+
+def test_one_pose_every_method(run):
+    import optik
+
+    res, out = run("08_one_pose_every_method")
+    _check_figures(res, out)
+    r = res["results"]
+    expected = {"newton", "dls", "transpose", "hybrid", "analytic", "lm", "auto", "nlp"}
+    assert expected <= set(r)
+    robot = optik.robots.load("ur10")
+    T = robot.fk(np.array([0.4, -1.1, 1.3, -0.6, 1.0, 0.2]))
+    for m in ("newton", "dls", "analytic", "lm", "nlp"):
+        assert r[m]["reached"] and r[m]["claimed"], m
+        Tq = robot.fk(r[m]["q"])  # re-checked here
+        assert np.linalg.norm(Tq[:3, 3] - T[:3, 3]) <= 1e-6, m
+    for v in r.values():  # no method claims a success the FK check rejects
+        assert v["reached"] or not v["claimed"]

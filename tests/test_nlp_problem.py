@@ -155,3 +155,26 @@ def test_options_and_structure_are_checked(panda):
     assert np.linalg.norm(panda.fk(q)[:3, 3] - [0.4, 0.1, 0.4]) <= 0.05 + 1e-7
     assert prob.builds == 1
 
+
+
+def test_soft_task_values_and_penalty_are_parameters():
+    from optik.tasks import JointTask, PostureTask
+
+    panda = optik.robots.load("panda")
+    q = np.array([0.1, 0.3, -0.2, -1.8, 0.1, 1.7, 0.4])
+    p = panda.fk(q)[:3, 3]
+    qa, qb = q + 0.3, q - 0.3
+    prob = NLPProblem(panda, target=p, tasks=[PostureTask(qa, weight=3.0)])
+    xa, _ = prob.solve(q)
+    xb, _ = prob.solve(q, tasks=[PostureTask(qb, weight=3.0)])
+    assert prob.builds == 1
+    for x in (xa, xb):  # the hard target holds, by FK
+        assert np.linalg.norm(panda.fk(x)[:3, 3] - p) <= 1e-6
+    assert np.linalg.norm(xa - qa) < np.linalg.norm(xb - qa)
+    assert np.linalg.norm(xb - qb) < np.linalg.norm(xa - qb)
+    with pytest.raises(optik.InvalidInputError, match="structure"):
+        prob.update(tasks=[JointTask(0, 0.2)])
+    _, s2 = prob.solve(q, tasks=[PostureTask(qb, weight=3.0)], penalty=1e4)
+    assert s2["violation"] <= 1e-9 and prob.builds == 1
+    with pytest.raises(optik.InvalidInputError, match=">= 0"):
+        NLPProblem(panda, target=p, centering=-1.0)

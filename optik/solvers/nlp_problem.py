@@ -1,4 +1,4 @@
-"""A prototype IK nonlinear program: built once per robot and constraint structure, re-solved.
+"""The IK nonlinear program: built once per robot and constraint structure, re-solved.
 
 ``minimize_q  ½ (q - q_ref)ᵀ W (q - q_ref)``
 ``subject to  lbg <= g_i(q, p_i) <= ubg_i``  (the hard constraints of :mod:`optik.constraints`)
@@ -23,7 +23,13 @@ met the constraints, and :meth:`NLPProblem.check` says so.
 Success is decided outside the solver: :meth:`NLPProblem.check` recomputes every constraint's
 :meth:`~optik.constraints.Constraint.violation` from :meth:`optik.Robot.fk` and the joint limits.
 
-Not registered as an ``optik.solve`` method (yet): a building block for ``method="nlp"``.
+The penalty is a parameter of the program (``solve(..., penalty=...)``): ``method="nlp"``
+raises it from where an elastic run stopped with a slack left, without a rebuild. Soft tasks
+(:class:`optik.tasks.Task`, ``tasks=``), a joint-centering and a manipulability term
+(``centering=``, ``manipulability=``) extend the objective; the tasks' targets and weights
+are parameters too (``update(tasks=...)``).
+
+The building block of ``method="nlp"`` (:mod:`optik.solvers.nlp`), usable directly.
 """
 
 from __future__ import annotations
@@ -130,6 +136,13 @@ class NLPProblem:
         penalty: Weight of the l1 penalty of the elastic slacks (> 0).
         codegen: Generate the program's functions as C and compile them (cached on disk);
             default: when the robot compiles its kinematics and a C compiler is found.
+        tasks: Soft tasks (:class:`optik.tasks.Task`): ``1/2 ||e_w(q)||^2`` of each weighted
+            residual is added to the objective, its targets and weights as parameters.
+        centering: Weight (>= 0) of ``1/2 sum ((q_i - mid_i) / range_i)^2`` over the joints
+            with finite limits [1].
+        manipulability: Weight (>= 0) of ``-det(J Jᵀ)`` (``det(Jᵀ J)`` when J has more rows
+            than columns), J the world Jacobian (6, dof) of ``manipulability_frame``.
+        manipulability_frame: Frame of that Jacobian (default: the robot's tip).
 
     Attributes:
         robot: The robot.

@@ -13,7 +13,8 @@ names, the starts, and per case a list of problems, each a list of constraints::
 and the solvers to run (``"snopt"``, ``"ipopt"``). For every problem: one
 ``InverseKinematics(plant, with_joint_limits=True)`` with the constraints, the cost
 ``|q - q0|^2`` and the start ``q0``, built untimed; only ``Solve`` is timed
-(``perf_counter``). ``OUT.json``: per case and solver the final q, the time [s] and Drake's
+(``perf_counter``, and ``process_time`` for the CPU time). ``OUT.json``: per case and solver
+the final q, the wall and CPU times [s] and Drake's
 own verdict (``is_success``); the caller checks every q itself (Pinocchio FK).
 """
 
@@ -69,7 +70,7 @@ def main(argv: list[str]) -> int:
             if not solver.available():
                 out["cases"][case][name] = None
                 continue
-            qs, times, claimed = [], [], []
+            qs, times, cpu, claimed = [], [], [], []
             for i, cons in enumerate(problems):
                 q0 = starts[i]
                 ik = InverseKinematics(plant, with_joint_limits=True)
@@ -97,12 +98,14 @@ def main(argv: list[str]) -> int:
                 prog.SetInitialGuess(ik.q(), q0)
                 if i == 0:  # untimed warm-up of the solver
                     solver.Solve(prog, q0, opts[name])
-                t = time.perf_counter()
+                c, t = time.process_time(), time.perf_counter()
                 r = solver.Solve(prog, q0, opts[name])
                 times.append(time.perf_counter() - t)
+                cpu.append(time.process_time() - c)
                 qs.append(np.asarray(r.GetSolution(ik.q()), dtype=float).tolist())
                 claimed.append(bool(r.is_success()))
-            out["cases"][case][name] = {"q": qs, "time": times, "claimed": claimed}
+            out["cases"][case][name] = {"q": qs, "time": times, "cpu": cpu,
+                                       "claimed": claimed}
     with open(dst, "w") as f:
         json.dump(out, f)
     return 0

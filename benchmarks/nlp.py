@@ -19,7 +19,9 @@ Every answer is checked by Pinocchio, not by the solver: joint limits (1e-6 rad 
 constraints met to 1e-6 m / 1e-5 rad. Objective ``|q - q0|^2`` everywhere (optik's default
 ``q_ref`` is the start). Time: ``perf_counter`` around ``optik.solve`` (all of the method:
 options, the cached program, the FK check) and around Drake's ``Solve`` only (its program is
-built untimed, per target). ``pose x20``: 20 seeded restarts inside ``optik.solve``.
+built untimed, per target), wall (``perf_counter``) and CPU (``process_time``: on a shared
+machine, the fairer of the two, since Drake and optik run one after the other). ``pose x20``:
+20 seeded restarts inside ``optik.solve``.
 
 Drake runs in its own Python (``pip install drake`` in a venv) as a subprocess
 (``benchmarks/_nlp_drake.py``), so optik's environment needs no drake: give its interpreter
@@ -63,6 +65,9 @@ CONFIGS: dict[str, dict] = {
 # to 1e-9 left tight success at 10 %, adding "Major optimality tolerance" 1e-9 cut SNOPT's own
 # success to 2.5 %: its orientation equality (theta = 0) is degenerate at the solution.
 SNOPT_OPTIONS: dict[str, float] = {}
+# Drake's IPOPT stops at 3000 iterations by default (seconds per failed pose solve); 200 as
+# optik's IPOPT
+IPOPT_OPTIONS: dict[str, float] = {"max_iter": 200}
 HERE = Path(__file__).resolve().parent
 
 
@@ -162,11 +167,12 @@ def run_optik(robot: optik.Robot, ref: Reference, problems: list[dict], starts: 
                            restarts=restarts, **opts)
 
     call(problems[0], starts[0])  # untimed warm-up: builds (or loads) the program
-    times, ok, worst, claimed, iters = [], 0, 0.0, 0, []
+    times, cpu, ok, worst, claimed, iters = [], [], 0, 0.0, 0, []
     for pb, q0 in zip(problems, starts, strict=True):
-        t = time.perf_counter()
+        c, t = time.process_time(), time.perf_counter()
         res = call(pb, q0)
         times.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
         good, v = success(ref, res.q, pb)
         ok += good
         claimed += res.success
@@ -176,6 +182,7 @@ def run_optik(robot: optik.Robot, ref: Reference, problems: list[dict], starts: 
     return {"success": ok / len(problems), "claimed": claimed / len(problems),
             "median_ms": 1e3 * float(np.median(times)),
             "p90_ms": 1e3 * float(np.percentile(times, 90)),
+            "cpu_ms": 1e3 * float(np.median(cpu)),
             "iters": float(np.median(iters)), "worst": worst}
 
 
@@ -184,7 +191,7 @@ def run_drake(python: str, xml: str, base: str, tip: str, cases: dict[str, list[
     """Drake's rows, per case and solver (run in ``python``, checked here)."""
     spec = {"urdf": xml, "base": base, "tip": tip, "starts": starts.tolist(),
             "fk_check": fk_check.tolist(), "solvers": ["snopt", "ipopt"],
-            "snopt_options": SNOPT_OPTIONS,
+            "snopt_options": SNOPT_OPTIONS, "ipopt_options": IPOPT_OPTIONS,
             "cases": {k: [pb["drake"] for pb in v] for k, v in cases.items()}}
     with tempfile.TemporaryDirectory() as d:
         src, dst = Path(d) / "in.json", Path(d) / "out.json"
@@ -208,7 +215,8 @@ def run_drake(python: str, xml: str, base: str, tip: str, cases: dict[str, list[
             rows[f"{case}|drake-{name}"] = {
                 "success": float(np.mean(oks)), "claimed": float(np.mean(r["claimed"])),
                 "median_ms": 1e3 * float(np.median(r["time"])),
-                "p90_ms": 1e3 * float(np.percentile(r["time"], 90)), "iters": float("nan"),
+                "p90_ms": 1e3 * float(np.percentile(r["time"], 90)),
+                "cpu_ms": 1e3 * float(np.median(r["cpu"])), "iters": float("nan"),
                 "worst": worst}
     return rows
 
@@ -276,17 +284,20 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 def print_table(rows: dict[str, dict], n: int) -> None:
-    print(f"\nPanda, {n} targets, tight (1e-6 m, 1e-5 rad), Pinocchio-checked; ratio = median "
-          f"over Drake+SNOPT's of the same case (pose x: over the one-start pose row)")
-    print(f"{'case':12s} {'solver':16s} {'success':>8s} {'claimed':>8s} {'median ms':>10s} "
-          f"{'p90 ms':>8s} {'iters':>6s} {'ratio':>6s} {'worst viol.':>11s}")
+    print(f"\nPanda, {n} targets, tight (1e-6 m, 1e-5 rad), Pinocchio-checked; ratios = median "
+          f"over Drake+SNOPT's of the same case (pose x: over the one-start pose row), of the "
+          f"wall time and of the CPU time (process_time; insensitive to other load)")
+    print(f"{'case':12s} {'solver':14s} {'success':>8s} {'claimed':>8s} {'median ms':>10s} "
+          f"{'p90 ms':>8s} {'cpu ms':>7s} {'iters':>6s} {'ratio':>6s} {'cpu ratio':>9s} "
+          f"{'worst viol.':>11s}")
     for key, r in rows.items():
         case, name = key.split("|")
         base = rows.get(f"{case.split(' x')[0]}|drake-snopt")
         ratio = r["median_ms"] / base["median_ms"] if base else float("nan")
-        print(f"{case:12s} {name:16s} {100 * r['success']:7.1f}% {100 * r['claimed']:7.1f}% "
-              f"{r['median_ms']:10.3f} {r['p90_ms']:8.3f} {r['iters']:6.0f} {ratio:6.2f} "
-              f"{r['worst']:11.1e}")
+        cratio = r["cpu_ms"] / base["cpu_ms"] if base else float("nan")
+        print(f"{case:12s} {name:14s} {100 * r['success']:7.1f}% {100 * r['claimed']:7.1f}% "
+              f"{r['median_ms']:10.3f} {r['p90_ms']:8.3f} {r['cpu_ms']:7.3f} {r['iters']:6.0f} "
+              f"{ratio:6.2f} {cratio:9.2f} {r['worst']:11.1e}")
     print("claimed: the solver's own verdict; worst viol.: the largest violation (Pinocchio) "
           "among the answers the solver claimed")
 

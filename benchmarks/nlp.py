@@ -1,7 +1,7 @@
 """NLP IK: optik's ``method="nlp"`` against Drake's ``InverseKinematics`` (SNOPT, IPOPT).
 
     python3 benchmarks/nlp.py [--n 100] [--seed 0] [--drake-python PATH] [--no-drake]
-                              [--configs default,qpoases,ipopt,ipopt-elastic] [--quick]
+                              [--configs default,qrqp,ipopt,ipopt-elastic] [--quick]
 
 Protocol of ``/work/shared/PEERS.md``: the Panda chain of example-robot-data, trimmed to
 ``panda_link0 -> panda_link8`` (the same URDF text for optik, Pinocchio and Drake);
@@ -244,7 +244,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--drake-python", default=None, help="Drake's interpreter ('none': skip)")
     ap.add_argument("--no-drake", action="store_true")
-    ap.add_argument("--configs", default="default,qpoases,ipopt,ipopt-elastic")
+    ap.add_argument("--configs", default="default,qrqp,ipopt,ipopt-elastic")
     ap.add_argument("--cases", default="pose,box+orient,keepout")
     ap.add_argument("--restarts", type=int, default=20, help="restarts of the 'pose x' rows")
     ap.add_argument("--restart-configs", default="default,ipopt")

@@ -154,19 +154,18 @@ def test_centering_term(panda):
 
 def test_manipulability_term():
     arm = robots.load("rexarm4")  # small: the Hessian of det(J^T J) stays cheap to build
-    rng = np.random.default_rng(4)
-    q, q0 = arm.random_configurations(2, rng=rng)
+    q = np.array([0.3, 0.5, 0.8, 0.6])  # inside the limits: a 1-dof family of solutions
     p = arm.fk(q)[:3, 3]
 
     def manip(x):
         J = arm.jacobian(x)
         return float(np.linalg.det(J.T @ J))
 
-    plain = optik.solve(arm, p, method="nlp", q0=q0, restarts=5)
-    dext = optik.solve(arm, p, method="nlp", q0=q0, restarts=5, manipulability=10.0)
+    plain = optik.solve(arm, p, method="nlp", q0=q + 0.1)
+    dext = optik.solve(arm, p, method="nlp", q0=q + 0.1, manipulability=1e3)
     assert plain.success and dext.success
     assert np.linalg.norm(arm.fk(dext.q)[:3, 3] - p) <= 1e-6
-    assert manip(dext.q) > manip(plain.q)
+    assert manip(dext.q) > 1.05 * manip(plain.q)
 
 
 def test_tasks_are_part_of_the_structure(monkeypatch):

@@ -178,3 +178,17 @@ def test_soft_task_values_and_penalty_are_parameters():
     assert s2["violation"] <= 1e-9 and prob.builds == 1
     with pytest.raises(optik.InvalidInputError, match=">= 0"):
         NLPProblem(panda, target=p, centering=-1.0)
+
+
+def test_default_qp_plugin_is_quiet(capfd):
+    from optik.solvers.nlp_problem import DEFAULT_QPSOL
+
+    panda = optik.robots.load("panda")
+    q = np.array([0.1, 0.3, -0.2, -1.8, 0.1, 1.7, 0.4])
+    c = panda.fk(q)[:3, 3] + np.array([0.03, 0.0, 0.0])
+    prob = NLPProblem(panda, [PositionBall(c, 0.02)], target=None,
+                      W=np.full(7, 2.0))  # a structure of its own: built here
+    _, st = prob.solve(q)
+    assert prob.options["qpsol"] == DEFAULT_QPSOL and st["violation"] <= 1e-9
+    out = capfd.readouterr()
+    assert "qpOASES" not in out.out and "qpOASES" not in out.err

@@ -124,8 +124,8 @@ OPTIONS = op.OptionSpec(
               "re-solves from where an elastic run stopped with the constraints unmet, the "
               "penalty x10 each"),
     op.Option("tasks", (), _tasks, "soft tasks (optik.tasks) added to the objective"),
-    op.Option("centering", 0.0, op.number(), "weight of the joint-centering term"),
-    op.Option("manipulability", 0.0, op.number(),
+    op.Option("centering", 0.0, op.number(strict=False), "weight of the joint-centering term"),
+    op.Option("manipulability", 0.0, op.number(strict=False),
               "weight of the manipulability term (maximised) of the target frame"),
 )
 _ALL = OPTIONS.extend(

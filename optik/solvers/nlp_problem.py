@@ -34,9 +34,12 @@ The building block of ``method="nlp"`` (:mod:`optik.solvers.nlp`), usable direct
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import sys
 import threading
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
 
 import casadi as ca
@@ -56,6 +59,8 @@ __all__ = ["NLP_SOLVERS", "NLPProblem", "default_solver_options"]
 NLP_SOLVERS = ("sqpmethod", "ipopt")
 #: QP plugins of the casadi wheel usable by ``sqpmethod`` (option ``qpsol``).
 QP_SOLVERS = ("qrqp", "qpoases", "osqp", "proxqp", "daqp")
+#: The QP plugin of ``sqpmethod`` by default (chosen by measurement: see :mod:`optik.solvers.nlp`).
+DEFAULT_QPSOL = "qpoases"
 
 FloatArray = NDArray[np.float64]
 
@@ -73,15 +78,16 @@ def default_solver_options(solver: str) -> dict[str, Any]:
     """The options the prototype passes to ``casadi.nlpsol`` for ``solver`` (quiet, tight).
 
     ``sqpmethod``: exact Hessian made positive definite by eigenvalue reflection, the QP
-    solved by ``qrqp``; ``ipopt``: silent, ``tol`` 1e-10.
+    solved by :data:`DEFAULT_QPSOL` (qpOASES); ``ipopt``: silent, ``tol`` 1e-10, the bounds
+    kept exactly (``bound_relax_factor`` 0).
 
     Raises:
         SolverNotFoundError: ``solver`` is not in :data:`NLP_SOLVERS`.
     """
     if solver == "sqpmethod":
         return {
-            "qpsol": "qrqp",
-            "qpsol_options": dict(_QP_DEFAULTS["qrqp"]),
+            "qpsol": DEFAULT_QPSOL,
+            "qpsol_options": dict(_QP_DEFAULTS[DEFAULT_QPSOL]),
             "hessian_approximation": "exact",
             "convexify_strategy": "eigen-reflect",
             "max_iter": 50,
@@ -103,6 +109,30 @@ def default_solver_options(solver: str) -> dict[str, Any]:
                       "acceptable_tol": 1e-8},
         }
     raise SolverNotFoundError(solver, NLP_SOLVERS, "nlpsol plugins with defaults in optik")
+
+
+@contextlib.contextmanager
+def _quiet_stdout(active: bool) -> Iterator[None]:
+    """Silence the C-level standard output (qpOASES prints its licence banner when made)."""
+    if not active:
+        yield
+        return
+    sys.stdout.flush()
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # no real file behind sys.stdout
+        fd = 1
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), fd)
+            try:
+                yield
+            finally:
+                sys.stdout.flush()
+                os.dup2(saved, fd)
+    finally:
+        os.close(saved)
 
 
 def _merge(base: dict[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
@@ -206,7 +236,8 @@ class NLPProblem:
         if solver_options is not None:
             if not isinstance(solver_options, Mapping):
                 raise InvalidOptionError("solver_options must be a dict", option="solver_options")
-            if solver_options.get("qpsol", "qrqp") != "qrqp":  # qrqp's own options do not apply
+            # the default QP plugin's own options do not apply to another one
+            if solver_options.get("qpsol", DEFAULT_QPSOL) != DEFAULT_QPSOL:
                 opts["qpsol_options"] = dict(_QP_DEFAULTS.get(solver_options["qpsol"], {}))
             opts = _merge(opts, solver_options)
         if solver == "sqpmethod" and opts.get("qpsol") not in QP_SOLVERS:
@@ -340,6 +371,10 @@ class NLPProblem:
 
     def _make_solver(self, nlp: dict[str, Any]) -> ca.Function:
         """The nlpsol, its functions generated as C and compiled (cached on disk) if possible."""
+        with _quiet_stdout(self.options.get("qpsol") == "qpoases"):
+            return self._make_solver_loud(nlp)
+
+    def _make_solver_loud(self, nlp: dict[str, Any]) -> ca.Function:
         solver = ca.nlpsol("optik_nlp", self.solver, nlp, self.options)
         self.backend = "casadi"
         use_c = self.robot._compile if self._codegen is None else self._codegen

@@ -3,7 +3,7 @@
 ``minimize 1/2 ||q - q_ref||^2_W + 1/2 sum ||e_task||^2 + centering + manipulability terms``
 subject to the target (a pose equality, or a position), the constraints of
 :mod:`optik.constraints`, and the joint limits as bounds; solved by ``sqpmethod`` (exact
-Hessian, eigen-reflected, QP plugin ``qrqp``; the default) or IPOPT.
+Hessian, eigen-reflected, QP plugin qpOASES; the default) or IPOPT.
 
 Options beyond the target: ``constraints=[...]`` (hard), ``tasks=[...]`` (soft, any
 :class:`optik.tasks.Task`: its weighted residual squared in the objective, targets as
@@ -25,17 +25,27 @@ Elastic continuation: with ``sqpmethod`` the constraint rows are l1-elastic (see
 the penalty function) is continued from where it stopped with the penalty x10, up to
 ``penalty_updates`` times (the penalty is a parameter of the program: nothing is rebuilt).
 
-Why the default is ``sqpmethod`` + ``qrqp`` (measured with ``benchmarks/nlp.py``, Panda, 100
-seeded targets, one start each, tight 1e-6 m / 1e-5 rad, Pinocchio-checked, one run, before
-the continuation was added; with it the sqpmethod rows rise to 55 % / 67 %):
-pose: qrqp 50 % at 0.98 ms median, qpOASES 55 % at 1.76 ms, IPOPT 52 % at 10.3 ms, IPOPT
-elastic 55 % at 3.2 ms; box (2 cm) + orientation (5 deg): qrqp 58 % at 1.12 ms, qpOASES 56 %
-at 1.22 ms, IPOPT 66 % at 19 ms; 20 restarts on the pose case: qrqp 100 % at 2.5 ms,
-qpOASES 99 % at 4.9 ms, IPOPT 100 % at 80 ms. Drake + SNOPT in the same run: 14 % at 2.9 ms
-(pose), 62 % at 2.0 ms (box + orientation). qrqp is the fastest per solve at a success rate
-within a few points of the best one-start rate, and the best with restarts; IPOPT's own work
-(~0.1 ms per iteration) makes it 5-10x slower. DAQP inside sqpmethod measured 35 % (it hits
-``max_iter`` often); OSQP and ProxQP are not exact enough at 1e-6 m.
+Why the default is ``sqpmethod`` + qpOASES (``benchmarks/nlp.py``: Panda, 100 seeded targets,
+one start each, tight 1e-6 m / 1e-5 rad, limits hard, Pinocchio-checked; one run on a shared
+2-core machine, median CPU time per solve; Drake + SNOPT in the same run):
+
+=====================  ==================  ==================  ==================
+solver                 pose                box 2 cm + 5 deg    20 restarts, pose
+=====================  ==================  ==================  ==================
+sqpmethod + qpOASES    58 %, 1.65 ms       64 %, 1.32 ms       100 %, 1.87 ms
+sqpmethod + qrqp       55 %, 1.53 ms       67 %, 1.94 ms       100 %, 1.63 ms
+IPOPT                  52 %, 8.35 ms       66 %, 5.94 ms       100 %, 14.4 ms
+Drake + SNOPT          14 %, 3.13 ms       62 %, 2.18 ms       --
+=====================  ==================  ==================  ==================
+
+qpOASES and qrqp are within a few points of each other (either way between cases); qpOASES
+is the faster on the constrained cases (box + orientation 0.61 of SNOPT's time, qrqp 0.89),
+which is where the margin over Drake is thinnest, so it is the default (its licence banner,
+printed when a solver is made, is silenced). IPOPT's own work (~0.1 ms per iteration) makes
+it 4-8x slower; ``solver="ipopt"`` keeps the bounds exact (``bound_relax_factor`` 0) so its
+answers pass the limit check. DAQP inside sqpmethod measured 35 % (it hits ``max_iter``
+often); OSQP and ProxQP are not exact enough for 1e-6 m. The elastic continuation
+(``penalty_updates=2``) raised sqpmethod's one-start rate from 50-58 % to 55-67 %.
 
 Success is decided outside the solver: the target reached in metres and radians (FK), every
 constraint's violation (numpy, from FK) at most ``tol_constraints``, the joint limits met.

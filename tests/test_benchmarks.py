@@ -67,3 +67,16 @@ def test_diffik_benchmark_runs(capsys):
     assert out["steps"]["fixed"]["optik_us"]["daqp"] > 0
     assert out["convergence"]["daqp"]["success"] == 1.0  # FK-checked inside the script
     assert "Part 2" in capsys.readouterr().out
+
+
+def test_nlp_benchmark_runs_without_drake(capsys):
+    pytest.importorskip("pinocchio")
+    if erd_robots_dir() is None:
+        pytest.skip("example-robot-data not installed")
+    out = load("nlp").main(["--quick", "--cases", "pose,keepout", "--configs", "default"])
+    assert set(out) == {"pose|default", "keepout|default"}  # no Drake rows: skipped
+    for row in out.values():  # success re-checked by Pinocchio inside the script
+        assert 0.0 <= row["success"] <= 1.0 and row["median_ms"] > 0
+        assert row["worst"] <= 1e-5  # what the solver claimed met the constraints
+    assert "ratio" in capsys.readouterr().out
+    assert load("nlp").drake_python("/nonexistent/python") is None

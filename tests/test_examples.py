@@ -21,7 +21,8 @@ def test_scripts_found():
                        "04_ur10_closed_form", "05_panda_compare", "06_panda_circle_diffik",
                        "07_planar20_redundancy", "08_priorities",
                        "09_planar5_jacobian_steps", "10_clik_schemes",
-                       "11_online_newton_compare"]
+                       "11_online_newton_compare", "12_constrained_reach",
+                       "13_one_pose_every_method"]
 
 
 @pytest.fixture(scope="module")
@@ -237,3 +238,40 @@ def test_online_newton_compare(run):
     assert newton["max_position_error"] < 1e-6 < pinv["max_position_error"] < 1e-3
     assert all(v["steps"] > 0 and v["median_step_time"] > 0 for v in c.values())
     assert any("QP" in k for k in c) == res["diffik"]
+
+
+def test_constrained_reach(run):
+    import optik
+    from optik.constraints import KeepOut
+
+    res, out = run("12_constrained_reach")
+    _check_figures(res, out)
+    robot = optik.robots.load("panda")
+    c, r = res["sphere"]
+    free, kept = res["box + cone"], res["box + cone + keep-out"]
+    assert free["met"] and kept["met"]  # box and cone by FK (the script's check)
+    assert free["clearance"] < 0  # the sphere sits on the free answer's elbow
+    assert kept["clearance"] >= -1e-6 and kept["result"].success
+    # independently of the script: FK of link 4 outside the sphere, the tip pointing down
+    q = kept["result"].q
+    assert np.linalg.norm(robot.fk(q, "link4")[:3, 3] - c) >= r - 1e-6
+    assert robot.fk(q)[2, 2] <= -math.cos(math.radians(10)) + 1e-6
+    assert KeepOut(c, r, points=[("link4", (0, 0, 0))]).violation(robot, q) <= 1e-6
+
+
+def test_one_pose_every_method(run):
+    import optik
+
+    res, out = run("13_one_pose_every_method")
+    _check_figures(res, out)
+    r = res["results"]
+    expected = {"newton", "dls", "transpose", "hybrid", "analytic", "lm", "auto", "nlp"}
+    assert expected <= set(r)
+    robot = optik.robots.load("ur10")
+    T = robot.fk(np.array([0.4, -1.1, 1.3, -0.6, 1.0, 0.2]))
+    for m in ("newton", "dls", "analytic", "lm", "nlp"):
+        assert r[m]["reached"] and r[m]["claimed"], m
+        Tq = robot.fk(r[m]["q"])  # re-checked here
+        assert np.linalg.norm(Tq[:3, 3] - T[:3, 3]) <= 1e-6, m
+    for v in r.values():  # no method claims a success the FK check rejects
+        assert v["reached"] or not v["claimed"]

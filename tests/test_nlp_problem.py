@@ -156,17 +156,39 @@ def test_options_and_structure_are_checked(panda):
     assert prob.builds == 1
 
 
-def test_prototype_benchmark_runs(capsys):
-    import importlib.util
-    import sys
-    from pathlib import Path
 
-    path = Path(__file__).resolve().parent.parent / "benchmarks" / "nlp_prototype.py"
-    spec = importlib.util.spec_from_file_location("bench_nlp_prototype", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    sys.modules.pop("bench_nlp_prototype", None)
-    out = mod.main(["--n", "3", "--case", "keepout", "--configs", "sqp-qrqp-vm"])
-    rate, ms = out["sqp-qrqp-vm"]
-    assert 0.0 <= rate <= 1.0 and ms > 0
-    assert "success" in capsys.readouterr().out
+def test_soft_task_values_and_penalty_are_parameters():
+    from optik.tasks import JointTask, PostureTask
+
+    panda = optik.robots.load("panda")
+    q = np.array([0.1, 0.3, -0.2, -1.8, 0.1, 1.7, 0.4])
+    p = panda.fk(q)[:3, 3]
+    qa, qb = q + 0.3, q - 0.3
+    prob = NLPProblem(panda, target=p, tasks=[PostureTask(qa, weight=3.0)])
+    xa, _ = prob.solve(q)
+    xb, _ = prob.solve(q, tasks=[PostureTask(qb, weight=3.0)])
+    assert prob.builds == 1
+    for x in (xa, xb):  # the hard target holds, by FK
+        assert np.linalg.norm(panda.fk(x)[:3, 3] - p) <= 1e-6
+    assert np.linalg.norm(xa - qa) < np.linalg.norm(xb - qa)
+    assert np.linalg.norm(xb - qb) < np.linalg.norm(xa - qb)
+    with pytest.raises(optik.InvalidInputError, match="structure"):
+        prob.update(tasks=[JointTask(0, 0.2)])
+    _, s2 = prob.solve(q, tasks=[PostureTask(qb, weight=3.0)], penalty=1e4)
+    assert s2["violation"] <= 1e-9 and prob.builds == 1
+    with pytest.raises(optik.InvalidInputError, match=">= 0"):
+        NLPProblem(panda, target=p, centering=-1.0)
+
+
+def test_default_qp_plugin_is_quiet(capfd):
+    from optik.solvers.nlp_problem import DEFAULT_QPSOL
+
+    panda = optik.robots.load("panda")
+    q = np.array([0.1, 0.3, -0.2, -1.8, 0.1, 1.7, 0.4])
+    c = panda.fk(q)[:3, 3] + np.array([0.03, 0.0, 0.0])
+    prob = NLPProblem(panda, [PositionBall(c, 0.02)], target=None,
+                      W=np.full(7, 2.0))  # a structure of its own: built here
+    _, st = prob.solve(q)
+    assert prob.options["qpsol"] == DEFAULT_QPSOL and st["violation"] <= 1e-9
+    out = capfd.readouterr()
+    assert "qpOASES" not in out.out and "qpOASES" not in out.err

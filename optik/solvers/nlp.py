@@ -1,20 +1,62 @@
 """The ``nlp`` method: IK as one CasADi nonlinear program with hard constraints.
 
-``minimize 1/2 ||q - q_ref||^2_W`` subject to the target (a pose equality, or a position),
-the constraints of :mod:`optik.constraints`, and the joint limits as bounds; solved by
-``sqpmethod`` (exact Hessian, eigen-reflected, QP plugin ``qrqp`` by default) or IPOPT.
+``minimize 1/2 ||q - q_ref||^2_W + 1/2 sum ||e_task||^2 + centering + manipulability terms``
+subject to the target (a pose equality, or a position), the constraints of
+:mod:`optik.constraints`, and the joint limits as bounds; solved by ``sqpmethod`` (exact
+Hessian, eigen-reflected, QP plugin qpOASES; the default) or IPOPT.
+
+Options beyond the target: ``constraints=[...]`` (hard), ``tasks=[...]`` (soft, any
+:class:`optik.tasks.Task`: its weighted residual squared in the objective, targets as
+parameters), ``centering=w`` (``w/2 sum ((q_i - mid_i) / range_i)^2`` over the joints with
+finite limits), ``manipulability=w`` (``-w det(J J^T)`` of the target frame's Jacobian,
+Yoshikawa's measure squared, maximised), ``W``/``q_ref`` (the regularisation),
+``solver``/``solver_options``, ``penalty``/``penalty_updates`` (the elastic rows).
 
 One :class:`~optik.solvers.nlp_problem.NLPProblem` is built per robot, constraint structure,
-solver and options, and cached: a new target or new constraint values of the same structure
-re-solve the same program (parameters and bounds change, nothing is rebuilt). Seeded restarts
-within the limits stop at the first success.
+soft-task structure, secondary-term weights, solver and options, and cached: a new target or
+new constraint/task values of the same structure re-solve the same program (parameters and
+bounds change, nothing is rebuilt). The cached program is shared by threads; its solves are
+serialised by a lock (an ``nlpsol`` is not re-entrant). Seeded restarts within the limits
+stop at the first success; ``timeout`` is checked between solves (one solve is bounded by
+the solver's ``max_iter``).
+
+Elastic continuation: with ``sqpmethod`` the constraint rows are l1-elastic (see
+:mod:`~optik.solvers.nlp_problem`); a run that stops with a slack left (a local minimum of
+the penalty function) is continued from where it stopped with the penalty x10, up to
+``penalty_updates`` times (the penalty is a parameter of the program: nothing is rebuilt).
+
+Why the default is ``sqpmethod`` + qpOASES (``benchmarks/nlp.py``: Panda, 100 seeded targets,
+one start each, tight 1e-6 m / 1e-5 rad, limits hard, Pinocchio-checked; one run on a shared
+2-core machine, median CPU time per solve; Drake + SNOPT in the same run):
+
+=====================  ==================  ==================  ==================
+solver                 pose                box 2 cm + 5 deg    20 restarts, pose
+=====================  ==================  ==================  ==================
+sqpmethod + qpOASES    58 %, 1.65 ms       64 %, 1.32 ms       100 %, 1.87 ms
+sqpmethod + qrqp       55 %, 1.53 ms       67 %, 1.94 ms       100 %, 1.63 ms
+IPOPT                  52 %, 8.35 ms       66 %, 5.94 ms       100 %, 14.4 ms
+Drake + SNOPT          14 %, 3.13 ms       62 %, 2.18 ms       --
+=====================  ==================  ==================  ==================
+
+qpOASES and qrqp are within a few points of each other (either way between cases); qpOASES
+is the faster on the constrained cases (box + orientation 0.61 of SNOPT's time, qrqp 0.89),
+which is where the margin over Drake is thinnest, so it is the default (its licence banner,
+printed when a solver is made, is silenced). IPOPT's own work (~0.1 ms per iteration) makes
+it 4-8x slower; ``solver="ipopt"`` keeps the bounds exact (``bound_relax_factor`` 0) so its
+answers pass the limit check. DAQP inside sqpmethod measured 35 % (it hits ``max_iter``
+often); OSQP and ProxQP are not exact enough for 1e-6 m. The elastic continuation
+(``penalty_updates=2``) raised sqpmethod's one-start rate from 50-58 % to 55-67 %.
 
 Success is decided outside the solver: the target reached in metres and radians (FK), every
 constraint's violation (numpy, from FK) at most ``tol_constraints``, the joint limits met.
-Statuses: ``converged`` (success); ``infeasible`` (at least three starts, or the solver
-itself, found no point meeting the constraints: the largest violation and the slack are in
-``info``); ``stalled`` (one or two starts came to rest where the constraints are not met);
-``max_iterations`` (the solver's limit); ``timeout``.
+Statuses: ``converged`` (success); ``infeasible`` (at least three starts found no point
+meeting the constraints: the largest violation and the slack are in ``info``); ``stalled``
+(one or two starts came to rest where the constraints are not met, or the solver's own
+success or local infeasibility (IPOPT) was rejected by the check); ``max_iterations``
+(the solver's limit); ``diverged`` (IPOPT's diverging iterates / invalid numbers);
+``timeout``. See :data:`RETURN_CODES`. ``res.info`` keeps the solver's ``return_status``, its
+statistics (``info["stats"]``, casadi's ``stats()`` without the per-iteration arrays), the
+largest constraint violation, the slack, the final penalty and the program's backend.
 """
 
 from __future__ import annotations
@@ -34,13 +76,13 @@ from ..constraints import Constraint
 from ..exceptions import InvalidInputError, InvalidOptionError
 from ..joints import default_start, same_configuration, wrap_into_limits
 from ..robot import Robot
-from ..tasks import make_task
+from ..tasks import Task, make_task
 from . import options as op
 from .nlp_problem import NLP_SOLVERS, NLPProblem
 from .registry import Method, register
 from .result import History, IKResult, Status
 
-__all__ = ["METHOD", "problem_for"]
+__all__ = ["METHOD", "RETURN_CODES", "problem_for"]
 
 FArr = NDArray[np.float64]
 #: A problem no start could satisfy is called infeasible after this many starts.
@@ -56,6 +98,18 @@ def _constraints(name: str, v: Any) -> tuple[Constraint, ...]:
             isinstance(c, Constraint) for c in v):
         raise InvalidOptionError(f"option {name} must be a list of optik.constraints "
                                  f"objects, got {v!r}", option=name)
+    return tuple(v)
+
+
+def _tasks(name: str, v: Any) -> tuple[Task, ...]:
+    if v is None:
+        return ()
+    if isinstance(v, Task):
+        return (v,)
+    if not isinstance(v, Sequence) or isinstance(v, str) or not all(
+            isinstance(t, Task) for t in v):
+        raise InvalidOptionError(f"option {name} must be a list of optik.tasks objects, got "
+                                 f"{v!r:.80}", option=name)
     return tuple(v)
 
 
@@ -75,6 +129,14 @@ OPTIONS = op.OptionSpec(
     op.Option("timeout", None, op.optional(op.number()), "time budget of the solve [s]"),
     op.Option("elastic", None, op.optional(op.boolean),
               "l1-elastic constraint rows (default: on for sqpmethod)"),
+    op.Option("penalty", 100.0, op.number(), "weight of the l1 penalty of the elastic slacks"),
+    op.Option("penalty_updates", 2, op.integer(minimum=0),
+              "re-solves from where an elastic run stopped with the constraints unmet, the "
+              "penalty x10 each"),
+    op.Option("tasks", (), _tasks, "soft tasks (optik.tasks) added to the objective"),
+    op.Option("centering", 0.0, op.number(strict=False), "weight of the joint-centering term"),
+    op.Option("manipulability", 0.0, op.number(strict=False),
+              "weight of the manipulability term (maximised) of the target frame"),
 )
 _ALL = OPTIONS.extend(
     op.Option("dedup_tol", 1e-4, op.number(), "two solutions closer than this are one"),
@@ -97,15 +159,20 @@ def _freeze(x: Any) -> Any:
 
 def problem_for(robot: Robot, target_kind: str | None, frame: str | None,
                 constraints: Sequence[Constraint], *, solver: str,
-                solver_options: Mapping[str, Any] | None, W: Any, elastic: bool | None
-                ) -> NLPProblem:
+                solver_options: Mapping[str, Any] | None, W: Any, elastic: bool | None,
+                tasks: Sequence[Task] = (), centering: float = 0.0,
+                manipulability: float = 0.0, penalty: float = 100.0) -> NLPProblem:
     """The cached program for this structure (built on first use).
 
-    ``target_kind`` is ``"pose"``, ``"position"`` or ``None`` (constraints only).
+    ``target_kind`` is ``"pose"``, ``"position"`` or ``None`` (constraints only). The key:
+    the target kind and frame, each constraint's and each soft task's structure, the solver
+    and its options, ``W``, ``elastic`` and the centering and manipulability weights.
     """
     w = None if W is None else np.asarray(W, dtype=float)
-    key = (target_kind, frame, tuple(c.structure() for c in constraints), solver,
-           _freeze(solver_options or {}), _freeze(w), elastic)
+    key = (target_kind, frame, tuple(c.structure() for c in constraints),
+           tuple(NLPProblem.task_structure(robot, t) for t in tasks), solver,
+           _freeze(solver_options or {}), _freeze(w), elastic, float(centering),
+           float(manipulability), float(penalty))
     per = _cache.get(robot)
     if per is not None and key in per:
         return per[key]
@@ -119,16 +186,41 @@ def problem_for(robot: Robot, target_kind: str | None, frame: str | None,
                 dummy = np.zeros(3)
             per[key] = NLPProblem(robot, constraints, target=dummy, frame=frame, W=w,
                                   solver=solver, solver_options=solver_options,
-                                  elastic=elastic)
+                                  elastic=elastic, tasks=tasks, centering=centering,
+                                  manipulability=manipulability, manipulability_frame=frame,
+                                  penalty=penalty)
         return per[key]
 
 
+#: The solvers' return codes (``stats()["return_status"]``, lower case) and their statuses;
+#: every other code (a step too small, a failed QP or restoration phase, ...) is ``stalled``.
+#: A code of success whose answer fails the FK check is ``stalled`` too.
+RETURN_CODES: dict[str, Status] = {
+    # sqpmethod
+    "maximum_iterations_exceeded": Status.MAX_ITERATIONS,
+    "search_direction_becomes_too_small": Status.STALLED,
+    "solve_succeeded": Status.STALLED,
+    # IPOPT
+    "solved_to_acceptable_level": Status.STALLED,
+    # a local infeasibility (a stationary point of the violation) from this start, not a proof:
+    # infeasible is said only after _INFEASIBLE_AFTER starts
+    "infeasible_problem_detected": Status.STALLED,
+    "maximum_cputime_exceeded": Status.TIMEOUT,
+    "maximum_walltime_exceeded": Status.TIMEOUT,
+    "diverging_iterates": Status.DIVERGED,
+    "invalid_number_detected": Status.DIVERGED,
+    "restoration_failed": Status.STALLED,
+    "error_in_step_computation": Status.STALLED,
+}
+
+
 def _status(stats: dict[str, Any]) -> Status:
+    """The common status of a run the FK check rejected, from the solver's return code."""
     rs = str(stats.get("return_status", "")).lower()
-    if "maximum" in rs or "max_iter" in rs:
+    if rs in RETURN_CODES:
+        return RETURN_CODES[rs]
+    if "maximum" in rs and "iter" in rs:
         return Status.MAX_ITERATIONS
-    if "infeasible" in rs:
-        return Status.INFEASIBLE
     return Status.STALLED
 
 
@@ -149,9 +241,11 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
         raise InvalidInputError("method 'nlp' needs a target or constraints (or both)")
     prob = problem_for(robot, kind, opts["frame"], cons, solver=opts["solver"],
                        solver_options=opts["solver_options"], W=opts["W"],
-                       elastic=opts["elastic"])
+                       elastic=opts["elastic"], tasks=opts["tasks"],
+                       centering=opts["centering"], manipulability=opts["manipulability"],
+                       penalty=opts["penalty"])
     tgt = None if task is None else np.asarray(target, dtype=float)
-    prob.update(cons, target=tgt)
+    soft = list(opts["tasks"])
     q_ref = None if opts["q_ref"] is None else as_configuration(opts["q_ref"], robot.dof,
                                                                  "q_ref")
     first = default_start(robot) if q0 is None else as_configuration(q0, robot.dof, "q0")
@@ -161,10 +255,11 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
     out: list[IKResult] = []
     best: IKResult | None = None
     total_iter = 0
-    s = 0
+    done = 0  # starts run
     for s in range(opts["restarts"] + 1):
         if s > 0 and deadline is not None and time.perf_counter() > deadline:
             break
+        done = s + 1
         if s == 0 and first is not None:
             start = first
         else:
@@ -174,8 +269,22 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
             start = rng.uniform(lo, hi)
         ts = time.perf_counter()
         ref = q_ref if q_ref is not None else (first if first is not None else start)
-        q, stats = prob.solve(start, q_ref=ref)
-        res = _package(robot, task, prob, q, stats, start, opts, ts if keep_all else t0)
+        # values and solve in one locked call: the cached program may be shared by threads
+        q, stats = prob.solve(start, q_ref=ref, constraints=cons, target=tgt, tasks=soft)
+        pen, iters = prob.penalty, int(stats.get("iter_count", 0) or 0)
+        for _ in range(opts["penalty_updates"] if prob.elastic else 0):
+            # an elastic run that stopped with a slack left: a local minimum of the penalty
+            # function with this penalty; continue from there with a larger one
+            if stats["slack"] <= opts["tol_constraints"] or (
+                    deadline is not None and time.perf_counter() > deadline):
+                break
+            pen *= 10.0
+            q, stats = prob.solve(q, q_ref=ref, constraints=cons, target=tgt, tasks=soft,
+                                  penalty=pen)
+            iters += int(stats.get("iter_count", 0) or 0)
+        stats["iter_count"], stats["penalty"] = iters, pen
+        res = _package(robot, task, prob, cons, q, stats, start, opts,
+                       ts if keep_all else t0)
         total_iter += res.iterations
         if keep_all:
             out.append(res)
@@ -189,7 +298,7 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
     if keep_all:
         return out
     assert best is not None
-    best.starts = s + 1
+    best.starts = done
     best.time = time.perf_counter() - t0
     best.info["total_iterations"] = total_iter
     unmet = (best.info["constraint_violation"] > opts["tol_constraints"]
@@ -198,8 +307,8 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
         # every start came to rest where the constraints (or the target) are not met: a
         # local minimum of the infeasibility; from enough starts, the set is infeasible
         evidence = (f"largest violation {best.info['constraint_violation']:.3g} (m / rad), "
-                    f"slack {best.info['slack']:.3g}, from {s + 1} start(s)")
-        if s + 1 >= _INFEASIBLE_AFTER or best.status == Status.INFEASIBLE:
+                    f"slack {best.info['slack']:.3g}, from {done} start(s)")
+        if done >= _INFEASIBLE_AFTER:
             best.status = Status.INFEASIBLE
             best.message = "no start met the constraints: " + evidence
         else:
@@ -212,16 +321,15 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
     return [best]
 
 
-def _package(robot: Robot, task: Any, prob: NLPProblem, q: FArr, stats: dict[str, Any],
-             start: FArr, opts: dict[str, Any], t0: float) -> IKResult:
+def _package(robot: Robot, task: Any, prob: NLPProblem, cons: Sequence[Constraint], q: FArr,
+             stats: dict[str, Any], start: FArr, opts: dict[str, Any], t0: float) -> IKResult:
     finite = bool(np.isfinite(q).all())
     if not finite:
         q = start.copy()
     q = wrap_into_limits(robot, q)
     within = robot.within_limits(q)
     # the constraints other than the target, checked from FK
-    extra = prob.constraints[1:] if task is not None else prob.constraints
-    viol = max([0.0, *(c.violation(robot, q) for c in extra)])
+    viol = max([0.0, *(c.violation(robot, q) for c in cons)])
     if task is not None:
         pos, ang = task.errors(robot, q)
     else:
@@ -235,7 +343,7 @@ def _package(robot: Robot, task: Any, prob: NLPProblem, q: FArr, stats: dict[str
             bool(stats.get("success", False)), "constraint_violation": viol,
             "slack": float(stats.get("slack", 0.0)), "objective": stats.get("f"),
             "violation_total": viol + pos + ang, "solver": prob.solver, "backend": prob.backend,
-            "builds": prob.builds}
+            "builds": prob.builds, "stats": _plain_stats(stats)}
     if ok:
         msg = "target reached and every constraint met (checked by FK)"
     elif not within:
@@ -247,6 +355,11 @@ def _package(robot: Robot, task: Any, prob: NLPProblem, q: FArr, stats: dict[str
                     orientation_error=ang, error_norm=err, within_limits=within,
                     history=History.single(q, err), time=time.perf_counter() - t0,
                     method="nlp", q0=start.copy(), info=info, message=msg)
+
+
+def _plain_stats(stats: dict[str, Any]) -> dict[str, Any]:
+    """The solver's statistics without its per-iteration arrays (kept small)."""
+    return {k: v for k, v in stats.items() if k != "iterations"}
 
 
 def _run(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None, opts: dict[str, Any]

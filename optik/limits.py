@@ -489,11 +489,11 @@ class LimitSet:
                          if type(lim) is not LinearConstraint]
         self._const_rows: list[tuple[int, str, Array, Array]] = [
             (i, lim.name, lim.A, lim.b) for i, lim in const]
+        self._G_const: Array | None = None
+        self._h_const: Array | None = None
         if const:
             self._G_const = np.vstack([lim.A for _, lim in const])
             self._h_const = np.concatenate([lim.b for _, lim in const])
-        else:
-            self._G_const = self._h_const = None
         self._inf = np.full(self._n, np.inf)
         self._none = np.full(self._n, -1, dtype=np.intp)
         # fast path (no evidence): only the built-in limits, their arrays read once here
@@ -562,17 +562,17 @@ class LimitSet:
         ub = self._inf.copy()
         lb_src = self._none.copy()
         ub_src = self._none.copy()
-        rate_lb = rate_ub = None
-        rate_lb_src = rate_ub_src = None
+        # the rate box (lb, ub, lb_src, ub_src), made by the first rate limit
+        rate: tuple[Array, Array, NDArray[np.intp], NDArray[np.intp]] | None = None
         blocks: list[tuple[int, str, Array, Array]] = []
         for i, lim in self._varying:
             box = lim.bounds(robot, qa, dt)
             if box is not None:
                 if lim.rate_limit:
-                    if rate_lb is None:
-                        rate_lb, rate_ub = -self._inf, self._inf.copy()
-                        rate_lb_src, rate_ub_src = self._none.copy(), self._none.copy()
-                    _tighten(rate_lb, rate_ub, rate_lb_src, rate_ub_src, box, i)
+                    if rate is None:
+                        rate = (-self._inf, self._inf.copy(), self._none.copy(),
+                                 self._none.copy())
+                    _tighten(*rate, box, i)
                 else:
                     _tighten(lb, ub, lb_src, ub_src, box, i)
             ineq = lim.inequalities(robot, qa, dt)
@@ -583,8 +583,8 @@ class LimitSet:
             mid = 0.5 * (lb[resolved] + ub[resolved])
             lb[resolved] = mid
             ub[resolved] = mid
-        if rate_lb is not None:  # rule 3: the position box clipped into the rate box
-            assert rate_ub is not None and rate_lb_src is not None and rate_ub_src is not None
+        if rate is not None:  # rule 3: the position box clipped into the rate box
+            rate_lb, rate_ub, rate_lb_src, rate_ub_src = rate
             low = lb < rate_lb  # the rate bound is the tighter lower bound
             high = ub > rate_ub
             over = ub < rate_lb  # the position box lies wholly below -vmax
@@ -623,8 +623,8 @@ class LimitSet:
                 bad = lb > ub
                 if bad.any():
                     lb[bad] = ub[bad] = 0.5 * (lb[bad] + ub[bad])
-        if dt is not None and self._vmax is not None:  # rule 3
-            vmin, vmax = self._vmin, self._vmax  # clip by hand: np.clip costs ~1 us more
+        vmin, vmax = self._vmin, self._vmax  # clip by hand: np.clip costs ~1 us more
+        if dt is not None and vmin is not None and vmax is not None:  # rule 3
             np.minimum(np.maximum(lb, vmin, out=lb), vmax, out=lb)
             np.minimum(np.maximum(ub, vmin, out=ub), vmax, out=ub)
         return StepConstraints(lb, ub, self._G_const, self._h_const, None, None,

@@ -216,7 +216,7 @@ def load_urdf(
     todo = [el for el in order if child_of(el) in keep_links]
     while todo:
         el = todo.pop()
-        name = el.get("name")  # type: ignore[assignment]
+        name = el.get("name")
         m_el = el.find("mimic")
         if m_el is None or el.get("type") == "fixed" or name in mimic:
             continue
@@ -291,7 +291,7 @@ def load_urdf(
         joints.append(
             Joint(
                 name=name,  # type: ignore[arg-type]
-                kind=jtype,  # type: ignore[arg-type]
+                kind=jtype,
                 parent=parent_link(el),
                 child=child,
                 origin=make_transform(matrix_from_rpy(rpy), xyz),

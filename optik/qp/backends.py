@@ -29,7 +29,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from ..exceptions import InvalidOptionError, SolverNotFoundError
+from ..exceptions import InvalidInputError, InvalidOptionError, SolverNotFoundError
 
 __all__ = [
     "INSTALL_HINTS",
@@ -106,6 +106,8 @@ class Backend(ABC):
 
     Attributes:
         name: The registry name (``"daqp"``, ``"qpsolvers:osqp"``, ...).
+        module: The Python module a native backend imports (whether it is installed is
+            checked by this name); ``""`` for the qpsolvers route.
         native: True when the solver's own Python API is called (no qpsolvers layer).
         exact: True for active-set solvers whose optimum is exact up to rounding (a residual
             of about 1e-9); False for first-order / interior-point ones at default tolerances.
@@ -115,6 +117,7 @@ class Backend(ABC):
     """
 
     name: ClassVar[str] = ""
+    module: ClassVar[str] = ""
     native: ClassVar[bool] = True
     exact: ClassVar[bool] = True
     tolerance: ClassVar[float] = 1e-6
@@ -186,12 +189,17 @@ class DaqpBackend(Backend):
         if p:
             bu[nb + m:] = b
             bl[nb + m:] = b
+        C: _Array
         if m and p:
             C = self._C
             C[:m] = G
             C[m:] = A
+        elif m and G is not None:
+            C = G
+        elif p and A is not None:
+            C = A
         else:
-            C = G if m else (A if p else self._C)
+            C = self._C
         if x0 is not None:
             x, _, flag, info = self._solve(H, c, C, bu, bl, self._sense, primal_start=x0,
                                            **self.options)
@@ -319,8 +327,8 @@ class QuadprogBackend(Backend):
         _reject_unknown(self.options, [], self.name)
         self._key: tuple[Any, ...] | None = None
 
-    def _layout(self, key: tuple[Any, ...], n: int, p: int, rows_g: _Array,
-                ilb: _Array, iub: _Array) -> None:
+    def _layout(self, key: tuple[Any, ...], n: int, p: int, rows_g: NDArray[np.intp],
+                ilb: NDArray[np.intp], iub: NDArray[np.intp]) -> None:
         """Constraint rows [A; -G (finite h); I (finite lb); -I (finite ub)], once per key."""
         self._key = key
         mg, nl, nu = rows_g.size, ilb.size, iub.size
@@ -339,7 +347,7 @@ class QuadprogBackend(Backend):
         p = 0 if A is None else A.shape[0]
         fl = None if lb is None else np.isfinite(lb)
         fu = None if ub is None else np.isfinite(ub)
-        fh = None if G is None else np.isfinite(h)
+        fh = None if G is None else np.isfinite(_rhs(h, "h"))
         key = (n, p, None if fl is None else fl.tobytes(), None if fu is None else fu.tobytes(),
                None if fh is None else fh.tobytes())
         if key != self._key:
@@ -353,13 +361,15 @@ class QuadprogBackend(Backend):
         if p:
             C[:p] = A
             d[:p] = b
-        if rg.size:
-            np.negative(G[rg] if rg.size != G.shape[0] else G, out=C[p_:g_])  # type: ignore[index]
-            np.negative(h[rg] if rg.size != h.shape[0] else h, out=d[p_:g_])  # type: ignore[index]
-        if ilb.size:
-            d[g_:l_] = lb[ilb] if ilb.size != n else lb  # type: ignore[index]
-        if iub.size:
-            np.negative(ub[iub] if iub.size != n else ub, out=d[l_:])  # type: ignore[index]
+        # the layout of this key has rows (indices) only where G, lb, ub are given
+        if rg.size and G is not None:
+            hg = _rhs(h, "h")
+            np.negative(G[rg] if rg.size != G.shape[0] else G, out=C[p_:g_])
+            np.negative(hg[rg] if rg.size != hg.shape[0] else hg, out=d[p_:g_])
+        if ilb.size and lb is not None:
+            d[g_:l_] = lb[ilb] if ilb.size != n else lb
+        if iub.size and ub is not None:
+            np.negative(ub[iub] if iub.size != n else ub, out=d[l_:])
         try:
             x, _, _, its, lam, _ = self._solve(H, -c, C.T, d, p)
         except ValueError as exc:
@@ -430,11 +440,13 @@ class QpsolversBackend(Backend):
               A: _Opt, b: _Opt, x0: _Opt) -> RawResult:
         """See :class:`Backend`."""
         qps = self._qps
-        if G is not None and not np.isfinite(h).all():  # some backends reject h = +inf
-            keep = np.isfinite(h)
-            Gf, hf = G[keep], h[keep]
-        else:
-            keep, Gf, hf = None, G, h
+        keep: NDArray[np.bool_] | None = None
+        Gf, hf = G, h
+        if G is not None:
+            hg = _rhs(h, "h")
+            if not np.isfinite(hg).all():  # some backends reject h = +inf
+                keep = np.isfinite(hg)
+                Gf, hf = G[keep], hg[keep]
         problem = qps.Problem(H, c, Gf, hf, A, b, lb, ub)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -449,8 +461,8 @@ class QpsolversBackend(Backend):
             status, text = self._why(sol)
             return x, status or "", None, None, None, -1, f"{self.solver}: {text or 'not found'}"
         z = sol.z
-        if keep is not None and z is not None:
-            z_full = np.zeros(G.shape[0])  # type: ignore[union-attr]
+        if keep is not None and z is not None and G is not None:  # keep is set only with G
+            z_full = np.zeros(G.shape[0])
             z_full[keep] = z
             z = z_full
         z_box = sol.z_box if (lb is not None or ub is not None) else None
@@ -487,7 +499,7 @@ def available_backends() -> list[str]:
     Returns:
         Sorted names; each also works as ``"qpsolvers:NAME"`` when qpsolvers has it.
     """
-    names = {k for k, cls in NATIVE.items() if _installed(cls.module)}  # type: ignore[attr-defined]
+    names = {k for k, cls in NATIVE.items() if _installed(cls.module)}
     names.update(_qpsolvers_available())
     return sorted(names)
 
@@ -528,7 +540,7 @@ def make_backend(name: str, options: Mapping[str, Any] | None = None, *,
     key = name.split(":", 1)[1] if via_qpsolvers else name
     key = key.strip().lower()
     if native and not via_qpsolvers and key in NATIVE \
-            and _installed(NATIVE[key].module):  # type: ignore[attr-defined]
+            and _installed(NATIVE[key].module):
         return NATIVE[key](options)
     if key in _qpsolvers_available():
         return QpsolversBackend(key, options)
@@ -543,6 +555,17 @@ def make_backend(name: str, options: Mapping[str, Any] | None = None, *,
 
 def _raise(name: str, have: list[str], hint: str) -> Backend:
     raise SolverNotFoundError(name, have, hint=hint, kind="QP backend")
+
+
+def _rhs(v: _Opt, name: str) -> _Array:
+    """The right-hand side ``v`` of a block of rows whose matrix is given (validated data has it).
+
+    Raises:
+        InvalidInputError: ``v`` is None: a matrix without its right-hand side.
+    """
+    if v is None:
+        raise InvalidInputError(f"{name} is None but its matrix is given: give both or neither")
+    return v
 
 
 def _finite_or_none(x: Any, n: int) -> _Opt:

@@ -182,6 +182,14 @@ def _amax(a: _Array) -> float:
 _BIG = 1e300  # stands for an infinite slack: 0 * _BIG = 0 where inf would give NaN
 
 
+def _rhs(v: _Array | None, name: str, matrix: str) -> _Array:
+    """The right-hand side ``v`` of the rows of ``matrix``, which a solution must carry."""
+    if v is None:
+        raise InvalidInputError(f"QPSolution has {matrix} but {name} is None: give {matrix} "
+                                f"and {name} together (or neither)")
+    return v
+
+
 @dataclass(eq=False, slots=True)
 class QPSolution:
     """The answer of a QP backend, with constraint residuals computed here from ``x``.
@@ -290,12 +298,13 @@ class QPSolution:
             su = _BIG if self.ub is None else np.minimum(self.ub - x, _BIG)
             sl = _BIG if self.lb is None else np.minimum(x - self.lb, _BIG)
             comp = max(comp, (up * su).max(), (lo * sl).max())
-        if m:
-            r += G.T.dot(z)  # type: ignore[union-attr]
-            slack = np.minimum(np.abs(self.h - G.dot(x)), _BIG)  # type: ignore[union-attr]
-            comp = max(comp, (np.abs(z) * slack).max(), (-z).max())  # type: ignore[operator]
-        if p:
-            r += A.T.dot(y)  # type: ignore[union-attr]
+        if G is not None and z is not None and m:  # (z is None and m) returned above
+            h = _rhs(self.h, "h", "G")
+            r += G.T.dot(z)
+            slack = np.minimum(np.abs(h - G.dot(x)), _BIG)
+            comp = max(comp, (np.abs(z) * slack).max(), (-z).max())
+        if A is not None and y is not None and p:  # (y is None and p) returned above
+            r += A.T.dot(y)
         return float(np.abs(r).max()), float(comp)
 
     @property
@@ -342,9 +351,10 @@ class QPSolution:
     @property
     def active_inequalities(self) -> NDArray[np.intp]:
         """Indices j with (G x)_j >= h_j − ``tol``."""
-        if self.G is None or not self.G.shape[0]:
+        G = self.G
+        if G is None or not G.shape[0]:
             return np.zeros(0, dtype=np.intp)
-        return np.flatnonzero(self.G @ self.x >= self.h - self.tol)
+        return np.flatnonzero(G @ self.x >= _rhs(self.h, "h", "G") - self.tol)
 
     @property
     def violated_bounds(self) -> NDArray[np.intp]:
@@ -359,13 +369,15 @@ class QPSolution:
     @property
     def violated_inequalities(self) -> NDArray[np.intp]:
         """Indices j with (G x)_j > h_j + ``tol`` (evidence)."""
-        if self.G is None or not self.G.shape[0]:
+        G = self.G
+        if G is None or not G.shape[0]:
             return np.zeros(0, dtype=np.intp)
-        return np.flatnonzero(self.G @ self.x > self.h + self.tol)
+        return np.flatnonzero(G @ self.x > _rhs(self.h, "h", "G") + self.tol)
 
     @property
     def violated_equalities(self) -> NDArray[np.intp]:
         """Indices k with |(A x)_k − b_k| > ``tol`` (evidence)."""
-        if self.A is None or not self.A.shape[0]:
+        A = self.A
+        if A is None or not A.shape[0]:
             return np.zeros(0, dtype=np.intp)
-        return np.flatnonzero(np.abs(self.A @ self.x - self.b) > self.tol)
+        return np.flatnonzero(np.abs(A @ self.x - _rhs(self.b, "b", "A")) > self.tol)

@@ -52,8 +52,12 @@ __all__ = [
     "zyz_rate_matrix",
 ]
 
-Sym = ca.SX | ca.MX | ca.DM
-"""A CasADi matrix type."""
+Sym = Any
+"""A CasADi matrix: ``SX``, ``MX`` or ``DM``, of the type of the arguments.
+
+Typed ``Any``: CasADi's stubs take each of the three types in a separate overload, so a
+union of them could be passed to no CasADi function without a cast.
+"""
 SymLike = Any
 """``SX``, ``MX``, ``DM`` or anything :func:`numpy.asarray` turns into floats."""
 

@@ -254,7 +254,9 @@ class Task(ABC):
         sym = ca.MX if isinstance(q, ca.MX) else ca.SX
         params = [*self._symbols(robot, sym), sym.sym("w", self.dim(robot))]
         values = [*self._parameter_values(robot), self.weight_vector(robot)]
-        return f.call([q, *params])[0], params, values
+        # all SX or all MX; CasADi's stubs type each in its own overload, never the union
+        args: list[Any] = [q, *params]
+        return f.call(args)[0], params, values
 
     # ------------------------------------------------------------------ QP
     def qp_objective(

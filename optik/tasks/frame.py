@@ -166,12 +166,12 @@ def _pose_residual(T: Any, Td: Any, error: str, jacobian: str, J_world: Any,
     if error == "body_twist":
         e6 = sym.body_twist(T, Td)
         return e6, (J_local() if geometric else None)
-    Jw = J_world() if geometric else None
     R, Rd = T[:3, :3], Td[:3, :3]
     e_o: Any = sym.orientation_error(R, Rd, error)
     e6 = ca.vertcat(Td[:3, 3] - T[:3, 3], e_o)
     if not geometric:
         return e6, None
+    Jw = J_world()
     J_o = Jw[3:, :]
     if error == "rpy":
         J_o = ca.mtimes(_inv3(sym.rpy_rate_matrix(sym.rpy_from_matrix(R))), J_o)

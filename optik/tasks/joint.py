@@ -89,7 +89,7 @@ class PostureTask(_PerJointWeights):
 
     def __init__(self, q_ref: ArrayLike, *, weight: ArrayLike = 1.0, gain: float = 1.0) -> None:
         super().__init__(gain=gain)
-        self.q_ref = q_ref  # type: ignore[assignment]
+        self.q_ref = q_ref
         self._w = _weights(weight, "weight")
 
     @property
@@ -144,7 +144,7 @@ class JointTask(Task):
         if isinstance(joint, bool) or not isinstance(joint, (str, int, np.integer)):
             raise InvalidInputError(f"joint must be a joint name or an index, got {joint!r:.60}")
         self.joint = joint
-        self.value = value  # type: ignore[assignment]
+        self.value = value
         w = _weights(weight, "weight")
         if w.shape != (1,):
             raise InvalidInputError(f"weight must be a scalar, got shape {w.shape}")

@@ -36,12 +36,13 @@ def _floats(text: str | None, n: int, default: Sequence[float], src: str, what: 
 
 
 def _attr_float(el: ET.Element | None, key: str, default: float, src: str, what: str) -> float:
-    if el is None or el.get(key) is None:
+    text = None if el is None else el.get(key)
+    if text is None:
         return default
     try:
-        v = float(el.get(key))  # type: ignore[arg-type]
+        v = float(text)
     except ValueError as exc:
-        raise URDFError(src, f"{what}: {key}={el.get(key)!r} is not a number") from exc
+        raise URDFError(src, f"{what}: {key}={text!r} is not a number") from exc
     if math.isnan(v):
         raise URDFError(src, f"{what}: {key} is NaN")
     return v
@@ -142,26 +143,42 @@ def load_urdf(
         if name is None or jtype is None:
             raise URDFError(src, "a <joint> has no name or no type")
         p_el, c_el = el.find("parent"), el.find("child")
-        if p_el is None or c_el is None or p_el.get("link") is None or c_el.get("link") is None:
+        p = None if p_el is None else p_el.get("link")
+        c = None if c_el is None else c_el.get("link")
+        if p is None or c is None:
             raise URDFError(src, f"joint {name!r} has no parent or child link")
-        p, c = p_el.get("link"), c_el.get("link")
         for ln in (p, c):
             if ln not in link_set:
                 raise URDFError(src, f"joint {name!r} refers to unknown link {ln!r}")
         if c in parent_of:
             raise UnsupportedJointError(src, name, f"closed loop: link {c!r} has two parents")
-        parent_of[c] = name  # type: ignore[index]
-        children[p].append(el)  # type: ignore[index]
+        parent_of[c] = name
+        children[p].append(el)
     roots = [n for n in links if n not in parent_of]
     if len(roots) != 1:
         raise URDFError(src, f"expected one root link, found {roots or 'none (a cycle)'}")
     root_link = roots[0]
 
+    def link_of(el: ET.Element, tag: str) -> str:
+        """The ``link`` of the <parent> or <child> of joint ``el`` (checked above for each)."""
+        sub = el.find(tag)
+        link = None if sub is None else sub.get("link")
+        if link is None:
+            raise URDFError(src, f"joint {el.get('name')!r} has no parent or child link")
+        return link
+
     def child_of(el: ET.Element) -> str:
-        return el.find("child").get("link")  # type: ignore[union-attr,return-value]
+        return link_of(el, "child")
 
     def parent_link(el: ET.Element) -> str:
-        return el.find("parent").get("link")  # type: ignore[union-attr,return-value]
+        return link_of(el, "parent")
+
+    def name_of(el: ET.Element) -> str:
+        """The name of joint ``el`` (checked above for each)."""
+        name = el.get("name")
+        if name is None:
+            raise URDFError(src, "a <joint> has no name or no type")
+        return name
 
     def preorder(top: str) -> list[ET.Element]:
         """The joints below ``top``, depth first, in file order (iterative: any depth)."""
@@ -216,7 +233,7 @@ def load_urdf(
     todo = [el for el in order if child_of(el) in keep_links]
     while todo:
         el = todo.pop()
-        name = el.get("name")
+        name = name_of(el)
         m_el = el.find("mimic")
         if m_el is None or el.get("type") == "fixed" or name in mimic:
             continue
@@ -228,19 +245,19 @@ def load_urdf(
         off = _attr_float(m_el, "offset", 0.0, src, what)
         if not (math.isfinite(mult) and math.isfinite(off)):
             raise URDFError(src, f"{what}: multiplier and offset must be finite")
-        mimic[name] = (master, mult, off)  # type: ignore[index]
+        mimic[name] = (master, mult, off)
         m = joint_el.get(master)
         if m is None:
             raise UnsupportedJointError(
-                src, name, f"mimic of {master!r}, which is not a joint of the file")  # type: ignore[arg-type]
+                src, name, f"mimic of {master!r}, which is not a joint of the file")
         if m.get("type") == "fixed":
             raise UnsupportedJointError(
-                src, name, f"mimic of {master!r}, which is a fixed joint")  # type: ignore[arg-type]
+                src, name, f"mimic of {master!r}, which is a fixed joint")
         mc = child_of(m)
         if mc not in keep_links:
             if mc not in below:
                 raise UnsupportedJointError(
-                    src, name,  # type: ignore[arg-type]
+                    src, name,
                     f"mimic of {master!r}, which is not below base link {base_link!r}: choose "
                     "a base link above both joints")
             before = set(keep_links)
@@ -249,19 +266,19 @@ def load_urdf(
 
     joints: list[Joint] = []
     for el in order:
-        name = el.get("name")
+        name = name_of(el)
         child = child_of(el)
         if child not in keep_links:
             continue
         jtype = el.get("type")
         if jtype in ("floating", "planar"):
             raise UnsupportedJointError(
-                src, name,  # type: ignore[arg-type]
+                src, name,
                 f"type {jtype!r}: optik models fixed-base kinematics; select the part below "
                 f"it with base={child!r} (or another link below the joint)")
         if jtype not in _SUPPORTED:
             raise UnsupportedJointError(
-                src, name,  # type: ignore[arg-type]
+                src, name,
                 f"type {jtype!r}; supported: revolute, continuous, prismatic, fixed")
         what = f"joint {name!r}"
         o = el.find("origin")
@@ -290,7 +307,7 @@ def load_urdf(
             axis = axis / float(np.linalg.norm(axis))
         joints.append(
             Joint(
-                name=name,  # type: ignore[arg-type]
+                name=name,
                 kind=jtype,
                 parent=parent_link(el),
                 child=child,
@@ -299,7 +316,7 @@ def load_urdf(
                 lower=lower,
                 upper=upper,
                 velocity=vel,
-                mimic=mimic.get(name),  # type: ignore[arg-type]
+                mimic=mimic.get(name),
             )
         )
     try:

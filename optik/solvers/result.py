@@ -56,7 +56,7 @@ class History:
     def __init__(self, q: NDArray[np.float64], error: NDArray[np.float64]) -> None:
         self._q = q
         self._error = error
-        self._single: tuple | None = None
+        self._single: tuple[NDArray[np.float64], float] | None = None
 
     @classmethod
     def single(cls, q: NDArray[np.float64], error: float) -> History:
@@ -66,7 +66,10 @@ class History:
         return h
 
     def _materialize(self) -> None:
-        q, e = self._single  # type: ignore[misc]
+        single = self._single
+        if single is None:  # the callers check; nothing to make
+            return
+        q, e = single
         self._q = np.asarray(q, dtype=float).reshape(1, -1)
         self._error = np.array([float(e)])
         self._single = None

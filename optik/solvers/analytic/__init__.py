@@ -50,6 +50,13 @@ from ...exceptions import (
     ShapeError,
 )
 from ._base import AnalyticOutcome, AnalyticSolution, Cand, DHTable, FloatArray, finalize, inv
+from .compiled import (
+    AnalyticBatchResult,
+    ClosedForm,
+    closed_form,
+    closed_form_function,
+    solve_batch_analytic,
+)
 from .elbow import solve_elbow_offset
 from .planar import solve_planar_2r, solve_planar_wrist_4r
 from .polar import solve_rrp_polar
@@ -57,10 +64,15 @@ from .structure import Structure, match, structure_of, structures
 from .wrist6r import solve_spherical_wrist_6r, solve_ur_6r
 
 __all__ = [
+    "AnalyticBatchResult",
     "AnalyticOutcome",
     "AnalyticSolution",
+    "ClosedForm",
     "NoClosedFormError",
     "analytic_solve",
+    "closed_form",
+    "closed_form_function",
+    "solve_batch_analytic",
     "structure_of",
     "structures",
     "supports",

@@ -1,0 +1,491 @@
+"""The closed form of a robot as one compiled function: every branch, checked, in one C call.
+
+:func:`closed_form` builds, once per robot, two CasADi functions (one library)
+
+    ``(x, q0, par) -> (Q, info, best)``
+
+from the robot's structure (:mod:`._sx`, the DH lengths as constants) and its own FK
+(``robot.fk_expr()``), compiled through :mod:`optik.build`; one chooses the first solution,
+the other the one closest to ``q0``:
+
+* ``x``: the target, world frame: 16 numbers (the (4, 4) pose, row-major) for the pose
+  structures, 3 (a position) for the others;
+* ``q0`` (dof,): the start; the free joint of a continuous family is taken from it, and the
+  closest solution is measured to it (zeros when no start is given);
+* ``par`` = ``[unused, tol, phi]``: ``tol`` the FK check [m] / [rad]; ``phi`` the tool pitch
+  (planar_wrist_4r).
+
+Outputs, for the ``nb`` branches of the structure (fixed, see :attr:`ClosedForm.n_branches`):
+
+* ``Q`` (nb, dof): each branch's solution, revolute angles wrapped to (-pi, pi] and then
+  into the joint limits (:func:`optik.joints.wrap_into_limits`);
+* ``info`` (nb, 7): per branch ``[valid, within_limits, position_error, orientation_error,
+  label, bits, distance]``: ``valid`` is 1 for a branch that exists for this target, whose
+  FK (evaluated in the same C function) meets the target within ``tol`` and that is not a
+  duplicate (within 1e-9, angles modulo 2 pi) of an earlier valid branch; 0 otherwise.
+  ``label`` indexes :attr:`ClosedForm.labels`, ``bits`` are the singular bits of
+  :mod:`._sx`, ``distance`` (closest function only, else 0) the Euclidean distance to ``q0``
+  of the branch's representative nearest to ``q0`` within the limits (angles shifted by
+  whole turns);
+* ``best`` (dof + 1,): the chosen branch's index (-1: none valid; -2: a non-finite input) and
+  its configuration (for the closest function shifted by whole turns to the representative
+  nearest to ``q0`` within the limits). Valid branches within the limits are preferred.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import threading
+import time
+import weakref
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..._validate import as_array
+from ...build import BuildError, CompiledFunction, backend, build, c_name
+from ...exceptions import InvalidInputError, ShapeError
+from ..fast import BatchResult
+from ..result import Status
+from ._base import DHTable
+from ._sx import (
+    AXIS_FAMILY,
+    ELBOW_BOUNDARY,
+    POINT_FAMILY,
+    SHOULDER_COINCIDE,
+    SOLVERS_SX,
+    WRIST_FAMILY,
+    Branch,
+    wrap,
+)
+from .structure import Structure, match
+
+__all__ = ["AnalyticBatchResult", "ClosedForm", "closed_form", "closed_form_function",
+           "solve_batch_analytic"]
+
+_TWO_PI = 2.0 * math.pi
+_DEDUP_TOL = 1e-9
+_SLACK = 1e-12
+_LEN_REL_TOL = 1e-12
+#: Columns of the ``info`` output.
+INFO = ("valid", "within", "position_error", "orientation_error", "label", "bits", "distance")
+
+
+@dataclass(frozen=True)
+class ClosedForm:
+    """A robot's compiled closed form and what its outputs mean.
+
+    Attributes:
+        structure: The structure.
+        table: The robot's standard DH table.
+        function: The compiled ``(x, q0, par) -> (Q, info, best)`` choosing the first
+            solution (``distance`` 0).
+        closest: The same, choosing the solution closest to ``q0``.
+        labels: Branch labels, indexed by ``info[:, 4]``.
+        n_branches: Rows of ``Q`` and ``info``.
+        target_size: 16 (pose) or 3 (position).
+        free_joints: Singular bit -> the 0-based indices of the joints it leaves arbitrary.
+    """
+
+    structure: Structure
+    table: DHTable
+    function: CompiledFunction
+    closest: CompiledFunction
+    labels: tuple[str, ...]
+    n_branches: int
+    target_size: int
+    free_joints: dict[int, tuple[int, ...]]
+
+    def notes(self, bits: int) -> tuple[str | None, tuple[int, ...], bool]:
+        """``(singular note, free joints, continuous)`` of the singular ``bits`` of a branch."""
+        hit = _NOTES.get((self.structure.name, bits))
+        if hit is None:
+            hit = _NOTES[(self.structure.name, bits)] = _describe(self, bits)
+        return hit
+
+
+_NOTES: dict[tuple[str, int], tuple[str | None, tuple[int, ...], bool]] = {}
+
+_FREE = {  # structure -> {bit: free joints}
+    "planar_2r": {AXIS_FAMILY: (0,)},
+    "rrp_polar": {AXIS_FAMILY: (0,), POINT_FAMILY: (0, 1)},
+    "elbow_offset": {AXIS_FAMILY: (0,)},
+    "planar_wrist_4r": {AXIS_FAMILY: (0,)},
+    "spherical_wrist_6r": {WRIST_FAMILY: (3,), AXIS_FAMILY: (0,)},
+    "ur_6r": {WRIST_FAMILY: (5,), AXIS_FAMILY: (0,)},
+}
+
+_TEXT = {
+    ("ur_6r", WRIST_FAMILY): "wrist singular (sin q5 = 0): q6 arbitrary within the elbow's "
+                             "reach (axis 6 parallel to axes 2, 3, 4; q2, q3, q4 follow q6); "
+                             "q6 taken from q0 (else 0) when in reach, else the nearest "
+                             "value that puts the elbow mid-reach",
+    ("spherical_wrist_6r", WRIST_FAMILY): "wrist singular (q5 = 0 or pi): only q4 + q6 (or "
+                                          "q6 - q4) is determined; q4 taken from q0 (else 0)",
+    ("*", AXIS_FAMILY): "q1 arbitrary: the point on the base z axis; q1 taken from q0 "
+                        "(else 0)",
+    ("planar_2r", AXIS_FAMILY): "q1 arbitrary: target at the base (r = 0 with l1 = l2); "
+                                "q1 taken from q0 (else 0)",
+    ("rrp_polar", POINT_FAMILY): "q1, q2 arbitrary: target at the shoulder point (0, 0, d1), "
+                                 "q3 = 0; q1, q2 taken from q0 (else 0)",
+    ("*", SHOULDER_COINCIDE): "shoulder singular: the point at the shoulder offset's distance "
+                              "from the base z axis; left and right arm coincide",
+    ("*", ELBOW_BOUNDARY): "elbow on the workspace boundary (full stretch or folded): elbow "
+                           "up and elbow down coincide",
+}
+
+
+def _describe(cf: ClosedForm, bits: int) -> tuple[str | None, tuple[int, ...], bool]:
+    notes: list[str] = []
+    free: list[int] = []
+    for bit in (WRIST_FAMILY, POINT_FAMILY, AXIS_FAMILY, SHOULDER_COINCIDE, ELBOW_BOUNDARY):
+        if not bits & bit:
+            continue
+        if bit == AXIS_FAMILY and bits & POINT_FAMILY:
+            continue
+        text = _TEXT.get((cf.structure.name, bit)) or _TEXT.get(("*", bit))
+        if text:
+            notes.append(text)
+        free += [j for j in cf.free_joints.get(bit, ()) if j not in free]
+    return ("; ".join(notes) if notes else None), tuple(free), bool(free)
+
+
+# ---------------------------------------------------------------------------- building
+def _label_table(branches: list[Branch]) -> tuple[list[str], list[int]]:
+    """All labels a branch can have, and each branch's offset into the list."""
+    labels: list[str] = []
+    offsets = []
+    for b in branches:
+        offsets.append(len(labels))
+        labels += [", ".join(c) for c in itertools.product(*(opts for _, opts in b.parts))]
+    return labels, offsets
+
+
+def _label_index(b: Branch, offset: int) -> ca.SX:
+    idx = ca.SX(0)
+    stride = 1
+    for sel, opts in reversed(b.parts):
+        idx = idx + stride * sel
+        stride *= len(opts)
+    return offset + idx
+
+
+def _rigid(v: Any) -> np.ndarray | None:
+    return None if v is None else np.asarray(v, dtype=float)
+
+
+def _build(robot: Any, structure: Structure, table: DHTable, closest: bool
+           ) -> tuple[ca.Function, list[str]]:
+    dof = robot.dof
+    pose = structure.pose
+    n_x = 16 if pose else 3
+    x = ca.SX.sym("x", n_x)
+    q0 = ca.SX.sym("q0", dof)
+    par = ca.SX.sym("par", 3)
+    tol, phi = par[1], par[2]
+    Binv = _rigid(table.base_inv)
+    if pose:
+        Tw = ca.reshape(x, 4, 4).T
+        T0 = Tw if Binv is None else ca.mtimes(ca.DM(Binv), Tw)
+        if table.tool is not None:
+            Ti = np.linalg.inv(np.asarray(table.tool, dtype=float))
+            T0 = ca.mtimes(T0, ca.DM(Ti))
+        target = T0
+        p0 = T0[:3, 3]
+    else:
+        pw = x
+        p0 = pw if Binv is None else ca.mtimes(ca.DM(Binv[:3, :3]), pw) + ca.DM(Binv[:3, 3])
+        target = p0
+    scale = ca.fmax(table.size, ca.norm_2(p0))
+    ltol = _LEN_REL_TOL * ca.if_else(scale > 0, scale, 1.0)
+    branches = SOLVERS_SX[structure.name](table, target, q0, ltol, phi)
+    labels, offsets = _label_table(branches)
+
+    lo, hi, rev = robot.lower, robot.upper, robot.revolute
+    fk = ca.Function("fk", [robot.q_sym], [robot.fk_expr()])
+    if structure.target == "pitch":
+        Bw = np.eye(4) if table.base is None else np.asarray(table.base, dtype=float)
+        h = ca.sqrt(p0[0] ** 2 + p0[1] ** 2)
+        on_axis = h <= ltol
+        head = ca.if_else(on_axis, q0[0], ca.atan2(p0[1], p0[0]))
+        d0 = ca.vertcat(ca.cos(phi) * ca.cos(head), ca.cos(phi) * ca.sin(head), ca.sin(phi))
+        pitch_dir = ca.mtimes(ca.DM(Bw[:3, :3]), d0)
+
+    def errors(q: ca.SX) -> tuple[ca.SX, ca.SX]:
+        F = fk(q)
+        if pose:
+            dp = F[:3, 3] - Tw[:3, 3]
+            M = ca.mtimes(Tw[:3, :3].T, F[:3, :3])
+            s = 0.5 * ca.sqrt((M[2, 1] - M[1, 2]) ** 2 + (M[0, 2] - M[2, 0]) ** 2
+                              + (M[1, 0] - M[0, 1]) ** 2)
+            c = 0.5 * (M[0, 0] + M[1, 1] + M[2, 2] - 1.0)
+            return ca.norm_2(dp), ca.atan2(s, c)
+        if structure.target == "planar":
+            return ca.norm_2(F[:2, 3] - x[:2]), ca.SX(0)
+        pos = ca.norm_2(F[:3, 3] - x)
+        if structure.target == "pitch":
+            dd = ca.norm_2(F[:3, 0] - pitch_dir)
+            return pos, 2.0 * ca.asin(ca.fmin(1.0, 0.5 * dd))
+        return pos, ca.SX(0)
+
+    Qrows, within, errs, dist, shifted = [], [], [], [], []
+    for b in branches:
+        qw, qs = [], []
+        inside = ca.SX(1)
+        for j in range(dof):
+            v = b.q[j]
+            if rev[j]:
+                v = wrap(v)
+                if not (lo[j] <= -math.pi and hi[j] >= math.pi):  # (-pi, pi] not within
+                    fin_lo, fin_hi = math.isfinite(lo[j]), math.isfinite(hi[j])
+                    mid = 0.5 * (lo[j] + hi[j]) if fin_lo and fin_hi else (
+                        lo[j] if fin_lo else hi[j])
+                    cand = v + _TWO_PI * ca.floor((mid - v) / _TWO_PI + 0.5)
+                    v = ca.if_else(_inside(v, lo[j], hi[j]), v,
+                                   ca.if_else(_inside(cand, lo[j], hi[j]), cand, v))
+                    inside = ca.logic_and(inside, _inside(v, lo[j], hi[j]))
+                if not closest:
+                    qs.append(v)
+                    qw.append(v)
+                    continue
+                # the whole-turn shift of v nearest to q0[j], moved back within the limits
+                c = v + _TWO_PI * ca.floor((q0[j] - v) / _TWO_PI + 0.5)
+                if math.isfinite(hi[j]):
+                    c = ca.if_else(c > hi[j] + _SLACK, c - _TWO_PI, c)
+                if math.isfinite(lo[j]):
+                    c = ca.if_else(c < lo[j] - _SLACK, c + _TWO_PI, c)
+                if math.isfinite(lo[j]) or math.isfinite(hi[j]):
+                    c = ca.if_else(_inside(c, lo[j], hi[j]), c, v)
+                qs.append(c)
+            else:
+                inside = ca.logic_and(inside, _inside(v, lo[j], hi[j]))
+                qs.append(v)
+            qw.append(v)
+        qv = ca.vertcat(*qw)
+        Qrows.append(qv)
+        within.append(inside)
+        # FK of the branch's own expressions (sharing their sines and cosines with the
+        # closed form); the wrapped values differ by whole turns only
+        errs.append(errors(ca.vertcat(*b.q)))
+        qsv = ca.vertcat(*qs)
+        shifted.append(qsv)
+        dist.append(ca.norm_2(qsv - q0) if closest else ca.SX(0))
+
+    valid: list[ca.SX] = []
+    for i, b in enumerate(branches):
+        pos, ang = errs[i]
+        ok = ca.logic_and(b.ok, ca.logic_and(pos <= tol, ang <= tol))
+        for j in range(i):  # a duplicate of an earlier valid branch
+            ki, kj = b.key, branches[j].key
+            if ki and kj and sum(x != y for x, y in zip(ki, kj, strict=True)) != 1:
+                continue
+            d = Qrows[i] - Qrows[j]
+            m = ca.SX(0)
+            for k in range(dof):
+                dk = ca.fabs(d[k])
+                if rev[k]:  # both within limits of width <= 4 pi: |d| modulo 2 pi
+                    dk = ca.fmin(dk, ca.fmin(ca.fabs(dk - _TWO_PI), ca.fabs(dk - 2 * _TWO_PI)))
+                m = ca.fmax(m, dk)
+            ok = ca.logic_and(ok, ca.logic_not(ca.logic_and(valid[j], m <= _DEDUP_TOL)))
+        valid.append(ok)
+
+    finite = ca.SX(1)
+    for e in ca.vertsplit(ca.vertcat(x, q0, par)):
+        finite = ca.logic_and(finite, ca.fabs(e) < ca.inf)
+    best_i, best_s = ca.SX(-1), ca.SX(ca.inf)
+    for i in range(len(branches)):
+        score = ca.if_else(within[i], 0.0, 1e30) + (dist[i] if closest else i)
+        score = ca.if_else(valid[i], score, ca.inf)
+        better = score < best_s
+        best_i = ca.if_else(better, i, best_i)
+        best_s = ca.if_else(better, score, best_s)
+    best_i = ca.if_else(finite, best_i, -2)
+    q_best = ca.SX.zeros(dof)
+    for i in range(len(branches)):
+        q_best = q_best + ca.if_else(best_i == i, shifted[i] if closest else Qrows[i],
+                                     ca.SX.zeros(dof))
+    Q = ca.horzcat(*Qrows).T
+    info = ca.horzcat(*[ca.vertcat(valid[i], within[i], errs[i][0], errs[i][1],
+                                   _label_index(b, offsets[i]), b.bits, dist[i])
+                        for i, b in enumerate(branches)]).T
+    best = ca.vertcat(best_i, q_best)
+    name = c_name(f"optik_{robot.name}_closed_form_{structure.name}"
+                  + ("_closest" if closest else "_first"))
+    f = ca.Function(name, [x, q0, par], [ca.densify(Q), ca.densify(info), ca.densify(best)],
+                    ["x", "q0", "par"], ["Q", "info", "best"], {"cse": True})
+    return f, labels
+
+
+def _inside(v: ca.SX, lo: float, hi: float) -> ca.SX:
+    ok = ca.SX(1)
+    if math.isfinite(lo):
+        ok = ca.logic_and(ok, v >= lo - _SLACK)
+    if math.isfinite(hi):
+        ok = ca.logic_and(ok, v <= hi + _SLACK)
+    return ok
+
+
+_cache: weakref.WeakKeyDictionary[Any, tuple[Any, ClosedForm]] = weakref.WeakKeyDictionary()
+_lock = threading.Lock()
+
+
+def closed_form(robot: Any) -> ClosedForm:
+    """The robot's :class:`ClosedForm`, built (and compiled, on first use) once per robot.
+
+    Raises:
+        NoClosedFormError: The robot has no supported structure.
+    """
+    hit = _cache.get(robot)
+    model = robot.model
+    if hit is not None and hit[0] is model:
+        return hit[1]
+    structure, table = match(robot)
+    with _lock:
+        hit = _cache.get(robot)
+        if hit is not None and hit[0] is model:
+            return hit[1]
+        fns, labels = _functions(robot, structure, table)
+        cf = ClosedForm(structure, table, fns[0], fns[1], tuple(labels),
+                        fns[0].function.size1_out(0), 16 if structure.pose else 3,
+                        _FREE[structure.name])
+        _cache[robot] = (model, cf)
+        return cf
+
+
+def _functions(robot: Any, structure: Structure, table: DHTable
+               ) -> tuple[tuple[CompiledFunction, CompiledFunction], list[str]]:
+    """The first- and closest-solution functions, compiled into one library when possible."""
+    f0, labels = _build(robot, structure, table, closest=False)
+    f1, _ = _build(robot, structure, table, closest=True)
+    mats = ("Q", "info")
+    if getattr(robot, "_compile", True) and backend() != "casadi":
+        try:
+            lib = build([f0, f1], name=f0.name(), matrix_outputs=mats)
+            return (lib.function(f0.name(), matrix_outputs=mats),
+                    lib.function(f1.name(), matrix_outputs=mats)), labels
+        except BuildError:
+            pass
+    return (CompiledFunction(f0, compile=False, matrix_outputs=mats),
+            CompiledFunction(f1, compile=False, matrix_outputs=mats)), labels
+
+
+def closed_form_function(robot: Any, *, closest: bool = False) -> CompiledFunction:
+    """The compiled ``(x, q0, par) -> (Q, info, best)`` of ``robot`` (see the module doc).
+
+    Args:
+        robot: A robot with a closed-form structure.
+        closest: The function that chooses the solution closest to ``q0`` (else the first).
+    """
+    cf = closed_form(robot)
+    return cf.closest if closest else cf.function
+
+
+# ---------------------------------------------------------------------------- batches
+@dataclass
+class AnalyticBatchResult(BatchResult):
+    """:class:`~optik.solvers.fast.BatchResult` of the closed form, with every solution.
+
+    Attributes:
+        solutions: (N, nb, dof) every branch's configuration (meaningful where ``valid``).
+        valid: (N, nb) which branches are verified solutions (FK within ``tol``, distinct).
+        n_solutions: (N,) number of valid branches per target.
+        label: (N,) the label of the chosen branch (``None`` where unreachable).
+    """
+
+    solutions: np.ndarray
+    valid: np.ndarray
+    n_solutions: np.ndarray
+    label: np.ndarray
+
+
+def solve_batch_analytic(robot: Any, targets: ArrayLike, *, q0: ArrayLike | None = None,
+                         phi: float | None = None, tol: float = 1e-9) -> AnalyticBatchResult:
+    """Closed-form IK of many targets at once, the loop over targets in C.
+
+    Per target, the same answer as ``optik.solve(robot, T, method="analytic", q0=...)``: the
+    solution nearest to ``q0`` (given) or the first one within the limits (else the first);
+    a target without a verified solution gets the numpy closed form's best effort and status
+    ``unreachable``.
+
+    Args:
+        robot: A robot with a closed-form structure.
+        targets: (N, 4, 4) poses for the 6R structures, (N, 3) positions (or (N, 2) for
+            ``planar_2r``) for the others [m].
+        q0: One (dof,) start for all, (N, dof) starts, or ``None``.
+        phi: Tool pitch [rad] (``planar_wrist_4r`` only).
+        tol: FK check [m] / [rad].
+
+    Returns:
+        The :class:`AnalyticBatchResult`.
+
+    Raises:
+        NoClosedFormError, ShapeError, NonFiniteError, InvalidOptionError: As for
+            :func:`~optik.solvers.analytic.analytic_solve`.
+    """
+    from . import _pitch, analytic_solve
+
+    t0 = time.perf_counter()
+    cf = closed_form(robot)
+    st = cf.structure
+    phi = _pitch(st, str(robot.name), phi)
+    try:
+        X = np.asarray(targets, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(f"targets must be a numeric array ({exc})") from exc
+    if st.pose:
+        if X.ndim != 3 or X.shape[1:] != (4, 4):
+            raise ShapeError("targets", "(N, 4, 4)", X.shape)
+    elif st.target == "planar" and X.ndim == 2 and X.shape[1] == 2:
+        X = np.concatenate([X, np.zeros((X.shape[0], 1))], axis=1)
+    elif X.ndim != 2 or X.shape[1] != 3:
+        raise ShapeError("targets", "(N, 3)" + (" or (N, 2)" if st.target == "planar" else ""),
+                         X.shape)
+    X = np.ascontiguousarray(as_array(X, X.shape, "targets")).reshape(X.shape[0], -1)
+    n, dof = X.shape[0], robot.dof
+    if q0 is None:
+        starts, shared = np.zeros(dof), True
+    else:
+        qa = np.asarray(q0, dtype=float)
+        shared = qa.ndim == 1
+        starts = np.ascontiguousarray(as_array(qa, (dof,) if shared else (n, dof), "q0"))
+    par = np.array([0.0 if q0 is None else 1.0, float(tol), 0.0 if phi is None else phi])
+    fn = cf.function if q0 is None else cf.closest
+    Q, info, best = fn.batch(X, starts, par, broadcast=(False, shared, True))
+    idx = best[:, 0].astype(np.int64)
+    found = idx >= 0
+    rows = info[np.arange(n), np.maximum(idx, 0)]
+    q = np.ascontiguousarray(best[:, 1:])
+    pos, ang = rows[:, 2].copy(), rows[:, 3].copy()
+    within = found & (rows[:, 1] == 1.0)
+    labels = np.array([cf.labels[int(k)] if f else None for k, f in zip(rows[:, 4], found,
+                                                                         strict=True)],
+                      dtype=object)
+    for i in np.flatnonzero(~found):  # the slow path: best effort and message
+        target = X[i].reshape(4, 4) if st.pose else X[i]
+        out = analytic_solve(robot, target, phi=phi)
+        qi = out.best_effort if out.best_effort is not None else (
+            out.solutions[0].q if out.solutions else np.zeros(dof))
+        q[i] = qi
+        F = robot.fk(qi)
+        Tt = target if st.pose else None
+        if Tt is not None:
+            pos[i] = float(np.linalg.norm(F[:3, 3] - Tt[:3, 3]))
+            Mx = Tt[:3, :3].T @ F[:3, :3]
+            ang[i] = float(np.arccos(np.clip((np.trace(Mx) - 1) / 2, -1, 1)))
+        else:
+            k = 2 if st.target == "planar" else 3
+            pos[i] = float(np.linalg.norm(F[:k, 3] - target[:k]))
+            ang[i] = 0.0
+        within[i] = False
+    status = np.array([Status.CONVERGED if f else Status.UNREACHABLE for f in found],
+                      dtype=object)
+    valid = info[:, :, 0] == 1.0
+    return AnalyticBatchResult(
+        q=q, success=within, status=status, iterations=np.zeros(n, dtype=np.int64),
+        position_error=pos, orientation_error=ang, starts=np.ones(n, dtype=np.int64),
+        time=time.perf_counter() - t0, method="analytic", solutions=Q, valid=valid,
+        n_solutions=valid.sum(axis=1), label=labels)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import fields
 from typing import Any
 
 import numpy as np
@@ -100,12 +101,36 @@ _closed_form: Any = None  # optik.solvers.analytic.closed_form, imported on firs
 _check_pitch: Any = None
 
 
-class ClosedFormResult(IKResult):
-    """An :class:`IKResult` of a verified closed-form solution, its derived fields lazy.
+class _Lazy:
+    """A field computed on first access from the result's shared row (then stored)."""
 
-    The same fields as every result; ``error_norm``, ``history`` and ``info`` are made on
-    first access (a closed-form solve is so short that building them for each of 8 solutions
-    would cost more than the solve itself). Made by the fast path of the ``analytic`` method.
+    __slots__ = ("fn", "name")
+
+    def __init__(self, fn: Any) -> None:
+        self.fn = fn
+        self.name = fn.__name__
+
+    def __get__(self, obj: Any, cls: Any = None) -> Any:
+        if obj is None:
+            return self
+        d = obj.__dict__
+        try:
+            return d[self.name]
+        except KeyError:
+            v = d[self.name] = self.fn(obj)
+            return v
+
+    def __set__(self, obj: Any, value: Any) -> None:
+        obj.__dict__[self.name] = value
+
+
+class ClosedFormResult(IKResult):
+    """An :class:`IKResult` of a verified closed-form solution, its fields made on access.
+
+    The same fields as every result, read on first access from the row of the compiled
+    closed form's output it came from (a closed-form solve is so short that building 16
+    fields for each of 8 solutions would cost more than the solve itself). Made by the fast
+    path of the ``analytic`` method; pickles (and copies) as a plain :class:`IKResult`.
     """
 
     status = Status.CONVERGED
@@ -113,49 +138,74 @@ class ClosedFormResult(IKResult):
     starts = 1
     method = "analytic"
 
-    @property  # type: ignore[override]
-    def error_norm(self) -> float:
-        """``sqrt(position_error^2 + orientation_error^2)``."""
-        d = self.__dict__
-        en = d.get("_error_norm")
-        if en is None:
-            p, a = d["position_error"], d["orientation_error"]
-            en = d["_error_norm"] = math.sqrt(p * p + a * a)
-        return en
+    # _s = (q, row, context): row = info row [valid, within, pos, ang, label, bits, dist],
+    # context = (closed form, elapsed [s], q0, message, message outside the limits)
 
-    @error_norm.setter
-    def error_norm(self, value: float) -> None:
-        self.__dict__["_error_norm"] = value
+    @_Lazy
+    def q(self) -> np.ndarray:  # type: ignore[override]
+        """``q``, from the compiled row (see :class:`IKResult`)."""
+        return self._s[0]
 
-    @property  # type: ignore[override]
-    def history(self) -> History:
-        """The single iterate (the solution)."""
-        d = self.__dict__
-        h = d.get("_history")
-        if h is None:
-            h = d["_history"] = History.single(d["q"], self.error_norm)
-        return h
+    @_Lazy
+    def success(self) -> bool:  # type: ignore[override]
+        """``success``, from the compiled row (see :class:`IKResult`)."""
+        return self._s[1][1] == 1.0
 
-    @history.setter
-    def history(self, value: History) -> None:
-        self.__dict__["_history"] = value
+    within_limits = _Lazy(lambda self: self._s[1][1] == 1.0)
+    within_limits.name = "within_limits"
 
-    @property  # type: ignore[override]
-    def info(self) -> dict[str, Any]:
-        """Evidence: ``closed_form``, ``compiled``, and where it applies ``singular``.
+    @_Lazy
+    def position_error(self) -> float:  # type: ignore[override]
+        """``position_error``, from the compiled row (see :class:`IKResult`)."""
+        return self._s[1][2]
 
-        At a singularity ``singular`` says why; a continuous family adds ``continuous``
-        and ``free_joint``.
-        """
-        d = self.__dict__
-        inf = d.get("_info")
-        if inf is None:
-            inf = d["_info"] = _info(d["_cf"], d["_bits"])
-        return inf
+    @_Lazy
+    def orientation_error(self) -> float:  # type: ignore[override]
+        """``orientation_error``, from the compiled row (see :class:`IKResult`)."""
+        return self._s[1][3]
 
-    @info.setter
-    def info(self, value: dict[str, Any]) -> None:
-        self.__dict__["_info"] = value
+    @_Lazy
+    def error_norm(self) -> float:  # type: ignore[override]
+        """``error_norm``, from the compiled row (see :class:`IKResult`)."""
+        p, a = self._s[1][2], self._s[1][3]
+        return math.sqrt(p * p + a * a)
+
+    @_Lazy
+    def label(self) -> str:  # type: ignore[override]
+        """``label``, from the compiled row (see :class:`IKResult`)."""
+        return self._s[2][0].labels[int(self._s[1][4])]
+
+    @_Lazy
+    def time(self) -> float:  # type: ignore[override]
+        """``time``, from the compiled row (see :class:`IKResult`)."""
+        return self._s[2][1]
+
+    @_Lazy
+    def q0(self) -> Any:  # type: ignore[override]
+        """``q0``, from the compiled row (see :class:`IKResult`)."""
+        return self._s[2][2]
+
+    @_Lazy
+    def message(self) -> str:  # type: ignore[override]
+        """``message``, from the compiled row (see :class:`IKResult`)."""
+        return self._s[2][3] if self._s[1][1] == 1.0 else self._s[2][4]
+
+    @_Lazy
+    def history(self) -> History:  # type: ignore[override]
+        """``history``, from the compiled row (see :class:`IKResult`)."""
+        return History.single(self.q, self.error_norm)
+
+    @_Lazy
+    def info(self) -> dict[str, Any]:  # type: ignore[override]
+        """``closed_form``, ``compiled``; ``singular``, ``continuous``, ``free_joint``."""
+        return _info(self._s[2][0], int(self._s[1][5]))
+
+    def __reduce__(self) -> Any:
+        return (_plain, (IKResult, {f.name: getattr(self, f.name) for f in fields(IKResult)}))
+
+
+def _plain(cls: type, values: dict[str, Any]) -> IKResult:
+    return cls(**values)
 
 
 def _evaluate(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[str, Any],
@@ -230,10 +280,7 @@ def _run(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[str, 
     if not within:
         msg += "; outside the joint limits (no solution within them)"
     res = _new(ClosedFormResult)
-    res.__dict__ = {"q": best[1:], "success": within, "position_error": r[2],
-                    "orientation_error": r[3], "within_limits": within,
-                    "time": time.perf_counter() - t0, "label": cf.labels[int(r[4])], "q0": q0,
-                    "message": msg, "_cf": cf, "_bits": int(r[5])}
+    res._s = (best[1:], r, (cf, time.perf_counter() - t0, q0, msg, msg))
     return res
 
 
@@ -249,17 +296,11 @@ def _run_all(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[s
             if r[0] == 1.0 and (r[1] == 1.0 or not keep)]
     n = len(rows)
     msg = f"{n} solution{'s' if n != 1 else ''}"
-    outside = msg + "; outside the joint limits"
-    labels = cf.labels
-    elapsed = time.perf_counter() - t0
+    ctx = (cf, time.perf_counter() - t0, q0, msg, msg + "; outside the joint limits")
     results: list[IKResult] = []
     for i, r in rows:
-        w = r[1] == 1.0
         res = _new(ClosedFormResult)
-        res.__dict__ = {"q": Q[i], "success": w, "position_error": r[2],
-                        "orientation_error": r[3], "within_limits": w, "time": elapsed,
-                        "label": labels[int(r[4])], "q0": q0, "message": msg if w else outside,
-                        "_cf": cf, "_bits": int(r[5])}
+        res._s = (Q[i], r, ctx)
         results.append(res)
     return results
 

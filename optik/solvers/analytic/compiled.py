@@ -461,9 +461,8 @@ def solve_batch_analytic(robot: Any, targets: ArrayLike, *, q0: ArrayLike | None
     q = np.ascontiguousarray(best[:, 1:])
     pos, ang = rows[:, 2].copy(), rows[:, 3].copy()
     within = found & (rows[:, 1] == 1.0)
-    labels = np.array([cf.labels[int(k)] if f else None for k, f in zip(rows[:, 4], found,
-                                                                         strict=True)],
-                      dtype=object)
+    labels = np.array(cf.labels, dtype=object)[rows[:, 4].astype(np.int64)]
+    labels[~found] = None
     for i in np.flatnonzero(~found):  # the slow path: best effort and message
         target = X[i].reshape(4, 4) if st.pose else X[i]
         out = analytic_solve(robot, target, phi=phi)

@@ -1,0 +1,245 @@
+"""Closed-form IK: optik's compiled closed forms vs ``ur-analytic-ik``, and vs optik's numerics.
+
+    python3 benchmarks/analytic.py [--quick] [--n N] [--seed S]
+
+Part 1 (UR5, UR10; needs ``pip install ur-analytic-ik``, in the ``bench`` extra): the same
+poses (FK of seeded random configurations; a second set with the wrist singular, q5 = 0)
+solved by ``optik.solve_all(robot, T, method="analytic")`` and the peer's
+``inverse_kinematics(T)``, and the closest solution by ``optik.solve(..., q0=...)`` and the
+peer's ``inverse_kinematics_closest(T, *q0)`` (``q0`` the generating configuration plus
+0.1 rad noise). Reported: solutions per pose, poses without a solution, the worst FK error
+of any returned solution (evaluated by optik's ``robot.fk``: the same DH table), the time per
+pose for all solutions and for the closest one, from Python, each the best of several
+interleaved rounds over the whole pose set, and the ratio optik / peer (< 1: optik faster).
+The peer's UR10 table is the one of Universal Robots' CB3 DH page; optik's built-in ``ur10``
+differs (the FK mismatch is printed), so the UR10 rows use ``Robot.from_dh`` with the peer's
+table. ``solve_batch_analytic`` (the loop over poses in C) is timed too.
+
+Part 2 (PUMA 560, planar 2R, RRP polar, elbow arm, rexarm4): optik's closed form vs optik's
+own numerical ``solve_all`` (Newton from seeded restarts) on a few poses: whether both find
+the same solution sets (angles modulo 2 pi, 1e-6), and their times.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from collections.abc import Callable
+
+import numpy as np
+from _benchlib import environment
+
+import optik
+from optik.solvers.analytic import solve_batch_analytic
+
+H = math.pi / 2
+UR_ALPHA = [H, 0, 0, H, -H, 0]
+PEER_UR10 = ([0, -0.612, -0.5723, 0, 0, 0], [0.1273, 0, 0, 0.163941, 0.1157, 0.0922])
+
+
+def wrapped_distance(a: np.ndarray, b: np.ndarray) -> float:
+    d = np.asarray(a, float) - np.asarray(b, float)
+    return float(np.max(np.abs(np.remainder(d + math.pi, 2 * math.pi) - math.pi)))
+
+
+def fk_error(robot: optik.Robot, q: np.ndarray, T: np.ndarray) -> float:
+    F = robot.fk(np.asarray(q, dtype=float))
+    return float(max(np.abs(F[:3, 3] - T[:3, 3]).max(), np.abs(F[:3, :3] - T[:3, :3]).max()))
+
+
+def best_round(fns: list[Callable[[], object]], rounds: int) -> list[float]:
+    """Per function, the best wall time over ``rounds`` interleaved rounds [s]."""
+    best = [math.inf] * len(fns)
+    for _ in range(rounds):
+        for i, f in enumerate(fns):
+            t = time.perf_counter()
+            f()
+            best[i] = min(best[i], time.perf_counter() - t)
+    return best
+
+
+def ur_rows(name: str, robot: optik.Robot, peer: object, Q: np.ndarray, rounds: int,
+            rng: np.random.Generator) -> dict:
+    Ts = [robot.fk(q) for q in Q]
+    q0s = [q + 0.1 * rng.standard_normal(6) for q in Q]
+    mine = [optik.solve_all(robot, T, method="analytic") for T in Ts]
+    theirs = [peer.inverse_kinematics(T) for T in Ts]  # type: ignore[attr-defined]
+    row: dict = {"poses": len(Ts)}
+    row["optik_solutions"] = float(np.mean([sum(r.success for r in s) for s in mine]))
+    row["peer_solutions"] = float(np.mean([len(s) for s in theirs]))
+    row["optik_none"] = sum(not any(r.success for r in s) for s in mine)
+    row["peer_none"] = sum(len(s) == 0 for s in theirs)
+    row["optik_worst_fk"] = max((fk_error(robot, r.q, T) for s, T in zip(mine, Ts, strict=True)
+                                 for r in s if r.success), default=0.0)
+    row["peer_worst_fk"] = max((fk_error(robot, q, T) for s, T in zip(theirs, Ts, strict=True)
+                                for q in s), default=0.0)
+    # the same solution sets (the peer lists members of a singular family too)
+    same = 0
+    for s, t in zip(mine, theirs, strict=True):
+        a = [r.q for r in s if r.success]
+        same += len(a) == len(t) and all(min(wrapped_distance(x, y) for y in t) < 1e-6
+                                         for x in a)
+    row["same_sets"] = same
+    closest_mine = [optik.solve(robot, T, method="analytic", q0=q0) for T, q0 in
+                    zip(Ts, q0s, strict=True)]
+    closest_theirs = [peer.inverse_kinematics_closest(T, *q0)  # type: ignore[attr-defined]
+                      for T, q0 in zip(Ts, q0s, strict=True)]
+    agree = 0
+    for m, t in zip(closest_mine, closest_theirs, strict=True):
+        agree += bool(t) and m.success and wrapped_distance(m.q, t[0]) < 1e-6
+    row["closest_agree"] = agree
+
+    def all_optik() -> None:
+        for T in Ts:
+            optik.solve_all(robot, T, method="analytic")
+
+    def all_peer() -> None:
+        for T in Ts:
+            peer.inverse_kinematics(T)  # type: ignore[attr-defined]
+
+    def near_optik() -> None:
+        for T, q0 in zip(Ts, q0s, strict=True):
+            optik.solve(robot, T, method="analytic", q0=q0)
+
+    def near_peer() -> None:
+        for T, q0 in zip(Ts, q0s, strict=True):
+            peer.inverse_kinematics_closest(T, *q0)  # type: ignore[attr-defined]
+
+    Tarr = np.array(Ts)
+    Q0 = np.array(q0s)
+
+    def batch() -> None:
+        solve_batch_analytic(robot, Tarr, q0=Q0)
+
+    t = best_round([all_optik, all_peer, near_optik, near_peer, batch], rounds)
+    n = len(Ts)
+    row.update(all_optik_us=1e6 * t[0] / n, all_peer_us=1e6 * t[1] / n,
+               closest_optik_us=1e6 * t[2] / n, closest_peer_us=1e6 * t[3] / n,
+               batch_us=1e6 * t[4] / n)
+    row["all_ratio"] = row["all_optik_us"] / row["all_peer_us"]
+    row["closest_ratio"] = row["closest_optik_us"] / row["closest_peer_us"]
+    print(f"{name:22s} {n:5d} {row['optik_solutions']:5.2f} {row['peer_solutions']:5.2f} "
+          f"{row['optik_none']:4d} {row['peer_none']:4d} {row['optik_worst_fk']:9.1e} "
+          f"{row['peer_worst_fk']:9.1e} {same:5d} {agree:5d}   "
+          f"{row['all_optik_us']:6.2f} {row['all_peer_us']:6.2f} {row['all_ratio']:5.2f}   "
+          f"{row['closest_optik_us']:6.2f} {row['closest_peer_us']:6.2f} "
+          f"{row['closest_ratio']:5.2f}   {row['batch_us']:6.2f}")
+    return row
+
+
+def part1(n: int, rounds: int, seed: int) -> dict:
+    try:
+        import ur_analytic_ik
+    except ImportError:
+        print("ur-analytic-ik is not installed (pip install ur-analytic-ik, or "
+              "pip install -e '.[bench]'): part 1 skipped")
+        return {}
+    ur5 = optik.robots.load("ur5")
+    ur10_builtin = optik.robots.load("ur10")
+    ur10 = optik.Robot.from_dh(*PEER_UR10, alpha=UR_ALPHA, name="ur10_peer_table")
+    rng = np.random.default_rng(seed)
+    Qc = ur10.random_configurations(20, rng=rng)
+    mismatch = max(np.abs(np.asarray(ur_analytic_ik.ur10.forward_kinematics(*q))
+                          - ur10_builtin.fk(q)).max() for q in Qc)
+    same = max(np.abs(np.asarray(ur_analytic_ik.ur10.forward_kinematics(*q))
+                      - ur10.fk(q)).max() for q in Qc)
+    m5 = max(np.abs(np.asarray(ur_analytic_ik.ur5.forward_kinematics(*q)) - ur5.fk(q)).max()
+             for q in Qc)
+    print(f"FK of the peer vs optik: ur5 {m5:.1e}; ur10 vs optik's built-in ur10 {mismatch:.1e} "
+          f"(another table: d1 0.1273 vs 0.118, a2 -0.612 vs -0.6127, a3 -0.5723 vs -0.5716, "
+          f"d4 0.163941 vs 0.1639); ur10 vs from_dh(peer's table) {same:.1e}")
+    print(f"\n{'':22s} {'poses':>5s} {'sol/pose':>11s} {'no sol':>9s} {'worst FK err':>19s} "
+          f"{'same':>5s} {'clos.':>5s}   {'all solutions [us]':>20s}   "
+          f"{'closest [us]':>20s}   {'batch':>6s}")
+    print(f"{'':22s} {'':5s} {'optik':>5s} {'peer':>5s} {'optik':>4s} {'peer':>4s} "
+          f"{'optik':>9s} {'peer':>9s} {'sets':>5s} {'agree':>5s}   {'optik':>6s} {'peer':>6s} "
+          f"{'ratio':>5s}   {'optik':>6s} {'peer':>6s} {'ratio':>5s}   {'[us]':>6s}")
+    out = {}
+    for name, robot, peer in (("ur5", ur5, ur_analytic_ik.ur5),
+                              ("ur10", ur10, ur_analytic_ik.ur10)):
+        optik.solve_all(robot, robot.fk(np.zeros(6)), method="analytic")  # build once
+        optik.solve(robot, robot.fk(np.zeros(6)), method="analytic", q0=np.zeros(6))
+        Q = robot.random_configurations(n, rng=rng)
+        out[name] = ur_rows(name, robot, peer, Q, rounds, rng)
+        Qs = robot.random_configurations(max(10, n // 10), rng=rng)
+        Qs[:, 4] = 0.0
+        out[name + "_wrist_singular"] = ur_rows(name + " q5 = 0", robot, peer, Qs, rounds, rng)
+    return out
+
+
+def part2(n: int, restarts: int, seed: int) -> dict:
+    print(f"\noptik's closed form vs optik's numerical solve_all (newton, 1 + {restarts} "
+          "seeded starts, tol 1e-10), solutions compared modulo 2 pi (1e-6)")
+    print(f"{'robot':14s} {'poses':>5s} {'closed':>7s} {'numeric':>8s} {'same sets':>9s} "
+          f"{'closed [us]':>12s} {'numeric [ms]':>13s}")
+    out = {}
+    rng = np.random.default_rng(seed)
+    for name in ("puma560", "planar2r", "rrp_polar", "elbow_offset", "rexarm4"):
+        robot = optik.robots.load(name)
+        opts = {}
+        nc = nn = same = 0
+        tc = tn = 0.0
+        Q = robot.random_configurations(n, rng=rng)
+        for q in Q:
+            T = robot.fk(q)
+            if name == "puma560":
+                target = T
+            elif name == "planar2r":
+                target = T[:2, 3]
+            else:
+                target = T[:3, 3]
+            if name == "rexarm4":
+                p, x = T[:3, 3], T[:3, 0]
+                opts = {"phi": math.atan2(x[2], (x[0] * p[0] + x[1] * p[1]) / math.hypot(
+                    p[0], p[1]))}
+            t = time.perf_counter()
+            closed = [r for r in optik.solve_all(robot, target, method="analytic", **opts)
+                      if r.status == "converged"]
+            tc += time.perf_counter() - t
+            if name == "rexarm4":  # the pitch is not a task of the numerical methods
+                num = []
+                tn += 0.0
+            else:
+                t = time.perf_counter()
+                num = optik.solve_all(robot, target, method="newton", restarts=restarts,
+                                      seed=seed, tol=1e-10)
+                tn += time.perf_counter() - t
+            nc += len(closed)
+            nn += len(num)
+            if name == "rexarm4":
+                same += all(np.linalg.norm(robot.fk(r.q)[:3, 3] - target) < 1e-9
+                            for r in closed)
+                continue
+            # the numerical set may miss solutions outside the limits (it clamps nothing,
+            # but the starts are within the limits); compare the within-limits ones
+            a = [r.q for r in closed if r.within_limits]
+            b = [r.q for r in num if r.within_limits]
+            match = len(a) == len(b) and all(
+                min(wrapped_distance(x, y) for y in b) < 1e-6 for x in a)
+            same += match
+        row = {"poses": n, "closed": nc / n, "numeric": nn / n, "same_sets": same,
+               "closed_us": 1e6 * tc / n, "numeric_ms": 1e3 * tn / n}
+        out[name] = row
+        print(f"{name:14s} {n:5d} {row['closed']:7.2f} {row['numeric']:8.2f} {same:9d} "
+              f"{row['closed_us']:12.1f} {row['numeric_ms']:13.1f}"
+              + ("   (pitch target: closed form FK-checked only)" if name == "rexarm4" else ""))
+    return out
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="a short run (smoke test)")
+    ap.add_argument("--n", type=int, default=None, help="poses per UR robot (default 500)")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    n = args.n or (20 if args.quick else 500)
+    print(environment())
+    out = {"ur": part1(n, 3 if args.quick else 7, args.seed)}
+    out["textbook"] = part2(1 if args.quick else 8, 40 if args.quick else 200, args.seed)
+    return out
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

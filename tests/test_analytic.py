@@ -575,3 +575,281 @@ def test_classified_once_per_robot():
             match(bad)
         errs.append(ei.value)
     assert errs[0] is not errs[1] and str(errs[0]) == str(errs[1])
+
+
+# ---------------------------------------------------------------------------- compiled
+# The method path (optik.solve / solve_all, method="analytic") evaluates one compiled
+# function per robot (optik.solvers.analytic.compiled); checked here against the numpy
+# closed form above and, independently, against robot.fk.
+import optik  # noqa: E402
+from optik.solvers.analytic import closed_form, solve_batch_analytic  # noqa: E402
+
+FK_TOL = 1e-9
+
+
+@pytest.fixture(scope="module")
+def cbots():
+    return {n: robots.load(n) for n in ALL}
+
+
+def method_opts(phi):
+    return {} if phi is None else {"phi": phi}
+
+
+def pose_error(robot, q, T):
+    return float(np.abs(robot.fk(q) - T).max())
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_compiled_solutions_equal_the_numpy_closed_form(cbots, name):
+    robot = cbots[name]
+    assert closed_form(robot).function.function.n_in() == 3
+    for q in robot.random_configurations(15, rng=np.random.default_rng(17)):
+        T = robot.fk(q)
+        target, phi = target_of(name, T)
+        fast = optik.solve_all(robot, target, method="analytic", **method_opts(phi))
+        ref = analytic_solve(robot, target, phi=phi).solutions
+        assert len(fast) == len(ref) and fast
+        for r in fast:
+            assert r.status == "converged" and r.info["compiled"] and r.iterations == 0
+            assert reach_error(name, robot, r.q, T) < FK_TOL, r.label
+            assert r.position_error < FK_TOL and r.orientation_error < FK_TOL
+            assert r.within_limits == robot.within_limits(r.q) and r.success == r.within_limits
+            i = int(np.argmin([qdist(robot, r.q, s.q) for s in ref]))
+            assert qdist(robot, r.q, ref[i].q) < 1e-9 and r.label == ref[i].label
+        assert min(qdist(robot, r.q, q) for r in fast) < 1e-8
+        assert [r.label for r in fast] == [s.label for s in ref]  # the same order
+
+
+def ur_wrist_point_u(robot, q):
+    """Signed reach of the UR wrist point (frame-5 origin) along x1."""
+    T = robot.fk(q)
+    p5 = T[:3, 3] - robot.model.meta["dh"]["d"][5] * T[:3, 2]
+    return p5[0] * math.cos(q[0]) + p5[1] * math.sin(q[0])
+
+
+@pytest.mark.parametrize("name", ["ur5", "ur10", "puma560"])
+@pytest.mark.parametrize("q5", [0.0, math.pi, 1e-14, -1e-13, 1e-11, 1e-8])
+def test_every_pose_at_a_wrist_singularity_is_solved(cbots, name, q5):
+    robot = cbots[name]
+    free = 5 if name != "puma560" else 3
+    Q = robot.random_configurations(50 if q5 == 0.0 else 15, rng=np.random.default_rng(4))
+    Q[:, 4] = q5
+    for q in Q:
+        T = robot.fk(q)
+        sols = optik.solve_all(robot, T, method="analytic")
+        assert sols and all(s.status == "converged" for s in sols), q
+        for s in sols:
+            assert pose_error(robot, s.q, T) < FK_TOL, (s.label, q)
+        assert len({s.label for s in sols}) == len(sols)
+        if q5 in (0.0, math.pi):  # the family of q*'s shoulder, one result per elbow
+            fam = [s for s in sols if s.info.get("continuous")]
+            assert fam and len(fam) <= 4
+            assert all(s.info["free_joint"] == free and "wrist singular" in s.label
+                       for s in fam)
+
+
+@pytest.mark.parametrize("name", ["ur5", "puma560"])
+def test_singular_family_takes_the_free_joint_from_q0(cbots, name):
+    robot = cbots[name]
+    free = 5 if name == "ur5" else 3
+    q = np.array([0.3, -1.0, 1.2, 0.4, 0.0, 0.7] if name == "ur5" else
+                 [0.3, 0.5, -0.4, 0.4, 0.0, 0.7])  # within the limits
+    assert robot.within_limits(q)
+    T = robot.fk(q)
+    res = optik.solve(robot, T, method="analytic", q0=q)
+    assert res.success and qdist(robot, res.q, q) < 1e-9  # q* itself: its free joint is q0's
+    assert res.info["continuous"] and res.info["free_joint"] == free
+    assert "arbitrary" in res.info["singular"] or "determined" in res.info["singular"]
+    plain = optik.solve_all(robot, T, method="analytic")
+    fam = [s for s in plain if s.info.get("continuous")]
+    assert fam and any(s.q[free] == 0.0 for s in fam)  # without q0: 0 where in reach
+    rng = np.random.default_rng(8)
+    for v in rng.uniform(-math.pi, math.pi, 12):  # any q0: a verified representative
+        q0 = q.copy()
+        q0[free] = v
+        for s in optik.solve_all(robot, T, method="analytic", q0=q0):
+            assert s.status == "converged" and pose_error(robot, s.q, T) < FK_TOL
+
+
+@pytest.mark.parametrize("name", ["ur5", "ur10", "puma560", "elbow_offset"])
+@pytest.mark.parametrize("q3", [0.0, 1e-13, 1e-9, "straight"])
+def test_every_pose_at_the_elbow_singularity_is_solved(cbots, name, q3):
+    robot = cbots[name]
+    if q3 == "straight":  # PUMA: the forearm (a3, d4) in line with the upper arm
+        dh = robot.model.meta["dh"]
+        q3 = -math.atan2(dh["d"][3], dh["a"][2]) if name == "puma560" else 0.0
+    Q = robot.random_configurations(15, rng=np.random.default_rng(6))
+    Q[:, 2] = q3
+    for q in Q:
+        T = robot.fk(q)
+        target, _ = target_of(name, T)
+        sols = optik.solve_all(robot, target, method="analytic")
+        assert sols and all(s.status == "converged" for s in sols), q
+        for s in sols:
+            assert reach_error(name, robot, s.q, T) < FK_TOL
+
+
+@pytest.mark.parametrize("name", ["ur5", "ur10"])
+def test_ur_wrist_point_at_the_shoulder_offset_is_solved(cbots, name):
+    # the wrist point on the cylinder of radius d4 around the base axis: both shoulder
+    # branches coincide (u = 0); q2 found by bisection for several q1, q3, q4, q5, q6
+    robot = cbots[name]
+    rng = np.random.default_rng(12)
+    done = 0
+    for q in robot.random_configurations(30, rng=rng):
+        lo, hi = -math.pi, 0.0
+        q[1] = lo
+        ulo = ur_wrist_point_u(robot, q)
+        q[1] = hi
+        if ulo * ur_wrist_point_u(robot, q) > 0:
+            continue
+        for _ in range(80):
+            q[1] = 0.5 * (lo + hi)
+            if ur_wrist_point_u(robot, q) * ulo > 0:
+                lo = q[1]
+            else:
+                hi = q[1]
+        T = robot.fk(q)
+        for near in (0.0, 1e-10):
+            Tn = T.copy()
+            Tn[:3, 3] *= 1.0 + near
+            sols = optik.solve_all(robot, Tn, method="analytic")
+            assert sols and all(s.status == "converged" for s in sols)
+            for s in sols:
+                assert pose_error(robot, s.q, Tn) < FK_TOL
+        done += 1
+    assert done >= 5
+
+
+def test_wrist_centre_on_the_base_axis_is_a_q1_family():
+    # an elbow arm and a PUMA type with no shoulder offset, the point on the base axis
+    arm = robots.load("elbow_offset", d=0.0)
+    for q0 in (None, np.array([0.7, 0.0, 0.0])):
+        sols = optik.solve_all(arm, [0.0, 0.0, 1.2], method="analytic", q0=q0)
+        assert sols and all(s.info["continuous"] and s.info["free_joint"] == 0 for s in sols)
+        for s in sols:
+            assert s.q[0] == (0.0 if q0 is None else 0.7)
+            np.testing.assert_allclose(arm.fk(s.q)[:3, 3], [0, 0, 1.2], atol=1e-12)
+    puma = Robot.from_dh(a=[0, 0.4318, 0.0203, 0, 0, 0], d=[0.6718, 0, 0.0, 0.4318, 0, 0.05],
+                         alpha=[H, 0, -H, H, -H, 0], name="puma_no_offset")
+    q = np.array([0.0, 0.3, 0.0, 0.2, 0.5, 0.1])
+    T = puma.fk(q)
+    pw = T[:3, 3] - 0.05 * T[:3, 2]
+    T2 = T.copy()  # move the pose so that the wrist centre is on the base axis
+    T2[:3, 3] = [0.0, 0.0, pw[2]] + 0.05 * T[:3, 2]
+    sols = optik.solve_all(puma, T2, method="analytic", q0=np.array([0.4, 0, 0, 0, 0, 0]))
+    assert sols
+    for s in sols:
+        assert pose_error(puma, s.q, T2) < FK_TOL
+        assert s.info.get("free_joint") in (0, (0, 3), (3, 0)) and s.q[0] == 0.4
+
+
+@pytest.mark.parametrize("name", ["planar2r", "rrp_polar", "rexarm4"])
+def test_position_families_are_flagged_continuous(cbots, name):
+    robot = cbots[name]
+    if name == "planar2r":
+        sols = optik.solve_all(robot, [0.0, 0.0], method="analytic", q0=[0.5, 0.0])
+        assert len(sols) == 1 and sols[0].q[0] == 0.5
+    elif name == "rrp_polar":
+        sols = optik.solve_all(robot, [0.0, 0.0, 0.5], method="analytic", q0=[0.2, 0.3, 0.4])
+        assert len(sols) == 1 and sols[0].info["free_joint"] == (0, 1)
+        assert sols[0].q[0] == 0.2 and sols[0].q[1] == 0.3
+        sols = optik.solve_all(robot, [0.0, 0.0, 1.3], method="analytic")
+        assert len(sols) == 2
+    else:
+        sols = optik.solve_all(robot, [0.0, 0.0, 0.3], method="analytic", phi=0.2)
+        assert len(sols) == 4
+    assert all(s.info["continuous"] for s in sols)
+
+
+@pytest.mark.parametrize("name", ["ur5", "puma560", "elbow_offset", "planar2r"])
+def test_no_solution_called_valid_misses_the_target(cbots, name):
+    robot = cbots[name]
+    rng = np.random.default_rng(31)
+    for q in robot.random_configurations(25, rng=rng):
+        T = robot.fk(q)
+        T[:3, 3] *= rng.uniform(0.6, 1.6)  # reachable or not
+        target, _ = target_of(name, T)
+        for tol in (1e-9, 1e-15):
+            for s in optik.solve_all(robot, target, method="analytic", tol=tol):
+                if s.status == "converged":
+                    assert reach_error(name, robot, s.q, T) <= max(tol, 1e-15) * 4
+                else:
+                    assert not s.success and s.status in ("unreachable", "stalled")
+
+
+def nearest_distance(robot, q, q0):
+    """Euclidean distance from q0 to q shifted by whole turns, each joint within its limits."""
+    total = 0.0
+    for j in range(robot.dof):
+        if not robot.revolute[j]:
+            total += (q[j] - q0[j]) ** 2
+            continue
+        c = q[j] + 2 * np.pi * np.arange(-4, 5)
+        c = c[(c >= robot.lower[j] - 1e-12) & (c <= robot.upper[j] + 1e-12)]
+        total += float(np.min((c - q0[j]) ** 2)) if c.size else np.inf
+    return math.sqrt(total)
+
+
+@pytest.mark.parametrize("name", ["ur5", "ur10", "puma560", "elbow_offset", "planar2r"])
+def test_closest_is_the_argmin_over_all_solutions(cbots, name):
+    robot = cbots[name]
+    rng = np.random.default_rng(41)
+    for q, q0 in zip(robot.random_configurations(15, rng=rng),
+                     robot.random_configurations(15, rng=rng), strict=True):
+        T = robot.fk(q)
+        target, _ = target_of(name, T)
+        res = optik.solve(robot, target, method="analytic", q0=q0)
+        alls = [s for s in optik.solve_all(robot, target, method="analytic") if s.success]
+        assert res.success and robot.within_limits(res.q)
+        assert reach_error(name, robot, res.q, T) < FK_TOL
+        want = min(nearest_distance(robot, s.q, q0) for s in alls)
+        assert abs(float(np.linalg.norm(res.q - q0)) - want) < 1e-9
+        first = optik.solve(robot, target, method="analytic")  # no q0: the first one
+        assert qdist(robot, first.q, alls[0].q) < 1e-12
+
+
+def test_closest_and_sets_agree_with_ur_analytic_ik(cbots):
+    peer = pytest.importorskip("ur_analytic_ik")
+    robot = cbots["ur5"]
+    rng = np.random.default_rng(50)
+    agree = 0
+    Q = robot.random_configurations(30, rng=rng)
+    for q in Q:
+        T = robot.fk(q)
+        mine = [s.q for s in optik.solve_all(robot, T, method="analytic") if s.success]
+        theirs = peer.ur5.inverse_kinematics(T)
+        assert len(mine) == len(theirs)
+        for t in theirs:
+            assert min(qdist(robot, m, t) for m in mine) < 1e-9
+        q0 = q + 0.1 * rng.standard_normal(6)
+        res = optik.solve(robot, T, method="analytic", q0=q0)
+        agree += qdist(robot, res.q, peer.ur5.inverse_kinematics_closest(T, *q0)[0]) < 1e-9
+    assert agree >= 27
+
+
+@pytest.mark.parametrize("name", ["ur5", "puma560", "planar2r", "rrp_polar"])
+def test_batch_equals_single(cbots, name):
+    robot = cbots[name]
+    rng = np.random.default_rng(60)
+    Q = robot.random_configurations(12, rng=rng)
+    Ts = robot.fk(Q)
+    Ts[3, :3, 3] *= 5.0  # one unreachable target (all but rrp_polar)
+    targets = np.array([target_of(name, T)[0] for T in Ts])
+    starts = robot.random_configurations(12, rng=rng)
+    for q0 in (None, starts, starts[0]):
+        B = solve_batch_analytic(robot, targets, q0=q0)
+        assert B.q.shape == (12, robot.dof) and B.method == "analytic"
+        for i, t in enumerate(targets):
+            qi = None if q0 is None else (q0 if q0.ndim == 1 else q0[i])
+            r = optik.solve(robot, t, method="analytic", q0=qi)
+            assert np.array_equal(B.q[i], r.q), (i, B.q[i], r.q)
+            assert B.success[i] == r.success and B.status[i] == r.status
+            if r.status == "converged":
+                assert B.label[i] == r.label
+                n = sum(s.status == "converged" for s in optik.solve_all(
+                    robot, t, method="analytic", q0=qi))
+                assert B.n_solutions[i] == n
+    with pytest.raises(ShapeError):
+        solve_batch_analytic(robot, np.zeros((3, 5)))

@@ -853,3 +853,11 @@ def test_batch_equals_single(cbots, name):
                 assert B.n_solutions[i] == n
     with pytest.raises(ShapeError):
         solve_batch_analytic(robot, np.zeros((3, 5)))
+
+
+def test_solve_batch_analytic_through_optik_solve_batch(cbots):
+    robot = cbots["ur5"]
+    Q = robot.random_configurations(5, rng=np.random.default_rng(70))
+    B = optik.solve_batch(robot, robot.fk(Q), method="analytic", q0=Q)
+    assert B.method == "analytic" and B.success.all()
+    np.testing.assert_allclose(B.q, Q, atol=1e-9)  # each target's own q* is the closest

@@ -42,3 +42,17 @@ def test_c_loop_probe_runs():
         pytest.skip("no C compiler")
     out = load("probe_c_loop").main(["ur5", "--n", "20"])
     assert out["success"] >= 0.9  # every success re-checked by robot.fk inside the probe
+
+
+def test_analytic_benchmark_runs(capsys):
+    from optik.build import compiler
+
+    if compiler() is None:
+        pytest.skip("no C compiler")
+    out = load("analytic").main(["--quick", "--n", "8"])
+    for row in out["ur"].values():  # empty without ur-analytic-ik
+        assert row["optik_none"] == 0 and row["optik_worst_fk"] < 1e-9
+        assert row["all_optik_us"] > 0 and row["closest_optik_us"] > 0
+    assert set(out["textbook"]) == {"puma560", "planar2r", "rrp_polar", "elbow_offset",
+                                    "rexarm4"}
+    assert "closed form" in capsys.readouterr().out

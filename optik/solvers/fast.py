@@ -340,8 +340,9 @@ def solve_batch(robot: Robot, targets: ArrayLike, *, q0: ArrayLike | None = None
         robot: The robot.
         targets: (N, 4, 4) poses or (N, 3) positions of the tip (or ``frame``) [m].
         q0: One (dof,) start shared by all, (N, dof) starts, or ``None`` (the default start).
-        method: ``"auto"`` or ``"lm"`` run in C; any other registered method runs target by
-            target through :func:`optik.solve` (same options).
+        method: ``"auto"`` or ``"lm"`` run in C, ``"analytic"`` its compiled closed form
+            over all targets (:func:`~optik.solvers.analytic.solve_batch_analytic`); any
+            other registered method runs target by target through :func:`optik.solve`.
         workers: Threads (default: the number of CPU cores). The answers do not depend on
             it: target ``i`` uses a seed derived from ``seed`` and ``i`` (as long as no
             target runs into a time budget: ``timeout`` per target is ``None`` by default
@@ -361,6 +362,11 @@ def solve_batch(robot: Robot, targets: ArrayLike, *, q0: ArrayLike | None = None
         raise InvalidInputError(f"robot must be an optik.Robot, got {type(robot).__name__}")
     t0 = time.perf_counter()
     get(method)  # an unknown method raises here, listing the registered ones
+    if method == "analytic":  # the compiled closed form, its loop over targets in C
+        from .analytic import solve_batch_analytic
+
+        opts = get(method).validate(options)
+        return solve_batch_analytic(robot, targets, q0=q0, phi=opts["phi"], tol=opts["tol"])
     arr = np.asarray(targets, dtype=float) if not isinstance(targets, np.ndarray) else targets
     if arr.ndim == 3 and arr.shape[1:] == (4, 4):
         kind, tdim = "pose", 16

@@ -182,6 +182,7 @@ def part2(n: int, restarts: int, seed: int) -> dict:
         nc = nn = same = 0
         tc = tn = 0.0
         Q = robot.random_configurations(n, rng=rng)
+        first = True
         for q in Q:
             T = robot.fk(q)
             if name == "puma560":
@@ -194,6 +195,9 @@ def part2(n: int, restarts: int, seed: int) -> dict:
                 p, x = T[:3, 3], T[:3, 0]
                 opts = {"phi": math.atan2(x[2], (x[0] * p[0] + x[1] * p[1]) / math.hypot(
                     p[0], p[1]))}
+            if first:  # build (and compile) the closed form outside the timing
+                optik.solve_all(robot, target, method="analytic", **opts)
+                first = False
             t = time.perf_counter()
             closed = [r for r in optik.solve_all(robot, target, method="analytic", **opts)
                       if r.status == "converged"]

@@ -861,3 +861,20 @@ def test_solve_batch_analytic_through_optik_solve_batch(cbots):
     B = optik.solve_batch(robot, robot.fk(Q), method="analytic", q0=Q)
     assert B.method == "analytic" and B.success.all()
     np.testing.assert_allclose(B.q, Q, atol=1e-9)  # each target's own q* is the closest
+
+
+@pytest.mark.parametrize("name", ["ur5", "ur10"])
+def test_numpy_closed_form_reaches_every_wrist_singular_pose(bots, name):
+    # q6 = 0 may put the elbow out of reach: the representative then takes another q6
+    robot = bots[name]
+    Q = robot.random_configurations(150, rng=np.random.default_rng(4))
+    Q[:, 4] = 0.0
+    moved = 0
+    for q in Q:
+        T = robot.fk(q)
+        out = analytic_solve(robot, T)
+        assert out.reachable, q
+        for s in out.solutions:
+            assert np.abs(robot.fk(s.q) - T).max() < 1e-9
+        moved += any(s.singular and s.q[5] != 0.0 for s in out.solutions)
+    assert moved > 0  # the case the fix is for does occur

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from ...joints import wrap_angle
 from ._base import ROT_TOL, Cand, DHTable, failure, inv
 from ._subproblems import shoulder, two_link, zyz
 from .elbow import elbow_arm
@@ -71,10 +72,13 @@ def solve_ur_6r(t: DHTable, T: np.ndarray, phi: float | None, tol: float,
         s5 = math.hypot(w[0], w[1])
         if s5 <= ROT_TOL:
             q5 = math.atan2(0.0, w[2])
-            wrists: list[tuple[float, float, str, str | None]] = [(q5, 0.0, "wrist singular",
+            q6 = _singular_q6(t, T, q1, q5, abs(a2) + abs(a3), abs(abs(a2) - abs(a3)))
+            shown = "q6 = 0 shown" if q6 == 0.0 else (
+                f"q6 = {q6:.6g} shown (q6 = 0 puts the elbow out of reach)")
+            wrists: list[tuple[float, float, str, str | None]] = [(q5, q6, "wrist singular",
                        f"wrist singular (sin q5 = 0, q5 = {'0' if w[2] > 0 else 'pi'}): "
                        "q6 arbitrary (axis 6 parallel to axes 2, 3, 4; q2, q3, q4 follow q6); "
-                       "q6 = 0 shown")]
+                       + shown)]
         else:
             wrists = [(math.atan2(sg * s5, w[2]), math.atan2(-sg * w[1], sg * w[0]),
                        "wrist up" if sg > 0 else "wrist down", None) for sg in (1.0, -1.0)]
@@ -90,3 +94,35 @@ def solve_ur_6r(t: DHTable, T: np.ndarray, phi: float | None, tol: float,
                 out.append(Cand([q1, q2, q3, q234 - q2 - q3, q5, q6], [slab, elab, wlab],
                                 [n for n in (snote, enote, wnote) if n]))
     return out, (failure(fails) if fails and (clip or not out) else None)
+
+
+def _singular_q6(t: DHTable, T: np.ndarray, q1: float, q5: float, outer: float,
+                 inner: float) -> float:
+    """q6 of a UR wrist-singular family: 0 if the elbow then reaches, else nearest mid-reach.
+
+    At ``sin q5 = 0`` the frame-4 origin (in frame 1) is affine in ``(cos q6, sin q6)`` (a
+    circle of radius ``d5``): its squared distance from the shoulder is
+    ``A + Bc cos q6 + Bs sin q6``.
+    """
+    A1iT = inv(t.row(0, q1)) @ T
+    A5i = inv(t.row(4, q5))
+    d6 = t.d[5]
+
+    def p4(c: float, s: float) -> np.ndarray:
+        A6i = np.array([[c, s, 0.0, 0.0], [-s, c, 0.0, 0.0], [0.0, 0.0, 1.0, -d6],
+                        [0.0, 0.0, 0.0, 1.0]])  # inverse of Rz(q6) Tz(d6), affine in c, s
+        return (A1iT @ A6i @ A5i)[:2, 3]
+
+    P0 = p4(0.0, 0.0)
+    Pc, Ps = p4(1.0, 0.0) - P0, p4(0.0, 1.0) - P0
+    A = P0 @ P0 + 0.5 * (Pc @ Pc + Ps @ Ps)
+    Bc, Bs = 2.0 * P0 @ Pc, 2.0 * P0 @ Ps
+    r2 = A + Bc
+    if inner * inner <= r2 <= outer * outer:
+        return 0.0
+    B = math.hypot(Bc, Bs)
+    mid = 0.5 * (outer * outer + inner * inner)
+    dl = math.acos(min(1.0, max(-1.0, (mid - A) / max(B, 1e-300))))
+    bet = math.atan2(Bs, Bc)
+    c1, c2 = bet + dl, bet - dl
+    return float(wrap_angle(c1 if abs(wrap_angle(c1)) <= abs(wrap_angle(c2)) else c2))

@@ -9,11 +9,13 @@ solved by ``optik.solve_all(robot, T, method="analytic")`` and the peer's
 peer's ``inverse_kinematics_closest(T, *q0)`` (``q0`` the generating configuration plus
 0.1 rad noise). Reported: solutions per pose, poses without a solution, the worst FK error
 of any returned solution (evaluated by optik's ``robot.fk``: the same DH table), the time per
-pose for all solutions and for the closest one, from Python, each the best of several
-interleaved rounds over the whole pose set, and the ratio optik / peer (< 1: optik faster).
+pose for all solutions and for the closest one, from Python (per chunk of 10 poses the best
+of several rounds, the calls of both interleaved chunk by chunk), and the ratio optik / peer
+(< 1: optik faster).
 The peer's UR10 table is the one of Universal Robots' CB3 DH page; optik's built-in ``ur10``
 differs (the FK mismatch is printed), so the UR10 rows use ``Robot.from_dh`` with the peer's
-table. ``solve_batch_analytic`` (the loop over poses in C) is timed too.
+table. ``solve_batch_analytic`` (the loop over poses in C; the closest solution of each, one
+call for the whole set) is timed too.
 
 Part 2 (PUMA 560, planar 2R, RRP polar, elbow arm, rexarm4): optik's closed form vs optik's
 own numerical ``solve_all`` (Newton from seeded restarts) on a few poses: whether both find
@@ -49,15 +51,25 @@ def fk_error(robot: optik.Robot, q: np.ndarray, T: np.ndarray) -> float:
     return float(max(np.abs(F[:3, 3] - T[:3, 3]).max(), np.abs(F[:3, :3] - T[:3, :3]).max()))
 
 
-def best_round(fns: list[Callable[[], object]], rounds: int) -> list[float]:
-    """Per function, the best wall time over ``rounds`` interleaved rounds [s]."""
-    best = [math.inf] * len(fns)
-    for _ in range(rounds):
-        for i, f in enumerate(fns):
-            t = time.perf_counter()
-            f()
-            best[i] = min(best[i], time.perf_counter() - t)
-    return best
+def best_round(fns: list[Callable[[int, int], object]], n: int, rounds: int,
+               chunk: int = 10) -> list[float]:
+    """Per function, the total over chunks of poses of the best of ``rounds`` times [s].
+
+    ``fn(a, b)`` runs poses ``a:b``; the functions are interleaved chunk by chunk, so that a
+    burst of load on a shared machine hits all of them alike, and the best round per chunk
+    is kept.
+    """
+    total = [0.0] * len(fns)
+    for a in range(0, n, chunk):
+        b = min(n, a + chunk)
+        best = [math.inf] * len(fns)
+        for _ in range(rounds):
+            for i, f in enumerate(fns):
+                t = time.perf_counter()
+                f(a, b)
+                best[i] = min(best[i], time.perf_counter() - t)
+        total = [x + y for x, y in zip(total, best, strict=True)]
+    return total
 
 
 def ur_rows(name: str, robot: optik.Robot, peer: object, Q: np.ndarray, rounds: int,
@@ -91,29 +103,32 @@ def ur_rows(name: str, robot: optik.Robot, peer: object, Q: np.ndarray, rounds: 
         agree += bool(t) and m.success and wrapped_distance(m.q, t[0]) < 1e-6
     row["closest_agree"] = agree
 
-    def all_optik() -> None:
-        for T in Ts:
+    def all_optik(a: int, b: int) -> None:
+        for T in Ts[a:b]:
             optik.solve_all(robot, T, method="analytic")
 
-    def all_peer() -> None:
-        for T in Ts:
+    def all_peer(a: int, b: int) -> None:
+        for T in Ts[a:b]:
             peer.inverse_kinematics(T)  # type: ignore[attr-defined]
 
-    def near_optik() -> None:
-        for T, q0 in zip(Ts, q0s, strict=True):
+    def near_optik(a: int, b: int) -> None:
+        for T, q0 in zip(Ts[a:b], q0s[a:b], strict=True):
             optik.solve(robot, T, method="analytic", q0=q0)
 
-    def near_peer() -> None:
-        for T, q0 in zip(Ts, q0s, strict=True):
+    def near_peer(a: int, b: int) -> None:
+        for T, q0 in zip(Ts[a:b], q0s[a:b], strict=True):
             peer.inverse_kinematics_closest(T, *q0)  # type: ignore[attr-defined]
 
     Tarr = np.array(Ts)
     Q0 = np.array(q0s)
 
-    def batch() -> None:
+    t = best_round([all_optik, all_peer, near_optik, near_peer], len(Ts), rounds)
+    tb = math.inf  # the whole set in one call
+    for _ in range(rounds):
+        t0 = time.perf_counter()
         solve_batch_analytic(robot, Tarr, q0=Q0)
-
-    t = best_round([all_optik, all_peer, near_optik, near_peer, batch], rounds)
+        tb = min(tb, time.perf_counter() - t0)
+    t.append(tb)
     n = len(Ts)
     row.update(all_optik_us=1e6 * t[0] / n, all_peer_us=1e6 * t[1] / n,
                closest_optik_us=1e6 * t[2] / n, closest_peer_us=1e6 * t[3] / n,

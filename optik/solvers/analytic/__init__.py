@@ -13,6 +13,15 @@ Every solver returns *all* distinct solutions, each with a human-readable label 
 :mod:`.polar` (``rrp_polar``), :mod:`.elbow` (``elbow_offset``), :mod:`.wrist6r`
 (``spherical_wrist_6r``, ``ur_6r``), with the shared sub-problems in ``_subproblems``.
 
+Two implementations of every closed form: the numpy solvers above (:func:`analytic_solve`,
+labelled outcomes with messages and best efforts), and the same closed forms written once in
+CasADi SX (:mod:`._sx`) and compiled per robot (:mod:`.compiled`: :func:`closed_form`): all
+branches, the FK check of each by the robot's own kinematics, the wrapping into the joint
+limits, the deduplication and the choice of the first or closest solution in one C call. The
+``analytic`` method (:func:`optik.solve` / :func:`optik.solve_all`) and
+:func:`solve_batch_analytic` (many targets, the loop in C) run the compiled one and fall back
+to the numpy one where no branch is valid (for the best effort and the message).
+
 Conventions shared by the solvers:
 
 * Revolute angles are wrapped to (-pi, pi] (:func:`optik.joints.wrap_angle`); two solutions

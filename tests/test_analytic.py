@@ -878,3 +878,35 @@ def test_numpy_closed_form_reaches_every_wrist_singular_pose(bots, name):
             assert np.abs(robot.fk(s.q) - T).max() < 1e-9
         moved += any(s.singular and s.q[5] != 0.0 for s in out.solutions)
     assert moved > 0  # the case the fix is for does occur
+
+
+@pytest.mark.parametrize("which", ["ur_bt", "p2", pytest.param("six", marks=pytest.mark.slow),
+                                   pytest.param("ur5_craig", marks=pytest.mark.slow)])
+def test_compiled_with_base_tool_and_modified_tables(which):
+    base = make_transform(rot_x(0.1), [0.0, 0.3, 0.2])
+    tool = make_transform(rot_z(0.5), [0.01, 0.0, 0.12])
+    a, d = UR_TABLES["ur5"]
+    make = {
+        "six": lambda: Robot.from_dh(a=[0, 0.5, -0.04, 0, 0, 0],
+                                     d=[0.4, 0, -0.12, 0.45, 0, 0.08],
+                                     alpha=[H, 0, -H, H, -H, 0], base=base, tool=tool,
+                                     name="six"),
+        "ur_bt": lambda: Robot.from_dh(a=a, d=d, alpha=UR_ALPHA, base=base, tool=tool,
+                                       name="ur_bt"),
+        "ur5_craig": lambda: Robot.from_dh(a=[0, *a[:5]], d=d, alpha=[0, *UR_ALPHA[:5]],
+                                           convention="modified", name="ur5_craig"),
+        "p2": lambda: Robot.from_dh(a=[0.2, 1.0], d=[0, 0], alpha=[0.0, 0.0],
+                                    convention="modified", base=base, name="p2",
+                                    tool=make_transform(np.eye(3), [0.7, 0, 0])),
+    }
+    r = make[which]()
+    for q in r.random_configurations(6, rng=np.random.default_rng(3)):
+        T = r.fk(q)
+        target = T if r.dof == 6 else T[:3, 3]
+        sols = optik.solve_all(r, target, method="analytic")
+        assert sols and all(s.info["compiled"] for s in sols), r.name
+        for s in sols:
+            F = r.fk(s.q)
+            err = np.abs(F - T).max() if r.dof == 6 else np.abs(F[:2, 3] - T[:2, 3]).max()
+            assert err < FK_TOL, (r.name, s.label)
+        assert min(qdist(r, s.q, q) for s in sols) < 1e-8

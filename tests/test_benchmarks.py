@@ -80,3 +80,17 @@ def test_nlp_benchmark_runs_without_drake(capsys):
         assert row["worst"] <= 1e-5  # what the solver claimed met the constraints
     assert "ratio" in capsys.readouterr().out
     assert load("nlp").drake_python("/nonexistent/python") is None
+
+
+def test_analytic_benchmark_runs(capsys):
+    from optik.build import compiler
+
+    if compiler() is None:
+        pytest.skip("no C compiler")
+    out = load("analytic").main(["--quick", "--n", "8"])
+    for row in out["ur"].values():  # empty without ur-analytic-ik
+        assert row["optik_none"] == 0 and row["optik_worst_fk"] < 1e-9
+        assert row["all_optik_us"] > 0 and row["closest_optik_us"] > 0
+    assert set(out["textbook"]) == {"puma560", "planar2r", "rrp_polar", "elbow_offset",
+                                    "rexarm4"}
+    assert "closed form" in capsys.readouterr().out

@@ -26,6 +26,8 @@ from .exceptions import (
 )
 from .limits import JointPositionLimit, JointVelocityLimit, LinearConstraint
 from .model import Joint, KinematicModel
+from .problems import Problem, ProblemFileError, load_problem
+from .report import Report, compare
 from .robot import Robot
 from .solvers import BatchResult, IKResult, Status, method_options, solve, solve_all, solve_batch
 from .tasks import DampingTask, FrameTask, JointTask, PostureTask, RelativeFrameTask, Task
@@ -50,7 +52,10 @@ __all__ = [
     "NonFiniteError",
     "OptikError",
     "PostureTask",
+    "Problem",
+    "ProblemFileError",
     "RelativeFrameTask",
+    "Report",
     "Robot",
     "ShapeError",
     "SolverNotFoundError",
@@ -61,9 +66,11 @@ __all__ = [
     "UnsupportedJointError",
     "__version__",
     "build",
+    "compare",
     "constraints",
     "joints",
     "limits",
+    "load_problem",
     "method_options",
     "robots",
     "solve",

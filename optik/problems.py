@@ -82,7 +82,7 @@ class ProblemFileError(InvalidInputError):
         self.key = key
         self.valid = list(valid)
         text = f"{file}: {key}: {message}" if key else f"{file}: {message}"
-        if self.valid and "valid" not in message and "available" not in message:
+        if self.valid and not all(repr(v) in message for v in self.valid):
             text += f"; valid: [{', '.join(repr(v) for v in self.valid)}]"
         super().__init__(text)
 
@@ -848,7 +848,8 @@ def _ik_solver(file: str, r: _Reader, cfg: SolverConfig, *, frame: str | None,
             with_backend = [n for n in registry.method_names() if "solver" in
                             registry.get(n).options]
             raise r.error("solver", f"method {cfg.method!r} has no backend choice; methods "
-                                    "with one", valid=with_backend)
+                                    f"with one (a `solver` option): {with_backend}",
+                          valid=with_backend)
         opts["solver"] = cfg.backend
     if constraints and "constraints" in spec:
         opts["constraints"] = list(constraints)

@@ -646,7 +646,8 @@ def _problem_figures(report: Report, p: Problem, out: Path, plt: Any) -> list[Pa
         for ax, (ti, si) in zip(axes[0], kept, strict=True):
             for lab in labels:
                 for r in report.select(p.name, lab):
-                    if (r.target, r.start) == (ti, si) and r.error_history is not None:
+                    if (r.target, r.start) == (ti, si) and r.error_history is not None \
+                            and len(r.error_history) > 1:
                         e = np.maximum(r.error_history, 1e-17)
                         ax.semilogy(np.arange(len(e)), e, marker="o" if len(e) < 30 else None,
                                     ms=3, color=colors[lab], label=f"{lab} ({r.status})")

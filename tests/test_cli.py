@@ -1,0 +1,113 @@
+"""The ``optik`` command through ``python3 -m optik`` subprocesses: output and exit codes."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from optik.cli import main
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def optik_cmd(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
+    return subprocess.run([sys.executable, "-m", "optik", *args], capture_output=True,
+                          text=True, cwd=cwd, env=env, timeout=240)
+
+
+def test_compare_tour_writes_table_json_and_plots(tmp_path):
+    jsonschema = pytest.importorskip("jsonschema")
+    pytest.importorskip("matplotlib")
+    out = tmp_path / "out.json"
+    r = optik_cmd("compare", "problems/tour.toml", "problems/rrp_polar.toml", "--targets",
+                  "2", "--json", str(out), "--plot", str(tmp_path / "figs"))
+    assert r.returncode == 0, r.stderr
+    assert "Traceback" not in r.stderr
+    for label in ("newton", "closed form", "nlp (sqpmethod)", "default (auto)",
+                  "Newton + check"):
+        assert f"| {label} |" in r.stdout
+    assert "| solver | method | success | iter p50 | iter p95 |" in r.stdout
+    from optik.report import REPORT_SCHEMA
+
+    doc = json.loads(out.read_text())
+    jsonschema.validate(doc, REPORT_SCHEMA)
+    tour = [x for x in doc["records"] if x["problem"] == "tour"]
+    assert {x["target"] for x in tour} == {0, 1}
+    figs = {p.name for p in (tmp_path / "figs").iterdir()}
+    assert {"tour_error.png", "tour_success_time.png", "rrp_polar_joints.png"} <= figs
+
+
+def test_solve_prints_every_result():
+    r = optik_cmd("solve", "problems/rrp_polar.toml", "--solver", "Newton + check")
+    assert r.returncode == 0, r.stderr
+    lines = [x for x in r.stdout.splitlines() if x.startswith("[Newton + check]")]
+    assert len(lines) == 3
+    assert "converged" in lines[0] and "singular" in lines[1] and "singular" in lines[2]
+
+
+def test_malformed_file_exit_2_with_file_key_and_valid_names(tmp_path):
+    bad = tmp_path / "bad.toml"
+    text = (ROOT / "problems" / "rrp_polar.toml").read_text()
+    bad.write_text(text.replace("singular_tol = 1e-4", "singular_toll = 1e-4"))
+    r = optik_cmd("compare", str(bad))
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr and r.stdout == ""
+    assert str(bad) in r.stderr and "solvers[1].options.singular_toll" in r.stderr
+    assert "singular_tol" in r.stderr.replace("singular_toll", "")
+    # a bad file among good ones: nothing runs
+    r = optik_cmd("compare", "problems/rrp_polar.toml", str(bad))
+    assert r.returncode == 2 and "| solver |" not in r.stdout
+    r = optik_cmd("compare", str(tmp_path / "missing.toml"))
+    assert r.returncode == 2 and "tour" in r.stderr  # lists the shipped problems
+
+
+def test_exit_1_when_an_expectation_fails_or_a_run_raises(tmp_path):
+    f = tmp_path / "p.toml"
+    f.write_text('[robot]\nname = "planar2r"\n[targets]\nkind = "planar"\n'
+                 'positions = [[1.0, 1.0]]\n[[solvers]]\nmethod = "analytic"\nall = true\n'
+                 'expect = { solutions = 3 }\n')
+    r = optik_cmd("compare", str(f))
+    assert r.returncode == 1 and "expectation not met" in r.stderr
+    # a closed form asked of a robot without one: an error in the run, reported
+    f.write_text('[robot]\nname = "panda"\n[targets]\nrandom = 1\n'
+                 '[[solvers]]\nmethod = "analytic"\n')
+    r = optik_cmd("compare", str(f))
+    assert r.returncode == 1 and "NoClosedFormError" in r.stdout
+    assert "Traceback" not in r.stderr
+
+
+def test_problems_robots_fk_and_usage(capsys):
+    assert main(["problems"]) == 0
+    out = capsys.readouterr().out
+    for name in ("tour", "rrp_polar", "tracking", "bad_inputs"):
+        assert name in out
+    assert "INVALID" not in out
+    assert main(["robots"]) == 0
+    assert "iiwa14" in capsys.readouterr().out
+    assert main(["fk", "planar2r", "0", "0"]) == 0
+    assert "Jacobian" in capsys.readouterr().out
+    assert main(["fk", "planar2r", "0"]) == 2
+    assert main(["compare"]) == 2          # usage error from argparse
+    assert main(["compare", "tour", "--targets", "0"]) == 2
+    capsys.readouterr()
+
+
+def test_demo_runs_the_shipped_demo_problem(capsys):
+    assert main(["demo", "--targets", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "### demo" in out and "analytic (all)" in out and "Jacobian" in out
+    assert main(["demo", "--robot", "panda", "--targets", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "panda" in out and "analytic (all)" not in out  # no closed form: dropped
+
+
+def test_problems_found_from_another_directory(tmp_path):
+    r = optik_cmd("problems", cwd=tmp_path)
+    assert r.returncode == 0 and "tour" in r.stdout
+    r = optik_cmd("solve", "ur10_8_solutions", "--solver", "closed form (all)", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "8 solution(s)" in r.stdout

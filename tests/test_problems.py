@@ -1,0 +1,230 @@
+"""Problem files: every shipped one loads and runs; each malformed file gets its own error."""
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import optik
+from optik.problems import ProblemFileError, load_problem, problems_dir, shipped_problems
+from optik.report import REPORT_SCHEMA, compare
+
+ROOT = Path(__file__).resolve().parent.parent
+SHIPPED = shipped_problems()
+NAMES = [p.stem for p in SHIPPED]
+
+GOOD = """
+name = "mini"
+[robot]
+name = "planar2r"
+[targets]
+kind = "planar"
+positions = [[1.0, 1.0]]
+[starts]
+q = [[0.3, 0.4], [-1.0, 2.0]]
+[[solvers]]
+label = "newton"
+method = "newton"
+options = { max_iter = 50 }
+[[solvers]]
+method = "analytic"
+all = true
+expect = { solutions = 2 }
+"""
+
+
+def load(text: str, name: str = "bad.toml") -> optik.Problem:
+    return load_problem(name, text=text)
+
+
+def test_shipped_problems_are_found_from_the_package():
+    assert problems_dir() == ROOT / "problems"
+    required = {"tour", "demo", "rrp_polar", "planar2r", "ur10_8_solutions", "planar100",
+                "bench_panda", "bench_ur5", "bench_iiwa14", "constrained", "tracking",
+                "bad_inputs"}
+    assert required <= set(NAMES)
+    assert load_problem("tour").source == str(ROOT / "problems" / "tour.toml")
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=NAMES)
+def test_every_shipped_problem_loads_and_runs(path):
+    problem = load_problem(path)
+    report = compare([problem], n_targets=1)
+    assert not report.errors, [r.message for r in report.errors]
+    assert report.ok, report.failures
+    if problem.kind == "ik":
+        n_runs = len(problem.limited(1).runs)
+        assert len(report.records) == n_runs * sum(s.available for s in problem.solvers)
+    md = report.to_markdown()
+    assert problem.name in md
+    for s in problem.solvers:
+        assert s.label in md
+
+
+def test_records_are_checked_by_fk_not_trusted():
+    problem = load(GOOD)
+    report = problem.solve()
+    assert len(report.records) == 4
+    robot = problem.robot
+    for r in report.records:
+        p = robot.fk(r.q)[:2, 3]
+        assert r.position_error == pytest.approx(np.linalg.norm(p - [1.0, 1.0]), abs=1e-15)
+        assert r.success == (r.position_error <= 1e-6)
+    closed = report.select("mini", "analytic")
+    assert all(r.solutions == 2 for r in closed)
+    only = problem.solve("newton")
+    assert {r.solver for r in only.records} == {"newton"}
+    with pytest.raises(optik.SolverNotFoundError, match="newton"):
+        problem.solve("nope")
+
+
+def test_expectations_fail_the_report():
+    text = GOOD.replace("expect = { solutions = 2 }", "expect = { solutions = 3 }")
+    report = load(text).solve()
+    assert not report.ok and "3" in report.failures[0]
+
+
+def test_json_validates_against_the_documented_schema():
+    jsonschema = pytest.importorskip("jsonschema")
+    report = compare([load(GOOD), "rrp_polar", "tracking"], n_targets=1)
+    doc = json.loads(report.to_json())
+    jsonschema.validate(doc, REPORT_SCHEMA)
+    assert len(doc["records"]) == len(report.records)
+    rec = doc["records"][0]
+    assert rec["problem"] == "mini" and rec["solver"] == "newton" and len(rec["q"]) == 2
+    # the schema in problems/README.md is the one in the code
+    readme = (ROOT / "problems" / "README.md").read_text()
+    block = re.search(r"```json\n(.*?)```", readme, flags=re.S).group(1)
+    assert json.loads(block) == json.loads(json.dumps(REPORT_SCHEMA))
+    doc["records"][0]["status"] = "fine"
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(doc, REPORT_SCHEMA)
+
+
+# ---------------------------------------------------------------- malformed files
+BAD = {
+    "unknown top key": ("colour = 1\n" + GOOD, "colour", "solvers"),
+    "unknown robot": (GOOD.replace('name = "planar2r"', 'name = "planar9r"'), "robot.name",
+                      "ur10"),
+    "unknown robot parameter": (GOOD.replace('name = "planar2r"',
+                                             'name = "planar2r"\nparams = { l3 = 1.0 }'),
+                                "robot.params.l3", "l1"),
+    "wrong type": (GOOD.replace("max_iter = 50", "max_iter = 50.5"),
+                   "solvers[0].options.max_iter", "integer"),
+    "unknown option": (GOOD.replace("max_iter = 50", "max_itr = 50"),
+                       "solvers[0].options.max_itr", "max_iter"),
+    "unknown method": (GOOD.replace('method = "newton"', 'method = "newtonn"'),
+                       "solvers[0].method", "dls"),
+    "unknown backend": (GOOD.replace('method = "newton"', 'method = "nlp"\nsolver = "snopt9"')
+                        .replace("max_iter = 50", "restarts = 1"), "solvers[0].solver",
+                        "ipopt"),
+    "backend of a method without one": (GOOD.replace('method = "newton"',
+                                                     'method = "newton"\nsolver = "daqp"'),
+                                        "solvers[0].solver", "nlp"),
+    "unknown key in a solver": (GOOD.replace('label = "newton"', 'label = "newton"\nopts = 1'),
+                                "solvers[0].opts", "options"),
+    "wrong type of a section": ("starts = 3\n" + GOOD.replace(
+        "[starts]\nq = [[0.3, 0.4], [-1.0, 2.0]]", ""), "starts", "table"),
+    "wrong start size": (GOOD.replace("[0.3, 0.4], [-1.0, 2.0]", "[0.3, 0.4, 0.5]"),
+                         "starts.q", "2 numbers"),
+    "unknown target kind": (GOOD.replace('kind = "planar"', 'kind = "planer"'),
+                            "targets.kind", "position"),
+    "duplicate label": (GOOD.replace('method = "analytic"', 'label = "newton"\n'
+                                     'method = "analytic"'), "solvers[1].label", "unique"),
+    "all for a one-solution method": (GOOD.replace('method = "newton"\noptions = { max_iter = 50 }',
+                                                   'method = "lm"\nall = true'),
+                                      "solvers[0].all", "newton"),
+    "unknown constraint type": (GOOD + '\n[[constraints]]\ntype = "Cone"\n',
+                                "constraints[0].type", "AxisCone"),
+    "unknown constraint key": (GOOD + '\n[[constraints]]\ntype = "PositionBall"\n'
+                               'center = [0, 0, 0]\nradius = 1.0\nradiu = 2\n',
+                               "constraints[0].radiu", "radius"),
+    "tracking without a trajectory": ('kind = "tracking"\n[robot]\nname = "panda"\n'
+                                      '[[solvers]]\nmethod = "qp"\n', "trajectory",
+                                      "missing"),
+    "tasks in an IK problem": (GOOD + '\n[[tasks]]\ntype = "FrameTask"\n', "tasks",
+                               "tracking"),
+    "not TOML": ("robot = [", "", "TOML"),
+    "no solvers": (GOOD.split("[[solvers]]")[0], "solvers", "at least one"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD), ids=list(BAD))
+def test_malformed_file_names_file_key_and_what_is_valid(case):
+    text, key, valid = BAD[case]
+    with pytest.raises(ProblemFileError) as info:
+        load(text)
+    err = info.value
+    assert isinstance(err, optik.OptikError)
+    assert str(err).startswith("bad.toml: ")
+    assert err.key == key
+    if valid is not None:
+        assert valid in str(err)
+
+
+def test_the_method_qp_is_checked_through_the_registry():
+    text = GOOD.replace('method = "newton"', 'method = "qp"').replace(
+        "options = { max_iter = 50 }", "")
+    if "qp" in optik.solvers.method_names():
+        load(text)
+    else:
+        with pytest.raises(ProblemFileError, match=r"solvers\[0\]\.method.*'newton'"):
+            load(text)
+        p = load(text.replace('method = "qp"', 'method = "qp"\noptional = true'))
+        assert not p.solvers[0].available and "not registered" in p.solvers[0].note
+        rep = p.solve()
+        assert rep.skipped[0]["solver"] == "newton" and rep.ok
+        assert "'qp' is not registered" in rep.to_markdown()
+
+
+class _FakeDiffIK:
+    """The documented optik.DiffIK API, as a damped pseudo-inverse step (tests only)."""
+
+    def __init__(self, robot, tasks, *, limits=None, solver="daqp", solver_options=None,
+                 W=None):
+        self.robot, self.tasks, self.solver = robot, list(tasks), solver
+
+    def step(self, q, dt):
+        task = self.tasks[0]
+        T = self.robot.fk(q)
+        J = self.robot.jacobian(q)
+        e = np.concatenate([task.target[:3, 3] - T[:3, 3], np.zeros(3)])
+        return np.linalg.lstsq(J, e / dt, rcond=None)[0]
+
+
+def test_tracking_runs_diffik_when_it_exists(monkeypatch):
+    if not hasattr(optik, "DiffIK"):
+        report = compare(["tracking"])
+        assert report.ok and len(report.skipped) == 3 and not report.records
+        assert "DiffIK" in report.skipped[0]["reason"]
+        monkeypatch.setattr(optik, "DiffIK", _FakeDiffIK, raising=False)
+    path = ROOT / "problems" / "tracking.toml"
+    text = path.read_text().replace("duration = 4.0", "duration = 0.4")
+    problem = load_problem(path, text=text)
+    report = compare([problem])
+    assert not report.errors, [r.message for r in report.errors]
+    recs = report.records
+    assert len(recs) == 3 and all(r.kind == "tracking" and r.iterations == 10 for r in recs)
+    tr = problem.trajectory
+    _, Ts = tr.poses(problem.robot)
+    # the reference is a circle of the given radius through the start position
+    c = problem.robot.fk(tr.start)[:3, 3] + tr.center_offset
+    np.testing.assert_allclose(np.linalg.norm(Ts[:, :3, 3] - c, axis=1), tr.radius, atol=1e-12)
+    for r in recs:
+        assert r.position_error == pytest.approx(
+            np.max(np.linalg.norm(
+                np.array([problem.robot.fk(q)[:3, 3] for q in r.q_history[1:]])
+                - Ts[:, :3, 3], axis=1)), abs=1e-12)
+    assert "tracking" in report.to_markdown()
+
+
+def test_plots_are_written(tmp_path):
+    pytest.importorskip("matplotlib")
+    report = compare([load(GOOD.replace("[starts]", "[plot]\ngrid = 4\n[starts]"))])
+    paths = report.plot(tmp_path)
+    names = {p.name for p in paths}
+    assert {"mini_error.png", "mini_joints.png", "mini_success_time.png",
+            "mini_basins.png"} <= names
+    assert all(p.stat().st_size > 1000 for p in paths)

@@ -239,7 +239,7 @@ class Trajectory:
         ang = a0 + 2 * math.pi * t / self.period
         Ts = np.repeat(T0[None], steps, axis=0)
         Ts[:, :3, 3] = c + self.radius * (np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * v)
-        return t, Ts
+        return np.asarray(t, dtype=float), Ts
 
 
 @dataclass
@@ -376,28 +376,27 @@ class _Reader:
         return v
 
     def number(self, name: str, default: float | None = None, *, positive: bool = True,
-               required: bool = False) -> float | None:
+               required: bool = False) -> Any:
         v = self.get(name, float, default, required=required)
         if v is not None and (not math.isfinite(v) or (positive and v <= 0)):
             raise self.error(name, f"must be a finite number{' > 0' if positive else ''}, "
                                    f"got {v!r}")
         return v
 
-    def count(self, name: str, default: int | None = None, *, minimum: int = 1
-              ) -> int | None:
+    def count(self, name: str, default: int | None = None, *, minimum: int = 1) -> Any:
         v = self.get(name, int, default)
         if v is not None and v < minimum:
             raise self.error(name, f"must be an integer >= {minimum}, got {v!r}")
         return v
 
-    def choice(self, name: str, values: Sequence[str], default: str | None = None) -> str | None:
+    def choice(self, name: str, values: Sequence[str], default: str | None = None) -> Any:
         v = self.get(name, str, default)
         if v is not None and v not in values:
             raise self.error(name, f"unknown value {v!r}", valid=values)
         return v
 
     def array(self, name: str, *, ndim: int, size: int | None = None,
-              default: Any = None, required: bool = False) -> FArr | None:
+              default: Any = None, required: bool = False) -> Any:
         if name not in self.table:
             if required:
                 raise self.error(name, "required key is missing")
@@ -579,13 +578,13 @@ def _robot(file: str, base_dir: Path, table: Mapping[str, Any]) -> tuple[Robot, 
     tip = r.get("tip", str)
     if not urdf.is_file():
         raise r.error("urdf", f"no such file: {urdf}")
-    key = (str(urdf.resolve()), base, tip)
-    if key not in _ROBOT_CACHE:
+    ukey: tuple = (str(urdf.resolve()), base, tip)
+    if ukey not in _ROBOT_CACHE:
         try:
-            _ROBOT_CACHE[key] = Robot.from_urdf(urdf, base, tip)
+            _ROBOT_CACHE[ukey] = Robot.from_urdf(urdf, base, tip)
         except OptikError as exc:
             raise r.error("urdf", str(exc), valid=getattr(exc, "frames", ())) from None
-    return _ROBOT_CACHE[key], f"urdf:{urdf.name}"
+    return _ROBOT_CACHE[ukey], f"urdf:{urdf.name}"
 
 
 def _check(file: str, table: Mapping[str, Any]) -> Check:
@@ -665,8 +664,8 @@ def _runs(file: str, table: Mapping[str, Any], starts: Mapping[str, Any] | None,
     shared = _starts(file, starts, robot, len(targets))
     runs = []
     for i, (tgt, lab, own) in enumerate(targets):
-        qs: list[FArr | None] = list(own) if own is not None else shared[i]
-        runs += [Run(i, j, tgt, q0, lab) for j, q0 in enumerate(qs)]
+        these: list[FArr | None] = list(own) if own is not None else shared[i]
+        runs += [Run(i, j, tgt, q0, lab) for j, q0 in enumerate(these)]
     return runs, kind, frame
 
 

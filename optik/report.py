@@ -214,7 +214,8 @@ def _ik_records(problem: Problem, s: SolverConfig, keep: int, tick: Any) -> list
         except OptikError:
             pass  # reported by the timed run below
     for n, run in enumerate(problem.runs):
-        base = dict(problem=problem.name, kind="ik", solver=s.label, method=s.method,
+        base: dict[str, Any] = dict(
+                    problem=problem.name, kind="ik", solver=s.label, method=s.method,
                     backend=s.backend, target=run.target_index, target_label=run.label,
                     start=run.start_index, q0=None if run.q0 is None else run.q0.copy())
         t0 = time.perf_counter()
@@ -282,7 +283,8 @@ def _tracking_records(problem: Problem, s: SolverConfig, tick: Any) -> list[Reco
     if s.backend is not None:
         kwargs["solver"] = s.backend
     t0 = time.perf_counter()
-    base = dict(problem=problem.name, kind="tracking", solver=s.label, method=s.method,
+    base: dict[str, Any] = dict(
+                problem=problem.name, kind="tracking", solver=s.label, method=s.method,
                 backend=s.backend, target=0, target_label=None, start=0,
                 q0=traj.start.copy())
     try:
@@ -390,7 +392,7 @@ def compare(problems: Iterable[Problem | str | os.PathLike], *, n_targets: int |
 
 
 # ---------------------------------------------------------------------------- the report
-def _pct(x: Sequence[float], q: float) -> float:
+def _pct(x: Sequence[float | None], q: float) -> float:
     a = np.asarray([v for v in x if v is not None and math.isfinite(v)], dtype=float)
     return float(np.percentile(a, q)) if a.size else math.nan
 

@@ -194,7 +194,7 @@ class _FakeDiffIK:
         return np.linalg.lstsq(J, e / dt, rcond=None)[0]
 
 
-def test_tracking_runs_diffik_when_it_exists(monkeypatch):
+def test_tracking_runs_diffik_when_it_exists(monkeypatch, tmp_path):
     if not hasattr(optik, "DiffIK"):
         report = compare(["tracking"])
         assert report.ok and len(report.skipped) == 3 and not report.records
@@ -218,6 +218,9 @@ def test_tracking_runs_diffik_when_it_exists(monkeypatch):
                 np.array([problem.robot.fk(q)[:3, 3] for q in r.q_history[1:]])
                 - Ts[:, :3, 3], axis=1)), abs=1e-12)
     assert "tracking" in report.to_markdown()
+    if pytest.importorskip("matplotlib"):
+        names = {p.name for p in report.plot(tmp_path)}
+        assert names == {"tracking_tracking.png", "tracking_joints.png"}
 
 
 def test_plots_are_written(tmp_path):

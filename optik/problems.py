@@ -850,8 +850,17 @@ def _ik_solver(file: str, r: _Reader, cfg: SolverConfig, *, frame: str | None,
                                     f"with one (a `solver` option): {with_backend}",
                           valid=with_backend)
         opts["solver"] = cfg.backend
+    note = ""
     if constraints and "constraints" in spec:
-        opts["constraints"] = list(constraints)
+        trial = dict(opts, constraints=list(constraints))
+        try:
+            spec.validate(trial, method=cfg.method)
+            opts = trial
+        except OptikError:  # its `constraints` option takes other objects (e.g. qp's rows)
+            note = "runs without the problem's constraints (its constraints option takes " \
+                   "other objects)"
+    if cfg.backend is not None and cfg.method == "qp":
+        _check_qp_backend(r, cfg.backend)
     if frame is not None and "frame" in spec:
         opts["frame"] = frame
     try:
@@ -861,7 +870,16 @@ def _ik_solver(file: str, r: _Reader, cfg: SolverConfig, *, frame: str | None,
         key = "solver" if opt == "solver" and cfg.backend is not None else \
             f"options.{opt}" if opt else "options"
         raise r.error(key, str(exc), valid=getattr(exc, "valid", ()) or ()) from None
-    return replace(cfg, options=opts)
+    return replace(cfg, options=opts, note=note)
+
+
+def _check_qp_backend(r: _Reader, backend: str) -> None:
+    from .qp import available_backends
+
+    have = available_backends()
+    if backend not in have:
+        raise r.error("solver", f"unknown or missing QP backend {backend!r}; installed: "
+                                f"{have}", valid=have)
 
 
 def _tracking_solver(file: str, r: _Reader, cfg: SolverConfig) -> SolverConfig:
@@ -871,6 +889,8 @@ def _tracking_solver(file: str, r: _Reader, cfg: SolverConfig) -> SolverConfig:
         raise r.error("method", "a tracking problem runs the per-step QP", valid=["qp"])
     if cfg.all_solutions:
         raise r.error("all", "a tracking problem follows one path; all is for IK problems")
+    if cfg.backend is not None:
+        _check_qp_backend(r, cfg.backend)
     diffik = getattr(optik, "DiffIK", None)
     if diffik is None:
         return replace(cfg, available=False,

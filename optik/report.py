@@ -562,6 +562,7 @@ class Report:
                 rows.append("| " + " | ".join(cells) + " |")
         notes = [f"- {d['solver']}: skipped ({d['reason']})" for d in self.skipped
                  if d["problem"] == p.name]
+        notes += [f"- {s.label}: {s.note}" for s in p.solvers if s.available and s.note]
         notes += [f"- {r.solver}, target {r.target}, start {r.start}: {r.message}"
                   for r in self.select(p.name) if r.status == "error"][:5]
         return "\n".join([head, "", info, "", *rows] + (["", *notes] if notes else []))

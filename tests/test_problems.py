@@ -146,6 +146,8 @@ BAD = {
                                       "missing"),
     "tasks in an IK problem": (GOOD + '\n[[tasks]]\ntype = "FrameTask"\n', "tasks",
                                "tracking"),
+    "unknown QP backend": ((ROOT / "problems" / "tracking.toml").read_text().replace(
+        'solver = "proxqp"', 'solver = "proxqpp"'), "solvers[1].solver", "'daqp'"),
     "not TOML": ("robot = [", "", "TOML"),
     "no solvers": (GOOD.split("[[solvers]]")[0], "solvers", "at least one"),
 }
@@ -192,6 +194,19 @@ class _FakeDiffIK:
         J = self.robot.jacobian(q)
         e = np.concatenate([task.target[:3, 3] - T[:3, 3], np.zeros(3)])
         return np.linalg.lstsq(J, e / dt, rcond=None)[0]
+
+
+def test_qp_runs_without_geometric_constraints_with_a_note():
+    if "qp" not in optik.solvers.method_names():
+        pytest.skip("method 'qp' is not registered")
+    text = (ROOT / "problems" / "constrained.toml").read_text() + (
+        '\n[[solvers]]\nlabel = "qp"\nmethod = "qp"\nsolver = "daqp"\n'
+        'options = { task = "position" }\n')
+    p = load(text)
+    qp = p.solver("qp")
+    assert "constraints" not in qp.options and "without the problem's constraints" in qp.note
+    rep = compare([p.with_solvers(["qp"])], n_targets=1)
+    assert rep.ok and "without the problem's constraints" in rep.to_markdown()
 
 
 def test_tracking_runs_diffik_when_it_exists(monkeypatch, tmp_path):

@@ -39,7 +39,7 @@ from . import constraints as _constraints
 from . import limits as _limits
 from . import robots as _robots
 from . import tasks as _tasks
-from .exceptions import InvalidInputError, OptikError, SolverNotFoundError
+from .exceptions import FrameNotFoundError, InvalidInputError, OptikError, SolverNotFoundError
 from .robot import Robot
 from .solvers import registry
 
@@ -760,9 +760,13 @@ def _objects(file: str, top: _Reader, section: str, types: Mapping[str, type], r
             obj = cls(**kwargs)
             if isinstance(obj, _constraints.Constraint):
                 obj.violation(robot, np.clip(np.zeros(robot.dof), robot.lower, robot.upper))
+        except FrameNotFoundError as exc:
+            where = "points" if "points" in kwargs else "frame"
+            raise ProblemFileError(file, f"{prefix}.{where}", str(exc), valid=exc.frames
+                                   ) from None
         except OptikError as exc:
             raise ProblemFileError(file, f"{prefix}.{getattr(exc, 'name', '') or 'type'}",
-                                   str(exc), valid=getattr(exc, "frames", ())) from None
+                                   str(exc)) from None
         except TypeError as exc:
             raise ProblemFileError(file, prefix, f"{typ}: {exc}", valid=names) from None
         out.append(obj)

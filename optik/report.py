@@ -211,8 +211,8 @@ def _ik_records(problem: Problem, s: SolverConfig, keep: int, tick: Any) -> list
         try:
             (solve_all if s.all_solutions else solve)(problem.robot, run.target,
                                                       method=s.method, q0=run.q0, **s.options)
-        except OptikError:
-            pass  # reported by the timed run below
+        except Exception:  # reported by the timed run below
+            pass
     for n, run in enumerate(problem.runs):
         base: dict[str, Any] = dict(
                     problem=problem.name, kind="ik", solver=s.label, method=s.method,
@@ -226,7 +226,7 @@ def _ik_records(problem: Problem, s: SolverConfig, keep: int, tick: Any) -> list
             else:
                 results = [solve(problem.robot, run.target, method=s.method, q0=run.q0,
                                  **s.options)]
-        except OptikError as exc:
+        except Exception as exc:  # a run that raises is a record (status "error"), not a crash
             out.append(Record(**base, success=False, solver_success=False, reached=False,
                               status="error", iterations=0, time=time.perf_counter() - t0,
                               position_error=None, orientation_error=None,
@@ -307,7 +307,7 @@ def _tracking_records(problem: Problem, s: SolverConfig, tick: Any) -> list[Reco
             rot.append(float(angle_between(Tq[:3, :3], T[:3, :3])))
             lim = max(lim, float(np.max(np.maximum(0.0, np.maximum(robot.lower - q,
                                                                     q - robot.upper)))))
-    except OptikError as exc:
+    except Exception as exc:  # a run that raises is a record (status "error"), not a crash
         tick()
         return [Record(**base, success=False, solver_success=False, reached=False,
                        status="error", iterations=0, time=time.perf_counter() - t0,

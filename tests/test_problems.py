@@ -141,6 +141,14 @@ BAD = {
     "unknown constraint key": (GOOD + '\n[[constraints]]\ntype = "PositionBall"\n'
                                'center = [0, 0, 0]\nradius = 1.0\nradiu = 2\n',
                                "constraints[0].radiu", "radius"),
+    "unknown frame of a link point": (GOOD.replace('name = "planar2r"', 'name = "panda"')
+                                      .replace('kind = "planar"', 'kind = "position"')
+                                      .replace("[[1.0, 1.0]]", "[[0.4, 0.0, 0.4]]")
+                                      .replace("[0.3, 0.4], [-1.0, 2.0]", "[0, 0, 0, -1, 0, 1, 0]")
+                                      + '\n[[constraints]]\ntype = "KeepOut"\n'
+                                      'center = [0, 0, 0]\nradius = 0.1\n'
+                                      'points = [{ frame = "link44" }]\n',
+                                      "constraints[0].points", "link4"),
     "tracking without a trajectory": ('kind = "tracking"\n[robot]\nname = "panda"\n'
                                       '[[solvers]]\nmethod = "qp"\n', "trajectory",
                                       "missing"),

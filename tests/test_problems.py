@@ -254,3 +254,31 @@ def test_plots_are_written(tmp_path):
     assert {"mini_error.png", "mini_joints.png", "mini_success_time.png",
             "mini_basins.png"} <= names
     assert all(p.stat().st_size > 1000 for p in paths)
+
+
+URDF = """<robot name="two">
+  <link name="base"/><link name="l1"/><link name="l2"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/>
+    <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/>
+    <origin xyz="1 0 0"/><axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+</robot>"""
+
+
+def test_a_urdf_robot_relative_to_the_file(tmp_path):
+    (tmp_path / "two.urdf").write_text(URDF)
+    f = tmp_path / "p.toml"
+    f.write_text('[robot]\nurdf = "two.urdf"\nbase = "base"\ntip = "l2"\n'
+                 '[targets]\nkind = "position"\nq = [[0.3, 0.5]]\n'
+                 '[[solvers]]\nmethod = "dls"\n')
+    p = load_problem(f)
+    assert p.robot.dof == 2 and p.robot_spec == "urdf:two.urdf"
+    np.testing.assert_allclose(p.runs[0].target, [np.cos(0.3), np.sin(0.3), 0.0], atol=1e-12)
+    assert p.solve().ok
+    f.write_text(f.read_text().replace('tip = "l2"', 'tip = "l3"'))
+    with pytest.raises(ProblemFileError, match=r"robot\.urdf.*l3"):
+        load_problem(f)
+    f.write_text(f.read_text().replace("two.urdf", "none.urdf"))
+    with pytest.raises(ProblemFileError, match="no such file"):
+        load_problem(f)

@@ -27,6 +27,8 @@ from .exceptions import (
 )
 from .limits import JointPositionLimit, JointVelocityLimit, LinearConstraint
 from .model import Joint, KinematicModel
+from .problems import Problem, ProblemFileError, load_problem
+from .report import Report, compare
 from .robot import Robot
 from .solvers import BatchResult, IKResult, Status, method_options, solve, solve_all, solve_batch
 from .tasks import DampingTask, FrameTask, JointTask, PostureTask, RelativeFrameTask, Task
@@ -52,7 +54,10 @@ __all__ = [
     "NonFiniteError",
     "OptikError",
     "PostureTask",
+    "Problem",
+    "ProblemFileError",
     "RelativeFrameTask",
+    "Report",
     "Robot",
     "ShapeError",
     "SolverNotFoundError",
@@ -64,9 +69,11 @@ __all__ = [
     "__version__",
     "build",
     "clik",
+    "compare",
     "constraints",
     "joints",
     "limits",
+    "load_problem",
     "method_options",
     "robots",
     "solve",

@@ -38,7 +38,7 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -114,7 +114,7 @@ def left_pinv(J: ArrayLike, *, rank_tol: float | None = None) -> FArr:
         raise InvalidInputError(f"the left pseudo-inverse is for a tall J (m >= n), got {A.shape}"
                                 "; use right_pinv")
     _rank_check(A, n, "left", rank_tol)
-    return np.linalg.solve(A.T @ A, A.T)
+    return cast(FArr, np.linalg.solve(A.T @ A, A.T))  # float64 in, float64 out
 
 
 def right_pinv(J: ArrayLike, *, rank_tol: float | None = None) -> FArr:
@@ -136,7 +136,7 @@ def right_pinv(J: ArrayLike, *, rank_tol: float | None = None) -> FArr:
         raise InvalidInputError(f"the right pseudo-inverse is for a wide J (m <= n), got "
                                 f"{A.shape}; use left_pinv")
     _rank_check(A, m, "right", rank_tol)
-    return np.linalg.solve(A @ A.T, A).T
+    return cast(FArr, np.linalg.solve(A @ A.T, A).T)
 
 
 # ---------------------------------------------------------------------- gains, stability
@@ -166,8 +166,8 @@ class Stability:
             positive definite).
         discrete: The sampled loop at period ``T`` is stable to first order (spectral radius of
             the error map below 1), or ``None`` when it was not checked.
-        eigenvalues: Eigenvalues of ``K`` (pseudo-inverse) or of the symmetric part of ``P``
-            (transpose).
+        eigenvalues: Eigenvalues of ``K`` (pseudo-inverse; complex when ``K`` has complex
+            eigenvalues) or of the symmetric part of ``P`` (transpose; real).
         spectral_radius: Of the error map ``I - T K`` / ``I - T J J^T P`` (``nan`` if not
             checked).
     """
@@ -175,7 +175,7 @@ class Stability:
     condition: str
     continuous: bool
     discrete: bool | None
-    eigenvalues: FArr
+    eigenvalues: NDArray[np.inexact[Any]]
     spectral_radius: float = math.nan
 
 
@@ -922,8 +922,8 @@ def track(robot: Robot, scheme: Scheme, trajectory: Trajectory, *, q0: ArrayLike
     for k in range(N + 1):
         ref = nxt
         monitor.target = ref[0]
-        Tq = fk(q)
-        Tq = Tq[0] if isinstance(Tq, tuple) else Tq
+        out = fk(q)
+        Tq = out[0] if isinstance(out, tuple) else out
         qs[k] = q
         pe[k], oe[k] = monitor.pose_errors(Tq)
         pos[k] = Tq[:3, 3]
@@ -960,7 +960,7 @@ def track(robot: Robot, scheme: Scheme, trajectory: Trajectory, *, q0: ArrayLike
             status = "not_reached"
     steps_run = K
     return TrackingResult(
-        scheme=scheme.name, T=T_, status=status, t=np.arange(K + 1) * T_, q=qs[:K + 1],
+        scheme=scheme.name, T=T_, status=status, t=np.arange(K + 1, dtype=float) * T_, q=qs[:K + 1],
         qdot=qd[:steps_run], position_error=pe[:K + 1], orientation_error=oe[:K + 1],
         limit_margin=margin[:K + 1], velocity_margin=vm[:steps_run], iterations=its[:steps_run],
         step_time=times[:steps_run], step_status=sts[:steps_run], measure=meas[:steps_run],

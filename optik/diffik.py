@@ -43,7 +43,7 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol, cast
 
 import casadi as ca
 import numpy as np
@@ -63,6 +63,18 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["DiffIK", "InfeasibleStepError", "StepResult", "TrackResult", "projection_step"]
 
 FArr = NDArray[np.float64]
+
+
+class _Updating(Protocol):
+    """A task with an ``update(q)`` hook, called with the configuration before each step."""
+
+    def update(self, q: FArr) -> None: ...
+
+
+class _Targeted(Protocol):
+    """A task with a settable ``target`` (what :meth:`DiffIK.track` moves)."""
+
+    target: Any
 
 
 class InfeasibleStepError(OptikError, RuntimeError):
@@ -321,7 +333,8 @@ class DiffIK:
         self._gains = [np.ones(1) for _ in self._all]
         self._mus = [np.full(1, self.lm_damping if i < len(self.tasks) else 0.0)
                      for i in range(len(self._all))]
-        self._updaters = [t for t in self._all if callable(getattr(t, "update", None))]
+        self._updaters = [cast(_Updating, t) for t in self._all
+                          if callable(getattr(t, "update", None))]
         self._nL = len(levels)
         self._n_eq = n_eq
         self._ntasks = len(self._all)
@@ -354,6 +367,8 @@ class DiffIK:
 
         def build() -> ca.Function:
             q, inv = robot.q_sym, ca.SX.sym("dt_inv")
+            lb: ca.SX | ca.DM
+            ub: ca.SX | ca.DM
             if pos:
                 g, lo, hi = pos[0]
                 lb = g * inv * (ca.DM(lo) - q)
@@ -438,8 +453,8 @@ class DiffIK:
 
     def _call(self, qa: FArr, ffs: list[FArr] | None) -> tuple[FArr, ...]:
         robot = self.robot
-        for t in self._updaters:
-            t.update(qa)
+        for u in self._updaters:
+            u.update(qa)
         args: list = [qa]
         zero = self._zero_ff
         for i, t in enumerate(self._all):
@@ -673,7 +688,7 @@ class DiffIK:
         for k in range(N + 1):
             t = k * dt_
             ref, xd = split(trajectory(t))
-            tk.target = ref
+            cast(_Targeted, tk).target = ref
             qs[k] = q
             if isinstance(tk, FrameTask):
                 pe[k], oe[k] = tk.errors(robot, q)
@@ -708,7 +723,7 @@ class DiffIK:
             if vmax is not None:
                 vm[k] = float(np.min(vmax - np.abs(v)))
             q = q + v * dt_
-        return TrackResult(t=np.arange(N + 1) * dt_, q=qs, v=vs, position_error=pe,
+        return TrackResult(t=np.arange(N + 1, dtype=float) * dt_, q=qs, v=vs, position_error=pe,
                            orientation_error=oe, position_margin=pm, velocity_margin=vm,
                            status=status, step_time=times)
 

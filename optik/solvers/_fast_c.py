@@ -22,7 +22,7 @@ GIL around ``<P>_batch``, so threads run batches in parallel).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable
 
 __all__ = ["PARAMS", "STATS", "STATUS", "driver_source"]
 
@@ -47,7 +47,7 @@ PARAMS = {
 }
 
 
-def _c_array(values: Sequence[float]) -> str:
+def _c_array(values: Iterable[float]) -> str:
     out = []
     for v in values:
         if math.isinf(v):
@@ -468,9 +468,9 @@ fail:
 
 
 def driver_source(prefix: str, step: str, *, dof: int, rows: int, tdim: int,
-                  lower: Sequence[float], upper: Sequence[float],
-                  sample_lower: Sequence[float], sample_upper: Sequence[float],
-                  wrap: Sequence[bool]) -> str:
+                  lower: Iterable[float], upper: Iterable[float],
+                  sample_lower: Iterable[float], sample_upper: Iterable[float],
+                  wrap: Iterable[bool]) -> str:
     """The C driver for one compiled error-and-Jacobian function.
 
     Args:

@@ -179,7 +179,7 @@ def problem_for(robot: Robot, target_kind: str | None, frame: str | None,
     with _lock:
         per = _cache.setdefault(robot, {})
         if key not in per:
-            dummy = None
+            dummy: FArr | None = None
             if target_kind == "pose":
                 dummy = np.eye(4)
             elif target_kind == "position":
@@ -248,10 +248,11 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
     soft = list(opts["tasks"])
     q_ref = None if opts["q_ref"] is None else as_configuration(opts["q_ref"], robot.dof,
                                                                  "q_ref")
-    first = default_start(robot) if q0 is None else as_configuration(q0, robot.dof, "q0")
+    first: FArr | None = (default_start(robot) if q0 is None
+                          else as_configuration(q0, robot.dof, "q0"))
     if keep_all and q0 is None:
         first = None
-    rng = None
+    rng: np.random.Generator | None = None
     out: list[IKResult] = []
     best: IKResult | None = None
     total_iter = 0

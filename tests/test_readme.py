@@ -17,7 +17,8 @@ def test_quick_start_is_two_commands_and_ci_runs_the_second():
     bash = re.search(r"```bash\n(.*?)```", README[start:], flags=re.S).group(1).strip()
     commands = bash.splitlines()
     assert len(commands) == 2
-    assert "optik demo" in commands[0] and "pytest" in commands[1]
+    assert "optik compare problems/tour.toml" in commands[0] and "pytest" in commands[1]
+    assert (ROOT / "problems" / "tour.toml").is_file()
     assert commands[1] in (ROOT / ".ci" / "run").read_text()
 
 

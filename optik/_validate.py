@@ -9,7 +9,30 @@ from numpy.typing import ArrayLike, NDArray
 
 from .exceptions import InvalidInputError, NonFiniteError, ShapeError
 
-__all__ = ["as_array", "as_configuration", "as_configurations"]
+__all__ = ["as_array", "as_configuration", "as_configurations", "real_array"]
+
+
+def real_array(x: ArrayLike, name: str) -> NDArray[np.float64]:
+    """``x`` as a float array of any shape (no finiteness check).
+
+    Raises:
+        InvalidInputError: Not real numbers: complex numbers (their imaginary part would be
+            lost), text (even text of digits), ragged nesting, or other objects.
+    """
+    try:
+        raw = np.asarray(x)
+        if raw.dtype.kind == "c":
+            raise InvalidInputError(
+                f"{name} must be real, got complex values (dtype {raw.dtype})")
+        if raw.dtype.kind in "USV":
+            raise InvalidInputError(f"{name} must be a numeric array, got {raw.dtype.kind!r} "
+                                    f"data of dtype {raw.dtype}")
+        return np.asarray(raw, dtype=float)
+    except (TypeError, ValueError, OverflowError) as exc:
+        if isinstance(exc, InvalidInputError):
+            raise
+        raise InvalidInputError(f"{name} must be a numeric array of real numbers ({exc})") \
+            from exc
 
 
 def as_array(x: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
@@ -21,20 +44,7 @@ def as_array(x: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.floa
         InvalidInputError: Not numeric: complex numbers (their imaginary part would be lost),
             text, or objects that are not real numbers.
     """
-    try:
-        raw = np.asarray(x)
-        if raw.dtype.kind == "c":
-            raise InvalidInputError(
-                f"{name} must be real, got complex values (dtype {raw.dtype})")
-        if raw.dtype.kind in "USV":
-            raise InvalidInputError(f"{name} must be a numeric array, got {raw.dtype.kind!r} "
-                                    f"data of dtype {raw.dtype}")
-        a = np.asarray(raw, dtype=float)
-    except (TypeError, ValueError, OverflowError) as exc:
-        if isinstance(exc, InvalidInputError):
-            raise
-        raise InvalidInputError(f"{name} must be a numeric array of real numbers ({exc})") \
-            from exc
+    a = real_array(x, name)
     if a.ndim != len(shape) or any(s != -1 and s != t for s, t in zip(shape, a.shape,
                                                                       strict=True)):
         raise ShapeError(name, str(tuple("N" if s == -1 else s for s in shape)), a.shape)

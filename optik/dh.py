@@ -45,10 +45,22 @@ def _rx(t: float) -> np.ndarray:
     return make_transform(rot_x(t), np.zeros(3))
 
 
+def _floats(x: ArrayLike, what: str) -> np.ndarray:
+    """``x`` as a float array; anything that is not real numbers is an InvalidInputError."""
+    try:
+        raw = np.asarray(x)
+        if raw.dtype.kind not in "biuf":
+            raise TypeError(f"dtype {raw.dtype}")
+        return np.asarray(raw, dtype=float)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise InvalidInputError(f"DH {what} must be real numbers, got {x!r:.80} ({exc})") \
+            from None
+
+
 def _column(x: ArrayLike | None, n: int, default: float, what: str) -> np.ndarray:
     if x is None:
         return np.full(n, default)
-    a = np.asarray(x, dtype=float).reshape(-1)
+    a = _floats(x, what).reshape(-1)
     if a.shape != (n,):
         raise InvalidInputError(f"DH {what} must have {n} entries, got {a.shape[0]}")
     if np.isnan(a).any():
@@ -59,9 +71,15 @@ def _column(x: ArrayLike | None, n: int, default: float, what: str) -> np.ndarra
 def _pose(x: ArrayLike | None, what: str) -> np.ndarray | None:
     if x is None:
         return None
-    T = np.asarray(x, dtype=float)
+    T = _floats(x, what)
     if T.shape != (4, 4) or not np.isfinite(T).all():
         raise InvalidInputError(f"{what} must be a finite (4, 4) transform")
+    R = T[:3, :3]
+    if (np.abs(T[3] - (0.0, 0.0, 0.0, 1.0)).max() > 1e-9
+            or np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0):
+        raise InvalidInputError(
+            f"{what} must be a rigid transform: a rotation block (orthonormal to 1e-6, "
+            f"det +1) and the last row [0, 0, 0, 1]")
     return T
 
 
@@ -108,7 +126,7 @@ def dh_model(
         InvalidInputError: Inconsistent lengths, NaN, or unknown joint types.
         InvalidOptionError: Unknown convention.
     """
-    a_ = np.asarray(a, dtype=float).reshape(-1)
+    a_ = _floats(a, "a").reshape(-1)
     n = a_.shape[0]
     if n == 0:
         raise InvalidInputError("a DH table needs at least one row")
@@ -122,20 +140,36 @@ def dh_model(
     if joint_types is None:
         types = ["R"] * n
     else:
-        types = [t.upper() for t in joint_types]
+        try:
+            types = [str(t).upper() if isinstance(t, str) else "?" for t in joint_types]
+        except TypeError:  # not iterable
+            types = []
     if len(types) != n or any(t not in ("R", "P") for t in types):
         raise InvalidInputError(f"joint_types must give 'R' or 'P' for each of {n} joints, "
                                 f"got {joint_types!r}")
     lo = _column(lower, n, -math.inf, "lower")
     hi = _column(upper, n, math.inf, "upper")
+    if (lo == math.inf).any() or (hi == -math.inf).any():
+        raise InvalidInputError("a lower limit cannot be +inf nor an upper limit -inf")
     if (lo > hi).any():
         raise InvalidInputError(f"lower limits exceed upper limits at joints "
                                 f"{np.flatnonzero(lo > hi).tolist()}")
     vel = _column(velocity, n, math.inf, "velocity")
-    names = list(joint_names) if joint_names is not None else [f"joint{i + 1}" for i in range(n)]
-    if len(names) != n:
-        raise InvalidInputError(f"joint_names must have {n} entries")
-    if convention not in ("standard", "modified"):
+    if (vel < 0).any():
+        raise InvalidInputError(f"velocity limits must be >= 0 (or inf: unknown), got "
+                                f"{vel.tolist()}")
+    if joint_names is None:
+        names = [f"joint{i + 1}" for i in range(n)]
+    else:
+        names = list(joint_names) if isinstance(joint_names, Sequence | np.ndarray) \
+            and not isinstance(joint_names, str) else []
+        if len(names) != n or not all(isinstance(x, str) for x in names) \
+                or len(set(names)) != n:
+            raise InvalidInputError(
+                f"joint_names must be {n} distinct strings, got {joint_names!r:.200}")
+    if not isinstance(name, str):
+        raise InvalidInputError(f"name must be a string, got {type(name).__name__}")
+    if not isinstance(convention, str) or convention not in ("standard", "modified"):
         raise InvalidOptionError(
             f"convention must be 'standard' or 'modified', got {convention!r}",
             option="convention", valid=("standard", "modified"),

@@ -156,7 +156,7 @@ class KinematicModel:
         Raises:
             FrameNotFoundError: Listing the valid frame names.
         """
-        if frame not in self.frames:
+        if not isinstance(frame, str) or frame not in self.frames:
             raise FrameNotFoundError(frame, self.frames)
         return frame
 

@@ -55,6 +55,16 @@ def _axis_motion(joint: Joint, qi: ca.SX) -> ca.SX:
     return M
 
 
+def _batched(q: ArrayLike) -> bool:
+    """Whether ``q`` is an (N, dof)-like batch (anything else is checked as one configuration)."""
+    if type(q) is np.ndarray:
+        return q.ndim == 2
+    try:
+        return np.ndim(q) == 2
+    except (TypeError, ValueError):  # ragged nesting: refused by the configuration check
+        return False
+
+
 class Robot:
     """A robot manipulator: kinematic model plus compiled kinematics.
 
@@ -376,6 +386,8 @@ class Robot:
             A :class:`~optik.build.CompiledFunction`; its ``.function`` attribute is the
             ``casadi.Function`` (named input ``q``), usable on SX or MX symbols.
         """
+        if frame is not None and not isinstance(frame, str):
+            self.model.check_frame(frame)  # raises, listing the valid frames
         cf = self._functions.get((kind, frame))  # fast path: frame=None or a known name
         if cf is not None:
             return cf
@@ -444,7 +456,7 @@ class Robot:
             NonFiniteError: ``q`` contains NaN or inf.
             FrameNotFoundError: Unknown frame (the message lists the valid ones).
         """
-        if not (type(q) is np.ndarray and q.ndim == 1) and np.ndim(q) == 2:
+        if _batched(q):
             return self.fk_batch(q, frame)
         qa = as_configuration(q, self.dof)
         return self.function("fk", frame)(qa)[0]
@@ -460,7 +472,7 @@ class Robot:
             reference: ``"world"`` (base-frame coordinates, velocity of the frame origin) or
                 ``"local"`` (body Jacobian, the frame's own coordinates).
         """
-        if not (type(q) is np.ndarray and q.ndim == 1) and np.ndim(q) == 2:
+        if _batched(q):
             return self.jacobian_batch(q, frame, reference)
         qa = as_configuration(q, self.dof)
         return self.function(self._jac_kind(reference), frame)(qa)[0]
@@ -472,7 +484,7 @@ class Robot:
 
         An (N, dof) ``q`` gives (N, 4, 4) and (N, 6, dof), as :meth:`fk_jacobian_batch`.
         """
-        if not (type(q) is np.ndarray and q.ndim == 1) and np.ndim(q) == 2:
+        if _batched(q):
             return self.fk_jacobian_batch(q, frame, reference)
         qa = as_configuration(q, self.dof)
         kind = "fk_jacobian" if self._jac_kind(reference) == "jacobian" else "fk_jacobian_local"

@@ -53,7 +53,7 @@ class DLSStep(Stepper):
     def step(self, q: FArr, e: FArr, J: FArr, k: int) -> tuple[FArr, FArr, FArr] | Status:
         """See :meth:`Stepper.step`."""
         lam2 = (0.5 * float(e @ e) + 1e-6) if self.fixed is None else self.fixed
-        self.lambdas.append(math.sqrt(lam2))
+        self.record(self.lambdas, math.sqrt(lam2))
         q_new = self.ctx.project(q + dls_step(J, e, lam2))
         return (q_new, *self.ctx.evaluate(q_new))
 

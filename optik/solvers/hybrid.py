@@ -54,9 +54,9 @@ class HybridStep(GradientStep):
             q_new = self.ctx.project(q + newton_step(J, e))
             e_new, J_new = self.ctx.evaluate(q_new)
             if np.isfinite(e_new).all() and nrm(e_new) < nrm(e):
-                self.phases.append("newton")
+                self.record(self.phases, "newton")
                 return q_new, e_new, J_new
-        self.phases.append("gradient")
+        self.record(self.phases, "gradient")
         return self.gradient_step(q, e, J)
 
     def finish(self) -> None:

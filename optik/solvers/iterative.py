@@ -115,6 +115,12 @@ class Stepper:
     def finish(self) -> None:
         """Called once at the end of the run (to move per-step records into ``ctx.info``)."""
 
+    @staticmethod
+    def record(seq: list, value: Any) -> None:
+        """Append ``value`` to a per-step record, kept to the first ``HISTORY_CAP`` steps."""
+        if len(seq) < HISTORY_CAP:
+            seq.append(value)
+
 
 @dataclass
 class IterationOutcome:

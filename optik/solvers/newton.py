@@ -64,7 +64,7 @@ class NewtonStep(Stepper):
         """See :meth:`Stepper.step`."""
         if self.singular_tol is not None:
             kind, val = singularity_measure(J)
-            self.measures.append(val)
+            self.record(self.measures, val)
             self.ctx.info["singularity_measure"] = kind
             if val < self.singular_tol:
                 self.ctx.info[kind] = val

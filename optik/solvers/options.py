@@ -167,8 +167,8 @@ def choice(*values: Any) -> Checker:
 
     def check(name: str, v: Any) -> Any:
         try:
-            ok = v in values
-        except TypeError:
+            ok = bool(v in values)
+        except (TypeError, ValueError):  # unhashable, or an array (ambiguous truth value)
             ok = False
         if not ok or (isinstance(v, bool | np.bool_)
                       and not any(isinstance(x, bool) for x in values)):

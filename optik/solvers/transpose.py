@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..exceptions import InvalidOptionError
+from .._validate import real_array
+from ..exceptions import InvalidInputError, InvalidOptionError
 from . import options as op
 from .iterative import Context, Stepper, iterative_method
 from .registry import register
@@ -32,8 +33,8 @@ def gain_matrix(g: Any, m: int) -> FArr | None:
     if g is None:
         return None
     try:
-        K = np.asarray(g, dtype=float)
-    except (TypeError, ValueError):
+        K = real_array(g, "gain")
+    except InvalidInputError:
         raise InvalidOptionError(f"option gain must be numeric, got {g!r}",
                                  option="gain") from None
     if K.ndim == 0:
@@ -70,12 +71,12 @@ class GradientStep(Stepper):
                 qt = project(q + t * d)
                 et, Jt = ev(qt)
                 if np.isfinite(et).all() and self.merit(et) <= f0 - 1e-4 * t * slope:
-                    self.steps.append(t)
+                    self.record(self.steps, t)
                     return qt, et, Jt
                 t *= 0.5
-            self.steps.append(t)
+            self.record(self.steps, t)
             return qt, et, Jt
-        self.steps.append(t)
+        self.record(self.steps, t)
         qt = project(q + t * d)
         return (qt, *ev(qt))
 

@@ -25,7 +25,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._validate import as_array
+from .._validate import as_array, real_array
 from ..exceptions import InvalidInputError, InvalidOptionError, ShapeError
 from ..spatial import angle_between, orientation_error, sym
 from .base import Expressions, Task, check_gain
@@ -50,10 +50,7 @@ def _numeric(x: ArrayLike, name: str) -> NDArray[np.float64]:
     if isinstance(x, (str, bytes)) or (isinstance(x, np.ndarray) and x.dtype.kind not in "fiu"):
         raise InvalidInputError(f"{name} must be a real numeric array, got "
                                 f"{type(x).__name__} {x!r:.60}")
-    try:
-        return np.asarray(x, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInputError(f"{name} must be a numeric array ({exc})") from exc
+    return real_array(x, name)
 
 
 def parse_target(target: ArrayLike) -> tuple[NDArray[np.float64], str, bool]:
@@ -113,8 +110,8 @@ def _parse_weights(weights: ArrayLike | None, kind: str, planar: bool) -> NDArra
         raise InvalidOptionError(f"weights must be numbers, got {weights!r:.40}",
                                  option="weights")
     try:
-        w = np.asarray(weights, dtype=float).reshape(-1)
-    except (TypeError, ValueError) as exc:
+        w = real_array(weights, "weights").reshape(-1)
+    except InvalidInputError as exc:
         raise InvalidOptionError(f"weights must be numbers ({exc})", option="weights") from exc
     n_expected = 6 if kind == "pose" else 3
     if w.shape != (n_expected,) and not (planar and w.shape == (2,)):

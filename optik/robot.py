@@ -101,7 +101,13 @@ class Robot:
         self._lower = np.array([j.lower for j in joints], dtype=float)
         self._upper = np.array([j.upper for j in joints], dtype=float)
         self._vel = np.array([j.velocity for j in joints], dtype=float)
-        self._revolute = np.array([j.revolute for j in joints], dtype=bool)
+        self._rotates = np.array([j.revolute for j in joints], dtype=bool)
+        self._revolute = self._rotates.copy()  # angles modulo 2 pi
+        by_name = {j.name: j for j in model.joints}
+        for name, (master, mult, _) in model.mimic_joints.items():
+            if not (by_name[name].revolute and float(mult).is_integer()):
+                # q_master + 2 pi moves this mimic by mult * 2 pi: not the same configuration
+                self._revolute[model.index[master]] = False
         self._free_revolute = self._revolute & ~np.isfinite(self._lower) & ~np.isfinite(
             self._upper)
         self._q = ca.SX.sym("q", model.dof)
@@ -215,7 +221,12 @@ class Robot:
 
     @property
     def revolute(self) -> NDArray[np.bool_]:
-        """(dof,) whether each joint rotates (angles are then taken modulo 2 pi)."""
+        """(dof,) whether each coordinate is a revolute angle, taken modulo 2 pi.
+
+        False for a revolute master followed by a mimic joint that is prismatic or has a
+        non-integer multiplier: adding 2 pi to it moves the mimic, so it is a different
+        configuration.
+        """
         return self._revolute.copy()
 
     @property
@@ -266,7 +277,7 @@ class Robot:
         revolute range wider than a full turn is narrowed to the turn centred in it, which
         still contains every angle once.
         """
-        span = np.where(self._revolute, math.pi, 1.0)
+        span = np.where(self._rotates, math.pi, 1.0)
         lo = np.where(np.isfinite(self._lower), self._lower, -span)
         hi = np.where(np.isfinite(self._upper), self._upper, span)
         wide = self._revolute & (hi - lo > 2 * math.pi)

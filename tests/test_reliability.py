@@ -62,6 +62,37 @@ def test_planar_target_success_means_x_y_reached(panda, method):
     assert res.position_error == pytest.approx(np.linalg.norm(p - xy), abs=1e-12)
 
 
+_MIMIC = """<robot name="mimic_arm">
+<link name="a"/><link name="b"/><link name="c"/><link name="d"/>
+<joint name="j1" type="continuous"><parent link="a"/><child link="b"/><axis xyz="0 0 1"/>
+  <origin xyz="0 0 0.1"/></joint>
+<joint name="j2" type="revolute"><parent link="b"/><child link="c"/><axis xyz="0 0 1"/>
+  <origin xyz="0.5 0 0"/><limit lower="-3" upper="3" velocity="1"/>
+  <mimic joint="j1" multiplier="{m}" offset="0.1"/></joint>
+<joint name="j3" type="revolute"><parent link="c"/><child link="d"/><axis xyz="0 1 0"/>
+  <origin xyz="0.4 0 0"/><limit lower="-2" upper="2" velocity="1"/></joint>
+</robot>"""
+
+
+@pytest.mark.parametrize("mult", [0.5, 2.0, -1.0])
+def test_no_2pi_wrap_of_a_master_whose_mimic_would_move(mult):
+    """Found by tests/test_fuzz.py: q1 wrapped by 2 pi moved its mimic (x 0.5): a false success."""
+    r = optik.Robot.from_urdf(_MIMIC.format(m=mult), compile=False)
+    integer = float(mult).is_integer()
+    assert r.revolute.tolist() == [integer, True]
+    q_t = np.array([3.6, 0.4])  # beyond pi: an unlimited angle would be wrapped
+    target = r.fk(q_t)
+    for method in ITERATIVE:
+        res = optik.solve(r, target, method=method, q0=q_t + 0.01, max_iter=300)
+        Tq = r.fk(res.q)
+        reached = (np.linalg.norm(Tq[:3, 3] - target[:3, 3]) <= 1e-6
+                   and angle_between(Tq[:3, :3], target[:3, :3]) <= 1e-6)
+        assert res.success == reached, (method, res)
+        assert res.success or not integer or method == "transpose", (method, res)
+        if not integer:
+            assert res.q[0] > np.pi  # kept as found, not wrapped
+
+
 # ---------------------------------------------------------------------------- item 3
 @pytest.mark.parametrize("method", optik.solvers.method_names())
 def test_a_pose_with_a_wrong_last_row_is_refused_by_every_method(ur5, method):

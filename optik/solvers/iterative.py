@@ -279,8 +279,8 @@ def _package(robot: Robot, task: FrameTask, out: IterationOutcome, method: str, 
              t0: float, starts: int, tol: float) -> IKResult:
     q = wrap_into_limits(robot, out.q)
     within = robot.within_limits(q)
-    pos, ang = task.errors(robot, q)
-    success = out.status == Status.CONVERGED and within
+    pos, ang = task.errors(robot, q)  # at the q returned (after wrapping by 2 pi)
+    success = out.status == Status.CONVERGED and within and pos <= tol and ang <= tol
     msg = ("task error below tol" + ("" if within else ", but q is outside the joint limits")
            if out.status == Status.CONVERGED else _MESSAGES.get(out.status, ""))
     return IKResult(

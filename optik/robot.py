@@ -373,9 +373,9 @@ class Robot:
                 J[:3, i] = lin
                 J[3:, i] = ang
                 filled.add(i)
-        if reference == "world":
+        if isinstance(reference, str) and reference == "world":
             return J
-        if reference == "local":
+        if isinstance(reference, str) and reference == "local":
             Rt = T[:3, :3].T
             return ca.vertcat(ca.mtimes(Rt, J[:3, :]), ca.mtimes(Rt, J[3:, :]))
         raise InvalidOptionError(
@@ -399,6 +399,11 @@ class Robot:
         """
         if frame is not None and not isinstance(frame, str):
             self.model.check_frame(frame)  # raises, listing the valid frames
+        if not isinstance(kind, str) or kind not in FUNCTION_KINDS:
+            raise InvalidOptionError(
+                f"unknown function kind {kind!r}; valid kinds: {sorted(FUNCTION_KINDS)}",
+                option="kind", valid=FUNCTION_KINDS,
+            )
         cf = self._functions.get((kind, frame))  # fast path: frame=None or a known name
         if cf is not None:
             return cf
@@ -523,9 +528,9 @@ class Robot:
 
     @staticmethod
     def _jac_kind(reference: str) -> str:
-        if reference == "world":
+        if isinstance(reference, str) and reference == "world":
             return "jacobian"
-        if reference == "local":
+        if isinstance(reference, str) and reference == "local":
             return "jacobian_local"
         raise InvalidOptionError(
             f"reference must be 'world' or 'local', got {reference!r}",

@@ -784,17 +784,33 @@ KNOWN_OWNER_BUGS: list[tuple[Callable[[str, str, Any], bool], str]] = [
     (lambda m, a, j: m == "nlp" and a == "W",
      "owner nlp: nlp.problem_for converts W with np.asarray (ValueError / TypeError, complex "
      "silently made real)"),
+    (lambda m, a, j: m in ("lm", "auto") and a == "target" and _huge(j),
+     "owner race: the C loop reports inf errors for a target beyond 1e154 (its squared norm "
+     "overflows)"),
+    (lambda m, a, j: m == "analytic" and a == "target" and _huge(j),
+     "owner analytic: analytic._target converts with np.asarray (OverflowError for 10**400)"),
     (lambda m, a, j: m == "solve_batch" and a in ("targets", "q0"),
      "owner race: solve_batch converts targets and q0 with np.asarray (ValueError, TypeError, "
      "OverflowError)"),
 ]
 KNOWN_EXAMPLES = [("auto", "frame", ["tool"]), ("lm", "frame", {"a": 1}), ("nlp", "W", ""),
+                  ("lm", "target", np.array([[1, 0, 0, 1e300], [0, 1, 0, 0], [0, 0, 1, 0],
+                                             [0, 0, 0, 1.0]])),
+                  ("analytic", "target", 10**400),
                   ("nlp", "W", 1j), ("solve_batch", "targets", ""),
                   ("solve_batch", "targets", [[object()]]), ("solve_batch", "q0", "x")]
 
 
 def known_bug(fn: str, arg: str, junk: Any) -> bool:
     return any(pred(fn, arg, junk) for pred, _ in KNOWN_OWNER_BUGS)
+
+
+def _huge(x: Any) -> bool:
+    try:
+        a = np.asarray(x, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        return isinstance(x, int) and abs(x) > 1e300
+    return bool(np.any(np.abs(a[np.isfinite(a)]) > 1e150)) if a.size else False
 
 
 def _hashable(x: Any) -> bool:
@@ -846,13 +862,19 @@ def test_junk_in_any_argument_is_an_optik_error_or_a_true_result(method, data, j
 @pytest.mark.parametrize("method, arg, junk", KNOWN_EXAMPLES)
 @pytest.mark.xfail(strict=False, reason="see KNOWN_OWNER_BUGS")
 def test_known_owner_bugs(method, arg, junk):
-    robot = pool_robot("panda", method in ("lm", "auto", "solve_batch") and HAS_CC)
+    robot = pool_robot("panda" if method != "analytic" else "ur5",
+                       method in ("lm", "auto", "solve_batch") and HAS_CC)
     T = robot.fk(np.full(robot.dof, 0.2))
-    with pytest.raises(optik.OptikError):
-        if method == "solve_batch":
+    if method == "solve_batch":
+        with pytest.raises(optik.OptikError):
             optik.solve_batch(robot, **{"targets": T[None], arg: junk})
-        else:
-            optik.solve(robot, T, method=method, **{arg: junk})
+        return
+    kwargs = {"target": T, arg: junk}
+    try:
+        res = optik.solve(robot, kwargs.pop("target"), method=method, **kwargs)
+    except optik.OptikError:
+        return
+    check_result(robot, res, T if arg != "target" else junk, method, kwargs, None)
 
 
 @budget(60)
@@ -861,7 +883,8 @@ def test_junk_to_the_robot_api_is_an_optik_error(junk, data):
     r = pool_robot("fixed_urdf")
     fn = data.draw(st.sampled_from(["fk", "jacobian", "fk_jacobian", "fk_batch", "frame",
                                     "reference", "from_urdf", "from_dh", "method_options",
-                                    "solve_all", "solve_batch", "q0_batch"]))
+                                    "solve_all", "solve_batch", "q0_batch", "all_option",
+                                    "batch_option"]))
     q = np.full(r.dof, 0.1)
     if fn in ("fk", "jacobian", "fk_jacobian", "fk_batch"):
         out = call(getattr(r, fn), junk)
@@ -884,10 +907,33 @@ def test_junk_to_the_robot_api_is_an_optik_error(junk, data):
         if known_bug("solve_batch", "targets", junk):
             return
         out = call(optik.solve_batch, r, junk, method="lm" if HAS_CC else "dls", restarts=5)
-    else:
+    elif fn == "q0_batch":
         if known_bug("solve_batch", "q0", junk):
             return
         out = call(optik.solve_batch, r, r.fk(q)[None], q0=junk, restarts=5)
+    elif fn == "all_option":
+        m = data.draw(st.sampled_from([m for m in method_names()
+                                       if registry.get(m).run_all is not None]))
+        key = data.draw(st.sampled_from(sorted(optik.method_options(m, all_solutions=True))))
+        opts = {"restarts": 2, "timeout": 0.3} if m != "analytic" else {}
+        opts[key] = junk
+        robot = r if m != "analytic" else pool_robot("ur5")
+        sols = call(optik.solve_all, robot, robot.fk(np.full(robot.dof, 0.1)), method=m,
+                    **opts)
+        for res in sols or []:
+            check_result(robot, res, robot.fk(np.full(robot.dof, 0.1)), m, opts, opts.get(
+                "frame") if isinstance(opts.get("frame"), str) else None)
+        return
+    else:
+        key = data.draw(st.sampled_from(["workers", "restarts", "seed", "tol", "tol_angle",
+                                         "max_iter", "select", "timeout", "frame", "bogus"]))
+        if known_bug("solve_batch", key, junk):
+            return
+        opts = {"restarts": 5, "timeout": 0.3, key: junk}
+        out = call(optik.solve_batch, r, r.fk(np.stack([q, -q])), **opts)
+        if out is not None:
+            assert np.isfinite(out.q).all()
+        return
     if out is not None and fn in ("fk", "fk_batch"):
         assert np.isfinite(np.asarray(out)).all()
 

@@ -140,7 +140,7 @@ class IterationOutcome:
 def _norm_fn(norm: str) -> Callable[[FArr], float]:
     if norm == "max":
         return lambda v: float(np.max(np.abs(v))) if v.size else 0.0
-    return lambda v: float(math.sqrt(float(v @ v)))
+    return lambda v: math.hypot(*v.tolist())  # no overflow for entries beyond 1e154
 
 
 def _min_curvature(ev: Callable, q: FArr, K: FArr | None, h: float = 1e-5) -> float:

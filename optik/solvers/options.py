@@ -135,7 +135,10 @@ def number(*, minimum: float | None = 0.0, strict: bool = True,
     rel = ">" if strict else ">="
 
     def check(name: str, v: Any) -> float:
-        ok = _is_real(v) and math.isfinite(float(v))
+        try:
+            ok = _is_real(v) and math.isfinite(float(v))
+        except (OverflowError, TypeError, ValueError):  # e.g. 10**400, or a broken __float__
+            ok = False
         if ok and minimum is not None:
             ok = float(v) > minimum if strict else float(v) >= minimum
         if ok and maximum is not None:
@@ -150,13 +153,19 @@ def number(*, minimum: float | None = 0.0, strict: bool = True,
     return check
 
 
-def integer(*, minimum: int = 0) -> Checker:
-    """An integer (Python or numpy) ``>= minimum``."""
+#: The largest integer option by default: counts (iterations, starts) that a C ``int`` holds
+#: even after adding one.
+INT_MAX = 2**30
+
+
+def integer(*, minimum: int = 0, maximum: int = INT_MAX) -> Checker:
+    """An integer (Python or numpy) in ``[minimum, maximum]``."""
 
     def check(name: str, v: Any) -> int:
-        if not isinstance(v, numbers.Integral) or isinstance(v, bool | np.bool_) or v < minimum:
-            raise InvalidOptionError(f"option {name} must be an integer >= {minimum}, got {v!r}",
-                                     option=name)
+        if not isinstance(v, numbers.Integral) or isinstance(v, bool | np.bool_) \
+                or not minimum <= v <= maximum:
+            raise InvalidOptionError(f"option {name} must be an integer >= {minimum} and <= "
+                                     f"{maximum}, got {v!r:.60}", option=name)
         return int(v)
 
     return check
@@ -187,10 +196,10 @@ def boolean(name: str, v: Any) -> bool:
 
 
 def seed(name: str, v: Any) -> int | None:
-    """A seed: an integer ``>= 0`` or ``None``."""
+    """A seed: an integer in ``[0, 2**63 - 1]`` or ``None``."""
     if v is None:
         return None
-    return integer(minimum=0)(name, v)
+    return integer(minimum=0, maximum=2**63 - 1)(name, v)
 
 
 def optional(check: Checker) -> Checker:

@@ -19,6 +19,7 @@ A position task keeps rows 0-2 (rows 0-1 for a planar (2,) target), an orientati
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any
 
 import casadi as ca
@@ -279,7 +280,7 @@ class _PoseTask(Task):
         pos = 0.0
         if lin:
             dp = R.T @ (pd - p) if body else pd - p
-            pos = float(np.linalg.norm(dp[lin]))
+            pos = math.hypot(*dp[lin].tolist())  # no overflow for a far target
         rot = 0.0
         if len(ang) == 3:
             rot = angle_between(R, Rd)

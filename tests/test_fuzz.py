@@ -39,7 +39,11 @@ from hypothesis import HealthCheck, event, example, given, settings
 from hypothesis import strategies as st
 
 import optik
+from optik._validate import real_array
 from optik.solvers import method_names, registry
+
+# a complex number silently made real is a wrong answer (issue 7 item 5): fail on it
+pytestmark = pytest.mark.filterwarnings("error::numpy.exceptions.ComplexWarning")
 
 SLOW = os.environ.get("OPTIK_SLOW", "0") == "1"
 ROOT = Path(__file__).resolve().parents[1]
@@ -787,8 +791,14 @@ KNOWN_OWNER_BUGS: list[tuple[Callable[[str, str, Any], bool], str]] = [
     (lambda m, a, j: m in ("lm", "auto") and a == "target" and _huge(j),
      "owner race: the C loop reports inf errors for a target beyond 1e154 (its squared norm "
      "overflows)"),
-    (lambda m, a, j: m == "analytic" and a == "target" and _huge(j),
-     "owner analytic: analytic._target converts with np.asarray (OverflowError for 10**400)"),
+    (lambda m, a, j: m in ("lm", "auto") and a == "target" and not _real(j),
+     "owner race: fast._auto / _target call np.shape / np.asarray on the raw target "
+     "(ValueError for ragged lists, ComplexWarning for complex arrays)"),
+    (lambda m, a, j: m == "analytic" and a == "target" and (_huge(j) or not _real(j)),
+     "owner analytic: analytic._target converts with np.asarray (OverflowError for 10**400, "
+     "ComplexWarning for complex arrays)"),
+    (lambda m, a, j: m == "solve_batch" and a == "frame" and not _hashable(j),
+     "owner race: solve_batch hashes the frame before checking it (TypeError)"),
     (lambda m, a, j: m == "solve_batch" and a in ("targets", "q0"),
      "owner race: solve_batch converts targets and q0 with np.asarray (ValueError, TypeError, "
      "OverflowError)"),
@@ -796,7 +806,10 @@ KNOWN_OWNER_BUGS: list[tuple[Callable[[str, str, Any], bool], str]] = [
 KNOWN_EXAMPLES = [("auto", "frame", ["tool"]), ("lm", "frame", {"a": 1}), ("nlp", "W", ""),
                   ("lm", "target", np.array([[1, 0, 0, 1e300], [0, 1, 0, 0], [0, 0, 1, 0],
                                              [0, 0, 0, 1.0]])),
-                  ("analytic", "target", 10**400),
+                  ("analytic", "target", 10**400), ("auto", "target", [[], [0]]),
+                  ("auto", "target", np.array([1 + 1j] * 3)),
+                  ("analytic", "target", np.array([[1 + 1j] * 4] * 4)),
+                  ("solve_batch", "frame", ["tool"]),
                   ("nlp", "W", 1j), ("solve_batch", "targets", ""),
                   ("solve_batch", "targets", [[object()]]), ("solve_batch", "q0", "x")]
 
@@ -811,6 +824,15 @@ def _huge(x: Any) -> bool:
     except (TypeError, ValueError, OverflowError):
         return isinstance(x, int) and abs(x) > 1e300
     return bool(np.any(np.abs(a[np.isfinite(a)]) > 1e150)) if a.size else False
+
+
+def _real(x: Any) -> bool:
+    """Whether ``x`` is an array of real numbers (what a target must be)."""
+    try:
+        real_array(x, "x")
+    except optik.OptikError:
+        return False
+    return True
 
 
 def _hashable(x: Any) -> bool:
@@ -859,7 +881,8 @@ def test_junk_in_any_argument_is_an_optik_error_or_a_true_result(method, data, j
     _junk_call(method, arg, junk, robot)
 
 
-@pytest.mark.parametrize("method, arg, junk", KNOWN_EXAMPLES)
+@pytest.mark.parametrize("method, arg, junk", KNOWN_EXAMPLES,
+                         ids=[f"{m}-{a}-{i}" for i, (m, a, _) in enumerate(KNOWN_EXAMPLES)])
 @pytest.mark.xfail(strict=False, reason="see KNOWN_OWNER_BUGS")
 def test_known_owner_bugs(method, arg, junk):
     robot = pool_robot("panda" if method != "analytic" else "ur5",

@@ -799,6 +799,9 @@ KNOWN_OWNER_BUGS: list[tuple[Callable[[str, str, Any], bool], str]] = [
      "ComplexWarning for complex arrays)"),
     (lambda m, a, j: m == "solve_batch" and a == "frame" and not _hashable(j),
      "owner race: solve_batch hashes the frame before checking it (TypeError)"),
+    (lambda m, a, j: m == "solve_batch" and a == "workers"
+     and not (isinstance(j, int) and 1 <= j <= 64),
+     "owner race: solve_batch does not check workers (TypeError, ValueError)"),
     (lambda m, a, j: m == "solve_batch" and a in ("targets", "q0"),
      "owner race: solve_batch converts targets and q0 with np.asarray (ValueError, TypeError, "
      "OverflowError)"),
@@ -809,7 +812,7 @@ KNOWN_EXAMPLES = [("auto", "frame", ["tool"]), ("lm", "frame", {"a": 1}), ("nlp"
                   ("analytic", "target", 10**400), ("auto", "target", [[], [0]]),
                   ("auto", "target", np.array([1 + 1j] * 3)),
                   ("analytic", "target", np.array([[1 + 1j] * 4] * 4)),
-                  ("solve_batch", "frame", ["tool"]),
+                  ("solve_batch", "frame", ["tool"]), ("solve_batch", "workers", "abc"),
                   ("nlp", "W", 1j), ("solve_batch", "targets", ""),
                   ("solve_batch", "targets", [[object()]]), ("solve_batch", "q0", "x")]
 
@@ -819,10 +822,12 @@ def known_bug(fn: str, arg: str, junk: Any) -> bool:
 
 
 def _huge(x: Any) -> bool:
+    if isinstance(x, int) and not isinstance(x, bool):
+        return abs(x) > 1e300
     try:
-        a = np.asarray(x, dtype=float)
-    except (TypeError, ValueError, OverflowError):
-        return isinstance(x, int) and abs(x) > 1e300
+        a = real_array(x, "x")
+    except optik.OptikError:
+        return False
     return bool(np.any(np.abs(a[np.isfinite(a)]) > 1e150)) if a.size else False
 
 

@@ -220,3 +220,35 @@ def test_two_million_iterations_are_bounded_by_the_timeout(ur5, method):
     assert res.position_error == pytest.approx(np.linalg.norm(Tq[:3, 3] - T[:3, 3]))
     assert res.orientation_error == pytest.approx(angle_between(Tq[:3, :3], T[:3, :3]),
                                                   abs=1e-9)
+
+
+# ---------------------------------------------------------------------------- fuzz finds
+@pytest.mark.parametrize("method", ["auto", "lm", "dls", "nlp"])
+@pytest.mark.parametrize("option, value", [("max_iter", 10**400), ("max_iter", 2**31),
+                                           ("restarts", 2**40), ("tol", 10**400),
+                                           ("seed", 2**64)])
+def test_integers_beyond_what_the_loops_hold_are_option_errors(panda, method, option, value):
+    """Found by tests/test_fuzz.py: 10**400 reached ctypes (OverflowError) or float()."""
+    if option not in optik.method_options(method):
+        pytest.skip(f"{method} has no {option}")
+    with pytest.raises(optik.InvalidOptionError, match=option):
+        optik.solve(panda, panda.fk(np.zeros(7)), method=method, **{option: value})
+
+
+@pytest.mark.parametrize("method", ITERATIVE)
+def test_a_far_target_gives_finite_errors(method):
+    """Found by tests/test_fuzz.py: |p| = 1.3e154 overflowed the error norm to inf."""
+    r = robots.load("planar2r")
+    res = optik.solve(r, [0.0, 1.3407807929942597e154], method=method)
+    assert not res.success
+    assert np.isfinite([res.position_error, res.error_norm]).all()
+    assert res.position_error == pytest.approx(1.3407807929942597e154)
+
+
+@pytest.mark.parametrize("bad", [np.array([]), np.zeros(3, dtype=[("x", "f8")]), ["world"]])
+def test_a_reference_or_kind_that_is_not_a_string_is_an_option_error(panda, bad):
+    """Found by tests/test_fuzz.py: array comparisons raised ValueError / TypeError."""
+    with pytest.raises(optik.InvalidOptionError, match="reference"):
+        panda.jacobian(np.zeros(7), reference=bad)
+    with pytest.raises(optik.InvalidOptionError, match="kind"):
+        panda.function(bad)

@@ -235,6 +235,14 @@ def test_integers_beyond_what_the_loops_hold_are_option_errors(panda, method, op
         optik.solve(panda, panda.fk(np.zeros(7)), method=method, **{option: value})
 
 
+def test_a_damping_whose_square_overflows_is_an_option_error(panda):
+    """Found by tests/test_fuzz.py: damping=1.3e154 raised OverflowError in lambda**2."""
+    with pytest.raises(optik.InvalidOptionError, match="damping"):
+        optik.solve(panda, panda.fk(np.zeros(7)), method="dls", damping=1.3407807929942597e154)
+    res = optik.solve(panda, panda.fk(np.zeros(7)), method="dls", damping=1e100, max_iter=3)
+    assert np.isfinite(res.q).all() and res.status == optik.Status.STALLED  # tiny steps
+
+
 @pytest.mark.parametrize("method", ITERATIVE)
 def test_a_far_target_gives_finite_errors(method):
     """Found by tests/test_fuzz.py: |p| = 1.3e154 overflowed the error norm to inf."""

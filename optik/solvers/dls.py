@@ -66,7 +66,7 @@ class DLSStep(Stepper):
 METHOD = register(iterative_method(
     "dls", DLSStep,
     op.Option("damping", "adaptive",
-              op.either(op.choice("adaptive"), op.number(strict=False),
-                        doc="'adaptive' or a finite number >= 0"),
+              op.either(op.choice("adaptive"), op.number(strict=False, maximum=1e100),
+                        doc="'adaptive' or a number in [0, 1e100]"),
               "damping lambda, or 'adaptive' (lambda^2 = 1/2 ||e||^2 + 1e-6)"),
     summary="damped least squares J^T (J J^T + lambda^2 I)^-1 e"))

@@ -163,7 +163,7 @@ def integer(*, minimum: int = 0, maximum: int = INT_MAX) -> Checker:
 
     def check(name: str, v: Any) -> int:
         if not isinstance(v, numbers.Integral) or isinstance(v, bool | np.bool_) \
-                or not minimum <= v <= maximum:
+                or not minimum <= int(v) <= maximum:
             raise InvalidOptionError(f"option {name} must be an integer >= {minimum} and <= "
                                      f"{maximum}, got {v!r:.60}", option=name)
         return int(v)

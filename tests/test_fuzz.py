@@ -188,7 +188,7 @@ def dh_specs(draw: Callable, max_dof: int = 6) -> dict:
                             "name": draw(NAMES)}
     if draw(st.booleans()):
         lo = rng.uniform(-3.0, 0.0, n)
-        hi = lo + rng.uniform(0.1, 4.0, n)
+        hi = lo + np.where(rng.random(n) < 0.1, 0.0, rng.uniform(0.1, 4.0, n))  # 0: locked
         unlimited = rng.random(n) < 0.2
         spec["lower"] = np.where(unlimited, -np.inf, lo).tolist()
         spec["upper"] = np.where(unlimited, np.inf, hi).tolist()
@@ -252,7 +252,7 @@ def urdf_specs(draw: Callable, max_joints: int = 6) -> dict:
              "parent": links[int(rng.integers(0, i + 1))] if tree else links[i],
              "xyz": rng.uniform(-0.5, 0.5, 3).tolist(),
              "rpy": rng.uniform(-math.pi, math.pi, 3).tolist(), "axis": axis,
-             "lower": lo, "upper": lo + float(rng.uniform(0.2, 4)),
+             "lower": lo, "upper": lo + (0.0 if rng.random() < 0.1 else float(rng.uniform(0.2, 4))),
              "velocity": float(rng.uniform(0.1, 5)), "mimic": None}
         if kind != "fixed" and moving and rng.random() < 0.25:
             j["mimic"] = (moving[int(rng.integers(len(moving)))],

@@ -55,6 +55,16 @@ def _axis_motion(joint: Joint, qi: ca.SX) -> ca.SX:
     return M
 
 
+def _batched(q: ArrayLike) -> bool:
+    """Whether ``q`` is an (N, dof)-like batch (anything else is checked as one configuration)."""
+    if type(q) is np.ndarray:
+        return q.ndim == 2
+    try:
+        return np.ndim(q) == 2
+    except (TypeError, ValueError):  # ragged nesting: refused by the configuration check
+        return False
+
+
 class Robot:
     """A robot manipulator: kinematic model plus compiled kinematics.
 
@@ -91,7 +101,13 @@ class Robot:
         self._lower = np.array([j.lower for j in joints], dtype=float)
         self._upper = np.array([j.upper for j in joints], dtype=float)
         self._vel = np.array([j.velocity for j in joints], dtype=float)
-        self._revolute = np.array([j.revolute for j in joints], dtype=bool)
+        self._rotates = np.array([j.revolute for j in joints], dtype=bool)
+        self._revolute = self._rotates.copy()  # angles modulo 2 pi
+        by_name = {j.name: j for j in model.joints}
+        for name, (master, mult, _) in model.mimic_joints.items():
+            if not (by_name[name].revolute and float(mult).is_integer()):
+                # q_master + 2 pi moves this mimic by mult * 2 pi: not the same configuration
+                self._revolute[model.index[master]] = False
         self._free_revolute = self._revolute & ~np.isfinite(self._lower) & ~np.isfinite(
             self._upper)
         self._q = ca.SX.sym("q", model.dof)
@@ -205,7 +221,12 @@ class Robot:
 
     @property
     def revolute(self) -> NDArray[np.bool_]:
-        """(dof,) whether each joint rotates (angles are then taken modulo 2 pi)."""
+        """(dof,) whether each coordinate is a revolute angle, taken modulo 2 pi.
+
+        False for a revolute master followed by a mimic joint that is prismatic or has a
+        non-integer multiplier: adding 2 pi to it moves the mimic, so it is a different
+        configuration.
+        """
         return self._revolute.copy()
 
     @property
@@ -265,7 +286,7 @@ class Robot:
         revolute range wider than a full turn is narrowed to the turn centred in it, which
         still contains every angle once.
         """
-        span = np.where(self._revolute, math.pi, 1.0)
+        span = np.where(self._rotates, math.pi, 1.0)
         lo = np.where(np.isfinite(self._lower), self._lower, -span)
         hi = np.where(np.isfinite(self._upper), self._upper, span)
         wide = self._revolute & (hi - lo > 2 * math.pi)
@@ -361,9 +382,9 @@ class Robot:
                 J[:3, i] = lin
                 J[3:, i] = ang
                 filled.add(i)
-        if reference == "world":
+        if isinstance(reference, str) and reference == "world":
             return J
-        if reference == "local":
+        if isinstance(reference, str) and reference == "local":
             Rt = T[:3, :3].T
             return ca.vertcat(ca.mtimes(Rt, J[:3, :]), ca.mtimes(Rt, J[3:, :]))
         raise InvalidOptionError(
@@ -385,6 +406,13 @@ class Robot:
             A :class:`~optik.build.CompiledFunction`; its ``.function`` attribute is the
             ``casadi.Function`` (named input ``q``), usable on SX or MX symbols.
         """
+        if frame is not None and not isinstance(frame, str):
+            self.model.check_frame(frame)  # raises, listing the valid frames
+        if not isinstance(kind, str) or kind not in FUNCTION_KINDS:
+            raise InvalidOptionError(
+                f"unknown function kind {kind!r}; valid kinds: {sorted(FUNCTION_KINDS)}",
+                option="kind", valid=FUNCTION_KINDS,
+            )
         cf = self._functions.get((kind, frame))  # fast path: frame=None or a known name
         if cf is not None:
             return cf
@@ -453,7 +481,7 @@ class Robot:
             NonFiniteError: ``q`` contains NaN or inf.
             FrameNotFoundError: Unknown frame (the message lists the valid ones).
         """
-        if not (type(q) is np.ndarray and q.ndim == 1) and np.ndim(q) == 2:
+        if _batched(q):
             return self.fk_batch(q, frame)
         qa = as_configuration(q, self.dof)
         return self.function("fk", frame)(qa)[0]
@@ -469,7 +497,7 @@ class Robot:
             reference: ``"world"`` (base-frame coordinates, velocity of the frame origin) or
                 ``"local"`` (body Jacobian, the frame's own coordinates).
         """
-        if not (type(q) is np.ndarray and q.ndim == 1) and np.ndim(q) == 2:
+        if _batched(q):
             return self.jacobian_batch(q, frame, reference)
         qa = as_configuration(q, self.dof)
         return self.function(self._jac_kind(reference), frame)(qa)[0]
@@ -481,7 +509,7 @@ class Robot:
 
         An (N, dof) ``q`` gives (N, 4, 4) and (N, 6, dof), as :meth:`fk_jacobian_batch`.
         """
-        if not (type(q) is np.ndarray and q.ndim == 1) and np.ndim(q) == 2:
+        if _batched(q):
             return self.fk_jacobian_batch(q, frame, reference)
         qa = as_configuration(q, self.dof)
         kind = "fk_jacobian" if self._jac_kind(reference) == "jacobian" else "fk_jacobian_local"
@@ -509,9 +537,9 @@ class Robot:
 
     @staticmethod
     def _jac_kind(reference: str) -> str:
-        if reference == "world":
+        if isinstance(reference, str) and reference == "world":
             return "jacobian"
-        if reference == "local":
+        if isinstance(reference, str) and reference == "local":
             return "jacobian_local"
         raise InvalidOptionError(
             f"reference must be 'world' or 'local', got {reference!r}",

@@ -53,7 +53,7 @@ class DLSStep(Stepper):
     def step(self, q: FArr, e: FArr, J: FArr, k: int) -> tuple[FArr, FArr, FArr] | Status:
         """See :meth:`Stepper.step`."""
         lam2 = (0.5 * float(e @ e) + 1e-6) if self.fixed is None else self.fixed
-        self.lambdas.append(math.sqrt(lam2))
+        self.record(self.lambdas, math.sqrt(lam2))
         q_new = self.ctx.project(q + dls_step(J, e, lam2))
         return (q_new, *self.ctx.evaluate(q_new))
 
@@ -66,7 +66,7 @@ class DLSStep(Stepper):
 METHOD = register(iterative_method(
     "dls", DLSStep,
     op.Option("damping", "adaptive",
-              op.either(op.choice("adaptive"), op.number(strict=False),
-                        doc="'adaptive' or a finite number >= 0"),
+              op.either(op.choice("adaptive"), op.number(strict=False, maximum=1e100),
+                        doc="'adaptive' or a number in [0, 1e100]"),
               "damping lambda, or 'adaptive' (lambda^2 = 1/2 ||e||^2 + 1e-6)"),
     summary="damped least squares J^T (J J^T + lambda^2 I)^-1 e"))

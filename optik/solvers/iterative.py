@@ -115,6 +115,12 @@ class Stepper:
     def finish(self) -> None:
         """Called once at the end of the run (to move per-step records into ``ctx.info``)."""
 
+    @staticmethod
+    def record(seq: list, value: Any) -> None:
+        """Append ``value`` to a per-step record, kept to the first ``HISTORY_CAP`` steps."""
+        if len(seq) < HISTORY_CAP:
+            seq.append(value)
+
 
 @dataclass
 class IterationOutcome:
@@ -134,7 +140,7 @@ class IterationOutcome:
 def _norm_fn(norm: str) -> Callable[[FArr], float]:
     if norm == "max":
         return lambda v: float(np.max(np.abs(v))) if v.size else 0.0
-    return lambda v: float(math.sqrt(float(v @ v)))
+    return lambda v: math.hypot(*v.tolist())  # no overflow for entries beyond 1e154
 
 
 def _min_curvature(ev: Callable, q: FArr, K: FArr | None, h: float = 1e-5) -> float:
@@ -273,8 +279,8 @@ def _package(robot: Robot, task: FrameTask, out: IterationOutcome, method: str, 
              t0: float, starts: int, tol: float) -> IKResult:
     q = wrap_into_limits(robot, out.q)
     within = robot.within_limits(q)
-    pos, ang = task.errors(robot, q)
-    success = out.status == Status.CONVERGED and within
+    pos, ang = task.errors(robot, q)  # at the q returned (after wrapping by 2 pi)
+    success = out.status == Status.CONVERGED and within and pos <= tol and ang <= tol
     msg = ("task error below tol" + ("" if within else ", but q is outside the joint limits")
            if out.status == Status.CONVERGED else _MESSAGES.get(out.status, ""))
     return IKResult(

@@ -782,30 +782,9 @@ JUNK = st.one_of(
 
 #: Bugs the fuzz found in files other workers own: ``(predicate(method, arg, junk), reason)``.
 #: The junk test skips them; test_known_owner_bugs keeps one example each, as xfail.
-KNOWN_OWNER_BUGS: list[tuple[Callable[[str, str, Any], bool], str]] = [
-    (lambda m, a, j: m in ("lm", "auto") and a == "frame" and not _hashable(j),
-     "owner race: fast.py hashes the frame before checking it (TypeError)"),
-    (lambda m, a, j: m == "nlp" and a == "W",
-     "owner nlp: nlp.problem_for converts W with np.asarray (ValueError / TypeError, complex "
-     "silently made real)"),
-    (lambda m, a, j: m in ("lm", "auto") and a == "target" and _huge(j),
-     "owner race: the C loop reports inf errors for a target beyond 1e154 (its squared norm "
-     "overflows)"),
-    (lambda m, a, j: m in ("lm", "auto") and a == "target" and not _real(j),
-     "owner race: fast._auto / _target call np.shape / np.asarray on the raw target "
-     "(ValueError for ragged lists, ComplexWarning for complex arrays)"),
-    (lambda m, a, j: m == "analytic" and a == "target" and (_huge(j) or not _real(j)),
-     "owner analytic: analytic._target converts with np.asarray (OverflowError for 10**400, "
-     "ComplexWarning for complex arrays)"),
-    (lambda m, a, j: m == "solve_batch" and a == "frame" and not _hashable(j),
-     "owner race: solve_batch hashes the frame before checking it (TypeError)"),
-    (lambda m, a, j: m == "solve_batch" and a == "workers"
-     and not (isinstance(j, int) and 1 <= j <= 64),
-     "owner race: solve_batch does not check workers (TypeError, ValueError)"),
-    (lambda m, a, j: m == "solve_batch" and a in ("targets", "q0"),
-     "owner race: solve_batch converts targets and q0 with np.asarray (ValueError, TypeError, "
-     "OverflowError)"),
-]
+# Bugs the fuzz found in code other workers owned, each with its example below; all fixed at
+# their causes now (no input is skipped any more).
+KNOWN_OWNER_BUGS: list[tuple[Callable[[str, str, Any], bool], str]] = []
 KNOWN_EXAMPLES = [("auto", "frame", ["tool"]), ("lm", "frame", {"a": 1}), ("nlp", "W", ""),
                   ("lm", "target", np.array([[1, 0, 0, 1e300], [0, 1, 0, 0], [0, 0, 1, 0],
                                              [0, 0, 0, 1.0]])),
@@ -888,8 +867,7 @@ def test_junk_in_any_argument_is_an_optik_error_or_a_true_result(method, data, j
 
 @pytest.mark.parametrize("method, arg, junk", KNOWN_EXAMPLES,
                          ids=[f"{m}-{a}-{i}" for i, (m, a, _) in enumerate(KNOWN_EXAMPLES)])
-@pytest.mark.xfail(strict=False, reason="see KNOWN_OWNER_BUGS")
-def test_known_owner_bugs(method, arg, junk):
+def test_former_owner_bugs_are_fixed(method, arg, junk):
     robot = pool_robot("panda" if method != "analytic" else "ur5",
                        method in ("lm", "auto", "solve_batch") and HAS_CC)
     T = robot.fk(np.full(robot.dof, 0.2))

@@ -121,8 +121,6 @@ def test_a_frame_that_is_not_a_name_is_a_frame_error(panda, frame):
         optik.solve(panda, panda.fk(np.zeros(7)), method="dls", frame=frame)
 
 
-@pytest.mark.xfail(strict=False, reason="owner: race (optik/solvers/fast.py hashes the frame "
-                   "before checking it; fix: robot.model.check_frame(frame) first)")
 def test_a_frame_list_is_a_frame_error_in_the_compiled_solver(panda):
     for method in ("auto", "lm"):
         with pytest.raises(optik.OptikError):

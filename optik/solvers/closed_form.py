@@ -222,11 +222,14 @@ def _evaluate(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[
     if phi is not None or st.target == "pitch":
         phi = _check_pitch(st, robot.name, phi)
     x = target
-    if not (type(x) is np.ndarray and x.shape == ((4, 4) if st.pose else (3,))):
+    if not (type(x) is np.ndarray and x.dtype == np.float64
+            and x.shape == ((4, 4) if st.pose else (3,))):
+        if np.iscomplexobj(x):
+            return None  # the slow path refuses it
         try:
             x = np.asarray(target, dtype=float)
-        except (TypeError, ValueError):
-            return None
+        except (TypeError, ValueError, OverflowError):
+            return None  # the slow path raises the precise error
         if st.target == "planar" and x.shape == (2,):
             x = np.array([x[0], x[1], 0.0])
         if x.shape != ((4, 4) if st.pose else (3,)):

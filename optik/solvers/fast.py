@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import ctypes
 import itertools
+import math
 import os
 import threading
 import time
@@ -50,12 +51,12 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._validate import as_array, as_configuration
+from .._validate import as_array, as_configuration, real_array
 from ..build import BuildError, backend, build, c_name
-from ..exceptions import InvalidInputError, ShapeError
+from ..exceptions import InvalidInputError, InvalidOptionError, ShapeError
 from ..joints import default_start
 from ..robot import Robot
-from ..spatial import sym
+from ..spatial import angle_between, sym
 from . import options as op
 from ._fast_c import PARAMS, STATS, driver_source
 from .registry import Method, get, register
@@ -211,8 +212,15 @@ def compiled_ik(robot: Robot, frame: str | None = None, kind: str = "pose") -> C
 
 
 # ---------------------------------------------------------------------------- the method
+def _frame_name(name: str, v: Any) -> str:
+    if not isinstance(v, str):
+        raise InvalidOptionError(f"option {name} must be a frame name (a string), got "
+                                 f"{type(v).__name__}", option=name)
+    return v
+
+
 OPTIONS = op.OptionSpec(
-    op.Option("frame", None, op.optional(op.anything), "driven frame (default: the tip)"),
+    op.Option("frame", None, op.optional(_frame_name), "driven frame (default: the tip)"),
     op.Option("tol", 1e-6, op.number(), "position tolerance [m]"),
     op.Option("tol_angle", 1e-5, op.number(), "rotation-angle tolerance [rad]"),
     op.Option("max_iter", 20, op.integer(minimum=1), "steps per start"),
@@ -231,12 +239,7 @@ def _target(robot: Robot, target: ArrayLike) -> tuple[FArr, str]:
     """The target as a C-contiguous float vector (16 row-major or 3) and its kind."""
     a = target if type(target) is np.ndarray and target.dtype == np.float64 else None
     if a is None:
-        try:
-            a = np.asarray(target, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise InvalidInputError(f"target must be a numeric array ({exc})") from None
-        if np.iscomplexobj(target):
-            raise InvalidInputError("target must be real, got complex values")
+        a = real_array(target, "target")  # refuses complex, text, ragged and huge integers
     if a.shape == (4, 4):
         return np.ascontiguousarray(a).reshape(16), "pose"
     if a.shape == (3,):
@@ -272,7 +275,7 @@ _OUTCOME = {code: (status, status is Status.CONVERGED, _MESSAGES[status])
 def _result(q: FArr, st: list[float], q0: FArr, t0: float) -> IKResult:
     code, iters, starts, pos, ang, found, _, manip, sol_iter = st
     status, success, message = _OUTCOME[int(code)]
-    err = (pos * pos + ang * ang) ** 0.5
+    err = math.hypot(pos, ang)
     hist = _new_history(History)
     hist._single = (q, err)  # History.single(q, err), inlined
     # the dataclass's fields set directly: the same object as IKResult(...), ~1 us faster
@@ -299,7 +302,18 @@ def _solve_with(solver: CompiledIK, target: ArrayLike, td: FArr, start: FArr,
     stats = st.tolist()
     if stats[0] == 3:
         _invalid(solver.robot, target, start)
+    if not math.isfinite(stats[3] + stats[4]):  # squares overflow for a target beyond 1e154 m
+        stats[3], stats[4] = _errors(solver, td, q)
     return _result(q, stats, start, t0)
+
+
+def _errors(solver: CompiledIK, td: FArr, q: FArr) -> tuple[float, float]:
+    """Position [m] and rotation [rad] errors of ``q``, computed without overflow."""
+    T = solver.robot.fk(q, solver.frame)
+    p = td[[3, 7, 11]] if solver.tdim == 16 else td
+    pos = math.hypot(*(float(a) - float(b) for a, b in zip(p, T[:3, 3], strict=True)))
+    ang = angle_between(T[:3, :3], td.reshape(4, 4)[:3, :3]) if solver.tdim == 16 else 0.0
+    return pos, float(ang)
 
 
 def _cached(robot: Robot, frame: str | None, kind: str) -> CompiledIK | None:
@@ -326,8 +340,10 @@ def _auto(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[str,
           ) -> IKResult:
     t0 = time.perf_counter()
     kind = opts["task"]
+    if type(target) is not np.ndarray:
+        target = real_array(target, "target")
     if opts["weights"] is None and opts["error"] == "rotvec" and kind != "orientation":
-        shape = target.shape if type(target) is np.ndarray else np.shape(target)
+        shape = target.shape
         if kind == "position" and shape == (4, 4):
             target, shape = np.asarray(target, dtype=float)[:3, 3], (3,)
         if (shape == (4, 4) and kind != "position") or (shape == (3,) and kind != "pose"):
@@ -433,7 +449,11 @@ def solve_batch(robot: Robot, targets: ArrayLike, *, q0: ArrayLike | None = None
 
         opts = get(method).validate(options)
         return solve_batch_analytic(robot, targets, q0=q0, phi=opts["phi"], tol=opts["tol"])
-    arr = np.asarray(targets, dtype=float) if not isinstance(targets, np.ndarray) else targets
+    if workers is not None and (not isinstance(workers, int) or isinstance(workers, bool)
+                                or not 1 <= workers <= 1024):
+        raise InvalidOptionError(f"workers must be an integer from 1 to 1024 or None, got "
+                                 f"{workers!r}", option="workers")
+    arr = real_array(targets, "targets") if not isinstance(targets, np.ndarray) else targets
     if arr.ndim == 3 and arr.shape[1:] == (4, 4):
         kind, tdim = "pose", 16
     elif arr.ndim == 2 and arr.shape[1] == 3:
@@ -445,7 +465,7 @@ def solve_batch(robot: Robot, targets: ArrayLike, *, q0: ArrayLike | None = None
     if q0 is None:
         starts, shared = default_start(robot), True
     else:
-        qa = np.asarray(q0, dtype=float)
+        qa = real_array(q0, "q0")
         shared = qa.ndim == 1
         starts = np.ascontiguousarray(as_array(qa, (robot.dof,) if shared else (n, robot.dof),
                                                "q0"))

@@ -3,7 +3,7 @@
 ``minimize 1/2 ||q - q_ref||^2_W + 1/2 sum ||e_task||^2 + centering + manipulability terms``
 subject to the target (a pose equality, or a position), the constraints of
 :mod:`optik.constraints`, and the joint limits as bounds; solved by ``sqpmethod`` (exact
-Hessian, eigen-reflected, QP plugin qpOASES; the default) or IPOPT.
+Hessian, eigen-reflected, QP plugin qrqp; the default) or IPOPT.
 
 Options beyond the target: ``constraints=[...]`` (hard), ``tasks=[...]`` (soft, any
 :class:`optik.tasks.Task`: its weighted residual squared in the objective, targets as
@@ -25,7 +25,7 @@ Elastic continuation: with ``sqpmethod`` the constraint rows are l1-elastic (see
 the penalty function) is continued from where it stopped with the penalty x10, up to
 ``penalty_updates`` times (the penalty is a parameter of the program: nothing is rebuilt).
 
-Why the default is ``sqpmethod`` + qpOASES (``benchmarks/nlp.py``: Panda, 100 seeded targets,
+Why the default is ``sqpmethod`` + qrqp (``benchmarks/nlp.py``: Panda, 100 seeded targets,
 one start each, tight 1e-6 m / 1e-5 rad, limits hard, Pinocchio-checked; one run on a shared
 2-core machine, median CPU time per solve; Drake + SNOPT in the same run):
 
@@ -38,10 +38,12 @@ IPOPT                  52 %, 8.35 ms       66 %, 5.94 ms       100 %, 14.4 ms
 Drake + SNOPT          14 %, 3.13 ms       62 %, 2.18 ms       --
 =====================  ==================  ==================  ==================
 
-qpOASES and qrqp are within a few points of each other (either way between cases); qpOASES
-is the faster on the constrained cases (box + orientation 0.61 of SNOPT's time, qrqp 0.89),
-which is where the margin over Drake is thinnest, so it is the default (its licence banner,
-printed when a solver is made, is silenced). IPOPT's own work (~0.1 ms per iteration) makes
+qpOASES and qrqp are within a few points of each other (either way between cases), both at
+or under SNOPT's time. qpOASES is the faster on the constrained cases (0.61 of SNOPT's time,
+qrqp 0.89), but CasADi hot-starts it from the previous solve's last QP, so the same call
+twice differs in the last bits (a repeated solve must give the same answer): qrqp, which
+starts afresh every solve, is the default; ``solver_options={"qpsol": "qpoases"}`` selects
+qpOASES (its licence banner is silenced). IPOPT's own work (~0.1 ms per iteration) makes
 it 4-8x slower; ``solver="ipopt"`` keeps the bounds exact (``bound_relax_factor`` 0) so its
 answers pass the limit check. DAQP inside sqpmethod measured 35 % (it hits ``max_iter``
 often); OSQP and ProxQP are not exact enough for 1e-6 m. The elastic continuation
@@ -71,7 +73,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._validate import as_configuration
+from .._validate import as_array, as_configuration, real_array
 from ..constraints import Constraint
 from ..exceptions import InvalidInputError, InvalidOptionError
 from ..joints import default_start, same_configuration, wrap_into_limits
@@ -168,7 +170,10 @@ def problem_for(robot: Robot, target_kind: str | None, frame: str | None,
     the target kind and frame, each constraint's and each soft task's structure, the solver
     and its options, ``W``, ``elastic`` and the centering and manipulability weights.
     """
-    w = None if W is None else np.asarray(W, dtype=float)
+    w = None
+    if W is not None:  # real and finite here; its shape is checked by NLPProblem
+        w_raw = real_array(W, "W")
+        w = as_array(w_raw, w_raw.shape, "W")
     key = (target_kind, frame, tuple(c.structure() for c in constraints),
            tuple(NLPProblem.task_structure(robot, t) for t in tasks), solver,
            _freeze(solver_options or {}), _freeze(w), elastic, float(centering),

@@ -60,7 +60,7 @@ NLP_SOLVERS = ("sqpmethod", "ipopt")
 #: QP plugins of the casadi wheel usable by ``sqpmethod`` (option ``qpsol``).
 QP_SOLVERS = ("qrqp", "qpoases", "osqp", "proxqp", "daqp")
 #: The QP plugin of ``sqpmethod`` by default (chosen by measurement: see :mod:`optik.solvers.nlp`).
-DEFAULT_QPSOL = "qpoases"
+DEFAULT_QPSOL = "qrqp"
 
 FloatArray = NDArray[np.float64]
 
@@ -78,7 +78,7 @@ def default_solver_options(solver: str) -> dict[str, Any]:
     """The options the prototype passes to ``casadi.nlpsol`` for ``solver`` (quiet, tight).
 
     ``sqpmethod``: exact Hessian made positive definite by eigenvalue reflection, the QP
-    solved by :data:`DEFAULT_QPSOL` (qpOASES); ``ipopt``: silent, ``tol`` 1e-10, the bounds
+    solved by :data:`DEFAULT_QPSOL` (qrqp); ``ipopt``: silent, ``tol`` 1e-10, the bounds
     kept exactly (``bound_relax_factor`` 0).
 
     Raises:

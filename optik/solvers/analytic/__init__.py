@@ -50,7 +50,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..._validate import as_array
+from ..._validate import as_array, real_array
 from ...exceptions import (
     InvalidInputError,
     InvalidOptionError,
@@ -127,10 +127,7 @@ def _pose_error(t: DHTable, q: np.ndarray, T: np.ndarray, kind: str,
 
 
 def _target(target: ArrayLike, shapes: tuple[tuple[int, ...], ...]) -> FloatArray:
-    try:
-        a = np.asarray(target, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInputError(f"target must be a numeric array ({exc})") from exc
+    a = real_array(target, "target")  # refuses complex, text, ragged and huge integers
     if a.shape not in shapes:
         raise ShapeError("target", " or ".join(str(s) for s in shapes), a.shape)
     return as_array(a, a.shape, "target")

@@ -378,13 +378,24 @@ class DiffIK:
         return box
 
     def _stale(self) -> bool:
-        """Whether the task structure changed since the last build (cheap: every step)."""
+        """Whether the task structure changed since the last build (cheap: every step).
+
+        A task whose weights changed in value only (the same rows kept: its
+        ``_values_only`` run covers the versions since the build) is not stale: its weight
+        input is re-read here, nothing is rebuilt.
+        """
         tasks = self.tasks
         if len(tasks) != self._n_soft or len(self.equality) != self._n_eq:
             return True
-        for t, v in zip(self._all, self._versions, strict=True):
-            if t._version != v:
-                return True
+        versions = self._versions
+        for i, t in enumerate(self._all):
+            tv, v = t._version, versions[i]
+            if tv != v:
+                run = getattr(t, "_values_only", None)
+                if run is None or run[1] != tv or run[0] > v:
+                    return True
+                self._w[i] = t.weight_vector(self.robot)
+                versions[i] = tv
         prio = self._prio
         for i, t in enumerate(tasks):
             if getattr(t, "priority", 0) != prio[i]:

@@ -71,7 +71,10 @@ def test_retarget_rebuilds_nothing():
         v = ik.step(Q0, 0.01)
     assert ik.builds == builds == 1
     assert np.abs(v - v0).max() > 1e-3  # the new target was used
-    frame.weights = [1, 1, 1, 0.5, 0.5, 0.5]  # a structure change (weights) rebuilds once
+    frame.weights = [1, 1, 1, 0.5, 0.5, 0.5]  # new values, the same rows: no rebuild
+    ik.step(Q0, 0.01)
+    assert ik.builds == 1
+    frame.weights = [1, 1, 1, 0.5, 0.5, 0.0]  # a structure change (a row dropped) rebuilds once
     ik.step(Q0, 0.01)
     assert ik.builds == 2
 

@@ -19,6 +19,7 @@ A position task keeps rows 0-2 (rows 0-1 for a planar (2,) target), an orientati
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any
 
 import casadi as ca
@@ -29,6 +30,7 @@ from .._validate import as_array
 from ..exceptions import InvalidInputError, InvalidOptionError, ShapeError
 from ..spatial import angle_between, orientation_error, sym
 from .base import Expressions, Task, check_gain
+from .joint import _bump_weights
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..robot import Robot
@@ -40,6 +42,11 @@ ERRORS = ("rotvec", "cross", "quaternion", "rpy", "zyz", "body_twist")
 #: Frame-task kinds.
 KINDS = ("pose", "position", "orientation")
 _I3 = np.eye(3)
+_EYE4 = np.eye(4)
+_LAST_ROW = [0.0, 0.0, 0.0, 1.0]
+# The fast path accepts a little less than the full check (1e-6): near the boundary, where
+# the two roundings of R^T R could disagree, the full check decides.
+_ORTHO_FAST = 0.999e-6
 _BASE_ROWS = {"pose": (0, 1, 2, 3, 4, 5), "position": (0, 1, 2), "orientation": (3, 4, 5)}
 
 
@@ -56,6 +63,33 @@ def _numeric(x: ArrayLike, name: str) -> NDArray[np.float64]:
         raise InvalidInputError(f"{name} must be a numeric array ({exc})") from exc
 
 
+def _fast_pose(x: Any) -> NDArray[np.float64] | None:
+    """A copy of ``x`` if it is a float64 (4, 4) rigid transform, else None (then check in full).
+
+    A handful of scalar operations on ``x.tolist()``: the last row exactly ``[0, 0, 0, 1]``, a
+    finite translation, ``|R^T R - I| < 0.999e-6`` entry-wise and ``det R > 0`` (a NaN or an
+    inf fails every comparison). Whatever it accepts, :func:`parse_target` accepts too, with
+    the same result; everything else (lists, other dtypes, a last row off by 1e-12, bad input)
+    goes the full way, which gives the error.
+    """
+    if type(x) is not np.ndarray or x.dtype.char != "d" or x.shape != (4, 4):
+        return None
+    (a, b, c, p), (d, e, f, s), (g, h, i, t), last = x.tolist()
+    if last != _LAST_ROW or not math.isfinite(p + s + t):
+        return None
+    tol = _ORTHO_FAST
+    if (abs(a * a + d * d + g * g - 1.0) < tol and abs(b * b + e * e + h * h - 1.0) < tol
+            and abs(c * c + f * f + i * i - 1.0) < tol and abs(a * b + d * e + g * h) < tol
+            and abs(a * c + d * f + g * i) < tol and abs(b * c + e * f + h * i) < tol
+            and a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) > 0.0):
+        out = x.copy()
+        cs = math.copysign
+        if cs(1.0, last[0]) + cs(1.0, last[1]) + cs(1.0, last[2]) != 3.0:
+            out[3] = _LAST_ROW  # a -0.0 in the last row becomes 0.0, as in the full check
+        return out
+    return None
+
+
 def parse_target(target: ArrayLike) -> tuple[NDArray[np.float64], str, bool]:
     """A target as ``(T_d (4, 4), default kind, planar)``.
 
@@ -68,6 +102,14 @@ def parse_target(target: ArrayLike) -> tuple[NDArray[np.float64], str, bool]:
         InvalidInputError: Not numeric; a pose whose last row is not ``[0, 0, 0, 1]``; a
             rotation block that is not a rotation matrix.
     """
+    T_d = _fast_pose(target)
+    if T_d is not None:
+        return T_d, "pose", False
+    return _parse_target_full(target)
+
+
+def _parse_target_full(target: ArrayLike) -> tuple[NDArray[np.float64], str, bool]:
+    """:func:`parse_target` without its fast path (every input, every error)."""
     arr = _numeric(target, "target")
     if arr.shape in ((2,), (3,)):
         vec = as_array(arr, arr.shape, "target")
@@ -211,7 +253,20 @@ class _PoseTask(Task):
 
     @target.setter
     def target(self, value: ArrayLike) -> None:
-        T_d, default_kind, planar = parse_target(value)
+        # fast path: a float64 array already valid (checked cheaply, see _fast_pose)
+        T = _fast_pose(value)
+        if T is not None:
+            self._T_d = T
+            return
+        if self.kind == "position" and type(value) is np.ndarray and value.dtype.char == "d" \
+                and value.shape == ((2,) if self.planar else (3,)):
+            xs = value.tolist()
+            if math.isfinite(sum(xs)):
+                T = _EYE4.copy()
+                T[: len(xs), 3] = xs
+                self._T_d = T
+                return
+        T_d, default_kind, planar = _parse_target_full(value)
         if self.kind != "position" and default_kind == "position":
             raise InvalidInputError(f"a {self.kind} task needs a (4, 4) pose target, got "
                                     f"shape {np.shape(value)}")
@@ -233,8 +288,17 @@ class _PoseTask(Task):
 
     @weights.setter
     def weights(self, value: ArrayLike | None) -> None:
-        self._w_full = _parse_weights(value, self.kind, self.planar)
-        self._version += 1
+        old = self._w_full
+        w = None
+        if type(value) is np.ndarray and value.dtype.char == "d" and not self.planar \
+                and value.shape == old.shape:  # fast path: a valid float64 array
+            ws = value.tolist()
+            if math.isfinite(sum(ws)) and min(ws) >= 0.0 and max(ws) > 0.0:
+                w = value.copy()
+        if w is None:
+            w = _parse_weights(value, self.kind, self.planar)
+        self._w_full = w
+        _bump_weights(self, w.shape == old.shape and bool(((w > 0) == (old > 0)).all()))
 
     # -- Task interface
     def _base_rows(self) -> tuple[int, ...]:

@@ -26,6 +26,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["DampingTask", "JointTask", "PostureTask"]
 
 _TWO_PI = 2.0 * math.pi
+_BIG = 1e300  # the fast paths of the setters take plain numbers below it in magnitude
 
 
 def _wrap(d: Any) -> Any:
@@ -51,6 +52,41 @@ def _weights(weight: ArrayLike, name: str) -> NDArray[np.float64]:
     return w.reshape(-1)
 
 
+def _fast_weights(value: Any) -> NDArray[np.float64] | None:
+    """Weights of a fast path, or None (then :func:`_weights` checks in full).
+
+    ``value`` as weights if it is a plain float / int or a float64 1-D array already valid
+    (finite, >= 0, not all zero: a few scalar checks).
+    """
+    tv = type(value)
+    if tv is float or tv is int:
+        if 0 < value < _BIG:  # NaN fails, inf and huge ints too
+            return np.array([float(value)])
+        return None
+    if tv is np.ndarray and value.dtype.char == "d" and value.ndim == 1 and value.size:
+        ws = value.tolist()
+        if math.isfinite(sum(ws)) and min(ws) >= 0.0 and max(ws) > 0.0:
+            return value.copy()
+    return None
+
+
+def _bump_weights(task: Task, same_rows: bool) -> None:
+    """Bump ``task._version`` after a change of its weights.
+
+    ``same_rows``: only the values changed, not which rows are kept. A run of such bumps is
+    recorded in ``task._values_only = (first, last)`` versions, so that a solver bound to
+    version ``first`` or later (:class:`optik.DiffIK`) only re-reads the weights instead of
+    rebuilding; any other bump (or a change of rows) breaks the run.
+    """
+    v = task._version
+    if same_rows:
+        run = getattr(task, "_values_only", None)
+        task._values_only = (run[0] if run is not None and run[1] == v else v, v + 1)
+    else:
+        task._values_only = None
+    task._version = v + 1
+
+
 def _per_joint(w: NDArray[np.float64], robot: Robot, name: str) -> NDArray[np.float64]:
     if w.shape == (1,):
         return np.full(robot.dof, float(w[0]))
@@ -72,8 +108,12 @@ class _PerJointWeights(Task):
 
     @weight.setter
     def weight(self, value: ArrayLike) -> None:
-        self._w = _weights(value, "weight")
-        self._version += 1
+        old = self._w
+        w = _fast_weights(value)
+        if w is None:
+            w = _weights(value, "weight")
+        self._w = w
+        _bump_weights(self, w.shape == old.shape and bool(((w > 0) == (old > 0)).all()))
 
 
 class PostureTask(_PerJointWeights):
@@ -99,6 +139,10 @@ class PostureTask(_PerJointWeights):
 
     @q_ref.setter
     def q_ref(self, value: ArrayLike) -> None:
+        if type(value) is np.ndarray and value.dtype.char == "d" and value.ndim == 1 \
+                and math.isfinite(sum(value.tolist())):
+            self._q_ref = value.copy()  # fast path (an overflowing sum is checked in full)
+            return
         self._q_ref = np.array(as_array(value, (-1,), "q_ref"), dtype=float)
 
     target = q_ref
@@ -157,6 +201,9 @@ class JointTask(Task):
 
     @value.setter
     def value(self, v: float) -> None:
+        if (type(v) is float or type(v) is int) and -_BIG < v < _BIG:
+            self._value = np.array([float(v)])  # fast path
+            return
         self._value = np.array(as_array(v, (), "value"), dtype=float).reshape(1)
 
     target = value
@@ -168,11 +215,13 @@ class JointTask(Task):
 
     @weight.setter
     def weight(self, value: float) -> None:
-        w = _weights(value, "weight")
+        w = _fast_weights(value)
+        if w is None or w.shape != (1,):
+            w = _weights(value, "weight")
         if w.shape != (1,):
             raise InvalidInputError(f"weight must be a scalar, got shape {w.shape}")
         self._w = w
-        self._version += 1
+        _bump_weights(self, True)  # one row, always kept (a weight > 0)
 
     def index(self, robot: Robot) -> int:
         """The index of the joint in ``q``.

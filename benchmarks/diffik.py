@@ -8,10 +8,12 @@ weight 1e-3, position limits (gain 0.5) and velocity limits, ``dt = 10 ms``. opt
 (``pin-pink``) times ``configuration.update(q)`` + ``solve_ik(...)`` with its
 ``ConfigurationLimit`` and ``VelocityLimit`` on the same URDF model of the Panda from
 example-robot-data. The same 64 seeded configurations within the limits and targets are
-cycled through, once with a fixed target and once with a new target every step (the
-task's setter included); optik and Pink are timed in turn, round-robin, so that both see the
-same load of the machine. The tables give the median µs per step and the ratio to Pink
-with DAQP.
+cycled through three times: with a fixed target, with a new target every step (the task's
+setter included), and with a new target, posture reference and frame weights every step
+(``frame.target``, ``posture.q_ref``, ``frame.weights``; Pink: ``set_target`` of both tasks,
+``set_position_cost`` / ``set_orientation_cost`` with the squared weights); optik and Pink are
+timed in turn, round-robin, so that both see the same load of the machine. The tables give
+the median µs per step and the ratio to Pink with DAQP.
 
 Part 2, IK to convergence: ``optik.solve(robot, T, method="qp", solver=b, restarts=20)`` on
 N seeded reachable Panda poses (the FK of random configurations within the limits), tight
@@ -40,9 +42,14 @@ DT = 0.01
 #: Pink steps that raised NoSolutionFound, per backend (reported, not timed apart).
 PINK_FAILURES: dict[str, int] = {}
 POSTURE = 1e-3
+#: Frame weights alternated by the third scenario (every row kept: same structure).
+WEIGHTS = (np.array([1.0, 1.0, 1.0, 0.5, 0.5, 0.5]), np.array([1.0, 1.0, 1.0, 1.0, 1.0, 1.0]))
+#: The scenarios of part 1: what changes at every step.
+SCENARIOS = {"fixed": "fixed target", "retarget": "new target every step",
+             "all": "new target, posture reference and weights every step"}
 
 
-def optik_steps(backends: list[str], qs: np.ndarray, targets: list, retarget: bool
+def optik_steps(backends: list[str], qs: np.ndarray, targets: list, mode: str
                 ) -> dict[str, Callable[[], None]]:
     """One closure per backend: a control step at the next configuration (and target)."""
     robot = optik.robots.load("panda")
@@ -57,17 +64,20 @@ def optik_steps(backends: list[str], qs: np.ndarray, targets: list, retarget: bo
             continue
         k = [0]
 
-        def one(ik=ik, frame=frame, k=k) -> None:
+        def one(ik=ik, frame=frame, posture=posture, k=k) -> None:
             i = k[0] = (k[0] + 1) % len(qs)
-            if retarget:
+            if mode != "fixed":
                 frame.target = targets[i]
+            if mode == "all":
+                posture.q_ref = qs[i - 1]
+                frame.weights = WEIGHTS[i % 2]
             ik.step(qs[i], DT)
 
         out[b] = one
     return out
 
 
-def pink_steps(backends: list[str], seed: int, retarget: bool
+def pink_steps(backends: list[str], seed: int, mode: str
                ) -> dict[str, Callable[[], None]] | None:
     """The same with Pink: ``configuration.update(q)`` + ``solve_ik`` (+ ``set_target``)."""
     try:
@@ -116,8 +126,13 @@ def pink_steps(backends: list[str], seed: int, retarget: bool
         def one(b=b, config=config, ft=ft, pt=pt, limits=limits, k=k) -> None:
             i = k[0] = (k[0] + 1) % len(qs)
             config.update(qs[i])
-            if retarget:
+            if mode != "fixed":
                 ft.set_target(targets[i])
+            if mode == "all":
+                pt.set_target(qs[i - 1])
+                w2 = WEIGHTS[i % 2] ** 2
+                ft.set_position_cost(w2[:3])
+                ft.set_orientation_cost(w2[3:])
             try:
                 solve_ik(config, [ft, pt], DT, solver=b, limits=limits, safety_break=False)
             except NoSolutionFound:
@@ -186,16 +201,14 @@ def main(argv: list[str] | None = None) -> dict:
     print("\nPart 1: one control step (frame + posture 1e-3, position + velocity limits), "
           "median us, optik and Pink timed in turn")
     part1 = {}
-    for retarget in (False, True):
-        fns = {("optik", b): f for b, f in optik_steps(backends, qs, targets,
-                                                        retarget).items()}
-        fns.update({("pink", b): f for b, f in (pink_steps(backends, 7, retarget)
+    for mode, title in SCENARIOS.items():
+        fns = {("optik", b): f for b, f in optik_steps(backends, qs, targets, mode).items()}
+        fns.update({("pink", b): f for b, f in (pink_steps(backends, 7, mode)
                                                 or {}).items()})
         t = interleaved(fns, 3 if args.quick else 7)  # type: ignore[arg-type]
         ours = {b: t[("optik", b)] for b in backends if ("optik", b) in t}
         pink = {b: t[("pink", b)] for b in backends if ("pink", b) in t}
         ref = pink.get("daqp")
-        title = "new target every step" if retarget else "fixed target"
         print(f"\n{title}")
         print(f"{'backend':<10} {'optik us':>10} {'Pink us':>10} {'optik/Pink(daqp)':>17}")
         print("-" * 50)
@@ -208,7 +221,7 @@ def main(argv: list[str] | None = None) -> dict:
             best = min(ours, key=ours.get)  # type: ignore[arg-type]
             print(f"fastest optik backend {best}: {ours[best]:.1f} us = "
                   f"{ours[best] / ref:.3f} x Pink with DAQP ({ref:.1f} us)")
-        part1["retarget" if retarget else "fixed"] = {"optik_us": ours, "pink_us": pink}
+        part1[mode] = {"optik_us": ours, "pink_us": pink}
     print(f"\nPart 2: method='qp', {args.restarts} restarts, {n} reachable Panda poses, "
           "1e-6 m / 1e-5 rad (FK-checked)")
     conv = convergence(backends, n, args.restarts)

@@ -30,7 +30,7 @@ from .._validate import as_array
 from ..exceptions import InvalidInputError, InvalidOptionError, ShapeError
 from ..spatial import angle_between, orientation_error, sym
 from .base import Expressions, Task, check_gain
-from .joint import _bump_weights
+from .joint import _bump_weights, _same_rows
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..robot import Robot
@@ -298,13 +298,15 @@ class _PoseTask(Task):
         if w is None:
             w = _parse_weights(value, self.kind, self.planar)
         self._w_full = w
-        _bump_weights(self, w.shape == old.shape and bool(((w > 0) == (old > 0)).all()))
+        _bump_weights(self, _same_rows(w, old))
 
     # -- Task interface
     def _base_rows(self) -> tuple[int, ...]:
         return (0, 1) if self.planar else _BASE_ROWS[self.kind]
 
     def _raw_weights(self, robot: Robot) -> NDArray[np.float64]:
+        if self.kind == "pose":
+            return self._w_full.copy()  # all six rows
         w = np.zeros(6)
         w[list(self._base_rows())] = self._w_full
         return w

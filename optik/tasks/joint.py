@@ -70,6 +70,12 @@ def _fast_weights(value: Any) -> NDArray[np.float64] | None:
     return None
 
 
+def _same_rows(w: NDArray[np.float64], old: NDArray[np.float64]) -> bool:
+    """Whether weights ``w`` keep the rows ``old`` kept (same shape, same zeros)."""
+    return w.shape == old.shape and [x > 0 for x in w.tolist()] == [x > 0 for x in
+                                                                   old.tolist()]
+
+
 def _bump_weights(task: Task, same_rows: bool) -> None:
     """Bump ``task._version`` after a change of its weights.
 
@@ -113,7 +119,7 @@ class _PerJointWeights(Task):
         if w is None:
             w = _weights(value, "weight")
         self._w = w
-        _bump_weights(self, w.shape == old.shape and bool(((w > 0) == (old > 0)).all()))
+        _bump_weights(self, _same_rows(w, old))
 
 
 class PostureTask(_PerJointWeights):

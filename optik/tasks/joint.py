@@ -76,8 +76,8 @@ def _same_rows(w: NDArray[np.float64], old: NDArray[np.float64]) -> bool:
                                                                    old.tolist()]
 
 
-def _bump_weights(task: Task, same_rows: bool) -> None:
-    """Bump ``task._version`` after a change of its weights.
+def _bump_weights(task: Any, same_rows: bool) -> None:
+    """Bump ``task._version`` (a :class:`Task`) after a change of its weights.
 
     ``same_rows``: only the values changed, not which rows are kept. A run of such bumps is
     recorded in ``task._values_only = (first, last)`` versions, so that a solver bound to

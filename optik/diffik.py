@@ -517,9 +517,13 @@ class DiffIK:
         H = out[0]
         H += self._Hreg
         if self._n_eq:
-            return self.qp.solve_arrays(H, out[1], lb, ub, G, h, out[2], out[3],
-                                        verify=self._verify)
-        return self.qp.solve_arrays(H, out[1], lb, ub, G, h, verify=self._verify)
+            sol = self.qp.solve_arrays(H, out[1], lb, ub, G, h, out[2], out[3],
+                                       verify=self._verify)
+        else:
+            sol = self.qp.solve_arrays(H, out[1], lb, ub, G, h, verify=self._verify)
+        if sol.found:  # the backend's tolerance (~1e-6) must not carry q past a bound
+            np.minimum(np.maximum(sol.x, lb, out=sol.x), ub, out=sol.x)
+        return sol
 
     def box(self, qa: FArr, dt: float) -> tuple[FArr, FArr, FArr | None, FArr | None]:
         """``(lb, ub, G, h)`` of one step, no evidence (``qa`` a finite (dof,) float array).
@@ -614,6 +618,8 @@ class DiffIK:
             if not sol.found:
                 break
         assert v is not None
+        if sols[-1].found:  # the backend's tolerance must not carry q past a bound
+            v = np.minimum(np.maximum(v, sc.lb), sc.ub)
         first = sols[0]
         active = sc.active(v, tol=max(self.qp.tol, 1e-9))
         names = []

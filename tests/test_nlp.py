@@ -161,8 +161,8 @@ def test_manipulability_term():
         J = arm.jacobian(x)
         return float(np.linalg.det(J.T @ J))
 
-    plain = optik.solve(arm, p, method="nlp", q0=q + 0.1)
-    dext = optik.solve(arm, p, method="nlp", q0=q + 0.1, manipulability=1e3)
+    plain = optik.solve(arm, p, method="nlp", q0=q + 0.1, restarts=5)
+    dext = optik.solve(arm, p, method="nlp", q0=q + 0.1, manipulability=1e3, restarts=5)
     assert plain.success and dext.success
     assert np.linalg.norm(arm.fk(dext.q)[:3, 3] - p) <= 1e-6
     assert manip(dext.q) > 1.05 * manip(plain.q)

@@ -11,8 +11,10 @@ Two kinds of problem:
 
 * ``"ik"`` (default): every solver runs on every (target, start) pair with
   :func:`optik.solve` (or :func:`optik.solve_all` with ``all = true``);
-* ``"tracking"``: a trajectory followed at a fixed period by the per-step QP
-  (``optik.DiffIK``); skipped, with the reason, while ``optik.DiffIK`` does not exist.
+* ``"tracking"``: a trajectory (circle, line or constant target) followed at a fixed period
+  by the lecture schemes of :mod:`optik.clik` (``"clik_pinv"``, ``"clik_transpose"``,
+  ``"online_newton"``) and the per-step QP (``"qp"``, ``optik.DiffIK``), all in the same
+  loop, :func:`optik.clik.track`.
 
 Example:
     >>> import optik
@@ -50,6 +52,10 @@ else:  # pragma: no cover - Python 3.10
 
 __all__ = [
     "KINDS",
+    "SCHEME_OPTIONS",
+    "TRACKING_METHODS",
+    "TRAJECTORY_TARGETS",
+    "TRAJECTORY_TYPES",
     "Problem",
     "ProblemFileError",
     "Run",
@@ -59,6 +65,7 @@ __all__ = [
     "problems_dir",
     "read_problem_data",
     "shipped_problems",
+    "tracking_scheme",
 ]
 
 FArr = NDArray[np.float64]
@@ -190,6 +197,8 @@ class Check:
         constraints: Largest constraint violation [m] / [rad].
         limits: Slack on the joint limits [rad] / [m].
         tracking_position: Largest tracking position error of a tracking run [m].
+        tracking_settle: A tracking run's errors before this time are left out of its
+            largest / RMS errors and of the success check (a regulation's transient) [s].
     """
 
     position: float = 1e-6
@@ -197,20 +206,35 @@ class Check:
     constraints: float = 1e-6
     limits: float = 1e-9
     tracking_position: float = 5e-3
+    tracking_settle: float = 0.0
+
+
+#: Trajectory types of a tracking problem.
+TRAJECTORY_TYPES = ("circle", "line", "constant")
+#: What a tracking problem's reference fixes: the pose (orientation of the start held), the
+#: 3-D position, or the x-y position (planar arms).
+TRAJECTORY_TARGETS = ("pose", "position", "planar")
 
 
 @dataclass(frozen=True)
 class Trajectory:
-    """A reference path for a tracking problem: a circle about the start pose's position.
+    """The reference of a tracking problem, relative to the start's frame position.
 
     Attributes:
-        center_offset: (3,) offset of the circle's centre from the start position [m].
-        radius: [m].
-        normal: (3,) unit normal of the circle's plane (base frame).
-        period: Time of one revolution [s].
+        center_offset: Circle: (3,) (planar: (2,)) offset of the centre from the start
+            position [m].
+        radius: Circle: [m].
+        normal: Circle: (3,) unit normal of its plane (base frame); planar: the x-y plane.
+        period: Circle: time of one revolution [s].
         duration: Length of the run [s].
-        dt: Control period [s].
+        dt: Control period ``T`` [s] (a solver may set its own, option ``T``).
         start: (dof,) initial configuration.
+        type: ``"circle"``, ``"line"`` or ``"constant"`` (:data:`TRAJECTORY_TYPES`).
+        target: ``"pose"``, ``"position"`` or ``"planar"`` (:data:`TRAJECTORY_TARGETS`).
+        offset: Line: end minus start position; constant: target minus start position,
+            (3,) or (2,) [m].
+        move_time: Line: time of the (quintic, rest-to-rest) motion [s] (default: duration).
+        frame: The tracked frame (``None``: the tip).
     """
 
     center_offset: FArr
@@ -220,26 +244,82 @@ class Trajectory:
     duration: float
     dt: float
     start: FArr
+    type: str = "circle"
+    target: str = "pose"
+    offset: FArr | None = None
+    move_time: float | None = None
+    frame: str | None = None
 
-    def poses(self, robot: Robot, frame: str | None = None) -> tuple[FArr, FArr]:
-        """``(t (K,), T_d (K, 4, 4))``: the reference at every control step (orientation held)."""
-        T0 = robot.fk(self.start, frame)
+    def steps(self, dt: float | None = None) -> int:
+        """Control steps of the run at the period ``dt`` (default :attr:`dt`)."""
+        return max(1, round(self.duration / (self.dt if dt is None else dt)))
+
+    def _circle_axes(self) -> tuple[FArr, FArr]:
+        if self.target == "planar":
+            return np.array([1.0, 0.0]), np.array([0.0, 1.0])
         n = self.normal
         u = np.cross(n, [1.0, 0.0, 0.0])
         if np.linalg.norm(u) < 1e-6:
             u = np.cross(n, [0.0, 1.0, 0.0])
         u /= np.linalg.norm(u)
-        v = np.cross(n, u)
-        c = T0[:3, 3] + self.center_offset
-        steps = round(self.duration / self.dt)
-        t = self.dt * np.arange(1, steps + 1)
-        # the circle passes through the start position at t = 0
-        r0 = T0[:3, 3] - c
-        a0 = math.atan2(float(r0 @ v), float(r0 @ u))
-        ang = a0 + 2 * math.pi * t / self.period
-        Ts = np.repeat(T0[None], steps, axis=0)
-        Ts[:, :3, 3] = c + self.radius * (np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * v)
+        return u, np.cross(n, u)
+
+    def reference(self, robot: Robot, frame: str | None = None) -> Any:
+        """``t -> (x_d, xdot_d)`` for :func:`optik.clik.track` (the reference velocity included).
+
+        ``x_d``: (4, 4) pose (``target = "pose"``, the start's orientation held), (3,) or (2,)
+        position [m]; ``xdot_d``: (6,) twist ``[v; 0]``, (3,) or (2,) velocity [m/s].
+        """
+        from . import clik
+
+        T0 = robot.fk(self.start, frame if frame is not None else self.frame)
+        dim = 2 if self.target == "planar" else 3
+        p0 = T0[:dim, 3].copy()
+        R = T0[:3, :3].copy() if self.target == "pose" else None
+        if self.type == "circle":
+            u, v = self._circle_axes()
+            c = p0 + self.center_offset[:dim]
+            r0 = p0 - c
+            a0 = math.atan2(float(r0 @ v), float(r0 @ u))
+            return clik.circle(c, self.radius, self.period, axes=np.array([u, v]),
+                               orientation=R, phase=a0)
+        off = np.zeros(dim) if self.offset is None else self.offset[:dim]
+        if self.type == "line":
+            return clik.line(p0, p0 + off, self.move_time or self.duration, orientation=R)
+        x = p0 + off
+        if R is not None:
+            Tx = T0.copy()
+            Tx[:3, 3] = x
+            x = Tx
+        return clik.constant(x)
+
+    def poses(self, robot: Robot, frame: str | None = None) -> tuple[FArr, FArr]:
+        """``(t (K,), T_d (K, 4, 4))``: the reference pose at every control step ``t_1..t_K``."""
+        ref = self.reference(robot, frame)
+        T0 = robot.fk(self.start, frame if frame is not None else self.frame)
+        t = self.dt * np.arange(1, self.steps() + 1)
+        Ts = np.repeat(T0[None], t.size, axis=0)
+        for k, tk in enumerate(t):
+            x = np.asarray(ref(float(tk))[0], dtype=float)
+            if x.shape == (4, 4):
+                Ts[k] = x
+            else:
+                Ts[k, :x.shape[0], 3] = x
         return np.asarray(t, dtype=float), Ts
+
+    def describe(self) -> str:
+        """One line for reports."""
+        what = {"pose": "pose (orientation held)", "position": "position",
+                "planar": "x-y position"}[self.target]
+        if self.type == "circle":
+            shape = f"circle r = {self.radius:g} m, period {self.period:g} s"
+        elif self.type == "line":
+            d = 0.0 if self.offset is None else float(np.linalg.norm(self.offset))
+            shape = f"line of {d:g} m in {self.move_time or self.duration:g} s"
+        else:
+            d = 0.0 if self.offset is None else float(np.linalg.norm(self.offset))
+            shape = f"constant target {d:g} m from the start"
+        return f"{shape}, {what}; {self.duration:g} s at T = {self.dt:g} s"
 
 
 @dataclass
@@ -264,6 +344,8 @@ class Problem:
         limits: Limits of a tracking problem (``optik.limits`` objects), or ``None``.
         trajectory: The reference of a tracking problem.
         source: The file.
+        max_steps: A tracking run stops after this many control steps (``None``: the whole
+            trajectory); set by :meth:`limited`.
     """
 
     name: str
@@ -282,6 +364,7 @@ class Problem:
     limits: list[Any] | None = None
     trajectory: Trajectory | None = None
     source: str = "<string>"
+    max_steps: int | None = None
 
     @property
     def n_targets(self) -> int:
@@ -300,9 +383,16 @@ class Problem:
         raise SolverNotFoundError(label, [s.label for s in self.solvers],
                                   kind=f"solver label of problem {self.name!r}")
 
-    def limited(self, n_targets: int | None) -> Problem:
-        """The same problem with at most ``n_targets`` targets (``None``: all)."""
-        if n_targets is None or self.kind != "ik":
+    def limited(self, n_targets: int | None, *, max_steps: int | None = None) -> Problem:
+        """The same problem, smaller (``None``: all).
+
+        At most ``n_targets`` targets (IK) and at most ``max_steps`` control steps per run
+        (tracking).
+        """
+        if self.kind == "tracking":
+            return self if max_steps is None else replace(self, max_steps=max(int(max_steps),
+                                                                               1))
+        if n_targets is None:
             return self
         keep = sorted({r.target_index for r in self.runs})[:max(int(n_targets), 1)]
         return replace(self, runs=[r for r in self.runs if r.target_index in set(keep)])
@@ -516,14 +606,18 @@ def _build(file: str, base_dir: Path, stem: str, data: Mapping[str, Any]) -> Pro
                                    "[starts]", valid=["trajectory", "tasks", "limits"])
         traj = _trajectory(file, top.get("trajectory", dict, required=True), robot)
         tasks = _objects(file, top, "tasks", _task_types(), robot, start=traj.start)
-        if not any(isinstance(t, _tasks.FrameTask) for t in tasks):
-            raise top.error("tasks", "a tracking problem needs one FrameTask (it follows the "
-                                     "trajectory)", valid=list(_task_types()))
+        frames = [t for t in tasks if isinstance(t, _tasks.FrameTask)]
+        if len(frames) > 1:
+            raise top.error("tasks", "a tracking problem takes at most one FrameTask (it "
+                                     "follows the trajectory; its gain is the QP's)",
+                            valid=list(_task_types()))
+        if frames and traj.frame is None and frames[0].frame is not None:
+            traj = replace(traj, frame=frames[0].frame)
         lims = _objects(file, top, "limits", _limit_types(), robot) if top.has("limits") \
             else None
         solvers = _solvers(file, top, kind, frame=None, constraints=())
-        return Problem(name, description, kind, robot, robot_spec, [], "pose", None, solvers,
-                       cons, check, plot, tasks, lims, traj, file)
+        return Problem(name, description, kind, robot, robot_spec, [], traj.target,
+                       traj.frame, solvers, cons, check, plot, tasks, lims, traj, file)
     for k in ("trajectory", "tasks", "limits"):
         if top.has(k):
             raise top.error(k, "only a tracking problem (kind = \"tracking\") takes this; an "
@@ -590,7 +684,8 @@ def _robot(file: str, base_dir: Path, table: Mapping[str, Any]) -> tuple[Robot, 
 def _check(file: str, table: Mapping[str, Any]) -> Check:
     names = [f.name for f in Check.__dataclass_fields__.values()]
     r = _Reader(file, table, "check", names)
-    return Check(**{n: r.number(n, getattr(Check, n)) for n in names})
+    return Check(**{n: r.number(n, getattr(Check, n), positive=n != "tracking_settle")
+                    for n in names})
 
 
 def _plot(file: str, table: Mapping[str, Any]) -> dict[str, Any]:
@@ -687,19 +782,45 @@ def _starts(file: str, table: Mapping[str, Any] | None, robot: Robot, n: int
     return [list(robot.random_configurations(k, rng=rng)) for _ in range(n)]
 
 
+_TRAJ_KEYS = {"circle": ("center_offset", "radius", "normal", "period"),
+              "line": ("offset", "move_time"),
+              "constant": ("offset",)}
+
+
 def _trajectory(file: str, table: Mapping[str, Any], robot: Robot) -> Trajectory:
-    r = _Reader(file, table, "trajectory", ("type", "center_offset", "radius", "normal",
-                                            "period", "duration", "dt", "start"))
-    r.choice("type", ("circle",), "circle")
+    common = ("type", "target", "frame", "start", "duration", "dt")
+    every = sorted({*common, *(k for ks in _TRAJ_KEYS.values() for k in ks)})
+    r = _Reader(file, table, "trajectory", every)
+    typ = r.choice("type", TRAJECTORY_TYPES, "circle")
+    assert typ is not None
+    for k in table:
+        if k not in common and k not in _TRAJ_KEYS[typ]:
+            raise r.error(k, f"not a key of a {typ!r} trajectory",
+                          valid=[*common, *_TRAJ_KEYS[typ]])
+    target = r.choice("target", TRAJECTORY_TARGETS, "pose")
+    assert target is not None
+    frame = r.get("frame", str)
+    if frame is not None and frame not in robot.frames:
+        raise r.error("frame", f"unknown frame {frame!r}", valid=list(robot.frames))
     start = r.array("start", ndim=1, size=robot.dof, required=True)
+    dim = 2 if target == "planar" else 3
     normal = r.array("normal", ndim=1, size=3, default=np.array([1.0, 0.0, 0.0]))
     if np.linalg.norm(normal) < 1e-9:
         raise r.error("normal", "must be a non-zero vector")
-    period = r.number("period", 4.0)
-    return Trajectory(r.array("center_offset", ndim=1, size=3, default=np.zeros(3)),
+    period = float(r.number("period", 4.0))
+    offset = r.array("offset", ndim=1, size=dim, default=None)
+    if typ in ("line", "constant") and offset is None:
+        raise r.error("offset", f"required key of a {typ!r} trajectory is missing (the "
+                                f"{'end' if typ == 'line' else 'target'} minus the start "
+                                f"position, {dim} numbers [m])")
+    duration = r.number("duration", period if typ == "circle" else None,
+                        required=typ != "circle")
+    move_time = r.number("move_time", None)
+    return Trajectory(r.array("center_offset", ndim=1, size=dim, default=np.zeros(dim)),
                       float(r.number("radius", 0.1)), normal / np.linalg.norm(normal),
-                      float(period), float(r.number("duration", period)),
-                      float(r.number("dt", 0.04)), start)
+                      period, float(duration), float(r.number("dt", 0.04)), start,
+                      type=typ, target=target, offset=offset,
+                      move_time=None if move_time is None else float(move_time), frame=frame)
 
 
 # ---------------------------------------------------------------------------- objects
@@ -801,6 +922,9 @@ def _solvers(file: str, top: _Reader, kind: str, *, frame: str | None,
         r = _Reader(file, entry, prefix, ("label", "method", "solver", "options", "all",
                                           "optional", "expect"))
         method = r.get("method", str, "auto" if kind == "ik" else "qp")
+        if kind == "tracking" and method not in TRACKING_METHODS:
+            raise r.error("method", f"unknown method {method!r} of a tracking problem",
+                          valid=list(TRACKING_METHODS))
         label = r.get("label", str, method)
         if label in seen:
             raise r.error("label", f"label {label!r} is used twice; labels must be unique",
@@ -886,23 +1010,172 @@ def _check_qp_backend(r: _Reader, backend: str) -> None:
                                 f"{have}", valid=have)
 
 
+def _gain_value(v: Any) -> Any:
+    """A gain: a number, an (m,) diagonal or an (m, m) matrix (checked at bind)."""
+    if isinstance(v, bool):
+        raise TypeError
+    if isinstance(v, int | float):
+        if not math.isfinite(v):
+            raise TypeError
+        return float(v)
+    a = np.asarray(v, dtype=float)  # ValueError / TypeError on ragged or non-numbers
+    if a.ndim not in (1, 2) or a.size == 0 or not np.all(np.isfinite(a)):
+        raise TypeError
+    return a
+
+
+def _nonneg(v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < 0:
+        raise TypeError
+    return float(v)
+
+
+def _positive(v: Any) -> float:
+    if _nonneg(v) <= 0:
+        raise TypeError
+    return float(v)
+
+
+def _count(v: Any) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+        raise TypeError
+    return int(v)
+
+
+def _flag(v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise TypeError
+    return v
+
+
+def _one_of(*names: str) -> Any:
+    def check(v: Any) -> str:
+        if v not in names:
+            raise TypeError
+        return str(v)
+    check.names = names  # type: ignore[attr-defined]
+    return check
+
+
+_GAIN = (_gain_value, "a number, an (m,) diagonal or an (m, m) matrix")
+_NONNEG = (_nonneg, "a number >= 0")
+_POS = (_positive, "a number > 0")
+_JAC = (_one_of("geometric", "exact"), "one of 'geometric', 'exact'")
+_COMMON_SCHEME = {"T": (_positive, "the control period [s] (default: trajectory.dt)"),
+                  "jacobian": _JAC}
+#: The lecture schemes a tracking problem runs (``optik.clik``), with the options each takes:
+#: ``option -> (check, what is valid)``. ``"qp"`` (the per-step QP) takes ``optik.DiffIK``'s
+#: keyword arguments besides these.
+SCHEME_OPTIONS: dict[str, dict[str, tuple[Any, str]]] = {
+    "clik_pinv": {"gain": _GAIN, "secondary": (_one_of("none", "posture", "centering"),
+                                               "one of 'none', 'posture', 'centering'"),
+                  "secondary_gain": _POS, "damping": _NONNEG, "singular_tol": _NONNEG,
+                  "feedforward": (_flag, "true or false"), **_COMMON_SCHEME},
+    "clik_transpose": {"gain": _GAIN, "stuck_tol": _NONNEG, "tol": _NONNEG,
+                       "tol_angle": _NONNEG, **_COMMON_SCHEME},
+    "online_newton": {"max_iter": (_count, "an integer >= 1"), "tol": _NONNEG,
+                      "tol_angle": _NONNEG, "singular_tol": _NONNEG,
+                      "clamp_limits": (_flag, "true or false"), **_COMMON_SCHEME},
+    "qp": {"gain": (_nonneg, "a number >= 0 (default: the FrameTask's gain)"),
+           "feedforward": (_flag, "true or false"), "T": _COMMON_SCHEME["T"]},
+}
+#: The methods of a tracking problem.
+TRACKING_METHODS = tuple(SCHEME_OPTIONS)
+
+
 def _tracking_solver(file: str, r: _Reader, cfg: SolverConfig) -> SolverConfig:
     import optik
 
-    if cfg.method != "qp":
-        raise r.error("method", "a tracking problem runs the per-step QP", valid=["qp"])
+    if cfg.method not in SCHEME_OPTIONS:
+        raise r.error("method", f"unknown method {cfg.method!r} of a tracking problem",
+                      valid=list(TRACKING_METHODS))
     if cfg.all_solutions:
         raise r.error("all", "a tracking problem follows one path; all is for IK problems")
     if cfg.backend is not None:
+        if cfg.method != "qp":
+            raise r.error("solver", f"method {cfg.method!r} has no backend; only the per-step "
+                                    "QP (method = \"qp\") takes solver", valid=["qp"])
         _check_qp_backend(r, cfg.backend)
-    diffik = getattr(optik, "DiffIK", None)
-    if diffik is None:
-        return replace(cfg, available=False,
-                       note="optik.DiffIK (the per-step QP) is not part of this optik yet")
-    sig = inspect.signature(diffik)
-    valid = [p for p in sig.parameters if p not in ("robot", "tasks", "limits", "solver")]
-    bad = [k for k in cfg.options if k not in valid]
-    if bad:
-        raise ProblemFileError(file, f"{r.prefix}.options.{bad[0]}", "unknown option of "
-                               "optik.DiffIK", valid=valid)
-    return cfg
+    spec = dict(SCHEME_OPTIONS[cfg.method])
+    extra: list[str] = []
+    note = ""
+    if cfg.method == "qp":
+        diffik = getattr(optik, "DiffIK", None)
+        if diffik is None:
+            return replace(cfg, available=False,
+                           note="optik.DiffIK (the per-step QP) is not part of this optik yet")
+        extra = [p for p in inspect.signature(diffik).parameters
+                 if p not in ("robot", "tasks", "limits", "solver")]
+    valid = sorted([*spec, *extra])
+    opts: dict[str, Any] = {}
+    for k, v in cfg.options.items():
+        key = f"{r.prefix}.options.{k}"
+        if k in spec:
+            check, what = spec[k]
+            try:
+                opts[k] = check(v)
+            except (TypeError, ValueError):
+                raise ProblemFileError(file, key, f"option {k} of {cfg.method!r} must be "
+                                       f"{what}, got {_describe(v)}") from None
+        elif k in extra:
+            opts[k] = v
+        else:
+            raise ProblemFileError(file, key, f"unknown option of {cfg.method!r} "
+                                   f"({_SCHEME_CLASS[cfg.method]})", valid=valid)
+    if cfg.method == "clik_pinv" and "secondary_gain" in opts and \
+            opts.get("secondary", "none") == "none":
+        raise ProblemFileError(file, f"{r.prefix}.options.secondary_gain",
+                               "secondary_gain needs a secondary objective",
+                               valid=["secondary = 'posture'", "secondary = 'centering'"])
+    try:  # built once here so that a bad value stops the load, not the run
+        _make_scheme(cfg.method, cfg.label, opts, start=None, tasks=(), limits=None,
+                     backend=cfg.backend)
+    except OptikError as exc:
+        raise r.error("options", str(exc), valid=valid) from None
+    return replace(cfg, options=opts, note=note)
+
+
+_SCHEME_CLASS = {"clik_pinv": "optik.clik.PseudoInverse", "clik_transpose":
+                 "optik.clik.Transpose", "online_newton": "optik.clik.OnlineNewton",
+                 "qp": "optik.clik.DiffIKScheme / optik.DiffIK"}
+
+
+def _make_scheme(method: str, label: str, options: Mapping[str, Any], *,
+                 start: FArr | None, tasks: Sequence[Any], limits: Sequence[Any] | None,
+                 backend: str | None, gain: float = 10.0) -> Any:
+    from . import clik
+
+    o = {k: v for k, v in options.items() if k not in ("T", "feedforward")}
+    if method == "clik_pinv":
+        sec = o.pop("secondary", "none")
+        sg = o.pop("secondary_gain", 1.0)
+        secondary = None
+        if sec == "posture" and start is not None:
+            secondary = clik.Posture(np.zeros(0) if start is None else start, gain=sg)
+        elif sec == "centering":
+            secondary = clik.JointCentering(gain=sg)
+        return clik.PseudoInverse(secondary=secondary, name=label, **o)
+    if method == "clik_transpose":
+        return clik.Transpose(name=label, **o)
+    if method == "online_newton":
+        return clik.OnlineNewton(name=label, **o)
+    g = o.pop("gain", gain)
+    if limits is not None:
+        o["limits"] = list(limits)
+    if backend is not None:
+        o["solver"] = backend
+    return clik.DiffIKScheme(gain=g, tasks=list(tasks), name=label, **o)
+
+
+def tracking_scheme(problem: Problem, cfg: SolverConfig) -> Any:
+    """A new :class:`optik.clik.Scheme` for one solver of a tracking problem.
+
+    ``"qp"``: :class:`optik.clik.DiffIKScheme` with the problem's tasks other than its
+    :class:`optik.FrameTask` (whose gain it takes) and its limits.
+    """
+    assert problem.trajectory is not None
+    frame_task = next((t for t in problem.tasks if isinstance(t, _tasks.FrameTask)), None)
+    others = [t for t in problem.tasks if not isinstance(t, _tasks.FrameTask)]
+    return _make_scheme(cfg.method, cfg.label, cfg.options, start=problem.trajectory.start,
+                        tasks=others, limits=problem.limits, backend=cfg.backend,
+                        gain=float(frame_task.gain) if frame_task is not None else 10.0)

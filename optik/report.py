@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from .exceptions import InvalidInputError, OptikError
 from .problems import Problem, SolverConfig, load_problem
 from .spatial import angle_between
+from .tasks import FrameTask
 
 __all__ = ["REPORT_SCHEMA", "SCHEMA_ID", "Record", "Report", "compare"]
 
@@ -272,41 +273,40 @@ def _ik_records(problem: Problem, s: SolverConfig, keep: int, tick: Any) -> list
     return out
 
 
+_CLIK_STATUS = {"stuck": "stalled", "diverged": "diverged"}
+
+
 def _tracking_records(problem: Problem, s: SolverConfig, tick: Any) -> list[Record]:
-    import optik
+    from . import clik
+    from .problems import tracking_scheme
 
     traj = problem.trajectory
     assert traj is not None
     robot = problem.robot
-    DiffIK = optik.DiffIK  # type: ignore[attr-defined]
-    kwargs = dict(s.options)
-    if s.backend is not None:
-        kwargs["solver"] = s.backend
-    t0 = time.perf_counter()
+    c = problem.check
+    T = float(s.options.get("T", traj.dt))
+    steps = traj.steps(T)
+    if problem.max_steps is not None:
+        steps = min(steps, problem.max_steps)
     base: dict[str, Any] = dict(
                 problem=problem.name, kind="tracking", solver=s.label, method=s.method,
                 backend=s.backend, target=0, target_label=None, start=0,
                 q0=traj.start.copy())
+    frame_task = next((t for t in problem.tasks if isinstance(t, FrameTask)), None)
+    weights = None if frame_task is None else frame_task.weights
+    t0 = time.perf_counter()
     try:
-        ik = DiffIK(robot, problem.tasks, limits=problem.limits, **kwargs)
-        tasks = list(getattr(ik, "tasks", problem.tasks))
-        frame_task = next(t for t in tasks if isinstance(t, optik.FrameTask))
-        ts, Ts = traj.poses(robot, frame_task.frame)
-        q = traj.start.copy()
-        qs, pos, rot, step_t = [q.copy()], [], [], []
-        lim = 0.0
-        for T in Ts:
-            frame_task.target = T
-            a = time.perf_counter()
-            v = np.asarray(ik.step(q, traj.dt), dtype=float)
-            step_t.append(time.perf_counter() - a)
-            q = q + v * traj.dt
-            qs.append(q.copy())
-            Tq = robot.fk(q, frame_task.frame)
-            pos.append(float(np.linalg.norm(Tq[:3, 3] - T[:3, 3])))
-            rot.append(float(angle_between(Tq[:3, :3], T[:3, :3])))
-            lim = max(lim, float(np.max(np.maximum(0.0, np.maximum(robot.lower - q,
-                                                                    q - robot.upper)))))
+        ref = traj.reference(robot)
+        if not s.options.get("feedforward", True):
+            full = ref
+            ref = lambda t: (full(t)[0], None)  # noqa: E731 (feedback only)
+        # warm-up, untimed: compiled functions and QP workspaces are built once
+        clik.track(robot, tracking_scheme(problem, s), ref, q0=traj.start, T=T,
+                   steps=min(steps, 2), frame=problem.frame, weights=weights)
+        scheme = tracking_scheme(problem, s)
+        res = clik.track(robot, scheme, ref, q0=traj.start, T=T, steps=steps,
+                         frame=problem.frame, weights=weights, tol=c.tracking_position,
+                         tol_angle=math.pi)
     except Exception as exc:  # a run that raises is a record (status "error"), not a crash
         tick()
         return [Record(**base, success=False, solver_success=False, reached=False,
@@ -315,21 +315,54 @@ def _tracking_records(problem: Problem, s: SolverConfig, tick: Any) -> list[Reco
                        limit_violation=None, constraint_violation=None, solutions=None,
                        q=None, message=f"{type(exc).__name__}: {exc}")]
     dt = time.perf_counter() - t0
-    p = np.array(pos)
-    reached = bool(p.max() <= problem.check.tracking_position)
-    within = lim <= problem.check.limits
+    # the errors again, from the FK of every sample, independently of the loop
+    pos, rot = np.zeros(res.t.size), np.zeros(res.t.size)
+    for k, (q, tk) in enumerate(zip(res.q, res.t, strict=True)):
+        pos[k], rot[k] = _tracking_error(robot, problem.frame, q, ref(float(tk))[0])
+    keep = res.t >= c.tracking_settle - 1e-12
+    if not keep.any():
+        keep[-1] = True
+    p, o = pos[keep], rot[keep]
+    margin = float(res.min_limit_margin.min())
+    lim = max(0.0, -margin) if math.isfinite(margin) else 0.0
+    within = lim <= c.limits
+    ok_steps = {"ok", "converged", "optimal"}
+    failed = int(sum(st not in ok_steps for st in res.step_status))
+    reached = bool(p.max() <= c.tracking_position) and res.status != "diverged"
+    status = "converged" if reached else _CLIK_STATUS.get(res.status, "max_iterations")
+    it = np.asarray(res.iterations, dtype=float)
+    st_t = np.asarray(res.step_time, dtype=float)
     tick()
-    return [Record(**base, success=reached and within, solver_success=reached, reached=reached,
-                   status="converged" if reached else "max_iterations", iterations=len(Ts),
-                   time=dt, position_error=float(p.max()), orientation_error=float(max(rot)),
+    metrics = {"rms_position_error": float(np.sqrt(np.mean(p ** 2))),
+               "rms_orientation_error": float(np.sqrt(np.mean(o ** 2))),
+               "final_position_error": float(pos[-1]),
+               "final_orientation_error": float(rot[-1]),
+               "min_limit_margin": margin,
+               "iterations_per_step_mean": float(it.mean()) if it.size else 0.0,
+               "iterations_per_step_max": float(it.max()) if it.size else 0.0,
+               "failed_steps": float(failed),
+               "step_time_median": float(np.median(st_t)) if st_t.size else 0.0,
+               "step_time_p95": float(np.percentile(st_t, 95)) if st_t.size else 0.0,
+               "duration": float(res.t[-1]), "dt": T}
+    return [Record(**base, success=reached and within, solver_success=res.status == "reached",
+                   reached=reached, status=status, iterations=res.steps, time=dt,
+                   position_error=float(p.max()), orientation_error=float(o.max()),
                    within_limits=within, limit_violation=lim, constraint_violation=None,
-                   solutions=None, q=q, message="",
-                   metrics={"rms_position_error": float(np.sqrt(np.mean(p**2))),
-                            "final_position_error": float(p[-1]),
-                            "step_time_median": float(np.median(step_t)),
-                            "step_time_p95": float(np.percentile(step_t, 95)),
-                            "duration": float(ts[-1]), "dt": traj.dt},
-                   error_history=p, q_history=np.array(qs))]
+                   solutions=None, q=res.q[-1].copy(),
+                   message=f"clik status {res.status}; {failed} step(s) not ok"
+                           + (f" (e.g. {next(x for x in res.step_status if x not in ok_steps)})"
+                              if failed else ""),
+                   metrics=metrics, error_history=pos[1:], q_history=np.array(res.q))]
+
+
+def _tracking_error(robot: Any, frame: str | None, q: FArr, x_d: Any) -> tuple[float, float]:
+    """(position error [m], orientation error [rad]) of ``q`` against a pose or position."""
+    Tq = robot.fk(q, frame)
+    x = np.asarray(x_d, dtype=float)
+    if x.shape == (4, 4):
+        return (float(np.linalg.norm(Tq[:3, 3] - x[:3, 3])),
+                float(angle_between(Tq[:3, :3], x[:3, :3])))
+    return float(np.linalg.norm(Tq[:x.shape[0], 3] - x)), 0.0
 
 
 def _progress(total: int, enabled: bool) -> Any:
@@ -343,13 +376,15 @@ def _progress(total: int, enabled: bool) -> Any:
 
 
 def compare(problems: Iterable[Problem | str | os.PathLike], *, n_targets: int | None = None,
-            progress: bool = False) -> Report:
+            max_steps: int | None = None, progress: bool = False) -> Report:
     """Run every solver of every problem on every run; check each answer by FK.
 
     Args:
         problems: :class:`~optik.problems.Problem` objects or problem files (or shipped
             problem names, e.g. ``"tour"``); files are all loaded (and checked) first.
         n_targets: Use at most this many targets per problem (``None``: all).
+        max_steps: Run at most this many control steps per tracking run (``None``: the
+            whole trajectory).
         progress: Show a progress bar on a terminal (runs of 10 solves or more).
 
     Returns:
@@ -359,7 +394,7 @@ def compare(problems: Iterable[Problem | str | os.PathLike], *, n_targets: int |
         ProblemFileError: A malformed file (nothing has run).
     """
     loaded = [p if isinstance(p, Problem) else load_problem(p) for p in problems]
-    loaded = [p.limited(n_targets) for p in loaded]
+    loaded = [p.limited(n_targets, max_steps=max_steps) for p in loaded]
     total = sum((len(p.runs) if p.kind == "ik" else 1) * sum(s.available for s in p.solvers)
                 for p in loaded)
     bar = _progress(total, progress)
@@ -503,27 +538,35 @@ class Report:
         if p.kind == "tracking":
             assert p.trajectory is not None
             tr = p.trajectory
-            info = (f"robot {p.robot_spec} ({p.robot.dof} dof); circle r = {tr.radius:g} m, "
-                    f"period {tr.period:g} s, {tr.duration:g} s at dt = {tr.dt:g} s; success: "
-                    f"tracking error <= {c.tracking_position:g} m and limits kept")
-            rows = ["| solver | backend | success | steps | max pos. err [m] | rms pos. err [m] "
-                    "| max rot. err [rad] | step p50 [us] | step p95 [us] | limit viol. [rad] |",
-                    "|---|---|---|---|---|---|---|---|---|---|"]
+            info = (f"robot {p.robot_spec} ({p.robot.dof} dof); {tr.describe()}; success: "
+                    f"tracking error <= {c.tracking_position:g} m"
+                    + (f" after {c.tracking_settle:g} s" if c.tracking_settle > 0 else "")
+                    + " and the joint limits kept")
+            cols = ["solver", "method", "success", "steps", "pos. err max / RMS [m]",
+                    "rot. err max / RMS [rad]", "min limit margin [rad]",
+                    "it./step mean / max", "time/step p50 / p95 [us]", "status"]
+            rows = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
             for s in p.solvers:
                 for r in self.select(p.name, s.label):
                     m = r.metrics
+                    method = s.method + (f" ({s.backend})" if s.backend else "")
                     if r.status == "error":
-                        rows.append(f"| {s.label} | {s.backend or '-'} | error: {r.message} "
-                                    "| | | | | | | |")
+                        rows.append(f"| {s.label} | {method} | error: {r.message} "
+                                    + "| " * (len(cols) - 3) + "|")
                         continue
-                    rows.append(
-                        f"| {s.label} | {s.backend or '-'} | {'yes' if r.success else 'no'} | "
-                        f"{r.iterations} | {_fmt_e(r.position_error or 0.0)} | "
-                        f"{_fmt_e(m.get('rms_position_error', math.nan))} | "
-                        f"{_fmt_e(r.orientation_error or 0.0)} | "
-                        f"{_fmt_g(m.get('step_time_median', math.nan), 1e6)} | "
-                        f"{_fmt_g(m.get('step_time_p95', math.nan), 1e6)} | "
-                        f"{_fmt_e(r.limit_violation or 0.0)} |")
+                    margin = m.get("min_limit_margin", math.inf)
+                    rows.append("| " + " | ".join([
+                        s.label, method, "yes" if r.success else "no", str(r.iterations),
+                        f"{_fmt_e(r.position_error or 0.0)} / "
+                        f"{_fmt_e(m.get('rms_position_error', math.nan))}",
+                        f"{_fmt_e(r.orientation_error or 0.0)} / "
+                        f"{_fmt_e(m.get('rms_orientation_error', math.nan))}",
+                        "no limits" if margin == math.inf else f"{margin:.3g}",
+                        f"{_fmt_g(m.get('iterations_per_step_mean', math.nan))} / "
+                        f"{_fmt_g(m.get('iterations_per_step_max', math.nan))}",
+                        f"{_fmt_g(m.get('step_time_median', math.nan), 1e6)} / "
+                        f"{_fmt_g(m.get('step_time_p95', math.nan), 1e6)}",
+                        r.message.split(";")[0].replace("clik status ", "")]) + " |")
         else:
             starts = max((r.start_index for r in p.runs), default=0) + 1
             info = (f"robot {p.robot_spec} ({p.robot.dof} dof); {p.n_targets} {p.target_kind} "
@@ -632,7 +675,7 @@ def _problem_figures(report: Report, p: Problem, out: Path, plt: Any) -> list[Pa
         for lab in labels:
             for r in report.select(p.name, lab):
                 if r.error_history is not None:
-                    t = tr.dt * np.arange(1, len(r.error_history) + 1)
+                    t = r.metrics.get("dt", tr.dt) * np.arange(1, len(r.error_history) + 1)
                     ax.semilogy(t, np.maximum(r.error_history, 1e-16), color=colors[lab],
                                 label=lab)
         ax.set(xlabel="time [s]", ylabel="tracking position error [m]", title=p.name)

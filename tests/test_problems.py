@@ -15,6 +15,9 @@ ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = shipped_problems()
 NAMES = [p.stem for p in SHIPPED]
 
+CLIK = ROOT / "problems" / "clik_schemes.toml"
+NEWTON = ROOT / "problems" / "online_newton.toml"
+
 GOOD = """
 name = "mini"
 [robot]
@@ -43,7 +46,7 @@ def test_shipped_problems_are_found_from_the_package():
     assert problems_dir() == ROOT / "problems"
     required = {"tour", "demo", "rrp_polar", "planar2r", "ur10_8_solutions", "planar100",
                 "bench_panda", "bench_ur5", "bench_iiwa14", "constrained", "tracking",
-                "bad_inputs"}
+                "bad_inputs", "planar5_steps", "clik_schemes", "online_newton"}
     assert required <= set(NAMES)
     assert load_problem("tour").source == str(ROOT / "problems" / "tour.toml")
 
@@ -51,7 +54,7 @@ def test_shipped_problems_are_found_from_the_package():
 @pytest.mark.parametrize("path", SHIPPED, ids=NAMES)
 def test_every_shipped_problem_loads_and_runs(path):
     problem = load_problem(path)
-    report = compare([problem], n_targets=1)
+    report = compare([problem], n_targets=1, max_steps=10)
     assert not report.errors, [r.message for r in report.errors]
     assert report.ok, report.failures
     if problem.kind == "ik":
@@ -158,6 +161,28 @@ BAD = {
         'solver = "proxqp"', 'solver = "proxqpp"'), "solvers[1].solver", "'daqp'"),
     "not TOML": ("robot = [", "", "TOML"),
     "no solvers": (GOOD.split("[[solvers]]")[0], "solvers", "at least one"),
+    "misspelt scheme option": (CLIK.read_text().replace("gain = 20.0 }", "gian = 20.0 }", 1),
+                               "solvers[0].options.gian", "'gain'"),
+    "misspelt secondary objective": (CLIK.read_text().replace('"posture"', '"postur"'),
+                                     "solvers[3].options.secondary", "'centering'"),
+    "bad on-line Newton max_iter": (NEWTON.read_text().replace("max_iter = 2", "max_iter = 0"),
+                                    "solvers[2].options.max_iter", "integer >= 1"),
+    "misspelt tracking method": (NEWTON.read_text().replace('"online_newton"',
+                                                            '"online_newtn"'),
+                                 "solvers[2].method", "'online_newton'"),
+    "backend of a CLIK scheme": (NEWTON.read_text().replace(
+        'method = "clik_pinv"', 'method = "clik_pinv"\nsolver = "daqp"'), "solvers[0].solver",
+        "qp"),
+    "key of another trajectory type": (CLIK.read_text().replace("radius = 0.15",
+                                                                "radius = 0.15\noffset = [1, 0]"),
+                                       "trajectory.offset", "center_offset"),
+    "unknown trajectory type": (CLIK.read_text().replace('type = "circle"',
+                                                         'type = "spiral"'),
+                                "trajectory.type", "'line'"),
+    "line without its end": (CLIK.read_text().replace('type = "circle"', 'type = "line"')
+                             .replace("center_offset = [-0.15, 0.0]", "").replace(
+                                 "radius = 0.15", "").replace("period = 2.0", ""),
+                             "trajectory.offset", "required"),
 }
 
 
@@ -282,3 +307,89 @@ def test_a_urdf_robot_relative_to_the_file(tmp_path):
     f.write_text(f.read_text().replace("two.urdf", "none.urdf"))
     with pytest.raises(ProblemFileError, match="no such file"):
         load_problem(f)
+
+
+# ---------------------------------------------------------------- the lecture schemes
+def _circle_check(problem, q_history, tol):
+    """Every sample's frame position on the file's circle (centre, radius, plane)."""
+    tr = problem.trajectory
+    robot = problem.robot
+    dim = 2 if tr.target == "planar" else 3
+    c = robot.fk(tr.start)[:dim, 3] + tr.center_offset
+    p = np.array([robot.fk(q)[:dim, 3] for q in q_history])
+    np.testing.assert_allclose(np.linalg.norm(p - c, axis=1), tr.radius, atol=tol)
+    if dim == 3:
+        np.testing.assert_allclose((p - c) @ tr.normal, 0.0, atol=tol)
+
+
+def test_online_newton_file_runs_every_scheme_on_the_panda_circle():
+    problem = load_problem("online_newton")
+    assert [s.method for s in problem.solvers] == ["clik_pinv", "clik_transpose",
+                                                   "online_newton", "qp"]
+    report = compare([problem], max_steps=15)
+    assert report.ok and not report.errors
+    recs = {r.solver: r for r in report.records}
+    assert all(r.iterations == 15 and len(r.q_history) == 16 for r in recs.values())
+    newton = recs["on-line Newton (2 it.)"]
+    # on-line Newton follows the circle closely: the FK of every sample is on it
+    _circle_check(problem, newton.q_history, 1e-6)
+    assert newton.metrics["iterations_per_step_max"] <= 2
+    # the orientation is held: the start's
+    R0 = problem.robot.fk(problem.trajectory.start)[:3, :3]
+    for q in newton.q_history:
+        assert optik.spatial.angle_between(problem.robot.fk(q)[:3, :3], R0) < 1e-6
+    # the transpose scheme (no feed-forward, small P) lags; the others do not
+    assert recs["CLIK transpose (P=7.4)"].position_error > 10 * recs[
+        "CLIK pinv + ff (K=10)"].position_error
+    assert all(r.metrics["min_limit_margin"] > 0 and r.within_limits for r in recs.values())
+    md = report.to_markdown()
+    assert "it./step mean / max" in md and "min limit margin [rad]" in md
+
+
+def test_clik_schemes_file_feedforward_and_period_options():
+    text = CLIK.read_text().replace("duration = 4.0", "duration = 1.0")
+    problem = load_problem(CLIK, text=text)
+    report = compare([problem])
+    assert report.ok
+    recs = {r.solver: r for r in report.records}
+    ff, half = recs["pinv + feed-forward, K=20"], recs["pinv + feed-forward, K=20, T/2"]
+    assert (ff.iterations, half.iterations) == (100, 200)
+    assert half.metrics["dt"] == 0.005
+    # with the feed-forward the error is O(T): about halved at T/2
+    assert 0.4 < half.position_error / ff.position_error < 0.6
+    _circle_check(problem, ff.q_history, 1e-3)
+    # without it: the velocity lag |xdot_d| / K of the notes
+    lag = 2 * np.pi * 0.15 / 2.0 / 20.0
+    assert recs["pinv, no feed-forward, K=20"].position_error == pytest.approx(lag, rel=0.1)
+    assert recs["transpose, P=50"].status != "converged"
+
+
+def test_constant_trajectory_at_t1_is_the_pseudo_inverse_iteration_with_alpha():
+    """The notes' dtheta = alpha J+ e, alpha = 0.5: the error halves at each iteration."""
+    text = CLIK.read_text().replace('type = "circle"', 'type = "constant"').replace(
+        "center_offset = [-0.15, 0.0]", "offset = [0.002, -0.001]").replace(
+        "radius = 0.15", "").replace("period = 2.0", "").replace(
+        "duration = 4.0", "duration = 8.0").replace("dt = 0.01", "dt = 1.0").replace(
+        "tracking_settle = 0.5", "tracking_settle = 8.0")
+    text = text.split("[[solvers]]")[0] + (
+        '[[solvers]]\nlabel = "pinv alpha=0.5"\nmethod = "clik_pinv"\n'
+        'options = { gain = 0.5 }\n')
+    problem = load_problem("alpha.toml", text=text)
+    assert problem.trajectory.type == "constant"
+    (rec,) = compare([problem]).records
+    assert rec.iterations == 8
+    e = np.array([np.linalg.norm(problem.robot.fk(q)[:2, 3] - [0.652, 0.199])
+                  for q in rec.q_history])
+    np.testing.assert_allclose(e[1:] / e[:-1], 0.5, rtol=0.02)
+    assert rec.position_error == pytest.approx(e[-1], abs=1e-12)
+
+
+def test_planar5_steps_file_reaches_example_9s_targets():
+    problem = load_problem("planar5_steps")
+    assert [r.label for r in problem.runs] == ["A", "B", "C"]
+    assert problem.solver("transpose gamma=2").options["alpha"] == 2.0
+    report = compare([problem], n_targets=1)
+    for r in report.records:
+        p = problem.robot.fk(r.q)[:2, 3]
+        assert r.position_error == pytest.approx(np.linalg.norm(p - [0.6, 0.5]), abs=1e-15)
+    assert all(r.success for r in report.select("planar5_steps", "transpose gamma=0.5"))

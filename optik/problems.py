@@ -616,8 +616,10 @@ def _build(file: str, base_dir: Path, stem: str, data: Mapping[str, Any]) -> Pro
         lims = _objects(file, top, "limits", _limit_types(), robot) if top.has("limits") \
             else None
         solvers = _solvers(file, top, kind, frame=None, constraints=())
-        return Problem(name, description, kind, robot, robot_spec, [], traj.target,
-                       traj.frame, solvers, cons, check, plot, tasks, lims, traj, file)
+        problem = Problem(name, description, kind, robot, robot_spec, [], traj.target,
+                          traj.frame, solvers, cons, check, plot, tasks, lims, traj, file)
+        _check_schemes(file, problem)
+        return problem
     for k in ("trajectory", "tasks", "limits"):
         if top.has(k):
             raise top.error(k, "only a tracking problem (kind = \"tracking\") takes this; an "
@@ -1179,3 +1181,21 @@ def tracking_scheme(problem: Problem, cfg: SolverConfig) -> Any:
     return _make_scheme(cfg.method, cfg.label, cfg.options, start=problem.trajectory.start,
                         tasks=others, limits=problem.limits, backend=cfg.backend,
                         gain=float(frame_task.gain) if frame_task is not None else 10.0)
+
+
+def _check_schemes(file: str, problem: Problem) -> None:
+    """Bind every scheme of a tracking problem once, to check what only the robot can judge.
+
+    Gain sizes, a joint-centering objective without finite limits, the QP's options.
+    """
+    assert problem.trajectory is not None
+    x0 = problem.trajectory.reference(problem.robot)(0.0)[0]
+    for i, s in enumerate(problem.solvers):
+        if not s.available:
+            continue
+        try:
+            tracking_scheme(problem, s).bind(problem.robot,
+                                             _tasks.FrameTask(x0, problem.frame))
+        except (OptikError, TypeError, ValueError) as exc:
+            raise ProblemFileError(file, f"solvers[{i}].options", f"{s.method!r}: {exc}",
+                                   valid=sorted(SCHEME_OPTIONS[s.method])) from None

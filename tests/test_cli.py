@@ -83,7 +83,8 @@ def test_exit_1_when_an_expectation_fails_or_a_run_raises(tmp_path):
 def test_problems_robots_fk_and_usage(capsys):
     assert main(["problems"]) == 0
     out = capsys.readouterr().out
-    for name in ("tour", "rrp_polar", "tracking", "bad_inputs"):
+    for name in ("tour", "rrp_polar", "tracking", "bad_inputs", "planar5_steps",
+                 "clik_schemes", "online_newton"):
         assert name in out
     assert "INVALID" not in out
     assert main(["robots"]) == 0
@@ -111,3 +112,9 @@ def test_problems_found_from_another_directory(tmp_path):
     r = optik_cmd("solve", "ur10_8_solutions", "--solver", "closed form (all)", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert "8 solution(s)" in r.stdout
+
+
+def test_compare_prints_the_table_of_example_9s_problem(capsys):
+    assert main(["compare", "planar5_steps", "--targets", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "### planar5_steps" in out and "transpose gamma=2" in out

@@ -393,3 +393,30 @@ def test_planar5_steps_file_reaches_example_9s_targets():
         p = problem.robot.fk(r.q)[:2, 3]
         assert r.position_error == pytest.approx(np.linalg.norm(p - [0.6, 0.5]), abs=1e-15)
     assert all(r.success for r in report.select("planar5_steps", "transpose gamma=0.5"))
+
+
+def test_a_line_trajectory_ends_at_rest_at_its_end_point():
+    text = CLIK.read_text().replace('type = "circle"', 'type = "line"').replace(
+        "center_offset = [-0.15, 0.0]", "offset = [-0.1, 0.05]\nmove_time = 0.8").replace(
+        "radius = 0.15", "").replace("period = 2.0", "").replace("duration = 4.0",
+                                                                 "duration = 1.0")
+    text = text.split("[[solvers]]")[0] + (
+        '[[solvers]]\nmethod = "online_newton"\noptions = { max_iter = 3 }\n')
+    problem = load_problem("line.toml", text=text)
+    (rec,) = compare([problem]).records
+    assert rec.success and rec.solver == "online_newton"
+    end = problem.robot.fk(problem.trajectory.start)[:2, 3] + [-0.1, 0.05]
+    np.testing.assert_allclose(problem.robot.fk(rec.q)[:2, 3], end, atol=1e-6)
+    # at rest after move_time: the last samples do not move
+    np.testing.assert_allclose(rec.q_history[-1], rec.q_history[-5], atol=1e-9)
+
+
+@pytest.mark.parametrize(("options", "message"), [
+    ('{ gain = [1.0, 2.0, 3.0] }', "gain"),                   # a 3-vector gain for an x-y task
+    ('{ secondary = "centering" }', "limits"),                # the 5-link arm has none
+])
+def test_scheme_values_are_checked_against_the_robot_at_load_time(options, message):
+    text = CLIK.read_text().replace("options = { gain = 20.0 }", f"options = {options}", 1)
+    with pytest.raises(ProblemFileError) as info:
+        load(text)
+    assert info.value.key == "solvers[0].options" and message in str(info.value)

@@ -51,6 +51,8 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--json", metavar="OUT", help="write one JSON record per solver and run")
     c.add_argument("--plot", metavar="DIR", help="save PNG figures to DIR")
     c.add_argument("--targets", metavar="N", type=int, help="use at most N targets per problem")
+    c.add_argument("--steps", metavar="N", type=int,
+                   help="run at most N control steps of each tracking problem")
     c.add_argument("--no-progress", action="store_true", help="no progress bar")
     s = sub.add_parser("solve", help="run a problem's solvers, print every result")
     s.add_argument("file")
@@ -90,8 +92,11 @@ def _compare(args: argparse.Namespace) -> int:
 
     if args.targets is not None and args.targets < 1:
         raise _UsageError("--targets must be >= 1")
+    if args.steps is not None and args.steps < 1:
+        raise _UsageError("--steps must be >= 1")
     problems = [load_problem(f) for f in args.files]  # every file checked before any runs
-    report = compare(problems, n_targets=args.targets, progress=not args.no_progress)
+    report = compare(problems, n_targets=args.targets, progress=not args.no_progress,
+                     max_steps=args.steps)
     print(report.to_markdown())
     if args.json:
         _write_json(report, args.json)

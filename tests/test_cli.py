@@ -118,3 +118,11 @@ def test_compare_prints_the_table_of_example_9s_problem(capsys):
     assert main(["compare", "planar5_steps", "--targets", "1"]) == 0
     out = capsys.readouterr().out
     assert "### planar5_steps" in out and "transpose gamma=2" in out
+
+
+def test_steps_caps_tracking_problems(capsys):
+    assert main(["compare", "online_newton", "--steps", "3", "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    rows = [line for line in out.splitlines() if line.startswith("| ") and "clik_pinv" in line]
+    assert rows and "| 3 |" in rows[0]  # three control steps, not the file's hundred
+    assert main(["compare", "online_newton", "--steps", "0"]) == 2

@@ -18,7 +18,7 @@ Each function takes the robot (reading only its public attributes) and (dof,) ar
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -39,6 +39,14 @@ __all__ = [
 
 _TWO_PI = 2.0 * math.pi
 _SLACK = 1e-12
+
+
+@overload
+def wrap_angle(x: float) -> float: ...
+
+
+@overload
+def wrap_angle(x: NDArray[np.float64]) -> NDArray[np.float64]: ...
 
 
 def wrap_angle(x: NDArray[np.float64] | float) -> NDArray[np.float64] | float:

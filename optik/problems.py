@@ -1151,7 +1151,7 @@ def _make_scheme(method: str, label: str, options: Mapping[str, Any], *,
     if method == "clik_pinv":
         sec = o.pop("secondary", "none")
         sg = o.pop("secondary_gain", 1.0)
-        secondary = None
+        secondary: Any = None
         if sec == "posture" and start is not None:
             secondary = clik.Posture(np.zeros(0) if start is None else start, gain=sg)
         elif sec == "centering":

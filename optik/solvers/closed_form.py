@@ -133,6 +133,7 @@ class ClosedFormResult(IKResult):
     path of the ``analytic`` method; pickles (and copies) as a plain :class:`IKResult`.
     """
 
+    _s: tuple[Any, Any, Any]  # (q, compiled row, context): see below
     status = Status.CONVERGED
     iterations = 0
     starts = 1

@@ -216,7 +216,7 @@ def _elbow_arm(pw: SX, d1: float, off: float, a2: float, b3: float, tol: SX, fre
                size_tol: float) -> list[tuple[list, SX, list, SX, tuple[int, ...]]]:
     """Shoulder yaw plus planar elbow to ``pw``: ``([q1, q2, th3], ok, parts, bits, key)``."""
     sh, sopts = shoulder(pw[0], pw[1], off, tol, free[0], size_tol)
-    out = []
+    out: list[tuple[list, SX, list, SX, tuple[int, ...]]] = []
     for k, (q1, u, sok, slab, sbits) in enumerate(sh):
         for ke, (th2, th3, eok, elab, ebits) in enumerate(
                 two_link(u, pw[2] - d1, a2, b3, tol, free[1])):

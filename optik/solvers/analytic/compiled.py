@@ -110,7 +110,7 @@ class ClosedForm:
 
 _NOTES: dict[tuple[str, int], tuple[str | None, tuple[int, ...], bool]] = {}
 
-_FREE = {  # structure -> {bit: free joints}
+_FREE: dict[str, dict[int, tuple[int, ...]]] = {  # structure -> {bit: free joints}
     "planar_2r": {AXIS_FAMILY: (0,)},
     "rrp_polar": {AXIS_FAMILY: (0,), POINT_FAMILY: (0, 1)},
     "elbow_offset": {AXIS_FAMILY: (0,)},

@@ -33,7 +33,7 @@ from ..robot import Robot
 from ..tasks import ERRORS, JACOBIANS, KINDS, FrameTask, make_task
 from . import options as op
 from .registry import Method
-from .result import History, IKResult, Status
+from .result import History, IKResult, Status, better, finish_best
 
 __all__ = ["COMMON_OPTIONS", "Context", "IterationOutcome", "Stepper", "iterate",
            "iterative_method"]
@@ -352,17 +352,13 @@ def run_iterative(stepper_cls: type[Stepper], name: str, robot: Robot, target: A
         if keep_all:
             results.append(res)
             continue
-        if best is None or (res.success and not best.success) or (
-                res.success == best.success and res.error_norm < best.error_norm):
+        if better(res, best):
             best = res
         if res.success:
             break
     if keep_all:
         return results
-    assert best is not None
-    best.starts = s + 1
-    best.time = time.perf_counter() - t0
-    best.info["total_iterations"] = total_iter
+    best = finish_best(best, starts=s + 1, t0=t0, iterations=total_iter)
     return [best]
 
 

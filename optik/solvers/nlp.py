@@ -75,14 +75,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from .._validate import as_array, as_configuration, real_array
 from ..constraints import Constraint
-from ..exceptions import InvalidInputError, InvalidOptionError
+from ..exceptions import InvalidInputError
 from ..joints import default_start, same_configuration, wrap_into_limits
 from ..robot import Robot
 from ..tasks import Task, make_task
 from . import options as op
 from .nlp_problem import NLP_SOLVERS, NLPProblem
 from .registry import Method, register
-from .result import History, IKResult, Status
+from .result import History, IKResult, Status, better, finish_best
 
 __all__ = ["METHOD", "RETURN_CODES", "problem_for"]
 
@@ -91,28 +91,8 @@ FArr = NDArray[np.float64]
 _INFEASIBLE_AFTER = 3
 
 
-def _constraints(name: str, v: Any) -> tuple[Constraint, ...]:
-    if v is None:
-        return ()
-    if isinstance(v, Constraint):
-        return (v,)
-    if not isinstance(v, Sequence) or isinstance(v, str) or not all(
-            isinstance(c, Constraint) for c in v):
-        raise InvalidOptionError(f"option {name} must be a list of optik.constraints "
-                                 f"objects, got {v!r}", option=name)
-    return tuple(v)
-
-
-def _tasks(name: str, v: Any) -> tuple[Task, ...]:
-    if v is None:
-        return ()
-    if isinstance(v, Task):
-        return (v,)
-    if not isinstance(v, Sequence) or isinstance(v, str) or not all(
-            isinstance(t, Task) for t in v):
-        raise InvalidOptionError(f"option {name} must be a list of optik.tasks objects, got "
-                                 f"{v!r:.80}", option=name)
-    return tuple(v)
+_constraints = op.instances(Constraint, "optik.constraints objects")
+_tasks = op.instances(Task, "optik.tasks objects")
 
 
 OPTIONS = op.OptionSpec(
@@ -295,18 +275,13 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
         if keep_all:
             out.append(res)
             continue
-        if best is None or (res.success and not best.success) or (
-                res.success == best.success and res.info["violation_total"]
-                < best.info["violation_total"]):
+        if better(res, best, key="violation_total"):
             best = res
         if res.success:
             break
     if keep_all:
         return out
-    assert best is not None
-    best.starts = done
-    best.time = time.perf_counter() - t0
-    best.info["total_iterations"] = total_iter
+    best = finish_best(best, starts=done, t0=t0, iterations=total_iter)
     unmet = (best.info["constraint_violation"] > opts["tol_constraints"]
              or best.info["slack"] > opts["tol_constraints"])
     if not best.success and unmet and best.status != Status.MAX_ITERATIONS:

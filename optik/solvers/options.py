@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any
@@ -26,6 +26,7 @@ __all__ = [
     "boolean",
     "choice",
     "either",
+    "instances",
     "integer",
     "mapping_or_none",
     "number",
@@ -221,6 +222,28 @@ def either(*checks: Checker, doc: str) -> Checker:
             except InvalidOptionError:
                 continue
         raise InvalidOptionError(f"option {name} must be {doc}, got {v!r}", option=name)
+
+    return check
+
+
+def instances(cls: type, what: str) -> Checker:
+    """``None`` (an empty tuple), one ``cls`` object, or a sequence of them, as a tuple.
+
+    Args:
+        cls: The class every item must be an instance of.
+        what: How the message names the items (e.g. ``"optik.constraints objects"``).
+    """
+
+    def check(name: str, v: Any) -> tuple:
+        if v is None:
+            return ()
+        if isinstance(v, cls):
+            return (v,)
+        if not isinstance(v, Sequence) or isinstance(v, str) or not all(
+                isinstance(x, cls) for x in v):
+            raise InvalidOptionError(f"option {name} must be a list of {what}, got {v!r:.80}",
+                                     option=name)
+        return tuple(v)
 
     return check
 

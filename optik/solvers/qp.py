@@ -21,14 +21,12 @@ import math
 import threading
 import time
 import weakref
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..diffik import DiffIK
-from ..exceptions import InvalidOptionError
 from ..joints import same_configuration, wrap_into_limits
 from ..limits import JointPositionLimit, JointVelocityLimit, LinearConstraint
 from ..robot import Robot
@@ -36,23 +34,14 @@ from ..tasks import ERRORS, KINDS, FrameTask
 from . import options as op
 from .iterative import _starts
 from .registry import Method, register
-from .result import History, IKResult, Status
+from .result import History, IKResult, Status, better, finish_best
 
 __all__ = ["METHOD", "OPTIONS", "diffik_for"]
 
 FArr = NDArray[np.float64]
 
 
-def _constraints(name: str, v: Any) -> tuple[LinearConstraint, ...]:
-    if v is None:
-        return ()
-    if isinstance(v, LinearConstraint):
-        return (v,)
-    if not isinstance(v, Sequence) or isinstance(v, str) or not all(
-            isinstance(c, LinearConstraint) for c in v):
-        raise InvalidOptionError(f"option {name} must be a list of "
-                                 f"optik.limits.LinearConstraint, got {v!r:.80}", option=name)
-    return tuple(v)
+_constraints = op.instances(LinearConstraint, "optik.limits.LinearConstraint")
 
 
 OPTIONS = op.OptionSpec(
@@ -206,17 +195,13 @@ def _runs(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[str,
         if keep_all:
             out.append(res)
             continue
-        if best is None or (res.success and not best.success) or (
-                res.success == best.success and res.error_norm < best.error_norm):
+        if better(res, best):
             best = res
         if res.success:
             break
     if keep_all:
         return out
-    assert best is not None
-    best.starts = s + 1
-    best.time = time.perf_counter() - t0
-    best.info["total_iterations"] = total
+    best = finish_best(best, starts=s + 1, t0=t0, iterations=total)
     best.info["infeasible_starts"] = infeasible
     if not best.success and infeasible == s + 1:
         best.status = Status.INFEASIBLE

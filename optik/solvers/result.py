@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["History", "IKResult", "Status"]
+__all__ = ["History", "IKResult", "Status", "better", "finish_best"]
 
 
 class Status(str, Enum):
@@ -155,3 +155,36 @@ class IKResult:
             f"iterations={self.iterations}, position_error={self.position_error:.3g}, "
             f"orientation_error={self.orientation_error:.3g}, method={self.method!r}{lab})"
         )
+
+
+def better(res: IKResult, best: IKResult | None, *, key: str | None = None) -> bool:
+    """Whether ``res`` is a better answer than ``best`` among the runs of one solve.
+
+    A success beats a failure; between two of a kind, the smaller error wins: ``error_norm``,
+    or ``info[key]`` when ``key`` is given (e.g. a total violation). Every multi-start method
+    keeps its best run by this one rule.
+    """
+    if best is None:
+        return True
+    if res.success != best.success:
+        return res.success
+    if key is None:
+        return res.error_norm < best.error_norm
+    return res.info[key] < best.info[key]
+
+
+def finish_best(best: IKResult | None, *, starts: int, t0: float, iterations: int
+                ) -> IKResult:
+    """The best run of a multi-start solve, with the solve's own totals.
+
+    Sets ``starts`` (how many ran), ``time`` (of the whole solve, from ``t0`` =
+    ``time.perf_counter()`` at its start) and ``info["total_iterations"]``.
+    """
+    import time
+
+    if best is None:  # pragma: no cover - every multi-start solve runs one start at least
+        raise RuntimeError("no run to report")
+    best.starts = starts
+    best.time = time.perf_counter() - t0
+    best.info["total_iterations"] = iterations
+    return best

@@ -43,6 +43,10 @@ def main(argv=None) -> dict:
         if m not in available:
             print(f"method {m!r} is not registered here: skipped")
             continue
+        why = optik.solvers.get(m).unavailable()
+        if why is not None:
+            print(f"method {m!r} cannot run here ({why}): skipped")
+            continue
         optik.solve(robot, T, method=m, q0=q0)  # warm-up: builds / loads compiled functions
         times = []
         for _ in range(repeats):

@@ -53,11 +53,19 @@ def as_array(x: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.floa
     return a
 
 
+_TINY: dict[int, NDArray[np.float64]] = {}
+
+
 def as_configuration(q: ArrayLike, dof: int, name: str = "q") -> NDArray[np.float64]:
     """``q`` as a finite (dof,) float array (see :func:`as_array`)."""
-    if type(q) is np.ndarray and q.dtype.char == "d" and q.shape == (dof,) \
-            and math.isfinite(q.dot(q)):
-        return q  # fast path; anything else (including overflow of q.q) is checked in full
+    if type(q) is np.ndarray and q.dtype.char == "d" and q.shape == (dof,):
+        c = _TINY.get(dof)
+        if c is None:
+            c = _TINY[dof] = np.full(dof, 2.0**-600)
+        # finite for finite entries (scaled by 2^-600, the sum cannot overflow), inf or NaN
+        # otherwise, at the cost of one dot product
+        if math.isfinite(q.dot(c)):
+            return q  # the fast path; anything else is checked in full
     return as_array(q, (dof,), name)
 
 

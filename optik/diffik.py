@@ -157,6 +157,14 @@ def _fname(robot: Robot, key: tuple) -> str:
     return f"optik_diffik_{digest}"
 
 
+def _period(dt: Any) -> float:
+    """The control period ``dt`` [s] (finite, > 0); a velocity-level step needs one."""
+    d = check_dt(dt)
+    if d is None:
+        raise InvalidInputError("dt must be the control period in seconds (> 0), got None")
+    return d
+
+
 class DiffIK:
     """Differential IK by one QP per control step (built once, called every step).
 
@@ -496,8 +504,7 @@ class DiffIK:
                 has the evidence.
         """
         qa = as_configuration(q, self._dof)
-        dt_ = check_dt(dt)
-        assert dt_ is not None
+        dt_ = _period(dt)
         if self._stale():
             self._refresh()
         ffs = None if feedforward is None else self._feedforward(feedforward)
@@ -560,8 +567,7 @@ class DiffIK:
         """
         n = self._dof
         qa = as_configuration(q, n)
-        dt_ = check_dt(dt)
-        assert dt_ is not None
+        dt_ = _period(dt)
         x0 = None if warm_start is None else as_configuration(warm_start, n, "warm_start")
         if self._stale():
             self._refresh()
@@ -674,8 +680,7 @@ class DiffIK:
         """
         import time as _time
 
-        dt_ = check_dt(dt)
-        assert dt_ is not None
+        dt_ = _period(dt)
         if not isinstance(steps, (int, np.integer)) or steps < 1:
             raise InvalidInputError(f"steps must be an integer >= 1, got {steps!r}")
         if on_failure not in ("hold", "raise"):

@@ -114,9 +114,9 @@ def check_dt(dt: float | None) -> float | None:
         return None
     try:
         d = float(dt)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InvalidInputError(
-            f"dt must be a positive number of seconds or None (position level), got {dt!r}"
+            f"dt must be a positive number of seconds or None (position level), got {dt!r:.60}"
         ) from None
     if not (d > 0.0 and math.isfinite(d)):
         raise InvalidInputError(

@@ -1000,6 +1000,9 @@ def _ik_solver(file: str, r: _Reader, cfg: SolverConfig, *, frame: str | None,
         key = "solver" if opt == "solver" and cfg.backend is not None else \
             f"options.{opt}" if opt else "options"
         raise r.error(key, str(exc), valid=getattr(exc, "valid", ()) or ()) from None
+    why = m.unavailable()
+    if why is not None:  # e.g. the compiled solver without a C compiler: skipped, with why
+        return replace(cfg, options=opts, available=False, note=why)
     return replace(cfg, options=opts, note=note)
 
 

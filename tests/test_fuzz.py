@@ -780,8 +780,6 @@ JUNK = st.one_of(
 )
 
 
-#: Bugs the fuzz found in files other workers own: ``(predicate(method, arg, junk), reason)``.
-#: The junk test skips them; test_known_owner_bugs keeps one example each, as xfail.
 # Bugs the fuzz found in code other workers owned, each with its example below; all fixed at
 # their causes now (no input is skipped any more).
 KNOWN_OWNER_BUGS: list[tuple[Callable[[str, str, Any], bool], str]] = []

@@ -96,6 +96,7 @@ def test_no_2pi_wrap_of_a_master_whose_mimic_would_move(mult):
 # ---------------------------------------------------------------------------- item 3
 @pytest.mark.parametrize("method", optik.solvers.method_names())
 def test_a_pose_with_a_wrong_last_row_is_refused_by_every_method(ur5, method):
+    """Bad input is refused first, also by a method that cannot run here (lm without C)."""
     T = ur5.fk(np.full(6, 0.3))
     T[3] = [0.1, 0.0, 0.0, 1.0]
     with pytest.raises(optik.InvalidInputError, match="last row"):

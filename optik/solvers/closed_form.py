@@ -225,8 +225,8 @@ def _evaluate(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[
     x = target
     if not (type(x) is np.ndarray and x.dtype == np.float64
             and x.shape == ((4, 4) if st.pose else (3,))):
-        if np.iscomplexobj(x):
-            return None  # the slow path refuses it
+        if isinstance(x, np.ndarray) and x.dtype.kind not in "fiu":
+            return None  # complex, text, objects: the slow path refuses them precisely
         try:
             x = np.asarray(target, dtype=float)
         except (TypeError, ValueError, OverflowError):

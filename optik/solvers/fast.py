@@ -257,13 +257,14 @@ def _start(robot: Robot, q0: ArrayLike | None) -> FArr:
     return np.ascontiguousarray(as_configuration(q0, robot.dof, "q0"))
 
 
-def _invalid(robot: Robot, target: ArrayLike, q0: FArr) -> None:
+def _invalid(robot: Robot, target: ArrayLike, q0: FArr, *, raise_anyway: bool = True) -> None:
     """Raise the precise error for a target or start the C check refused."""
     from ..tasks import make_task
 
     as_configuration(q0, robot.dof, "q0")  # raises for a non-finite start
     make_task(robot, target)  # raises for NaN, a non-rigid pose, ...
-    raise InvalidInputError("target is not a finite position or rigid pose")
+    if raise_anyway:
+        raise InvalidInputError("target is not a finite position or rigid pose")
 
 
 _new_result = IKResult.__new__
@@ -322,17 +323,28 @@ def _cached(robot: Robot, frame: str | None, kind: str) -> CompiledIK | None:
     return None if per is None else per.get((frame, kind))
 
 
+def _needs_c() -> str | None:
+    if backend() == "casadi":
+        return ("method 'lm' runs in C and this process has no C compiler (or OPTIK_COMPILE=0); "
+                "method 'auto' falls back to damped least squares")
+    return None
+
+
 def _run(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[str, Any]
          ) -> IKResult:
     t0 = time.perf_counter()
     td, kind = _target(robot, target)
     start = _start(robot, q0)
+    if _cached(robot, opts["frame"], kind) is None and backend() == "casadi":
+        _invalid(robot, target, start, raise_anyway=False)  # bad input first, precisely
+        raise BuildError(_needs_c() or "")
     solver = _cached(robot, opts["frame"], kind) or compiled_ik(robot, opts["frame"], kind)
     return _solve_with(solver, target, td, start, opts, t0)
 
 
 METHOD = register(Method("lm", OPTIONS, _run,
-                         summary="compiled Levenberg-Marquardt loop with restarts, in C"))
+                         summary="compiled Levenberg-Marquardt loop with restarts, in C",
+                         requires=_needs_c))
 
 
 # ---------------------------------------------------------------------------- auto

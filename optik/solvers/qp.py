@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._validate import as_array, real_array
 from ..diffik import DiffIK
 from ..joints import same_configuration, wrap_into_limits
 from ..limits import JointPositionLimit, JointVelocityLimit, LinearConstraint
@@ -100,7 +101,10 @@ def _freeze(x: Any) -> Any:
 
 def diffik_for(robot: Robot, task: FrameTask, opts: dict[str, Any]) -> tuple[DiffIK, FrameTask]:
     """The cached :class:`DiffIK` of this option structure, its frame task retargeted."""
-    W = None if opts["W"] is None else np.asarray(opts["W"], dtype=float)
+    W = None
+    if opts["W"] is not None:  # real and finite here; DiffIK checks its shape
+        w_raw = real_array(opts["W"], "W")
+        W = as_array(w_raw, w_raw.shape, "W")
     name = opts["solver"]
     sopts = opts["solver_options"]
     if sopts is None:

@@ -49,6 +49,9 @@ class Method:
         all_options: The spec :func:`optik.solve_all` validates against (default:
             ``options``); e.g. more restarts by default and a deduplication tolerance.
         summary: One line for listings.
+        requires: ``requires() -> str | None``: why the method cannot run in this process
+            (e.g. no C compiler), or ``None`` when it can; ``None`` for a method that always
+            runs. Problem files skip such a method with the reason.
     """
 
     name: str
@@ -57,6 +60,11 @@ class Method:
     run_all: RunAll | None = None
     all_options: OptionSpec | None = None
     summary: str = ""
+    requires: Callable[[], str | None] | None = None
+
+    def unavailable(self) -> str | None:
+        """Why the method cannot run here, or ``None`` (see ``requires``)."""
+        return None if self.requires is None else self.requires()
 
     def validate(self, given: Mapping[str, Any], *, all_solutions: bool = False
                  ) -> dict[str, Any]:

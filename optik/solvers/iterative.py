@@ -28,12 +28,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._validate import as_configuration
-from ..joints import Projector, default_start, same_configuration, wrap_into_limits
+from ..joints import Projector, default_start, wrap_into_limits
 from ..robot import Robot
 from ..tasks import ERRORS, JACOBIANS, KINDS, FrameTask, make_task
 from . import options as op
 from .registry import Method
-from .result import History, IKResult, Status, better, finish_best
+from .result import History, IKResult, Status, better, distinct_successes, finish_best
 
 __all__ = ["COMMON_OPTIONS", "Context", "IterationOutcome", "Stepper", "iterate",
            "iterative_method"]
@@ -382,11 +382,6 @@ def iterative_method(name: str, stepper_cls: type[Stepper], *options: op.Option,
     def run_all(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[str, Any]
                 ) -> list[IKResult]:
         runs = run_iterative(stepper_cls, name, robot, target, q0, opts, keep_all=True)
-        found: list[IKResult] = []
-        for r in runs:
-            if r.success and not any(same_configuration(robot, r.q, f.q, opts["dedup_tol"])
-                                     for f in found):
-                found.append(r)
-        return found
+        return distinct_successes(robot, runs, opts["dedup_tol"])
 
     return Method(name, spec, run, run_all, all_spec, summary)

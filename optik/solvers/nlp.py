@@ -76,13 +76,13 @@ from numpy.typing import ArrayLike, NDArray
 from .._validate import as_array, as_configuration, real_array
 from ..constraints import Constraint
 from ..exceptions import InvalidInputError
-from ..joints import default_start, same_configuration, wrap_into_limits
+from ..joints import default_start, wrap_into_limits
 from ..robot import Robot
 from ..tasks import Task, make_task
 from . import options as op
 from .nlp_problem import NLP_SOLVERS, NLPProblem
 from .registry import Method, register
-from .result import History, IKResult, Status, better, finish_best
+from .result import History, IKResult, Status, better, distinct_successes, finish_best
 
 __all__ = ["METHOD", "RETURN_CODES", "problem_for"]
 
@@ -350,12 +350,8 @@ def _run(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None, opts: dic
 
 def _run_all(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
              opts: dict[str, Any]) -> list[IKResult]:
-    found: list[IKResult] = []
-    for r in _runs(robot, target, q0, opts, keep_all=True):
-        if r.success and not any(same_configuration(robot, r.q, f.q, opts["dedup_tol"])
-                                 for f in found):
-            found.append(r)
-    return found
+    return distinct_successes(robot, _runs(robot, target, q0, opts, keep_all=True),
+                              opts["dedup_tol"])
 
 
 METHOD = register(Method("nlp", OPTIONS, _run, _run_all, _ALL,

@@ -28,14 +28,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from .._validate import as_array, real_array
 from ..diffik import DiffIK
-from ..joints import same_configuration, wrap_into_limits
+from ..joints import wrap_into_limits
 from ..limits import JointPositionLimit, JointVelocityLimit, LinearConstraint
 from ..robot import Robot
 from ..tasks import ERRORS, KINDS, FrameTask
 from . import options as op
 from .iterative import _starts
 from .registry import Method, register
-from .result import History, IKResult, Status, better, finish_best
+from .result import History, IKResult, Status, better, distinct_successes, finish_best
 
 __all__ = ["METHOD", "OPTIONS", "diffik_for"]
 
@@ -254,12 +254,8 @@ def _run(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[str, 
 
 def _run_all(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[str, Any]
              ) -> list[IKResult]:
-    found: list[IKResult] = []
-    for r in _runs(robot, target, q0, opts, keep_all=True):
-        if r.success and not any(same_configuration(robot, r.q, f.q, opts["dedup_tol"])
-                                 for f in found):
-            found.append(r)
-    return found
+    return distinct_successes(robot, _runs(robot, target, q0, opts, keep_all=True),
+                              opts["dedup_tol"])
 
 
 METHOD = register(Method("qp", OPTIONS, _run, _run_all, _ALL,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
@@ -9,7 +10,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["History", "IKResult", "Status", "better", "finish_best"]
+__all__ = ["History", "IKResult", "Status", "better", "distinct_successes", "finish_best"]
 
 
 class Status(str, Enum):
@@ -188,3 +189,18 @@ def finish_best(best: IKResult | None, *, starts: int, t0: float, iterations: in
     best.time = time.perf_counter() - t0
     best.info["total_iterations"] = iterations
     return best
+
+
+def distinct_successes(robot: Any, runs: Iterable[IKResult], tol: float) -> list[IKResult]:
+    """The successful runs, each solution kept once: what ``solve_all`` returns.
+
+    Two runs closer than ``tol`` [rad] / [m] in every joint (revolute angles modulo 2 pi) are
+    one solution; the first is kept.
+    """
+    from ..joints import same_configuration
+
+    found: list[IKResult] = []
+    for r in runs:
+        if r.success and not any(same_configuration(robot, r.q, f.q, tol) for f in found):
+            found.append(r)
+    return found

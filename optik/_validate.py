@@ -9,7 +9,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .exceptions import InvalidInputError, NonFiniteError, ShapeError
 
-__all__ = ["as_array", "as_configuration", "as_configurations", "real_array"]
+__all__ = ["as_array", "as_configuration", "as_configurations", "real_array", "square_matrix"]
 
 
 def real_array(x: ArrayLike, name: str) -> NDArray[np.float64]:
@@ -72,3 +72,22 @@ def as_configuration(q: ArrayLike, dof: int, name: str = "q") -> NDArray[np.floa
 def as_configurations(q: ArrayLike, dof: int, name: str = "q") -> NDArray[np.float64]:
     """``q`` as a finite (N, dof) float array (see :func:`as_array`)."""
     return as_array(q, (-1, dof), name)
+
+
+def square_matrix(g: ArrayLike, m: int, name: str) -> NDArray[np.float64]:
+    """A finite (m, m) matrix: how gains K and P are given.
+
+    A scalar means that times the identity, an (m,) vector the diagonal.
+
+    Raises:
+        InvalidInputError: Not real numbers, another shape, or non-finite entries.
+    """
+    a = real_array(g, name)
+    if a.ndim == 0:
+        a = float(a) * np.eye(m)
+    elif a.shape == (m,):
+        a = np.diag(a)
+    if a.shape != (m, m) or not np.isfinite(a).all():
+        raise InvalidInputError(f"{name} must be a finite scalar, ({m},) or ({m}, {m}), got "
+                                f"shape {np.shape(g)}")
+    return a

@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, cast
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._validate import as_array, as_configuration
+from ._validate import as_array, as_configuration, square_matrix
 from .exceptions import InvalidInputError, OptikError, SolverNotFoundError
 from .solvers.newton import newton_step
 from .tasks import FrameTask, PostureTask, Task
@@ -141,19 +141,8 @@ def right_pinv(J: ArrayLike, *, rank_tol: float | None = None) -> FArr:
 
 # ---------------------------------------------------------------------- gains, stability
 def _gain_matrix(g: Any, m: int, name: str) -> FArr:
-    """An (m, m) finite matrix from a scalar, an (m,) diagonal or an (m, m) matrix."""
-    try:
-        a = np.asarray(g, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInputError(f"{name} must be numeric ({exc})") from exc
-    if a.ndim == 0:
-        a = float(a) * np.eye(m)
-    elif a.shape == (m,):
-        a = np.diag(a)
-    if a.shape != (m, m) or not np.isfinite(a).all():
-        raise InvalidInputError(f"{name} must be a finite scalar, ({m},) or ({m}, {m}) for this "
-                                f"task of {m} rows, got shape {np.shape(g)}")
-    return a
+    """An (m, m) finite gain from a scalar, an (m,) diagonal or an (m, m) matrix."""
+    return square_matrix(g, m, f"{name} (for this task of {m} rows)")
 
 
 @dataclass(frozen=True)

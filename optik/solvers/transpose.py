@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import real_array
+from .._validate import square_matrix
 from ..exceptions import InvalidInputError, InvalidOptionError
 from . import options as op
 from .iterative import Context, Stepper, iterative_method
@@ -33,17 +33,9 @@ def gain_matrix(g: Any, m: int) -> FArr | None:
     if g is None:
         return None
     try:
-        K = real_array(g, "gain")
-    except InvalidInputError:
-        raise InvalidOptionError(f"option gain must be numeric, got {g!r}",
-                                 option="gain") from None
-    if K.ndim == 0:
-        K = float(K) * np.eye(m)
-    elif K.shape == (m,):
-        K = np.diag(K)
-    if K.shape != (m, m) or not np.isfinite(K).all():
-        raise InvalidOptionError(f"option gain must be a scalar, ({m},) or ({m}, {m}), got "
-                                 f"shape {np.shape(g)}", option="gain")
+        K = square_matrix(g, m, "gain")
+    except InvalidInputError as exc:
+        raise InvalidOptionError(f"option {exc}", option="gain") from None
     if np.min(np.linalg.eigvalsh(0.5 * (K + K.T))) <= 0:
         raise InvalidOptionError("option gain must be positive definite", option="gain")
     return K

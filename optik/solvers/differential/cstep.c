@@ -35,14 +35,106 @@
 
 typedef void (*cs_quadprog_t)(DAQPResult*, DAQPProblem*, DAQPSettings*);
 typedef void (*cs_settings_t)(DAQPSettings*);
+typedef int (*cs_setup_t)(DAQPProblem*, DAQPWorkspace*, c_float*, int);
+typedef int (*cs_update_t)(int, DAQPWorkspace*, DAQPProblem*);
+typedef void (*cs_wsolve_t)(DAQPResult*, DAQPWorkspace*);
+typedef void (*cs_free_t)(DAQPWorkspace*);
 static cs_quadprog_t cs_quadprog = 0;
+static cs_setup_t cs_setup = 0;
+static cs_update_t cs_update = 0;
+static cs_wsolve_t cs_wsolve = 0;
+static cs_free_t cs_free_ws = 0, cs_free_ldp = 0;
 static DAQPSettings cs_settings;
 
-/* DAQP's entry points (from the library cstep.py compiles from the vendored sources). */
-int CS_BIND(void* quadprog, void* default_settings) {
+/* DAQP's entry points (from the library cstep.py compiles from the vendored sources, or the
+   daqp module's): daqp_quadprog and daqp_default_settings, then (all or none, else every
+   step calls daqp_quadprog) setup_daqp_main, daqp_update_ldp, daqp_solve,
+   free_daqp_workspace and free_daqp_ldp for the persistent workspace (cs_daqp below). */
+int CS_BIND(void* quadprog, void* default_settings, void* setup, void* update, void* solve,
+            void* free_ws, void* free_ldp) {
   cs_quadprog = (cs_quadprog_t)quadprog;
   ((cs_settings_t)default_settings)(&cs_settings);
+  if (setup && update && solve && free_ws && free_ldp) {
+    cs_setup = (cs_setup_t)setup;
+    cs_update = (cs_update_t)update;
+    cs_wsolve = (cs_wsolve_t)solve;
+    cs_free_ws = (cs_free_t)free_ws;
+    cs_free_ldp = (cs_free_t)free_ldp;
+  }
   return 0;
+}
+
+/* ---- DAQP with a persistent workspace: daqp_quadprog less its allocations ----
+
+   daqp_quadprog sets up a workspace (allocate_daqp_workspace, setup_daqp_ldp), solves and
+   frees it, every call. Here the workspace is set up by the first solve and kept (one per
+   cs_work: one for the single step, one per thread of the batch); every later solve first
+   puts it back in the state a fresh allocation leaves (the iterate zero, no proximal
+   directions, no working set, state 0: nothing of the previous QP is re-used, no warm
+   start), then forms the LDP with the mask setup_daqp_ldp uses and solves it: the same
+   operations on the same data as daqp_quadprog, so the same answer bit for bit (the
+   structure of the QP -- n, m, ms, no soft, binary or equality constraints -- is that of
+   the C step, fixed at compile time). A solve that leaves a part daqp_quadprog would
+   have allocated on the way (equality elimination, branch and bound, hierarchy, AVI) drops
+   the workspace: the next one sets it up again. */
+typedef struct {
+  DAQPWorkspace w;
+  c_float *u, *xold; /* the iterate buffers as allocated (check_unconstrained swaps them) */
+  int ready;
+} cs_daqp;
+
+#define CS_DAQP_MASK (DAQP_UPDATE_unconstrained | DAQP_UPDATE_eliminate | DAQP_UPDATE_M \
+                      | DAQP_UPDATE_d | DAQP_UPDATE_sense | DAQP_UPDATE_Rinv | DAQP_UPDATE_v)
+
+static void cs_daqp_drop(cs_daqp* p) {
+  if (!p->ready) return;
+  p->w.u = p->w.x = p->u; /* the buffers it allocated, whatever the last solve swapped */
+  p->w.xold = p->xold;
+  p->w.settings = 0;      /* ours: not freed */
+  cs_free_ws(&p->w);
+  cs_free_ldp(&p->w);
+  p->ready = 0;
+}
+
+static void cs_daqp_solve(cs_daqp* p, DAQPResult* r, DAQPProblem* qp) {
+  DAQPWorkspace* w = &p->w;
+  int i, flag;
+  if (!cs_setup) { /* no persistent workspace: DAQP's own one-shot call */
+    cs_quadprog(r, qp, &cs_settings);
+    return;
+  }
+  if (!p->ready) { /* the first solve: daqp_quadprog's setup, kept */
+    memset(w, 0, sizeof(*w));
+    w->settings = &cs_settings;
+    flag = cs_setup(qp, w, &r->setup_time, DAQP_UPDATE_unconstrained | DAQP_UPDATE_eliminate);
+    r->exitflag = flag;
+    if (flag < 0) return; /* (setup_daqp_main freed what it allocated) */
+    p->u = w->u;
+    p->xold = w->xold;
+    p->ready = 1;
+  } else { /* as allocate_daqp_workspace and allocate_daqp_ldp leave it */
+    w->u = w->x = p->u;
+    w->xold = p->xold;
+    memset(w->u, 0, CS_N * sizeof(c_float));
+    memset(w->prox_mask, 0, CS_N * sizeof(int));
+    for (i = 0; i < CS_N; ++i) w->scaling[i] = 1;
+    w->n_prox = 0;
+    w->state = 0;
+    w->soft_slack = 0;
+    w->outer_iter = 1;
+    w->sing_ind = DAQP_EMPTY_IND; /* reset_daqp_workspace */
+    w->n_active = 0;
+    w->reuse_ind = 0;
+    flag = cs_update(CS_DAQP_MASK, w, qp);
+    r->exitflag = flag;
+    if (flag < 0) {
+      cs_daqp_drop(p);
+      return;
+    }
+  }
+  cs_wsolve(r, w);
+  if (w->eq || w->bnb || w->hierarchy || w->avi || w->rho_ls || !w->v || !w->Rinv)
+    cs_daqp_drop(p); /* not the plain dense QP this workspace is kept for */
 }
 
 /* Work of one step (the GIL is held: one step at a time). */
@@ -52,6 +144,7 @@ typedef struct {
   casadi_real H[CS_N * CS_N], c[CS_N], e[CS_NE > 0 ? CS_NE : 1];
   casadi_real bu[CS_N + CS_M], bl[CS_N + CS_M], lam[CS_N + CS_M], x[CS_N];
   int sense[CS_N + CS_M];
+  cs_daqp daqp; /* DAQP's workspace, kept from step to step */
 } cs_work;
 
 /* The step from evaluated inputs: 0 with the clipped answer in x; 1 when the Python path
@@ -95,7 +188,7 @@ static int cs_solve(const casadi_real** in, casadi_real dt_inv, const casadi_rea
   memset(&r, 0, sizeof(r));
   r.x = k->x;
   r.lam = k->lam;
-  cs_quadprog(&r, &qp, &cs_settings);
+  cs_daqp_solve(&k->daqp, &r, &qp);
   if (r.exitflag != 1 && r.exitflag != 2) return 1;
   for (i = 0; i < CS_N; ++i) {
     casadi_real v = k->x[i];
@@ -135,6 +228,7 @@ static void* cs_rows(void* arg) {
     for (r = j->lo; r < j->hi; ++r) j->status[r] = 1;
     return 0;
   }
+  k->daqp.ready = 0;
   for (i = 0; i < CS_NIN; ++i) in[i] = j->in[i];
   for (r = j->lo; r < j->hi; ++r) {
     in[0] = j->Q + r * CS_N;
@@ -142,6 +236,7 @@ static void* cs_rows(void* arg) {
     j->status[r] = (signed char)cs_solve(in, j->dt_inv, j->Hreg, j->G, j->h, k);
     if (!j->status[r]) memcpy(j->out + r * CS_N, k->x, sizeof(k->x));
   }
+  cs_daqp_drop(&k->daqp);
   free(k);
   return 0;
 }
@@ -238,7 +333,7 @@ static PyObject* CS_STEP_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
 static PyObject *cs_s_cstep, *cs_s_fn, *cs_s_box, *cs_s_tasks, *cs_s_equality, *cs_s_all,
     *cs_s_versions, *cs_s_prio, *cs_s_updaters, *cs_s_w, *cs_s_zero, *cs_s_gains, *cs_s_mus,
     *cs_s_hreg, *cs_s_robot, *cs_s_version, *cs_s_priority, *cs_s_gain, *cs_s_params,
-    *cs_s_per_step, *cs_s_clims, *cs_s_stateful;
+    *cs_s_per_step, *cs_s_clims, *cs_s_stateful, *cs_s_v_prev;
 
 static int cs_intern(void) {
 #define CS_INTERN(var, text) if (!(var = PyUnicode_InternFromString(text))) return 1;
@@ -251,14 +346,22 @@ static int cs_intern(void) {
   CS_INTERN(cs_s_version, "_version") CS_INTERN(cs_s_priority, "priority")
   CS_INTERN(cs_s_gain, "_gain") CS_INTERN(cs_s_params, "_parameter_values")
   CS_INTERN(cs_s_per_step, "_gain_per_step") CS_INTERN(cs_s_clims, "_clims")
-  CS_INTERN(cs_s_stateful, "_stateful")
+  CS_INTERN(cs_s_stateful, "_stateful") CS_INTERN(cs_s_v_prev, "_v_prev")
 #undef CS_INTERN
   return 0;
 }
 
+/* d[key] (borrowed) or NULL, no exception left set (PyDict_GetItem less its saving and
+   restoring of the error state: keys are interned str). */
+static PyObject* cs_get(PyObject* d, PyObject* key) {
+  PyObject* x = PyDict_GetItemWithError(d, key);
+  if (!x && PyErr_Occurred()) PyErr_Clear();
+  return x;
+}
+
 /* A list entry of the DiffIK's dict (borrowed), or NULL. */
 static PyObject* cs_list(PyObject* d, PyObject* key) {
-  PyObject* x = PyDict_GetItem(d, key);
+  PyObject* x = cs_get(d, key);
   return x && PyList_CheckExact(x) ? x : 0;
 }
 
@@ -268,19 +371,81 @@ static PyObject* cs_list(PyObject* d, PyObject* key) {
 #else
 #define CS_LOOKUP _PyObject_LookupAttr
 #endif
-static int cs_same(PyObject* t, PyObject* name, PyObject* ref, int has_default) {
+static int cs_same(PyObject* t, PyObject* td, PyObject* name, PyObject* ref, int has_default) {
   PyObject* v = 0;
-  int same;
-  if (CS_LOOKUP(t, name, &v) < 0) { PyErr_Clear(); return 0; }
-  if (!v) { /* missing, no exception raised */
-    if (!has_default) return 0;
-    v = PyLong_FromLong(0);
-    if (!v) { PyErr_Clear(); return 0; }
+  int same, owned = 1;
+  PyTypeObject* tp = Py_TYPE(t);
+  if (td && tp->tp_getattro == PyObject_GenericGetAttr) {
+    /* getattr's own order, without its call: a data descriptor of the type first (then the
+       full getattr), the instance dict, a plain class attribute */
+    PyObject* descr = _PyType_Lookup(tp, name);
+    if (!descr || !Py_TYPE(descr)->tp_descr_set) {
+      v = cs_get(td, name);
+      if (!v && descr && !Py_TYPE(descr)->tp_descr_get) v = descr;
+      if (!v && !descr) { /* missing */
+        if (!has_default) return 0;
+        return PyLong_CheckExact(ref) && PyLong_AsLong(ref) == 0 && !PyErr_Occurred();
+      }
+      if (v) owned = 0;
+    }
+  }
+  if (owned) {
+    if (CS_LOOKUP(t, name, &v) < 0) { PyErr_Clear(); return 0; }
+    if (!v) { /* missing, no exception raised */
+      if (!has_default) return 0;
+      v = PyLong_FromLong(0);
+      if (!v) { PyErr_Clear(); return 0; }
+    }
   }
   same = v == ref ? 1 : PyObject_RichCompareBool(v, ref, Py_EQ);
-  Py_DECREF(v);
+  if (owned) Py_DECREF(v);
   if (same < 0) { PyErr_Clear(); return 0; }
   return same;
+}
+
+/* float(getattr(t, name)) the way cs_same reads it: 0, or 1 (no exception left set). */
+static int cs_float_attr(PyObject* t, PyObject* td, PyObject* name, double* out) {
+  PyObject* v = 0;
+  PyTypeObject* tp = Py_TYPE(t);
+  if (td && tp->tp_getattro == PyObject_GenericGetAttr) {
+    PyObject* descr = _PyType_Lookup(tp, name);
+    if (!descr || !Py_TYPE(descr)->tp_descr_set) {
+      v = cs_get(td, name);
+      if (!v && descr && !Py_TYPE(descr)->tp_descr_get) v = descr;
+    }
+  }
+  if (v && PyFloat_CheckExact(v)) {
+    *out = PyFloat_AS_DOUBLE(v);
+    return 0;
+  }
+  v = PyObject_GetAttr(t, name);
+  if (!v) { PyErr_Clear(); return 1; }
+  *out = PyFloat_AsDouble(v);
+  Py_DECREF(v);
+  if (*out == -1.0 && PyErr_Occurred()) { PyErr_Clear(); return 1; }
+  return 0;
+}
+
+/* ik._v_prev = a copy of v, as every found step sets it: written in place when the DiffIK's
+   dict holds the only reference to a float64 (CS_N,) array (no one can see the change), else
+   a new array. 0, or 1 with an exception set (no memory). */
+static int cs_set_previous(PyObject* d, const casadi_real* v) {
+  PyObject* old = cs_get(d, cs_s_v_prev);
+  PyObject* a;
+  npy_intp dim = CS_N;
+  int err;
+  if (old && Py_REFCNT(old) == 1 && cs_vector(old, CS_N)
+      && PyArray_NDIM((PyArrayObject*)old) == 1
+      && PyArray_ISWRITEABLE((PyArrayObject*)old)) {
+    memcpy(PyArray_DATA((PyArrayObject*)old), v, CS_N * sizeof(casadi_real));
+    return 0;
+  }
+  a = PyArray_SimpleNew(1, &dim, NPY_DOUBLE);
+  if (!a) return 1;
+  memcpy(PyArray_DATA((PyArrayObject*)a), v, CS_N * sizeof(casadi_real));
+  err = PyDict_SetItem(d, cs_s_v_prev, a);
+  Py_DECREF(a);
+  return err < 0;
 }
 
 #define CS_MAXTASKS 64
@@ -297,7 +462,7 @@ static int cs_same(PyObject* t, PyObject* name, PyObject* ref, int has_default) 
    (_clims) and velocity-dependent terms (_stateful) go the full way. */
 static PyObject* CS_THIN_CALL(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
   const casadi_real* in[CS_NIN];
-  PyObject* keep[CS_MAXTASKS];
+  PyObject *keep[2 * CS_MAXTASKS], *tds[CS_MAXTASKS];
   PyObject *d = 0, *cs, *tasks, *all, *versions, *prios, *upd, *ws, *zero, *gains, *mus, *robot;
   PyObject *eq, *hreg_o, *pattrs, *out = 0, *ret = Py_None;
   PyArrayObject* qa;
@@ -319,10 +484,10 @@ static PyObject* CS_THIN_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
   if (!isfinite(acc)) Py_RETURN_NONE;
   d = PyObject_GenericGetDict(args[0], NULL);
   if (!d) { PyErr_Clear(); Py_RETURN_NONE; }
-  cs = PyDict_GetItem(d, cs_s_cstep);
+  cs = cs_get(d, cs_s_cstep);
   if (!cs || !PyTuple_CheckExact(cs) || PyTuple_GET_SIZE(cs) < 7
-      || PyTuple_GET_ITEM(cs, 0) != PyDict_GetItem(d, cs_s_fn)
-      || PyTuple_GET_ITEM(cs, 1) != PyDict_GetItem(d, cs_s_box))
+      || PyTuple_GET_ITEM(cs, 0) != cs_get(d, cs_s_fn)
+      || PyTuple_GET_ITEM(cs, 1) != cs_get(d, cs_s_box))
     goto done;
   {
     PyObject** const keys[10] = {&cs_s_tasks, &cs_s_equality, &cs_s_all, &cs_s_versions,
@@ -339,9 +504,9 @@ static PyObject* CS_THIN_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
     PyObject* stateful = cs_list(d, cs_s_stateful);
     if (!clims || !stateful || PyList_GET_SIZE(clims) || PyList_GET_SIZE(stateful)) goto done;
   }
-  robot = PyDict_GetItem(d, cs_s_robot);
-  hreg_o = PyDict_GetItem(d, cs_s_hreg);
-  if (!robot || !hreg_o || PyDict_GetItem(d, cs_s_per_step) != Py_False) goto done;
+  robot = cs_get(d, cs_s_robot);
+  hreg_o = cs_get(d, cs_s_hreg);
+  if (!robot || !hreg_o || cs_get(d, cs_s_per_step) != Py_False) goto done;
   nt = PyList_GET_SIZE(tasks);
   if (PyList_GET_SIZE(eq) || PyList_GET_SIZE(upd) || nt > CS_MAXTASKS
       || PyList_GET_SIZE(all) != nt || PyList_GET_SIZE(versions) != nt
@@ -351,9 +516,14 @@ static PyObject* CS_THIN_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
     goto done;
   for (i = 0; i < nt; ++i) { /* DiffIK._stale, its common case */
     PyObject* t = PyList_GET_ITEM(tasks, i);
-    if (t != PyList_GET_ITEM(all, i) || !cs_same(t, cs_s_version, PyList_GET_ITEM(versions, i), 0)
-        || !cs_same(t, cs_s_priority, PyList_GET_ITEM(prios, i), 1)
-        || !cs_same(t, cs_s_per_step, Py_None, 0)) /* its gain is gain, not alpha / dt */
+    PyObject* td;
+    if (t != PyList_GET_ITEM(all, i)) goto done;
+    td = tds[i] = PyObject_GenericGetDict(t, NULL); /* (NULL: no __dict__, getattr below) */
+    if (!td) PyErr_Clear();
+    else keep[nkeep++] = td;
+    if (!cs_same(t, td, cs_s_version, PyList_GET_ITEM(versions, i), 0)
+        || !cs_same(t, td, cs_s_priority, PyList_GET_ITEM(prios, i), 1)
+        || !cs_same(t, td, cs_s_per_step, Py_None, 0)) /* its gain is gain, not alpha / dt */
       goto done;
   }
   pattrs = PyTuple_GET_ITEM(cs, 6);
@@ -361,18 +531,16 @@ static PyObject* CS_THIN_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
   for (i = 0; i < nt; ++i) { /* DiffIK._args */
     PyObject* t = PyList_GET_ITEM(tasks, i);
     PyObject* pa = PyTuple_GET_ITEM(pattrs, i);
-    PyObject* g;
     double gv;
     casadi_real* gp;
     if (PyTuple_CheckExact(pa) && PyTuple_GET_SIZE(pa) == 2 && PyTuple_GET_ITEM(pa, 0) == t
         && PyTuple_CheckExact(PyTuple_GET_ITEM(pa, 1))) {
       /* the instance attributes its _parameter_values returns as they are */
       PyObject* names = PyTuple_GET_ITEM(pa, 1);
-      PyObject* td = PyObject_GenericGetDict(t, NULL);
-      if (!td) { PyErr_Clear(); goto done; }
-      keep[nkeep++] = td;
+      PyObject* td = tds[i];
+      if (!td) goto done;
       for (j = 0; j < PyTuple_GET_SIZE(names); ++j) {
-        PyObject* x = PyDict_GetItem(td, PyTuple_GET_ITEM(names, j));
+        PyObject* x = cs_get(td, PyTuple_GET_ITEM(names, j));
         if (k >= CS_NIN || !x) goto done;
         in[k] = cs_vector(x, CS_NUMEL[k]);
         if (!in[k]) goto done;
@@ -391,11 +559,7 @@ static PyObject* CS_THIN_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
       }
     }
     if (k + 4 > CS_NIN) goto done;
-    g = PyObject_GetAttr(t, cs_s_gain);
-    if (!g) { PyErr_Clear(); goto done; }
-    gv = PyFloat_AsDouble(g);
-    Py_DECREF(g);
-    if (gv == -1.0 && PyErr_Occurred()) { PyErr_Clear(); goto done; }
+    if (cs_float_attr(t, tds[i], cs_s_gain, &gv)) goto done;
     in[k] = cs_vector(PyList_GET_ITEM(ws, i), CS_NUMEL[k]);
     in[k + 1] = cs_vector(PyList_GET_ITEM(zero, i), CS_NUMEL[k + 1]);
     gp = (casadi_real*)cs_vector(PyList_GET_ITEM(gains, i), 1);
@@ -417,6 +581,7 @@ static PyObject* CS_THIN_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
   }
   if (!out) { ret = 0; goto done; }
   memcpy(PyArray_DATA((PyArrayObject*)out), cs_work_1.x, sizeof(cs_work_1.x));
+  if (cs_set_previous(d, cs_work_1.x)) { Py_DECREF(out); ret = 0; goto done; }
   ret = out;
 done:
   for (i = 0; i < nkeep; ++i) Py_DECREF(keep[i]);

@@ -108,6 +108,25 @@ def _daqp_module() -> ctypes.CDLL | None:
         return None
 
 
+#: DAQP's functions the C step calls: the one-shot solve and its settings, then those of
+#: the persistent workspace (cstep.c's cs_daqp; without them every step calls the first).
+_ENTRY_POINTS = ("daqp_quadprog", "daqp_default_settings", "setup_daqp_main",
+                 "daqp_update_ldp", "daqp_solve", "free_daqp_workspace", "free_daqp_ldp")
+
+
+def _entry_points(lib: ctypes.CDLL) -> list[int | None]:
+    """The addresses of :data:`_ENTRY_POINTS` in ``lib`` (``None`` for a missing one)."""
+    out: list[int | None] = []
+    for name in _ENTRY_POINTS:
+        try:
+            out.append(ctypes.cast(getattr(lib, name), ctypes.c_void_p).value)
+        except AttributeError:
+            out.append(None)
+    if None in out[:2]:
+        raise BuildError("DAQP's library lacks daqp_quadprog / daqp_default_settings")
+    return out
+
+
 def _header(prefix: str, tasks: ca.Function, box: ca.Function, m: int) -> str:
     n = tasks.size1_in(0)
     numel = [tasks.numel_in(i) for i in range(tasks.n_in())]
@@ -136,8 +155,11 @@ class CompiledStep:
     inputs (``q`` first, as ``DiffIK._args`` makes it); returns the (dof,) velocity, or
     ``None`` when the Python path must run. ``thin(ik, q, dt)``: the whole
     :meth:`~optik.DiffIK.step` of ``ik`` in one call -- ``q`` and ``dt`` checked, the task
-    structure checked unchanged, the task inputs read from the tasks, the step -- or ``None``
-    for anything it does not take as it is (the full path then runs).
+    structure checked unchanged, the task inputs read from the tasks, the step, ``ik``'s
+    previous velocity set to the answer -- or ``None`` for anything it does not take as it
+    is (the full path then runs). DAQP's workspace is kept from call to call (one for the
+    single steps, one per thread of a batch) and reset before every solve: the answers are
+    those of a fresh ``daqp_quadprog``, bit for bit.
     """
 
     def __init__(self, tasks: ca.Function, box: ca.Function, m: int) -> None:
@@ -153,9 +175,8 @@ class CompiledStep:
         if fn is None or thin is None or batch is None:
             raise BuildError("the compiled DiffIK step needs the extension backend")
         daqp = daqp_library()
-        bind = lib.symbol(f"{prefix}_bind", ctypes.c_int, [ctypes.c_void_p, ctypes.c_void_p])
-        bind(ctypes.cast(daqp.daqp_quadprog, ctypes.c_void_p),
-             ctypes.cast(daqp.daqp_default_settings, ctypes.c_void_p))
+        bind = lib.symbol(f"{prefix}_bind", ctypes.c_int, [ctypes.c_void_p] * 7)
+        bind(*_entry_points(daqp))
         self.step: Callable[..., Any] = fn
         self.thin: Callable[..., Any] = thin
         self.batch: Callable[..., Any] = batch

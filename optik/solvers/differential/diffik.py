@@ -819,10 +819,10 @@ class DiffIK:
         cs = self._cstep
         if cs is not None and feedforward is None and cs[5] is not None:
             with self._lock:
-                v = cs[5](self, q, dt)  # the whole step in one C call (cstep.py); None: below
-                if v is not None:
-                    self._v_prev = v.copy()
-                    return v  # type: ignore[no-any-return]
+                # the whole step in one C call, previous_velocity set (cstep.py); None: below
+                v = cs[5](self, q, dt)
+            if v is not None:
+                return v  # type: ignore[no-any-return]
         with self._lock:
             qa = as_configuration(q, self._dof)
             v, _, res = self._command(qa, period(dt), feedforward)

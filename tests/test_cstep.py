@@ -374,3 +374,109 @@ def test_previous_velocity_and_velocity_dependent_limits(panda):
         JointPositionLimit(), JointVelocityLimit(), optik.JointAccelerationLimit(5.0)])
     acc.step(q, 0.01)
     assert not _uses_c(acc)
+
+
+def test_the_kept_daqp_workspace_carries_nothing_from_step_to_step(panda):
+    """DAQP's workspace is kept between solves (one per structure, shared by every DiffIK of
+    it): steps of two DiffIKs in turn, a singular cost (proximal iterations), an infeasible
+    box (the workspace dropped) and the steps after them equal fresh solves."""
+    rng = np.random.default_rng(41)
+    qs = panda.random_configurations(24, rng=rng)
+    Ts = panda.fk_batch(panda.random_configurations(24, rng=rng))
+
+    def make(k):
+        return lambda: optik.DiffIK(panda, [optik.FrameTask(Ts[k], gain=30.0),
+                                            optik.PostureTask(qs[k], weight=1e-3)],
+                                    damping=1e-10,
+                                    limits=[JointPositionLimit(), JointVelocityLimit()])
+
+    pairs = [_pair(panda, make(0)), _pair(panda, make(1))]
+    beyond = panda.upper + 0.5  # past the upper limits by more than vmax dt: lb = ub
+    for i, q in enumerate(qs):
+        a, b = pairs[i % 2]
+        a.tasks[0].target = b.tasks[0].target = Ts[i]
+        if i % 5 == 3:  # the posture and damping off: J^T J of the frame alone is singular
+            a.tasks[1].weight = b.tasks[1].weight = 1e-200
+            a.damping = b.damping = 0.0
+        elif i % 5 == 4:
+            a.tasks[1].weight = b.tasks[1].weight = 1e-3
+            a.damping = b.damping = 1e-10
+        _close(a.step(q, 0.01), b.step(q, 0.01), f"step {i}")
+        assert _uses_c(a)
+        if i % 7 == 2:
+            _close(a.step(beyond, 0.01), b.step(beyond, 0.01), f"step {i}, a collapsed box")
+            w = a.tasks[1].weight
+            a.tasks[1].weight = b.tasks[1].weight = 1e200  # (w e)^2 overflows: H not finite
+            for ik in (b, a):
+                with pytest.raises(optik.InfeasibleStepError, match=r"numerical_error|finite"):
+                    ik.step(q, 0.01)
+            a.tasks[1].weight = b.tasks[1].weight = w
+
+
+def test_track_batch_rows_equal_single_tracks(panda):
+    rng = np.random.default_rng(17)
+    N, K, dt = 5, 12, 0.01
+    Q0 = panda.random_configurations(N, rng=rng)
+    Q0[0] = panda.upper  # a run starting at the limits
+    Qg = np.clip(Q0 + rng.normal(0.0, 0.3, Q0.shape), panda.lower, panda.upper)
+    targets = np.stack([panda.fk_batch(Q0 + s * (Qg - Q0)) for s in np.linspace(0, 1, K + 1)])
+    ik = optik.DiffIK(panda, [optik.FrameTask(targets[0, 0], gain=20.0),
+                              optik.PostureTask(panda.q("middle"), weight=1e-3)])
+    keep, v_keep = ik.tasks[0].target, ik.previous_velocity
+    r1 = ik.track_batch(Q0, targets, dt)
+    r2 = ik.track_batch(Q0, targets, dt, workers=2)
+    np.testing.assert_array_equal(r1.q, r2.q)
+    np.testing.assert_array_equal(ik.tasks[0].target, keep)
+    np.testing.assert_array_equal(ik.previous_velocity, v_keep)
+    assert r1.q.shape == (N, K + 1, 7) and r1.qdot.shape == (N, K, 7) and r1.steps == K
+    for i in range(N):
+        one = ik.track(Q0[i], lambda t, i=i: targets[round(t / dt), i], dt, steps=K,
+                       feedforward=False)
+        _close(r1.q[i], one.q, f"run {i} q")
+        _close(r1.qdot[i], one.qdot, f"run {i} qdot")
+        np.testing.assert_allclose(r1.position_error[i], one.position_error, atol=1e-12)
+        np.testing.assert_allclose(r1.orientation_error[i], one.orientation_error, atol=1e-9)
+        assert list(r1.step_status[i]) == list(one.step_status)
+        assert r1.status[i] == str(one.status)
+    # independent: the recorded errors are those of the FK of the recorded configurations
+    Tq = panda.fk(r1.q[2, -1])
+    assert abs(r1.position_error[2, -1]
+               - np.linalg.norm(Tq[:3, 3] - targets[-1, 2, :3, 3])) <= 1e-12
+    assert abs(r1.orientation_error[2, -1]
+               - optik.spatial.angle_between(Tq[:3, :3], targets[-1, 2, :3, :3])) <= 1e-9
+    assert np.all(r1.q >= panda.lower - 1e-9) and np.all(r1.q <= panda.upper + 1e-9)
+    with pytest.raises(optik.InvalidInputError, match="targets"):
+        ik.track_batch(Q0, targets[0], dt)
+    with pytest.raises(optik.ShapeError):
+        ik.track_batch(Q0[:3], targets, dt)
+    post = optik.DiffIK(panda, [optik.PostureTask(Q0[0])])
+    with pytest.raises(optik.InvalidInputError, match="FrameTask"):
+        post.track_batch(Q0, targets, dt)
+
+
+def test_method_qp_iterates_the_c_step_with_the_python_answers(panda, monkeypatch):
+    from optik.solvers.differential.diffik import DiffIK
+
+    calls = []
+    c_step = DiffIK._c_step
+
+    def counted(self, q, dt):
+        v = c_step(self, q, dt)
+        calls.append(v is not None)
+        return v
+
+    qs = panda.random_configurations(4, rng=21)
+    monkeypatch.setattr(DiffIK, "_c_step", counted)  # (step_unchecked's first try)
+    fast = [optik.solve(panda, panda.fk(q), method="qp", seed=i, restarts=3)
+            for i, q in enumerate(qs)]
+    assert calls and all(calls)
+    monkeypatch.setattr(DiffIK, "_c_step", lambda self, q, dt: None)  # the Python path
+    slow = [optik.solve(panda, panda.fk(q), method="qp", seed=i, restarts=3)
+            for i, q in enumerate(qs)]
+    for i, (x, y) in enumerate(zip(fast, slow, strict=True)):
+        assert x.success == y.success and x.iterations == y.iterations
+        _close(x.q, y.q, f"pose {i}")
+        T = panda.fk(x.q)
+        if x.success:
+            assert np.linalg.norm(T[:3, 3] - panda.fk(qs[i])[:3, 3]) <= 1e-6
+            assert panda.within_limits(x.q)

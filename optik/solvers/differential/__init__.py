@@ -12,7 +12,8 @@ integrates it:
   one of them;
 - :mod:`.trajectories`: the references ``t -> (x_d, xdot_d)``;
 - :mod:`.tracking`: the one tracking loop (:func:`track`, and :meth:`DiffIK.track`) and its
-  one result type, :class:`TrackResult`;
+  one result type, :class:`TrackResult` (:class:`TrackBatchResult` for
+  :meth:`DiffIK.track_batch`, ``N`` runs at once);
 - :mod:`.clik`: the documented ``optik.clik`` namespace (schemes, trajectories, loop).
 
 The step algebra they share with the classical iterations (pseudo-inverses, Newton and DLS
@@ -21,7 +22,7 @@ steps) is :mod:`optik.solvers.linalg`. Every period is named ``dt`` [s].
 
 from . import clik, diffik, schemes, tracking, trajectories
 from .diffik import DiffIK, DiffIKScheme, InfeasibleStepError, StepResult, projection_step
-from .tracking import RUN_STATUSES, TrackResult, track
+from .tracking import RUN_STATUSES, TrackBatchResult, TrackResult, track
 
 __all__ = [
     "RUN_STATUSES",
@@ -29,6 +30,7 @@ __all__ = [
     "DiffIKScheme",
     "InfeasibleStepError",
     "StepResult",
+    "TrackBatchResult",
     "TrackResult",
     "clik",
     "diffik",

@@ -287,25 +287,50 @@ def step_batch(ik: Any, Q: Any, dt: Any, *, targets: Any = None, workers: int = 
     rows the C loop does not solve (and every row where no C step applies) run that very
     step. The tasks and ``ik.previous_velocity`` are left as they were.
     """
-    from ..._validate import as_array, as_configurations, count, period
+    from ..._validate import as_configurations, period
+
+    Qa = np.ascontiguousarray(as_configurations(Q, ik._dof), dtype=float)
+    dt = period(dt)
+    T = _batch_targets(ik, targets, Qa.shape[0])
+    return rows(ik, Qa, dt, T, _workers(workers), hold=False)[0]
+
+
+def _workers(workers: Any) -> int:
+    from ..._validate import count
+
+    return count(workers, "workers", minimum=1, maximum=64)
+
+
+def _batch_targets(ik: Any, targets: Any, N: int) -> np.ndarray | None:
+    """``targets`` checked as (N, 4, 4) poses of ``ik.tasks[0]`` (a FrameTask), or None."""
+    from ..._validate import as_array
     from ...exceptions import InvalidInputError
     from ...tasks.frame import FrameTask
 
-    n = ik._dof
-    Qa = np.ascontiguousarray(as_configurations(Q, n), dtype=float)
-    dt = period(dt)
+    if targets is None:
+        return None
+    if not ik.tasks or not isinstance(ik.tasks[0], FrameTask):
+        got = type(ik.tasks[0]).__name__ if ik.tasks else "no task"
+        raise InvalidInputError("targets= sets tasks[0].target per row: tasks[0] must be "
+                                f"a FrameTask, got {got}")
+    return np.ascontiguousarray(as_array(targets, (N, 4, 4), "targets"), dtype=float)
+
+
+def rows(ik: Any, Qa: np.ndarray, dt: float, T: np.ndarray | None, workers: int, *,
+         hold: bool) -> tuple[np.ndarray, list[str] | None]:
+    """``(V (N, dof), statuses)``: the steps of the rows of ``Qa`` (checked, C-contiguous).
+
+    The C loop where it applies; every other row through the DiffIK's own step, one by one:
+    ``ik.step`` (``hold`` false: a failed row raises its
+    :class:`~optik.exceptions.InfeasibleStepError`; ``statuses`` None), or the step of
+    :meth:`~optik.DiffIK.track` (``hold``: a failed row commands 0, ``statuses[i]`` each
+    row's QP status). The tasks and ``ik.previous_velocity`` are left as they were.
+    """
     N = Qa.shape[0]
-    workers = count(workers, "workers", minimum=1, maximum=64)
-    T = None
-    if targets is not None:
-        if not ik.tasks or not isinstance(ik.tasks[0], FrameTask):
-            got = type(ik.tasks[0]).__name__ if ik.tasks else "no task"
-            raise InvalidInputError("targets= sets tasks[0].target per row: tasks[0] must be "
-                                    f"a FrameTask, got {got}")
-        T = np.ascontiguousarray(as_array(targets, (N, 4, 4), "targets"), dtype=float)
-    V = np.zeros((N, n))
+    V = np.zeros((N, ik._dof))
+    sts: list[str] | None = ["optimal"] * N if hold else None
     if N == 0:
-        return V
+        return V, sts
     with ik._lock:
         if ik._stale():
             ik._refresh()
@@ -325,19 +350,26 @@ def step_batch(ik: Any, Q: Any, dt: Any, *, targets: Any = None, workers: int = 
                 todo = status != 0
                 if T is not None:
                     todo |= ~_rigid(T)
-        rows = np.flatnonzero(todo)
-        if rows.size:
+        left = np.flatnonzero(todo)
+        if left.size:
             task = ik.tasks[0] if T is not None else None
             saved = task._T_d if task is not None else None
             v_prev = getattr(ik, "_v_prev", None)
             try:
-                for i in rows.tolist():
+                for i in left.tolist():
                     if task is not None and T is not None:
                         task.target = T[i]
-                    V[i] = ik.step(Qa[i], dt)
+                    if sts is None:
+                        V[i] = ik.step(Qa[i], dt)
+                        continue
+                    v, st, res = ik._command(Qa[i], dt, None)
+                    if res is not None and not res.found:
+                        v = 0.0  # held: the robot stopped (as DiffIK.track)
+                    V[i] = v
+                    sts[i] = st
             finally:
                 if task is not None:
                     task._T_d = saved
                 if v_prev is not None:
                     ik._v_prev = v_prev
-    return V
+    return V, sts

@@ -72,7 +72,15 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..._validate import as_array, as_configuration, count, period, real_array, real_number
+from ..._validate import (
+    as_array,
+    as_configuration,
+    as_configurations,
+    count,
+    period,
+    real_array,
+    real_number,
+)
 from ...build import named_function
 from ...exceptions import InvalidInputError, InvalidOptionError, OptikError
 from ...limits import (
@@ -879,6 +887,23 @@ class DiffIK:
             self._v_prev = res.v.copy()
         return res.v, res.status, res
 
+    def _c_step(self, q: FArr, dt: float) -> FArr | None:
+        """The step in one C call (the thin step of :mod:`.cstep`), or None.
+
+        None where it does not apply as things are (then :meth:`step_unchecked` or
+        :meth:`step`). For a solver's inner loop: no feed-forward; ``previous_velocity`` set.
+        """
+        cs = self._cstep
+        if cs is None or cs[0] is not self._fn or cs[1] is not self._box:
+            with self._lock:
+                if self._stale():
+                    self._refresh()
+                cs = self._cstep = _cstep.resolve(self)
+        if cs[5] is None:
+            return None
+        with self._lock:
+            return cs[5](self, q, dt)  # type: ignore[no-any-return]
+
     @_locked
     def step_unchecked(self, q: FArr, dt: float, *,
                        feedforward: Sequence[FArr | None] | None = None) -> QPSolution:
@@ -896,12 +921,19 @@ class DiffIK:
 
         Returns:
             The backend's :class:`~optik.qp.QPSolution` (``found`` false with the evidence
-            when it failed; status ``"numerical_error"`` when the QP's terms are not finite).
+            when it failed; status ``"numerical_error"`` when the QP's terms are not finite);
+            where the step runs in C (:mod:`.cstep`, no feed-forward) only its ``x``, status
+            ``"optimal"``, no multipliers and no QP data.
 
         Raises:
             InvalidInputError: Several priority levels (use :meth:`solve_step`), or ``q``
                 so far outside the joint limits that the step cannot be represented.
         """
+        if feedforward is None:
+            v = self._c_step(q, dt)  # the whole step in one C call where it runs
+            if v is not None:
+                return QPSolution(x=v, status="optimal", found=True, backend=self._qp.name,
+                                  tol=self._qp.tol, message="the compiled step (cstep)")
         if self._stale():
             self._refresh()
         if self._nL != 1:
@@ -1397,6 +1429,54 @@ class DiffIK:
         res.info["qdot0"] = v0
         res.status = _RunStatus(res.status, res.step_status)
         return res
+
+    def track_batch(self, Q0: ArrayLike, targets: ArrayLike, dt: float, *, workers: int = 1,
+                    tol: float = 1e-6, tol_angle: float | None = None) -> Any:
+        """``N`` runs of :meth:`track` at once: ``tasks[0]`` (a frame task) along ``N`` paths.
+
+        At ``t_k = k dt`` every run's frame target is ``targets[k, i]``; the ``N`` steps of
+        a sample are one :meth:`step_batch` (one C loop over ``workers`` threads where the
+        step runs in C), then ``Q += dt V``. Row ``i`` equals ``track(Q0[i], lambda t:
+        targets[round(t / dt), i], dt, steps=K, feedforward=False)`` (feedback only: the
+        batch takes no feed-forward); a failed step commands 0, as ``on_failure="hold"``.
+        ``tasks[0].target`` and :attr:`previous_velocity` are left as they were.
+
+        Args:
+            Q0: (N, dof) starts.
+            targets: (K + 1, N, 4, 4) poses of ``tasks[0]`` at the samples ``t_0 ... t_K``
+                (``K`` steps).
+            dt: Period [s].
+            workers: Threads of the C loop (1-64; the same answers for any number).
+            tol: A run is ``"reached"`` when its last sample's position error is at most
+                ``tol`` [m] ...
+            tol_angle: ... and its rotation angle at most ``tol_angle`` [rad] (default
+                ``tol``).
+
+        Returns:
+            The :class:`~.tracking.TrackBatchResult` (arrays with the run first).
+
+        Raises:
+            ShapeError, NonFiniteError: ``Q0`` or ``targets`` of another shape, not finite.
+            InvalidInputError: ``tasks[0]`` not a FrameTask, ``dt``, ``workers`` or a
+                tolerance out of range, ``K`` beyond :data:`~.tracking.MAX_STEPS`.
+        """
+        from . import cstep
+        from .tracking import MAX_STEPS, run_batch
+
+        Qa = np.array(as_configurations(Q0, self._dof, "Q0"), dtype=float)
+        dt_ = period(dt)
+        T = np.asarray(targets)
+        K1 = T.shape[0] if T.ndim == 4 else -1
+        if K1 < 1 or K1 - 1 > MAX_STEPS:
+            raise InvalidInputError(f"targets must be (K + 1, N, 4, 4) poses with 0 <= K <= "
+                                    f"{MAX_STEPS}, got shape {T.shape}")
+        T = np.ascontiguousarray(as_array(T, (K1, Qa.shape[0], 4, 4), "targets"), dtype=float)
+        cstep._batch_targets(self, T[0], Qa.shape[0])  # tasks[0] a FrameTask
+        w = cstep._workers(workers)
+        tp = real_number(tol, "tol [m]", minimum=0.0)
+        tr = tp if tol_angle is None else real_number(tol_angle, "tol_angle [rad]",
+                                                      minimum=0.0)
+        return run_batch(self, Qa, T, dt_, workers=w, tol=tp, tol_angle=tr)
 
     def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]:
         """Pickle / deep-copy as the constructor's arguments of the current settings.

@@ -47,8 +47,8 @@ from ...tasks import FrameTask, RelativeFrameTask, Task
 from .schemes import Scheme
 from .trajectories import Trajectory, split
 
-__all__ = ["MAX_RECORDED", "MAX_STEPS", "RUN_STATUSES", "TrackResult", "run", "sample_count",
-           "track"]
+__all__ = ["MAX_RECORDED", "MAX_STEPS", "RUN_STATUSES", "TrackBatchResult", "TrackResult", "run",
+           "run_batch", "sample_count", "track"]
 
 FArr = NDArray[np.float64]
 
@@ -392,6 +392,112 @@ def run(robot: Robot, scheme: Scheme, trajectory: Trajectory, *, q0: FArr, dt: f
         step_time=times[:K], step_status=sts[:K], measure=meas[:K], position=pos[:K + 1],
         target=tgt[:K + 1],
         info={"stability": stab, "reached_at": reached_at, "diverged_at": diverged_at})
+
+
+@dataclass
+class TrackBatchResult:
+    """``N`` tracking runs of :meth:`DiffIK.track_batch <.diffik.DiffIK.track_batch>`.
+
+    Row ``i`` of every array is the run of :meth:`DiffIK.track <.diffik.DiffIK.track>`
+    from ``Q0[i]`` along ``targets[:, i]`` with ``feedforward=False`` (``K`` steps each).
+
+    Attributes:
+        dt: Period [s].
+        status: (N,) ``"reached"`` (the last sample within ``tol`` and ``tol_angle``) or
+            ``"not_reached"``.
+        t: (K + 1,) sample times [s].
+        q: (N, K + 1, dof) configurations.
+        qdot: (N, K, dof) joint velocities commanded [rad/s] / [m/s] (0 for a step held
+            after a failed QP).
+        position_error: (N, K + 1) position error of the tracked frame at ``t_k`` [m].
+        orientation_error: (N, K + 1) its rotation angle to the reference [rad].
+        step_status: (N, K) each step's QP status (``"optimal"`` in the C loop).
+    """
+
+    dt: float
+    status: NDArray[np.str_]
+    t: FArr
+    q: FArr
+    qdot: FArr
+    position_error: FArr
+    orientation_error: FArr
+    step_status: NDArray[np.str_]
+
+    def __repr__(self) -> str:
+        n = self.q.shape[0]
+        reached = int(np.count_nonzero(self.status == "reached"))
+        return (f"TrackBatchResult(runs={n}, steps={self.steps}, dt={self.dt:g}, "
+                f"reached={reached}/{n})")
+
+    @property
+    def steps(self) -> int:
+        """Steps run ``K``."""
+        return int(self.qdot.shape[1])
+
+
+def _pose_errors(task: FrameTask, Tq: FArr, Td: FArr) -> tuple[FArr, FArr]:
+    """:meth:`FrameTask.pose_errors` of (N, 4, 4) poses against (N, 4, 4) targets.
+
+    Vectorized for a pose task with every row kept (the world-frame position distance and
+    the rotation angle ``|log(R^T R_d)|``); row by row otherwise. ``task.target`` is left
+    as it was.
+    """
+    rows = [r for r, w in zip(task._base_rows(), task._w_full, strict=True) if w > 0]
+    if len(rows) == 6 and task.error != "body_twist":
+        pe = np.linalg.norm(Td[:, :3, 3] - Tq[:, :3, 3], axis=1)
+        M = np.matmul(Tq[:, :3, :3].transpose(0, 2, 1), Td[:, :3, :3])  # R^T R_d
+        c = 0.5 * (M[:, 0, 0] + M[:, 1, 1] + M[:, 2, 2] - 1.0)
+        w = np.stack([M[:, 2, 1] - M[:, 1, 2], M[:, 0, 2] - M[:, 2, 0],
+                      M[:, 1, 0] - M[:, 0, 1]], axis=1)
+        oe = np.arctan2(0.5 * np.linalg.norm(w, axis=1), c)
+        return pe, oe
+    saved = task._T_d
+    pe, oe = np.zeros(Tq.shape[0]), np.zeros(Tq.shape[0])
+    try:
+        for i in range(Tq.shape[0]):
+            task._T_d = Td[i]
+            pe[i], oe[i] = task.pose_errors(Tq[i])
+    finally:
+        task._T_d = saved
+    return pe, oe
+
+
+def run_batch(ik: Any, Q0: FArr, targets: FArr, dt: float, *, workers: int, tol: float,
+              tol_angle: float) -> TrackBatchResult:
+    """The loop of :meth:`DiffIK.track_batch <.diffik.DiffIK.track_batch>` (checked inputs).
+
+    ``Q0`` (N, dof), ``targets`` (K + 1, N, 4, 4) poses of ``ik.tasks[0]`` (a FrameTask)
+    at ``t_k = k dt``: at every ``k < K`` all ``N`` steps in one batch (the C loop of
+    :func:`.cstep.rows`, failed steps held at 0), then ``Q += dt V``; the errors of every
+    sample from the FK.
+    """
+    from . import cstep
+
+    task = ik.tasks[0]
+    K = targets.shape[0] - 1
+    N, n = Q0.shape
+    qs = np.zeros((N, K + 1, n))
+    qd = np.zeros((N, K, n))
+    pe, oe = np.zeros((N, K + 1)), np.zeros((N, K + 1))
+    sts = np.full((N, K), "optimal", dtype=object)
+    fk = ik.robot.function("fk", task.frame)
+    Q = Q0.copy()
+    for k in range(K + 1):
+        qs[:, k] = Q
+        Tq = fk.batch(Q)[0]
+        pe[:, k], oe[:, k] = _pose_errors(task, Tq, targets[k])
+        if k == K:
+            break
+        V, st = cstep.rows(ik, Q, dt, np.ascontiguousarray(targets[k]), workers, hold=True)
+        qd[:, k] = V
+        if st is not None and any(x != "optimal" for x in st):
+            sts[:, k] = st
+        Q = Q + dt * V
+    reached = (pe[:, K] <= tol) & (oe[:, K] <= tol_angle)
+    return TrackBatchResult(
+        dt=dt, status=np.where(reached, "reached", "not_reached"),
+        t=np.arange(K + 1, dtype=float) * dt, q=qs, qdot=qd, position_error=pe,
+        orientation_error=oe, step_status=sts.astype(str))
 
 
 def resolve_period(dt: Any, T: Any, default: float | None = None) -> float:

@@ -20,7 +20,9 @@ call for the whole set) is timed too.
 Part 1b (UR5; ``--eaik-python`` or ``OPTIK_EAIK_PYTHON`` names a Python with ``EAIK``, in its
 own venv): all solutions of the same poses by optik and by EAIK (subproblem decomposition,
 C++) given optik's own DH table; solutions per pose, poses without one (EAIK's least-squares
-answers not counted), the worst FK error, the time per pose and optik / EAIK.
+answers not counted), the worst FK error, the time per pose and optik / EAIK; and optik's
+compiled kernel alone (its C loop over the poses) and the glue (the call from Python minus
+the kernel).
 
 Part 2 (PUMA 560, planar 2R, RRP polar, elbow arm, rexarm4): optik's closed form vs optik's
 own numerical ``solve_all`` (Newton from seeded restarts) on a few poses: whether both find
@@ -252,6 +254,17 @@ def part2(n: int, restarts: int, seed: int) -> dict:
     return out
 
 
+def kernel_chunk(robot: optik.Robot) -> Callable[[np.ndarray], object]:
+    """``f(X)``: optik's compiled closed form alone on the (n, 16) poses ``X`` (all branches,
+    the FK checks, the selection), its loop over the poses in C: a call without Python."""
+    from optik.solvers.analytic import closed_form
+
+    fn = closed_form(robot).function
+    z = np.zeros(robot.dof)
+    par = np.array([0.0, 1e-9, 0.0, 1e-9])  # the defaults of solve_all
+    return lambda X: fn.batch(X, z, par, broadcast=(False, True, True))
+
+
 def part_eaik(python: str | None, n: int, rounds: int, seed: int) -> dict:
     """UR5, all solutions: optik's closed form vs EAIK (its own venv), the same poses.
 
@@ -275,13 +288,14 @@ def part_eaik(python: str | None, n: int, rounds: int, seed: int) -> dict:
     Qs[:, 4] = 0.0
     sets["ur5 q5 = 0"] = Qs
     out: dict = {}
+    kernel = kernel_chunk(ur5)
     with Peer(python, Path(__file__).with_name("_analytic_eaik.py")) as peer:
         ask = peer.ask
         info = ask(setup={"alpha": UR_ALPHA, "a": a, "d": d})
         print(f"\nUR5, all solutions, optik vs EAIK {info['eaik']} (optik's DH table), "
               "per pose from Python")
         print(f"{'':12s} {'poses':>5s} {'sol/pose':>11s} {'no sol':>9s} {'worst FK err':>19s} "
-              f"{'all solutions [us]':>24s}")
+              f"{'all solutions [us]':>24s}   {'kernel':>6s} {'glue':>5s}")
         for name, Q in sets.items():
             Ts = [ur5.fk(q) for q in Q]
             mine = [optik.solve_all(ur5, T, method="analytic") for T in Ts]
@@ -300,23 +314,33 @@ def part_eaik(python: str | None, n: int, rounds: int, seed: int) -> dict:
             chunks = range(0, len(Ts), 10)
             best_o = [math.inf] * len(chunks)
             best_e = [math.inf] * len(chunks)
+            best_k = [math.inf] * len(chunks)
+            X = np.array([T.reshape(16) for T in Ts])
             for _ in range(rounds):
                 for c, i0 in enumerate(chunks):
                     t0 = time.perf_counter()
                     for T in Ts[i0:i0 + 10]:
                         optik.solve_all(ur5, T, method="analytic")
                     best_o[c] = min(best_o[c], time.perf_counter() - t0)
+                    t0 = time.perf_counter()
+                    kernel(X[i0:i0 + 10])
+                    best_k[c] = min(best_k[c], time.perf_counter() - t0)
                 te = ask(time={"poses": [T.tolist() for T in Ts], "chunk": 10})["times"]
                 best_e = [min(x, y) for x, y in zip(best_e, te, strict=True)]
             row["optik_us"] = 1e6 * sum(best_o) / len(Ts)
             row["eaik_us"] = 1e6 * sum(best_e) / len(Ts)
             row["ratio"] = row["optik_us"] / row["eaik_us"]
+            row["kernel_us"] = 1e6 * sum(best_k) / len(Ts)
+            row["glue_us"] = row["optik_us"] - row["kernel_us"]
             out[name] = row
             print(f"{name:12s} {len(Ts):5d} {row['optik_solutions']:5.2f} "
                   f"{row['eaik_solutions']:5.2f} {row['optik_none']:4d} {row['eaik_none']:4d} "
                   f"{row['optik_worst_fk']:9.1e} {row['eaik_worst_fk']:9.1e}   "
-                  f"{row['optik_us']:6.2f} {row['eaik_us']:6.2f} {row['ratio']:5.2f}x")
-        print("(EAIK's answers flagged least-squares are not counted as solutions)")
+                  f"{row['optik_us']:6.2f} {row['eaik_us']:6.2f} {row['ratio']:5.2f}x   "
+                  f"{row['kernel_us']:6.2f} {row['glue_us']:5.2f}")
+        print("(EAIK's answers flagged least-squares are not counted as solutions; kernel: "
+              "optik's compiled closed form alone, its loop over the poses in C, timed chunk "
+              "by chunk beside the calls; glue: the call from Python minus the kernel)")
     return out
 
 

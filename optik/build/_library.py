@@ -117,7 +117,7 @@ _libraries: dict[str, Library] = {}
 def build(functions: ca.Function | Sequence[ca.Function], *, extra_c: str = "",
           name: str | None = None, methods: Sequence[str] = (),
           matrix_outputs: Collection[str] = (), flags: Sequence[str] = (),
-          backend: str | None = None) -> Library:
+          backend: str | None = None, column_major: bool | None = None) -> Library:
     """Generate C for CasADi functions and hand-written C, compile once, load.
 
     All functions go into one translation unit with, for each function ``f``: CasADi's
@@ -153,6 +153,9 @@ def build(functions: ca.Function | Sequence[ca.Function], *, extra_c: str = "",
         flags: Extra compiler flags.
         backend: ``"extension"`` or ``"ctypes"`` to force a path (default: from
             :func:`~optik.build.backend`; ``"ctypes"`` when that is ``"casadi"``).
+        column_major: Compile CasADi's column-major ``f`` of every function too (default:
+            when ``extra_c`` is given); ``False`` for ``extra_c`` that calls only the
+            row-major wrappers (half the code to compile).
 
     Returns:
         The loaded :class:`Library`.
@@ -178,7 +181,8 @@ def build(functions: ca.Function | Sequence[ca.Function], *, extra_c: str = "",
     ext = extension_flags() if b == "extension" else None
     if ext is None:
         b = "ctypes"
-    code, twins, code_flags = _codegen.unit(fs, column_major=bool(extra_c))
+    code, twins, code_flags = _codegen.unit(
+        fs, column_major=bool(extra_c) if column_major is None else column_major)
     cflags = [*code_flags, *flags]  # the caller's last: they win
     label = name if name is not None else (names[0] if names else "optik")
     if b == "extension":
@@ -221,7 +225,8 @@ def build(functions: ca.Function | Sequence[ca.Function], *, extra_c: str = "",
                 raise
             # The entry points did not compile or load (broken headers): plain C instead.
             return build(fs, extra_c=extra_c, name=name, methods=methods,
-                         matrix_outputs=matrix_outputs, flags=flags, backend="ctypes")
+                         matrix_outputs=matrix_outputs, flags=flags, backend="ctypes",
+                         column_major=column_major)
         _libraries[key] = lib
         return lib
 

@@ -59,6 +59,11 @@ def method_options(method: str, *, all_solutions: bool = False) -> dict[str, Any
     return dict(spec.defaults)
 
 
+def _no_thin(target: Any, q0: Any) -> None:
+    """The thin path of the closed forms of a robot without one: nothing (``_install``)."""
+    return None
+
+
 def _check_robot(robot: Any) -> Robot:
     if not isinstance(robot, Robot):
         raise InvalidInputError(f"robot must be an optik.Robot, got {type(robot).__name__}")
@@ -153,6 +158,10 @@ def solve(robot: Robot, target: ArrayLike, *, method: str = "auto",
         GeometryError: A bad ``scene`` (``NoCollisionGeometryError``: a robot without
             collision geometry asked for collision avoidance).
     """
+    if method == "analytic" and not options:  # the thin path: one C call (analytic.method)
+        res = getattr(robot, "_analytic_one", _no_thin)(target, q0)
+        if res is not None:
+            return res  # type: ignore[no-any-return]
     m = registry.get(method)
     if options and not COLLISION_KEYS.isdisjoint(options) and "scene" not in m.options:
         options = refuse(method, options)
@@ -184,6 +193,10 @@ def solve_all(robot: Robot, target: ArrayLike, *, method: str,
     Raises:
         SolverNotFoundError: Unknown method, or one that returns a single solution only.
     """
+    if method == "analytic" and not options:  # the thin path: one C call (analytic.method)
+        out = getattr(robot, "_analytic_all", _no_thin)(target, q0)
+        if out is not None:
+            return out  # type: ignore[no-any-return]
     m = registry.get(method)
     if m.run_all is None:
         from ..exceptions import SolverNotFoundError

@@ -38,7 +38,9 @@ from __future__ import annotations
 import itertools
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from importlib import resources
 from typing import Any, cast
 
 import casadi as ca
@@ -88,6 +90,9 @@ class ClosedForm:
         n_branches: Rows of ``Q`` and ``info``.
         target_size: 16 (pose) or 3 (position).
         free_joints: Singular bit -> the 0-based indices of the joints it leaves arbitrary.
+        entries: The thin C entry points ``(all, one, bind)`` of the library (``thin.c``: the
+            checks, the call and the results in one C call), or ``None`` (no CPython
+            extension, or a structure that needs an option: the Python path answers).
     """
 
     structure: Structure
@@ -98,6 +103,7 @@ class ClosedForm:
     n_branches: int
     target_size: int
     free_joints: dict[int, tuple[int, ...]]
+    entries: tuple[Callable[..., Any], ...] | None = None
 
     def notes(self, bits: int) -> tuple[str | None, tuple[int, ...], bool]:
         """``(singular note, free joints, continuous)`` of the singular ``bits`` of a branch."""
@@ -334,30 +340,67 @@ def closed_form(robot: Any) -> ClosedForm:
     structure, table = match(robot)
 
     def make() -> ClosedForm:
-        fns, labels = _functions(robot, structure, table)
+        fns, labels, entries = _functions(robot, structure, table)
         return ClosedForm(structure, table, fns[0], fns[1], tuple(labels),
                           fns[0].function.size1_out(0), 16 if structure.pose else 3,
-                          _FREE[structure.name])
+                          _FREE[structure.name], entries)
 
     return cast(ClosedForm, robot.cached(("analytic", "closed_form"), make))
 
 
 def _functions(robot: Any, structure: Structure, table: DHTable
-               ) -> tuple[tuple[CompiledFunction, CompiledFunction], list[str]]:
-    """The first- and closest-solution functions, compiled into one library when possible."""
+               ) -> tuple[tuple[CompiledFunction, CompiledFunction], list[str],
+                          tuple[Callable[..., Any], ...] | None]:
+    """The first- and closest-solution functions, compiled into one library when possible.
+
+    The library also holds the thin entry points of ``thin.c`` (for the structures whose
+    default options are complete: not the ``pitch`` ones, which need ``phi``).
+    """
     f0, labels = _build(robot, structure, table, closest=False)
     f1, _ = _build(robot, structure, table, closest=True)
     mats = ("Q", "info")
     if getattr(robot, "_compile", True) and backend() != "casadi":
+        thin = structure.target != "pitch"
         try:
             # straight-line code: -O1 runs as fast as -O2 here and compiles ~40 % sooner
-            lib = build([f0, f1], name=f0.name(), matrix_outputs=mats, flags=["-O1"])
+            lib = build([f0, f1], name=f0.name(), matrix_outputs=mats, flags=["-O1"],
+                        extra_c=_thin_source(robot, structure, f0, f1) if thin else "",
+                        methods=_THIN if thin else (), column_major=False)
+            entries = None
+            if thin and lib.backend == "extension":
+                got = [lib.method(m) for m in _THIN]
+                entries = tuple(f for f in got if f is not None)
+                entries = entries if len(entries) == len(_THIN) else None
             return (lib.function(f0.name(), matrix_outputs=mats),
-                    lib.function(f1.name(), matrix_outputs=mats)), labels
+                    lib.function(f1.name(), matrix_outputs=mats)), labels, entries
         except BuildError:
             pass
     return (CompiledFunction(f0, compile=False, matrix_outputs=mats),
-            CompiledFunction(f1, compile=False, matrix_outputs=mats)), labels
+            CompiledFunction(f1, compile=False, matrix_outputs=mats)), labels, None
+
+
+#: The entry points of ``thin.c``.
+_THIN = ("optik_cf_all", "optik_cf_one", "optik_cf_bind")
+
+
+def _thin_source(robot: Any, structure: Structure, f0: ca.Function, f1: ca.Function) -> str:
+    """``thin.c`` after its generated header (the sizes, the two functions, the wrapping)."""
+    unlimited = [int(bool(r) and not math.isfinite(lo) and not math.isfinite(hi))
+                 for r, lo, hi in zip(robot.revolute, robot.lower, robot.upper, strict=True)]
+    a, b = f0.name(), f1.name()
+    head = "\n".join([
+        "\n/* ---- the thin entry points of the closed form (thin.c) ---- */",
+        f"#define CF_NB {f0.size1_out(0)}",
+        f"#define CF_DOF {robot.dof}",
+        f"#define CF_NX {16 if structure.pose else 3}",
+        f"#define CF_NINFO {len(INFO)}",
+        f"#define CF_PLANAR {int(structure.target == 'planar')}",
+        f"#define CF_EVAL_FIRST(in, out) {a}_optik_rm_(in, out, {a}_optik_iw, {a}_optik_w)",
+        f"#define CF_EVAL_CLOSEST(in, out) {b}_optik_rm_(in, out, {b}_optik_iw, {b}_optik_w)",
+        "#ifdef OPTIK_EXTENSION",
+        f"static const int cf_unlimited[{robot.dof}] = {{{', '.join(map(str, unlimited))}}};",
+        "#endif", ""])
+    return head + resources.files(__package__).joinpath("thin.c").read_text()
 
 
 def closed_form_function(robot: Any, *, closest: bool = False) -> CompiledFunction:

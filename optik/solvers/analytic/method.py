@@ -132,82 +132,88 @@ class _Lazy:
         obj.__dict__[self.name] = value
 
 
+_NI = 7  # columns of a compiled info row (compiled.INFO)
+
+
 class ClosedFormResult(IKResult):
     """An :class:`IKResult` of a verified closed-form solution, its fields made on access.
 
-    The same fields as every result, read on first access from the row of the compiled
-    closed form's output it came from (a closed-form solve is so short that building 16
-    fields for each of 8 solutions would cost more than the solve itself). Made by the fast
-    path of the ``analytic`` method; pickles (and copies) as a plain :class:`IKResult`.
+    The same fields as every result, read on first access from the outputs of the compiled
+    closed form it came from (a closed-form solve is so short that building 16 fields for
+    each of 8 solutions would cost more than the solve itself). Made by the ``analytic``
+    method (by the thin C entry points of ``thin.c``, or by the Python path here, the same
+    way); pickles (and copies) as a plain :class:`IKResult`.
     """
 
-    _s: tuple[Any, Any, Any]  # (q, compiled row, context): see below
+    __slots__ = ("_i", "_s")
+    # _s = (A, context), shared by the results of one call: row _i of A is [q (dof), info
+    # row (7): valid, within, pos, ang, label, bits, dist] of this result, and context =
+    # (closed form, elapsed [s], q0, message, message outside the limits)
+    _s: tuple[np.ndarray, tuple[Any, ...]]
+    _i: int
     status = Status.CONVERGED
     iterations = 0
     starts = 1
     method = "analytic"
 
-    # _s = (q, row, context): row = info row [valid, within, pos, ang, label, bits, dist],
-    # context = (closed form, elapsed [s], q0, message, message outside the limits)
-
     @_Lazy
     def q(self) -> np.ndarray:  # type: ignore[override]
-        """``q``, from the compiled row (see :class:`IKResult`)."""
-        return self._s[0]
+        """``q``, from the compiled outputs (see :class:`IKResult`)."""
+        return self._s[0][self._i, :-_NI]
 
     @_Lazy
     def success(self) -> bool:  # type: ignore[override]
-        """``success``, from the compiled row (see :class:`IKResult`)."""
-        return self._s[1][1] == 1.0
+        """``success``, from the compiled outputs (see :class:`IKResult`)."""
+        return bool(self._s[0][self._i, 1 - _NI] == 1.0)
 
-    within_limits = _Lazy(lambda self: self._s[1][1] == 1.0)
+    within_limits = _Lazy(lambda self: bool(self._s[0][self._i, 1 - _NI] == 1.0))
     within_limits.name = "within_limits"
 
     @_Lazy
     def position_error(self) -> float:  # type: ignore[override]
-        """``position_error``, from the compiled row (see :class:`IKResult`)."""
-        return self._s[1][2]
+        """``position_error``, from the compiled outputs (see :class:`IKResult`)."""
+        return float(self._s[0][self._i, 2 - _NI])
 
     @_Lazy
     def orientation_error(self) -> float:  # type: ignore[override]
-        """``orientation_error``, from the compiled row (see :class:`IKResult`)."""
-        return self._s[1][3]
+        """``orientation_error``, from the compiled outputs (see :class:`IKResult`)."""
+        return float(self._s[0][self._i, 3 - _NI])
 
     @_Lazy
     def error_norm(self) -> float:  # type: ignore[override]
-        """``error_norm``, from the compiled row (see :class:`IKResult`)."""
-        p, a = self._s[1][2], self._s[1][3]
+        """``error_norm``, from the compiled outputs (see :class:`IKResult`)."""
+        p, a = self.position_error, self.orientation_error
         return math.sqrt(p * p + a * a)
 
     @_Lazy
     def label(self) -> str:  # type: ignore[override]
-        """``label``, from the compiled row (see :class:`IKResult`)."""
-        return self._s[2][0].labels[int(self._s[1][4])]
+        """``label``, from the compiled outputs (see :class:`IKResult`)."""
+        return self._s[1][0].labels[int(self._s[0][self._i, 4 - _NI])]  # type: ignore[no-any-return]
 
     @_Lazy
     def time(self) -> float:  # type: ignore[override]
-        """``time``, from the compiled row (see :class:`IKResult`)."""
-        return self._s[2][1]
+        """``time``, from the compiled outputs (see :class:`IKResult`)."""
+        return self._s[1][1]  # type: ignore[no-any-return]
 
     @_Lazy
     def q0(self) -> Any:  # type: ignore[override]
-        """``q0``, from the compiled row (see :class:`IKResult`)."""
-        return self._s[2][2]
+        """``q0``, from the compiled outputs (see :class:`IKResult`)."""
+        return self._s[1][2]
 
     @_Lazy
     def message(self) -> str:  # type: ignore[override]
-        """``message``, from the compiled row (see :class:`IKResult`)."""
-        return self._s[2][3] if self._s[1][1] == 1.0 else self._s[2][4]
+        """``message``, from the compiled outputs (see :class:`IKResult`)."""
+        return self._s[1][3] if self.within_limits else self._s[1][4]  # type: ignore[no-any-return]
 
     @_Lazy
     def history(self) -> History:  # type: ignore[override]
-        """``history``, from the compiled row (see :class:`IKResult`)."""
+        """``history``, from the compiled outputs (see :class:`IKResult`)."""
         return History.single(self.q, self.error_norm)
 
     @_Lazy
     def info(self) -> dict[str, Any]:  # type: ignore[override]
         """``closed_form``, ``compiled``; ``singular``, ``continuous``, ``free_joint``."""
-        return _info(self._s[2][0], int(self._s[1][5]))
+        return _info(self._s[1][0], int(self._s[0][self._i, 5 - _NI]))
 
     def __reduce__(self) -> Any:
         return (_plain, (IKResult, {f.name: getattr(self, f.name) for f in fields(IKResult)}))
@@ -221,6 +227,8 @@ def _evaluate(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[
               mode: float) -> tuple[Any, np.ndarray, np.ndarray, list[float], Any] | None:
     """One call of the compiled closed form; ``None`` where the slow path must answer."""
     cf = closed_form(robot)
+    if cf.entries is not None and _THIN_ALL not in vars(robot):
+        _install(robot, cf)
     phi = opts["phi"]
     st = cf.structure
     if phi is not None or st.target == "pitch":
@@ -257,6 +265,40 @@ def _evaluate(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[
     if b[0] < 0:
         return None
     return cf, Q, info, b, best
+
+
+#: The robot attributes that hold the thin entry points (see :func:`_install`).
+_THIN_ALL, _THIN_ONE = "_analytic_all", "_analytic_one"
+
+
+def _install(robot: Robot, cf: Any) -> None:
+    """Put the thin C entry points of ``cf`` on the robot, bound to their constants.
+
+    ``robot._analytic_all(target, q0)`` and ``robot._analytic_one(target, q0)`` (``thin.c``)
+    are what :func:`optik.solve_all` / :func:`optik.solve` with ``method="analytic"`` and no
+    option call first: one C call that checks the target and the start, evaluates the
+    closed form and builds the :class:`ClosedFormResult` s with the defaults of
+    :data:`OPTIONS`; ``None`` (anything else) sends the call down the Python path. An
+    attribute of the robot, so no per-call cache lookup.
+    """
+    bind = cf.entries[2]
+    d = OPTIONS.validate({}, method="analytic")
+    tol = float(d["tol"])
+    tol_angle = _tol_angle(d)
+    nb = cf.n_branches
+    msgs = tuple(f"{n} solution{'s' if n != 1 else ''}" for n in range(nb + 1))
+    first = np.array([0.0, tol, 0.0, tol_angle])
+    near = np.array([1.0, tol, 0.0, tol_angle])
+    out = "; outside the joint limits (no solution within them)"
+    slots = (ClosedFormResult._s, ClosedFormResult._i)
+    state_all = (ClosedFormResult, slots, cf, first, msgs,
+                 tuple(m + "; outside the joint limits" for m in msgs))
+    state_one = (ClosedFormResult, slots, cf, first, near,
+                 "the closed-form solution nearest to q0",
+                 "the closed-form solution nearest to q0" + out,
+                 "the first closed-form solution", "the first closed-form solution" + out)
+    setattr(robot, _THIN_ONE, bind(1, state_one))
+    setattr(robot, _THIN_ALL, bind(0, state_all))
 
 
 def _info(cf: Any, bits: int) -> dict[str, Any]:
@@ -337,7 +379,9 @@ def _run(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[str, 
     if not within:
         msg += "; outside the joint limits (no solution within them)"
     res = _new(ClosedFormResult)
-    res._s = (best[1:], r, (cf, time.perf_counter() - t0, q0, msg, msg))
+    res._s = (np.concatenate([best[1:], info[int(b[0])]])[None],
+              (cf, time.perf_counter() - t0, q0, msg, msg))
+    res._i = 0
     return res
 
 
@@ -361,9 +405,11 @@ def _run_all(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[s
     msg = f"{n} solution{'s' if n != 1 else ''}"
     ctx = (cf, time.perf_counter() - t0, q0, msg, msg + "; outside the joint limits")
     results: list[IKResult] = []
-    for i, r in rows:
+    keep_rows = [i for i, _ in rows]
+    shared = (np.concatenate([Q[keep_rows], info[keep_rows]], axis=1), ctx)
+    for k in range(n):
         res = _new(ClosedFormResult)
-        res._s = (Q[i], r, ctx)
+        res._s, res._i = shared, k
         results.append(res)
     return results
 

@@ -1,0 +1,302 @@
+/* The thin entry points of a robot's compiled closed form (optik.solvers.analytic.compiled).
+ *
+ * optik.solve_all(robot, T, method="analytic") and optik.solve(..., method="analytic") with no
+ * option reach the compiled closed form through one C call each (robot._analytic_all and
+ * robot._analytic_one: the functions of optik_cf_bind bound to their constants): the target
+ * and the start are checked here, the closed form is evaluated, and the results are built
+ * here too (the ClosedFormResult objects of optik.solvers.analytic.method: one shared array
+ * whose row i is [q (dof), info (CF_NINFO)] of result i, the fields read from it lazily). Anything this does not take (another type, shape or dtype, a non-finite
+ * entry, a target without a verified solution) returns None without a Python error, and the
+ * Python path (the reference) answers.
+ *
+ * Compiled into the closed form's library after the generated code, with a generated header
+ * that defines:
+ *   CF_NB, CF_DOF, CF_NX     branches, joints, target entries (16: a pose, 3: a position)
+ *   CF_PLANAR                1 where a (2,) target is accepted too (z = 0)
+ *   CF_EVAL_FIRST(in, out)   the first-solution function on row-major buffers (0: success)
+ *   CF_EVAL_CLOSEST(in, out) the closest-solution function
+ *   cf_unlimited[CF_DOF]     1 for an unlimited revolute joint (wrapped into (-pi, pi])
+ *   CF_NINFO                 columns of the info output
+ */
+#ifdef OPTIK_EXTENSION
+#include <math.h>
+#include <structmember.h>
+#include <time.h>
+
+static double cf_now(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* the target into xb (row-major): 0, or 1 when the fast path does not take it */
+static int cf_target(PyObject* x, double* xb) {
+  PyArrayObject* a;
+  const char* p;
+  npy_intp i, j;
+  if (!PyArray_CheckExact(x)) return 1;
+  a = (PyArrayObject*)x;
+  if (PyArray_TYPE(a) != NPY_DOUBLE || !PyArray_ISNOTSWAPPED(a)) return 1;
+  p = (const char*)PyArray_DATA(a);
+#if CF_NX == 16
+  if (PyArray_NDIM(a) != 2 || PyArray_DIM(a, 0) != 4 || PyArray_DIM(a, 1) != 4) return 1;
+  for (i = 0; i < 4; ++i)
+    for (j = 0; j < 4; ++j)
+      xb[4 * i + j] = *(const double*)(p + i * PyArray_STRIDE(a, 0) + j * PyArray_STRIDE(a, 1));
+#else
+  if (PyArray_NDIM(a) != 1) return 1;
+  j = PyArray_DIM(a, 0);
+  if (!(j == CF_NX || (CF_PLANAR && j == 2))) return 1;
+  for (i = 0; i < CF_NX; ++i)
+    xb[i] = i < j ? *(const double*)(p + i * PyArray_STRIDE(a, 0)) : 0.0;
+#endif
+  return 0;
+}
+
+/* the start into qb (zeros for None): 0, or 1 when the fast path does not take it */
+static int cf_start(PyObject* q, double* qb) {
+  PyArrayObject* a;
+  const char* p;
+  npy_intp i;
+  if (q == Py_None) {
+    for (i = 0; i < CF_DOF; ++i) qb[i] = 0.0;
+    return 0;
+  }
+  if (!PyArray_CheckExact(q)) return 1;
+  a = (PyArrayObject*)q;
+  if (PyArray_TYPE(a) != NPY_DOUBLE || !PyArray_ISNOTSWAPPED(a) || PyArray_NDIM(a) != 1
+      || PyArray_DIM(a, 0) != CF_DOF)
+    return 1;
+  p = (const char*)PyArray_DATA(a);
+  for (i = 0; i < CF_DOF; ++i) qb[i] = *(const double*)(p + i * PyArray_STRIDE(a, 0));
+  return 0;
+}
+
+/* optik.joints.wrap_angle of an angle outside (-pi, pi] (numpy's mod, operation by operation) */
+static double cf_wrap(double x) {
+  const double two_pi = 2.0 * M_PI;
+  double a = M_PI - x;
+  double m = fmod(a, two_pi);
+  double w;
+  if (m != 0.0) {
+    if (m < 0.0) m += two_pi;
+  } else {
+    m = 0.0;
+  }
+  w = M_PI - m;
+  if (w <= -M_PI) w += two_pi;
+  return w;
+}
+
+/* optik.solvers.result.wrap_unlimited of one configuration, in place */
+static void cf_wrap_unlimited(double* q) {
+  int j;
+  for (j = 0; j < CF_DOF; ++j)
+    if (cf_unlimited[j] && (q[j] <= -M_PI || q[j] > M_PI)) q[j] = cf_wrap(q[j]);
+}
+
+/* the offsets of the two slots (_s, _i) of the result class, from their member descriptors
+   (state[1]); 0 when they are not object slots */
+static int cf_offsets(PyObject* descs, Py_ssize_t* off) {
+  Py_ssize_t i;
+  if (!PyTuple_CheckExact(descs) || PyTuple_GET_SIZE(descs) != 2) return 0;
+  for (i = 0; i < 2; ++i) {
+    PyObject* d = PyTuple_GET_ITEM(descs, i);
+    PyMemberDef* m;
+    if (Py_TYPE(d) != &PyMemberDescr_Type) return 0;
+    m = ((PyMemberDescrObject*)d)->d_member;
+    if (m->type != T_OBJECT_EX || (m->flags & READONLY)) return 0;
+    off[i] = m->offset;
+  }
+  return 1;
+}
+
+/* a new instance of cls with its slots set to s and i (new references, not consumed) */
+static PyObject* cf_result(PyTypeObject* cls, const Py_ssize_t* off, PyObject* s, PyObject* i) {
+  PyObject* r = cls->tp_alloc(cls, 0);
+  if (!r) return NULL;
+  Py_INCREF(s);
+  Py_INCREF(i);
+  *(PyObject**)((char*)r + off[0]) = s;
+  *(PyObject**)((char*)r + off[1]) = i;
+  return r;
+}
+
+static PyObject* cf_new_matrix(npy_intp rows, npy_intp cols) {
+  npy_intp dims[2];
+  dims[0] = rows;
+  dims[1] = cols;
+  return PyArray_SimpleNew(2, dims, NPY_DOUBLE);
+}
+
+#define CF_W (CF_DOF + CF_NINFO) /* a row of the results' array: q, then its info row */
+
+/* Every verified solution (a new list), or None. state = (cls, slot descriptors, closed
+   form, par (4,), messages (CF_NB + 1,), the same outside the limits). */
+static PyObject* cf_all(PyObject* state, PyObject* x, PyObject* q0) {
+  double xb[CF_NX], qb[CF_DOF], best[CF_DOF + 1], Qb[CF_NB * CF_DOF], ib[CF_NB * CF_NINFO];
+  const double* in[3];
+  double* out[3];
+  PyObject *A = NULL, *ctx = NULL, *list = NULL, *shared = NULL, *el;
+  PyTypeObject* cls;
+  double t0 = cf_now(), *ad;
+  Py_ssize_t i, k, c, n = 0, off[2];
+  if (!PyTuple_CheckExact(state) || PyTuple_GET_SIZE(state) != 6
+      || !cf_offsets(PyTuple_GET_ITEM(state, 1), off))
+    Py_RETURN_NONE;
+  if (cf_target(x, xb) || cf_start(q0, qb)) Py_RETURN_NONE;
+  in[0] = xb;
+  in[1] = qb;
+  in[2] = (const double*)PyArray_DATA((PyArrayObject*)PyTuple_GET_ITEM(state, 3));
+  out[0] = Qb;
+  out[1] = ib;
+  out[2] = best;
+  if (CF_EVAL_FIRST(in, out)) {
+    PyErr_SetString(PyExc_FloatingPointError, "evaluation of the closed form failed");
+    return NULL;
+  }
+  if (best[0] < 0) Py_RETURN_NONE; /* no verified solution, or a non-finite input */
+  for (i = 0; i < CF_NB; ++i) n += ib[i * CF_NINFO] == 1.0;
+  A = cf_new_matrix(n, CF_W);
+  if (!A) return NULL;
+  ad = (double*)PyArray_DATA((PyArrayObject*)A);
+  for (i = 0, k = 0; i < CF_NB; ++i) {
+    if (ib[i * CF_NINFO] != 1.0) continue;
+    for (c = 0; c < CF_DOF; ++c) ad[k * CF_W + c] = Qb[i * CF_DOF + c];
+    for (c = 0; c < CF_NINFO; ++c) ad[k * CF_W + CF_DOF + c] = ib[i * CF_NINFO + c];
+    cf_wrap_unlimited(ad + k * CF_W);
+    ++k;
+  }
+  el = PyFloat_FromDouble(cf_now() - t0);
+  if (!el) goto fail;
+  ctx = PyTuple_Pack(5, PyTuple_GET_ITEM(state, 2), el, q0,
+                     PyTuple_GET_ITEM(PyTuple_GET_ITEM(state, 4), n),
+                     PyTuple_GET_ITEM(PyTuple_GET_ITEM(state, 5), n));
+  Py_DECREF(el);
+  if (!ctx) goto fail;
+  shared = PyTuple_Pack(2, A, ctx);
+  if (!shared) goto fail;
+  list = PyList_New(n);
+  if (!list) goto fail;
+  cls = (PyTypeObject*)PyTuple_GET_ITEM(state, 0);
+  for (k = 0; k < n; ++k) {
+    PyObject *r, *idx = PyLong_FromSsize_t(k);
+    if (!idx) goto fail;
+    r = cf_result(cls, off, shared, idx);
+    Py_DECREF(idx);
+    if (!r) goto fail;
+    PyList_SET_ITEM(list, k, r);
+  }
+  Py_DECREF(A);
+  Py_DECREF(ctx);
+  Py_DECREF(shared);
+  return list;
+fail:
+  Py_XDECREF(A);
+  Py_XDECREF(ctx);
+  Py_XDECREF(shared);
+  Py_XDECREF(list);
+  return NULL;
+}
+
+/* The first solution (q0 None) or the one nearest to q0 (a new result), or None. state =
+   (cls, slot descriptors, closed form, par first (4,), par closest (4,), messages: nearest
+   to q0, the same outside the limits, the first, the same outside the limits). */
+static PyObject* cf_one(PyObject* state, PyObject* x, PyObject* q0) {
+  double xb[CF_NX], qb[CF_DOF], best[CF_DOF + 1], Qb[CF_NB * CF_DOF], ib[CF_NB * CF_NINFO];
+  const double* in[3];
+  double* out[3];
+  PyObject *A = NULL, *ctx = NULL, *shared = NULL, *el, *zero, *msg, *r = NULL;
+  double t0 = cf_now(), *ad;
+  int closest, rc;
+  Py_ssize_t j, c, off[2];
+  if (!PyTuple_CheckExact(state) || PyTuple_GET_SIZE(state) != 9
+      || !cf_offsets(PyTuple_GET_ITEM(state, 1), off))
+    Py_RETURN_NONE;
+  if (cf_target(x, xb) || cf_start(q0, qb)) Py_RETURN_NONE;
+  closest = q0 != Py_None;
+  in[0] = xb;
+  in[1] = qb;
+  in[2] = (const double*)PyArray_DATA((PyArrayObject*)PyTuple_GET_ITEM(state, closest ? 4 : 3));
+  out[0] = Qb;
+  out[1] = ib;
+  out[2] = best;
+  rc = closest ? CF_EVAL_CLOSEST(in, out) : CF_EVAL_FIRST(in, out);
+  if (rc) {
+    PyErr_SetString(PyExc_FloatingPointError, "evaluation of the closed form failed");
+    return NULL;
+  }
+  if (best[0] < 0) Py_RETURN_NONE;
+  j = (Py_ssize_t)best[0];
+  A = cf_new_matrix(1, CF_W);
+  if (!A) return NULL;
+  ad = (double*)PyArray_DATA((PyArrayObject*)A);
+  for (c = 0; c < CF_DOF; ++c) ad[c] = best[1 + c];
+  for (c = 0; c < CF_NINFO; ++c) ad[CF_DOF + c] = ib[j * CF_NINFO + c];
+  cf_wrap_unlimited(ad);
+  msg = PyTuple_GET_ITEM(state, (closest ? 5 : 7) + (ib[j * CF_NINFO + 1] == 1.0 ? 0 : 1));
+  el = PyFloat_FromDouble(cf_now() - t0);
+  if (!el) goto done;
+  ctx = PyTuple_Pack(5, PyTuple_GET_ITEM(state, 2), el, q0, msg, msg);
+  Py_DECREF(el);
+  if (!ctx) goto done;
+  shared = PyTuple_Pack(2, A, ctx);
+  if (!shared) goto done;
+  zero = PyLong_FromLong(0);
+  if (!zero) goto done;
+  r = cf_result((PyTypeObject*)PyTuple_GET_ITEM(state, 0), off, shared, zero);
+  Py_DECREF(zero);
+done:
+  Py_XDECREF(A);
+  Py_XDECREF(ctx);
+  Py_XDECREF(shared);
+  return r;
+}
+
+/* optik_cf_all(state, target, q0) and optik_cf_one(state, target, q0) */
+static PyObject* optik_cf_all(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
+  (void)self;
+  if (nargs != 3) Py_RETURN_NONE;
+  return cf_all(args[0], args[1], args[2]);
+}
+
+static PyObject* optik_cf_one(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
+  (void)self;
+  if (nargs != 3) Py_RETURN_NONE;
+  return cf_one(args[0], args[1], args[2]);
+}
+
+/* the same bound to their state (self): f(target, q0), no partial in between */
+static PyObject* cf_all_bound(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
+  if (nargs != 2) Py_RETURN_NONE;
+  return cf_all(self, args[0], args[1]);
+}
+
+static PyObject* cf_one_bound(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
+  if (nargs != 2) Py_RETURN_NONE;
+  return cf_one(self, args[0], args[1]);
+}
+
+static PyMethodDef cf_bound_defs[2] = {
+    {"analytic_all", (PyCFunction)(void (*)(void))cf_all_bound, METH_FASTCALL,
+     "analytic_all(target, q0): every verified closed-form solution, or None"},
+    {"analytic_one", (PyCFunction)(void (*)(void))cf_one_bound, METH_FASTCALL,
+     "analytic_one(target, q0): the first or the nearest solution, or None"},
+};
+
+/* optik_cf_bind(which, state): analytic_all (which 0) or analytic_one (1) bound to state */
+static PyObject* optik_cf_bind(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
+  long which;
+  (void)self;
+  if (nargs != 2 || !PyLong_CheckExact(args[0])) {
+    PyErr_SetString(PyExc_TypeError, "optik_cf_bind(which, state)");
+    return NULL;
+  }
+  which = PyLong_AsLong(args[0]);
+  if (which != 0 && which != 1) {
+    PyErr_SetString(PyExc_ValueError, "optik_cf_bind: which is 0 (all) or 1 (one)");
+    return NULL;
+  }
+  return PyCFunction_New(&cf_bound_defs[which], args[1]);
+}
+#endif /* OPTIK_EXTENSION */

@@ -13,14 +13,18 @@ Every solver returns *all* distinct solutions, each with a human-readable label 
 :mod:`.polar` (``rrp_polar``), :mod:`.elbow` (``elbow_offset``), :mod:`.wrist6r`
 (``spherical_wrist_6r``, ``ur_6r``), with the shared sub-problems in ``_subproblems``.
 
-Two implementations of every closed form: the numpy solvers above (:func:`analytic_solve`,
-labelled outcomes with messages and best efforts), and the same closed forms written once in
-CasADi SX (:mod:`._sx`) and compiled per robot (:mod:`.compiled`: :func:`closed_form`): all
-branches, the FK check of each by the robot's own kinematics, the wrapping into the joint
-limits, the deduplication and the choice of the first or closest solution in one C call. The
-``analytic`` method (:func:`optik.solve` / :func:`optik.solve_all`) and
-:func:`solve_batch_analytic` (many targets, the loop in C) run the compiled one and fall back
-to the numpy one where no branch is valid (for the best effort and the message).
+Every closed form is assembled once (:mod:`._assembly`: every branch of a structure, written
+over a backend: numpy floats or CasADi SX, with per-branch diagnostics of why a branch has no
+solution) and evaluated two ways: by the numpy solvers above (:func:`analytic_solve`, the
+reference: labelled outcomes with messages and best efforts, :mod:`._present` adding the
+texts), and compiled per robot (:mod:`.compiled`: :func:`closed_form`): all branches, the FK
+check of each by the robot's own kinematics, the wrapping into the joint limits, the
+deduplication, the choice of the first or closest solution and the diagnostics in one C
+call. The ``analytic`` method (:func:`optik.solve` / :func:`optik.solve_all`) and
+:func:`solve_batch_analytic` (many targets, the loop in C) run the compiled one (with no
+option, through one C entry point that also checks the inputs and builds the results:
+``thin.c``); an unreachable target's message and best effort come from the compiled
+diagnostics, and the numpy one answers what they do not cover.
 
 Modules: :mod:`.solve` (:func:`analytic_solve`, the numpy closed forms), :mod:`.compiled` (the
 compiled closed form and :func:`solve_batch_analytic`), :mod:`.method` (the ``analytic``
@@ -39,8 +43,9 @@ Conventions shared by the solvers:
 * A robot is classified once (:func:`.structure.match` keeps the result per robot object).
 
 Adding a structure: one :class:`~.structure.Structure` in ``structure.STRUCTURES`` (its DH
-conditions and its kind of target) and one solver in ``solve._SOLVERS`` with the signature
-:data:`Solver`. A solver sees the robot through its :class:`~._base.DHTable` only (the
+conditions and its kind of target), its assembly in ``_assembly.ASSEMBLIES`` and one solver in
+``solve._SOLVERS`` with the signature :data:`Solver` (the assembly with the numpy backend,
+plus its texts). A solver sees the robot through its :class:`~._base.DHTable` only (the
 standard-equivalent ``a, d, alpha, theta``, base, tool, and :meth:`~._base.DHTable.fk` for
 chains), so one compiled function per structure, with the table's entries as inputs, can serve
 every robot of that structure.

@@ -8,7 +8,7 @@
 :func:`two_link_branches`, :func:`shoulder_branches` and :func:`zyz_branches` are the
 formulas, written once over a backend (:mod:`optik.spatial._generic`'s numpy or CasADi
 one, the pattern of :mod:`optik.spatial`): every branch, always the same number, selected
-with ``if_else``. The compiled closed forms (:mod:`._sx`) call them with SX;
+with ``if_else``. The structures' assemblies (:mod:`._assembly`) call them with either;
 :func:`two_link`, :func:`shoulder` and :func:`zyz` call them with floats and add what a
 person reads (labels, the singular notes and the failure messages with the structure's
 names).
@@ -42,8 +42,9 @@ from typing import Any
 from ...spatial._generic import NP, _mul_abt, _mul_atb, _rot_y, _rot_z, _transpose
 from ._base import ROT_TOL, FloatArray, fmt
 
-__all__ = ["BITS", "ELBOW_LABELS", "shoulder", "shoulder_branches", "two_link",
-           "two_link_branches", "zyz", "zyz_branches"]
+__all__ = ["BITS", "ELBOW_LABELS", "offset_failure", "offset_note", "reach_failure",
+           "reach_note", "shoulder", "shoulder_branches", "two_link", "two_link_branches", "zyz",
+           "zyz_branches"]
 
 _PI = math.pi
 
@@ -153,6 +154,47 @@ def shoulder_branches(B: Any, px: Any, py: Any, off: float, tol: Any, free0: Any
     return out
 
 
+# ---------------------------------------------------------------------------- the texts
+def reach_failure(what: str, names: tuple[str, str], r: float, bound: float, beyond: bool
+                  ) -> str:
+    """The message of a planar 2R whose point (at ``r`` [m]) misses its reach ``bound``."""
+    if beyond:
+        return f"{what} at r={fmt(r)} beyond reach {names[0]}+{names[1]}={fmt(bound)}"
+    return (f"{what} at r={fmt(r)} inside the unreachable inner radius "
+            f"|{names[0]}-{names[1]}|={fmt(bound)}")
+
+
+def reach_note(what: str, names: tuple[str, str], joints: tuple[str, str], *, centre: bool,
+               outer: bool, inner: bool) -> str | None:
+    """The singular note of a planar 2R: at its centre, or on the outer / inner boundary."""
+    if centre:
+        return (f"{joints[0]} arbitrary: {what} on the {joints[0]} axis (r = 0 with "
+                f"{names[0]} = {names[1]}); {joints[0]} = 0 shown")
+    if outer:
+        return (f"{what} on the outer workspace boundary (r = {names[0]}+{names[1]}): "
+                "elbow up and elbow down coincide")
+    if inner:
+        return (f"{what} on the inner workspace boundary (r = |{names[0]}-{names[1]}|): "
+                "elbow up and elbow down coincide")
+    return None
+
+
+def offset_failure(what: str, off_name: str, dist: float, off: float) -> str:
+    """The message of a shoulder whose point (at ``dist`` [m]) is closer than its offset."""
+    return (f"{what} at distance {fmt(dist)} from the base z axis, closer than the shoulder "
+            f"offset |{off_name}|={fmt(abs(off))}")
+
+
+def offset_note(what: str, off_name: str, *, axis: bool, coincide: bool) -> str | None:
+    """The singular note of a shoulder: the point on the base axis, or the two coincide."""
+    if axis:
+        return f"q1 arbitrary: {what} on the base z axis (px^2 + py^2 = 0); q1 = 0 shown"
+    if coincide:
+        return (f"shoulder singular: {what} at distance |{off_name}| from the base z axis "
+                "(px^2 + py^2 = " + off_name + "^2); left and right arm coincide")
+    return None
+
+
 # ---------------------------------------------------------------------------- numpy: messages
 def two_link(
     u: float, v: float, a: float, b: float, tol: float, *, joints: tuple[str, str],
@@ -182,22 +224,13 @@ def two_link(
     r, outer, inner = case.r, case.outer, case.inner
     fail = None
     if r > outer + tol:
-        fail = f"{what} at r={fmt(r)} beyond reach {names[0]}+{names[1]}={fmt(outer)}"
+        fail = reach_failure(what, names, r, outer, True)
     elif r < inner - tol:
-        fail = (f"{what} at r={fmt(r)} inside the unreachable inner radius "
-                f"|{names[0]}-{names[1]}|={fmt(inner)}")
+        fail = reach_failure(what, names, r, inner, False)
     if fail is not None and not clip:
         return [], fail
-    note = None
-    if case.on_centre:
-        note = (f"{joints[0]} arbitrary: {what} on the {joints[0]} axis (r = 0 with "
-                f"{names[0]} = {names[1]}); {joints[0]} = 0 shown")
-    elif case.boundary and case.at_outer:
-        note = (f"{what} on the outer workspace boundary (r = {names[0]}+{names[1]}): "
-                "elbow up and elbow down coincide")
-    elif case.boundary:
-        note = (f"{what} on the inner workspace boundary (r = |{names[0]}-{names[1]}|): "
-                "elbow up and elbow down coincide")
+    note = reach_note(what, names, joints, centre=bool(case.on_centre),
+                      outer=bool(case.boundary and case.at_outer), inner=bool(case.boundary))
     keep = branches[:1] if case.boundary else branches
     return [(th1, th2, ELBOW_LABELS[lab], note) for th1, th2, _, lab, _ in keep], fail
 
@@ -219,18 +252,16 @@ def shoulder(
     labels = shoulder_labels(off)
     (q1, u, ok, lab, bits), _ = branches
     if bits == AXIS_FAMILY:
-        return [(q1, 0.0, labels[lab],
-                 f"q1 arbitrary: {what} on the base z axis (px^2 + py^2 = 0); q1 = 0 shown")], None
+        return [(q1, 0.0, labels[lab], offset_note(what, off_name, axis=True,
+                                                   coincide=False))], None
     fail = None
     if not ok:
-        fail = (f"{what} at distance {fmt(math.hypot(px, py))} from the base z axis, closer "
-                f"than the shoulder offset |{off_name}|={fmt(abs(off))}")
+        fail = offset_failure(what, off_name, math.hypot(px, py), off)
         if not clip:
             return [], fail
     if bits == SHOULDER_COINCIDE:
-        note = (f"shoulder singular: {what} at distance |{off_name}| from the base z axis "
-                "(px^2 + py^2 = " + off_name + "^2); left and right arm coincide")
-        return [(q1, u, labels[lab], note)], fail
+        return [(q1, u, labels[lab], offset_note(what, off_name, axis=False,
+                                                 coincide=True))], fail
     return [(q, uu, labels[la], None) for q, uu, _, la, _ in branches], fail
 
 

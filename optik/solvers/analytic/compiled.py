@@ -4,7 +4,7 @@
 
     ``(x, q0, par) -> (Q, info, best)``
 
-from the robot's structure (:mod:`._sx`, the DH lengths as constants) and its own FK
+from the robot's structure (:mod:`._assembly` in SX, the DH lengths as constants) and its own FK
 (``robot.fk_expr()``), compiled through :mod:`optik.build`; one chooses the first solution,
 the other the one closest to ``q0``:
 
@@ -20,14 +20,18 @@ Outputs, for the ``nb`` branches of the structure (fixed, see :attr:`ClosedForm.
 
 * ``Q`` (nb, dof): each branch's solution, revolute angles wrapped to (-pi, pi] and then
   into the joint limits (:func:`optik.joints.wrap_into_limits`);
-* ``info`` (nb, 7): per branch ``[valid, within_limits, position_error, orientation_error,
-  label, bits, distance]``: ``valid`` is 1 for a branch that exists for this target, whose
+* ``info`` (nb, 11): per branch ``[valid, within_limits, position_error, orientation_error,
+  label, bits, distance, exists, why, why_distance, why_bound]`` (:data:`INFO`): ``valid`` is
+  1 for a branch that exists for this target, whose
   FK (evaluated in the same C function) meets the target within ``tol`` and that is not a
   duplicate (within 1e-9, angles modulo 2 pi) of an earlier valid branch; 0 otherwise.
   ``label`` indexes :attr:`ClosedForm.labels`, ``bits`` are the singular bits of
-  :mod:`._sx`, ``distance`` (closest function only, else 0) the Euclidean distance to ``q0``
-  of the branch's representative nearest to ``q0`` within the limits (angles shifted by
-  whole turns);
+  :mod:`._subproblems`, ``distance`` (closest function only, else 0) the Euclidean distance
+  to ``q0`` of the branch's representative nearest to ``q0`` within the limits (angles
+  shifted by whole turns); the per-branch diagnostics (:class:`._assembly.Branch`):
+  ``exists`` (1 where the branch exists when reach is ignored: its row is then a candidate
+  of the best effort), ``why`` (0, or why it has no solution: :data:`._assembly.WHY_SHOULDER`,
+  ``WHY_OUTER``, ``WHY_INNER``) and the distance and the bound of that failure [m];
 * ``best`` (dof + 1,): the chosen branch's index (-1: none valid; -2: a non-finite input) and
   its configuration (for the closest function shifted by whole turns to the representative
   nearest to ``q0`` within the limits). Valid branches within the limits are preferred.
@@ -48,19 +52,20 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ...build import BuildError, CompiledFunction, backend, build, named_function
+from ...joints import wrap_angle
 from ...spatial import pose_distance, sym
+from ...spatial._generic import CA
 from ..batch import batch_starts, batch_targets, empty_batch
 from ..result import BatchResult, Status, wrap_unlimited
+from ._assembly import ASSEMBLIES, Branch, wrap
 from ._base import DHTable
-from ._sx import (
+from ._present import NAMES, candidates
+from ._subproblems import (
     AXIS_FAMILY,
     ELBOW_BOUNDARY,
     POINT_FAMILY,
     SHOULDER_COINCIDE,
-    SOLVERS_SX,
     WRIST_FAMILY,
-    Branch,
-    wrap,
 )
 from .solve import analytic_solve, check_pitch
 from .structure import Structure, match
@@ -72,8 +77,9 @@ _TWO_PI = 2.0 * math.pi
 _DEDUP_TOL = 1e-9
 _SLACK = 1e-12
 _LEN_REL_TOL = 1e-12
-#: Columns of the ``info`` output.
-INFO = ("valid", "within", "position_error", "orientation_error", "label", "bits", "distance")
+#: Columns of the ``info`` output (the last four: the per-branch diagnostics).
+INFO = ("valid", "within", "position_error", "orientation_error", "label", "bits", "distance",
+        "exists", "why", "why_distance", "why_bound")
 
 
 @dataclass(frozen=True)
@@ -90,6 +96,8 @@ class ClosedForm:
         n_branches: Rows of ``Q`` and ``info``.
         target_size: 16 (pose) or 3 (position).
         free_joints: Singular bit -> the 0-based indices of the joints it leaves arbitrary.
+        stages: Per branch, its elbow sub-problem (:attr:`._assembly.Branch.stage`: the
+            failure messages count one per sub-problem).
         entries: The thin C entry points ``(all, one, bind)`` of the library (``thin.c``: the
             checks, the call and the results in one C call), or ``None`` (no CPython
             extension, or a structure that needs an option: the Python path answers).
@@ -104,6 +112,7 @@ class ClosedForm:
     target_size: int
     free_joints: dict[int, tuple[int, ...]]
     entries: tuple[Callable[..., Any], ...] | None = None
+    stages: tuple[tuple[int, ...], ...] = ()
 
     def notes(self, bits: int) -> tuple[str | None, tuple[int, ...], bool]:
         """``(singular note, free joints, continuous)`` of the singular ``bits`` of a branch."""
@@ -184,7 +193,7 @@ def _rigid(v: Any) -> np.ndarray | None:
 
 
 def _build(robot: Any, structure: Structure, table: DHTable, closest: bool
-           ) -> tuple[ca.Function, list[str]]:
+           ) -> tuple[ca.Function, list[str], tuple[tuple[int, ...], ...]]:
     dof = robot.dof
     pose = structure.pose
     n_x = 16 if pose else 3
@@ -207,7 +216,9 @@ def _build(robot: Any, structure: Structure, table: DHTable, closest: bool
         target = p0
     scale = ca.fmax(table.size, ca.norm_2(p0))
     ltol = _LEN_REL_TOL * ca.if_else(scale > 0, scale, 1.0)
-    branches = SOLVERS_SX[structure.name](table, target, q0, ltol, phi)
+    ent = CA.mat_entries(target) if pose else [target[i] for i in range(3)]
+    branches = ASSEMBLIES[structure.name](CA, table, ent, [q0[j] for j in range(dof)], ltol,
+                                          phi)
     labels, offsets = _label_table(branches)
 
     lo, hi, rev = robot.lower, robot.upper, robot.revolute
@@ -310,14 +321,15 @@ def _build(robot: Any, structure: Structure, table: DHTable, closest: bool
                                      ca.SX.zeros(dof))
     Q = ca.horzcat(*Qrows).T
     info = ca.horzcat(*[ca.vertcat(valid[i], within[i], errs[i][0], errs[i][1],
-                                   _label_index(b, offsets[i]), b.bits, dist[i])
+                                   _label_index(b, offsets[i]), b.bits, dist[i], b.exists,
+                                   b.why, b.at[0], b.at[1])
                         for i, b in enumerate(branches)]).T
     best = ca.vertcat(best_i, q_best)
     label = f"optik_{robot.name}_closed_form_{structure.name}_" + (
         "closest" if closest else "first")
     f = named_function(label, [x, q0, par], [ca.densify(Q), ca.densify(info), ca.densify(best)],
                        ["x", "q0", "par"], ["Q", "info", "best"], {"cse": True})
-    return f, labels
+    return f, labels, tuple(b.stage for b in branches)
 
 
 def _inside(v: ca.SX, lo: float, hi: float) -> ca.SX:
@@ -340,24 +352,24 @@ def closed_form(robot: Any) -> ClosedForm:
     structure, table = match(robot)
 
     def make() -> ClosedForm:
-        fns, labels, entries = _functions(robot, structure, table)
+        fns, labels, entries, stages = _functions(robot, structure, table)
         return ClosedForm(structure, table, fns[0], fns[1], tuple(labels),
                           fns[0].function.size1_out(0), 16 if structure.pose else 3,
-                          _FREE[structure.name], entries)
+                          _FREE[structure.name], entries, stages)
 
     return cast(ClosedForm, robot.cached(("analytic", "closed_form"), make))
 
 
 def _functions(robot: Any, structure: Structure, table: DHTable
                ) -> tuple[tuple[CompiledFunction, CompiledFunction], list[str],
-                          tuple[Callable[..., Any], ...] | None]:
+                          tuple[Callable[..., Any], ...] | None, tuple[tuple[int, ...], ...]]:
     """The first- and closest-solution functions, compiled into one library when possible.
 
     The library also holds the thin entry points of ``thin.c`` (for the structures whose
     default options are complete: not the ``pitch`` ones, which need ``phi``).
     """
-    f0, labels = _build(robot, structure, table, closest=False)
-    f1, _ = _build(robot, structure, table, closest=True)
+    f0, labels, stages = _build(robot, structure, table, closest=False)
+    f1, _, _ = _build(robot, structure, table, closest=True)
     mats = ("Q", "info")
     if getattr(robot, "_compile", True) and backend() != "casadi":
         thin = structure.target != "pitch"
@@ -372,11 +384,11 @@ def _functions(robot: Any, structure: Structure, table: DHTable
                 entries = tuple(f for f in got if f is not None)
                 entries = entries if len(entries) == len(_THIN) else None
             return (lib.function(f0.name(), matrix_outputs=mats),
-                    lib.function(f1.name(), matrix_outputs=mats)), labels, entries
+                    lib.function(f1.name(), matrix_outputs=mats)), labels, entries, stages
         except BuildError:
             pass
     return (CompiledFunction(f0, compile=False, matrix_outputs=mats),
-            CompiledFunction(f1, compile=False, matrix_outputs=mats)), labels, None
+            CompiledFunction(f1, compile=False, matrix_outputs=mats)), labels, None, stages
 
 
 #: The entry points of ``thin.c``.
@@ -412,6 +424,42 @@ def closed_form_function(robot: Any, *, closest: bool = False) -> CompiledFuncti
     """
     cf = closed_form(robot)
     return cf.closest if closest else cf.function
+
+
+# ---------------------------------------------------------------------------- unreachable
+def unreachable(robot: Any, cf: ClosedForm, Q: np.ndarray, info: np.ndarray
+                ) -> tuple[np.ndarray, str] | None:
+    """The best effort and the message of a target without a solution, from the outputs.
+
+    From one evaluation (``Q`` (nb, dof), ``info`` (nb, 11)) in which no branch reaches the
+    target (every ``why`` nonzero): the message from the per-branch diagnostics (as the
+    numpy closed form words it, :mod:`._present`) and the best effort, the first of the
+    existing branches nearest to the target (position error plus the robot's size times the
+    orientation error, as the numpy closed form measures it). ``None`` where the numpy
+    closed form must answer: a branch reaches the target but failed its FK check, a tool
+    transform or a tool pitch (measured otherwise there), or a planar arm with a base.
+    """
+    st, table = cf.structure, cf.table
+    if st.target == "pitch" or table.tool is not None or (
+            st.target == "planar" and table.base is not None):
+        return None
+    why = info[:, 8]
+    if not np.all(why != 0.0):
+        return None
+    exists = info[:, 7] == 1.0
+    rows = [Branch([], 0, [], 0, exists=bool(exists[i]), why=int(why[i]),
+                   at=(float(info[i, 9]), float(info[i, 10])), stage=cf.stages[i])
+            for i in range(len(why))]
+    _, fail = candidates(rows, False, lambda b: [], NAMES[st.name])
+    message = fail or "target unreachable"
+    idx = np.flatnonzero(exists)
+    if idx.size == 0:
+        return None
+    err = info[idx, 2] + (table.size * info[idx, 3] if st.pose else 0.0)
+    slack = 1e-12 * max(1.0, table.size)
+    i = int(idx[int(np.flatnonzero(err <= err.min() + slack)[0])])
+    q = np.where(robot.revolute, wrap_angle(Q[i]), Q[i])
+    return q, message + "; best_effort is the arm stretched/folded toward the target"
 
 
 # ---------------------------------------------------------------------------- batches
@@ -485,11 +533,15 @@ def solve_batch_analytic(robot: Any, targets: ArrayLike, *, q0: ArrayLike | None
     within = found & (rows[:, 1] == 1.0)
     labels = np.array(cf.labels, dtype=object)[rows[:, 4].astype(np.int64)]
     labels[~found] = None
-    for i in np.flatnonzero(~found):  # the slow path: best effort and message
+    for i in np.flatnonzero(~found):  # the best effort: from the diagnostics, else numpy
         target = X[i].reshape(4, 4) if st.pose else X[i]
-        out = analytic_solve(robot, target, phi=phi)
-        qi = out.best_effort if out.best_effort is not None else (
-            out.solutions[0].q if out.solutions else np.zeros(dof))
+        made = unreachable(robot, cf, Q[i], info[i]) if idx[i] == -1 else None
+        if made is not None:
+            qi = made[0]
+        else:
+            out = analytic_solve(robot, target, phi=phi)
+            qi = out.best_effort if out.best_effort is not None else (
+                out.solutions[0].q if out.solutions else np.zeros(dof))
         q[i] = qi
         F = robot.fk(qi)
         Tt = target if st.pose else None

@@ -38,7 +38,8 @@ from .. import options as op
 from ..collision import COLLISION_OPTIONS, judge, requirement
 from ..registry import Method, register
 from ..result import History, IKResult, Status
-from .compiled import closed_form
+from ._base import AnalyticOutcome
+from .compiled import INFO, closed_form, unreachable
 from .solve import analytic_solve, check_pitch
 
 __all__ = ["METHOD", "ClosedFormResult"]
@@ -58,10 +59,19 @@ def _tol_angle(opts: dict[str, Any]) -> float:
     return float(opts["tol"] if opts["tol_angle"] is None else opts["tol_angle"])
 
 
-def _results(robot: Robot, target: ArrayLike, opts: dict[str, Any]) -> list[IKResult]:
-    """The slow path: the numpy closed form, each solution checked by a task's FK call."""
+def _results(robot: Robot, target: ArrayLike, opts: dict[str, Any],
+             out: tuple[Any, ...] | None = None) -> list[IKResult]:
+    """The slow path: the numpy closed form, each solution checked by a task's FK call.
+
+    ``out``: an evaluation of the compiled closed form (:func:`_evaluate`) in which no branch
+    is valid; where the compiled diagnostics say why (:func:`.compiled.unreachable`), the
+    unreachable result's message and best effort come from them instead.
+    """
     t0 = time.perf_counter()
-    outcome = analytic_solve(robot, target, phi=opts["phi"])
+    made = None if out is None or out[3][0] != -1 else unreachable(robot, out[0], out[1],
+                                                                   out[2])
+    outcome = AnalyticOutcome([], False, made[0], made[1]) if made is not None else \
+        analytic_solve(robot, target, phi=opts["phi"])
     task = make_task(robot, target)  # for the independent FK check of every solution
     bound = task.bind(robot, jacobian="geometric")
     elapsed = time.perf_counter() - t0
@@ -79,7 +89,7 @@ def _results(robot: Robot, target: ArrayLike, opts: dict[str, Any]) -> list[IKRe
                          within_limits=robot.within_limits(q),
                          history=History(q[None, :].copy(), np.array([en])),
                          time=elapsed, method="analytic", message=outcome.message,
-                         info={"closed_form": True})]
+                         info={"closed_form": True, **({"compiled": True} if made else {})})]
     results: list[IKResult] = []
     for sol in outcome.solutions:
         q = wrap_into_limits(robot, np.asarray(sol.q, dtype=float))
@@ -132,7 +142,7 @@ class _Lazy:
         obj.__dict__[self.name] = value
 
 
-_NI = 7  # columns of a compiled info row (compiled.INFO)
+_NI = len(INFO)  # columns of a compiled info row
 
 
 class ClosedFormResult(IKResult):
@@ -147,7 +157,7 @@ class ClosedFormResult(IKResult):
 
     __slots__ = ("_i", "_s")
     # _s = (A, context), shared by the results of one call: row _i of A is [q (dof), info
-    # row (7): valid, within, pos, ang, label, bits, dist] of this result, and context =
+    # row (compiled.INFO: valid, within, pos, ang, label, bits, dist, ...)], and context =
     # (closed form, elapsed [s], q0, message, message outside the limits)
     _s: tuple[np.ndarray, tuple[Any, ...]]
     _i: int
@@ -225,7 +235,11 @@ def _plain(cls: type, values: dict[str, Any]) -> IKResult:
 
 def _evaluate(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[str, Any],
               mode: float) -> tuple[Any, np.ndarray, np.ndarray, list[float], Any] | None:
-    """One call of the compiled closed form; ``None`` where the slow path must answer."""
+    """One call of the compiled closed form: ``(cf, Q, info, best as a list, best)``.
+
+    ``None`` where it cannot evaluate (a target or ``q0`` the slow path refuses precisely);
+    ``best[0] < 0`` where no branch is valid (-1) or an input is not finite (-2).
+    """
     cf = closed_form(robot)
     if cf.entries is not None and _THIN_ALL not in vars(robot):
         _install(robot, cf)
@@ -261,10 +275,7 @@ def _evaluate(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[
         par = _pars[key] = np.array([mode, float(opts["tol"]), 0.0 if phi is None else phi,
                                      _tol_angle(opts)])
     Q, info, best = (cf.closest if mode else cf.function)(x, start, par)
-    b = best.tolist()
-    if b[0] < 0:
-        return None
-    return cf, Q, info, b, best
+    return cf, Q, info, best.tolist(), best
 
 
 #: The robot attributes that hold the thin entry points (see :func:`_install`).
@@ -366,8 +377,8 @@ def _run(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[str, 
         return _run_scene(robot, target, q0, opts, check)
     t0 = time.perf_counter()
     out = _evaluate(robot, target, q0, opts, 0.0 if q0 is None else 1.0)
-    if out is None:
-        sols = _results(robot, target, opts)
+    if out is None or out[3][0] < 0:
+        sols = _results(robot, target, opts, out)
         if not sols:  # every solution filtered out: report the first one, flagged
             return _results(robot, target, {**opts, "limits": "flag"})[0]
         return sols[0]
@@ -395,8 +406,8 @@ def _run_all(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[s
         return sols  # flagged: the colliding ones are the evidence
     t0 = time.perf_counter()
     out = _evaluate(robot, target, q0, opts, 0.0)
-    if out is None:
-        return _results(robot, target, opts)
+    if out is None or out[3][0] < 0:
+        return _results(robot, target, opts, out)
     cf, Q, info, _b, _best = out
     keep = opts["limits"] == "filter"
     rows = [(i, r) for i, r in enumerate(info.tolist())

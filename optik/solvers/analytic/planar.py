@@ -23,28 +23,36 @@ base axis (``dr > 0``); behind it the two names swap, optik's staying geometric.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from ._base import Cand, DHTable, failure
-from ._subproblems import two_link
+from ...spatial._generic import NP
+from ._assembly import Branch, planar_2r, planar_wrist_4r
+from ._base import Cand, DHTable
+from ._present import NAMES, candidates, elbow_note
 
 __all__ = ["solve_planar_2r", "solve_planar_wrist_4r"]
 
-_PI = math.pi
+_NAMES_2R = NAMES["planar_2r"]
+_NAMES_4R = NAMES["planar_wrist_4r"]
+_AXIS_4R = ("q1 arbitrary: target on the base z axis (px^2 + py^2 = 0); the tool heading "
+            "turns with q1; shown for the heading +x (q1 = 0 or pi)")
 
 
 def solve_planar_2r(t: DHTable, p: np.ndarray, phi: float | None, tol: float,
                     clip: bool) -> tuple[list[Cand], str | None]:
     """Candidates ``[q1, q2]`` reaching the tip position ``p`` (x, y used) [m].
 
+    The assembly of :func:`._assembly.planar_2r` in numpy, with the texts.
+
     Returns:
         The candidates and a failure message (``None`` if reachable).
     """
-    sols, fail = two_link(p[0], p[1], t.a[0], t.a[1], tol, joints=("q1", "q2"),
-                          names=("l1", "l2"), what="target", clip=clip)
-    return [Cand([th1, th2], [lab], [n] if n else []) for th1, th2, lab, n in sols], fail
+    def notes(b: Branch) -> list[str]:
+        n = elbow_note(b.part_bits[0], int(b.parts[0][0]), _NAMES_2R)
+        return [n] if n else []
+
+    return candidates(planar_2r(NP, t, p.tolist(), [0.0, 0.0], tol, phi), clip, notes,
+                      _NAMES_2R)
 
 
 def solve_planar_wrist_4r(t: DHTable, p: np.ndarray, phi: float | None, tol: float,
@@ -52,33 +60,18 @@ def solve_planar_wrist_4r(t: DHTable, p: np.ndarray, phi: float | None, tol: flo
     """Candidates ``[q1..q4]`` reaching the tip position ``p`` [m] at the tool pitch ``phi``.
 
     ``phi`` [rad]: the last link points along ``cos(phi) h + sin(phi) z``, ``h`` the
-    horizontal unit vector from the base axis toward the target.
+    horizontal unit vector from the base axis toward the target. The assembly of
+    :func:`._assembly.planar_wrist_4r` in numpy, with the texts.
 
     Returns:
         The candidates and a failure message (``None`` if reachable).
     """
     assert phi is not None
-    l1, l2, l3, l4 = t.d[0], t.a[1], t.a[2], t.a[3]
-    h = math.hypot(p[0], p[1])
-    v = p[2] - l1
-    notes: list[str] = []
-    if h <= tol:
-        heading = 0.0
-        notes = ["q1 arbitrary: target on the base z axis (px^2 + py^2 = 0); the tool heading "
-                 "turns with q1; shown for the heading +x (q1 = 0 or pi)"]
-    else:
-        heading = math.atan2(p[1], p[0])
-    out: list[Cand] = []
-    fails: list[str] = []
-    branches = ((heading, h, phi, "base facing the target"),
-                (heading + _PI, -h, _PI - phi, "base turned away (reach over backwards)"))
-    for q1, u, q234, blab in branches:
-        uw, vw = u - l4 * math.cos(q234), v - l4 * math.sin(q234)
-        el, efail = two_link(uw, vw, l2, l3, tol, joints=("q2", "q3"), names=("l2", "l3"),
-                             what="wrist point", clip=clip)
-        if efail:
-            fails.append(efail)
-        for q2, q3, elab, enote in el:
-            out.append(Cand([q1, q2, q3, q234 - q2 - q3], [blab, elab],
-                            [*notes, *([enote] if enote else [])]))
-    return out, (failure(fails) if fails and (clip or not out) else None)
+
+    def notes(b: Branch) -> list[str]:
+        out = [_AXIS_4R] if b.part_bits[0] else []
+        n = elbow_note(b.part_bits[1], int(b.parts[1][0]), _NAMES_4R)
+        return [*out, n] if n else out
+
+    return candidates(planar_wrist_4r(NP, t, p.tolist(), [0.0] * 4, tol, phi), clip, notes,
+                      _NAMES_4R)

@@ -121,30 +121,43 @@ def puma_case(q_case):
     return out, robot, sols
 
 
-def rexarm_case(q_case):
-    robot = optik.robots.load("rexarm4")
+def rexarm_notes(robot, T):
+    """The notes' (003) RexArm solutions of the pose ``T``, in the notes' angles and optik's.
+
+    Returns ``(phi, dr, branches)``: optik's pitch ``phi`` (the notes' angle is ``-phi``), the
+    wrist point's distance ``dr`` in front of the base axis, and per elbow ``(elbow_up,
+    (theta1, theta2, theta3, theta4), q)`` with ``q`` the notes' angles mapped to optik's.
+    """
     L1, L2, L3, L4 = (robot.model.meta["params"][k] for k in ("l1", "l2", "l3", "l4"))
-    T = robot.fk(q_case)
     p = T[:3, 3]
     h = np.array([p[0], p[1], 0.0]) / math.hypot(p[0], p[1])
     phi = math.atan2(T[2, 0], T[:3, 0] @ h)  # optik's pitch: elevation of the last link
-    sols = optik.solve_all(robot, p, method="analytic", phi=phi)
     dr = math.hypot(p[0], p[1]) - L4 * math.cos(phi)
     dz = p[2] - L4 * math.sin(phi) - L1
     th1 = math.atan2(p[1], p[0])
     c3 = (dz * dz + dr * dr - L2 * L2 - L3 * L3) / (2 * L2 * L3)
     beta = math.atan2(dz, dr)
     psi = math.acos((dz * dz + dr * dr + L2 * L2 - L3 * L3) / (2 * L2 * math.hypot(dz, dr)))
-    rows, out = [], {}
+    branches = []
     for th3 in (math.acos(c3), -math.acos(c3)):
         th2 = math.pi / 2 - beta - psi if th3 >= 0 else math.pi / 2 - beta + psi
         th4 = -phi - th2 - th3 + math.pi / 2  # phi_notes = -phi
-        name = "elbow up (theta3 >= 0)" if th3 >= 0 else "elbow down (theta3 < 0)"
-        q_mapped = np.array([th1, math.pi / 2 - th2, -th3, -th4])
+        branches.append((th3 >= 0, (th1, th2, th3, th4),
+                         np.array([th1, math.pi / 2 - th2, -th3, -th4])))
+    return phi, dr, branches
+
+
+def rexarm_case(q_case):
+    robot = optik.robots.load("rexarm4")
+    T = robot.fk(q_case)
+    phi, dr, branches = rexarm_notes(robot, T)
+    sols = optik.solve_all(robot, T[:3, 3], method="analytic", phi=phi)
+    rows, out = [], {}
+    for up, notes, q_mapped in branches:
+        name = "elbow up (theta3 >= 0)" if up else "elbow down (theta3 < 0)"
         s, dist = match(robot, sols, q_mapped)
-        out[name] = {"label": str(s.label), "distance": dist, "q": q_mapped,
-                     "notes": (th1, th2, th3, th4)}
-        rows.append([name, np.array([th1, th2, th3, th4]), q_mapped, str(s.label), dist])
+        out[name] = {"label": str(s.label), "distance": dist, "q": q_mapped, "notes": notes}
+        rows.append([name, np.array(notes), q_mapped, str(s.label), dist])
     table(["notes' solution", "notes' theta [rad]", "as optik's q (mapped)", "optik's label",
            "max |q - q_optik|"], rows,
           title=f"RexArm (notes 003), phi = {phi:.4f} rad (notes: {-phi:.4f}), wrist point "

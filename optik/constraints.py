@@ -51,7 +51,14 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._validate import as_array, as_configuration, frame_name, rigid_transform, rotation_matrix
+from ._validate import (
+    as_array,
+    as_configuration,
+    frame_name,
+    real_array,
+    rigid_transform,
+    rotation_matrix,
+)
 from .exceptions import InvalidInputError, ShapeError
 from .robot import Robot
 from .spatial import angle_between, pose_distance, sym
@@ -298,17 +305,15 @@ class PositionBox(Constraint):
     n_params = 0
 
     def __init__(self, lower: ArrayLike, upper: ArrayLike, frame: str | None = None) -> None:
-        lo = np.asarray(lower, dtype=float) if np.ndim(lower) else lower
-        hi = np.asarray(upper, dtype=float) if np.ndim(upper) else upper
-        for name, v in (("lower", lo), ("upper", hi)):
-            a = np.asarray(v, dtype=float)
+        lo, hi = real_array(lower, "lower"), real_array(upper, "upper")
+        for name, a in (("lower", lo), ("upper", hi)):
             if a.shape != (3,):
                 raise ShapeError(name, "(3,)", a.shape)
             if np.isnan(a).any():
                 raise InvalidInputError(f"{name} must not contain NaN")
             _length_bounded(a, name, infinite=True)
-        self.lower = np.asarray(lo, dtype=float).copy()
-        self.upper = np.asarray(hi, dtype=float).copy()
+        self.lower = lo.copy()
+        self.upper = hi.copy()
         if (self.lower > self.upper).any():
             raise InvalidInputError(
                 f"lower must be <= upper componentwise, got {self.lower} and {self.upper}")
@@ -588,7 +593,7 @@ class KeepOut(Constraint):
     def __init__(self, center: ArrayLike, radius: ArrayLike, *,
                  points: Sequence[tuple[str | None, ArrayLike]],
                  influence: float | None = None) -> None:
-        c = np.asarray(center, dtype=float) if not isinstance(center, (str, bytes)) else None
+        c = real_array(center, "center") if not isinstance(center, (str, bytes)) else None
         if c is not None and c.ndim == 2:
             if c.shape[0] < 1 or c.shape[1] != 3:
                 raise ShapeError("center", "(3,) or (N, 3) with N >= 1", c.shape)
@@ -787,8 +792,8 @@ class Expression(Constraint):
             raise InvalidInputError(f"fn must be callable as fn(q) -> CasADi expression, got "
                                     f"{fn!r}")
         self.fn = fn
-        lo, hi = np.atleast_1d(np.asarray(lower, dtype=float)), np.atleast_1d(
-            np.asarray(upper, dtype=float))
+        lo = np.atleast_1d(real_array(lower, "lower"))
+        hi = np.atleast_1d(real_array(upper, "upper"))
         for name, a in (("lower", lo), ("upper", hi)):
             if a.ndim != 1:
                 raise ShapeError(name, "(k,) or a scalar", a.shape)

@@ -1285,3 +1285,398 @@ def test_clik_arguments_junk_is_an_optik_error_or_a_true_run(data, junk):
         assert np.isfinite(res.q).all() and np.isfinite(res.qdot).all()
         assert res.q.shape[0] == res.qdot.shape[0] + 1 == res.t.shape[0]
         assert res.steps <= clik.MAX_STEPS
+
+
+# ============================================================================ scenes in solve,
+# solve_batch (every success re-checked by FK and by coal's exact distances >= margin - 1e-6)
+#: coal may find a success this far below the margin [m] (CollisionCheck's tolerance).
+COLLISION_TOL = 1e-6
+_ERD = None
+
+
+def _erd_dir() -> Path | None:
+    global _ERD
+    if _ERD is None:
+        from .conftest import erd_robots_dir
+
+        _ERD = erd_robots_dir() or False
+    return _ERD or None
+
+
+@functools.cache
+def collision_robot(name: str) -> optik.Robot:
+    """``panda``: the Panda of panda_collision.urdf with its SRDF (compiled); ``ur5``: the
+    built-in UR5 (closed form) with a ball on every link."""
+    from optik.geometry import Sphere
+
+    if name == "ur5":
+        ur5 = optik.robots.load("ur5", compile=HAS_CC)
+        for f in ur5.frames[1:]:
+            ur5.collision.add(f, Sphere(0.05))
+        return ur5
+    d = _erd_dir()
+    assert d is not None
+    return optik.Robot.from_urdf(d / "panda_description/urdf/panda_collision.urdf",
+                                 "panda_link0", "panda_hand_tcp",
+                                 srdf=d / "panda_description/srdf/panda.srdf")
+
+
+@st.composite
+def scenes(draw: Draw, robot: optik.Robot) -> Any:
+    """A random scene (an ``optik.Scene``, a list of shapes, one shape) of every kind the rows
+    know, some allowing a link; sometimes junk in one object."""
+    from optik.geometry import Box, Capsule, Cylinder, Plane, Sphere
+    from optik.spatial import exp_so3, make_transform
+
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1), label="scene seed"))
+    objs: list[Any] = []
+    for i in range(draw(st.integers(0, 4), label="objects")):
+        kind = draw(st.sampled_from(["sphere", "box", "capsule", "cylinder", "plane"]))
+        pose = make_transform(exp_so3(rng.normal(size=3)),
+                              [rng.uniform(-0.7, 0.7), rng.uniform(-0.7, 0.7),
+                               rng.uniform(0.0, 1.0)])
+        name = f"o{i}"
+        if kind == "sphere":
+            objs.append(Sphere(float(rng.uniform(0.02, 0.15)), center=pose[:3, 3], name=name))
+        elif kind == "box":
+            objs.append(Box(rng.uniform(0.02, 0.4, 3), pose, name=name))
+        elif kind == "capsule":
+            objs.append(Capsule(float(rng.uniform(0.01, 0.08)), float(rng.uniform(0.05, 0.5)),
+                                pose, name=name))
+        elif kind == "cylinder":
+            objs.append(Cylinder(float(rng.uniform(0.01, 0.08)),
+                                 float(rng.uniform(0.05, 0.5)), pose, name=name))
+        else:
+            objs.append(Plane(offset=float(rng.uniform(-0.3, 0.05)),
+                              allow=list(robot.frames[:2]), name=name))
+    form = draw(st.sampled_from(["scene", "scene", "list", "one", "none"]))
+    if form == "none":
+        return None
+    if form == "one" and objs:
+        return objs[0]
+    return optik.Scene(objs) if form == "scene" else objs
+
+
+def _distance_check(robot: optik.Robot, q: np.ndarray, scene: Any, margin: float,
+                    self_collision: Any) -> None:
+    """coal, every checked pair: the minimum signed distance at ``q`` is >= margin - 1e-6."""
+    sc = None if scene is None else (scene if isinstance(scene, optik.Scene)
+                                     else optik.Scene(scene))
+    own = bool(self_collision) if self_collision is not None else sc is not None
+    if sc is None and not own:
+        return  # nothing asked: the plain solve
+    d = robot.distances(q, sc, self_collision=bool(own))
+    if len(d.distance):
+        assert d.min_distance >= margin - COLLISION_TOL, ("false success: collision",
+                                                          d.min_distance, margin, d.closest)
+
+
+def _scene_call_options(data: Any, robot: optik.Robot, method: str) -> tuple[dict, Any, float]:
+    """scene / margin / self_collision (valid, or junk in one of them) and a few options."""
+    scene = data.draw(scenes(robot), label="scene")
+    margin = data.draw(st.sampled_from([0.0, 0.005, 0.01, 0.03]), label="margin")
+    own = data.draw(st.sampled_from([None, None, True, False]), label="self_collision")
+    opts: dict[str, Any] = {"scene": scene, "margin": margin, "self_collision": own}
+    junk_in = data.draw(st.sampled_from([None] * 9 + ["scene", "margin", "self_collision"]),
+                        label="junk in")
+    if junk_in is not None:
+        opts[junk_in] = data.draw(JUNK, label="junk")
+    if method in ("lm", "auto"):
+        opts.update(restarts=data.draw(st.integers(0, 30)), timeout=None)
+    elif method in ("nlp", "qp"):
+        opts.update(restarts=data.draw(st.integers(0, 1)), timeout=2.0)
+        if method == "qp":
+            opts["max_iter"] = 40
+    return opts, opts["scene"], opts["margin"]
+
+
+_SCENE_METHODS = ["lm", "auto", "nlp", "qp", "analytic"]
+
+
+@pytest.mark.skipif(not HAS_CC, reason="the collision loops need a C compiler")
+@budget(10)
+@given(method=st.sampled_from(_SCENE_METHODS), data=st.data())
+def test_scene_solves_are_collision_free_or_no_success(method, data):
+    if method != "analytic" and _erd_dir() is None:
+        return
+    robot = collision_robot("ur5" if method == "analytic" else "panda")
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1), label="seed"))
+    q_t = draw_config(rng, robot)
+    T = robot.fk(q_t)
+    target = T if method == "analytic" or data.draw(st.booleans()) else T[:3, 3].copy()
+    opts, scene, margin = _scene_call_options(data, robot, method)
+    q0 = draw_config(rng, robot) if data.draw(st.booleans()) else None
+    res = call(optik.solve, robot, target, method=method, q0=q0, **opts)
+    if res is None:
+        return
+    check_result(robot, res, target, method, opts, None)
+    if res.success:
+        _distance_check(robot, res.q, scene, float(margin), opts["self_collision"])
+        if "min_distance" in res.info:
+            assert math.isfinite(res.info["min_distance"])
+    if method == "analytic":
+        for s in call(optik.solve_all, robot, target, method=method, **opts) or []:
+            check_result(robot, s, target, method, opts, None)
+            if s.success:
+                _distance_check(robot, s.q, scene, float(margin), opts["self_collision"])
+
+
+@pytest.mark.skipif(not HAS_CC, reason="the collision loops need a C compiler")
+@budget(8)
+@given(data=st.data())
+def test_scene_batches_are_collision_free_row_by_row(data):
+    if _erd_dir() is None:
+        return
+    robot = collision_robot("panda")
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1), label="seed"))
+    n = data.draw(st.integers(0, 4), label="rows")
+    Ts = robot.fk_batch(robot.random_configurations(n, rng=rng)) if n else np.zeros((0, 4, 4))
+    targets = Ts if data.draw(st.booleans()) else Ts[:, :3, 3].copy()
+    opts, scene, margin = _scene_call_options(data, robot, "lm")
+    q0 = robot.random_configurations(n, rng=rng) if data.draw(st.booleans()) else None
+    workers = data.draw(st.sampled_from([1, 2]))
+    out = call(optik.solve_batch, robot, targets, q0=q0, method="lm", workers=workers, **opts)
+    if out is None:
+        return
+    assert len(out) == n and out.q.shape == (n, robot.dof) and np.isfinite(out.q).all()
+    for f in ("position_error", "orientation_error"):
+        assert np.isfinite(getattr(out, f)).all(), f
+    tol_p, tol_r = tolerances("lm", opts)
+    for i in np.flatnonzero(out.success):
+        pos, rot = task_errors(robot, out.q[i], targets[i], {}, None)
+        assert pos <= tol_p * (1 + 1e-7) and (rot is None or rot <= tol_r * (1 + 1e-7)), i
+        assert robot.within_limits(out.q[i])
+        _distance_check(robot, out.q[i], scene, float(margin), opts["self_collision"])
+
+
+# ============================================================================ DiffIK: the
+# configuration-dependent limits, the direction tasks, accelerations, step_batch
+_JUNK_FIELDS = ["scene", "margin", "influence", "gain", "form", "geometry", "lower",
+                "condition", "acceleration", "braking", "target", "axis", "weight"]
+
+
+def _maybe_junk(data: Any, label: str, value: Any) -> Any:
+    """``value``, or junk in its place when ``label`` is the example's junk field."""
+    return data.draw(JUNK, label=label) if data.junk_field == label else value
+
+
+def _free_configuration(robot: optik.Robot, scene: Any, rng: np.random.Generator,
+                        clearance: float) -> np.ndarray | None:
+    for _ in range(20):
+        q = robot.random_configurations(1, rng=rng)[0]
+        if scene is False or robot.distances(q, scene).min_distance >= clearance:
+            return q
+    return None
+
+
+@budget(10)
+@given(data=st.data())
+def test_diffik_configuration_limits_are_never_crossed(data):
+    """CollisionLimit, Barrier, JointAccelerationLimit with the direction tasks: junk in the
+    constructors is an OptikError, steps are finite, and over a run no limit is crossed (coal
+    for the pairs, FK for the barrier's box, the finite-difference acceleration)."""
+    from optik.constraints import PositionBox
+
+    with_coal = _erd_dir() is not None
+    robot = collision_robot("panda") if with_coal else pool_robot("panda")
+    data.junk_field = data.draw(st.sampled_from([None] * 26 + _JUNK_FIELDS), label="junk in")
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1), label="seed"))
+    margin = data.draw(st.sampled_from([0.0, 0.005, 0.01]), label="margin")
+    scene = data.draw(scenes(robot), label="scene") if with_coal else False
+    q = _free_configuration(robot, scene if with_coal else False, rng, margin + 0.01)
+    if q is None:
+        return
+    dt = data.draw(st.sampled_from([0.005, 0.01]), label="dt")
+    limits: list[Any] = [optik.JointPositionLimit(), optik.JointVelocityLimit()]
+    p0 = robot.fk(q)[:3, 3]
+    half = rng.uniform(0.05, 0.4, 3)
+    kinds = data.draw(st.lists(st.sampled_from(["collision", "barrier", "accel"]), unique=True),
+                      label="limits")
+    made: dict[str, Any] = {}
+    for kind in kinds:
+        if kind == "collision" and with_coal:
+            lim = call(optik.CollisionLimit, _maybe_junk(data, "scene", scene),
+                       margin=_maybe_junk(data, "margin", margin),
+                       influence=_maybe_junk(data, "influence", margin + 0.05),
+                       gain=_maybe_junk(data, "gain", data.draw(st.sampled_from([0.2, 0.5, 1.0]))),
+                       form=_maybe_junk(data, "form", "barrier"),
+                       geometry=_maybe_junk(data, "geometry", data.draw(
+                           st.sampled_from(["exact", "spheres", "capsules"]))))
+        elif kind == "barrier":
+            box = call(PositionBox, _maybe_junk(data, "lower", p0 - half), p0 + half)
+            lim = None if box is None else call(
+                optik.Barrier, _maybe_junk(data, "condition", box),
+                gain=_maybe_junk(data, "gain", data.draw(st.sampled_from([0.1, 0.5, 1.0]))))
+        elif kind == "accel":
+            lim = call(optik.JointAccelerationLimit,
+                       _maybe_junk(data, "acceleration", data.draw(st.sampled_from(
+                           [1.0, 5.0, 50.0, np.full(robot.dof, 3.0)]))),
+                       braking=_maybe_junk(data, "braking", data.draw(st.booleans())))
+        else:
+            continue
+        if lim is not None:
+            limits.append(lim)
+            made[kind] = lim
+    target = robot.fk(robot.random_configurations(1, rng=rng)[0])
+    tasks: list[Any] = [optik.FrameTask(target if data.draw(st.booleans()) else target[:3, 3],
+                                        gain=data.draw(st.sampled_from([1.0, 20.0])))]
+    equality: list[Any] = []
+    direction = data.draw(st.sampled_from([None, "look", "align"]), label="direction task")
+    if direction is not None:
+        aim = rng.normal(size=3)
+        make = optik.LookAtTask if direction == "look" else optik.AxisAlignTask
+        t = call(make, _maybe_junk(data, "target", p0 + aim if direction == "look" else aim),
+                 axis=_maybe_junk(data, "axis", rng.normal(size=3)),
+                 weight=_maybe_junk(data, "weight", 1.0))
+        if t is not None:
+            (equality if data.draw(st.booleans(), label="hard") else tasks).append(t)
+    if data.draw(st.booleans()):
+        tasks.append(optik.LowAccelerationTask(weight=0.1))
+    tasks.append(optik.PostureTask(q, weight=1e-3))
+    ik = call(optik.DiffIK, robot, tasks, limits=limits, equality=equality)
+    if ik is None:
+        return
+    d_prev = robot.distances(q, made["collision"].scene).min_distance \
+        if "collision" in made and made["collision"].scene is not None else None
+    v_prev = np.zeros(robot.dof)
+    vel = robot.velocity_limits
+    for _ in range(data.draw(st.integers(1, 6), label="steps")):
+        res = call(ik.solve_step, q, dt)
+        if res is None:
+            return
+        v = res.v
+        assert v.shape == (robot.dof,) and np.isfinite(v).all(), res
+        if not res.found:
+            return  # infeasible (a hard direction against a barrier): reported, not stepped
+        q1 = q + v * dt
+        assert np.all(q1 >= robot.lower - 1e-6) and np.all(q1 <= robot.upper + 1e-6), res
+        assert np.all(np.abs(v) <= vel * (1 + 1e-6) + 1e-9), res
+        if "accel" in made and not res.relaxed:
+            a = made["accel"].acceleration(robot)
+            assert np.all(np.abs(v - v_prev) <= a * dt * (1 + 1e-6) + 1e-9), (v - v_prev, res)
+        if "barrier" in made:
+            p = robot.fk(q1)[:3, 3]
+            assert np.all(p >= p0 - half - 1e-3) and np.all(p <= p0 + half + 1e-3), p
+        if d_prev is not None:
+            d = robot.distances(q1, made["collision"].scene).min_distance
+            assert d >= min(d_prev, made["collision"].margin) - 1e-3, (d, d_prev)
+            d_prev = d
+        q, v_prev = q1, v
+
+
+@budget(12)
+@given(data=st.data())
+def test_step_batch_row_i_is_step_on_row_i(data):
+    robot = pool_robot(data.draw(st.sampled_from(["panda", "ur5", "fixed_dh"])))
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1)))
+    n = data.draw(st.integers(0, 5), label="rows")
+    Q = robot.random_configurations(n, rng=rng) if n else np.zeros((0, robot.dof))
+    if n and data.draw(st.booleans(), label="one row outside the limits"):
+        Q[0] = np.where(np.isfinite(robot.upper), robot.upper + 0.2, Q[0])
+    frame = optik.FrameTask(robot.fk(draw_config(rng, robot)),
+                            gain=data.draw(st.sampled_from([1.0, 10.0])))
+    tasks: list[Any] = [frame, optik.PostureTask(draw_config(rng, robot), weight=1e-3)]
+    limits: list[Any] = [optik.JointPositionLimit(), optik.JointVelocityLimit()]
+    if data.draw(st.booleans(), label="acceleration limit"):
+        limits.append(optik.JointAccelerationLimit(5.0))
+    ik = optik.DiffIK(robot, tasks, limits=limits)
+    Ts = robot.fk_batch(robot.random_configurations(n, rng=rng)) if n else np.zeros((0, 4, 4))
+    targets = Ts if data.draw(st.booleans(), label="targets") else None
+    dt = data.draw(st.sampled_from([1e-3, 0.01, 0.3]))
+    workers = data.draw(st.sampled_from([1, 2, 3]))
+    which = data.draw(st.sampled_from([None] * 6 + ["Q", "dt", "targets", "workers"]),
+                      label="junk in")
+    junk = data.draw(JUNK, label="junk") if which else None
+    args = {"Q": Q, "dt": dt, "targets": targets, "workers": workers}
+    if which:
+        args[which] = junk
+    before = frame.target.copy()
+    V = call(ik.step_batch, args["Q"], args["dt"], targets=args["targets"],
+             workers=args["workers"])
+    np.testing.assert_array_equal(frame.target, before)  # left as it was, even on an error
+    if V is None:
+        return
+    Qa = np.asarray(args["Q"], dtype=float)
+    assert V.shape == Qa.shape and np.isfinite(V).all()
+    for i in range(Qa.shape[0]):
+        if args["targets"] is not None:
+            frame.target = args["targets"][i]
+        ik.reset()
+        v = call(ik.step, Qa[i], args["dt"])
+        assert v is not None and v.tobytes() == V[i].tobytes(), (i, v, V[i])
+    frame.target = before
+
+
+@pytest.mark.skipif(not HAS_CC, reason="reach runs the compiled lm loop")
+@budget(10)
+@given(data=st.data())
+def test_reach_tiny_maps_are_true_or_an_optik_error(data):
+    robot = pool_robot(data.draw(st.sampled_from(["planar2r", "ur5", "rrp_polar"])), True)
+    r = robot.reach()
+    kw: dict[str, Any] = {
+        "workspace": ([-r, -r, -r * 0.2], [r, r, r * 0.2]),
+        "resolution": data.draw(st.sampled_from([0.6 * r, r, 2.5 * r])),
+        "orientations": data.draw(st.integers(1, 3)), "kind": data.draw(
+            st.sampled_from(["pose", "position"])),
+        "restarts": data.draw(st.integers(0, 3)), "seed": data.draw(st.integers(0, 9)),
+        "chunk_size": data.draw(st.sampled_from([1, 7, 20000])), "progress": False}
+    which = data.draw(st.sampled_from([None, None, "workspace", "resolution", "orientations",
+                                       "rolls", "kind", "seed", "frame", "restarts",
+                                       "max_iter", "tol", "tol_angle", "margin", "prefilter",
+                                       "chunk_size", "workers", "manipulability_rows",
+                                       "self_collision"]), label="junk in")
+    if which is not None:
+        kw[which] = data.draw(JUNK, label="junk")
+    m = call(optik.reach, robot, **kw)
+    if m is None:
+        return
+    assert m.index.ndim == 1 and np.isfinite(m.index).all()
+    assert np.all((m.index >= 0) & (m.index <= 1))
+    solved = ~np.isnan(m.q).any(axis=-1)
+    assert np.isfinite(m.q[solved]).all()
+    assert not (m.reachable & ~solved).any()
+    for f in ("manipulability", "limit_margin"):
+        a = getattr(m, f)
+        assert np.isfinite(a[m.reachable]).all(), f
+    m.verify(robot)
+    for idx in zip(*np.nonzero(m.reachable), strict=True):
+        q = m.q[idx]
+        assert robot.within_limits(q)
+
+
+def test_what_the_new_family_blocks_found_stays_fixed():
+    """An empty scene without the self pairs is the plain solve (it raised in the NLP and
+    gave an infinite ``min_distance`` elsewhere); junk corners of a PositionBox are an
+    OptikError; ``step_batch`` with an acceleration limit starts every row from the same
+    previous velocity."""
+    from optik.constraints import Expression, KeepOut, PositionBox
+
+    for bad in ("", 0j, [[0] * 7, [0] * 6]):
+        with pytest.raises(optik.InvalidInputError, match="lower"):
+            PositionBox(bad, [1.0, 1.0, 1.0])
+        with pytest.raises(optik.InvalidInputError, match="lower"):
+            Expression(lambda q: q[0], bad, 1.0)
+    with pytest.raises(optik.InvalidInputError, match="center"):
+        KeepOut(["a", "b", "c"], 0.1, points=[(None, [0.0, 0.0, 0.0])])
+    robot = pool_robot("panda")
+    Q = robot.random_configurations(3, rng=np.random.default_rng(0))
+    ik = optik.DiffIK(robot, [optik.FrameTask(robot.fk(Q[0] + 0.3))],
+                      limits=[optik.JointPositionLimit(), optik.JointVelocityLimit(),
+                              optik.JointAccelerationLimit(5.0)])
+    V = ik.step_batch(Q, 1e-3)
+    np.testing.assert_array_equal(ik.previous_velocity, np.zeros(robot.dof))
+    for i in range(3):
+        ik.reset()
+        assert ik.step(Q[i], 1e-3).tobytes() == V[i].tobytes(), i
+    if _erd_dir() is None or not HAS_CC:
+        return
+    for method in ("lm", "nlp", "qp"):
+        r = collision_robot("panda")
+        q = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8])
+        res = optik.solve(r, r.fk(q)[:3, 3], method=method, q0=q + 0.05,
+                          scene=optik.Scene([]), self_collision=False)
+        assert "min_distance" not in res.info, (method, res.info)
+    ur5 = collision_robot("ur5")
+    res = optik.solve(ur5, ur5.fk(np.full(6, 0.3)), method="analytic", scene=[],
+                      self_collision=False)
+    assert res.success and "min_distance" not in res.info

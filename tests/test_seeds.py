@@ -6,7 +6,12 @@ the step size gamma (notes 003), the tolerances, the closed forms of the offset 
 PUMA-type arm and the RexArm under the documented angle conventions, and the UR10 pose table.
 """
 
+import functools
 import math
+import runpy
+import sys
+import types
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,7 +19,20 @@ import pytest
 import optik
 from optik import robots
 
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 RRP_TARGET = np.array([1.0, 1.0, 1.0])  # notes 000: p_d = (1, 1, 1), d1 = 0.5
+
+
+@functools.cache
+def example(stem: str) -> types.SimpleNamespace:
+    """The functions and tables of ``examples/<stem>.py`` (its ``main`` not run)."""
+    pytest.importorskip("matplotlib")
+    sys.path.insert(0, str(EXAMPLES))
+    try:
+        return types.SimpleNamespace(**runpy.run_path(str(EXAMPLES / f"{stem}.py"),
+                                                      run_name=f"example_{stem}"))
+    finally:
+        sys.path.remove(str(EXAMPLES))
 
 
 @pytest.fixture(scope="module")
@@ -229,30 +247,22 @@ def test_notes_puma_shoulder_formulas_reproduce_optik():
 
 
 def test_notes_rexarm_formulas_reproduce_optik():
-    """Notes 003: theta1 = atan2(y, x), cos theta3 = ..., theta2 = pi/2 - beta -/+ psi, ..."""
+    """Notes 003: theta1 = atan2(y, x), cos theta3 = ..., theta2 = pi/2 - beta -/+ psi, ...
+
+    The formulas are those of ``examples/14_closed_forms_notes.py`` (``rexarm_notes``)."""
     robot = robots.load("rexarm4")
-    L1, L2, L3, L4 = 0.12, 0.1, 0.1, 0.11
+    params = robot.model.meta["params"]
+    assert [params[k] for k in ("l1", "l2", "l3", "l4")] == [0.12, 0.1, 0.1, 0.11]
+    notes = example("14_closed_forms_notes")
     rng = np.random.default_rng(1)
     seen = set()
     for q in robot.random_configurations(12, rng=rng):
         T = robot.fk(q)
-        p = T[:3, 3]
-        h = np.array([p[0], p[1], 0.0]) / math.hypot(p[0], p[1])
-        phi = math.atan2(T[2, 0], T[:3, 0] @ h)  # optik's pitch: elevation of the last link
-        sols = optik.solve_all(robot, p, method="analytic", phi=phi)
-        phin = -phi  # the notes' angle, measured downward
-        dr = math.hypot(p[0], p[1]) - L4 * math.cos(phi)
-        dz = p[2] - L4 * math.sin(phi) - L1
-        th1 = math.atan2(p[1], p[0])
-        c3 = (dz * dz + dr * dr - L2 * L2 - L3 * L3) / (2 * L2 * L3)
-        beta = math.atan2(dz, dr)
-        psi = math.acos((dz * dz + dr * dr + L2 * L2 - L3 * L3) / (2 * L2 * math.hypot(dz, dr)))
-        for th3 in (math.acos(c3), -math.acos(c3)):
-            th2 = math.pi / 2 - beta - psi if th3 >= 0 else math.pi / 2 - beta + psi
-            th4 = phin - th2 - th3 + math.pi / 2
-            s, dist = _match(sols, np.array([th1, math.pi / 2 - th2, -th3, -th4]))
+        phi, dr, branches = notes.rexarm_notes(robot, T)
+        sols = optik.solve_all(robot, T[:3, 3], method="analytic", phi=phi)
+        for notes_up, _, q_mapped in branches:
+            s, dist = _match(sols, q_mapped)
             assert dist < 1e-9 and s.label.startswith("base facing the target")
-            notes_up = th3 >= 0
             optik_up = s.label.endswith("elbow up")
             assert optik_up == (notes_up == (dr > 0))  # names agree in front of the base axis
             seen.add(dr > 0)
@@ -260,21 +270,11 @@ def test_notes_rexarm_formulas_reproduce_optik():
 
 
 # ---------------------------------------------------------------------- the UR10 table, notes 000
-NOTES_UR10 = [  # the notes' 8 solutions, as printed (4 decimals)
-    ("shoulderRight wristDown elbowUp", [1.0472, -1.2833, -0.7376, -2.6915, -1.5708, 3.1416]),
-    ("shoulderRight wristDown elbowDown", [1.0472, -1.9941, 0.7376, 2.8273, -1.5708, 3.1416]),
-    ("shoulderRight wristUp elbowUp", [1.0472, -1.5894, -0.5236, 0.5422, 1.5708, 0.0]),
-    ("shoulderRight wristUp elbowDown", [1.0472, -2.0944, 0.5236, 0.0, 1.5708, 0.0]),
-    ("shoulderLeft wristDown elbowDown", [2.7686, -1.0472, -0.5236, 3.1416, -1.5708, 1.4202]),
-    ("shoulderLeft wristDown elbowUp", [2.7686, -1.5522, 0.5236, 2.5994, -1.5708, 1.4202]),
-    ("shoulderLeft wristUp elbowDown", [2.7686, -1.1475, -0.7376, 0.3143, 1.5708, -1.7214]),
-    ("shoulderLeft wristUp elbowUp", [2.7686, -1.8583, 0.7376, -0.4501, 1.5708, -1.7214]),
-]
-
-
 def test_notes_ur10_table_is_the_manual_table_and_optik_labels_it():
+    """The table and the label mapping of ``examples/04_ur10_closed_form.py``."""
+    ur10 = example("04_ur10_closed_form")
     manual, cb3, e = (robots.load(n) for n in ("ur10_manual", "ur10", "ur10e"))
-    Q = np.array([q for _, q in NOTES_UR10])
+    Q = np.array([q for _, q in ur10.NOTES])
     spread = {r.name: max(float(np.abs(r.fk(q) - r.fk(Q[3])).max()) for q in Q)
               for r in (manual, cb3, e)}
     assert spread["ur10_manual"] < 5e-5  # one pose, to the table's 4 decimals
@@ -283,12 +283,10 @@ def test_notes_ur10_table_is_the_manual_table_and_optik_labels_it():
     np.testing.assert_allclose(T[:3, 3], [0.23727, 0.08316, 1.31241], atol=1e-5)
     sols = optik.solve_all(manual, T, method="analytic")
     assert len(sols) == 8
-    for name, q in NOTES_UR10:
+    for name, q in ur10.NOTES:
         s, dist = _match(sols, np.array(q))
         assert dist < 1e-4  # the 4 printed decimals
-        sh, wr, el = name.replace("shoulder", "").replace("wrist", " ").replace(
-            "elbow", " ").lower().split()
-        assert s.label == f"shoulder {sh}, elbow {el}, wrist {wr}", (name, s.label)
+        assert s.label == ur10.optik_label(name), (name, s.label)
 
 
 def test_ur10_tables_are_ur_published_ones():

@@ -130,6 +130,10 @@ class CollisionCheck:
             what.append("self pairs")
         return f"CollisionCheck({' + '.join(what)}, margin={self.margin:g})"
 
+    def pairs(self) -> int:
+        """How many body pairs are checked (0: nothing to check, e.g. an empty scene)."""
+        return len(self.collision._plan(self.scene, self.self_collision))
+
     def approximate(self) -> ApproximateDistances:
         """The ball approximation of the checked pairs (built once per scene, cached)."""
         return self.collision.approximate(self.scene, self_collision=self.self_collision)

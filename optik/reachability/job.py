@@ -44,6 +44,7 @@ from ..build._names import content_digest
 from ..exceptions import InvalidInputError, InvalidOptionError
 from ..solvers.api import solve_batch
 from ..solvers.batch import check_workers
+from ..solvers.options import boolean
 from ..solvers.result import Status
 from .map import STATUSES, ReachabilityMap
 from .sampling import Grid, OrientationSampling
@@ -381,9 +382,14 @@ def reach(robot: Any, workspace: Any = None, *, resolution: float = 0.1,
 
     if not isinstance(robot, Robot):
         raise InvalidInputError(f"robot must be an optik.Robot, got {type(robot).__name__}")
-    if kind not in _KINDS:
-        raise InvalidOptionError(f"kind must be one of {list(_KINDS)}, got {kind!r}",
+    if not isinstance(kind, str) or kind not in _KINDS:
+        raise InvalidOptionError(f"kind must be one of {list(_KINDS)}, got {kind!r:.60}",
                                  option="kind", valid=list(_KINDS))
+    prefilter, resume = boolean("prefilter", prefilter), boolean("resume", resume)
+    if progress is not None:
+        progress = boolean("progress", progress)
+    if self_collision is not None:
+        self_collision = boolean("self_collision", self_collision)
     if frame is not None:
         robot.model.check_frame(frame)
     elif robot.tip is None:

@@ -110,7 +110,9 @@ def refuse(method: str, options: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def requirement(robot: Robot, opts: Mapping[str, Any]) -> CollisionCheck | None:
-    """The collision requirement of validated options, or ``None`` (nothing asked).
+    """The collision requirement of validated options, or ``None``.
+
+    ``None``: nothing asked, or no pair to check (an empty scene without the self pairs).
 
     Raises:
         NoCollisionGeometryError: Asked of a robot without collision geometry.
@@ -120,7 +122,10 @@ def requirement(robot: Robot, opts: Mapping[str, Any]) -> CollisionCheck | None:
     own = opts.get("self_collision")
     if scene is None and not own:
         return None
-    return CollisionCheck(robot, scene, self_collision=own, margin=opts.get("margin", 0.0))
+    check = CollisionCheck(robot, scene, self_collision=own, margin=opts.get("margin", 0.0))
+    if not check.pairs():
+        return None  # nothing to check (an empty scene without the self pairs): the plain solve
+    return check
 
 
 def judge(res: IKResult, check: CollisionCheck, *, reached: bool, colliding: int = 0,

@@ -27,6 +27,7 @@ setting ``task.target = T`` never rebuilds anything.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -129,6 +130,78 @@ class structural:  # noqa: N801 (used like property)
         if old is not _UNSET and (type(old) is not type(v) or old != v):
             obj._values_only = None  # a structure change: every bound solver rebuilds
             obj._version = getattr(obj, "_version", 0) + 1
+
+
+_BIG = 1e300  # the fast paths of the setters take plain numbers below it in magnitude
+
+
+def _weights(weight: ArrayLike, name: str) -> NDArray[np.float64]:
+    """A scalar or 1-D weight, finite and >= 0, not all zero (as a 1-D array)."""
+    if isinstance(weight, (str, bytes)):
+        raise InvalidInputError(f"{name} must be a number or an array of numbers, got "
+                                f"{weight!r:.40}")
+    try:
+        w = np.asarray(weight, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(f"{name} must be numeric ({exc})") from exc
+    if w.ndim > 1:
+        raise InvalidInputError(f"{name} must be a scalar or a (dof,) vector, got shape "
+                                f"{w.shape}")
+    if not np.isfinite(w).all() or (w < 0).any() or not (w > 0).any():
+        raise InvalidInputError(f"{name} must be finite, >= 0, and not all zero, got "
+                                f"{w.tolist()}")
+    return w.reshape(-1)
+
+
+def _fast_weights(value: Any) -> NDArray[np.float64] | None:
+    """Weights of a fast path, or None (then :func:`_weights` checks in full).
+
+    ``value`` as weights if it is a plain float / int or a float64 1-D array already valid
+    (finite, >= 0, not all zero: a few scalar checks).
+    """
+    tv = type(value)
+    if tv is float or tv is int:
+        if 0 < value < _BIG:  # NaN fails, inf and huge ints too
+            return np.array([float(value)])
+        return None
+    if tv is np.ndarray and value.dtype.char == "d" and value.ndim == 1 and value.size:
+        ws = value.tolist()
+        if math.isfinite(sum(ws)) and min(ws) >= 0.0 and max(ws) > 0.0:
+            return value.copy()
+    return None
+
+
+def _same_rows(w: NDArray[np.float64], old: NDArray[np.float64]) -> bool:
+    """Whether weights ``w`` keep the rows ``old`` kept (same shape, same zeros)."""
+    return w.shape == old.shape and [x > 0 for x in w.tolist()] == [x > 0 for x in
+                                                                   old.tolist()]
+
+
+def _bump_weights(task: Any, same_rows: bool) -> None:
+    """Bump ``task._version`` (a :class:`Task`) after a change of its weights.
+
+    ``same_rows``: only the values changed, not which rows are kept. A run of such bumps is
+    recorded in ``task._values_only = (first, last)`` versions, so that a solver bound to
+    version ``first`` or later (:class:`optik.DiffIK`) only re-reads the weights instead of
+    rebuilding; any other bump (or a change of rows) breaks the run.
+    """
+    v = task._version
+    if same_rows:
+        run = getattr(task, "_values_only", None)
+        task._values_only = (run[0] if run is not None and run[1] == v else v, v + 1)
+    else:
+        task._values_only = None
+    task._version = v + 1
+
+
+def _scalar_weight(value: Any) -> NDArray[np.float64]:
+    """A scalar weight, finite and > 0, as a (1,) array (the fast path first)."""
+    w = _fast_weights(value)
+    if w is None or w.shape != (1,):
+        w = _weights(value, "weight")
+    if w.shape != (1,):
+        raise InvalidInputError(f"weight must be a scalar, got shape {w.shape}")
+    return w
 
 
 class Task(ABC):
@@ -603,3 +676,19 @@ class StackedObjective:
             args += (self._w[i], z if f is None else as_array(f, z.shape, "feedforward"), g, m)
         out = self.function(*args)
         return out[0], out[1], list(out[2:])
+
+
+class _ScalarWeight(Task):
+    """A task with one scalar weight on all its rows (settable ``.weight``, stored as ``_w``)."""
+
+    _w: NDArray[np.float64]
+
+    @property
+    def weight(self) -> float:
+        """The weight of the task's rows (the QP cost is ``1/2 w^2 ||J v - K e||^2``)."""
+        return float(self._w[0])
+
+    @weight.setter
+    def weight(self, value: float) -> None:
+        self._w = _scalar_weight(value)
+        _bump_weights(self, True)  # the same rows, always kept (a weight > 0)

@@ -31,9 +31,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from .._validate import as_array
 from ..exceptions import InvalidInputError
-from .base import Expressions, Task, structural
+from .base import Expressions, _scalar_weight, _ScalarWeight, structural
 from .frame import _check_frame_name, resolve_frame
-from .joint import _bump_weights, _fast_weights, _weights
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..robot import Robot
@@ -78,7 +77,7 @@ def direction_residual(a: FArr, u: Any) -> Any:
     return k * ca.vertcat(ca.dot(ca.DM(b1), w), ca.dot(ca.DM(b2), w))
 
 
-class _DirectionTask(Task):
+class _DirectionTask(_ScalarWeight):
     """Shared: the frame, the axis, a scalar weight on both rows, the 3-vector target."""
 
     frame = structural(_check_frame_name)
@@ -91,28 +90,10 @@ class _DirectionTask(Task):
         self.frame = frame
         self.axis = axis
         self._set_target(target)
-        w = _weights(weight, "weight")
-        if w.shape != (1,):
-            raise InvalidInputError(f"weight must be a scalar, got shape {w.shape}")
-        self._w = w
+        self._w = _scalar_weight(weight)
 
     def _set_target(self, value: ArrayLike) -> None:
         raise NotImplementedError
-
-    @property
-    def weight(self) -> float:
-        """The weight of both rows (the QP cost is ``1/2 w^2 ||J v - K e||^2``)."""
-        return float(self._w[0])
-
-    @weight.setter
-    def weight(self, value: float) -> None:
-        w = _fast_weights(value)
-        if w is None or w.shape != (1,):
-            w = _weights(value, "weight")
-        if w.shape != (1,):
-            raise InvalidInputError(f"weight must be a scalar, got shape {w.shape}")
-        self._w = w
-        _bump_weights(self, True)
 
     def _structure(self, robot: Robot) -> tuple:
         return (resolve_frame(robot, self.frame), self.axis)

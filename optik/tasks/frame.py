@@ -29,8 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 from .._validate import as_array, frame_name, real_array, rigid_transform
 from ..exceptions import InvalidInputError, InvalidOptionError, ShapeError
 from ..spatial import angle_between, orientation_error, sym
-from .base import Expressions, Task, check_gain, structural
-from .joint import _bump_weights, _same_rows
+from .base import Expressions, Task, _bump_weights, _same_rows, check_gain, structural
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..robot import Robot

@@ -18,7 +18,18 @@ from numpy.typing import ArrayLike, NDArray
 
 from .._validate import as_array
 from ..exceptions import InvalidInputError
-from .base import Expressions, Task, structural
+from .base import (
+    _BIG,
+    Expressions,
+    Task,
+    _bump_weights,
+    _fast_weights,
+    _same_rows,
+    _scalar_weight,
+    _ScalarWeight,
+    _weights,
+    structural,
+)
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..robot import Robot
@@ -26,71 +37,11 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["DampingTask", "JointTask", "PostureTask"]
 
 _TWO_PI = 2.0 * math.pi
-_BIG = 1e300  # the fast paths of the setters take plain numbers below it in magnitude
 
 
 def _wrap(d: Any) -> Any:
     """Symbolic ``d`` wrapped to [-pi, pi) (the rule of :func:`optik.joints.difference`)."""
     return d - _TWO_PI * ca.floor((d + math.pi) / _TWO_PI)
-
-
-def _weights(weight: ArrayLike, name: str) -> NDArray[np.float64]:
-    """A scalar or 1-D weight, finite and >= 0, not all zero (as a 1-D array)."""
-    if isinstance(weight, (str, bytes)):
-        raise InvalidInputError(f"{name} must be a number or an array of numbers, got "
-                                f"{weight!r:.40}")
-    try:
-        w = np.asarray(weight, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInputError(f"{name} must be numeric ({exc})") from exc
-    if w.ndim > 1:
-        raise InvalidInputError(f"{name} must be a scalar or a (dof,) vector, got shape "
-                                f"{w.shape}")
-    if not np.isfinite(w).all() or (w < 0).any() or not (w > 0).any():
-        raise InvalidInputError(f"{name} must be finite, >= 0, and not all zero, got "
-                                f"{w.tolist()}")
-    return w.reshape(-1)
-
-
-def _fast_weights(value: Any) -> NDArray[np.float64] | None:
-    """Weights of a fast path, or None (then :func:`_weights` checks in full).
-
-    ``value`` as weights if it is a plain float / int or a float64 1-D array already valid
-    (finite, >= 0, not all zero: a few scalar checks).
-    """
-    tv = type(value)
-    if tv is float or tv is int:
-        if 0 < value < _BIG:  # NaN fails, inf and huge ints too
-            return np.array([float(value)])
-        return None
-    if tv is np.ndarray and value.dtype.char == "d" and value.ndim == 1 and value.size:
-        ws = value.tolist()
-        if math.isfinite(sum(ws)) and min(ws) >= 0.0 and max(ws) > 0.0:
-            return value.copy()
-    return None
-
-
-def _same_rows(w: NDArray[np.float64], old: NDArray[np.float64]) -> bool:
-    """Whether weights ``w`` keep the rows ``old`` kept (same shape, same zeros)."""
-    return w.shape == old.shape and [x > 0 for x in w.tolist()] == [x > 0 for x in
-                                                                   old.tolist()]
-
-
-def _bump_weights(task: Any, same_rows: bool) -> None:
-    """Bump ``task._version`` (a :class:`Task`) after a change of its weights.
-
-    ``same_rows``: only the values changed, not which rows are kept. A run of such bumps is
-    recorded in ``task._values_only = (first, last)`` versions, so that a solver bound to
-    version ``first`` or later (:class:`optik.DiffIK`) only re-reads the weights instead of
-    rebuilding; any other bump (or a change of rows) breaks the run.
-    """
-    v = task._version
-    if same_rows:
-        run = getattr(task, "_values_only", None)
-        task._values_only = (run[0] if run is not None and run[1] == v else v, v + 1)
-    else:
-        task._values_only = None
-    task._version = v + 1
 
 
 def _per_joint(w: NDArray[np.float64], robot: Robot, name: str) -> NDArray[np.float64]:
@@ -187,7 +138,7 @@ def _check_joint(task: Any, joint: Any, name: str) -> str | int:
     return joint if isinstance(joint, str) else int(joint)
 
 
-class JointTask(Task):
+class JointTask(_ScalarWeight):
     """Drive one joint to ``value``: ``e = value - q_i`` (wrapped if revolute), ``J = e_i^T``.
 
     Args:
@@ -206,10 +157,7 @@ class JointTask(Task):
         super().__init__(gain=gain, gain_per_step=gain_per_step)
         self.joint = joint
         self.value = value
-        w = _weights(weight, "weight")
-        if w.shape != (1,):
-            raise InvalidInputError(f"weight must be a scalar, got shape {w.shape}")
-        self._w = w
+        self._w = _scalar_weight(weight)
 
     @property
     def value(self) -> float:
@@ -224,21 +172,6 @@ class JointTask(Task):
         self._value = np.array(as_array(v, (), "value"), dtype=float).reshape(1)
 
     target = value
-
-    @property
-    def weight(self) -> float:
-        """Row weight."""
-        return float(self._w[0])
-
-    @weight.setter
-    def weight(self, value: float) -> None:
-        w = _fast_weights(value)
-        if w is None or w.shape != (1,):
-            w = _weights(value, "weight")
-        if w.shape != (1,):
-            raise InvalidInputError(f"weight must be a scalar, got shape {w.shape}")
-        self._w = w
-        _bump_weights(self, True)  # one row, always kept (a weight > 0)
 
     def index(self, robot: Robot) -> int:
         """The index of the joint in ``q``.

@@ -1,12 +1,12 @@
 """A 3-D view of a robot in the browser, on viser, served on localhost only.
 
-:func:`view` (``optik.view``) starts a :class:`Viewer`: a viser server on ``127.0.0.1`` that a
-browser opens at :attr:`Viewer.url`. It draws the robot (its URDF's visual meshes, else its
-collision shapes, else its link frames), moved by optik's own forward kinematics; the
+``optik.view`` (:data:`view`, the class :class:`Viewer`) starts a viser server on ``127.0.0.1``
+that a browser opens at :attr:`Viewer.url`. It draws the robot (its URDF's visual meshes, else
+its collision shapes, else its link frames), moved by optik's own forward kinematics; the
 target frame(s); joint sliders; the solutions of a solve (switchable); the iterates of a
-classical method as a playback; a tracking run as an animation along its reference path;
-the hard constraints of a nonlinear program; a scene and its closest pairs (exact distances,
-coal); and a transform gizmo on the target that re-solves as it is dragged.
+classical method as a playback; a tracking run as an animation along its reference path; the
+hard constraints of a nonlinear program; a scene and its closest pairs (exact distances, coal);
+and a transform gizmo on the target that re-solves as it is dragged.
 
 The server stops when :meth:`Viewer.close` is called, when the ``with`` block ends, or when
 the process exits.
@@ -78,9 +78,46 @@ def _as_target(x: Any, i: int) -> FloatArray:
 
 
 class Viewer:
-    """A running viewer of a robot (see the module and :func:`view` for the arguments).
+    """A running viewer of a robot in the browser (viser, on ``http://127.0.0.1:PORT/``).
 
-    Use it as a context manager, or call :meth:`close`; :meth:`wait` serves until Ctrl-C.
+    ``optik.view(robot, ...)`` is the same call. It returns at once with the server running;
+    the server stops on :meth:`close`, at the end of a ``with`` block, or when the process
+    exits (:meth:`wait` serves until Ctrl-C).
+
+    Args:
+        robot: The robot.
+        q: (dof,) configuration drawn first [rad] or [m] (default: the first result's, the
+            tracking run's start, else the robot's ``"ready"`` or middle configuration).
+        target: A target, or several: (4, 4) poses, (3,) positions or (2,) planar positions
+            in the base frame [m], drawn as frames; the first gets a transform gizmo that
+            re-solves on each move (``method``, ``options``), starting from the drawn ``q``.
+        results: One :class:`~optik.IKResult` or several (``solve_all``'s list): switchable
+            in the panel; a result with a history (``history=True``) plays its iterates,
+            its tip path drawn.
+        track: A :class:`~optik.TrackResult` (``DiffIK.track``, ``optik.clik.track``):
+            played as an animation, with the reference path and the path followed.
+        constraints: :mod:`optik.constraints` objects, drawn: boxes, balls, keep-out
+            spheres, half-spaces, axis cones (at the frame), gaze rays.
+        scene: Obstacles (an :class:`optik.Scene` or shapes); with collision geometry the
+            three closest pairs are drawn and updated (exact distances,
+            :meth:`optik.Robot.distances`).
+        geometry: ``"auto"`` (default: the URDF's visual meshes, else the collision shapes,
+            else the link frames), ``"visual"``, ``"collision"`` or ``"frames"``.
+        method: The method the gizmo re-solves with (default ``"auto"``).
+        options: That method's options.
+        frame: The target frame (default: the tip).
+        gizmo: Put a transform gizmo on the first target.
+        port: The port on 127.0.0.1 (default 8080; the next free one when taken; 0: any
+            free port).
+        title: A title for the panel.
+        simple_lighting: Plain lights, no environment map and no shadows: far quicker to
+            draw on a software renderer (a headless browser, a machine without a GPU).
+
+    Raises:
+        MissingExtraError: viser is not installed (``pip install "optik-ik[view]"``).
+        GeometryError: A ``geometry`` the robot does not have, or an unknown one (lists
+            the valid ones).
+        InvalidInputError: A bad ``q``, ``target`` or ``port``.
 
     Attributes:
         robot: The robot.
@@ -701,62 +738,7 @@ def _plane(normal: FloatArray, offset: float) -> Shape:
     return Plane(normal, offset)
 
 
-def view(robot: Robot, q: ArrayLike | None = None, *,
-         target: ArrayLike | Sequence[ArrayLike] | None = None,
-         results: IKResult | Sequence[IKResult] | None = None,
-         track: TrackResult | None = None,
-         constraints: Sequence[Constraint] = (),
-         scene: Scene | Iterable[Shape] | None = None,
-         geometry: str = "auto", method: str = "auto",
-         options: dict[str, Any] | None = None, frame: str | None = None,
-         gizmo: bool = True, port: int = 8080, title: str | None = None,
-         simple_lighting: bool = False) -> Viewer:
-    """Open a 3-D view of ``robot`` in the browser (viser, on ``http://127.0.0.1:PORT/``).
-
-    Returns at once with the running :class:`Viewer`; its server stops on
-    :meth:`Viewer.close`, at the end of a ``with`` block, or when the process exits
-    (:meth:`Viewer.wait` serves until Ctrl-C).
-
-    Args:
-        robot: The robot.
-        q: (dof,) configuration drawn first [rad] or [m] (default: the first result's, the
-            tracking run's start, else the robot's ``"ready"`` or middle configuration).
-        target: A target, or several: (4, 4) poses, (3,) positions or (2,) planar positions
-            in the base frame [m], drawn as frames; the first gets a transform gizmo that
-            re-solves on each move (``method``, ``options``), starting from the drawn ``q``.
-        results: One :class:`~optik.IKResult` or several (``solve_all``'s list): switchable
-            in the panel; a result with a history (``history=True``) plays its iterates,
-            its tip path drawn.
-        track: A :class:`~optik.TrackResult` (``DiffIK.track``, ``optik.clik.track``):
-            played as an animation, with the reference path and the path followed.
-        constraints: :mod:`optik.constraints` objects, drawn: boxes, balls, keep-out
-            spheres, half-spaces, axis cones (at the frame), gaze rays.
-        scene: Obstacles (an :class:`optik.Scene` or shapes); with collision geometry the
-            three closest pairs are drawn and updated (exact distances,
-            :meth:`optik.Robot.distances`).
-        geometry: ``"auto"`` (default: the URDF's visual meshes, else the collision shapes,
-            else the link frames), ``"visual"``, ``"collision"`` or ``"frames"``.
-        method: The method the gizmo re-solves with (default ``"auto"``).
-        options: That method's options.
-        frame: The target frame (default: the tip).
-        gizmo: Put a transform gizmo on the first target.
-        port: The port on 127.0.0.1 (default 8080; the next free one when taken; 0: any
-            free port).
-        title: A title for the panel.
-        simple_lighting: Plain lights, no environment map and no shadows: far quicker to
-            draw on a software renderer (a headless browser, a machine without a GPU).
-
-    Returns:
-        The running :class:`Viewer` (:attr:`Viewer.url` says where to look).
-
-    Raises:
-        MissingExtraError: viser is not installed (``pip install "optik-ik[view]"``).
-        GeometryError: A ``geometry`` the robot does not have, or an unknown one (lists
-            the valid ones).
-        InvalidInputError: A bad ``q``, ``target`` or ``port``.
-    """
-    v = Viewer(robot, q, target=target, results=results, track=track, constraints=constraints,
-               scene=scene, geometry=geometry, method=method, options=options, frame=frame,
-               gizmo=gizmo, port=port, title=title, simple_lighting=simple_lighting)
-    return v
+#: ``optik.view(robot, ...)``: open a 3-D view of ``robot`` in the browser (viser, on
+#: ``http://127.0.0.1:PORT/``), the running :class:`Viewer` (the same arguments).
+view = Viewer
 

@@ -313,6 +313,8 @@ def step_batch(ik: Any, Q: Any, dt: Any, *, targets: Any = None, workers: int = 
                 for i in rows.tolist():
                     if task is not None and T is not None:
                         task.target = T[i]
+                    if v_prev is not None:  # every row from the same state (an acceleration
+                        ik._v_prev = v_prev  # limit reads the previous velocity)
                     V[i] = ik.step(Qa[i], dt)
             finally:
                 if task is not None:

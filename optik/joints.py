@@ -10,6 +10,8 @@ are written once:
 - :func:`project` keeps a configuration within the limits: a revolute angle outside is first
   shifted by a multiple of 2 pi into them, and only clipped if none fits.
 - :func:`distance` measures joint differences with revolute angles taken modulo 2 pi.
+- :func:`wrap` is the one rule of wrapping an angle into one turn (numbers, arrays and CasADi
+  expressions; the interval a parameter), which every other wrapping calls.
 
 Each function takes the robot (reading only its public attributes) and (dof,) arrays in
 [rad] (revolute) or [m] (prismatic).
@@ -18,7 +20,7 @@ Each function takes the robot (reading only its public attributes) and (dof,) ar
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, overload
+from typing import TYPE_CHECKING, Any, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,12 +35,59 @@ __all__ = [
     "distance",
     "project",
     "same_configuration",
+    "wrap",
     "wrap_angle",
     "wrap_into_limits",
 ]
 
 _TWO_PI = 2.0 * math.pi
 _SLACK = 1e-12
+
+
+#: The two intervals an angle can be wrapped to (:func:`wrap`).
+INTERVALS = ("(-pi, pi]", "[-pi, pi)")
+
+
+def wrap(x: Any, interval: str = "(-pi, pi]") -> Any:
+    """Angle(s) ``x`` [rad] wrapped into one turn: the one definition every use calls.
+
+    Args:
+        x: A number, an array, or a CasADi expression (``SX``, ``MX``, ``DM``: then the
+            same rule written with ``floor``/``ceil``, for compiled tasks and closed forms).
+        interval: ``"(-pi, pi]"`` (angles of a configuration: :func:`wrap_angle`,
+            :func:`wrap_into_limits`) or ``"[-pi, pi)"`` (differences: :func:`difference`,
+            the joint tasks' errors).
+
+    Returns:
+        The wrapped angle(s): a float for a number, else the type of ``x``.
+
+    Raises:
+        InvalidInputError: An unknown ``interval`` (the message lists the valid ones).
+    """
+    upper = _closed_above(interval)
+    if type(x).__module__.startswith("casadi"):
+        import casadi as ca
+
+        if upper:
+            return x - _TWO_PI * ca.ceil((x - math.pi) / _TWO_PI)
+        return x - _TWO_PI * ca.floor((x + math.pi) / _TWO_PI)
+    a = np.asarray(x, dtype=float)
+    if upper:
+        w = math.pi - np.mod(math.pi - a, _TWO_PI)
+        w = np.where(w <= -math.pi, w + _TWO_PI, w)
+    else:
+        w = np.remainder(a + math.pi, _TWO_PI) - math.pi
+    return float(w) if np.ndim(w) == 0 else w
+
+
+def _closed_above(interval: str) -> bool:
+    if interval == INTERVALS[0]:
+        return True
+    if interval == INTERVALS[1]:
+        return False
+    from .exceptions import InvalidInputError
+
+    raise InvalidInputError(f"interval must be one of {list(INTERVALS)}, got {interval!r:.40}")
 
 
 @overload
@@ -50,18 +99,16 @@ def wrap_angle(x: NDArray[np.float64]) -> NDArray[np.float64]: ...
 
 
 def wrap_angle(x: NDArray[np.float64] | float) -> NDArray[np.float64] | float:
-    """Angle(s) ``x`` [rad] wrapped to (-pi, pi]."""
-    w = math.pi - np.mod(math.pi - np.asarray(x, dtype=float), _TWO_PI)
-    w = np.where(w <= -math.pi, w + _TWO_PI, w)
-    return float(w) if np.ndim(w) == 0 else w
+    """Angle(s) ``x`` [rad] wrapped to (-pi, pi] (:func:`wrap`)."""
+    return wrap(x)  # type: ignore[no-any-return]
 
 
 def difference(robot: Robot, a: NDArray[np.float64], b: NDArray[np.float64]
                ) -> NDArray[np.float64]:
-    """``a - b`` (dof,) with revolute differences wrapped to (-pi, pi]."""
+    """``a - b`` (dof,) with revolute differences wrapped to [-pi, pi) (:func:`wrap`)."""
     d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
     rev = robot.revolute
-    d[..., rev] = np.remainder(d[..., rev] + math.pi, _TWO_PI) - math.pi
+    d[..., rev] = wrap(d[..., rev], "[-pi, pi)")
     return d
 
 
@@ -98,8 +145,8 @@ def wrap_into_limits(robot: Robot, q: NDArray[np.float64]) -> NDArray[np.float64
     if not free.any() and bool(np.all((q >= lo - _SLACK) & (q <= hi + _SLACK))):
         return np.array(q, dtype=float)  # the common case: nothing to wrap
     fin_lo, fin_hi = np.isfinite(lo), np.isfinite(hi)
-    wrap = free & ((q <= -math.pi) | (q > math.pi))
-    out = np.where(wrap, math.pi - np.mod(math.pi - q, _TWO_PI), q)  # to (-pi, pi]
+    turn = free & ((q <= -math.pi) | (q > math.pi))
+    out = np.where(turn, wrap(q), q)  # to (-pi, pi]
     outside = rev & ~free & ((q < lo - _SLACK) | (q > hi + _SLACK))
     if outside.any():
         with np.errstate(invalid="ignore"):

@@ -360,6 +360,43 @@ def test_wrap_into_limits():
         np.testing.assert_allclose(r.fk(wrap_into_limits(r, qq)), r.fk(qq), atol=1e-12)
 
 
+def test_wrap_is_one_rule_for_numbers_arrays_and_casadi_on_both_intervals():
+    import casadi as ca
+
+    from optik import joints
+    from optik.tasks import JointTask, PostureTask
+
+    x = np.array([-3 * np.pi, -np.pi, -np.pi + 1e-9, -1.0, 0.0, 2.0, np.pi, np.pi + 1e-9,
+                  7.5, -1e3, 1e3])
+    sx = ca.SX.sym("x")
+    for interval, lo_closed in (("(-pi, pi]", False), ("[-pi, pi)", True)):
+        w = joints.wrap(x, interval)
+        assert w.shape == x.shape
+        assert np.all(w >= -np.pi if lo_closed else w > -np.pi)
+        assert np.all(w < np.pi if lo_closed else w <= np.pi)
+        np.testing.assert_allclose(np.cos(w), np.cos(x), atol=1e-12)  # the same angle
+        np.testing.assert_allclose(np.sin(w), np.sin(x), atol=1e-12)
+        f = ca.Function("w", [sx], [joints.wrap(sx, interval)])
+        symbolic = np.array([float(f(v)) for v in x])
+        np.testing.assert_allclose(symbolic, w, atol=1e-12)  # one rule, compiled or not
+        assert joints.wrap(float(x[-1]), interval) == pytest.approx(w[-1])
+    assert joints.wrap(np.pi) == np.pi and joints.wrap(-np.pi) == np.pi
+    assert joints.wrap(np.pi, "[-pi, pi)") == -np.pi
+    assert joints.wrap_angle(x).tolist() == joints.wrap(x).tolist()  # the public alias
+    with pytest.raises(optik.InvalidInputError, match=r"\(-pi, pi\]"):
+        joints.wrap(1.0, "[0, 2pi)")
+    # every use: the differences, the joint tasks' compiled errors, the limits' wrapping
+    r = robots.load("ur5")
+    rng = np.random.default_rng(3)
+    q = r.random_configurations(1, rng=rng)[0]
+    q_ref = q + rng.uniform(-20, 20, r.dof)
+    d = joints.difference(r, q_ref, q)
+    np.testing.assert_array_equal(d, joints.wrap(q_ref - q, "[-pi, pi)"))
+    np.testing.assert_allclose(PostureTask(q_ref).evaluate(r, q)[0], d, atol=1e-12)
+    e = JointTask(0, float(q_ref[0])).evaluate(r, q)[0]
+    np.testing.assert_allclose(e, [d[0]], atol=1e-12)
+
+
 def test_failed_runs_return_the_best_iterate():
     r = robots.load("planar2r")
     res = optik.solve(r, [3.0, 0.5], method="newton", q0=[0.3, 0.2], max_iter=100)

@@ -18,6 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .._validate import as_array
 from ..exceptions import InvalidInputError
+from ..joints import wrap
 from .base import (
     _BIG,
     Expressions,
@@ -36,12 +37,11 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["DampingTask", "JointTask", "PostureTask"]
 
-_TWO_PI = 2.0 * math.pi
 
 
 def _wrap(d: Any) -> Any:
     """Symbolic ``d`` wrapped to [-pi, pi) (the rule of :func:`optik.joints.difference`)."""
-    return d - _TWO_PI * ca.floor((d + math.pi) / _TWO_PI)
+    return wrap(d, "[-pi, pi)")
 
 
 def _per_joint(w: NDArray[np.float64], robot: Robot, name: str) -> NDArray[np.float64]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import platform
 import sys
@@ -47,8 +48,8 @@ def environment() -> str:
     return "\n".join(lines)
 
 
-def per_call(fn: Callable[[], object], *, repeat: int = 5, min_time: float = 0.2) -> float:
-    """Median over ``repeat`` runs of the time per call [s], each run >= ``min_time``."""
+def _calls_per_run(fn: Callable[[], object], min_time: float) -> int:
+    """How many calls of ``fn`` (called once first: warm) take about ``min_time`` [s]."""
     fn()
     n = 1
     while True:
@@ -59,7 +60,12 @@ def per_call(fn: Callable[[], object], *, repeat: int = 5, min_time: float = 0.2
         if dt >= min_time / 4:
             break
         n *= 4
-    n = max(1, int(n * (min_time / max(dt, 1e-9))))
+    return max(1, int(n * (min_time / max(dt, 1e-9))))
+
+
+def per_call(fn: Callable[[], object], *, repeat: int = 5, min_time: float = 0.2) -> float:
+    """Median over ``repeat`` runs of the time per call [s], each run >= ``min_time``."""
+    n = _calls_per_run(fn, min_time)
     runs = []
     for _ in range(repeat):
         t = time.perf_counter()
@@ -67,6 +73,26 @@ def per_call(fn: Callable[[], object], *, repeat: int = 5, min_time: float = 0.2
             fn()
         runs.append((time.perf_counter() - t) / n)
     return float(np.median(runs))
+
+
+def interleaved(fns: dict[str, Callable[[], object]], *, repeat: int = 15,
+                min_time: float = 0.02) -> dict[str, float]:
+    """The best time per call [s] of each of ``fns`` over ``repeat`` interleaved runs.
+
+    Each run of each function lasts about ``min_time``; the runs of the functions alternate,
+    so that a change of the machine's load hits all of them alike, and the minimum is the
+    figure least disturbed by the other processes of a shared machine.
+    """
+    counts = {k: _calls_per_run(fn, min_time) for k, fn in fns.items()}
+    best = dict.fromkeys(fns, math.inf)
+    for _ in range(repeat):
+        for k, fn in fns.items():
+            n = counts[k]
+            t = time.perf_counter()
+            for _ in range(n):
+                fn()
+            best[k] = min(best[k], (time.perf_counter() - t) / n)
+    return best
 
 
 def serve(worker: object) -> None:

@@ -194,6 +194,13 @@ class Robot:
         # the validated fast calls of fk / jacobian / fk_jacobian, by (kind, frame, reference)
         # (see CompiledFunction.checked): one C call that checks q and evaluates
         self._fast: dict[tuple, Callable[[Any], Any]] = {}
+        # the same for the default frame (and the world reference): attributes, no lookup
+        self._fk_tip: Callable[[Any], Any] = _unbound
+        self._jacobian_tip: Callable[[Any], Any] = _unbound
+        self._fk_jacobian_tip: Callable[[Any], Any] = _unbound
+        self._fk_batch_tip: Callable[[Any], Any] = _unbound
+        # the compiled LM solvers of the tip, [position, pose] (optik.solvers.lm.method)
+        self._default_ik: list[Any] = [None, None]
         self._objects: dict[tuple, Any] = {}  # see cached()
         self._object_locks: dict[tuple, threading.Lock] = {}
         self._objects_lock = threading.Lock()
@@ -977,9 +984,14 @@ class Robot:
             NonFiniteError: ``q`` contains NaN or inf.
             FrameNotFoundError: Unknown frame (the message lists the valid ones).
         """
-        r = self._fast.get(("fk", frame, None), _unbound)(q) if type(frame) in _NAMES else None
-        if r is not None:  # the validated fast call (see _single)
-            return r  # type: ignore[no-any-return]
+        if frame is None:
+            r = self._fk_tip(q)  # the validated fast call (see _single)
+            if r is not None:
+                return r  # type: ignore[no-any-return]
+        elif type(frame) is str:
+            r = self._fast.get(("fk", frame, None), _unbound)(q)
+            if r is not None:
+                return r  # type: ignore[no-any-return]
         if _batched(q):
             return self.fk_batch(q, frame)
         qa = as_configuration(q, self.dof)
@@ -996,8 +1008,8 @@ class Robot:
             reference: ``"world"`` (base-frame coordinates, velocity of the frame origin) or
                 ``"local"`` (body Jacobian, the frame's own coordinates).
         """
-        r = (self._fast.get(("jacobian", frame, reference), _unbound)(q)
-             if type(frame) in _NAMES and type(reference) is str else None)
+        r = (self._jacobian_tip(q) if frame is None and type(reference) is str
+             and reference == "world" else self._named_fast("jacobian", frame, reference, q))
         if r is not None:  # the validated fast call (see _single)
             return r  # type: ignore[no-any-return]
         if _batched(q):
@@ -1012,8 +1024,8 @@ class Robot:
 
         An (N, dof) ``q`` gives (N, 4, 4) and (N, 6, dof), as :meth:`fk_jacobian_batch`.
         """
-        r = (self._fast.get(("fk_jacobian", frame, reference), _unbound)(q)
-             if type(frame) in _NAMES and type(reference) is str else None)
+        r = (self._fk_jacobian_tip(q) if frame is None and type(reference) is str
+             and reference == "world" else self._named_fast("fk_jacobian", frame, reference, q))
         if r is not None:  # the validated fast call (see _single)
             return r  # type: ignore[no-any-return]
         if _batched(q):
@@ -1022,6 +1034,12 @@ class Robot:
         kind = "fk_jacobian" if self._jac_kind(reference) == "jacobian" else "fk_jacobian_local"
         return self._single("fk_jacobian", frame, reference, kind,  # type: ignore[return-value]
                             qa)
+
+    def _named_fast(self, entry: str, frame: Any, reference: Any, q: Any) -> Any:
+        """The validated fast call of ``entry`` for another frame or reference, or None."""
+        if type(frame) in _NAMES and type(reference) is str:
+            return self._fast.get((entry, frame, reference), _unbound)(q)
+        return None
 
     def _single(self, entry: str, frame: str | None, reference: str | None, kind: str,
                 qa: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
@@ -1035,12 +1053,27 @@ class Robot:
         out = cf(qa)
         if cf.checked is not None and (frame is None or type(frame) is str):
             self._fast[(entry, frame, reference)] = cf.checked
+            if frame is None and reference in (None, "world"):
+                setattr(self, f"_{entry}_tip", cf.checked)
         return out
 
     def fk_batch(self, q: ArrayLike, frame: str | None = None) -> NDArray[np.float64]:
-        """Poses for (N, dof) configurations: returns (N, 4, 4)."""
+        """Poses for (N, dof) configurations: returns (N, 4, 4).
+
+        For the default frame, a float64 (N, dof) array with N >= 1 takes one validated C
+        call (shape, dtype and finiteness checked in C: the loop and the result built
+        there); anything else, or another frame, the checked Python path (the same values).
+        """
+        if frame is None:
+            r = self._fk_batch_tip(q)
+            if r is not None:
+                return r  # type: ignore[no-any-return]
         qa = as_configurations(q, self.dof)
-        return self.function("fk", frame).batch(qa)[0]
+        cf = self.function("fk", frame)
+        out = cf.batch(qa)[0]
+        if frame is None and cf.checked_batch is not None:
+            self._fk_batch_tip = cf.checked_batch
+        return out
 
     def jacobian_batch(
         self, q: ArrayLike, frame: str | None = None, reference: Reference = "world"

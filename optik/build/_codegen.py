@@ -16,6 +16,7 @@ from . import _tape
 
 __all__ = [
     "EXT_PRELUDE",
+    "checked_batch_entry",
     "checked_entry",
     "entry_point",
     "external_unit",
@@ -285,6 +286,77 @@ static PyObject* {n}_optik_q(PyObject* self, PyObject* const* args, Py_ssize_t n
   for (i = 0; i < {m}; ++i) acc += in[0][i] * 0x1p-600;
   if (!isfinite(acc)) Py_RETURN_NONE;
   if ({n}_optik_eval(in, outs)) goto fail;
+  r = {ret};
+  {tail}
+fail:
+  for (i = 0; i < {n_out}; ++i) Py_XDECREF(outs[i]);
+  return NULL;
+}}
+""" + checked_batch_entry(f)
+
+
+def checked_batch_entry(f: ca.Function) -> str:
+    """The validated batch call ``<name>_optik_Q(Q)`` of a function of one column input.
+
+    For a float64 numpy array ``Q`` of shape (N, m), N >= 1, m the input's length, with
+    finite entries (any strides), it evaluates every row in one C loop and returns the
+    outputs stacked, (N, *shape) each (the shapes of the single call); for anything else it
+    returns ``None`` and computes nothing (the caller's full validation says what is wrong).
+    Static work arrays: it runs with the GIL held.
+    """
+    n = f.name()
+    n_out = f.n_out()
+    m = f.numel_in(0)
+    numel = ", ".join(str(f.numel_out(i)) for i in range(n_out))
+    ret = "outs[0]" if n_out == 1 else "PyTuple_Pack(" + str(n_out) + ", " + ", ".join(
+        f"outs[{i}]" for i in range(n_out)) + ")"
+    tail = "return r;" if n_out == 1 else (
+        f"for (i = 0; i < {n_out}; ++i) Py_DECREF(outs[i]);\n  return r;")
+    return f"""
+static PyObject* {n}_optik_Q(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {{
+  static const npy_intp numel[{n_out}] = {{{numel}}};
+  casadi_real qbuf[{m}];
+  const casadi_real* in[1];
+  casadi_real* out[{n_out}];
+  casadi_real* data[{n_out}];
+  PyObject* outs[{n_out}] = {{0}};
+  PyArrayObject* a;
+  PyObject* r;
+  const char* base;
+  npy_intp N, k, s0, s1, dims[3];
+  Py_ssize_t i, j;
+  double acc = 0.0;
+  (void)self;
+  if (nargs != 1 || !PyArray_CheckExact(args[0])) Py_RETURN_NONE;
+  a = (PyArrayObject*)args[0];
+  if (PyArray_TYPE(a) != NPY_DOUBLE || !PyArray_ISNOTSWAPPED(a) || PyArray_NDIM(a) != 2
+      || PyArray_DIM(a, 1) != {m} || PyArray_DIM(a, 0) < 1)
+    Py_RETURN_NONE;
+  N = PyArray_DIM(a, 0);
+  base = (const char*)PyArray_DATA(a);
+  s0 = PyArray_STRIDE(a, 0);
+  s1 = PyArray_STRIDE(a, 1);
+  /* finite entries: a sum of the entries scaled by 2^-600 is finite exactly then */
+  for (k = 0; k < N; ++k)
+    for (j = 0; j < {m}; ++j) acc += *(const double*)(base + k * s0 + j * s1) * 0x1p-600;
+  if (!isfinite(acc)) Py_RETURN_NONE;
+  for (i = 0; i < {n_out}; ++i) {{
+    dims[0] = N;
+    dims[1] = {n}_optik_dims[i][0];
+    dims[2] = {n}_optik_dims[i][1];
+    outs[i] = PyArray_SimpleNew({n}_optik_nd[i] + 1, dims, NPY_DOUBLE);
+    if (!outs[i]) goto fail;
+    data[i] = (casadi_real*)PyArray_DATA((PyArrayObject*)outs[i]);
+  }}
+  in[0] = qbuf;
+  for (k = 0; k < N; ++k) {{
+    for (j = 0; j < {m}; ++j) qbuf[j] = *(const double*)(base + k * s0 + j * s1);
+    for (i = 0; i < {n_out}; ++i) out[i] = data[i] + k * numel[i];
+    if ({n}_optik_rm_(in, out, {n}_optik_iw, {n}_optik_w)) {{
+      PyErr_SetString(PyExc_FloatingPointError, "batch evaluation of {n} failed");
+      goto fail;
+    }}
+  }}
   r = {ret};
   {tail}
 fail:

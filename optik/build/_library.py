@@ -197,8 +197,8 @@ def build(functions: ca.Function | Sequence[ca.Function], *, extra_c: str = "",
         src = body
         if b == "extension":
             entries = [(n, f"{n}_optik_call") for n in names] + [(m, m) for m in methods]
-            entries += [(f"{f.name()}_optik_q", f"{f.name()}_optik_q") for f in fs
-                        if _codegen.has_checked_entry(f)]
+            entries += [(f"{f.name()}_optik_{x}", f"{f.name()}_optik_{x}") for f in fs
+                        if _codegen.has_checked_entry(f) for x in ("q", "Q")]
             src = body + _codegen.module_def(module, entries)
         path = _cache.library_path(label, material)
         lib = _libraries.get(key)
@@ -333,6 +333,8 @@ class CompiledFunction:
             output (the tuple of outputs when several), and returns ``None`` without
             evaluating for anything else (the caller's own validation then says why);
             ``None`` on the other paths.
+        checked_batch: The same for (N, dof) float64 arrays, N >= 1 (one C loop, the
+            outputs stacked, each (N, *shape)), or ``None``.
     """
 
     def __init__(self, f: ca.Function, *, compile: bool = True,
@@ -355,6 +357,7 @@ class CompiledFunction:
         self.backend = "casadi"
         self.entry: str | None = None
         self.checked: Callable[[Any], Any] | None = None
+        self.checked_batch: Callable[[Any], Any] | None = None
         self._maps: dict[int, ca.Function] = {}
 
     def __repr__(self) -> str:
@@ -401,6 +404,7 @@ class CompiledFunction:
         self.entry = "extension" if ext is not None else "ctypes"
         if ext is not None and ext is raw_ext:
             self.checked = lib.method(name + "_optik_q")
+            self.checked_batch = lib.method(name + "_optik_Q")
         if ext is None:
             # Persistent single-call buffers, C-ordered, of the functions' own shapes.
             self._in_bufs = [np.zeros((r,) if c == 1 else (r, c)) for r, c in self._in_shapes]

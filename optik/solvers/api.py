@@ -24,6 +24,7 @@ from .batch import batch_starts, batch_targets, check_workers, empty_batch
 from .collision import COLLISION_KEYS, refuse
 from .lm import OPTIONS as LM_OPTIONS
 from .lm import solve_batch_lm
+from .lm.method import solve_default
 from .result import BatchResult, IKResult, finish, wrap_unlimited
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -153,6 +154,10 @@ def solve(robot: Robot, target: ArrayLike, *, method: str = "auto",
         GeometryError: A bad ``scene`` (``NoCollisionGeometryError``: a robot without
             collision geometry asked for collision avoidance).
     """
+    if not options and (method == "auto" or method == "lm") and type(robot) is Robot:
+        res = solve_default(robot, target, q0, method)  # the thin path, or None
+        if res is not None:
+            return res
     m = registry.get(method)
     if options and not COLLISION_KEYS.isdisjoint(options) and "scene" not in m.options:
         options = refuse(method, options)

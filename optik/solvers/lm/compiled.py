@@ -192,6 +192,10 @@ class CompiledIK:
         # and the solver must not keep the robot alive (it would never leave the cache)
         self._robot = weakref.ref(robot)
         self.dof = robot.dof
+        # for the default solve's thin path (method.solve_default): the default start, built
+        # on first use, and whether any revolute joint is unlimited (its answer then wrapped)
+        self._default_start: NDArray[np.float64] | None = None
+        self._free = True if robot._free_revolute.any() else None
         name = robot.tip if frame is None else robot.model.check_frame(frame)
         if name is None:
             raise InvalidInputError(f"robot {robot.name!r} has several end frames "
@@ -362,7 +366,10 @@ def compiled_ik(robot: Robot, frame: str | None = None, kind: str = "pose") -> C
     Kept by :meth:`Robot.cached` (key ``("lm", frame, kind)``): it lives as long as the
     robot; the solver refers to the robot weakly.
     """
-    return robot.cached(("lm", frame, kind), lambda: CompiledIK(robot, frame, kind))
+    solver = robot.cached(("lm", frame, kind), lambda: CompiledIK(robot, frame, kind))
+    if frame is None:  # the default solve's thin path reads it as an attribute, no lookup
+        robot._default_ik[kind == "pose"] = solver
+    return solver
 
 
 def cached(robot: Robot, frame: str | None, kind: str) -> CompiledIK | None:

@@ -29,7 +29,7 @@ from .. import options as op
 from ..collision import COLLISION_OPTIONS, INFEASIBLE_AFTER, judge, requirement
 from ..reach import settle_unreachable_at
 from ..registry import Method, register
-from ..result import BatchResult, History, IKResult, Status
+from ..result import BatchResult, History, IKResult, Status, finish
 from .compiled import _N_STATS, DIRECT_BUDGET, CompiledIK, cached, compiled_ik
 
 if TYPE_CHECKING:
@@ -152,6 +152,57 @@ def solve_with(solver: CompiledIK, target: ArrayLike, td: FArr, start: FArr,
         settle_unreachable_at(solver.robot, res, td[[3, 7, 11]] if solver.tdim == 16 else td,
                               frame=solver.frame, tol=opts["tol"])
     return res
+
+
+_DEFAULT_ARGS: tuple | None = None  # the C loop's arguments of the default options
+_POSE = (4, 4)
+
+
+def solve_default(robot: Robot, target: Any, q0: Any, requested: str) -> IKResult | None:
+    """``optik.solve(robot, target, q0=q0)`` without options, thin, or ``None``.
+
+    For a float64 (4, 4) or (3,) ndarray target, ``q0`` None or a C-contiguous float64
+    (dof,) ndarray, and the tip's compiled solver built before (its extension entry): the
+    compiled loop's one call (it checks the target and the start in C) and the result, with
+    no option validation and no cache lookup. ``None`` for anything else (and for input the
+    C check refuses): then the full path runs, and says what is wrong. The same answer as
+    the full path, bit for bit (tested).
+    """
+    global _DEFAULT_ARGS
+    t0 = time.perf_counter()
+    if type(target) is not np.ndarray or target.dtype.char != "d":
+        return None
+    shape = target.shape
+    solver = robot._default_ik[shape == _POSE] if shape == _POSE or shape == (3,) else None
+    if solver is None or solver._call is None:
+        return None
+    if q0 is None:
+        start = solver._default_start
+        if start is None:
+            start = solver._default_start = default_start(robot)
+    elif type(q0) is np.ndarray and q0.dtype.char == "d" and q0.shape == (solver.dof,) \
+            and q0.flags.c_contiguous:
+        start = q0
+    else:
+        return None
+    args = _DEFAULT_ARGS
+    if args is None:
+        d = OPTIONS.validate({}, method="lm")
+        args = _DEFAULT_ARGS = (d["max_iter"], d["restarts"] + 1, d["tol"], d["tol_angle"],
+                                d["timeout"], d["seed"], MODES[d["select"]], d["tol"])
+    td = target.reshape(-1) if target.flags.c_contiguous else np.ascontiguousarray(
+        target).reshape(-1)
+    q, st = solver._call(td, start, *args[:7], solver.params)
+    stats = st.tolist()
+    if stats[0] == 3 or not math.isfinite(stats[3] + stats[4]):
+        return None  # refused (the full path raises precisely) or huge: the full path
+    res = _result(q, stats, start, t0)
+    if not res.success:  # a target beyond the reach bound: unreachable, proven
+        settle_unreachable_at(robot, res, td[[3, 7, 11]] if solver.tdim == 16 else td,
+                              frame=solver.frame, tol=args[7])
+    if requested == "auto":
+        res.info["requested"] = "auto"
+    return res if solver._free is None else finish(robot, res)
 
 
 def _errors(solver: CompiledIK, td: FArr, q: FArr) -> tuple[float, float]:

@@ -445,6 +445,16 @@ def test_track_batch_rows_equal_single_tracks(panda):
     assert abs(r1.orientation_error[2, -1]
                - optik.spatial.angle_between(Tq[:3, :3], targets[-1, 2, :3, :3])) <= 1e-9
     assert np.all(r1.q >= panda.lower - 1e-9) and np.all(r1.q <= panda.upper + 1e-9)
+    # limits that read the previous velocity: the Python step, each run from its own
+    acc = optik.DiffIK(panda, [optik.FrameTask(targets[0, 0], gain=20.0)], limits=[
+        JointPositionLimit(), JointVelocityLimit(), optik.JointAccelerationLimit(20.0)])
+    ra = acc.track_batch(Q0[1:4], targets[:6, 1:4], dt)
+    assert not _uses_c(acc)
+    for i in range(3):
+        one = acc.track(Q0[1 + i], lambda t, i=i: targets[round(t / dt), 1 + i], dt, steps=5,
+                        feedforward=False)
+        acc.previous_velocity = None
+        np.testing.assert_array_equal(ra.q[i], one.q)
     with pytest.raises(optik.InvalidInputError, match="targets"):
         ik.track_batch(Q0, targets[0], dt)
     with pytest.raises(optik.ShapeError):

@@ -24,6 +24,7 @@ from .batch import batch_starts, batch_targets, check_workers, empty_batch
 from .collision import COLLISION_KEYS, refuse
 from .lm import OPTIONS as LM_OPTIONS
 from .lm import solve_batch_lm
+from .lm.method import solve_default
 from .result import BatchResult, IKResult, finish, wrap_unlimited
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -57,6 +58,11 @@ def method_options(method: str, *, all_solutions: bool = False) -> dict[str, Any
     m = registry.get(method)
     spec = (m.all_options or m.options) if all_solutions else m.options
     return dict(spec.defaults)
+
+
+def _no_thin(target: Any, q0: Any) -> None:
+    """The thin path of the closed forms of a robot without one: nothing (``_install``)."""
+    return None
 
 
 def _check_robot(robot: Any) -> Robot:
@@ -153,6 +159,14 @@ def solve(robot: Robot, target: ArrayLike, *, method: str = "auto",
         GeometryError: A bad ``scene`` (``NoCollisionGeometryError``: a robot without
             collision geometry asked for collision avoidance).
     """
+    if method == "analytic" and not options:  # the thin path: one C call (analytic.method)
+        res = getattr(robot, "_analytic_one", _no_thin)(target, q0)
+        if res is not None:
+            return res  # type: ignore[no-any-return]
+    if not options and (method == "auto" or method == "lm") and type(robot) is Robot:
+        res = solve_default(robot, target, q0, method)  # the thin path, or None
+        if res is not None:
+            return res
     m = registry.get(method)
     if options and not COLLISION_KEYS.isdisjoint(options) and "scene" not in m.options:
         options = refuse(method, options)
@@ -184,6 +198,10 @@ def solve_all(robot: Robot, target: ArrayLike, *, method: str,
     Raises:
         SolverNotFoundError: Unknown method, or one that returns a single solution only.
     """
+    if method == "analytic" and not options:  # the thin path: one C call (analytic.method)
+        out = getattr(robot, "_analytic_all", _no_thin)(target, q0)
+        if out is not None:
+            return out  # type: ignore[no-any-return]
     m = registry.get(method)
     if m.run_all is None:
         from ..exceptions import SolverNotFoundError

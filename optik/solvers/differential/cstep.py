@@ -317,14 +317,17 @@ def _batch_targets(ik: Any, targets: Any, N: int) -> np.ndarray | None:
 
 
 def rows(ik: Any, Qa: np.ndarray, dt: float, T: np.ndarray | None, workers: int, *,
-         hold: bool) -> tuple[np.ndarray, list[str] | None]:
+         hold: bool, previous: np.ndarray | None = None
+         ) -> tuple[np.ndarray, list[str] | None]:
     """``(V (N, dof), statuses)``: the steps of the rows of ``Qa`` (checked, C-contiguous).
 
     The C loop where it applies; every other row through the DiffIK's own step, one by one:
     ``ik.step`` (``hold`` false: a failed row raises its
     :class:`~optik.exceptions.InfeasibleStepError`; ``statuses`` None), or the step of
     :meth:`~optik.DiffIK.track` (``hold``: a failed row commands 0, ``statuses[i]`` each
-    row's QP status). The tasks and ``ik.previous_velocity`` are left as they were.
+    row's QP status). Each such row starts from ``ik.previous_velocity`` as it was, or from
+    ``previous[i]`` (N, dof) when given (the C loop runs only where nothing reads it). The
+    tasks and ``ik.previous_velocity`` are left as they were.
     """
     N = Qa.shape[0]
     V = np.zeros((N, ik._dof))
@@ -359,6 +362,10 @@ def rows(ik: Any, Qa: np.ndarray, dt: float, T: np.ndarray | None, workers: int,
                 for i in left.tolist():
                     if task is not None and T is not None:
                         task.target = T[i]
+                    if previous is not None:  # the row's own state (an acceleration limit
+                        ik._v_prev = previous[i].copy()  # reads the previous velocity)
+                    elif v_prev is not None:  # every row from the same state
+                        ik._v_prev = v_prev
                     if sts is None:
                         V[i] = ik.step(Qa[i], dt)
                         continue

@@ -482,13 +482,15 @@ def run_batch(ik: Any, Q0: FArr, targets: FArr, dt: float, *, workers: int, tol:
     sts = np.full((N, K), "optimal", dtype=object)
     fk = ik.robot.function("fk", task.frame)
     Q = Q0.copy()
+    V = np.tile(ik._v_prev, (N, 1))  # each run's previous velocity, as track carries it
     for k in range(K + 1):
         qs[:, k] = Q
         Tq = fk.batch(Q)[0]
         pe[:, k], oe[:, k] = _pose_errors(task, Tq, targets[k])
         if k == K:
             break
-        V, st = cstep.rows(ik, Q, dt, np.ascontiguousarray(targets[k]), workers, hold=True)
+        V, st = cstep.rows(ik, Q, dt, np.ascontiguousarray(targets[k]), workers, hold=True,
+                           previous=V)
         qd[:, k] = V
         if st is not None and any(x != "optimal" for x in st):
             sts[:, k] = st

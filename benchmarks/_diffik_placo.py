@@ -8,7 +8,8 @@ pinned, a soft frame task of weights 1/1, a soft joints task of weight ``posture
 ``q_ref``, joint and velocity limits); ``{"velocities": {qs, targets}}`` returns PlaCo's joint
 velocity at each state and target (the QP check; its ``solve`` gives the displacement of the
 step, the velocity times ``dt``); ``{"time": {qs, targets, mode, min_time}}``
-returns the median µs per step over the states (``mode`` ``"fixed"``: the first target;
+returns the median µs per step over the states, wall and this thread's CPU time (``mode``
+``"fixed"``: the first target;
 ``"retarget"``: a new target each step, the setter included). A step is: the joint positions
 set, ``update_kinematics()``, ``solve(False)``. Imports neither optik nor numpy's random.
 """
@@ -61,10 +62,10 @@ class Worker:
         frame, step = self.frame, self._step
         frame.T_world_frame = Ts[0]
         n = len(Q)
-        runs = []
+        runs, cpu = [], []
         t_end = time.perf_counter() + min_time
         while time.perf_counter() < t_end or len(runs) < 3:
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.thread_time()
             if mode == "fixed":
                 for q in Q:
                     step(q)
@@ -73,7 +74,8 @@ class Worker:
                     frame.T_world_frame = T
                     step(q)
             runs.append((time.perf_counter() - t) / n * 1e6)
-        return {"us": float(np.median(runs))}
+            cpu.append((time.thread_time() - c) / n * 1e6)
+        return {"us": float(np.median(runs)), "cpu_us": float(np.median(cpu))}
 
 
 if __name__ == "__main__":

@@ -24,9 +24,12 @@ position limits (gain 1) and velocity limits, PlaCo's 1e-8 regularisation as opt
 1 / dt``. The joint velocities of both are compared on 200 seeded states before any timing
 (they must agree to 1e-6), then ``ik.step(q, dt)`` and PlaCo's step (joint positions set,
 ``update_kinematics()``, ``solve(False)``) are timed in turn, round-robin, with a fixed target
-and with a new target each step; the table gives the medians and optik / PlaCo. Then the
-steps per second of ``ik.step_batch`` for N = 1, 100 and 10,000 on 1 and 2 threads (each row
-first checked equal to a single step).
+and with a new target each step; the table gives the medians and optik / PlaCo, in wall time
+and in each side's thread CPU time (which the other processes of a loaded machine do not
+inflate; the load average is printed). Then the steps per second of ``ik.step_batch`` for
+N = 1, 100 and 10,000 on 1 and 2 threads, wall and per CPU second (each row first checked
+equal to a single step, and 1 worker equal to 2), and of ``ik.track_batch`` (2,000 runs of
+50 steps).
 
 Part 2, IK to convergence: ``optik.solve(robot, T, method="qp", backend=b, restarts=20)`` on
 N seeded reachable Panda poses (the FK of random configurations within the limits), tight
@@ -164,9 +167,11 @@ def pink_steps(backends: list[str], seed: int, mode: str
     return out
 
 
-def batch_rates(sizes: tuple[int, ...], min_time: float) -> dict[str, float]:
+def batch_rates(sizes: tuple[int, ...], min_time: float) -> dict[str, dict[str, float]]:
     """Steps per second of ``ik.step_batch`` (Panda, frame + posture, default limits, a new
-    target per row) for each N, on 1 and 2 threads; rows checked against single steps."""
+    target per row) for each N, on 1 and 2 threads, wall and per CPU second (the process's
+    CPU time over every thread: what the rows cost, whatever else runs on the machine);
+    rows checked against single steps, the same for any worker count."""
     robot = optik.robots.load("panda")
     rng = np.random.default_rng(5)
     nmax = max(sizes)
@@ -179,12 +184,43 @@ def batch_rates(sizes: tuple[int, ...], min_time: float) -> dict[str, float]:
         ik.tasks[0].target = T[i]
         if not np.array_equal(V[i], ik.step(Q[i], DT)):
             raise SystemExit(f"step_batch row {i} differs from step")
+    if not np.array_equal(ik.step_batch(Q[:999], DT, targets=T[:999], workers=1),
+                          ik.step_batch(Q[:999], DT, targets=T[:999], workers=2)):
+        raise SystemExit("step_batch differs between 1 and 2 workers")
     out = {}
     for n in sizes:
         for w in (1, 2):
-            t = per_call(lambda n=n, w=w: ik.step_batch(Q[:n], DT, targets=T[:n], workers=w),
-                         repeat=3, min_time=min_time)
-            out[f"N={n}, {w} thread{'s' if w > 1 else ''}"] = n / t
+            def run(n=n, w=w) -> None:
+                ik.step_batch(Q[:n], DT, targets=T[:n], workers=w)
+
+            walls, cpus = [], []
+            for _ in range(3):
+                k = max(1, int(min_time * 2e5 / n))
+                t, c = time.perf_counter(), time.process_time()
+                for _ in range(k):
+                    run()
+                walls.append((time.perf_counter() - t) / k)
+                cpus.append((time.process_time() - c) / k)
+            out[f"N={n}, {w} thread{'s' if w > 1 else ''}"] = {
+                "wall": n / float(np.median(walls)), "cpu": n / float(np.median(cpus))}
+    return out
+
+
+def track_rate(n: int, steps: int) -> dict[str, float]:
+    """Steps per second of ``ik.track_batch`` (n runs of ``steps`` steps, 1 and 2 threads)."""
+    robot = optik.robots.load("panda")
+    rng = np.random.default_rng(6)
+    Q0 = robot.random_configurations(n, rng=rng)
+    Qg = np.clip(Q0 + rng.normal(0.0, 0.2, Q0.shape), robot.lower, robot.upper)
+    targets = np.stack([robot.fk_batch(Q0 + s * (Qg - Q0))
+                        for s in np.linspace(0.0, 1.0, steps + 1)])
+    ik = optik.DiffIK(robot, [optik.FrameTask(targets[0, 0], gain=1.0 / DT),
+                              optik.PostureTask(robot.q("middle"), weight=POSTURE)])
+    out = {}
+    for w in (1, 2):
+        t = time.perf_counter()
+        ik.track_batch(Q0, targets, DT, workers=w)
+        out[f"{w} thread{'s' if w > 1 else ''}"] = n * steps / (time.perf_counter() - t)
     return out
 
 
@@ -250,8 +286,10 @@ def placo_same_qp(python: str | None, rounds: int, min_time: float) -> dict | No
             raise SystemExit(f"optik and PlaCo pose different QPs (velocities differ by {gap})")
         out: dict = {"agreement": gap, "c_step": c_step, "placo": info["placo"]}
         Q, Ts = qs[:64], targets[:64]
+        load0 = os.getloadavg()[0]
         for mode in ("fixed", "retarget"):
-            runs: dict[str, list[float]] = {"optik": [], "placo": []}
+            runs: dict[str, list[float]] = {"optik": [], "placo": [], "optik_cpu": [],
+                                            "placo_cpu": []}
             k = [0]
 
             def one(mode=mode, k=k) -> None:
@@ -262,17 +300,44 @@ def placo_same_qp(python: str | None, rounds: int, min_time: float) -> dict | No
 
             frame.target = Ts[0]
             for _ in range(rounds):
-                runs["optik"].append(per_call(one, repeat=1, min_time=min_time) * 1e6)
-                runs["placo"].append(ask(time={"qs": Q.tolist(), "targets": Ts.tolist(),
-                                               "mode": mode, "min_time": min_time})["us"])
-            o, p = float(np.median(runs["optik"])), float(np.median(runs["placo"]))
-            out[mode] = {"optik_us": o, "placo_us": p, "ratio": o / p}
-        print(f"{'scenario':<24} {'optik us':>9} {'PlaCo us':>9} {'optik/PlaCo':>12}")
+                wall, cpu = wall_and_cpu(one, len(Q), min_time)
+                runs["optik"].append(wall)
+                runs["optik_cpu"].append(cpu)
+                theirs = ask(time={"qs": Q.tolist(), "targets": Ts.tolist(), "mode": mode,
+                                   "min_time": min_time})
+                runs["placo"].append(theirs["us"])
+                runs["placo_cpu"].append(theirs["cpu_us"])
+            med = {key: float(np.median(v)) for key, v in runs.items()}
+            out[mode] = {"optik_us": med["optik"], "placo_us": med["placo"],
+                         "ratio": med["optik"] / med["placo"], "optik_cpu_us": med["optik_cpu"],
+                         "placo_cpu_us": med["placo_cpu"],
+                         "cpu_ratio": med["optik_cpu"] / med["placo_cpu"]}
+        out["load"] = (load0, os.getloadavg()[0])
+        print(f"{'scenario':<24} {'optik us':>9} {'PlaCo us':>9} {'optik/PlaCo':>12} "
+              f"{'CPU us optik':>13} {'PlaCo':>7} {'CPU ratio':>10}")
         for mode in ("fixed", "retarget"):
             r = out[mode]
             print(f"{SCENARIOS[mode]:<24} {r['optik_us']:>9.2f} {r['placo_us']:>9.2f} "
-                  f"{r['ratio']:>12.2f}")
+                  f"{r['ratio']:>12.2f} {r['optik_cpu_us']:>13.2f} {r['placo_cpu_us']:>7.2f} "
+                  f"{r['cpu_ratio']:>10.2f}")
+        print(f"  (both sides: medians over runs of {len(Q)} steps; wall, and this thread's CPU "
+              f"time, which the other processes of a loaded machine do not inflate; load "
+              f"{out['load'][0]:.2f} -> {out['load'][1]:.2f})")
         return out
+
+
+def wall_and_cpu(fn: Callable[[], None], calls: int, min_time: float) -> tuple[float, float]:
+    """µs per call of ``fn``: the medians over runs of ``calls`` calls for ``min_time`` [s]
+    (at least 3 runs), wall and thread CPU -- as PlaCo's worker times its steps."""
+    runs, cpu = [], []
+    t_end = time.perf_counter() + min_time
+    while time.perf_counter() < t_end or len(runs) < 3:
+        t, c = time.perf_counter(), time.thread_time()
+        for _ in range(calls):
+            fn()
+        runs.append((time.perf_counter() - t) / calls * 1e6)
+        cpu.append((time.thread_time() - c) / calls * 1e6)
+    return float(np.median(runs)), float(np.median(cpu))
 
 
 def interleaved(fns: dict[str, Callable[[], None]], rounds: int) -> dict[str, float]:
@@ -334,10 +399,15 @@ def main(argv: list[str] | None = None) -> dict:
         return {"placo": same}
     print("\nstep_batch: Panda steps per second (frame + posture, default limits, a new target "
           "per row; rows equal to single steps)")
+    load0 = os.getloadavg()[0]
     rates = batch_rates((1, 100, 10_000) if not args.quick else (1, 100, 1000),
                         0.05 if args.quick else 0.3)
+    print(f"  {'':<22} {'wall steps/s':>13} {'per CPU second':>15}")
     for k, v in rates.items():
-        print(f"  {k:<22} {v:>12,.0f} steps/s")
+        print(f"  {k:<22} {v['wall']:>13,.0f} {v['cpu']:>15,.0f}")
+    tr = track_rate(200 if args.quick else 2000, 20 if args.quick else 50)
+    print("  track_batch (" + ", ".join(f"{k}: {v:,.0f}" for k, v in tr.items())
+          + f" steps/s); load {load0:.2f} -> {os.getloadavg()[0]:.2f}")
     robot = optik.robots.load("panda")
     qs = robot.random_configurations(64, rng=7)
     targets = [robot.fk(q) for q in robot.random_configurations(64, rng=8)]
@@ -373,7 +443,8 @@ def main(argv: list[str] | None = None) -> dict:
     for b, r in conv.items():
         print(f"{b:<10} {100 * r['success']:>10.2f} {r['median_ms']:>10.2f} "
               f"{r['p99_ms']:>10.2f}")
-    return {"placo": same, "batch": rates, "steps": part1, "convergence": conv}
+    return {"placo": same, "batch": rates, "track_batch": tr, "steps": part1,
+            "convergence": conv}
 
 
 if __name__ == "__main__":

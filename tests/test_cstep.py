@@ -490,3 +490,32 @@ def test_method_qp_iterates_the_c_step_with_the_python_answers(panda, monkeypatc
         if x.success:
             assert np.linalg.norm(T[:3, 3] - panda.fk(qs[i])[:3, 3]) <= 1e-6
             assert panda.within_limits(x.q)
+
+
+def test_step_batch_takes_the_targets_the_setter_takes_as_they_are(panda):
+    """The C loop's rigidity check (cstep.c cs_rigid) decides as FrameTask.target's fast
+    check: poses near its tolerance, a -0.0 in the last row, each row as the setter has it."""
+    rng = np.random.default_rng(50)
+    Q = panda.random_configurations(24, rng=rng)
+    T = panda.fk_batch(panda.random_configurations(24, rng=rng))
+    for k in range(20):  # columns off orthonormal by 2e-7 ... 1.1e-6
+        T[k, :3, :3] *= 1.0 + (k + 1) * 5.5e-8
+    T[20, 3, :3] = -0.0
+    T[21, 3, 0] = 1e-300
+    ik = optik.DiffIK(panda, [optik.FrameTask(T[22], gain=20.0),
+                              optik.PostureTask(Q[0], weight=1e-3)])
+    ref = optik.DiffIK(panda, [optik.FrameTask(T[22], gain=20.0),
+                               optik.PostureTask(Q[0], weight=1e-3)])
+    _python_only(ref)
+    ok = []
+    for i in range(24):
+        try:
+            ref.tasks[0].target = T[i]
+        except optik.InvalidInputError:
+            continue
+        ok.append((i, ref.step(Q[i], 0.01)))
+    rows = [i for i, _ in ok]
+    assert 10 <= len(rows) < 24  # both sides of the tolerance
+    V = ik.step_batch(Q[rows], 0.01, targets=T[rows], workers=2)
+    for k, (i, v) in enumerate(ok):
+        _close(V[k], v, f"row {i}")

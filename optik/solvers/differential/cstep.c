@@ -216,11 +216,44 @@ typedef struct {
   const casadi_real *Hreg, *G, *h;
   casadi_real* out;             /* (N, CS_N) */
   signed char* status;          /* (N,): 0 solved here, 1 for the Python path */
+  cs_work* k;                   /* its work (kept in cs_pool), or NULL: one of its own */
 } cs_job;
+
+/* The work of each thread of a batch, kept from batch to batch (DAQP's workspace with it):
+   taken by one batch at a time (cs_pool_lock; a batch that finds it taken allocates its
+   own). Each thread's cs_work is a separate allocation: no two threads write a cache line. */
+static cs_work* cs_pool[64];
+static pthread_mutex_t cs_pool_lock = PTHREAD_MUTEX_INITIALIZER;
+
+static cs_work* cs_work_new(void) {
+  cs_work* k = (cs_work*)malloc(sizeof(cs_work));
+  if (k) k->daqp.ready = 0;
+  return k;
+}
+
+/* Whether the pose T (4, 4) is one FrameTask.target's fast check takes as it is (tasks/frame.py
+   _fast_pose, the same products in the same order): finite, the last row exactly [0, 0, 0, 1]
+   (no -0.0), the columns of R orthonormal within 0.999e-6, det R > 0. Any other row goes the
+   Python way (the setter's full check: its error, or its normalized copy). */
+static int cs_rigid(const casadi_real* T) {
+  const double tol = 0.999e-6;
+  double a = T[0], b = T[1], c = T[2], d = T[4], e = T[5], f = T[6], g = T[8], h = T[9],
+         i = T[10];
+  int k;
+  for (k = 0; k < 16; ++k)
+    if (!isfinite(T[k])) return 0;
+  if (T[12] != 0.0 || T[13] != 0.0 || T[14] != 0.0 || T[15] != 1.0 || signbit(T[12])
+      || signbit(T[13]) || signbit(T[14]))
+    return 0;
+  return fabs(a * a + d * d + g * g - 1.0) < tol && fabs(b * b + e * e + h * h - 1.0) < tol
+         && fabs(c * c + f * f + i * i - 1.0) < tol && fabs(a * b + d * e + g * h) < tol
+         && fabs(a * c + d * f + g * i) < tol && fabs(b * c + e * f + h * i) < tol
+         && a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) > 0.0;
+}
 
 static void* cs_rows(void* arg) {
   cs_job* j = (cs_job*)arg;
-  cs_work* k = (cs_work*)malloc(sizeof(cs_work));
+  cs_work* k = j->k ? j->k : cs_work_new();
   const casadi_real* in[CS_NIN];
   long r;
   int i;
@@ -228,18 +261,28 @@ static void* cs_rows(void* arg) {
     for (r = j->lo; r < j->hi; ++r) j->status[r] = 1;
     return 0;
   }
-  k->daqp.ready = 0;
   for (i = 0; i < CS_NIN; ++i) in[i] = j->in[i];
   for (r = j->lo; r < j->hi; ++r) {
     in[0] = j->Q + r * CS_N;
-    if (j->targets) in[j->tk] = j->targets + 16 * r;
+    if (j->targets) {
+      in[j->tk] = j->targets + 16 * r;
+      if (!cs_rigid(in[j->tk])) {
+        j->status[r] = 1;
+        continue;
+      }
+    }
     j->status[r] = (signed char)cs_solve(in, j->dt_inv, j->Hreg, j->G, j->h, k);
     if (!j->status[r]) memcpy(j->out + r * CS_N, k->x, sizeof(k->x));
   }
-  cs_daqp_drop(&k->daqp);
-  free(k);
+  if (!j->k) {
+    cs_daqp_drop(&k->daqp);
+    free(k);
+  }
   return 0;
 }
+
+/* The fewest rows a thread is started for (a thread costs about as much as tens of rows). */
+#define CS_MIN_ROWS 128
 
 /* N steps split over `workers` threads (the calling one included); each row is computed as
    one step is, so the answers do not depend on the split. 0, or 1 if a thread failed to
@@ -252,13 +295,16 @@ static int cs_batch(const casadi_real* const* in, const casadi_real* Q,
   pthread_t th[64];
   int started[64];
   long chunk;
-  int w;
+  int w, pooled;
   if (workers < 1) workers = 1;
   if (workers > 64) workers = 64;
-  if (workers > n) workers = n > 0 ? (int)n : 1;
+  if (workers > n / CS_MIN_ROWS) workers = n >= 2 * CS_MIN_ROWS ? (int)(n / CS_MIN_ROWS) : 1;
   chunk = (n + workers - 1) / workers;
+  pooled = pthread_mutex_trylock(&cs_pool_lock) == 0;
   for (w = 0; w < workers; ++w) {
     cs_job* j = jobs + w;
+    if (pooled && !cs_pool[w]) cs_pool[w] = cs_work_new();
+    j->k = pooled ? cs_pool[w] : 0;
     j->in = in, j->Q = Q, j->targets = targets, j->tk = tk, j->dt_inv = dt_inv;
     j->Hreg = Hreg, j->G = G, j->h = h, j->out = out, j->status = status;
     j->lo = w * chunk;
@@ -271,6 +317,7 @@ static int cs_batch(const casadi_real* const* in, const casadi_real* Q,
     if (started[w]) pthread_join(th[w], 0);
     else cs_rows(jobs + w);
   }
+  if (pooled) pthread_mutex_unlock(&cs_pool_lock);
   return 0;
 }
 

@@ -260,25 +260,6 @@ def resolve(ik: Any) -> tuple[Any, ...]:
             cs.batch)
 
 
-def _rigid(T: np.ndarray) -> np.ndarray:
-    """Per pose of (N, 4, 4), whether ``FrameTask.target``'s fast check takes it as it is.
-
-    That is: the last row exactly [0, 0, 0, 1], finite, R^T R = I within 0.999e-6, det R > 0.
-    """
-    finite = np.isfinite(T)
-    fin = finite.all(axis=(1, 2))
-    T = np.where(finite, T, 0.0)  # the rows with a non-finite entry fail by `fin`
-    R = T[:, :3, :3]
-    ortho = np.abs(np.matmul(R.transpose(0, 2, 1), R) - _EYE3).max(axis=(1, 2)) < 0.999e-6
-    last = T[:, 3]
-    return np.asarray(fin & ortho & (np.linalg.det(R) > 0.0) & (last == _LAST).all(axis=1)
-                      & ~np.signbit(last[:, :3]).any(axis=1), dtype=bool)
-
-
-_EYE3 = np.eye(3)
-_LAST = np.array([0.0, 0.0, 0.0, 1.0])
-
-
 def step_batch(ik: Any, Q: Any, dt: Any, *, targets: Any = None, workers: int = 1
                ) -> np.ndarray:
     """:meth:`optik.DiffIK.step_batch`: ``N`` steps in one C call where the C step applies.
@@ -289,13 +270,27 @@ def step_batch(ik: Any, Q: Any, dt: Any, *, targets: Any = None, workers: int = 
     """
     from ..._validate import as_configurations, period
 
-    Qa = np.ascontiguousarray(as_configurations(Q, ik._dof), dtype=float)
+    Qa = _taken(Q, ik._dof)
+    if Qa is None:
+        Qa = np.ascontiguousarray(as_configurations(Q, ik._dof), dtype=float)
     dt = period(dt)
     T = _batch_targets(ik, targets, Qa.shape[0])
     return rows(ik, Qa, dt, T, _workers(workers), hold=False)[0]
 
 
+def _taken(x: Any, n: int, tail: tuple[int, ...] = ()) -> np.ndarray | None:
+    """``x`` itself if it is a finite C-contiguous float64 (N, n, *tail) array, else None
+    (then checked in full: the error, or a converted copy)."""
+    if (type(x) is not np.ndarray or x.dtype.char != "d" or x.ndim != 2 + len(tail)
+            or x.shape[1] != n or x.shape[2:] != tail or not x.flags.c_contiguous):
+        return None
+    total = float(x.sum())
+    return x if total - total == 0.0 else None  # NaN for a NaN or inf entry (or overflow)
+
+
 def _workers(workers: Any) -> int:
+    if type(workers) is int and 1 <= workers <= 64:
+        return workers
     from ..._validate import count
 
     return count(workers, "workers", minimum=1, maximum=64)
@@ -313,6 +308,9 @@ def _batch_targets(ik: Any, targets: Any, N: int) -> np.ndarray | None:
         got = type(ik.tasks[0]).__name__ if ik.tasks else "no task"
         raise InvalidInputError("targets= sets tasks[0].target per row: tasks[0] must be "
                                 f"a FrameTask, got {got}")
+    T = _taken(targets, 4, (4,))
+    if T is not None and T.shape[0] == N:
+        return T
     return np.ascontiguousarray(as_array(targets, (N, 4, 4), "targets"), dtype=float)
 
 
@@ -350,11 +348,9 @@ def rows(ik: Any, Qa: np.ndarray, dt: float, T: np.ndarray | None, workers: int,
                         T, workers)
             if out is not None:
                 V, status = out
-                todo = status != 0
-                if T is not None:
-                    todo |= ~_rigid(T)
-        left = np.flatnonzero(todo)
-        if left.size:
+                todo = status  # (a target the C loop takes is rigid as the setter's)
+        if todo.any():
+            left = np.flatnonzero(todo)
             task = ik.tasks[0] if T is not None else None
             saved = task._T_d if task is not None else None
             v_prev = getattr(ik, "_v_prev", None)

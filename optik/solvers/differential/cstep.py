@@ -279,8 +279,10 @@ def step_batch(ik: Any, Q: Any, dt: Any, *, targets: Any = None, workers: int = 
 
 
 def _taken(x: Any, n: int, tail: tuple[int, ...] = ()) -> np.ndarray | None:
-    """``x`` itself if it is a finite C-contiguous float64 (N, n, *tail) array, else None
-    (then checked in full: the error, or a converted copy)."""
+    """``x`` itself if it is a finite C-contiguous float64 (N, n, *tail) array, else None.
+
+    None: the caller checks it in full (the error, or a converted copy).
+    """
     if (type(x) is not np.ndarray or x.dtype.char != "d" or x.ndim != 2 + len(tail)
             or x.shape[1] != n or x.shape[2:] != tail or not x.flags.c_contiguous):
         return None

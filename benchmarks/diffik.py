@@ -387,6 +387,8 @@ def main(argv: list[str] | None = None) -> dict:
                    help="a Python with placo installed (default: OPTIK_PLACO_PYTHON, or this "
                         "one if it has placo)")
     p.add_argument("--placo-only", action="store_true", help="part 0 only")
+    p.add_argument("--batch", action="store_true",
+                   help="with --placo-only: the batched steps too")
     args = p.parse_args(argv)
     backends = args.backends.split(",") if args.backends else available_backends()
     n = args.poses or (50 if args.quick else 1000)
@@ -395,7 +397,7 @@ def main(argv: list[str] | None = None) -> dict:
           "limits), median us per step, timed in turn")
     same = placo_same_qp(_placo_python(args.placo_python), 3 if args.quick else 7,
                          0.05 if args.quick else 0.2)
-    if args.placo_only:
+    if args.placo_only and not args.batch:
         return {"placo": same}
     print("\nstep_batch: Panda steps per second (frame + posture, default limits, a new target "
           "per row; rows equal to single steps)")
@@ -408,6 +410,8 @@ def main(argv: list[str] | None = None) -> dict:
     tr = track_rate(200 if args.quick else 2000, 20 if args.quick else 50)
     print("  track_batch (" + ", ".join(f"{k}: {v:,.0f}" for k, v in tr.items())
           + f" steps/s); load {load0:.2f} -> {os.getloadavg()[0]:.2f}")
+    if args.placo_only:
+        return {"placo": same, "batch": rates, "track_batch": tr}
     robot = optik.robots.load("panda")
     qs = robot.random_configurations(64, rng=7)
     targets = [robot.fk(q) for q in robot.random_configurations(64, rng=8)]

@@ -66,7 +66,9 @@ def test_diffik_benchmark_runs(capsys):
     out = load("diffik").main(["--quick", "--poses", "3", "--backends", "daqp"])
     assert out["steps"]["fixed"]["optik_us"]["daqp"] > 0
     assert out["convergence"]["daqp"]["success"] == 1.0  # FK-checked inside the script
-    assert all(v > 0 for v in out["batch"].values())  # step_batch rows checked inside
+    # step_batch rows checked inside (equal to single steps, 1 worker to 2)
+    assert all(v["wall"] > 0 and v["cpu"] > 0 for v in out["batch"].values())
+    assert all(v > 0 for v in out["track_batch"].values())
     assert "Part 2" in capsys.readouterr().out
 
 

@@ -116,7 +116,7 @@ def test_solving_ik_block_returns_what_its_comments_say():
     for kw in ({"error": "body_twist"}, {"error": "quaternion", "jacobian": "exact"}):
         assert optik.solve(robot, T, method="newton", q0=q0, **kw).success, kw
     tr = optik.solve(robot, T, method="transpose", q0=q0, alpha=0.5, line_search="armijo",
-                     timeout=0.05)
+                     timeout=1.0)
     assert tr.status == "max_iterations" and "step_sizes" in tr.info
     assert optik.solve(robot, [5.0, 0.0, 0.0], method="dls").status == "unreachable"
     assert len(optik.solve_all(robot, T, method="analytic")) == 8

@@ -27,6 +27,11 @@ Drake runs in its own Python (``pip install drake`` in a venv) as a subprocess
 (``benchmarks/_nlp_drake.py``), so optik's environment needs no drake: give its interpreter
 with ``--drake-python`` or ``OPTIK_DRAKE_PYTHON``; without one the Drake rows are skipped.
 Ratios: each median time over Drake + SNOPT's in the same run (< 1: faster than Drake).
+A second table splits optik's time per target into its phases (``res.info["phases"]``: the
+cached program found, the new values, the ``nlpsol`` calls, the re-checks, the result, and
+the rest of the call), CPU time of the calling thread, with the Python share (all but the
+``nlpsol`` calls) and the ``nlpsol`` calls per target (``res.info["solves"]``); the load
+average is printed before and after.
 """
 
 from __future__ import annotations
@@ -48,6 +53,7 @@ from ik_race import LIMIT_SLACK, Reference, trim_urdf
 
 import optik
 from optik.constraints import AxisCone, KeepOut, Orientation, PositionBox
+from optik.solvers.nlp import PHASES
 
 TOL_POS, TOL_ANG = 1e-6, 1e-5
 BOX = 0.01  # half side [m]: a 2 cm box
@@ -168,23 +174,34 @@ def run_optik(robot: optik.Robot, ref: Reference, problems: list[dict], starts: 
 
     call(problems[0], starts[0])  # untimed warm-up: builds (or loads) the program
     optik.solvers.nlp.wait_compiled()  # the C library compiles in the background: time it
-    times, cpu, ok, worst, claimed, iters = [], [], 0, 0.0, 0, []
+    times, cpu, ok, worst, claimed, iters, solves = [], [], 0, 0.0, 0, [], []
+    phases: dict[str, list[float]] = {k: [] for k in (*PHASES, "other")}
     for pb, q0 in zip(problems, starts, strict=True):
-        c, t = time.process_time(), time.perf_counter()
+        c, t, th = time.process_time(), time.perf_counter(), time.thread_time()
         res = call(pb, q0)
         times.append(time.perf_counter() - t)
         cpu.append(time.process_time() - c)
+        thread = time.thread_time() - th
         good, v = success(ref, res.q, pb)
         ok += good
         claimed += res.success
         iters.append(res.info.get("total_iterations", res.iterations))
+        solves.append(res.info.get("solves", 1))
+        got = res.info.get("phases", {})
+        for k in PHASES:
+            phases[k].append(got.get(k, 0.0))
+        # the rest of the call (options, the restart loop, the result): the calling
+        # thread's CPU time less the phases optik measured (in the same clock)
+        phases["other"].append(thread - sum(got.get(k, 0.0) for k in PHASES))
         if res.success:
             worst = max(worst, v)
     return {"success": ok / len(problems), "claimed": claimed / len(problems),
             "median_ms": 1e3 * float(np.median(times)),
             "p90_ms": 1e3 * float(np.percentile(times, 90)),
             "cpu_ms": 1e3 * float(np.median(cpu)),
-            "iters": float(np.median(iters)), "worst": worst}
+            "iters": float(np.median(iters)), "worst": worst,
+            "solves": float(np.mean(solves)),
+            "phases_ms": {k: 1e3 * float(np.mean(v)) for k, v in phases.items()}}
 
 
 def run_drake(python: str, xml: str, base: str, tip: str, cases: dict[str, list[dict]],
@@ -254,6 +271,7 @@ def main(argv: list[str] | None = None) -> dict:
     if args.quick:
         args.n, args.no_drake, args.restart_configs = 5, True, ""
     print(environment())
+    load0 = os.getloadavg()
     rel, base, tip = RACE["panda"]
     xml = trim_urdf(str(erd_dir() / rel), base, tip)
     ref = Reference(xml, tip)
@@ -281,7 +299,33 @@ def main(argv: list[str] | None = None) -> dict:
             rows[f"pose x{args.restarts}|{name}"] = run_optik(
                 robot, ref, cases["pose"], starts, CONFIGS[name], args.restarts)
     print_table(rows, args.n)
+    print_phases(rows)
+    load1 = os.getloadavg()
+    print(f"load average (1, 5, 15 min) before: {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}; "
+          f"after: {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f} (2-core machine: compare "
+          f"ratios within one run)")
     return rows
+
+
+def print_phases(rows: dict[str, dict]) -> None:
+    """Per optik row, where the time goes: one column per phase (mean CPU ms per target)."""
+    print("\nWhere optik's time goes (mean CPU ms per target, the calling thread): build = the "
+          "cached program found, values = new values, start and parameters, solve = the nlpsol "
+          "calls (CasADi: sqpmethod + QP + the compiled functions), recheck = FK / coal checks "
+          "of each answer, package = the result, other = options and the restart loop; "
+          "python = all but solve, as a share of the total; solves = nlpsol calls per target")
+    cols = (*PHASES, "other")
+    print(f"{'case':12s} {'solver':14s} " + " ".join(f"{c:>8s}" for c in cols)
+          + f" {'total':>8s} {'python':>7s} {'solves':>7s}")
+    for key, r in rows.items():
+        ph = r.get("phases_ms")
+        if not ph:
+            continue
+        case, name = key.split("|")
+        total = sum(ph.values())
+        py = (total - ph["solve"]) / total if total > 0 else float("nan")
+        print(f"{case:12s} {name:14s} " + " ".join(f"{ph[c]:8.3f}" for c in cols)
+              + f" {total:8.3f} {100 * py:6.1f}% {r['solves']:7.2f}")
 
 
 def print_table(rows: dict[str, dict], n: int) -> None:

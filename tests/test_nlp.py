@@ -339,3 +339,61 @@ def test_overflowing_constraints_are_optik_errors(panda, make):
 def test_an_overflowing_objective_weight_is_an_optik_error(panda, W):
     with pytest.raises(optik.InvalidInputError, match="W"):
         optik.solve(panda, panda.fk(_Q), method="nlp", W=W)
+
+
+def _reached_by_fk(robot, q, T):
+    Tq = robot.fk(q)
+    return (np.linalg.norm(Tq[:3, 3] - T[:3, 3]) <= 1e-6
+            and angle_between(Tq[:3, :3], T[:3, :3]) <= 1e-5 and robot.within_limits(q))
+
+
+def test_one_solve_per_target_from_a_good_start(panda):
+    # a feasible pose target from a start near one of its solutions, or at it: one nlpsol
+    # call (no continuation), the count in info; at the solution itself the solver stops
+    # well before its limit (without the slacks' curvature qrqp's first step walked away
+    # from it and sqpmethod ran into max_iter)
+    rng = np.random.default_rng(5)
+    Q = panda.random_configurations(12, rng=rng)
+    for k, q in enumerate(Q):
+        T = panda.fk(q)
+        q0 = q if k < 3 else np.clip(q + rng.normal(0.0, 0.1, 7), panda.lower, panda.upper)
+        res = optik.solve(panda, T, method="nlp", q0=q0)
+        assert res.success and _reached_by_fk(panda, res.q, T), (k, res.message)
+        assert res.info["solves"] == 1 and res.info["run_solves"] == 1, k
+        assert res.iterations < 50, (k, res.iterations)
+
+
+def test_solve_counts_and_phases_are_reported(panda):
+    rng = np.random.default_rng(8)
+    q, = panda.random_configurations(1, rng=rng)
+    T = panda.fk(q)
+    far = [PositionBox([3.0, 3.0, 3.0], [3.1, 3.1, 3.1])]  # unreachable: every start fails
+    t = time.perf_counter()
+    res = optik.solve(panda, None, method="nlp", constraints=far, restarts=2)
+    wall = time.perf_counter() - t
+    assert not res.success and res.starts == 3
+    # every start continues while a slack is left (up to penalty_updates), and is counted
+    assert 3 <= res.info["solves"] <= 3 * 3 and res.info["run_solves"] <= 3
+    ph = res.info["phases"]
+    assert set(ph) == set(nlp.PHASES) and all(v >= 0.0 for v in ph.values())
+    assert ph["solve"] > 0.0 and sum(ph.values()) <= wall + 1e-3  # CPU within the wall time
+    one = optik.solve(panda, T, method="nlp", q0=q, penalty_updates=0)
+    assert one.info["solves"] == 1 and _reached_by_fk(panda, one.q, T)
+    # NLPProblem.solve reports its own phases; check=False leaves the re-check out
+    prob = nlp.problem_for(panda, "pose", None, [])
+    _, st = prob.solve(q, target=T, check=False)
+    assert "violation" not in st and set(st["phases"]) == {"values", "solve", "check"}
+    _, st = prob.solve(q, target=T)
+    assert st["violation"] <= 1e-6 and st["within_limits"]
+
+
+def test_the_slacks_curvature_keeps_a_start_at_the_solution_there(panda):
+    # from the exact solution the program's answer is that solution, at every penalty of
+    # the continuation (the slack block of each QP is scaled with the penalty)
+    q = np.array([0.3, -0.4, 0.2, -1.9, 0.1, 1.6, 0.5])
+    T = panda.fk(q)
+    prob = nlp.problem_for(panda, "pose", None, [])
+    for pen in (100.0, 1e3, 1e4, 1e6):
+        qs, st = prob.solve(q, target=T, penalty=pen)
+        assert _reached_by_fk(panda, qs, T) and st["slack"] <= 1e-9, pen
+        assert st["iter_count"] < 50 and np.max(np.abs(qs - q)) <= 1e-6, pen

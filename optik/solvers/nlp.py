@@ -35,6 +35,15 @@ Elastic continuation: with ``sqpmethod`` the constraint rows are l1-elastic (see
 :mod:`~optik.solvers.nlp_problem`); a run that stops with a slack left (a local minimum of
 the penalty function) is continued from where it stopped with the penalty x10, up to
 ``penalty_updates`` times (the penalty is a parameter of the program: nothing is rebuilt).
+A run that ends without a slack is one ``nlpsol`` call: every success from a start near a
+solution, and 87 % of the successes from random starts (Panda pose targets, one start);
+``info["solves"]`` counts the calls of the whole solve (every start), ``info["run_solves"]``
+those of the returned run. The continuation is where the rest of the successes come from
+(measured, 400 targets: 181 with one call, +24 with a second, +3 with a third), so it stays;
+a larger first penalty (300, 1000) or a x100 step found fewer. ``info["phases"]``: the CPU
+seconds of the calling thread per phase of the solve (:data:`PHASES`: the cached program
+found, the values, the ``nlpsol`` calls, the checks of each answer, the result), summed over
+the starts.
 
 Why the default is ``sqpmethod`` + qrqp (``benchmarks/nlp.py``: Panda, 100 seeded targets,
 one start each, tight 1e-6 m / 1e-5 rad, limits hard, Pinocchio-checked; one run on a shared
@@ -62,8 +71,10 @@ often); OSQP and ProxQP are not exact enough for 1e-6 m. The elastic continuatio
 
 Success is decided outside the solver: the target reached in metres and radians (FK), every
 constraint's violation (numpy, from FK) at most ``tol_constraints``, the joint limits met.
-Statuses: ``converged`` (success); ``infeasible`` (at least three starts found no point
-meeting the constraints: the largest violation and the slack are in ``info``); ``stalled``
+Statuses: ``converged`` (success); ``infeasible`` (at least three starts came to rest at
+no point meeting the constraints -- a start stopped by the iteration limit does not count,
+nor does it undo the others' evidence: the largest violation and the slack are in
+``info``); ``stalled``
 (one or two starts came to rest where the constraints are not met, or the solver's own
 success or local infeasibility (IPOPT) was rejected by the check); ``max_iterations``
 (the solver's limit); ``diverged`` (IPOPT's diverging iterates / invalid numbers);
@@ -108,6 +119,9 @@ __all__ = ["METHOD", "RETURN_CODES", "problem_for", "wait_compiled"]
 FArr = NDArray[np.float64]
 #: A problem no start could satisfy is called infeasible after this many starts.
 _INFEASIBLE_AFTER = 3
+#: The phases of ``info["phases"]`` [s]: finding (or building) the cached program, the new
+#: values and start, the ``nlpsol`` calls, the checks of the answer (FK, coal), the result.
+PHASES = ("build", "values", "solve", "recheck", "package")
 
 
 _constraints = op.instances(Constraint, "optik.constraints objects")
@@ -294,11 +308,14 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
         raise InvalidInputError("method 'nlp' needs a target or constraints (or both)")
     if opts["plugin_options"] is not None:  # before they key the cache
         check_plugin_options(opts["plugin"], opts["plugin_options"])
+    phases = dict.fromkeys(PHASES, 0.0)  # seconds of the whole solve, per phase
+    tb = time.thread_time()
     prob = problem_for(robot, kind, opts["frame"], cons, plugin=opts["plugin"],
                        plugin_options=_with_max_iter(opts), W=opts["W"],
                        elastic=opts["elastic"], tasks=opts["tasks"],
                        centering=opts["centering"], manipulability=opts["manipulability"],
                        penalty=opts["penalty"], stoppable=deadline is not None)
+    phases["build"] = time.thread_time() - tb
     tgt = None if task is None else np.asarray(target, dtype=float)
     soft = list(opts["tasks"])
     q_ref = None if opts["q_ref"] is None else as_configuration(opts["q_ref"], robot.dof,
@@ -306,16 +323,19 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
     starts = Starts(robot, q0, opts["seed"], random_first=keep_all)
     continuation_cut = False  # the budget stopped a penalty continuation
     colliding = 0  # starts that reached the target only in collision (coal)
+    solves = 0  # nlpsol calls of the whole solve
 
     def attempt(start: FArr, index: int) -> IKResult:
-        nonlocal continuation_cut, colliding
+        nonlocal continuation_cut, colliding, solves
         ts = time.perf_counter()
         ref = q_ref if q_ref is not None else (start if starts.first_is_random
                                                else starts.first)
-        # values and solve in one locked call: the cached program may be shared by threads
+        # values and solve in one locked call: the cached program may be shared by threads;
+        # the answer is checked once, by _package
         q, stats = prob.solve(start, q_ref=ref, constraints=cons, target=tgt, tasks=soft,
-                              deadline=deadline)
-        pen, iters = prob.penalty, int(stats.get("iter_count", 0) or 0)
+                              deadline=deadline, check=False)
+        run_phases = dict(stats["phases"])
+        pen, iters, calls = prob.penalty, int(stats.get("iter_count", 0) or 0), 1
         for _ in range(opts["penalty_updates"] if prob.elastic else 0):
             # an elastic run that stopped with a slack left: a local minimum of the penalty
             # function with this penalty; continue from there with a larger one
@@ -326,9 +346,14 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
                 break
             pen *= 10.0
             q, stats = prob.solve(q, q_ref=ref, constraints=cons, target=tgt, tasks=soft,
-                                  penalty=pen, deadline=deadline)
+                                  penalty=pen, deadline=deadline, check=False)
+            calls += 1
             iters += int(stats.get("iter_count", 0) or 0)
+            for k, v in stats["phases"].items():
+                run_phases[k] += v
+        solves += calls
         stats["iter_count"], stats["penalty"] = iters, pen
+        tc = time.thread_time()
         res = _package(robot, task, prob, cons, q, stats, start, opts, ts)
         if mind is not None and not res.success:
             if _reached(robot, res, user_cons, opts) and mind.violation(robot, res.q) > 0:
@@ -336,20 +361,31 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
                 res.info["collides"] = True
         if mind is not None and keep_all:
             judge(res, mind.check, reached=_reached(robot, res, user_cons, opts))
+        run_phases["recheck"] = res.info.pop("_recheck") + (
+            time.thread_time() - res.info.pop("_packaged"))
+        run_phases["package"] = time.thread_time() - tc - run_phases["recheck"]
+        res.info["solves"] = calls
+        res.info["phases"] = {k: run_phases.get(k, 0.0) for k in PHASES}
+        for k in PHASES:
+            phases[k] += res.info["phases"][k]
         return res
 
     def verdict(best: IKResult, runs: Runs) -> None:
         runs.cut = runs.cut or continuation_cut
         unmet = (best.info["constraint_violation"] > opts["tol_constraints"]
                  or best.info["slack"] > opts["tol_constraints"])
-        if best.success or not unmet or best.status in (Status.MAX_ITERATIONS,
-                                                        Status.TIMEOUT):
+        # the starts that came to rest (not stopped by a limit) where the constraints or the
+        # target are not met: each a local minimum of the infeasibility
+        rested = sum(st == Status.STALLED for st in runs.statuses)
+        if best.success or not unmet or (
+                best.status in (Status.MAX_ITERATIONS, Status.TIMEOUT)
+                and rested < _INFEASIBLE_AFTER):
             return
-        # every start came to rest where the constraints (or the target) are not met: a
-        # local minimum of the infeasibility; from enough starts, the set is infeasible
+        # from enough starts, the set is infeasible (a run stopped by its iteration limit
+        # does not undo what the others found)
         evidence = (f"largest violation {best.info['constraint_violation']:.3g} (m / rad), "
                     f"slack {best.info['slack']:.3g}, from {runs.starts} start(s)")
-        if runs.starts >= _INFEASIBLE_AFTER:
+        if rested >= _INFEASIBLE_AFTER:
             best.status = Status.INFEASIBLE
             best.message = "no start met the constraints: " + evidence
         else:
@@ -370,9 +406,14 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
             restarts = 0  # every solution collides: one start gives the candidate
     runs = multistart(attempt, starts, restarts=restarts, t0=t0, deadline=deadline,
                       keep_all=keep_all, key="violation_total", verdict=verdict)
+    if not keep_all:  # the whole solve's counts: every start's
+        runs[0].info["run_solves"] = runs[0].info["solves"]
+        runs[0].info["solves"] = solves
+        runs[0].info["phases"] = phases
     if mind is not None and not keep_all:  # the verdict on the given geometry (coal)
         best = runs[0]
         t_best = best.time
+        tj = time.thread_time()
         judge(best, mind.check, reached=_reached(robot, best, user_cons, opts),
               colliding=colliding, fixed=_rigid(robot, opts["frame"], kind),
               info={"influence": mind.influence})
@@ -384,6 +425,7 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
             best.message = (f"every solution collides: {link} is where it is at every "
                             f"solution of this target, {d:.4g} m from {obj} (margin "
                             f"{mind.check.margin:g} m; coal)")
+        phases["recheck"] += time.thread_time() - tj
         best.time = t_best
     if not keep_all and task is not None:  # a target beyond the reach bound: proven
         settle_unreachable(robot, runs[0], task, tol=opts["tol"])
@@ -408,6 +450,7 @@ def _rigid(robot: Robot, frame: str | None, kind: str | None) -> frozenset[str]:
 
 def _package(robot: Robot, task: Any, prob: NLPProblem, cons: Sequence[Constraint], q: FArr,
              stats: dict[str, Any], start: FArr, opts: dict[str, Any], t0: float) -> IKResult:
+    tr = time.thread_time()
     finite = bool(np.isfinite(q).all())
     if not finite:
         q = start.copy()
@@ -420,6 +463,7 @@ def _package(robot: Robot, task: Any, prob: NLPProblem, cons: Sequence[Constrain
     else:
         pos = ang = 0.0
     reached = pos <= opts["tol"] and ang <= opts["tol_angle"]
+    t_check = time.thread_time() - tr
     ok = finite and within and reached and viol <= opts["tol_constraints"]
     status = Status.CONVERGED if ok else _status(stats)
     iters = int(stats.get("iter_count", 0) or 0)
@@ -429,7 +473,7 @@ def _package(robot: Robot, task: Any, prob: NLPProblem, cons: Sequence[Constrain
             "slack": float(stats.get("slack", 0.0)), "objective": stats.get("f"),
             "violation_total": viol + pos + ang, "plugin": prob.plugin,
             "evaluation": prob.evaluation, "solver": prob.plugin, "backend": prob.evaluation,
-            "builds": prob.builds, "stats": _plain_stats(stats)}
+            "builds": prob.builds, "stats": _plain_stats(stats), "_recheck": t_check}
     if ok:
         msg = "target reached and every constraint met (checked by FK)"
     elif not within:
@@ -437,15 +481,17 @@ def _package(robot: Robot, task: Any, prob: NLPProblem, cons: Sequence[Constrain
     else:
         msg = (f"solver: {stats.get('return_status')}; position error {pos:.3g} m, "
                f"orientation error {ang:.3g} rad, constraint violation {viol:.3g}")
-    return IKResult(q=q, success=ok, status=status, iterations=iters, position_error=pos,
-                    orientation_error=ang, error_norm=err, within_limits=within,
-                    history=History.single(q, err), time=time.perf_counter() - t0,
-                    method="nlp", q0=start.copy(), info=info, message=msg)
+    res = IKResult(q=q, success=ok, status=status, iterations=iters, position_error=pos,
+                   orientation_error=ang, error_norm=err, within_limits=within,
+                   history=History.single(q, err), time=time.perf_counter() - t0,
+                   method="nlp", q0=start.copy(), info=info, message=msg)
+    info["_packaged"] = time.thread_time()  # what follows until the run returns: re-checks
+    return res
 
 
 def _plain_stats(stats: dict[str, Any]) -> dict[str, Any]:
     """The solver's statistics without its per-iteration arrays (kept small)."""
-    return {k: v for k, v in stats.items() if k != "iterations"}
+    return {k: v for k, v in stats.items() if k not in ("iterations", "phases")}
 
 
 def _run(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None, opts: dict[str, Any]

@@ -20,6 +20,19 @@ objective: an exact l1 penalty (``s = 0`` at a solution when the penalty exceeds
 multipliers), and every subproblem is feasible. A run that ends with a nonzero slack has not
 met the constraints, and :meth:`NLPProblem.check` says so.
 
+The slacks also carry a curvature: they cost ``penalty * sum(s + SLACK_CURVATURE / 2 * s^2)``
+(over ``s+`` and ``s-``). That leaves the penalty exact (the quadratic's gradient is zero at
+``s = 0``: a slack is still zero wherever the multiplier is below the penalty), but without
+it the slacks are linear in every QP (their Hessian block is ``convexify``'s 1e-7 margin),
+an almost-LP that qrqp solves badly: it returned steps that leave the slacks' bounds (a
+slack of -1.2 for a QP whose answer is 0, reported as a success), so that from a start *at*
+a solution sqpmethod walked away and hit its iteration limit, and from random starts it
+stopped more often with a slack left. The curvature scales with the penalty, so that the
+slack block of every QP has the same shape at every penalty of the continuation (a fixed
+curvature of 100 met the penalty's 1e4 with the same wrong QP answers). Measured
+(``benchmarks/nlp.py``'s Panda targets, one start, the default continuation): pose
+189-190 -> 205-208 of 400 (two seeds), box 2 cm + 5 deg 172 -> 179 of 300.
+
 Success is decided outside the solver: :meth:`NLPProblem.check` recomputes every constraint's
 :meth:`~optik.constraints.Constraint.violation` from :meth:`optik.Robot.fk` and the joint limits.
 
@@ -163,6 +176,9 @@ _NLP_FLAGS = ("-O1",)
 _COMPILE_MAX = 2_000_000
 #: The largest weight of the objective's W (1/2 d^T W d must stay finite).
 _MAX_WEIGHT = 1e100
+#: Curvature of the elastic slacks relative to the penalty: the slacks cost
+#: ``penalty * sum(s + SLACK_CURVATURE / 2 * s^2)`` (see the module docstring) [1/m, 1/rad].
+SLACK_CURVATURE = 1.0
 
 
 class _Deadline(ca.Callback):
@@ -581,7 +597,9 @@ class NLPProblem:
             # penalty exceeds the multipliers (an exact penalty).
             sp, sn = ca.SX.sym("s_plus", self.n_g), ca.SX.sym("s_minus", self.n_g)
             x = ca.vertcat(q, sp, sn)
-            f = f + rho * (ca.sum1(sp) + ca.sum1(sn))
+            # plus a curvature: the slacks' QP block well-conditioned (the penalty stays exact)
+            f = f + rho * (ca.sum1(sp) + ca.sum1(sn) + (0.5 * SLACK_CURVATURE) * (
+                ca.sumsqr(sp) + ca.sumsqr(sn)))
             G = G + sp - sn
         self._hess_lag = self._hessian(x, P, f, G)
         self._make_solver({"x": x, "p": P, "f": f, "g": G})
@@ -809,8 +827,8 @@ class NLPProblem:
     def solve(self, q0: ArrayLike, *, q_ref: ArrayLike | None = None,
               constraints: Sequence[Constraint] | None = None,
               target: ArrayLike | None = None, tasks: Sequence[Task] | None = None,
-              penalty: float | None = None, deadline: float | None = None
-              ) -> tuple[FloatArray, dict[str, Any]]:
+              penalty: float | None = None, deadline: float | None = None,
+              check: bool = True) -> tuple[FloatArray, dict[str, Any]]:
         """Solve from ``q0``.
 
         Thread-safe: an ``nlpsol`` object is not re-entrant, so the update of the values and
@@ -826,12 +844,20 @@ class NLPProblem:
                 program; default: the ``penalty`` it was built with).
             deadline: ``time.perf_counter()`` value after which a ``stoppable`` program stops
                 at its next iteration (return status ``User_Requested_Stop``).
+            check: Recompute the violation at the answer (``stats["violation"]``,
+                ``stats["within_limits"]``); ``False`` leaves them out, for a caller that
+                checks the answer itself (``method="nlp"`` does, once per start).
 
         Returns:
             ``(q, stats)``: the solver's final (dof,) ``q`` and its statistics
             (``casadi`` ``stats()``) plus ``"violation"`` (the largest constraint violation,
-            m or rad, from :meth:`check`), ``"within_limits"`` and ``"f"``.
+            m or rad, from :meth:`check`), ``"within_limits"``, ``"f"``, ``"slack"`` (the
+            largest elastic slack) and ``"phases"``: the CPU seconds of the calling thread
+            (``time.thread_time``) of this call in ``"values"`` (the new values, the start,
+            the parameter vector), ``"solve"`` (the ``nlpsol`` call with its statistics)
+            and ``"check"``.
         """
+        t0 = time.thread_time()
         with self._lock:
             if self._library is not None:
                 self._switch()
@@ -841,13 +867,14 @@ class NLPProblem:
                 self._stopper.deadline = deadline
             try:
                 return self._solve(q0, q_ref,
-                                   self.penalty if penalty is None else float(penalty))
+                                   self.penalty if penalty is None else float(penalty),
+                                   check, t0)
             finally:
                 if self._stopper is not None:
                     self._stopper.deadline = None
 
-    def _solve(self, q0: ArrayLike, q_ref: ArrayLike | None, penalty: float
-               ) -> tuple[FloatArray, dict[str, Any]]:
+    def _solve(self, q0: ArrayLike, q_ref: ArrayLike | None, penalty: float, check: bool,
+               t0: float) -> tuple[FloatArray, dict[str, Any]]:
         robot = self.robot
         n = robot.dof
         x0 = np.clip(as_configuration(q0, n, "q0"), self._lbx[:n], self._ubx[:n])
@@ -857,6 +884,7 @@ class NLPProblem:
             g0 = self._g(x0, P)[0]
             x0 = np.concatenate([x0, np.maximum(self._lbg - g0, 0.0),
                                  np.maximum(g0 - self._ubg, 0.0)])
+        t1 = time.thread_time()
         try:
             sol = self.nlpsol(x0=x0, p=P, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg,
                               ubg=self._ubg)
@@ -874,12 +902,17 @@ class NLPProblem:
         qs = xs[:n]
         stats["slack"] = float(np.abs(xs[n:]).max()) if xs.shape[0] > n else 0.0
         stats["f"] = f_val
-        if np.isfinite(qs).all():
+        t2 = time.thread_time()
+        if not check:
+            pass
+        elif np.isfinite(qs).all():
             stats["violation"] = self.check(qs)
             stats["within_limits"] = robot.within_limits(qs, tol=1e-9)
         else:
             stats["violation"] = math.inf
             stats["within_limits"] = False
+        stats["phases"] = {"values": t1 - t0, "solve": t2 - t1,
+                           "check": time.thread_time() - t2}
         return qs, stats
 
     def check(self, q: ArrayLike) -> float:

@@ -546,6 +546,18 @@ class NLPProblem:
                                 f"shape {t.shape}")
 
     @staticmethod
+    def _same_target(old: Constraint, target: ArrayLike) -> bool:
+        """Whether ``target`` is the one ``old`` holds (a continuation, a restart): kept."""
+        t = np.asarray(target)
+        if t.dtype != np.float64:
+            return False
+        if t.shape == (4, 4) and isinstance(old, PoseEquality):
+            return bool(np.array_equal(t, old.T))
+        if t.shape == (3,) and isinstance(old, PositionBox):
+            return bool(np.array_equal(t, old.lower) and np.array_equal(t, old.upper))
+        return False
+
+    @staticmethod
     def _weights(W: ArrayLike | None, n: int) -> FloatArray:
         if W is None:
             return np.eye(n)
@@ -812,8 +824,8 @@ class NLPProblem:
         head = []
         if self._has_target:
             old = self.constraints[0]
-            head = [self._target_constraint(target, getattr(old, "frame", None))
-                    if target is not None else old]
+            head = [old if target is None or self._same_target(old, target)
+                    else self._target_constraint(target, getattr(old, "frame", None))]
         elif target is not None:
             raise InvalidInputError("the problem was built without a target")
         new = head + cons

@@ -614,6 +614,7 @@ class NLPProblem:
                 ca.sumsqr(sp) + ca.sumsqr(sn)))
             G = G + sp - sn
         self._hess_lag = self._hessian(x, P, f, G)
+        self._jac_fg = self._jacobian(x, P, f, G)
         self._make_solver({"x": x, "p": P, "f": f, "g": G})
         nx = int(x.numel())
         self._lbx = np.concatenate([robot.lower, np.zeros(nx - n)])
@@ -641,6 +642,37 @@ class NLPProblem:
         H = ca.hessian(L, x)[0]
         return ca.Function("nlp_hess_l", [x, P, lam_f, lam_g], [H],
                            ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"], {"cse": True})
+
+    def _jacobian(self, x: ca.SX, P: ca.SX, f: ca.SX, G: ca.SX) -> ca.Function | None:
+        """The objective's gradient and the rows' Jacobian, large rows by reverse sweeps.
+
+        A constraint with ``curvature = False`` is a large scalar graph over every frame (the
+        minimum-distance row of :mod:`~optik.solvers.nlp_collision`: 945 ball rows on the
+        Panda in a scene of ten objects); CasADi's own Jacobian of all rows sweeps it
+        forward, once per direction. Its row's gradient by one reverse sweep each is less
+        than half of that (Panda in the benchmark scene: 72,000 instructions instead of
+        167,000), so such a program gets this Jacobian (``None``: no such constraint, the
+        plugin's own).
+        """
+        if not any(not getattr(c, "curvature", True) for c in self.constraints):
+            return None
+        big = np.zeros(self.n_g, dtype=bool)
+        for c, (a, b) in zip(self.constraints, self._slices, strict=True):
+            if not getattr(c, "curvature", True):
+                big[a:b] = True
+        blocks, i = [], 0
+        while i < self.n_g:  # consecutive rows of one kind, in order
+            j = i
+            while j < self.n_g and big[j] == big[i]:
+                j += 1
+            if big[i]:
+                blocks.extend(ca.gradient(G[k], x).T for k in range(i, j))
+            else:
+                blocks.append(ca.jacobian(G[i:j], x))
+            i = j
+        J = ca.vertcat(*blocks)
+        return ca.Function("nlp_jac_fg", [x, P], [f, ca.gradient(f, x), G, J], ["x", "p"],
+                           ["f", "grad_f_x", "g", "jac_g_x"], {"cse": True})
 
     def _secondary(self, q: ca.SX, ps: list[ca.SX]) -> ca.SX:
         """Soft tasks, joint centering and manipulability terms; their parameters into ``ps``."""
@@ -692,6 +724,8 @@ class NLPProblem:
             opts["iteration_callback"] = self._stopper
         if isinstance(what, dict) and getattr(self, "_hess_lag", None) is not None:
             opts["hess_lag"] = self._hess_lag
+        if isinstance(what, dict) and getattr(self, "_jac_fg", None) is not None:
+            opts["jac_fg"] = self._jac_fg
         with _quiet_stdout(True):  # qpOASES's banner, IPOPT's text about a refused option
             try:
                 return ca.nlpsol("optik_nlp", self.plugin, what, opts)

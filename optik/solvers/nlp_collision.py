@@ -101,10 +101,20 @@ class MinimumDistance(Constraint):
         self._objects: list[Shape] = list(scene) if scene is not None else []
         self._prims = [i for i, o in enumerate(self._objects) if not isinstance(o, Mesh)]
         self.n_params = 2 + _OBJ_PARAMS * len(self._prims)
+        self._structure: tuple | None = None
 
     # ---------------------------------------------------------------- structure and values
     def structure(self) -> tuple:
-        """The balls, the rows (pairs), the objects' kinds; meshes by content."""
+        """The balls, the rows (pairs), the objects' kinds; meshes by content.
+
+        Computed once per instance (hashes of the ball arrays; every solve of a call, its
+        continuations and restarts, compares it).
+        """
+        if self._structure is None:
+            self._structure = self._make_structure()
+        return self._structure
+
+    def _make_structure(self) -> tuple:
         ad, sm = self.approx, self.approx.spheres
         kinds: list[tuple[str, ...]] = []
         for o in self._objects:

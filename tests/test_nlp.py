@@ -372,8 +372,12 @@ def test_solve_counts_and_phases_are_reported(panda):
     res = optik.solve(panda, None, method="nlp", constraints=far, restarts=2)
     wall = time.perf_counter() - t
     assert not res.success and res.starts == 3
-    # every start continues while a slack is left (up to penalty_updates), and is counted
-    assert 3 <= res.info["solves"] <= 3 * 3 and res.info["run_solves"] <= 3
+    # with restarts a start is not continued at once: three starts of one solve each, then
+    # the best of them continued (penalty_updates = 2 more solves), which fails too
+    assert res.info["solves"] == 3 + 2 and res.info["run_solves"] == 1
+    assert "continued" not in res.info
+    alone = optik.solve(panda, None, method="nlp", constraints=far)  # one start: continued
+    assert alone.info["solves"] == alone.info["run_solves"] == 3
     ph = res.info["phases"]
     assert set(ph) == set(nlp.PHASES) and all(v >= 0.0 for v in ph.values())
     assert ph["solve"] > 0.0 and sum(ph.values()) <= wall + 1e-3  # CPU within the wall time
@@ -397,3 +401,21 @@ def test_the_slacks_curvature_keeps_a_start_at_the_solution_there(panda):
         qs, st = prob.solve(q, target=T, penalty=pen)
         assert _reached_by_fk(panda, qs, T) and st["slack"] <= 1e-9, pen
         assert st["iter_count"] < 50 and np.max(np.abs(qs - q)) <= 1e-6, pen
+
+
+def test_the_deferred_continuation_rescues_the_best_failed_start(panda):
+    # seeded pose targets whose two starts both stop with a slack left: the best of them,
+    # continued after the starts (penalty x10), reaches the target; checked by FK here
+    rng = np.random.default_rng(3)
+    rescued = 0
+    for i in range(57):
+        q, q0 = panda.random_configurations(2, rng=rng)
+        if i not in (5, 56):
+            continue
+        T = panda.fk(q)
+        res = optik.solve(panda, T, method="nlp", q0=q0, restarts=1)
+        assert res.success and _reached_by_fk(panda, res.q, T), i
+        assert res.info.get("continued") and res.starts == 2, i
+        assert res.info["solves"] == 3 and res.info["run_solves"] == 1, i
+        rescued += 1
+    assert rescued == 2

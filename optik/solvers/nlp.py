@@ -35,6 +35,12 @@ Elastic continuation: with ``sqpmethod`` the constraint rows are l1-elastic (see
 :mod:`~optik.solvers.nlp_problem`); a run that stops with a slack left (a local minimum of
 the penalty function) is continued from where it stopped with the penalty x10, up to
 ``penalty_updates`` times (the penalty is a parameter of the program: nothing is rebuilt).
+With restarts the continuation is deferred: a start that stops with a slack left is not
+continued at once (a new start is the cheaper try: on pose targets ~50 % of fresh starts
+succeed, ~15 % of continued ones), and once no start succeeded the best run is continued
+from where it stopped (``info["continued"]`` when that succeeded). Measured on 300 Panda
+pose targets with 20 restarts: 299 / 300 with 3.7 ``nlpsol`` calls per target, against
+300 / 300 with 5.8 calls continuing every start and 295 / 300 never continuing.
 A run that ends without a slack is one ``nlpsol`` call: every success from a start near a
 solution, and 87 % of the successes from random starts (Panda pose targets, one start);
 ``info["solves"]`` counts the calls of the whole solve (every start), ``info["run_solves"]``
@@ -112,7 +118,7 @@ from .nlp_collision import DEFAULT_INFLUENCE, MinimumDistance
 from .nlp_problem import NLP_PLUGINS, NLPProblem, check_option_values, check_plugin_options
 from .reach import settle_unreachable
 from .registry import Method, register
-from .result import History, IKResult, Status, distinct_successes
+from .result import History, IKResult, Status, distinct_successes, finish_best
 
 __all__ = ["METHOD", "RETURN_CODES", "problem_for", "wait_compiled"]
 
@@ -325,18 +331,23 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
     colliding = 0  # starts that reached the target only in collision (coal)
     solves = 0  # nlpsol calls of the whole solve
 
-    def attempt(start: FArr, index: int) -> IKResult:
+    # with restarts, a start that stops with a slack left is not continued at once: a new
+    # start is the cheaper try, and the continuation is kept for the best run once no start
+    # succeeded (solve_all continues every start, as without restarts)
+    defer = opts["restarts"] > 0 and not keep_all
+    finals: dict[int, tuple[FArr, FArr, float]] = {}  # id(run) -> (its last q, q_ref, penalty)
+
+    def run(x: FArr, ref: FArr, start: FArr, pen: float, updates: int, ts: float
+            ) -> IKResult:
+        """Solve from ``x`` at penalty ``pen``, continue up to ``updates`` times, package."""
         nonlocal continuation_cut, colliding, solves
-        ts = time.perf_counter()
-        ref = q_ref if q_ref is not None else (start if starts.first_is_random
-                                               else starts.first)
         # values and solve in one locked call: the cached program may be shared by threads;
         # the answer is checked once, by _package
-        q, stats = prob.solve(start, q_ref=ref, constraints=cons, target=tgt, tasks=soft,
-                              deadline=deadline, check=False)
+        q, stats = prob.solve(x, q_ref=ref, constraints=cons, target=tgt, tasks=soft,
+                              penalty=pen, deadline=deadline, check=False)
         run_phases = dict(stats["phases"])
-        pen, iters, calls = prob.penalty, int(stats.get("iter_count", 0) or 0), 1
-        for _ in range(opts["penalty_updates"] if prob.elastic else 0):
+        iters, calls = int(stats.get("iter_count", 0) or 0), 1
+        for _ in range(updates if prob.elastic else 0):
             # an elastic run that stopped with a slack left: a local minimum of the penalty
             # function with this penalty; continue from there with a larger one
             if stats["slack"] <= opts["tol_constraints"]:
@@ -368,7 +379,14 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
         res.info["phases"] = {k: run_phases.get(k, 0.0) for k in PHASES}
         for k in PHASES:
             phases[k] += res.info["phases"][k]
+        finals[id(res)] = (q, ref, pen)
         return res
+
+    def attempt(start: FArr, index: int) -> IKResult:
+        ref = q_ref if q_ref is not None else (start if starts.first_is_random
+                                               else starts.first)
+        return run(start, ref, start, prob.penalty, 0 if defer else opts["penalty_updates"],
+                   time.perf_counter())
 
     def verdict(best: IKResult, runs: Runs) -> None:
         runs.cut = runs.cut or continuation_cut
@@ -406,6 +424,8 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
             restarts = 0  # every solution collides: one start gives the candidate
     runs = multistart(attempt, starts, restarts=restarts, t0=t0, deadline=deadline,
                       keep_all=keep_all, key="violation_total", verdict=verdict)
+    if defer:
+        runs = [_continue_best(runs[0], run, finals[id(runs[0])], opts, prob, deadline, t0)]
     if not keep_all:  # the whole solve's counts: every start's
         runs[0].info["run_solves"] = runs[0].info["solves"]
         runs[0].info["solves"] = solves
@@ -430,6 +450,32 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
     if not keep_all and task is not None:  # a target beyond the reach bound: proven
         settle_unreachable(robot, runs[0], task, tol=opts["tol"])
     return runs
+
+
+def _continue_best(best: IKResult, run: Any, final: tuple[FArr, FArr, float],
+                   opts: dict[str, Any], prob: NLPProblem, deadline: float | None,
+                   t0: float) -> IKResult:
+    """The deferred continuation: the best run of failed starts continued, if it helps.
+
+    ``best`` is the finished best run of a solve with restarts; when it failed with a slack
+    left, it is continued from its last point (``final``: that point, its ``q_ref`` and
+    penalty) with the penalty x10, up to ``penalty_updates`` times. A success replaces it
+    (with the solve's totals); otherwise ``best`` stays, with the verdict of the starts.
+    """
+    if best.success or not prob.elastic or opts["penalty_updates"] <= 0 or \
+            best.info["slack"] <= opts["tol_constraints"] or \
+            (deadline is not None and time.perf_counter() > deadline):
+        return best
+    q, ref, pen = final
+    more: IKResult = run(q, ref, best.q0, 10.0 * pen, opts["penalty_updates"] - 1,
+                         time.perf_counter())
+    iterations = int(best.info.get("total_iterations", best.iterations)) + more.iterations
+    if not more.success:
+        best.info["total_iterations"] = iterations
+        best.time = time.perf_counter() - t0
+        return best
+    more.info["continued"] = True  # the best failed start, continued after the others
+    return finish_best(more, starts=best.starts, t0=t0, iterations=iterations)
 
 
 def _reached(robot: Robot, res: IKResult, cons: Sequence[Constraint], opts: dict[str, Any]

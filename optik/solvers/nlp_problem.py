@@ -660,7 +660,8 @@ class NLPProblem:
         for c, (a, b) in zip(self.constraints, self._slices, strict=True):
             if not getattr(c, "curvature", True):
                 big[a:b] = True
-        blocks, i = [], 0
+        blocks: list[ca.SX] = []
+        i = 0
         while i < self.n_g:  # consecutive rows of one kind, in order
             j = i
             while j < self.n_g and big[j] == big[i]:

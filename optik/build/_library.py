@@ -117,7 +117,7 @@ _libraries: dict[str, Library] = {}
 def build(functions: ca.Function | Sequence[ca.Function], *, extra_c: str = "",
           name: str | None = None, methods: Sequence[str] = (),
           matrix_outputs: Collection[str] = (), flags: Sequence[str] = (),
-          backend: str | None = None) -> Library:
+          backend: str | None = None, column_major: bool | None = None) -> Library:
     """Generate C for CasADi functions and hand-written C, compile once, load.
 
     All functions go into one translation unit with, for each function ``f``: CasADi's
@@ -153,6 +153,9 @@ def build(functions: ca.Function | Sequence[ca.Function], *, extra_c: str = "",
         flags: Extra compiler flags.
         backend: ``"extension"`` or ``"ctypes"`` to force a path (default: from
             :func:`~optik.build.backend`; ``"ctypes"`` when that is ``"casadi"``).
+        column_major: Compile CasADi's column-major ``f`` of every function too (default:
+            when ``extra_c`` is given); ``False`` for ``extra_c`` that calls only the
+            row-major wrappers (half the code to compile).
 
     Returns:
         The loaded :class:`Library`.
@@ -178,7 +181,8 @@ def build(functions: ca.Function | Sequence[ca.Function], *, extra_c: str = "",
     ext = extension_flags() if b == "extension" else None
     if ext is None:
         b = "ctypes"
-    code, twins, code_flags = _codegen.unit(fs, column_major=bool(extra_c))
+    code, twins, code_flags = _codegen.unit(
+        fs, column_major=bool(extra_c) if column_major is None else column_major)
     cflags = [*code_flags, *flags]  # the caller's last: they win
     label = name if name is not None else (names[0] if names else "optik")
     if b == "extension":
@@ -197,8 +201,8 @@ def build(functions: ca.Function | Sequence[ca.Function], *, extra_c: str = "",
         src = body
         if b == "extension":
             entries = [(n, f"{n}_optik_call") for n in names] + [(m, m) for m in methods]
-            entries += [(f"{f.name()}_optik_q", f"{f.name()}_optik_q") for f in fs
-                        if _codegen.has_checked_entry(f)]
+            entries += [(f"{f.name()}_optik_{x}", f"{f.name()}_optik_{x}") for f in fs
+                        if _codegen.has_checked_entry(f) for x in ("q", "Q")]
             src = body + _codegen.module_def(module, entries)
         path = _cache.library_path(label, material)
         lib = _libraries.get(key)
@@ -221,7 +225,8 @@ def build(functions: ca.Function | Sequence[ca.Function], *, extra_c: str = "",
                 raise
             # The entry points did not compile or load (broken headers): plain C instead.
             return build(fs, extra_c=extra_c, name=name, methods=methods,
-                         matrix_outputs=matrix_outputs, flags=flags, backend="ctypes")
+                         matrix_outputs=matrix_outputs, flags=flags, backend="ctypes",
+                         column_major=column_major)
         _libraries[key] = lib
         return lib
 
@@ -333,6 +338,8 @@ class CompiledFunction:
             output (the tuple of outputs when several), and returns ``None`` without
             evaluating for anything else (the caller's own validation then says why);
             ``None`` on the other paths.
+        checked_batch: The same for (N, dof) float64 arrays, N >= 1 (one C loop, the
+            outputs stacked, each (N, *shape)), or ``None``.
     """
 
     def __init__(self, f: ca.Function, *, compile: bool = True,
@@ -355,6 +362,7 @@ class CompiledFunction:
         self.backend = "casadi"
         self.entry: str | None = None
         self.checked: Callable[[Any], Any] | None = None
+        self.checked_batch: Callable[[Any], Any] | None = None
         self._maps: dict[int, ca.Function] = {}
 
     def __repr__(self) -> str:
@@ -401,6 +409,7 @@ class CompiledFunction:
         self.entry = "extension" if ext is not None else "ctypes"
         if ext is not None and ext is raw_ext:
             self.checked = lib.method(name + "_optik_q")
+            self.checked_batch = lib.method(name + "_optik_Q")
         if ext is None:
             # Persistent single-call buffers, C-ordered, of the functions' own shapes.
             self._in_bufs = [np.zeros((r,) if c == 1 else (r, c)) for r, c in self._in_shapes]

@@ -373,8 +373,8 @@ def test_solve_counts_and_phases_are_reported(panda):
     wall = time.perf_counter() - t
     assert not res.success and res.starts == 3
     # with restarts a start is not continued at once: three starts of one solve each, then
-    # the best of them continued (penalty_updates = 2 more solves), which fails too
-    assert res.info["solves"] == 3 + 2 and res.info["run_solves"] == 1
+    # each of them continued (penalty_updates = 2 more solves each), which fails too
+    assert res.info["solves"] == 3 + 3 * 2 and res.info["run_solves"] == 1
     assert "continued" not in res.info
     alone = optik.solve(panda, None, method="nlp", constraints=far)  # one start: continued
     assert alone.info["solves"] == alone.info["run_solves"] == 3

@@ -37,10 +37,9 @@ the penalty function) is continued from where it stopped with the penalty x10, u
 ``penalty_updates`` times (the penalty is a parameter of the program: nothing is rebuilt).
 With restarts the continuation is deferred: a start that stops with a slack left is not
 continued at once (a new start is the cheaper try: on pose targets ~50 % of fresh starts
-succeed, ~15 % of continued ones), and once no start succeeded the best run is continued
-from where it stopped (``info["continued"]`` when that succeeded). Measured on 300 Panda
-pose targets with 20 restarts: 299 / 300 with 3.7 ``nlpsol`` calls per target, against
-300 / 300 with 5.8 calls continuing every start and 295 / 300 never continuing.
+succeed, ~15 % of continued ones); once no start succeeded, the runs are continued from
+where they stopped, the least violated first, until one succeeds (``info["continued"]``):
+the continuations of the immediate schedule, paid only by a target no fresh start reached.
 A run that ends without a slack is one ``nlpsol`` call: every success from a start near a
 solution, and 87 % of the successes from random starts (Panda pose targets, one start);
 ``info["solves"]`` counts the calls of the whole solve (every start), ``info["run_solves"]``
@@ -336,6 +335,7 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
     # succeeded (solve_all continues every start, as without restarts)
     defer = opts["restarts"] > 0 and not keep_all
     finals: dict[int, tuple[FArr, FArr, float]] = {}  # id(run) -> (its last q, q_ref, penalty)
+    ran: list[IKResult] = []  # every run, in order
 
     def run(x: FArr, ref: FArr, start: FArr, pen: float, updates: int, ts: float
             ) -> IKResult:
@@ -380,6 +380,7 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
         for k in PHASES:
             phases[k] += res.info["phases"][k]
         finals[id(res)] = (q, ref, pen)
+        ran.append(res)
         return res
 
     def attempt(start: FArr, index: int) -> IKResult:
@@ -425,7 +426,7 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
     runs = multistart(attempt, starts, restarts=restarts, t0=t0, deadline=deadline,
                       keep_all=keep_all, key="violation_total", verdict=verdict)
     if defer:
-        runs = [_continue_best(runs[0], run, finals[id(runs[0])], opts, prob, deadline, t0)]
+        runs = [_continue_failed(runs[0], ran, run, finals, opts, prob, deadline, t0)]
     if not keep_all:  # the whole solve's counts: every start's
         runs[0].info["run_solves"] = runs[0].info["solves"]
         runs[0].info["solves"] = solves
@@ -452,30 +453,37 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
     return runs
 
 
-def _continue_best(best: IKResult, run: Any, final: tuple[FArr, FArr, float],
-                   opts: dict[str, Any], prob: NLPProblem, deadline: float | None,
-                   t0: float) -> IKResult:
-    """The deferred continuation: the best run of failed starts continued, if it helps.
+def _continue_failed(best: IKResult, ran: list[IKResult], run: Any,
+                     finals: dict[int, tuple[FArr, FArr, float]], opts: dict[str, Any],
+                     prob: NLPProblem, deadline: float | None, t0: float) -> IKResult:
+    """The deferred continuation: the failed starts continued, best first, until one succeeds.
 
-    ``best`` is the finished best run of a solve with restarts; when it failed with a slack
-    left, it is continued from its last point (``final``: that point, its ``q_ref`` and
-    penalty) with the penalty x10, up to ``penalty_updates`` times. A success replaces it
-    (with the solve's totals); otherwise ``best`` stays, with the verdict of the starts.
+    ``best`` is the finished best run of a solve with restarts and ``ran`` every run. When
+    no start succeeded, each run that stopped with a slack left is continued from its last
+    point (``finals``: that point, its ``q_ref`` and penalty) with the penalty x10, up to
+    ``penalty_updates`` times, in the order of their violation, until one succeeds or the
+    budget ends: the same continuations as without restarts, run only for a target that no
+    fresh start reached. A success replaces ``best`` (with the solve's totals); otherwise
+    ``best`` stays, with the verdict of the starts.
     """
-    if best.success or not prob.elastic or opts["penalty_updates"] <= 0 or \
-            best.info["slack"] <= opts["tol_constraints"] or \
-            (deadline is not None and time.perf_counter() > deadline):
+    if best.success or not prob.elastic or opts["penalty_updates"] <= 0:
         return best
-    q, ref, pen = final
-    more: IKResult = run(q, ref, best.q0, 10.0 * pen, opts["penalty_updates"] - 1,
-                         time.perf_counter())
-    iterations = int(best.info.get("total_iterations", best.iterations)) + more.iterations
-    if not more.success:
-        best.info["total_iterations"] = iterations
-        best.time = time.perf_counter() - t0
-        return best
-    more.info["continued"] = True  # the best failed start, continued after the others
-    return finish_best(more, starts=best.starts, t0=t0, iterations=iterations)
+    iterations = int(best.info.get("total_iterations", best.iterations))
+    todo = sorted((r for r in ran if r.info["slack"] > opts["tol_constraints"]),
+                  key=lambda r: r.info["violation_total"])
+    for failed in todo:
+        if deadline is not None and time.perf_counter() > deadline:
+            break
+        q, ref, pen = finals[id(failed)]
+        more: IKResult = run(q, ref, failed.q0, 10.0 * pen, opts["penalty_updates"] - 1,
+                             time.perf_counter())
+        iterations += more.iterations
+        if more.success:
+            more.info["continued"] = True  # a failed start, continued after the others
+            return finish_best(more, starts=best.starts, t0=t0, iterations=iterations)
+    best.info["total_iterations"] = iterations
+    best.time = time.perf_counter() - t0
+    return best
 
 
 def _reached(robot: Robot, res: IKResult, cons: Sequence[Constraint], opts: dict[str, Any]

@@ -179,6 +179,11 @@ _MAX_WEIGHT = 1e100
 #: Curvature of the elastic slacks relative to the penalty: the slacks cost
 #: ``penalty * sum(s + SLACK_CURVATURE / 2 * s^2)`` (see the module docstring) [1/m, 1/rad].
 SLACK_CURVATURE = 1.0
+#: Weight of the user constraints' elastic slacks relative to the target's rows: where the
+#: constraints keep the target out of reach, the run ends on the constraints, short of the
+#: target (a target slack ``s`` costs ``1 + SLACK_CURVATURE * s`` at the margin: below this
+#: weight for any miss under 9 m or rad, so the constraints' slacks stay exactly zero).
+CONSTRAINT_PRIORITY = 10.0
 
 
 class _Deadline(ca.Callback):
@@ -610,8 +615,15 @@ class NLPProblem:
             sp, sn = ca.SX.sym("s_plus", self.n_g), ca.SX.sym("s_minus", self.n_g)
             x = ca.vertcat(q, sp, sn)
             # plus a curvature: the slacks' QP block well-conditioned (the penalty stays exact)
-            f = f + rho * (ca.sum1(sp) + ca.sum1(sn) + (0.5 * SLACK_CURVATURE) * (
-                ca.sumsqr(sp) + ca.sumsqr(sn)))
+            # with a target, the user's constraints weigh CONSTRAINT_PRIORITY times its rows:
+            # a target the constraints keep out of reach is missed, the constraints are not
+            # (with the curvature, equal weights would split the gap between the two)
+            w = np.ones(self.n_g)
+            if self._has_target:
+                w[self._slices[0][1]:] = CONSTRAINT_PRIORITY
+            wd = ca.DM(w)
+            f = f + rho * (ca.dot(wd, sp + sn) + (0.5 * SLACK_CURVATURE) * (
+                ca.dot(wd, sp * sp + sn * sn)))
             G = G + sp - sn
         self._hess_lag = self._hessian(x, P, f, G)
         self._jac_fg = self._jacobian(x, P, f, G)

@@ -247,6 +247,9 @@ RETURN_CODES: dict[str, Status] = {
     "invalid_number_detected": Status.DIVERGED,
     "restoration_failed": Status.STALLED,
     "error_in_step_computation": Status.STALLED,
+    # the sqp plugin's compiled loop (optik.solvers.nlp_sqp.STATUS)
+    "non_regular_sensitivities": Status.DIVERGED,
+    "qp_failed": Status.STALLED,
 }
 
 
@@ -255,7 +258,7 @@ def _with_max_iter(opts: dict[str, Any]) -> Mapping[str, Any] | None:
     n = opts["max_iter"]
     if n is None:
         return opts["plugin_options"]
-    extra: dict[str, Any] = {"max_iter": n} if opts["plugin"] == "sqpmethod" else {
+    extra: dict[str, Any] = {"max_iter": n} if opts["plugin"] in ("sqpmethod", "sqp") else {
         "ipopt": {"max_iter": n}}
     base = dict(opts["plugin_options"] or {})
     for k, v in extra.items():

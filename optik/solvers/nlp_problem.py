@@ -55,13 +55,18 @@ from ..constraints import Constraint, PoseEquality, PositionBox
 from ..exceptions import InvalidInputError, InvalidOptionError, SolverNotFoundError
 from ..robot import Robot
 from ..tasks import Task
+from .nlp_sqp import OPTIONS as SQP_OPTIONS
+from .nlp_sqp import SQPMETHOD_NAMES, CompiledSQP
+from .nlp_sqp import check_options as check_sqp_options
 from .options import renamed, warn_deprecated
 
 __all__ = ["NLP_PLUGINS", "NLPProblem", "check_option_values", "check_plugin_options",
            "default_plugin_options"]
 
-#: The nlpsol plugins optik knows defaults for (``NLP_SOLVERS``: the deprecated name).
-NLP_PLUGINS = ("sqpmethod", "ipopt")
+#: The nlpsol plugins optik knows defaults for (``NLP_SOLVERS``: the deprecated name), and
+#: ``"sqp"``: ``sqpmethod``'s loop compiled into one C call with DAQP
+#: (:mod:`optik.solvers.nlp_sqp`).
+NLP_PLUGINS = ("sqpmethod", "ipopt", "sqp")
 #: QP plugins of the casadi wheel usable by ``sqpmethod`` (option ``qpsol``).
 QP_SOLVERS = ("qrqp", "qpoases", "osqp", "proxqp", "daqp")
 #: The QP plugin of ``sqpmethod`` by default (chosen by measurement: see :mod:`optik.solvers.nlp`).
@@ -105,6 +110,8 @@ def default_plugin_options(plugin: str) -> dict[str, Any]:
             "print_time": False,
             "error_on_fail": False,
         }
+    if plugin == "sqp":
+        return dict(SQP_OPTIONS)
     if plugin == "ipopt":
         return {
             "print_time": False,
@@ -275,6 +282,9 @@ def check_plugin_options(plugin: str, options: Mapping[str, Any]) -> None:
             ``plugin_options['ipopt']['bogus_opt']``), with what is valid.
     """
     check_option_values(options)
+    if plugin == "sqp":
+        check_sqp_options(options)
+        return
     _check_names(options, "plugin_options", f"nlpsol plugin {plugin!r}",
                  lambda k: ca.nlpsol_option_type(plugin, k), ca.nlpsol_options(plugin))
     qpsol = options.get("qpsol", DEFAULT_QPSOL if plugin == "sqpmethod" else None)
@@ -463,7 +473,12 @@ class NLPProblem:
                                       "nlpsol plugins with defaults in optik")
         self.plugin = plugin
         opts = default_plugin_options(plugin)
-        if plugin_options is not None:
+        if plugin == "sqp" and plugin_options is not None:
+            if not isinstance(plugin_options, Mapping):
+                raise InvalidOptionError("plugin_options must be a dict",
+                                         option="plugin_options")
+            opts = check_sqp_options(plugin_options)
+        elif plugin_options is not None:
             if not isinstance(plugin_options, Mapping):
                 raise InvalidOptionError("plugin_options must be a dict",
                                          option="plugin_options")
@@ -477,7 +492,7 @@ class NLPProblem:
                 f"unknown qpsol {opts.get('qpsol')!r}; valid: {list(QP_SOLVERS)}",
                 option="qpsol", valid=QP_SOLVERS)
         self.options = opts
-        self.elastic = (plugin == "sqpmethod") if elastic is None else bool(elastic)
+        self.elastic = (plugin in ("sqpmethod", "sqp")) if elastic is None else bool(elastic)
         self.penalty = float(as_array(penalty, (), "penalty"))
         if self.penalty <= 0:
             raise InvalidInputError(f"penalty must be > 0, got {self.penalty}")
@@ -494,7 +509,12 @@ class NLPProblem:
         self.manipulability_frame = manipulability_frame
         self._lock = threading.Lock()
         self._compiled = threading.Event()  # set once no compiled program is on its way
-        self._library: tuple[str, CompiledFunction] | None = None  # compiled, not yet used
+        # compiled, not yet used: the library path (or the sqp plugin's loop) and the rows
+        self._library: tuple[Any, CompiledFunction] | None = None
+        self._sqp: CompiledSQP | None = None  # the sqp plugin's compiled loop, once used
+        self._sqp_opts = np.array(list(opts.values()), dtype=float) if plugin == "sqp" \
+            else np.zeros(0)
+        self._deadline: float | None = None
         self.compile_note = ""
         # a user's own iteration callback stays; else the budget is checked per iteration
         self._stopper: _Deadline | None = None
@@ -657,22 +677,32 @@ class NLPProblem:
             InvalidOptionError: The plugin refused an option (named, see
                 :func:`check_plugin_options`).
         """
-        opts = dict(self.options)
+        plugin, opts = self.plugin, dict(self.options)
+        if plugin == "sqp":  # the same loop on CasADi's VM (until the C loop is compiled),
+            # its QPs solved by qpOASES: exactly, as DAQP's answers polished (qrqp's answers
+            # of these QPs can violate their bounds, so that its steps differ)
+            plugin = "sqpmethod"
+            opts = _merge({**default_plugin_options(plugin), "qpsol": "qpoases",
+                           "qpsol_options": dict(_QP_DEFAULTS["qpoases"])},
+                          {k: int(v) if isinstance(v, float) and k in ("max_iter", "min_iter",
+                                                                       "max_iter_ls") else v
+                           for k, v in opts.items() if k in SQPMETHOD_NAMES})
         if self._stopper is not None:
             opts["iteration_callback"] = self._stopper
         if isinstance(what, dict) and getattr(self, "_hess_lag", None) is not None:
             opts["hess_lag"] = self._hess_lag
         with _quiet_stdout(True):  # qpOASES's banner, IPOPT's text about a refused option
             try:
-                return ca.nlpsol("optik_nlp", self.plugin, what, opts)
+                return ca.nlpsol("optik_nlp", plugin, what, opts)
             except RuntimeError as exc:
                 if not isinstance(what, dict):
                     raise
-                raise _refused(self.plugin, self.options, exc) from None
+                raise _refused(plugin, opts, exc) from None
 
     def _make_solver(self, nlp: dict[str, Any]) -> None:
         """The nlpsol on CasADi's VM now; its functions compiled as C (now or in the back)."""
         self.nlpsol = self._nlpsol(nlp)
+        self._nlp = nlp if self.plugin == "sqp" else None  # what the C loop is built from
         self.evaluation = "casadi"
         use_c = self.robot.compiles if self._codegen is None else self._codegen
         if not use_c or self.options.get("jit", False) or compiler() is None:
@@ -705,15 +735,21 @@ class NLPProblem:
         try:
             # what solver.generate_dependencies writes, kept in memory: the oracle and the
             # derivative functions the plugin evaluates
-            fs = [vm.oracle(), *(vm.get_function(name) for name in vm.get_function())]
-            lib = compile_functions(fs, name="optik_nlp", flags=_NLP_FLAGS)
+            lib: Any
+            if self._nlp is not None:  # the sqp plugin: the whole loop in C
+                nlp = self._nlp
+                lib = CompiledSQP(nlp["x"], nlp["p"], nlp["f"], nlp["g"],
+                                  hess_lag=self._hess_lag, flags=_NLP_FLAGS)
+            else:
+                fs = [vm.oracle(), *(vm.get_function(name) for name in vm.get_function())]
+                lib = str(compile_functions(fs, name="optik_nlp", flags=_NLP_FLAGS))
             g = CompiledFunction(self._g.function, compile=True)
             g(np.zeros(self.robot.dof), np.zeros(self.n_p))  # built here, not in a solve
         except (BuildError, RuntimeError, OSError) as exc:
             why = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
             self.compile_note = f"not compiled: {why}"
         else:
-            self._library = (str(lib), g)
+            self._library = (lib, g)
         finally:
             self._compiled.set()
 
@@ -721,6 +757,10 @@ class NLPProblem:
         """Use the compiled library once it is there (the caller holds the lock)."""
         ready, self._library = self._library, None
         if ready is None:
+            return
+        if isinstance(ready[0], CompiledSQP):
+            self._sqp, self._g = ready
+            self.evaluation = "c"
             return
         try:
             self.nlpsol = self._nlpsol(ready[0])
@@ -839,10 +879,12 @@ class NLPProblem:
                 self.update(constraints, target=target, tasks=tasks)
             if self._stopper is not None:
                 self._stopper.deadline = deadline
+            self._deadline = deadline
             try:
                 return self._solve(q0, q_ref,
                                    self.penalty if penalty is None else float(penalty))
             finally:
+                self._deadline = None
                 if self._stopper is not None:
                     self._stopper.deadline = None
 
@@ -857,18 +899,25 @@ class NLPProblem:
             g0 = self._g(x0, P)[0]
             x0 = np.concatenate([x0, np.maximum(self._lbg - g0, 0.0),
                                  np.maximum(g0 - self._ubg, 0.0)])
-        try:
-            sol = self.nlpsol(x0=x0, p=P, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg,
-                              ubg=self._ubg)
-            xs = np.array(sol["x"], dtype=float).ravel()
-            f_val = float(sol["f"])
-            error = ""
-        except RuntimeError as exc:  # a plugin that raises instead of returning a status
-            xs, f_val, error = x0, math.nan, str(exc)
-        try:
-            stats = dict(self.nlpsol.stats())
-        except RuntimeError:  # casadi leaves no status after some internal failures
-            stats = {"return_status": "unknown", "success": False}
+        if self._sqp is not None:  # the sqp plugin's compiled loop: one C call
+            d = self._deadline
+            budget = 0.0 if d is None else max(d - time.perf_counter(), 1e-12)
+            xs, stats = self._sqp.solve(x0, P, self._lbx, self._ubx, self._lbg, self._ubg,
+                                        self._sqp_opts, budget)
+            f_val, error = float(stats["f"]), ""
+        else:
+            try:
+                sol = self.nlpsol(x0=x0, p=P, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg,
+                                  ubg=self._ubg)
+                xs = np.array(sol["x"], dtype=float).ravel()
+                f_val = float(sol["f"])
+                error = ""
+            except RuntimeError as exc:  # a plugin that raises instead of returning a status
+                xs, f_val, error = x0, math.nan, str(exc)
+            try:
+                stats = dict(self.nlpsol.stats())
+            except RuntimeError:  # casadi leaves no status after some internal failures
+                stats = {"return_status": "unknown", "success": False}
         if error:
             stats.update(return_status="error", success=False, error=error)
         qs = xs[:n]

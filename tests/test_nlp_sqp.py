@@ -1,0 +1,235 @@
+"""The compiled SQP loop (``plugin="sqp"``) against CasADi's ``sqpmethod``, checked by FK.
+
+The reference is ``sqpmethod`` with qpOASES: both solve every QP exactly, so both take the
+same steps and agree to rounding where they converge. (``sqpmethod``'s default QP plugin,
+qrqp, returns answers to some of these QPs that violate the QP's own bounds, and then its
+path differs: ``test_qrqp_answers_violate_their_bounds`` shows one.)
+"""
+
+import time
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import optik
+from optik.constraints import (
+    AxisCone,
+    Expression,
+    Gaze,
+    HalfSpace,
+    KeepOut,
+    Orientation,
+    PoseEquality,
+    PositionBall,
+    PositionBox,
+)
+from optik.solvers.nlp_problem import NLPProblem
+from optik.spatial import angle_between
+
+pytestmark = pytest.mark.skipif(optik.build.compiler() is None,
+                                reason="the sqp plugin's loop needs a C compiler")
+
+REFERENCE = {"plugin": "sqpmethod", "plugin_options": {"qpsol": "qpoases"}}
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return optik.robots.load("panda")
+
+
+def _pair(robot, cons=(), **kw):
+    """The compiled loop's program and the reference's (on CasADi's VM: nothing compiled)."""
+    c = NLPProblem(robot, cons, plugin="sqp", codegen=True, **kw)
+    assert c.evaluation == "c", c.compile_note
+    r = NLPProblem(robot, cons, codegen=False, **REFERENCE, **kw)
+    return c, r
+
+
+def _met(robot, q, cons, T=None):
+    """Every constraint from numpy FK (not the solver's), the limits, the target pose."""
+    ok = robot.within_limits(q) and max([0.0, *(c.violation(robot, q) for c in cons)]) <= 1e-6
+    if T is not None:
+        Tq = robot.fk(q)
+        ok = ok and np.linalg.norm(Tq[:3, 3] - T[:3, 3]) <= 1e-6 and \
+            angle_between(Tq[:3, :3], T[:3, :3]) <= 1e-5
+    return bool(ok)
+
+
+#: The reference's return statuses of a run that ended by its own tests (not by an error of
+#: its QP plugin: qpOASES fails on a few of these QPs, sqpmethod then raises)
+_CLEAN = ("Solve_Succeeded", "Maximum_Iterations_Exceeded", "Search_Direction_Becomes_Too_Small")
+
+
+def _compare(robot, c, r, starts, cons, targets=None):
+    """Where the reference ran clean, both meet the constraints or neither does; where both
+    do, the answers agree. Every success is checked by FK. Returns how many both solved."""
+    both = 0
+    for i, q0 in enumerate(starts):
+        T = None if targets is None else targets[i]
+        qc, sc = c.solve(q0, target=T)
+        qr, sr = r.solve(q0, target=T)
+        rows = c.constraints[1:] if T is not None else cons
+        mc, mr = _met(robot, qc, rows, T), _met(robot, qr, rows, T)
+        if mc:  # the program's own check says the same as FK
+            assert sc["violation"] <= 1e-6 and sc["within_limits"]
+        # (a reference "success" without slack that FK rejects: its QP plugin failed on the
+        # way, and the status is not that of this run)
+        odd = sr["return_status"] == "Solve_Succeeded" and not mr and sr["slack"] <= 1e-9
+        if sr["return_status"] in _CLEAN and not odd:
+            assert mc == mr, (i, sc["return_status"], sr["return_status"])
+        if mc and mr:
+            both += 1
+            assert np.abs(qc - qr).max() <= 1e-8, i
+    return both
+
+
+def test_pose_targets_agree_with_sqpmethod(panda):
+    rng = np.random.default_rng(3)
+    lo, hi = panda.sampling_bounds()
+    c, r = _pair(panda, target=np.eye(4))
+    targets = [panda.fk(q) for q in rng.uniform(lo, hi, size=(12, 7))]
+    starts = rng.uniform(lo, hi, size=(12, 7))
+    both = _compare(panda, c, r, starts, (), targets)
+    assert both >= 3  # from random starts about half converge
+
+
+def _all_classes(robot):
+    """One of each class around a reachable configuration (the pose's: its own test)."""
+    q_t = np.array([-0.4, 0.5, 0.3, -2.0, -0.2, 2.2, -0.3])
+    T = robot.fk(q_t)
+    tip, axis = T[:3, 3], T[:3, 2]
+    wrist = robot.fk(q_t, "link5")[:3, 3]
+    deg = np.radians
+    return q_t, [
+        HalfSpace([0, 0, -1], -0.03, points=[("link4", (0, 0, 0)), (None, (0, 0, 0))]),
+        Expression(lambda q: q[1] + q[3], -2.0, -1.0),
+        PositionBall(tip - [0.02, 0.0, 0.0], 0.05),
+        AxisCone([0, 0, 1], axis, deg(8)),
+        KeepOut(wrist + np.array([0.0, 0.28, 0.0]), 0.15, points=[("link5", (0, 0, 0))]),
+        Orientation(T[:3, :3], deg(15)),
+        PositionBox(tip - [0.03, 0.03, 0.01], tip + np.array([0.03, 0.01, 0.03])),
+        Gaze([0, 0, 1], tip + 0.4 * axis, max_angle=deg(4)),
+    ]
+
+
+def test_every_constraint_class_at_once_agrees(panda):
+    """HalfSpace, Expression, PositionBall, AxisCone, KeepOut, Orientation, PositionBox, Gaze
+    in one program (PoseEquality: the pose test), and a soft posture task."""
+    from optik.tasks import PostureTask
+
+    q_t, cons = _all_classes(panda)
+    rng = np.random.default_rng(5)
+    c, r = _pair(panda, cons, tasks=[PostureTask(q_t + 0.1, weight=2.0)])
+    starts = np.clip(q_t + 0.3 * rng.normal(size=(6, 7)), *panda.sampling_bounds())
+    assert _compare(panda, c, r, starts, cons) >= 3
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("which", range(8))
+def test_each_constraint_class_agrees(panda, which):
+    q_t, cons = _all_classes(panda)
+    one = [cons[which]]
+    rng = np.random.default_rng(which)
+    c, r = _pair(panda, one, target=None)
+    starts = np.clip(q_t + 0.4 * rng.normal(size=(6, 7)), *panda.sampling_bounds())
+    assert _compare(panda, c, r, starts, one) >= 2
+
+
+@pytest.mark.slow
+def test_pose_equality_with_a_soft_task_agrees(panda):
+    from optik.tasks import PostureTask
+
+    rng = np.random.default_rng(11)
+    lo, hi = panda.sampling_bounds()
+    q_t = rng.uniform(lo, hi)
+    cons = [PoseEquality(panda.fk(q_t))]
+    c, r = _pair(panda, cons, tasks=[PostureTask(q_t, weight=0.5)], centering=0.1)
+    starts = np.clip(q_t + 0.5 * rng.normal(size=(8, 7)), lo, hi)
+    assert _compare(panda, c, r, starts, cons) >= 2
+
+
+def test_method_nlp_with_the_plugin(panda):
+    q_t = np.array([0.3, 0.4, -0.2, -1.8, 0.1, 2.0, 0.5])
+    T = panda.fk(q_t)
+    optik.solve(panda, T, q0=q_t + 0.1, method="nlp", plugin="sqp")  # builds it
+    optik.solvers.nlp.wait_compiled()
+    res = optik.solve(panda, T, q0=q_t + 0.1, method="nlp", plugin="sqp")
+    assert res.success and res.info["plugin"] == "sqp" and res.info["evaluation"] == "c"
+    assert res.info["return_status"] == "Solve_Succeeded" and _met(panda, res.q, (), T)
+    assert res.info["stats"]["polished"] == res.iterations  # every QP answer made exact
+
+
+def test_the_time_budget_is_honoured(panda):
+    c, _ = _pair(panda, target=np.eye(4))
+    rng = np.random.default_rng(9)
+    lo, hi = panda.sampling_bounds()
+    T = panda.fk(rng.uniform(lo, hi))
+    # a deadline already passed: stopped at the first check, nothing solved
+    _, st = c.solve(rng.uniform(lo, hi), target=T, deadline=time.perf_counter() - 1.0)
+    assert st["return_status"] == "User_Requested_Stop" and st["iter_count"] == 0
+    res = optik.solve(panda, T, q0=rng.uniform(lo, hi), method="nlp", plugin="sqp",
+                      timeout=1e-4, restarts=50, seed=1)
+    assert res.status in (optik.Status.TIMEOUT, optik.Status.CONVERGED)
+    assert res.time < 0.5
+    if res.success:
+        assert _met(panda, res.q, (), T)
+
+
+def test_junk_input_raises(panda):
+    with pytest.raises(optik.InvalidOptionError, match="valid: max_iter"):
+        NLPProblem(panda, target=np.eye(4), plugin="sqp", plugin_options={"qpsol": "daqp"})
+    for bad in ({"max_iter": 0}, {"beta": 1.5}, {"tol_pr": float("nan")}, {"c1": "x"},
+                {"max_iter_ls": 2.5}, {"warm_start": True}):
+        with pytest.raises(optik.InvalidOptionError, match="plugin_options"):
+            optik.solve(panda, np.eye(4), method="nlp", plugin="sqp", plugin_options=bad)
+    with pytest.raises(optik.InvalidOptionError, match="sqp"):
+        optik.solve(panda, np.eye(4), method="nlp", plugin="sqpp")
+    c, _ = _pair(panda, target=np.eye(4))
+    with pytest.raises(optik.ShapeError):
+        c.solve(np.zeros(6), target=np.eye(4))
+    with pytest.raises(optik.OptikError):
+        c.solve(np.full(7, np.nan), target=np.eye(4))
+    with pytest.raises(optik.ShapeError):
+        c._sqp.solve(np.zeros(3), *([np.zeros(1)] * 5), c._sqp_opts)
+
+
+def test_the_vm_runs_the_same_loop_until_compiled(panda):
+    """Before its library is ready the plugin runs sqpmethod + qpOASES on the VM."""
+    q_t = np.array([0.1, 0.3, -0.2, -1.8, 0.1, 1.7, 0.4])
+    T = panda.fk(q_t)
+    vm = NLPProblem(panda, target=T, plugin="sqp", codegen=False)
+    assert vm.evaluation == "casadi" and vm.options["max_iter"] == 50
+    c, _ = _pair(panda, target=T)
+    qa, sa = vm.solve(q_t + 0.2)
+    qb, sb = c.solve(q_t + 0.2, target=T)
+    assert sa["return_status"] == sb["return_status"] == "Solve_Succeeded"
+    assert sa["iter_count"] == sb["iter_count"] and np.abs(qa - qb).max() <= 1e-8
+
+
+def test_qrqp_answers_violate_their_bounds(panda):
+    """Why the reference is qpOASES: qrqp's answer to a first QP of a Panda pose program."""
+    rng = np.random.default_rng(0)
+    lo, hi = panda.sampling_bounds()
+    for _ in range(4):
+        q_t, q0 = rng.uniform(lo, hi), rng.uniform(lo, hi)
+    prob = NLPProblem(panda, target=panda.fk(q_t), plugin="sqp", codegen=False)
+    n = panda.dof
+    x, p, f, g = (prob._nlp[k] for k in ("x", "p", "f", "g"))
+    P = np.concatenate([q0, prob._p, [prob.penalty]])
+    g0 = np.array(prob._g(q0, P)[0]).ravel()
+    x0 = np.concatenate([q0, np.maximum(prob._lbg - g0, 0), np.maximum(g0 - prob._ubg, 0)])
+    gf, gv, J = (np.array(v) for v in ca.Function("d", [x, p], [
+        ca.gradient(f, x), g, ca.jacobian(g, x)])(x0, P))
+    H = np.diag([1.0] * n + [1e-7] * (x0.size - n))  # the first Hessian, convexified
+    lbd, ubd = prob._lbx - x0, prob._ubx - x0
+    lba, uba = prob._lbg - gv.ravel(), prob._ubg - gv.ravel()
+    viol = {}
+    for qp, o in (("qrqp", {"print_iter": False, "print_header": False}),
+                  ("qpoases", {"printLevel": "none"})):
+        S = ca.conic("s", qp, {"h": ca.DM(H).sparsity(), "a": ca.DM(J).sparsity()},
+                     {"error_on_fail": False, **o})
+        d = np.array(S(h=H, g=gf, a=J, lbx=lbd, ubx=ubd, lba=lba, uba=uba)["x"]).ravel()
+        a = J @ d
+        viol[qp] = max(np.max(lbd - d), np.max(d - ubd), np.max(lba - a), np.max(a - uba))
+    assert viol["qpoases"] < 1e-9 < viol["qrqp"]

@@ -60,6 +60,7 @@ CONFIGS: dict[str, dict] = {
     "qpoases": {"plugin": "sqpmethod", "plugin_options": {"qpsol": "qpoases"}},
     "ipopt": {"plugin": "ipopt"},
     "ipopt-elastic": {"plugin": "ipopt", "elastic": True},
+    "sqp": {"plugin": "sqp"},  # sqpmethod's loop compiled in C with DAQP (optik.solvers.nlp_sqp)
 }
 # Drake's SNOPT defaults. Measured (40 pose targets): tightening "Major feasibility tolerance"
 # to 1e-9 left tight success at 10 %, adding "Major optimality tolerance" 1e-9 cut SNOPT's own
@@ -245,10 +246,10 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--drake-python", default=None, help="Drake's interpreter ('none': skip)")
     ap.add_argument("--no-drake", action="store_true")
-    ap.add_argument("--configs", default="default,qrqp,ipopt,ipopt-elastic")
+    ap.add_argument("--configs", default="default,qrqp,sqp,ipopt,ipopt-elastic")
     ap.add_argument("--cases", default="pose,box+orient,keepout")
     ap.add_argument("--restarts", type=int, default=20, help="restarts of the 'pose x' rows")
-    ap.add_argument("--restart-configs", default="default,ipopt")
+    ap.add_argument("--restart-configs", default="default,sqp,ipopt")
     ap.add_argument("--quick", action="store_true", help="5 targets, no Drake, no restarts")
     args = ap.parse_args(argv)
     if args.quick:

@@ -1285,3 +1285,53 @@ def test_clik_arguments_junk_is_an_optik_error_or_a_true_run(data, junk):
         assert np.isfinite(res.q).all() and np.isfinite(res.qdot).all()
         assert res.q.shape[0] == res.qdot.shape[0] + 1 == res.t.shape[0]
         assert res.steps <= clik.MAX_STEPS
+
+
+# ============================================================================ the sqp plugin
+_SQP_VALUES = st.one_of(st.sampled_from([0, 1, 2, 3, 50, 0.5, 0.8, 1e-4, 1e-12, 1.5, -1.0,
+                                         float("nan"), float("inf"), True, "x", None]),
+                        st.integers(-3, 60), st.floats(allow_nan=True))
+
+
+@budget(20)
+@given(data=st.data())
+def test_nlp_sqp_plugin_never_lies_and_honours_its_budget(data):
+    """plugin="sqp" (the compiled SQP loop): a success is real by FK, every field finite, a
+    time budget honoured, bad options an InvalidOptionError naming them."""
+    from time import perf_counter
+
+    from optik.solvers.nlp_sqp import OPTIONS
+
+    robot = pool_robot("ur5", HAS_CC)  # one program (position targets): one library to compile
+    target, q_t = draw_target(data, robot, None)
+    if np.shape(target) == (4, 4):
+        target = target[:3, 3].copy()
+    elif np.shape(target) == (2,):
+        target = np.append(target, 0.3)
+    q0 = draw_start(data, robot, q_t)
+    junk = data.draw(st.booleans(), label="junk options")
+    names = data.draw(st.lists(st.sampled_from([*OPTIONS, "qpsol"]), max_size=2), label="opts")
+    options = {k: data.draw(_SQP_VALUES, label=k) for k in names} if junk else {}
+    timeout = data.draw(st.sampled_from([None, 1e-4, 0.02, 5.0]), label="timeout")
+    opts = {"plugin": "sqp", "plugin_options": options, "timeout": timeout,
+            "restarts": data.draw(st.integers(0, 3), label="restarts")}
+    if not junk:  # the C loop, not the VM that runs while it compiles
+        optik.solve(robot, target, method="nlp", **opts)
+        optik.solvers.nlp.wait_compiled(300)
+    t0 = perf_counter()
+    try:
+        res = optik.solve(robot, target, method="nlp", q0=q0, **opts)
+    except optik.InvalidOptionError as exc:
+        assert exc.option and "\n" not in str(exc), str(exc)
+        event("sqp: InvalidOptionError")
+        return
+    except optik.OptikError as exc:  # a start outside the limits, ...
+        assert str(exc) and "\n" not in str(exc)
+        event(f"sqp: {type(exc).__name__}")
+        return
+    wall = perf_counter() - t0
+    event(f"sqp: {res.status} ({res.info.get('evaluation')})")
+    check_result(robot, res, target, "nlp", {}, None)
+    if timeout is not None and timeout < 1.0 and res.info.get("evaluation") == "c":
+        # the loop checks the budget every iteration; FK checks and packaging come on top
+        assert wall <= timeout + 0.25, (wall, timeout, res)

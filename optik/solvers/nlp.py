@@ -186,6 +186,8 @@ def problem_for(robot: Robot, target_kind: str | None, frame: str | None,
                         default="sqpmethod", where="problem_for")
     plugin_options = op.renamed(plugin_options, solver_options, new_name="plugin_options",
                                 old_name="solver_options", default=None, where="problem_for")
+    if plugin == "sqp":  # its C loop takes the budget itself: one program with and without
+        stoppable = True
     w = None
     if W is not None:  # real and finite here; its shape is checked by NLPProblem
         w_raw = real_array(W, "W")

@@ -233,3 +233,25 @@ def test_qrqp_answers_violate_their_bounds(panda):
         a = J @ d
         viol[qp] = max(np.max(lbd - d), np.max(d - ubd), np.max(lba - a), np.max(a - uba))
     assert viol["qpoases"] < 1e-9 < viol["qrqp"]
+
+
+@pytest.mark.slow
+def test_collision_free_nlp_with_the_plugin_is_checked_by_coal():
+    """The minimum-distance row (linearised: a custom Hessian) through the compiled loop."""
+    from .test_collision_ik import free_targets, panda
+    from .test_collision_nlp import check_answer, small_scene
+
+    robot, scene = panda(), small_scene()
+    _, T, S = free_targets(robot, scene, 4, seed=5)
+    kw = {"method": "nlp", "scene": scene, "margin": 0.01, "self_collision": False,
+          "restarts": 5, "plugin": "sqp"}
+    optik.solve(robot, T[0], q0=S[0], **kw)
+    assert optik.solvers.nlp.wait_compiled(600)
+    ok = 0
+    for i in range(len(T)):
+        res = optik.solve(robot, T[i], q0=S[i], **kw)
+        assert res.info["evaluation"] == "c"
+        if res.success:
+            ok += 1
+            check_answer(robot, scene, T[i], res, 0.01, self_collision=False)
+    assert ok >= 3

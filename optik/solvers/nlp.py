@@ -3,7 +3,8 @@
 ``minimize 1/2 ||q - q_ref||^2_W + 1/2 sum ||e_task||^2 + centering + manipulability terms``
 subject to the target (a pose equality, or a position), the constraints of
 :mod:`optik.constraints`, and the joint limits as bounds; solved by ``sqpmethod`` (exact
-Hessian, eigen-reflected, QP plugin qrqp; the default) or IPOPT.
+Hessian, eigen-reflected, QP plugin qrqp; the default), IPOPT, or ``"sqp"``: ``sqpmethod``'s
+loop compiled in C with DAQP (:mod:`~optik.solvers.nlp_sqp`).
 
 Options beyond the target: ``constraints=[...]`` (hard), ``tasks=[...]`` (soft, any
 :class:`optik.tasks.Task`: its weighted residual squared in the objective, targets as
@@ -59,6 +60,16 @@ it 4-8x slower; ``plugin="ipopt"`` keeps the bounds exact (``bound_relax_factor`
 answers pass the limit check. DAQP inside sqpmethod measured 35 % (it hits ``max_iter``
 often); OSQP and ProxQP are not exact enough for 1e-6 m. The elastic continuation
 (``penalty_updates=2``) raised sqpmethod's one-start rate from 50-58 % to 55-67 %.
+
+``plugin="sqp"`` (:mod:`~optik.solvers.nlp_sqp`, opt-in): ``sqpmethod``'s loop compiled into
+one C call per solve, its QPs solved by DAQP and made exact from DAQP's working set; the same
+steps as ``sqpmethod`` + qpOASES. Same run (load 7-8 on the 2 cores, CPU time): pose 58 %,
+1.39 ms; box + orientation 64 %, 1.01 ms; keep-out 73 %, 1.46 ms -- sqpmethod + qrqp 55 /
+63 / 76 % at 2.82 / 3.97 / 2.21 ms, Drake + SNOPT 14 / 62 / 71 % at 3.71 / 2.41 / 2.38 ms;
+on 300 other targets (seed 1) 48.0 / 58.3 / 70.3 % against qrqp's 44.7 / 57.3 / 68.7 %.
+It is not the default: on the keep-out set of the benchmark's own targets it solves three
+fewer than qrqp (whose inexact QP answers take other paths; qpOASES's exact ones agree with
+it).
 
 Success is decided outside the solver: the target reached in metres and radians (FK), every
 constraint's violation (numpy, from FK) at most ``tol_constraints``, the joint limits met.

@@ -134,6 +134,25 @@ static void sqp_jacobi(int n, double* a, double* v, int sweeps) {
   }
 }
 
+/* Whether the symmetric n x n a (column-major) minus margin I is positive definite: a
+   Cholesky factorization into w. */
+static int sqp_above(int n, const double* a, double* w, double margin) {
+  int i, j, c;
+  for (j = 0; j < n; ++j) {
+    for (i = j; i < n; ++i) {
+      double s = a[j * n + i] - (i == j ? margin : 0.0);
+      for (c = 0; c < j; ++c) s -= w[c * n + i] * w[c * n + j];
+      if (i == j) {
+        if (!(s > 0.0)) return 0;
+        w[j * n + j] = sqrt(s);
+      } else {
+        w[j * n + i] = s / w[j * n + j];
+      }
+    }
+  }
+  return 1;
+}
+
 /* B (dense, symmetric) made positive definite, each block's eigenvalues max(margin, |l|). */
 static void sqp_convexify(sqp_work* k, double margin, int sweeps) {
   int b, i, j, r;
@@ -147,6 +166,9 @@ static void sqp_convexify(sqp_work* k, double margin, int sweeps) {
     }
     for (j = 0; j < n; ++j)
       for (i = 0; i < n; ++i) k->blk[j * n + i] = k->B[idx[j] * SQP_NX + idx[i]];
+    /* every eigenvalue above the margin (a Cholesky factor of block - margin I exists): the
+       reflection leaves the block as it is */
+    if (sqp_above(n, k->blk, k->vec, margin)) continue;
     sqp_jacobi(n, k->blk, k->vec, sweeps);
     for (r = 0; r < n; ++r) {
       double l = fabs(k->blk[r * n + r]);

@@ -20,6 +20,19 @@ objective: an exact l1 penalty (``s = 0`` at a solution when the penalty exceeds
 multipliers), and every subproblem is feasible. A run that ends with a nonzero slack has not
 met the constraints, and :meth:`NLPProblem.check` says so.
 
+The slacks also carry a curvature: they cost ``penalty * sum(s + SLACK_CURVATURE / 2 * s^2)``
+(over ``s+`` and ``s-``). That leaves the penalty exact (the quadratic's gradient is zero at
+``s = 0``: a slack is still zero wherever the multiplier is below the penalty), but without
+it the slacks are linear in every QP (their Hessian block is ``convexify``'s 1e-7 margin),
+an almost-LP that qrqp solves badly: it returned steps that leave the slacks' bounds (a
+slack of -1.2 for a QP whose answer is 0, reported as a success), so that from a start *at*
+a solution sqpmethod walked away and hit its iteration limit, and from random starts it
+stopped more often with a slack left. The curvature scales with the penalty, so that the
+slack block of every QP has the same shape at every penalty of the continuation (a fixed
+curvature of 100 met the penalty's 1e4 with the same wrong QP answers). Measured
+(``benchmarks/nlp.py``'s Panda targets, one start, the default continuation): pose
+189-190 -> 205-208 of 400 (two seeds), box 2 cm + 5 deg 172 -> 179 of 300.
+
 Success is decided outside the solver: :meth:`NLPProblem.check` recomputes every constraint's
 :meth:`~optik.constraints.Constraint.violation` from :meth:`optik.Robot.fk` and the joint limits.
 
@@ -170,6 +183,9 @@ _NLP_FLAGS = ("-O1",)
 _COMPILE_MAX = 2_000_000
 #: The largest weight of the objective's W (1/2 d^T W d must stay finite).
 _MAX_WEIGHT = 1e100
+#: Curvature of the elastic slacks relative to the penalty: the slacks cost
+#: ``penalty * sum(s + SLACK_CURVATURE / 2 * s^2)`` (see the module docstring) [1/m, 1/rad].
+SLACK_CURVATURE = 1.0
 
 
 class _Deadline(ca.Callback):
@@ -550,6 +566,18 @@ class NLPProblem:
                                 f"shape {t.shape}")
 
     @staticmethod
+    def _same_target(old: Constraint, target: ArrayLike) -> bool:
+        """Whether ``target`` is the one ``old`` holds (a continuation, a restart): kept."""
+        t = np.asarray(target)
+        if t.dtype != np.float64:
+            return False
+        if t.shape == (4, 4) and isinstance(old, PoseEquality):
+            return bool(np.array_equal(t, old.T))
+        if t.shape == (3,) and isinstance(old, PositionBox):
+            return bool(np.array_equal(t, old.lower) and np.array_equal(t, old.upper))
+        return False
+
+    @staticmethod
     def _weights(W: ArrayLike | None, n: int) -> FloatArray:
         if W is None:
             return np.eye(n)
@@ -601,9 +629,12 @@ class NLPProblem:
             # penalty exceeds the multipliers (an exact penalty).
             sp, sn = ca.SX.sym("s_plus", self.n_g), ca.SX.sym("s_minus", self.n_g)
             x = ca.vertcat(q, sp, sn)
-            f = f + rho * (ca.sum1(sp) + ca.sum1(sn))
+            # plus a curvature: the slacks' QP block well-conditioned (the penalty stays exact)
+            f = f + rho * (ca.sum1(sp) + ca.sum1(sn) + (0.5 * SLACK_CURVATURE) * (
+                ca.sumsqr(sp) + ca.sumsqr(sn)))
             G = G + sp - sn
         self._hess_lag = self._hessian(x, P, f, G)
+        self._jac_fg = self._jacobian(x, P, f, G)
         self._make_solver({"x": x, "p": P, "f": f, "g": G})
         nx = int(x.numel())
         self._lbx = np.concatenate([robot.lower, np.zeros(nx - n)])
@@ -631,6 +662,38 @@ class NLPProblem:
         H = ca.hessian(L, x)[0]
         return ca.Function("nlp_hess_l", [x, P, lam_f, lam_g], [H],
                            ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"], {"cse": True})
+
+    def _jacobian(self, x: ca.SX, P: ca.SX, f: ca.SX, G: ca.SX) -> ca.Function | None:
+        """The objective's gradient and the rows' Jacobian, large rows by reverse sweeps.
+
+        A constraint with ``curvature = False`` is a large scalar graph over every frame (the
+        minimum-distance row of :mod:`~optik.solvers.nlp_collision`: 945 ball rows on the
+        Panda in a scene of ten objects); CasADi's own Jacobian of all rows sweeps it
+        forward, once per direction. Its row's gradient by one reverse sweep each is less
+        than half of that (Panda in the benchmark scene: 72,000 instructions instead of
+        167,000), so such a program gets this Jacobian (``None``: no such constraint, the
+        plugin's own).
+        """
+        if not any(not getattr(c, "curvature", True) for c in self.constraints):
+            return None
+        big = np.zeros(self.n_g, dtype=bool)
+        for c, (a, b) in zip(self.constraints, self._slices, strict=True):
+            if not getattr(c, "curvature", True):
+                big[a:b] = True
+        blocks: list[ca.SX] = []
+        i = 0
+        while i < self.n_g:  # consecutive rows of one kind, in order
+            j = i
+            while j < self.n_g and big[j] == big[i]:
+                j += 1
+            if big[i]:
+                blocks.extend(ca.gradient(G[k], x).T for k in range(i, j))
+            else:
+                blocks.append(ca.jacobian(G[i:j], x))
+            i = j
+        J = ca.vertcat(*blocks)
+        return ca.Function("nlp_jac_fg", [x, P], [f, ca.gradient(f, x), G, J], ["x", "p"],
+                           ["f", "grad_f_x", "g", "jac_g_x"], {"cse": True})
 
     def _secondary(self, q: ca.SX, ps: list[ca.SX]) -> ca.SX:
         """Soft tasks, joint centering and manipulability terms; their parameters into ``ps``."""
@@ -691,6 +754,8 @@ class NLPProblem:
             opts["iteration_callback"] = self._stopper
         if isinstance(what, dict) and getattr(self, "_hess_lag", None) is not None:
             opts["hess_lag"] = self._hess_lag
+        if isinstance(what, dict) and getattr(self, "_jac_fg", None) is not None:
+            opts["jac_fg"] = self._jac_fg
         with _quiet_stdout(True):  # qpOASES's banner, IPOPT's text about a refused option
             try:
                 return ca.nlpsol("optik_nlp", plugin, what, opts)
@@ -834,8 +899,8 @@ class NLPProblem:
         head = []
         if self._has_target:
             old = self.constraints[0]
-            head = [self._target_constraint(target, getattr(old, "frame", None))
-                    if target is not None else old]
+            head = [old if target is None or self._same_target(old, target)
+                    else self._target_constraint(target, getattr(old, "frame", None))]
         elif target is not None:
             raise InvalidInputError("the problem was built without a target")
         new = head + cons
@@ -849,8 +914,8 @@ class NLPProblem:
     def solve(self, q0: ArrayLike, *, q_ref: ArrayLike | None = None,
               constraints: Sequence[Constraint] | None = None,
               target: ArrayLike | None = None, tasks: Sequence[Task] | None = None,
-              penalty: float | None = None, deadline: float | None = None
-              ) -> tuple[FloatArray, dict[str, Any]]:
+              penalty: float | None = None, deadline: float | None = None,
+              check: bool = True) -> tuple[FloatArray, dict[str, Any]]:
         """Solve from ``q0``.
 
         Thread-safe: an ``nlpsol`` object is not re-entrant, so the update of the values and
@@ -866,12 +931,20 @@ class NLPProblem:
                 program; default: the ``penalty`` it was built with).
             deadline: ``time.perf_counter()`` value after which a ``stoppable`` program stops
                 at its next iteration (return status ``User_Requested_Stop``).
+            check: Recompute the violation at the answer (``stats["violation"]``,
+                ``stats["within_limits"]``); ``False`` leaves them out, for a caller that
+                checks the answer itself (``method="nlp"`` does, once per start).
 
         Returns:
             ``(q, stats)``: the solver's final (dof,) ``q`` and its statistics
             (``casadi`` ``stats()``) plus ``"violation"`` (the largest constraint violation,
-            m or rad, from :meth:`check`), ``"within_limits"`` and ``"f"``.
+            m or rad, from :meth:`check`), ``"within_limits"``, ``"f"``, ``"slack"`` (the
+            largest elastic slack) and ``"phases"``: the CPU seconds of the calling thread
+            (``time.thread_time``) of this call in ``"values"`` (the new values, the start,
+            the parameter vector), ``"solve"`` (the ``nlpsol`` call with its statistics)
+            and ``"check"``.
         """
+        t0 = time.thread_time()
         with self._lock:
             if self._library is not None:
                 self._switch()
@@ -882,14 +955,15 @@ class NLPProblem:
             self._deadline = deadline
             try:
                 return self._solve(q0, q_ref,
-                                   self.penalty if penalty is None else float(penalty))
+                                   self.penalty if penalty is None else float(penalty),
+                                   check, t0)
             finally:
                 self._deadline = None
                 if self._stopper is not None:
                     self._stopper.deadline = None
 
-    def _solve(self, q0: ArrayLike, q_ref: ArrayLike | None, penalty: float
-               ) -> tuple[FloatArray, dict[str, Any]]:
+    def _solve(self, q0: ArrayLike, q_ref: ArrayLike | None, penalty: float, check: bool,
+               t0: float) -> tuple[FloatArray, dict[str, Any]]:
         robot = self.robot
         n = robot.dof
         x0 = np.clip(as_configuration(q0, n, "q0"), self._lbx[:n], self._ubx[:n])
@@ -899,6 +973,7 @@ class NLPProblem:
             g0 = self._g(x0, P)[0]
             x0 = np.concatenate([x0, np.maximum(self._lbg - g0, 0.0),
                                  np.maximum(g0 - self._ubg, 0.0)])
+        t1 = time.thread_time()
         if self._sqp is not None:  # the sqp plugin's compiled loop: one C call
             d = self._deadline
             budget = 0.0 if d is None else max(d - time.perf_counter(), 1e-12)
@@ -923,12 +998,17 @@ class NLPProblem:
         qs = xs[:n]
         stats["slack"] = float(np.abs(xs[n:]).max()) if xs.shape[0] > n else 0.0
         stats["f"] = f_val
-        if np.isfinite(qs).all():
+        t2 = time.thread_time()
+        if not check:
+            pass
+        elif np.isfinite(qs).all():
             stats["violation"] = self.check(qs)
             stats["within_limits"] = robot.within_limits(qs, tol=1e-9)
         else:
             stats["violation"] = math.inf
             stats["within_limits"] = False
+        stats["phases"] = {"values": t1 - t0, "solve": t2 - t1,
+                           "check": time.thread_time() - t2}
         return qs, stats
 
     def check(self, q: ArrayLike) -> float:

@@ -76,14 +76,15 @@ often); OSQP and ProxQP are not exact enough for 1e-6 m. The elastic continuatio
 (``penalty_updates=2``) raised sqpmethod's one-start rate from 50-58 % to 55-67 %.
 
 ``plugin="sqp"`` (:mod:`~optik.solvers.nlp_sqp`, opt-in): ``sqpmethod``'s loop compiled into
-one C call per solve, its QPs solved by DAQP and made exact from DAQP's working set; the same
-steps as ``sqpmethod`` + qpOASES. Same run (load 7-8 on the 2 cores, CPU time): pose 58 %,
-1.39 ms; box + orientation 64 %, 1.01 ms; keep-out 73 %, 1.46 ms -- sqpmethod + qrqp 55 /
-63 / 76 % at 2.82 / 3.97 / 2.21 ms, Drake + SNOPT 14 / 62 / 71 % at 3.71 / 2.41 / 2.38 ms;
-on 300 other targets (seed 1) 48.0 / 58.3 / 70.3 % against qrqp's 44.7 / 57.3 / 68.7 %.
-It is not the default: on the keep-out set of the benchmark's own targets it solves three
-fewer than qrqp (whose inexact QP answers take other paths; qpOASES's exact ones agree with
-it).
+one C call per solve, its QPs solved by DAQP and made exact from DAQP's working set: the
+same steps as ``sqpmethod`` + qpOASES (whose success rates it matches exactly). One run of
+``benchmarks/nlp.py`` (100 targets, one start, CPU time per target, load 10-11 on the 2
+cores): pose 60 %, 1.38 ms; box + orientation 62 %, 1.16 ms; keep-out 73 %, 1.49 ms; 20
+restarts 100 %, 2.18 ms -- ``sqpmethod`` + qrqp 60 / 64 / 74 %, 2.75 / 3.25 / 3.48 ms, 100 %
+3.24 ms; Drake + SNOPT 14 / 62 / 71 %, 3.92 / 2.89 / 2.80 ms (the plugin: 0.35 / 0.40 / 0.53
+of Drake's time). It is not the default: on the box and keep-out sets it solves two and one
+targets fewer than qrqp (whose inexact answers to some QPs take other paths; with qpOASES's
+exact answers ``sqpmethod`` solves the same targets as the plugin).
 
 Success is decided outside the solver: the target reached in metres and radians (FK), every
 constraint's violation (numpy, from FK) at most ``tol_constraints``, the joint limits met.

@@ -3,7 +3,8 @@
 ``minimize 1/2 ||q - q_ref||^2_W + 1/2 sum ||e_task||^2 + centering + manipulability terms``
 subject to the target (a pose equality, or a position), the constraints of
 :mod:`optik.constraints`, and the joint limits as bounds; solved by ``sqpmethod`` (exact
-Hessian, eigen-reflected, QP plugin qrqp; the default) or IPOPT.
+Hessian, eigen-reflected, QP plugin qrqp; the default), IPOPT, or ``"sqp"``: ``sqpmethod``'s
+loop compiled in C with DAQP (:mod:`~optik.solvers.nlp_sqp`).
 
 Options beyond the target: ``constraints=[...]`` (hard), ``tasks=[...]`` (soft, any
 :class:`optik.tasks.Task`: its weighted residual squared in the objective, targets as
@@ -73,6 +74,17 @@ it 4-8x slower; ``plugin="ipopt"`` keeps the bounds exact (``bound_relax_factor`
 answers pass the limit check. DAQP inside sqpmethod measured 35 % (it hits ``max_iter``
 often); OSQP and ProxQP are not exact enough for 1e-6 m. The elastic continuation
 (``penalty_updates=2``) raised sqpmethod's one-start rate from 50-58 % to 55-67 %.
+
+``plugin="sqp"`` (:mod:`~optik.solvers.nlp_sqp`, opt-in): ``sqpmethod``'s loop compiled into
+one C call per solve, its QPs solved by DAQP and made exact from DAQP's working set: the
+same steps as ``sqpmethod`` + qpOASES (whose success rates it matches exactly). One run of
+``benchmarks/nlp.py`` (100 targets, one start, CPU time per target, load 10-11 on the 2
+cores): pose 60 %, 1.38 ms; box + orientation 62 %, 1.16 ms; keep-out 73 %, 1.49 ms; 20
+restarts 100 %, 2.18 ms -- ``sqpmethod`` + qrqp 60 / 64 / 74 %, 2.75 / 3.25 / 3.48 ms, 100 %
+3.24 ms; Drake + SNOPT 14 / 62 / 71 %, 3.92 / 2.89 / 2.80 ms (the plugin: 0.35 / 0.40 / 0.53
+of Drake's time). It is not the default: on the box and keep-out sets it solves two and one
+targets fewer than qrqp (whose inexact answers to some QPs take other paths; with qpOASES's
+exact answers ``sqpmethod`` solves the same targets as the plugin).
 
 Success is decided outside the solver: the target reached in metres and radians (FK), every
 constraint's violation (numpy, from FK) at most ``tol_constraints``, the joint limits met.
@@ -205,6 +217,8 @@ def problem_for(robot: Robot, target_kind: str | None, frame: str | None,
                         default="sqpmethod", where="problem_for")
     plugin_options = op.renamed(plugin_options, solver_options, new_name="plugin_options",
                                 old_name="solver_options", default=None, where="problem_for")
+    if plugin == "sqp":  # its C loop takes the budget itself: one program with and without
+        stoppable = True
     w = None
     if W is not None:  # real and finite here; its shape is checked by NLPProblem
         w_raw = real_array(W, "W")
@@ -266,6 +280,9 @@ RETURN_CODES: dict[str, Status] = {
     "invalid_number_detected": Status.DIVERGED,
     "restoration_failed": Status.STALLED,
     "error_in_step_computation": Status.STALLED,
+    # the sqp plugin's compiled loop (optik.solvers.nlp_sqp.STATUS)
+    "non_regular_sensitivities": Status.DIVERGED,
+    "qp_failed": Status.STALLED,
 }
 
 
@@ -274,7 +291,7 @@ def _with_max_iter(opts: dict[str, Any]) -> Mapping[str, Any] | None:
     n = opts["max_iter"]
     if n is None:
         return opts["plugin_options"]
-    extra: dict[str, Any] = {"max_iter": n} if opts["plugin"] == "sqpmethod" else {
+    extra: dict[str, Any] = {"max_iter": n} if opts["plugin"] in ("sqpmethod", "sqp") else {
         "ipopt": {"max_iter": n}}
     base = dict(opts["plugin_options"] or {})
     for k, v in extra.items():

@@ -22,7 +22,7 @@ own venv): all solutions of the same poses by optik and by EAIK (subproblem deco
 C++) given optik's own DH table; solutions per pose, poses without one (EAIK's least-squares
 answers not counted), the worst FK error, the time per pose and optik / EAIK; and optik's
 compiled kernel alone (its C loop over the poses) and the glue (the call from Python minus
-the kernel).
+the kernel, each the best of 30 rounds over all the poses).
 
 Part 2 (PUMA 560, planar 2R, RRP polar, elbow arm, rexarm4): optik's closed form vs optik's
 own numerical ``solve_all`` (Newton from seeded restarts) on a few poses: whether both find
@@ -254,15 +254,30 @@ def part2(n: int, restarts: int, seed: int) -> dict:
     return out
 
 
-def kernel_chunk(robot: optik.Robot) -> Callable[[np.ndarray], object]:
-    """``f(X)``: optik's compiled closed form alone on the (n, 16) poses ``X`` (all branches,
-    the FK checks, the selection), its loop over the poses in C: a call without Python."""
+def kernel_and_glue(robot: optik.Robot, Ts: list[np.ndarray], rounds: int = 30
+                    ) -> tuple[float, float]:
+    """Per pose [us]: optik's compiled closed form alone (all branches, the FK checks, the
+    selection; its C loop over all the poses, no Python), and the glue: a call of
+    ``optik.solve_all`` from Python minus that. Both over the whole set, the best of
+    ``rounds`` rounds each, alternating."""
     from optik.solvers.analytic import closed_form
 
     fn = closed_form(robot).function
+    X = np.array([T.reshape(16) for T in Ts])
     z = np.zeros(robot.dof)
     par = np.array([0.0, 1e-9, 0.0, 1e-9])  # the defaults of solve_all
-    return lambda X: fn.batch(X, z, par, broadcast=(False, True, True))
+    solve_all = optik.solve_all
+    best_k = best_c = math.inf
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        fn.batch(X, z, par, broadcast=(False, True, True))
+        best_k = min(best_k, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        for T in Ts:
+            solve_all(robot, T, method="analytic")
+        best_c = min(best_c, time.perf_counter() - t0)
+    n = len(Ts)
+    return 1e6 * best_k / n, 1e6 * (best_c - best_k) / n
 
 
 def part_eaik(python: str | None, n: int, rounds: int, seed: int) -> dict:
@@ -288,7 +303,6 @@ def part_eaik(python: str | None, n: int, rounds: int, seed: int) -> dict:
     Qs[:, 4] = 0.0
     sets["ur5 q5 = 0"] = Qs
     out: dict = {}
-    kernel = kernel_chunk(ur5)
     with Peer(python, Path(__file__).with_name("_analytic_eaik.py")) as peer:
         ask = peer.ask
         info = ask(setup={"alpha": UR_ALPHA, "a": a, "d": d})
@@ -314,24 +328,18 @@ def part_eaik(python: str | None, n: int, rounds: int, seed: int) -> dict:
             chunks = range(0, len(Ts), 10)
             best_o = [math.inf] * len(chunks)
             best_e = [math.inf] * len(chunks)
-            best_k = [math.inf] * len(chunks)
-            X = np.array([T.reshape(16) for T in Ts])
             for _ in range(rounds):
                 for c, i0 in enumerate(chunks):
                     t0 = time.perf_counter()
                     for T in Ts[i0:i0 + 10]:
                         optik.solve_all(ur5, T, method="analytic")
                     best_o[c] = min(best_o[c], time.perf_counter() - t0)
-                    t0 = time.perf_counter()
-                    kernel(X[i0:i0 + 10])
-                    best_k[c] = min(best_k[c], time.perf_counter() - t0)
                 te = ask(time={"poses": [T.tolist() for T in Ts], "chunk": 10})["times"]
                 best_e = [min(x, y) for x, y in zip(best_e, te, strict=True)]
             row["optik_us"] = 1e6 * sum(best_o) / len(Ts)
             row["eaik_us"] = 1e6 * sum(best_e) / len(Ts)
             row["ratio"] = row["optik_us"] / row["eaik_us"]
-            row["kernel_us"] = 1e6 * sum(best_k) / len(Ts)
-            row["glue_us"] = row["optik_us"] - row["kernel_us"]
+            row["kernel_us"], row["glue_us"] = kernel_and_glue(ur5, Ts)
             out[name] = row
             print(f"{name:12s} {len(Ts):5d} {row['optik_solutions']:5.2f} "
                   f"{row['eaik_solutions']:5.2f} {row['optik_none']:4d} {row['eaik_none']:4d} "
@@ -339,8 +347,8 @@ def part_eaik(python: str | None, n: int, rounds: int, seed: int) -> dict:
                   f"{row['optik_us']:6.2f} {row['eaik_us']:6.2f} {row['ratio']:5.2f}x   "
                   f"{row['kernel_us']:6.2f} {row['glue_us']:5.2f}")
         print("(EAIK's answers flagged least-squares are not counted as solutions; kernel: "
-              "optik's compiled closed form alone, its loop over the poses in C, timed chunk "
-              "by chunk beside the calls; glue: the call from Python minus the kernel)")
+              "optik's compiled closed form alone, its loop over the poses in C; glue: the "
+              "call from Python minus the kernel, both the best of 30 rounds over all poses)")
     return out
 
 

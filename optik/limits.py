@@ -976,11 +976,25 @@ class CollisionLimit(ConfigurationLimit):
         Their bounds and gradients (one compiled call, no coal; no witness points).
         """
         act, bound, rows = px.capsule_rows(q, self.influence, self._params)
+        return self._capsule_near(px, act, bound), rows
+
+    @staticmethod
+    def _capsule_near(px: Any, act: Any, bound: Any) -> Any:
+        """The NearPairs of the capsule pairs ``act`` (k,) at bounds ``bound`` (k,) [m]."""
         pair = px.capsule_pairs()[0][act]
         k = act.shape[0]
         first = np.array([px._ranges[r][0] for r in pair.tolist()], dtype=np.int64)
         nan = np.full((k, 3), np.nan)
-        return _near_pairs(first, pair, bound, nan, nan, nan, k, 0), rows
+        return _near_pairs(first, pair, bound, nan, nan, nan, k, 0)
+
+    def _rows_from_c(self, act: Any, bound: Any) -> None:
+        """:attr:`last` after a step the compiled DiffIK step solved with this limit's rows.
+
+        ``act`` (k,) the capsule pairs of its rows (``geometry="capsules"``), ``bound`` (k,)
+        their bounds [m] (:mod:`optik.solvers.differential.cstep`): as :meth:`_fill` leaves it.
+        """
+        self.last = self._capsule_near(self._data, act, bound)
+        self._last_labels = None if act.shape[0] else []
 
     def __repr__(self) -> str:
         return (f"CollisionLimit(scene={self._scene!r}, margin={self.margin:g}, "

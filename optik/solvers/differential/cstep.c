@@ -46,7 +46,7 @@ int CS_BIND(void* quadprog, void* default_settings) {
 }
 
 /* Work of one step (the GIL is held: one step at a time). */
-typedef struct {
+typedef struct cs_work {
   casadi_int iw[CS_TASKS_IW > CS_BOX_IW ? CS_TASKS_IW : CS_BOX_IW];
   casadi_real w[CS_TASKS_W > CS_BOX_W ? CS_TASKS_W : CS_BOX_W];
   casadi_real H[CS_N * CS_N], c[CS_N], e[CS_NE > 0 ? CS_NE : 1];
@@ -55,7 +55,8 @@ typedef struct {
 } cs_work;
 
 /* The step from evaluated inputs: 0 with the clipped answer in x; 1 when the Python path
-   must run (box out of scale, QP not solved, answer out of scale). */
+   must run (box out of scale, QP not solved, answer out of scale); 2 when a CollisionLimit's
+   screen finds a pair near (cs_col_step, cstep_rows.c, then solves it). */
 static int cs_solve(const casadi_real** in, casadi_real dt_inv, const casadi_real* Hreg,
                     const casadi_real* G, const casadi_real* h, cs_work* k) {
   const casadi_real* arg[2];
@@ -67,6 +68,9 @@ static int cs_solve(const casadi_real** in, casadi_real dt_inv, const casadi_rea
   res[1] = k->c;
   for (i = 2; i < CS_NOUT; ++i) res[i] = k->e + CS_EOFF[i - 2];
   if (CS_TASKS_RM(in, res, k->iw, k->w)) return 1;
+#if CS_NCOL
+  if (cs_col_screen(in, k->e)) return 2; /* no pair near: the step without the limits */
+#endif
   arg[0] = in[0];
   arg[1] = &dt_inv;
   res[0] = k->bl;
@@ -214,9 +218,13 @@ static PyObject* CS_STEP_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
   double dt_inv;
   PyObject* out;
   Py_ssize_t i;
+  int r;
+#if CS_NCOL
+  PyObject *clim[CS_NCOL], *cds[CS_NCOL] = {0};
+#endif
   (void)self;
-  if (nargs != 5 || !PyList_CheckExact(args[0]) || PyList_GET_SIZE(args[0]) != CS_NIN
-      || !PyFloat_CheckExact(args[1]) || !cs_quadprog)
+  if (nargs != 5 + (CS_NCOL > 0) || !PyList_CheckExact(args[0])
+      || PyList_GET_SIZE(args[0]) != CS_NIN || !PyFloat_CheckExact(args[1]) || !cs_quadprog)
     Py_RETURN_NONE;
   for (i = 0; i < CS_NIN; ++i) {
     in[i] = cs_vector(PyList_GET_ITEM(args[0], i), CS_NUMEL[i]);
@@ -224,11 +232,23 @@ static PyObject* CS_STEP_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
   }
   dt_inv = PyFloat_AS_DOUBLE(args[1]);
   if (cs_qp_data(args[2], args[3], args[4], &Hreg, &G, &h)) Py_RETURN_NONE;
-  if (cs_solve(in, dt_inv, Hreg, G, h, &cs_work_1)) Py_RETURN_NONE;
+#if CS_NCOL /* args[5]: the DiffIK's CollisionLimits */
+  if (cs_col_limits(args[5], 0, clim, cds)) { cs_col_release(cds); Py_RETURN_NONE; }
+#endif
+  r = cs_solve(in, dt_inv, Hreg, G, h, &cs_work_1);
+#if CS_NCOL
+  if (r == 2) r = cs_col_step(in, 1.0 / dt_inv, Hreg, G, h, &cs_work_1);
+  if (r) cs_col_release(cds);
+#endif
+  if (r) Py_RETURN_NONE;
   {
     npy_intp dim = CS_N;
     out = PyArray_SimpleNew(1, &dim, NPY_DOUBLE);
   }
+#if CS_NCOL
+  if (out && cs_col_finish(clim, cds)) Py_CLEAR(out);
+  cs_col_release(cds);
+#endif
   if (!out) return NULL;
   memcpy(PyArray_DATA((PyArrayObject*)out), cs_work_1.x, sizeof(cs_work_1.x));
   return out;
@@ -238,7 +258,7 @@ static PyObject* CS_STEP_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
 static PyObject *cs_s_cstep, *cs_s_fn, *cs_s_box, *cs_s_tasks, *cs_s_equality, *cs_s_all,
     *cs_s_versions, *cs_s_prio, *cs_s_updaters, *cs_s_w, *cs_s_zero, *cs_s_gains, *cs_s_mus,
     *cs_s_hreg, *cs_s_robot, *cs_s_version, *cs_s_priority, *cs_s_gain, *cs_s_params,
-    *cs_s_per_step, *cs_s_clims, *cs_s_stateful;
+    *cs_s_per_step, *cs_s_clims, *cs_s_stateful, *cs_s_lim_versions;
 
 static int cs_intern(void) {
 #define CS_INTERN(var, text) if (!(var = PyUnicode_InternFromString(text))) return 1;
@@ -251,7 +271,7 @@ static int cs_intern(void) {
   CS_INTERN(cs_s_version, "_version") CS_INTERN(cs_s_priority, "priority")
   CS_INTERN(cs_s_gain, "_gain") CS_INTERN(cs_s_params, "_parameter_values")
   CS_INTERN(cs_s_per_step, "_gain_per_step") CS_INTERN(cs_s_clims, "_clims")
-  CS_INTERN(cs_s_stateful, "_stateful")
+  CS_INTERN(cs_s_stateful, "_stateful") CS_INTERN(cs_s_lim_versions, "_lim_versions")
 #undef CS_INTERN
   return 0;
 }
@@ -299,7 +319,10 @@ static PyObject* CS_THIN_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
   const casadi_real* in[CS_NIN];
   PyObject* keep[CS_MAXTASKS];
   PyObject *d = 0, *cs, *tasks, *all, *versions, *prios, *upd, *ws, *zero, *gains, *mus, *robot;
-  PyObject *eq, *hreg_o, *pattrs, *out = 0, *ret = Py_None;
+  PyObject *eq, *hreg_o, *pattrs, *out = 0, *ret = Py_None, *clims = 0;
+#if CS_NCOL
+  PyObject *clim[CS_NCOL], *cds[CS_NCOL] = {0};
+#endif
   PyArrayObject* qa;
   const casadi_real *Hreg, *G = 0, *h = 0;
   double dt, acc = 0.0;
@@ -335,9 +358,10 @@ static PyObject* CS_THIN_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
     upd = lists[5], ws = lists[6], zero = lists[7], gains = lists[8], mus = lists[9];
   }
   {
-    PyObject* clims = cs_list(d, cs_s_clims);
     PyObject* stateful = cs_list(d, cs_s_stateful);
-    if (!clims || !stateful || PyList_GET_SIZE(clims) || PyList_GET_SIZE(stateful)) goto done;
+    clims = cs_list(d, cs_s_clims);
+    if (!clims || !stateful || PyList_GET_SIZE(clims) != CS_NCOL || PyList_GET_SIZE(stateful))
+      goto done;
   }
   robot = PyDict_GetItem(d, cs_s_robot);
   hreg_o = PyDict_GetItem(d, cs_s_hreg);
@@ -407,18 +431,34 @@ static PyObject* CS_THIN_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
     gp[0] = gv; /* as _args: g[0] = t.gain */
     k += 4;
   }
+#if CS_NCOL /* the CollisionLimits' inputs (cstep_rows.c) */
+  if (cs_col_inputs(d, robot, clims, PyDict_GetItem(d, cs_s_lim_versions), in, &k, clim, cds))
+    goto done;
+#endif
   if (k != CS_NIN) goto done;
   if (cs_qp_data(hreg_o, PyTuple_GET_ITEM(cs, 3), PyTuple_GET_ITEM(cs, 4), &Hreg, &G, &h))
     goto done;
-  if (cs_solve(in, 1.0 / dt, Hreg, G, h, &cs_work_1)) goto done;
+  {
+    int r = cs_solve(in, 1.0 / dt, Hreg, G, h, &cs_work_1);
+#if CS_NCOL
+    if (r == 2) r = cs_col_step(in, dt, Hreg, G, h, &cs_work_1);
+#endif
+    if (r) goto done;
+  }
   {
     npy_intp dim = CS_N;
     out = PyArray_SimpleNew(1, &dim, NPY_DOUBLE);
   }
   if (!out) { ret = 0; goto done; }
+#if CS_NCOL
+  if (cs_col_finish(clim, cds)) { Py_DECREF(out); ret = 0; goto done; }
+#endif
   memcpy(PyArray_DATA((PyArrayObject*)out), cs_work_1.x, sizeof(cs_work_1.x));
   ret = out;
 done:
+#if CS_NCOL
+  cs_col_release(cds);
+#endif
   for (i = 0; i < nkeep; ++i) Py_DECREF(keep[i]);
   Py_XDECREF(d);
   if (ret == Py_None) Py_INCREF(Py_None);
@@ -437,7 +477,7 @@ static PyObject* CS_BATCH_CALL(PyObject* self, PyObject* const* args, Py_ssize_t
   long n, tk, workers;
   Py_ssize_t i;
   (void)self;
-  if (nargs != 9 || !PyList_CheckExact(args[0]) || PyList_GET_SIZE(args[0]) != CS_NIN
+  if (CS_NCOL || nargs != 9 || !PyList_CheckExact(args[0]) || PyList_GET_SIZE(args[0]) != CS_NIN
       || !PyFloat_CheckExact(args[2]) || !PyLong_CheckExact(args[6])
       || !PyLong_CheckExact(args[8]) || !cs_quadprog || !PyArray_CheckExact(args[1]))
     Py_RETURN_NONE;

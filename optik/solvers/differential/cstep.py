@@ -51,9 +51,9 @@ _lock = threading.Lock()
 _daqp: list[Any] = []
 
 
-def step_c() -> str:
-    """The C of the step (``cstep.c``, shipped as package data)."""
-    return resources.files(__package__).joinpath("cstep.c").read_text()
+def step_c(name: str = "cstep.c") -> str:
+    """The C of the step: ``cstep.c`` (and ``cstep_screen.c``, ``cstep_rows.c``), package data."""
+    return resources.files(__package__).joinpath(name).read_text()
 
 
 def _vendor_digest() -> str:
@@ -108,7 +108,7 @@ def _daqp_module() -> ctypes.CDLL | None:
         return None
 
 
-def _header(prefix: str, tasks: ca.Function, box: ca.Function, m: int) -> str:
+def _header(prefix: str, tasks: ca.Function, box: ca.Function, m: int, ncol: int = 0) -> str:
     n = tasks.size1_in(0)
     numel = [tasks.numel_in(i) for i in range(tasks.n_in())]
     errors = [tasks.numel_out(i) for i in range(2, tasks.n_out())]
@@ -121,6 +121,8 @@ def _header(prefix: str, tasks: ca.Function, box: ca.Function, m: int) -> str:
         f"#define CS_TASKS {tasks.name()}", f"#define CS_BOX {box.name()}",
         f"#define CS_STEP_CALL {prefix}_step", f"#define CS_BIND {prefix}_bind",
         f"#define CS_THIN_CALL {prefix}_thin", f"#define CS_BATCH_CALL {prefix}_batch",
+        f"#define CS_SCREEN_CALL {prefix}_screen", f"#define CS_COL_BIND {prefix}_bind_rows",
+        f"#define CS_NCOL {ncol}",
         "#ifdef OPTIK_EXTENSION",
         f"static const npy_intp CS_NUMEL[{len(numel)}] = {{{', '.join(map(str, numel))}}};",
         "#endif",
@@ -140,11 +142,21 @@ class CompiledStep:
     for anything it does not take as it is (the full path then runs).
     """
 
-    def __init__(self, tasks: ca.Function, box: ca.Function, m: int) -> None:
+    def __init__(self, tasks: ca.Function, box: ca.Function, m: int,
+                 collision: _CollisionParts | None = None) -> None:
         prefix = f"optik_cstep_{tasks.name()}_{box.name()}_{m}"
-        lib = build([tasks, box], extra_c=_header(prefix, tasks, box, m) + step_c(),
-                    name="diffik_step",
-                    methods=[f"{prefix}_step", f"{prefix}_thin", f"{prefix}_batch"],
+        methods = [f"{prefix}_step", f"{prefix}_thin", f"{prefix}_batch"]
+        extra = [box]
+        ncol = 0
+        code = step_c()
+        if collision is not None:
+            prefix += f"_{collision.digest}"
+            methods = [f"{prefix}_step", f"{prefix}_thin", f"{prefix}_batch",
+                       f"{prefix}_screen"]
+            ncol = collision.n
+            code = collision.header + step_c("cstep_screen.c") + code + step_c("cstep_rows.c")
+        lib = build([tasks, *extra], extra_c=_header(prefix, tasks, box, m, ncol) + code,
+                    name="diffik_step", methods=methods,
                     matrix_outputs=("H0",), flags=[_include_flag(), "-pthread"],
                     backend="extension")
         fn = lib.method(f"{prefix}_step")
@@ -159,11 +171,24 @@ class CompiledStep:
         self.step: Callable[..., Any] = fn
         self.thin: Callable[..., Any] = thin
         self.batch: Callable[..., Any] = batch
+        #: ``screen(inputs, influences) -> (near, ...)``: the collision screen alone, or None
+        self.screen: Callable[..., Any] | None = None
         self.library = lib
+        if collision is not None:
+            self.screen = lib.method(f"{prefix}_screen")
+            self._rows = collision.functions  # (their work arrays are the C step's)
+            bind_rows = lib.symbol(f"{prefix}_bind_rows", ctypes.c_int,
+                                   [ctypes.c_int] + [ctypes.c_void_p] * 3)
+            for j, cf in collision.functions.items():
+                cf._prepare()
+                if getattr(cf, "_lib", None) is None:
+                    raise BuildError("the capsule rows did not compile")
+                bind_rows(j, ctypes.cast(cf._fn, ctypes.c_void_p), cf._iw.ctypes.data,
+                          cf._w.ctypes.data)
 
 
-def compiled_step(robot: Robot, tasks: ca.Function, box: ca.Function, m: int
-                  ) -> CompiledStep | None:
+def compiled_step(robot: Robot, tasks: ca.Function, box: ca.Function, m: int,
+                  collision: _CollisionParts | None = None) -> CompiledStep | None:
     """The C step of a task function and box function (cached per robot), or ``None``.
 
     ``None`` where it cannot be built: no extension backend (``OPTIK_EXTENSION=0``, no
@@ -175,17 +200,20 @@ def compiled_step(robot: Robot, tasks: ca.Function, box: ca.Function, m: int
             ``H0, c0, e...``).
         box: Its box function ``(q, dt_inv) -> (lb, ub)``.
         m: The number of constant inequality rows.
+        collision: The screen and rows of the DiffIK's collision limits (``tasks`` then
+            also returns their frames' poses), or None.
     """
     if backend() != "extension" or not robot.compiles:
         return None
 
     def make() -> CompiledStep | None:
         try:
-            return CompiledStep(tasks, box, m)
+            return CompiledStep(tasks, box, m, collision)
         except (BuildError, OSError, AttributeError):
             return None
 
-    return robot.cached(("diffik_cstep", tasks.name(), box.name(), m), make)
+    return robot.cached(("diffik_cstep", tasks.name(), box.name(), m,
+                         None if collision is None else collision.digest), make)
 
 
 def _parameter_attributes(task: Any) -> tuple[Any, tuple[str, ...] | None]:
@@ -220,9 +248,10 @@ def resolve(ik: Any) -> tuple[Any, ...]:
     none = (fn, box, None, None, None, None, None, None)
     qp = ik._qp
     box_fn = getattr(ik, "_box_fn", None)
+    clims = getattr(ik, "_clims", ())
     if (ik._nL != 1 or ik._n_eq or qp.name != "daqp" or qp.backend.options or ik._verify
-            or box_fn is None or getattr(ik, "_clims", ()) or getattr(ik, "_stateful", ())):
-        return none  # (configuration-dependent rows and velocity-dependent terms: Python)
+            or box_fn is None or getattr(ik, "_stateful", ())):
+        return none  # (velocity-dependent terms: Python)
     lim = getattr(ik, "_box_limits", ik.limits)
     G, h = lim._G_const, lim._h_const
     m = 0 if G is None else int(G.shape[0])
@@ -232,11 +261,171 @@ def resolve(ik: Any) -> tuple[Any, ...]:
     tasks = fn.function
     if tasks.n_out() < 2 or tasks.name_out(0) != "H0":
         return none
-    cs = compiled_step(ik.robot, tasks, box_fn.function, m)
+    col = None
+    if clims:  # collision limits screened in C; other configuration-dependent rows: Python
+        col = _collision_parts(ik, tasks)
+        if col is None:
+            return none
+        tasks = col.tasks
+    cs = compiled_step(ik.robot, tasks, box_fn.function, m, col)
     if cs is None:
         return none
-    return (fn, box, cs.step, G, h, cs.thin, tuple(_parameter_attributes(t) for t in ik._all),
-            cs.batch)
+    step = cs.step
+    batch: Callable[..., Any] | None = cs.batch
+    if col is not None:
+        lims = tuple(lim for _, lim in clims)
+        fn_step = cs.step
+
+        def step(inputs: list, dt_inv: float, Hreg: Any, G: Any, h: Any) -> Any:
+            return fn_step(inputs, dt_inv, Hreg, G, h, lims)
+
+        batch = None  # (step_batch: a row at a time through the thin step)
+    return (fn, box, step, G, h, cs.thin, tuple(_parameter_attributes(t) for t in ik._all),
+            batch)
+
+
+class _CollisionParts:
+    """What the C step of a DiffIK with :class:`~optik.limits.CollisionLimit` s adds.
+
+    ``tasks``: the DiffIK's task function with, instead of each limit's screen outputs, the
+    poses of the limit's collision frames (12 numbers per frame: R row-major, then t; the FK
+    the tasks compute anyway, shared by CSE); ``header``: the C data of each limit's screen
+    (``cstep_screen.c``) and rows (``cstep_rows.c``); ``functions``: by limit, the compiled
+    capsule-row functions of those with ``geometry="capsules"`` (their own libraries, which
+    the C step calls: compiled with the step, they would make it too big for straight-line
+    code); ``digest``: of all of it.
+    """
+
+    def __init__(self, tasks: ca.Function, header: str, functions: dict[int, Any],
+                 n: int) -> None:
+        self.tasks, self.header, self.functions, self.n = tasks, header, functions, n
+        self.digest = hashlib.sha256((tasks.name() + header).encode()).hexdigest()[:12]
+
+
+_KINDS = {"plane": 0, "sphere": 1, "capsule": 2, "box": 3}
+
+
+def _up(x: float) -> float:
+    """``x`` [m] rounded up (by a relative 1e-12 and 1e-12 m): a radius that stays one."""
+    return x * (1 + 1e-12) + 1e-12
+
+
+def _c_array(ctype: str, name: str, values: Any) -> str:
+    vals = np.asarray(values).reshape(-1).tolist() or [0]
+    text = ", ".join(repr(float(v)) if ctype == "casadi_real" else str(int(v)) for v in vals)
+    return f"static const {ctype} {name}[{len(vals)}] = {{{text}}};"
+
+
+def _collision_parts(ik: Any, tasks: ca.Function) -> _CollisionParts | None:
+    """The C step's collision screen and rows for ``ik``'s configuration limits, or None.
+
+    None unless every configuration limit is a :class:`~optik.limits.CollisionLimit` (an
+    exact type) and ``tasks`` is an SX function whose outputs end with each limit's screen
+    outputs (``l{j}_lb``, ``l{j}_min``). Built once per task function and limits' structure
+    (cached on the robot).
+    """
+    from ...limits import CollisionLimit
+
+    lims = [lim for _, lim in ik._clims]
+    if not all(type(lim) is CollisionLimit for lim in lims) or not tasks.is_a("SXFunction"):
+        return None
+    robot = ik.robot
+    ne = 2 + ik._n_err
+    if tasks.name_out()[ne:] != [f"l{j}_{x}" for j in range(len(lims)) for x in ("lb", "min")]:
+        return None
+    key = ("diffik_cstep_collision", tasks.name(), ne,
+           tuple((lim.structure_key(robot), lim.geometry) for lim in lims))
+    return robot.cached(key, lambda: _build_collision_parts(robot, tasks, lims, ne))
+
+
+def _build_collision_parts(robot: Robot, tasks: ca.Function, lims: list, ne: int
+                           ) -> _CollisionParts:
+    from ...build import named_function
+
+    names_in, names_out = tasks.name_in(), tasks.name_out()
+    ins = tasks.sx_in()
+    outs = tasks.call(ins)[:ne]
+    onames = names_out[:ne]
+    code: list[str] = []
+    table: list[str] = []
+    rows_fns: dict[int, Any] = {}
+    size = {"MAXL": 1, "MAXC": 1, "MAXO": 1, "MAXCP": 1, "MAXJ": 1, "MAXR": 1}
+    off = sum(tasks.numel_out(i) for i in range(2, ne))
+    for j, lim in enumerate(lims):
+        px = lim._bind(robot)
+        poses = []
+        for fr in px.frames:
+            T = robot.fk_expr(fr)
+            poses += [ca.reshape(T[:3, :3].T, 9, 1), T[:3, 3]]
+        frames = ca.Function("f", [robot.q_sym], [ca.vertcat(*poses)])
+        outs.append(ca.densify(frames(ins[0])))
+        onames.append(f"l{j}_frames")
+        rows = lim.geometry == "capsules"
+        data, entry = _limit_data(robot, px, j, off, names_in.index(f"l{j}_obstacles"), rows)
+        code += data
+        table.append(entry)
+        off += 12 * len(px.frames)
+        ncp = len(px.capsule_pairs()[0]) if rows else 0
+        for name, v in (("MAXL", len(px.links)), ("MAXC", sum(map(len, px._link_caps))),
+                        ("MAXO", len(px.kinds)), ("MAXCP", ncp),
+                        ("MAXJ", 6 * len(px.frames) * robot.dof), ("MAXR", ncp)):
+            size[name] = max(size[name], v) if name != "MAXR" else size[name] + v
+        if rows:
+            rows_fns[j] = px.capsule_rows_function()
+        code += [f"#define CS_COL_ROWS_{j} {int(rows)}", f"#define CS_COL_NCP_{j} {ncp}"]
+    n = len(lims)
+
+    def table_of(ctype: str, name: str, entry: str) -> str:
+        return (f"static const {ctype} {name}[CS_NCOL] = {{"
+                + ", ".join(entry.format(j=j) for j in range(n)) + "};")
+
+    header = "\n".join([
+        "/* the collision limits of the step (cstep_screen.c, cstep_rows.c) */",
+        *(f"#define CS_COL_{k} {v}" for k, v in size.items()),
+        "#define CS_COL_TABLE {" + ", ".join(table) + "}", *code,
+        table_of("int", "CS_COL_ROWS", "CS_COL_ROWS_{j}"),
+        table_of("int", "CS_COL_NCP", "CS_COL_NCP_{j}"),
+        table_of("int* const", "CS_COL_CENDS", "cs_col_cends_{j}"),
+        table_of("int* const", "CS_COL_EFRAME", "cs_col_eframe_{j}"), ""])
+    derived = named_function("optik_cstep_tasks", ins, outs, names_in, onames, {"cse": True})
+    return _CollisionParts(derived, header, rows_fns, n)
+
+
+def _limit_data(robot: Robot, px: Any, j: int, off: int, pin: int, rows: bool
+                ) -> tuple[list[str], str]:
+    """The C arrays of limit ``j``'s screen (``cs_col_t`` in ``cstep_screen.c``) and rows.
+
+    Returns the arrays' definitions and the limit's ``cs_col_t`` initializer (``off``: the
+    offset of its frames' poses in the tasks' outputs; ``pin``: its obstacles' input).
+    """
+    from ...collision.proximity import BOX_PIECES
+
+    lf = [px.frames.index(robot.collision[ln].frame) for ln in px.links]
+    ball, lcap, cap = [], [0], []
+    for caps in px._link_caps:
+        ends = np.array([e for a, b, _ in caps for e in (a, b)])
+        c = ends.mean(axis=0)
+        rho = max(float(np.linalg.norm(e - c)) + r for a, b, r in caps for e in (a, b))
+        piece = max(float(np.linalg.norm(b - a)) for a, b, _ in caps) / BOX_PIECES
+        ball += [*c, _up(rho), _up(piece)]
+        for a, b, r in caps:
+            half = 0.5 * float(np.linalg.norm(b - a))
+            cap += [*a, *b, r, _up(half + r), _up(1.5 * half + r)]
+        lcap.append(lcap[-1] + len(caps))
+    kinds = [_KINDS[k] for k in px.kinds]
+    _, cends, eframe = px.capsule_pairs()
+    data = [_c_array("int", f"cs_col_lf_{j}", lf),
+            _c_array("casadi_real", f"cs_col_ball_{j}", ball),
+            _c_array("int", f"cs_col_lcap_{j}", lcap),
+            _c_array("casadi_real", f"cs_col_cap_{j}", cap),
+            _c_array("int", f"cs_col_pair_{j}", px._body),
+            _c_array("int", f"cs_col_kind_{j}", kinds),
+            _c_array("int", f"cs_col_cends_{j}", cends if rows else [0]),
+            _c_array("int", f"cs_col_eframe_{j}", eframe if rows else [0])]
+    entry = (f"{{{len(px.links)}, {len(px._body)}, {len(kinds)}, {off}, {pin}, "
+             + ", ".join(f"cs_col_{x}_{j}" for x in ("lf", "ball", "lcap", "cap", "pair",
+                                                      "kind")) + "}")
+    return data, entry
 
 
 def _rigid(T: np.ndarray) -> np.ndarray:

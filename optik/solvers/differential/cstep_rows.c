@@ -1,0 +1,304 @@
+/* The collision rows of the compiled DiffIK step (optik.CollisionLimit, issue 22).
+ *
+ * Follows cstep.c when the DiffIK has CollisionLimits (cstep_screen.c precedes it). A step
+ * whose screen finds a pair near (cs_solve returns 2) is solved here when every near limit
+ * has geometry="capsules": the rows are the capsule bounds below the influence distance and
+ * their gradients (the limit's compiled capsule-row function, called here through
+ * cs_col_rows_eval, which cstep.py writes), d_dot = w^T J per capsule pair as
+ * Proximity.capsule_rows computes them, the right-hand side that of CollisionLimit._fill
+ * (barrier: gain / dt (d - margin); damper: gain (d - margin) / (influence - margin)),
+ * appended to the constant rows; one DAQP solve with however many rows there are. Any
+ * other near limit (coal's exact distances) returns 1: the Python path runs that step.
+ *
+ * After a step solved in C, each limit's `last` is what the Python step leaves: None when no
+ * pair was near, else the NearPairs of its rows (CollisionLimit._rows_from_c). */
+
+#define CS_COL_MROWS (CS_M + CS_COL_MAXR)
+
+typedef struct {
+  casadi_real gain, margin;
+  int barrier;
+} cs_col_form_t;
+
+static cs_col_form_t cs_col_form[CS_NCOL];
+static casadi_real cs_col_A[CS_COL_MROWS * CS_N], cs_col_bu[CS_N + CS_COL_MROWS],
+    cs_col_bl[CS_N + CS_COL_MROWS], cs_col_lam[CS_N + CS_COL_MROWS];
+static int cs_col_sense[CS_N + CS_COL_MROWS];
+static casadi_real cs_col_v[CS_COL_MAXCP], cs_col_W[24 * CS_COL_MAXCP],
+    cs_col_J[CS_COL_MAXJ];
+/* per limit: its active capsule pairs and their bounds at the last step solved here */
+static long long cs_col_act[CS_NCOL][CS_COL_MAXCP];
+static casadi_real cs_col_bound[CS_NCOL][CS_COL_MAXCP];
+static int cs_col_nact[CS_NCOL];
+
+/* The capsule-row functions of the limits with geometry="capsules" (each in its own
+   library: (q, obstacles) -> (v, W, J), row-major) and their work arrays, bound by cstep.py. */
+typedef int (*cs_col_rows_t)(const casadi_real**, casadi_real**, casadi_int*, casadi_real*);
+static cs_col_rows_t cs_col_rows_fn[CS_NCOL];
+static casadi_int* cs_col_rows_iw[CS_NCOL];
+static casadi_real* cs_col_rows_w[CS_NCOL];
+
+int CS_COL_BIND(int j, void* fn, void* iw, void* w) {
+  if (j < 0 || j >= CS_NCOL) return 1;
+  cs_col_rows_fn[j] = (cs_col_rows_t)fn;
+  cs_col_rows_iw[j] = (casadi_int*)iw;
+  cs_col_rows_w[j] = (casadi_real*)w;
+  return 0;
+}
+
+static int cs_col_rows_eval(int j, const casadi_real** in, casadi_real** out) {
+  return cs_col_rows_fn[j] ? cs_col_rows_fn[j](in, out, cs_col_rows_iw[j], cs_col_rows_w[j])
+                           : 1;
+}
+
+/* The step of a screen that found a pair near, with the rows in the QP: 0 with the clipped
+   answer in k->x; 1 when the Python path must run. */
+static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real* Hreg,
+                       const casadi_real* G, const casadi_real* h, cs_work* k) {
+  const casadi_real* arg[2];
+  casadi_real* res[CS_NOUT];
+  casadi_real dt_inv = 1.0 / dt;
+  DAQPProblem qp;
+  DAQPResult r;
+  int i, j, m = CS_M;
+  for (j = 0; j < CS_NCOL; ++j)
+    if (cs_col_near[j] && !CS_COL_ROWS[j]) return 1; /* coal's distances: Python */
+  res[0] = k->H;
+  res[1] = k->c;
+  for (i = 2; i < CS_NOUT; ++i) res[i] = k->e + CS_EOFF[i - 2];
+  if (CS_TASKS_RM(in, res, k->iw, k->w)) return 1;
+  arg[0] = in[0];
+  arg[1] = &dt_inv;
+  res[0] = cs_col_bl;
+  res[1] = cs_col_bu;
+  if (CS_BOX_RM(arg, res, k->iw, k->w)) return 1;
+  for (i = 0; i < CS_N; ++i)
+    if (cs_col_bl[i] > CS_HUGE || cs_col_bu[i] < -CS_HUGE) return 1;
+  for (i = 0; i < CS_N * CS_N; ++i) k->H[i] += Hreg[i];
+  if (CS_M) memcpy(cs_col_A, G, sizeof(casadi_real) * CS_M * CS_N);
+  for (i = 0; i < CS_M; ++i) cs_col_bu[CS_N + i] = h[i];
+  for (j = 0; j < CS_NCOL; ++j) {
+    const cs_col_form_t* f = cs_col_form + j;
+    casadi_real infl = cs_col_influence[j];
+    int ncp = CS_COL_NCP[j], p, e, s, d;
+    const int* ends = CS_COL_CENDS[j];
+    const int* frame = CS_COL_EFRAME[j];
+    casadi_real rate = f->barrier ? f->gain / dt : 0.0;
+    cs_col_nact[j] = 0;
+    if (!cs_col_near[j]) continue;
+    arg[0] = in[0];
+    arg[1] = in[CS_COL[j].pin];
+    res[0] = cs_col_v;
+    res[1] = cs_col_W;
+    res[2] = cs_col_J;
+    if (cs_col_rows_eval(j, arg, res)) return 1;
+    for (p = 0; p < ncp; ++p) {
+      casadi_real* row;
+      casadi_real gap;
+      if (!(cs_col_v[p] < infl)) continue;
+      row = cs_col_A + (long)m * CS_N;
+      for (d = 0; d < CS_N; ++d) row[d] = 0.0;
+      for (s = 0; s < 4; ++s) { /* sum over its ends of w_e^T J_frame(e) */
+        const casadi_real* w = cs_col_W + 24 * p + 6 * s;
+        const casadi_real* J;
+        if (ends[4 * p + s] < 0) continue;
+        J = cs_col_J + 6 * CS_N * frame[ends[4 * p + s]];
+        for (e = 0; e < 6; ++e)
+          for (d = 0; d < CS_N; ++d) row[d] += w[e] * J[e * CS_N + d];
+      }
+      for (d = 0; d < CS_N; ++d) row[d] = -row[d];
+      gap = cs_col_v[p] - f->margin;
+      cs_col_bu[CS_N + m] = f->barrier ? rate * gap : f->gain * gap / (infl - f->margin);
+      cs_col_act[j][cs_col_nact[j]] = p;
+      cs_col_bound[j][cs_col_nact[j]++] = cs_col_v[p];
+      ++m;
+    }
+  }
+  for (i = 0; i < m; ++i) cs_col_bl[CS_N + i] = -INFINITY;
+  memset(cs_col_sense, 0, sizeof(cs_col_sense));
+  qp.n = CS_N;
+  qp.m = CS_N + m;
+  qp.ms = CS_N;
+  qp.H = k->H;
+  qp.f = k->c;
+  qp.A = m ? cs_col_A : 0;
+  qp.bupper = cs_col_bu;
+  qp.blower = cs_col_bl;
+  qp.sense = cs_col_sense;
+  qp.break_points = 0;
+  qp.nh = 0;
+  qp.problem_type = 0;
+  memset(&r, 0, sizeof(r));
+  r.x = k->x;
+  r.lam = cs_col_lam;
+  cs_quadprog(&r, &qp, &cs_settings);
+  if (r.exitflag != 1 && r.exitflag != 2) return 1;
+  for (i = 0; i < CS_N; ++i) {
+    casadi_real v = k->x[i];
+    if (!(v >= -CS_HUGE && v <= CS_HUGE)) return 1;
+  }
+  for (i = 0; i < CS_N; ++i) {
+    casadi_real v = k->x[i];
+    v = v < cs_col_bl[i] ? cs_col_bl[i] : v;
+    k->x[i] = v > cs_col_bu[i] ? cs_col_bu[i] : v;
+  }
+  return 0;
+}
+
+#ifdef OPTIK_EXTENSION
+static PyObject *cs_col_s_influence, *cs_col_s_margin, *cs_col_s_gain, *cs_col_s_form,
+    *cs_col_s_last, *cs_col_s_params, *cs_col_s_from_c, *cs_col_s_barrier;
+
+static int cs_col_intern(void) {
+  PyObject** const vars[8] = {&cs_col_s_influence, &cs_col_s_margin, &cs_col_s_gain,
+                              &cs_col_s_form, &cs_col_s_last, &cs_col_s_params,
+                              &cs_col_s_from_c, &cs_col_s_barrier};
+  static const char* const names[8] = {"influence", "margin", "gain", "form", "last",
+                                       "_params", "_rows_from_c", "barrier"};
+  int i;
+  for (i = 0; i < 8; ++i)
+    if (!(*vars[i] = PyUnicode_InternFromString(names[i]))) return 1;
+  return 0;
+}
+
+/* A float entry of a dict (exactly a float), else NaN. */
+static double cs_col_float(PyObject* d, PyObject* key) {
+  PyObject* x = PyDict_GetItem(d, key);
+  return x && PyFloat_CheckExact(x) ? PyFloat_AS_DOUBLE(x) : NAN;
+}
+
+/* Read the limits' settings for one step (their __dict__s, borrowed, in ds): 0, or 1 when
+   one is not as the C step takes it (the Python path then runs). */
+static int cs_col_read(PyObject* const* ds) {
+  int j;
+  if (!cs_col_s_influence && cs_col_intern()) { PyErr_Clear(); return 1; }
+  for (j = 0; j < CS_NCOL; ++j) {
+    PyObject* form = PyDict_GetItem(ds[j], cs_col_s_form);
+    cs_col_form_t* f = cs_col_form + j;
+    casadi_real infl = cs_col_float(ds[j], cs_col_s_influence);
+    f->margin = cs_col_float(ds[j], cs_col_s_margin);
+    f->gain = cs_col_float(ds[j], cs_col_s_gain);
+    if (!form || !PyUnicode_Check(form) || !(infl > f->margin) || !(f->margin >= 0.0)
+        || !(f->gain > 0.0))
+      return 1;
+    f->barrier = form == cs_col_s_barrier || PyUnicode_CompareWithASCIIString(form, "barrier") == 0;
+    cs_col_influence[j] = infl;
+  }
+  return 0;
+}
+
+/* After a step solved in C: each limit's `last` as the Python step leaves it. 0, or -1 with
+   a Python exception. */
+static int cs_col_finish(PyObject* const* lims, PyObject* const* ds) {
+  int j;
+  for (j = 0; j < CS_NCOL; ++j) {
+    PyObject* last;
+    if (!cs_col_near[j]) { /* no pair near: CollisionLimit._idle */
+      last = PyDict_GetItem(ds[j], cs_col_s_last);
+      if (last != Py_None && PyDict_SetItem(ds[j], cs_col_s_last, Py_None)) return -1;
+      continue;
+    }
+    {
+      npy_intp n = cs_col_nact[j];
+      PyObject *act = PyArray_SimpleNew(1, &n, NPY_LONGLONG), *bound, *got;
+      if (!act) return -1;
+      bound = PyArray_SimpleNew(1, &n, NPY_DOUBLE);
+      if (!bound) { Py_DECREF(act); return -1; }
+      memcpy(PyArray_DATA((PyArrayObject*)act), cs_col_act[j], sizeof(long long) * n);
+      memcpy(PyArray_DATA((PyArrayObject*)bound), cs_col_bound[j], sizeof(casadi_real) * n);
+      got = PyObject_CallMethodObjArgs(lims[j], cs_col_s_from_c, act, bound, NULL);
+      Py_DECREF(act);
+      Py_DECREF(bound);
+      if (!got) return -1;
+      Py_DECREF(got);
+    }
+  }
+  return 0;
+}
+/* The limits' dicts (new references in ds, NULL where none) released. */
+static void cs_col_release(PyObject** ds) {
+  int j;
+  for (j = 0; j < CS_NCOL; ++j) Py_XDECREF(ds[j]), ds[j] = 0;
+}
+
+/* The limits of `seq` (a list of (index, limit) of DiffIK._clims when `pairs`, else a tuple
+   of limits): lims[j] (borrowed) and their dicts ds[j] (new), their settings read. 0, or 1
+   (the Python path; ds may hold references to release). */
+static int cs_col_limits(PyObject* seq, int pairs, PyObject** lims, PyObject** ds) {
+  int j;
+  if (pairs ? !PyList_CheckExact(seq) : !PyTuple_CheckExact(seq)) return 1;
+  if (PySequence_Fast_GET_SIZE(seq) != CS_NCOL) return 1;
+  for (j = 0; j < CS_NCOL; ++j) {
+    PyObject* x = PySequence_Fast_GET_ITEM(seq, j);
+    if (pairs) {
+      if (!PyTuple_CheckExact(x) || PyTuple_GET_SIZE(x) != 2) return 1;
+      x = PyTuple_GET_ITEM(x, 1);
+    }
+    lims[j] = x;
+    ds[j] = PyObject_GenericGetDict(x, NULL);
+    if (!ds[j]) { PyErr_Clear(); return 1; }
+  }
+  return cs_col_read(ds);
+}
+
+/* The thin step's inputs of the limits (DiffIK._args: each limit's _parameter_values, its
+   obstacles' parameters), after the tasks' at in[*k]: 0, or 1 for the Python path (a limit
+   changed since the build, or bound to another robot). */
+static int cs_col_inputs(PyObject* d, PyObject* robot, PyObject* clims, PyObject* versions,
+                         const casadi_real** in, Py_ssize_t* k, PyObject** lims,
+                         PyObject** ds) {
+  int j;
+  if (!versions || !PyList_CheckExact(versions) || PyList_GET_SIZE(versions) != CS_NCOL
+      || cs_col_limits(clims, 1, lims, ds))
+    return 1;
+  (void)d;
+  for (j = 0; j < CS_NCOL; ++j) {
+    PyObject* v = PyDict_GetItem(ds[j], cs_s_version); /* (the thin step's names) */
+    PyObject* p = PyDict_GetItem(ds[j], cs_col_s_params);
+    int same;
+    if (!v || !p || PyDict_GetItem(ds[j], cs_s_robot) != robot || *k >= CS_NIN) return 1;
+    same = v == PyList_GET_ITEM(versions, j)
+        || PyObject_RichCompareBool(v, PyList_GET_ITEM(versions, j), Py_EQ) == 1;
+    if (PyErr_Occurred()) PyErr_Clear();
+    if (!same) return 1;
+    in[*k] = cs_vector(p, CS_NUMEL[*k]);
+    if (!in[*k]) return 1;
+    ++*k;
+  }
+  return 0;
+}
+
+/* screen(inputs: list, influences: tuple of floats) -> tuple of bools (a pair near, per
+   limit), or None: the C screen alone (for tests against the Python one). */
+static PyObject* CS_SCREEN_CALL(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
+  const casadi_real* in[CS_NIN];
+  casadi_real* res[CS_NOUT];
+  PyObject* out;
+  Py_ssize_t i;
+  (void)self;
+  if (nargs != 2 || !PyList_CheckExact(args[0]) || PyList_GET_SIZE(args[0]) != CS_NIN
+      || !PyTuple_CheckExact(args[1]) || PyTuple_GET_SIZE(args[1]) != CS_NCOL)
+    Py_RETURN_NONE;
+  for (i = 0; i < CS_NIN; ++i) {
+    in[i] = cs_vector(PyList_GET_ITEM(args[0], i), CS_NUMEL[i]);
+    if (!in[i]) Py_RETURN_NONE;
+  }
+  for (i = 0; i < CS_NCOL; ++i) {
+    cs_col_influence[i] = PyFloat_AsDouble(PyTuple_GET_ITEM(args[1], i));
+    if (PyErr_Occurred()) return NULL;
+  }
+  res[0] = cs_work_1.H;
+  res[1] = cs_work_1.c;
+  for (i = 2; i < CS_NOUT; ++i) res[i] = cs_work_1.e + CS_EOFF[i - 2];
+  if (CS_TASKS_RM(in, res, cs_work_1.iw, cs_work_1.w)) Py_RETURN_NONE;
+  cs_col_screen(in, cs_work_1.e);
+  out = PyTuple_New(CS_NCOL);
+  if (!out) return NULL;
+  for (i = 0; i < CS_NCOL; ++i) {
+    PyObject* b = cs_col_near[i] ? Py_True : Py_False;
+    Py_INCREF(b);
+    PyTuple_SET_ITEM(out, i, b);
+  }
+  return out;
+}
+#endif

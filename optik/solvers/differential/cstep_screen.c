@@ -1,0 +1,273 @@
+/* The collision screen of the compiled DiffIK step (optik.CollisionLimit, issue 22).
+ *
+ * Precedes cstep.c in the translation unit when the DiffIK has CollisionLimits; cstep.py
+ * writes, per limit j, its data (cs_col_t CS_COL[j]: the links' capsules in their frames, a
+ * bounding ball per link, the body pairs, the obstacles' kinds) and CS_NCOL, CS_COL_MAXL,
+ * CS_COL_MAXC, CS_COL_MAXO. The step's task function then also returns, per limit, the
+ * poses of its collision frames (12 numbers each: R row-major, then t), from the FK the
+ * tasks compute anyway.
+ *
+ * cs_col_screen decides per limit whether some pair is within its influence distance: a
+ * pair whose links' bounding balls (or a link's ball and the obstacle: a plane, a ball about
+ * it, a box's exact distance to the ball's centre less the box bound's slack) are farther
+ * apart than the influence costs a few flops, and so does each pair of capsules whose balls
+ * are; the others get the screen's own bound -- the same
+ * formulas as optik.collision.proximity (the distance of two capsules' segments, of a
+ * capsule to a plane, a ball, a capsule, a box through the tangent lines at the ends of
+ * BOX_PIECES pieces) -- until one is below the influence. No pair near: the step is the
+ * step without the limit. */
+#include <math.h>
+
+typedef struct {
+  int nl, npair, nobj;
+  int fout;                /* offset of the frames' poses in the tasks' outputs (k->e) */
+  int pin;                 /* index of the obstacles' parameters among the tasks' inputs */
+  const int* lf;           /* (nl,) collision frame of each link */
+  const casadi_real* ball; /* (nl, 5) a ball containing each link's capsules (frame: centre,
+                              radius), and its longest segment / CS_COL_PIECES */
+  const int* lcap;         /* (nl + 1,) first capsule of each link */
+  const casadi_real* cap;  /* (ncap, 9) capsule ends a, b (frame coordinates), radius r,
+                              h + r (h: half its length; a ball about its middle) and
+                              1.5 h + r (the box bound's slack about its middle) */
+  const int* pair;         /* (npair, 2) link, other link or -1 - obstacle */
+  const int* kind;         /* (nobj,) 0 plane, 1 sphere, 2 capsule, 3 box */
+} cs_col_t;
+
+static const cs_col_t CS_COL[CS_NCOL] = CS_COL_TABLE;
+
+#define CS_COL_OBST 15   /* numbers per obstacle: R (column-major), t, size */
+#define CS_COL_SLACK 1e-9 /* a ball test skips a pair only this far beyond the influence */
+#define CS_COL_PIECES 4
+
+/* per limit: its influence distance [m] (set by the caller before each step) and whether a
+   pair was near at the last screen */
+static casadi_real cs_col_influence[CS_NCOL];
+static int cs_col_near[CS_NCOL];
+
+static casadi_real cs_col_clamp01(casadi_real x) { return fmin(fmax(x, 0.0), 1.0); }
+
+static casadi_real cs_col_dot(const casadi_real* a, const casadi_real* b) {
+  return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+}
+
+/* distance of the segments [p1, q1] and [p2, q2] (proximity._segment_distance) */
+static casadi_real cs_col_segments(const casadi_real* p1, const casadi_real* q1,
+                                   const casadi_real* p2, const casadi_real* q2) {
+  casadi_real d1[3], d2[3], r[3], x[3], a, e, f, c, b, den, s0, t0, s, t;
+  int i;
+  for (i = 0; i < 3; ++i) d1[i] = q1[i] - p1[i], d2[i] = q2[i] - p2[i], r[i] = p1[i] - p2[i];
+  a = cs_col_dot(d1, d1), e = cs_col_dot(d2, d2), f = cs_col_dot(d2, r);
+  c = cs_col_dot(d1, r), b = cs_col_dot(d1, d2);
+  den = a * e - b * b;
+  s0 = den > 1e-12 * a * e ? cs_col_clamp01((b * f - c * e) / den) : 0.0;
+  t0 = (b * s0 + f) / e;
+  s = t0 < 0 ? cs_col_clamp01(-c / a) : (t0 > 1 ? cs_col_clamp01((b - c) / a) : s0);
+  t = cs_col_clamp01(t0);
+  for (i = 0; i < 3; ++i) x[i] = p1[i] + s * d1[i] - p2[i] - t * d2[i];
+  return sqrt(cs_col_dot(x, x));
+}
+
+/* signed distance of x (box frame) to the box of half sizes h, and its (sub)gradient g */
+static casadi_real cs_col_box_sdf(const casadi_real* x, const casadi_real* h, casadi_real* g) {
+  casadi_real d[3], o[3], sgn[3], out, m;
+  int i;
+  for (i = 0; i < 3; ++i) {
+    d[i] = fabs(x[i]) - h[i];
+    o[i] = fmax(d[i], 0.0);
+    sgn[i] = (x[i] > 0 ? 1.0 : x[i] < 0 ? -1.0 : 0.0) + (x[i] == 0);
+  }
+  out = sqrt(cs_col_dot(o, o) + 1e-30);
+  m = fmax(fmax(d[0], d[1]), d[2]);
+  if (m > 0) {
+    for (i = 0; i < 3; ++i) g[i] = sgn[i] * o[i] / out;
+    return out;
+  }
+  g[0] = sgn[0] * (d[0] >= m);
+  g[1] = sgn[1] * (d[0] >= m ? 0.0 : (casadi_real)(d[1] >= m));
+  g[2] = sgn[2] * (fmax(d[0], d[1]) >= m ? 0.0 : 1.0);
+  return m;
+}
+
+/* the signed distance of x (box frame) to the box of half sizes h (cs_col_box_sdf's value) */
+static casadi_real cs_col_box_distance(const casadi_real* x, const casadi_real* h) {
+  casadi_real d[3], o[3], m;
+  int i;
+  for (i = 0; i < 3; ++i) d[i] = fabs(x[i]) - h[i], o[i] = fmax(d[i], 0.0);
+  m = fmax(fmax(d[0], d[1]), d[2]);
+  return m > 0 ? sqrt(cs_col_dot(o, o) + 1e-30) : m;
+}
+
+/* R^T (y - t) of an obstacle's pose in p (R column-major, t) */
+static void cs_col_local(const casadi_real* p, const casadi_real* y, casadi_real* x) {
+  int i, j;
+  for (j = 0; j < 3; ++j) {
+    x[j] = 0.0;
+    for (i = 0; i < 3; ++i) x[j] += p[i + 3 * j] * (y[i] - p[9 + i]);
+  }
+}
+
+/* lower bound of the distance of the capsule [a, b], radius r, to obstacle `kind` of
+   parameters p (proximity._capsule_obstacle) */
+static casadi_real cs_col_obstacle(int kind, const casadi_real* a, const casadi_real* b,
+                                   casadi_real r, const casadi_real* p) {
+  casadi_real xa[3], xb[3], u[3], w[3];
+  int i;
+  cs_col_local(p, a, xa);
+  cs_col_local(p, b, xb);
+  if (kind == 0) return fmin(xa[2], xb[2]) - r;
+  if (kind == 1) { /* the ball's centre (the origin) to the segment */
+    casadi_real t;
+    for (i = 0; i < 3; ++i) u[i] = xb[i] - xa[i], w[i] = -xa[i];
+    t = cs_col_clamp01(cs_col_dot(w, u) / cs_col_dot(u, u));
+    for (i = 0; i < 3; ++i) w[i] = -xa[i] - t * u[i];
+    return sqrt(cs_col_dot(w, w)) - p[12] - r;
+  }
+  if (kind == 2) {
+    casadi_real e0[3] = {0.0, 0.0, -p[13] - 1e-9}, e1[3] = {0.0, 0.0, p[13]};
+    return cs_col_segments(xa, xb, e0, e1) - p[12] - r;
+  }
+  { /* a box: per piece, the lower envelope of the tangent lines at its ends */
+    casadi_real x[3], g0[3], g1[3], dd[3], f0, f1, low = INFINITY;
+    int k;
+    for (i = 0; i < 3; ++i) dd[i] = (xb[i] - xa[i]) / CS_COL_PIECES;
+    f0 = cs_col_box_sdf(xa, p + 12, g0);
+    for (k = 1; k <= CS_COL_PIECES; ++k) {
+      casadi_real sa, sb, ts, lo;
+      for (i = 0; i < 3; ++i) x[i] = xa[i] + ((double)k / CS_COL_PIECES) * (xb[i] - xa[i]);
+      f1 = cs_col_box_sdf(x, p + 12, g1);
+      sa = cs_col_dot(g0, dd), sb = cs_col_dot(g1, dd);
+      ts = (f1 - sb - f0) / (sa - sb + 1e-30);
+      lo = sa >= 0 ? f0 : (sb <= 0 ? f1 : f0 + sa * cs_col_clamp01(ts));
+      low = lo < low ? lo : low;
+      f0 = f1;
+      for (i = 0; i < 3; ++i) g0[i] = g1[i];
+    }
+    return low - r;
+  }
+}
+
+/* x = R y + t for the pose F (R row-major, t) */
+static void cs_col_apply(const casadi_real* F, const casadi_real* y, casadi_real* x) {
+  int i;
+  for (i = 0; i < 3; ++i) x[i] = F[3 * i] * y[0] + F[3 * i + 1] * y[1] + F[3 * i + 2] * y[2] + F[9 + i];
+}
+
+/* the ends of link l's capsules in the base frame (once per screen) */
+static const casadi_real* cs_col_ends(const cs_col_t* c, const casadi_real* F, int l,
+                                      casadi_real* ends, signed char* have) {
+  int k;
+  if (!have[l]) {
+    for (k = c->lcap[l]; k < c->lcap[l + 1]; ++k) {
+      cs_col_apply(F + 12 * c->lf[l], c->cap + 9 * k, ends + 6 * k);
+      cs_col_apply(F + 12 * c->lf[l], c->cap + 9 * k + 3, ends + 6 * k + 3);
+    }
+    have[l] = 1;
+  }
+  return ends;
+}
+
+/* Whether some pair of limit c is closer than `influence` by the screen's bound. */
+static int cs_col_screen1(const cs_col_t* c, const casadi_real* F, const casadi_real* p,
+                          casadi_real influence) {
+  casadi_real centre[3 * CS_COL_MAXL], ends[6 * CS_COL_MAXC], obj[4 * CS_COL_MAXO];
+  signed char have[CS_COL_MAXL];
+  int i, l, ka, kb;
+  for (l = 0; l < c->nl; ++l) {
+    cs_col_apply(F + 12 * c->lf[l], c->ball + 5 * l, centre + 3 * l);
+    have[l] = 0;
+  }
+  for (i = 0; i < c->nobj; ++i) { /* a plane: its normal; else a ball containing it */
+    const casadi_real* po = p + CS_COL_OBST * i;
+    casadi_real* o = obj + 4 * i;
+    o[0] = po[9], o[1] = po[10], o[2] = po[11];
+    if (c->kind[i] == 0) o[0] = po[6], o[1] = po[7], o[2] = po[8], o[3] = 0.0;
+    else if (c->kind[i] == 1) o[3] = po[12];
+    else if (c->kind[i] == 2) o[3] = po[12] + po[13];
+    else o[3] = sqrt(po[12] * po[12] + po[13] * po[13] + po[14] * po[14]);
+  }
+  for (i = 0; i < c->npair; ++i) {
+    int la = c->pair[2 * i], lb = c->pair[2 * i + 1];
+    const casadi_real* ca_ = centre + 3 * la;
+    casadi_real reach = influence + CS_COL_SLACK + c->ball[5 * la + 3], d[3];
+    const casadi_real* E;
+    if (lb >= 0) {
+      const casadi_real* cb = centre + 3 * lb;
+      reach += c->ball[5 * lb + 3];
+      d[0] = ca_[0] - cb[0], d[1] = ca_[1] - cb[1], d[2] = ca_[2] - cb[2];
+      if (cs_col_dot(d, d) >= reach * reach) continue;
+      cs_col_ends(c, F, la, ends, have);
+      E = cs_col_ends(c, F, lb, ends, have);
+      for (ka = c->lcap[la]; ka < c->lcap[la + 1]; ++ka)
+        for (kb = c->lcap[lb]; kb < c->lcap[lb + 1]; ++kb) {
+          casadi_real rr = influence + CS_COL_SLACK + c->cap[9 * ka + 7] + c->cap[9 * kb + 7];
+          for (l = 0; l < 3; ++l)
+            d[l] = 0.5 * (E[6 * ka + l] + E[6 * ka + 3 + l] - E[6 * kb + l] - E[6 * kb + 3 + l]);
+          if (cs_col_dot(d, d) >= rr * rr) continue; /* their balls apart */
+          if (cs_col_segments(E + 6 * ka, E + 6 * ka + 3, E + 6 * kb, E + 6 * kb + 3)
+              - (c->cap[9 * ka + 6] + c->cap[9 * kb + 6]) < influence)
+            return 1;
+        }
+    } else {
+      int o = -1 - lb;
+      const casadi_real* ob = obj + 4 * o;
+      const casadi_real* po = p + CS_COL_OBST * o;
+      if (c->kind[o] == 0) {
+        d[0] = ca_[0] - po[9], d[1] = ca_[1] - po[10], d[2] = ca_[2] - po[11];
+        if (cs_col_dot(d, ob) >= reach) continue;
+      } else if (c->kind[o] == 3) {
+        /* a box: the box bound of a capsule of the link is at least the distance of the
+           ball's centre to the box less the ball's radius and one piece of its segment
+           (the distance is 1-Lipschitz; a piece's tangent lines fall by at most its length) */
+        casadi_real x[3];
+        cs_col_local(po, ca_, x);
+        if (cs_col_box_distance(x, po + 12) - c->ball[5 * la + 4] >= reach) continue;
+      } else {
+        reach += ob[3];
+        d[0] = ca_[0] - ob[0], d[1] = ca_[1] - ob[1], d[2] = ca_[2] - ob[2];
+        if (cs_col_dot(d, d) >= reach * reach) continue;
+      }
+      E = cs_col_ends(c, F, la, ends, have);
+      for (ka = c->lcap[la]; ka < c->lcap[la + 1]; ++ka) {
+        const casadi_real* e = E + 6 * ka;
+        casadi_real mid[3], x[3], rr = influence + CS_COL_SLACK;
+        for (l = 0; l < 3; ++l) mid[l] = 0.5 * (e[l] + e[3 + l]);
+        if (c->kind[o] == 3) { /* its middle's distance less the box bound's slack */
+          cs_col_local(po, mid, x);
+          if (cs_col_box_distance(x, po + 12) - c->cap[9 * ka + 8] >= rr) continue;
+        } else if (c->kind[o] != 0) {
+          rr += c->cap[9 * ka + 7] + ob[3];
+          for (l = 0; l < 3; ++l) x[l] = mid[l] - ob[l];
+          if (cs_col_dot(x, x) >= rr * rr) continue;
+        }
+        if (cs_col_obstacle(c->kind[o], e, e + 3, c->cap[9 * ka + 6], po) < influence)
+          return 1;
+      }
+    }
+  }
+  return 0;
+}
+
+/* The screen of every limit on the evaluated tasks' outputs e: cs_col_near[j] set; 1 when a
+   pair of some limit is near. */
+static int cs_col_screen(const casadi_real** in, const casadi_real* e) {
+  int j, any = 0;
+  for (j = 0; j < CS_NCOL; ++j) {
+    cs_col_near[j] = cs_col_screen1(CS_COL + j, e + CS_COL[j].fout, in[CS_COL[j].pin],
+                                    cs_col_influence[j]);
+    any |= cs_col_near[j];
+  }
+  return any;
+}
+
+/* defined in cstep_rows.c, after cstep.c */
+struct cs_work;
+static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real* Hreg,
+                       const casadi_real* G, const casadi_real* h, struct cs_work* k);
+#ifdef OPTIK_EXTENSION
+static void cs_col_release(PyObject** ds);
+static int cs_col_limits(PyObject* seq, int pairs, PyObject** lims, PyObject** ds);
+static int cs_col_inputs(PyObject* d, PyObject* robot, PyObject* clims, PyObject* versions,
+                         const casadi_real** in, Py_ssize_t* k, PyObject** lims,
+                         PyObject** ds);
+static int cs_col_finish(PyObject* const* lims, PyObject* const* ds);
+#endif

@@ -703,7 +703,9 @@ class Proximity:
         _, ends, end_frame = self.capsule_pairs()
         # an obstacle's "ends" (-1) read some frame: their wrenches are zero
         J6 = J.reshape(-1, 6, dof)[end_frame[ends[act]]]  # (k, 4, 6, dof)
-        rows = (W[act].reshape(k, 1, 24) @ J6.reshape(k, 24, dof)).reshape(k, dof)
+        # the products summed in order along the 24 (numpy sums along an outer axis one term
+        # after the other): the very sums of the compiled DiffIK step's rows (cstep_rows.c)
+        rows = (W[act].reshape(k, 24, 1) * J6.reshape(k, 24, dof)).sum(axis=1)
         return act, v[act], rows
 
     def shape_kinematics(self) -> CompiledFunction:

@@ -1,0 +1,237 @@
+"""The compiled DiffIK step with collision limits (issue 22): the screen and the rows in C.
+
+A DiffIK with :class:`optik.CollisionLimit` s runs its step in C: the screen of every pair
+(``cstep_screen.c``: per-link and per-capsule ball tests, then the screen's own capsule
+bounds) and, where no pair is within the influence distance, the very step without the
+limit; with ``geometry="capsules"`` the near steps too, their rows in the QP
+(``cstep_rows.c``). The references: the Python screen (the compiled SX screen of
+:mod:`optik.collision.proximity`), the Python step of a twin DiffIK with the C step switched
+off, and coal's exact distances along tracked runs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import optik
+from optik.geometry import Box, Capsule, Plane, Sphere
+from optik.limits import CollisionLimit, JointPositionLimit, JointVelocityLimit
+from optik.solvers.differential import cstep
+
+from .conftest import erd_robots_dir
+
+ROBOTS = erd_robots_dir()
+pytestmark = [
+    pytest.mark.skipif(optik.build.backend() != "extension",
+                       reason="the C step runs on the extension backend"),
+    pytest.mark.skipif(ROBOTS is None, reason="example-robot-data not installed")]
+DT = 0.01
+QC = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8])
+
+
+@pytest.fixture(scope="module")
+def robot():
+    P = ROBOTS / "panda_description"
+    return optik.Robot.from_urdf(P / "urdf" / "panda_collision.urdf", "panda_link0",
+                                 "panda_hand_tcp", srdf=P / "srdf" / "panda.srdf")
+
+
+def scene(shift=(0.0, 0.0, 0.0)):
+    """Every kind the screen knows: a plane, a box (turned), a ball, a capsule (tilted)."""
+    s = np.asarray(shift)
+    box = np.eye(4)
+    box[:3, :3] = optik.spatial.exp_so3([0.0, 0.0, 0.4])
+    box[:3, 3] = np.array([0.45, 0.0, 0.30]) + s
+    pole = np.eye(4)
+    pole[:3, :3] = optik.spatial.exp_so3([np.pi / 2, 0.0, 0.3])
+    pole[:3, 3] = np.array([0.1, -0.45, 0.45]) + s
+    return optik.Scene([
+        Plane(offset=0.0, allow=["panda_link0", "panda_link1"], name="floor"),
+        Box([0.3, 0.3, 0.03], box, name="board"),
+        Sphere(0.06, center=np.array([0.35, -0.25, 0.45]) + s, name="ball"),
+        Capsule(0.04, 0.5, pole, name="pole")])
+
+
+def make(robot, geometry="capsules", form="barrier", gain=0.5, sc=None):
+    frame = optik.FrameTask(robot.fk(QC), gain=50.0)
+    lim = CollisionLimit(scene() if sc is None else sc, margin=0.01, influence=0.05,
+                         gain=gain, form=form, geometry=geometry)
+    ik = optik.DiffIK(robot, [frame, optik.PostureTask(QC, weight=1e-3)],
+                      limits=[JointPositionLimit(), JointVelocityLimit(), lim], damping=1e-12)
+    ik.step(QC, DT)  # (the C step resolved)
+    return ik, lim
+
+
+def python_only(ik):
+    ik._cstep = (ik._fn, ik._box, None, None, None, None, None, None)
+    return ik
+
+
+def states(robot, n, seed):
+    """Random configurations and, half of them, configurations near QC (free and near)."""
+    rng = np.random.default_rng(seed)
+    qs = robot.random_configurations(n, rng=rng)
+    qs[::2] = QC + rng.normal(0.0, 0.4, (len(qs[::2]), robot.dof))
+    return np.clip(qs, robot.lower, robot.upper), rng
+
+
+def _low(lim, robot, q):
+    """The Python screen's smallest bound at ``q`` [m]."""
+    return float(np.asarray(lim.evaluate(robot, q)[1]).reshape(-1)[0])
+
+
+def target(robot, q, rng):
+    T = robot.fk(q).copy()
+    T[:3, 3] += rng.uniform(-0.15, 0.15, 3)
+    return T
+
+
+def screen_of(ik):
+    """The C screen of ``ik``'s step: ``screen(q) -> (near per limit)``."""
+    col = cstep._collision_parts(ik, ik._fn.function)
+    m = ik._cstep[3].shape[0] if ik._cstep[3] is not None else 0
+    cs = cstep.compiled_step(ik.robot, col.tasks, ik._box_fn.function, m, col)
+    lims = [lim for _, lim in ik._clims]
+    return lambda q, infl: cs.screen(ik._args(q, None, DT), tuple(infl for _ in lims))
+
+
+@pytest.mark.parametrize("geometry", ["capsules", pytest.param("exact", marks=pytest.mark.slow),
+                                      pytest.param("spheres", marks=pytest.mark.slow)])
+def test_the_c_screen_decides_as_the_python_screen(robot, geometry):
+    ik, lim = make(robot, geometry)
+    screen = screen_of(ik)
+    qs, _ = states(robot, 150, 1)
+    seen = set()
+    for shift in ((0.0, 0.0, 0.0), (-0.1, 0.2, 0.15)):
+        lim.scene = scene(shift)  # the same structure: moved obstacles, nothing rebuilt
+        for q in qs:
+            low = _low(lim, robot, q)
+            for infl in (0.02, 0.05, 0.2):
+                near = low < infl
+                if abs(low - infl) > 1e-12:
+                    assert screen(q, infl) == (near,), (q, infl, low)
+                    seen.add(near)
+    assert seen == {True, False}
+
+
+def _same_last(a, b):
+    if a.last is None or b.last is None:
+        assert a.last is None and b.last is None
+        return
+    np.testing.assert_array_equal(a.last.pair, b.last.pair)
+    np.testing.assert_allclose(a.last.distance, b.last.distance, rtol=0, atol=1e-15)
+    assert a.labels() == b.labels()
+
+
+@pytest.mark.parametrize("form", ["barrier", "damper"])
+def test_c_step_equals_the_python_step_free_and_near(robot, form):
+    """geometry="capsules": every step in C (the rows of the near ones too), 1e-12 of the
+    Python step; ``last`` and the labels as the Python step leaves them."""
+    a, la = make(robot, "capsules", form, gain=0.5 if form == "barrier" else 0.3)
+    b, lb = make(robot, "capsules", form, gain=0.5 if form == "barrier" else 0.3)
+    python_only(b)
+    qs, rng = states(robot, 80, 2)
+    kinds = {"free": 0, "near": 0}
+    for q in qs:
+        T = target(robot, q, rng)
+        a.tasks[0].target = T
+        b.tasks[0].target = T
+        v_c = a._cstep[5](a, q, DT)
+        try:
+            v_p = b.step(q, DT)
+        except optik.InfeasibleStepError:  # (a start in collision the step cannot leave)
+            assert v_c is None
+            with pytest.raises(optik.InfeasibleStepError):
+                a.step(q, DT)
+            continue
+        assert v_c is not None  # solved in C
+        scale = max(1.0, float(np.abs(v_p).max()))
+        assert np.abs(v_c - v_p).max() <= 1e-12 * scale
+        _same_last(la, lb)
+        kinds["free" if lb.last is None else "near"] += 1
+        # the public step and its feed-forward path give the same answer
+        np.testing.assert_array_equal(a.step(q, DT), v_c)
+        ff = [rng.normal(0.0, 0.1, 6), None]
+        v_f = a.step(q, DT, feedforward=ff)
+        assert np.abs(v_f - b.step(q, DT, feedforward=ff)).max() <= 1e-12 * max(
+            1.0, float(np.abs(v_f).max()))
+    assert kinds["free"] >= 10 and kinds["near"] >= 10, kinds
+
+
+def test_exact_geometry_free_steps_in_c_near_steps_in_python(robot):
+    a, la = make(robot, "exact")
+    b, lb = make(robot, "exact")
+    python_only(b)
+    qs, _ = states(robot, 40, 3)
+    n_c = 0
+    for q in qs:
+        v_c = a._cstep[5](a, q, DT)
+        try:
+            v_p = b.step(q, DT)
+        except optik.InfeasibleStepError:
+            continue
+        near = _low(la, robot, q) < la.influence
+        assert (v_c is None) == near
+        if v_c is not None:
+            n_c += 1
+            assert np.abs(v_c - v_p).max() <= 1e-12 * max(1.0, float(np.abs(v_p).max()))
+            assert la.last is None
+        np.testing.assert_array_equal(a.step(q, DT), v_p)
+        _same_last(la, lb)
+    assert 5 <= n_c < len(qs)
+
+
+def test_settings_and_scene_changes_are_read_every_step(robot):
+    a, la = make(robot, "capsules")
+    b, lb = make(robot, "capsules")
+    python_only(b)
+    q = QC + np.array([0.0, -0.2, 0.0, 0.3, 0.0, -0.2, 0.0])
+    solved = 0
+    for infl, gain, shift in ((0.05, 0.5, (0, 0, 0)), (0.3, 0.2, (0, 0, 0)),
+                              (0.3, 0.2, (0.0, 0.1, 0.25)), (0.02, 0.9, (-0.1, 0, 0.1)),
+                              (0.15, 0.7, (0.0, 0.0, 0.3))):
+        for lim in (la, lb):
+            lim.influence, lim.gain, lim.scene = infl, gain, scene(shift)
+        v = a._cstep[5](a, q, DT)
+        try:
+            v_p = b.step(q, DT)
+        except optik.InfeasibleStepError:
+            assert v is None
+            continue
+        assert v is not None
+        solved += 1
+        assert np.abs(v - v_p).max() <= 1e-12 * max(1.0, float(np.abs(v).max()))
+        _same_last(la, lb)
+    assert solved >= 3
+
+
+@pytest.mark.parametrize("geometry", ["capsules", "exact"])
+def test_tracked_run_keeps_the_margin_by_coal(robot, geometry):
+    """A path down through the board and in toward the base: exact distances (coal) of the
+    C-stepped run never below margin - 1 mm; the run is the Python step's."""
+    sc = scene()
+    a, _ = make(robot, geometry, sc=sc)
+    b, _ = make(robot, geometry, sc=sc)
+    python_only(b)
+    T0 = robot.fk(QC)
+    way = np.array([T0[:3, 3], [0.45, 0.0, 0.15], [0.40, -0.30, 0.40], [0.12, -0.12, 0.35]])
+    qa = qb = QC.copy()
+    dmin = np.inf
+    in_c = 0
+    for i in range(len(way) - 1):
+        for k in range(60):
+            s = 0.5 - 0.5 * np.cos(np.pi * (k + 1) / 60)
+            T = T0.copy()
+            T[:3, 3] = (1 - s) * way[i] + s * way[i + 1]
+            a.tasks[0].target = b.tasks[0].target = T
+            v = a._cstep[5](a, qa, DT)
+            in_c += v is not None
+            if v is None:
+                v = a.step(qa, DT)
+            qa = qa + DT * v
+            qb = qb + DT * b.step(qb, DT)
+            dmin = min(dmin, robot.distances(qa, sc).min_distance)
+    assert dmin >= 0.01 - 1e-3
+    assert np.abs(qa - qb).max() < 1e-9
+    assert in_c >= (180 if geometry == "capsules" else 10)  # (exact: the free steps)

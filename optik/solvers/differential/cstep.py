@@ -349,7 +349,8 @@ def _build_collision_parts(robot: Robot, tasks: ca.Function, lims: list, ne: int
     code: list[str] = []
     table: list[str] = []
     rows_fns: dict[int, Any] = {}
-    size = {"MAXL": 1, "MAXC": 1, "MAXO": 1, "MAXCP": 1, "MAXJ": 1, "MAXR": 1}
+    size = {"MAXL": 1, "MAXC": 1, "MAXO": 1, "MAXF": 1, "MAXP": 1, "MAXCP": 1, "MAXJ": 1,
+            "MAXR": 1}
     off = sum(tasks.numel_out(i) for i in range(2, ne))
     for j, lim in enumerate(lims):
         px = lim._bind(robot)
@@ -367,7 +368,8 @@ def _build_collision_parts(robot: Robot, tasks: ca.Function, lims: list, ne: int
         off += 12 * len(px.frames)
         ncp = len(px.capsule_pairs()[0]) if rows else 0
         for name, v in (("MAXL", len(px.links)), ("MAXC", sum(map(len, px._link_caps))),
-                        ("MAXO", len(px.kinds)), ("MAXCP", ncp),
+                        ("MAXO", len(px.kinds)), ("MAXF", len(px.frames)),
+                        ("MAXP", len(px._body)), ("MAXCP", ncp),
                         ("MAXJ", 6 * len(px.frames) * robot.dof), ("MAXR", ncp)):
             size[name] = max(size[name], v) if name != "MAXR" else size[name] + v
         if rows:
@@ -407,7 +409,8 @@ def _limit_data(robot: Robot, px: Any, j: int, off: int, pin: int, rows: bool
         c = ends.mean(axis=0)
         rho = max(float(np.linalg.norm(e - c)) + r for a, b, r in caps for e in (a, b))
         piece = max(float(np.linalg.norm(b - a)) for a, b, _ in caps) / BOX_PIECES
-        ball += [*c, _up(rho), _up(piece)]
+        reach = max(float(np.linalg.norm(e)) for e in ends)  # (|c| is at most it too)
+        ball += [*c, _up(rho), _up(piece), _up(reach)]
         for a, b, r in caps:
             half = 0.5 * float(np.linalg.norm(b - a))
             cap += [*a, *b, r, _up(half + r), _up(1.5 * half + r)]
@@ -422,7 +425,8 @@ def _limit_data(robot: Robot, px: Any, j: int, off: int, pin: int, rows: bool
             _c_array("int", f"cs_col_kind_{j}", kinds),
             _c_array("int", f"cs_col_cends_{j}", cends if rows else [0]),
             _c_array("int", f"cs_col_eframe_{j}", eframe if rows else [0])]
-    entry = (f"{{{len(px.links)}, {len(px._body)}, {len(kinds)}, {off}, {pin}, "
+    entry = (f"{{{len(px.links)}, {len(px._body)}, {len(kinds)}, {len(px.frames)}, {off}, "
+             f"{pin}, "
              + ", ".join(f"cs_col_{x}_{j}" for x in ("lf", "ball", "lcap", "cap", "pair",
                                                       "kind")) + "}")
     return data, entry

@@ -17,14 +17,16 @@
  * BOX_PIECES pieces) -- until one is below the influence. No pair near: the step is the
  * step without the limit. */
 #include <math.h>
+#include <string.h>
 
 typedef struct {
-  int nl, npair, nobj;
+  int nl, npair, nobj, nf;
   int fout;                /* offset of the frames' poses in the tasks' outputs (k->e) */
   int pin;                 /* index of the obstacles' parameters among the tasks' inputs */
   const int* lf;           /* (nl,) collision frame of each link */
-  const casadi_real* ball; /* (nl, 5) a ball containing each link's capsules (frame: centre,
-                              radius), and its longest segment / CS_COL_PIECES */
+  const casadi_real* ball; /* (nl, 6) a ball containing each link's capsules (frame: centre,
+                              radius), its longest segment / CS_COL_PIECES, and the largest
+                              norm of its capsules' ends (frame coordinates) */
   const int* lcap;         /* (nl + 1,) first capsule of each link */
   const casadi_real* cap;  /* (ncap, 9) capsule ends a, b (frame coordinates), radius r,
                               h + r (h: half its length; a ball about its middle) and
@@ -109,32 +111,33 @@ static void cs_col_local(const casadi_real* p, const casadi_real* y, casadi_real
 /* lower bound of the distance of the capsule [a, b], radius r, to obstacle `kind` of
    parameters p (proximity._capsule_obstacle) */
 static casadi_real cs_col_obstacle(int kind, const casadi_real* a, const casadi_real* b,
-                                   casadi_real r, const casadi_real* p) {
+                                   casadi_real r, const casadi_real* p, casadi_real* lip) {
   casadi_real xa[3], xb[3], u[3], w[3];
   int i;
   cs_col_local(p, a, xa);
   cs_col_local(p, b, xb);
-  if (kind == 0) return fmin(xa[2], xb[2]) - r;
+  if (kind == 0) return *lip = fmin(xa[2], xb[2]) - r;
   if (kind == 1) { /* the ball's centre (the origin) to the segment */
     casadi_real t;
     for (i = 0; i < 3; ++i) u[i] = xb[i] - xa[i], w[i] = -xa[i];
     t = cs_col_clamp01(cs_col_dot(w, u) / cs_col_dot(u, u));
     for (i = 0; i < 3; ++i) w[i] = -xa[i] - t * u[i];
-    return sqrt(cs_col_dot(w, w)) - p[12] - r;
+    return *lip = sqrt(cs_col_dot(w, w)) - p[12] - r;
   }
   if (kind == 2) {
     casadi_real e0[3] = {0.0, 0.0, -p[13] - 1e-9}, e1[3] = {0.0, 0.0, p[13]};
-    return cs_col_segments(xa, xb, e0, e1) - p[12] - r;
+    return *lip = cs_col_segments(xa, xb, e0, e1) - p[12] - r;
   }
   { /* a box: per piece, the lower envelope of the tangent lines at its ends */
-    casadi_real x[3], g0[3], g1[3], dd[3], f0, f1, low = INFINITY;
+    casadi_real x[3], g0[3], g1[3], dd[3], f0, f1, low = INFINITY, fmin_;
     int k;
     for (i = 0; i < 3; ++i) dd[i] = (xb[i] - xa[i]) / CS_COL_PIECES;
-    f0 = cs_col_box_sdf(xa, p + 12, g0);
+    fmin_ = f0 = cs_col_box_sdf(xa, p + 12, g0);
     for (k = 1; k <= CS_COL_PIECES; ++k) {
       casadi_real sa, sb, ts, lo;
       for (i = 0; i < 3; ++i) x[i] = xa[i] + ((double)k / CS_COL_PIECES) * (xb[i] - xa[i]);
       f1 = cs_col_box_sdf(x, p + 12, g1);
+      fmin_ = f1 < fmin_ ? f1 : fmin_;
       sa = cs_col_dot(g0, dd), sb = cs_col_dot(g1, dd);
       ts = (f1 - sb - f0) / (sa - sb + 1e-30);
       lo = sa >= 0 ? f0 : (sb <= 0 ? f1 : f0 + sa * cs_col_clamp01(ts));
@@ -142,6 +145,7 @@ static casadi_real cs_col_obstacle(int kind, const casadi_real* a, const casadi_
       f0 = f1;
       for (i = 0; i < 3; ++i) g0[i] = g1[i];
     }
+    *lip = fmin_ - sqrt(cs_col_dot(dd, dd)) - r; /* (at most the bound, 1-Lipschitz) */
     return low - r;
   }
 }
@@ -166,83 +170,151 @@ static const casadi_real* cs_col_ends(const cs_col_t* c, const casadi_real* F, i
   return ends;
 }
 
-/* Whether some pair of limit c is closer than `influence` by the screen's bound. */
-static int cs_col_screen1(const cs_col_t* c, const casadi_real* F, const casadi_real* p,
+/* What the screen of limit j last proved, a certificate any later step may use: at the
+   frames' poses F and obstacles p of the reference, each pair's bound was at least lam[i]
+   (-INFINITY: nothing proved). Every bound below is 1-Lipschitz in the capsules' ends (the
+   distances of segments, of a segment to a plane, a point, a segment; a ball test's
+   distance of centres; for a box, the smallest distance of the points where its bound's
+   tangents touch less a piece's length, which the bound is at least): a link whose ends
+   moved by at most delta[l] since the reference changes it by at most that. So a pair
+   whose lam[i] less its links' delta is still beyond the influence needs no look. */
+typedef struct {
+  int valid;
+  casadi_real F[12 * CS_COL_MAXF], p[CS_COL_OBST * CS_COL_MAXO > 0 ? CS_COL_OBST * CS_COL_MAXO : 1];
+  casadi_real lam[CS_COL_MAXP];
+} cs_col_cert_t;
+
+static cs_col_cert_t cs_col_cert[CS_NCOL];
+
+/* how far (m) a link may move from the reference before the screen starts afresh */
+#define CS_COL_RESET 0.03
+
+/* The bounds of pair i: returns a lower bound of it, 1-Lipschitz as above, and sets *near
+   when a capsule pair's own bound (the screen's formula) is below the influence (the
+   value is then -INFINITY: the look stopped there). */
+static casadi_real cs_col_pair(const cs_col_t* c, int i, const casadi_real* F,
+                               const casadi_real* p, const casadi_real* obj,
+                               const casadi_real* centre, casadi_real* ends,
+                               signed char* have, casadi_real influence, int* near) {
+  int la = c->pair[2 * i], lb = c->pair[2 * i + 1], l, ka, kb;
+  const casadi_real* ca_ = centre + 3 * la;
+  casadi_real reach = influence + CS_COL_SLACK, d[3], low = INFINITY, v;
+  const casadi_real* E;
+  if (lb >= 0) {
+    const casadi_real* cb = centre + 3 * lb;
+    d[0] = ca_[0] - cb[0], d[1] = ca_[1] - cb[1], d[2] = ca_[2] - cb[2];
+    v = sqrt(cs_col_dot(d, d)) - c->ball[6 * la + 3] - c->ball[6 * lb + 3];
+    if (v >= reach) return v; /* the links' balls apart */
+    cs_col_ends(c, F, la, ends, have);
+    E = cs_col_ends(c, F, lb, ends, have);
+    for (ka = c->lcap[la]; ka < c->lcap[la + 1]; ++ka)
+      for (kb = c->lcap[lb]; kb < c->lcap[lb + 1]; ++kb) {
+        for (l = 0; l < 3; ++l)
+          d[l] = 0.5 * (E[6 * ka + l] + E[6 * ka + 3 + l] - E[6 * kb + l] - E[6 * kb + 3 + l]);
+        v = sqrt(cs_col_dot(d, d)) - c->cap[9 * ka + 7] - c->cap[9 * kb + 7];
+        if (v < reach) { /* their balls meet: the screen's bound */
+          v = cs_col_segments(E + 6 * ka, E + 6 * ka + 3, E + 6 * kb, E + 6 * kb + 3)
+              - (c->cap[9 * ka + 6] + c->cap[9 * kb + 6]);
+          if (v < influence) { *near = 1; return -INFINITY; }
+        }
+        low = v < low ? v : low;
+      }
+    return low;
+  }
+  {
+    int o = -1 - lb, kind = c->kind[o];
+    const casadi_real* ob = obj + 4 * o;
+    const casadi_real* po = p + CS_COL_OBST * o;
+    casadi_real x[3], mid[3], lip;
+    if (kind == 0) {
+      d[0] = ca_[0] - po[9], d[1] = ca_[1] - po[10], d[2] = ca_[2] - po[11];
+      v = cs_col_dot(d, ob) - c->ball[6 * la + 3];
+    } else if (kind == 3) {
+      /* the box bound of a capsule of the link is at least the distance of the ball's
+         centre to the box less the ball's radius and one piece of its segment (the distance
+         is 1-Lipschitz; a piece's tangent lines fall by at most its length) */
+      cs_col_local(po, ca_, x);
+      v = cs_col_box_distance(x, po + 12) - c->ball[6 * la + 3] - c->ball[6 * la + 4];
+    } else {
+      d[0] = ca_[0] - ob[0], d[1] = ca_[1] - ob[1], d[2] = ca_[2] - ob[2];
+      v = sqrt(cs_col_dot(d, d)) - c->ball[6 * la + 3] - ob[3];
+    }
+    if (v >= reach) return v;
+    E = cs_col_ends(c, F, la, ends, have);
+    for (ka = c->lcap[la]; ka < c->lcap[la + 1]; ++ka) {
+      const casadi_real* e = E + 6 * ka;
+      for (l = 0; l < 3; ++l) mid[l] = 0.5 * (e[l] + e[3 + l]);
+      v = -INFINITY;
+      if (kind == 3) { /* its middle's distance less the box bound's slack */
+        cs_col_local(po, mid, x);
+        v = cs_col_box_distance(x, po + 12) - c->cap[9 * ka + 8];
+      } else if (kind != 0) {
+        for (l = 0; l < 3; ++l) x[l] = mid[l] - ob[l];
+        v = sqrt(cs_col_dot(x, x)) - c->cap[9 * ka + 7] - ob[3];
+      }
+      if (v < reach) {
+        if (cs_col_obstacle(kind, e, e + 3, c->cap[9 * ka + 6], po, &lip) < influence) {
+          *near = 1;
+          return -INFINITY;
+        }
+        v = lip;
+      }
+      low = v < low ? v : low;
+    }
+    return low;
+  }
+}
+
+/* Whether some pair of limit j is closer than `influence` by the screen's bound. */
+static int cs_col_screen1(int j, const casadi_real* F, const casadi_real* p,
                           casadi_real influence) {
+  const cs_col_t* c = CS_COL + j;
+  cs_col_cert_t* cert = cs_col_cert + j;
   casadi_real centre[3 * CS_COL_MAXL], ends[6 * CS_COL_MAXC], obj[4 * CS_COL_MAXO];
+  casadi_real delta[CS_COL_MAXL], moved = 0.0;
   signed char have[CS_COL_MAXL];
-  int i, l, ka, kb;
-  for (l = 0; l < c->nl; ++l) {
-    cs_col_apply(F + 12 * c->lf[l], c->ball + 5 * l, centre + 3 * l);
-    have[l] = 0;
+  int i, l, near = 0, centred = 0;
+  size_t np_ = sizeof(casadi_real) * CS_COL_OBST * c->nobj;
+  if (cert->valid && (!c->nobj || !memcmp(p, cert->p, np_))) {
+    for (l = 0; l < c->nl; ++l) { /* how far each link's ends moved: |dt| + |dR|_F |y| */
+      const casadi_real *f = F + 12 * c->lf[l], *g = cert->F + 12 * c->lf[l];
+      casadi_real r2 = 0.0, t2 = 0.0, x;
+      for (i = 0; i < 9; ++i) x = f[i] - g[i], r2 += x * x;
+      for (i = 9; i < 12; ++i) x = f[i] - g[i], t2 += x * x;
+      delta[l] = (sqrt(t2) + sqrt(r2) * c->ball[6 * l + 5]) * (1 + 1e-12);
+      moved = delta[l] > moved ? delta[l] : moved;
+    }
+  } else {
+    moved = INFINITY;
   }
-  for (i = 0; i < c->nobj; ++i) { /* a plane: its normal; else a ball containing it */
-    const casadi_real* po = p + CS_COL_OBST * i;
-    casadi_real* o = obj + 4 * i;
-    o[0] = po[9], o[1] = po[10], o[2] = po[11];
-    if (c->kind[i] == 0) o[0] = po[6], o[1] = po[7], o[2] = po[8], o[3] = 0.0;
-    else if (c->kind[i] == 1) o[3] = po[12];
-    else if (c->kind[i] == 2) o[3] = po[12] + po[13];
-    else o[3] = sqrt(po[12] * po[12] + po[13] * po[13] + po[14] * po[14]);
+  if (moved > CS_COL_RESET) { /* afresh: this step is the reference */
+    memcpy(cert->F, F, sizeof(casadi_real) * 12 * c->nf);
+    if (c->nobj) memcpy(cert->p, p, np_);
+    for (i = 0; i < c->npair; ++i) cert->lam[i] = -INFINITY;
+    for (l = 0; l < c->nl; ++l) delta[l] = 0.0;
+    cert->valid = 1;
   }
+  for (l = 0; l < c->nl; ++l) have[l] = 0;
   for (i = 0; i < c->npair; ++i) {
     int la = c->pair[2 * i], lb = c->pair[2 * i + 1];
-    const casadi_real* ca_ = centre + 3 * la;
-    casadi_real reach = influence + CS_COL_SLACK + c->ball[5 * la + 3], d[3];
-    const casadi_real* E;
-    if (lb >= 0) {
-      const casadi_real* cb = centre + 3 * lb;
-      reach += c->ball[5 * lb + 3];
-      d[0] = ca_[0] - cb[0], d[1] = ca_[1] - cb[1], d[2] = ca_[2] - cb[2];
-      if (cs_col_dot(d, d) >= reach * reach) continue;
-      cs_col_ends(c, F, la, ends, have);
-      E = cs_col_ends(c, F, lb, ends, have);
-      for (ka = c->lcap[la]; ka < c->lcap[la + 1]; ++ka)
-        for (kb = c->lcap[lb]; kb < c->lcap[lb + 1]; ++kb) {
-          casadi_real rr = influence + CS_COL_SLACK + c->cap[9 * ka + 7] + c->cap[9 * kb + 7];
-          for (l = 0; l < 3; ++l)
-            d[l] = 0.5 * (E[6 * ka + l] + E[6 * ka + 3 + l] - E[6 * kb + l] - E[6 * kb + 3 + l]);
-          if (cs_col_dot(d, d) >= rr * rr) continue; /* their balls apart */
-          if (cs_col_segments(E + 6 * ka, E + 6 * ka + 3, E + 6 * kb, E + 6 * kb + 3)
-              - (c->cap[9 * ka + 6] + c->cap[9 * kb + 6]) < influence)
-            return 1;
-        }
-    } else {
-      int o = -1 - lb;
-      const casadi_real* ob = obj + 4 * o;
-      const casadi_real* po = p + CS_COL_OBST * o;
-      if (c->kind[o] == 0) {
-        d[0] = ca_[0] - po[9], d[1] = ca_[1] - po[10], d[2] = ca_[2] - po[11];
-        if (cs_col_dot(d, ob) >= reach) continue;
-      } else if (c->kind[o] == 3) {
-        /* a box: the box bound of a capsule of the link is at least the distance of the
-           ball's centre to the box less the ball's radius and one piece of its segment
-           (the distance is 1-Lipschitz; a piece's tangent lines fall by at most its length) */
-        casadi_real x[3];
-        cs_col_local(po, ca_, x);
-        if (cs_col_box_distance(x, po + 12) - c->ball[5 * la + 4] >= reach) continue;
-      } else {
-        reach += ob[3];
-        d[0] = ca_[0] - ob[0], d[1] = ca_[1] - ob[1], d[2] = ca_[2] - ob[2];
-        if (cs_col_dot(d, d) >= reach * reach) continue;
-      }
-      E = cs_col_ends(c, F, la, ends, have);
-      for (ka = c->lcap[la]; ka < c->lcap[la + 1]; ++ka) {
-        const casadi_real* e = E + 6 * ka;
-        casadi_real mid[3], x[3], rr = influence + CS_COL_SLACK;
-        for (l = 0; l < 3; ++l) mid[l] = 0.5 * (e[l] + e[3 + l]);
-        if (c->kind[o] == 3) { /* its middle's distance less the box bound's slack */
-          cs_col_local(po, mid, x);
-          if (cs_col_box_distance(x, po + 12) - c->cap[9 * ka + 8] >= rr) continue;
-        } else if (c->kind[o] != 0) {
-          rr += c->cap[9 * ka + 7] + ob[3];
-          for (l = 0; l < 3; ++l) x[l] = mid[l] - ob[l];
-          if (cs_col_dot(x, x) >= rr * rr) continue;
-        }
-        if (cs_col_obstacle(c->kind[o], e, e + 3, c->cap[9 * ka + 6], po) < influence)
-          return 1;
+    casadi_real dd = delta[la] + (lb >= 0 ? delta[lb] : 0.0), v;
+    if (cert->lam[i] - dd >= influence + CS_COL_SLACK) continue; /* proved apart */
+    if (!centred) { /* the centres and the obstacles' balls, once per screen */
+      centred = 1;
+      for (l = 0; l < c->nl; ++l) cs_col_apply(F + 12 * c->lf[l], c->ball + 6 * l, centre + 3 * l);
+      for (l = 0; l < c->nobj; ++l) { /* a plane: its normal; else a ball containing it */
+        const casadi_real* po = p + CS_COL_OBST * l;
+        casadi_real* o = obj + 4 * l;
+        o[0] = po[9], o[1] = po[10], o[2] = po[11];
+        if (c->kind[l] == 0) o[0] = po[6], o[1] = po[7], o[2] = po[8], o[3] = 0.0;
+        else if (c->kind[l] == 1) o[3] = po[12];
+        else if (c->kind[l] == 2) o[3] = po[12] + po[13];
+        else o[3] = sqrt(po[12] * po[12] + po[13] * po[13] + po[14] * po[14]);
       }
     }
+    v = cs_col_pair(c, i, F, p, obj, centre, ends, have, influence, &near);
+    cert->lam[i] = v - dd; /* at the reference */
+    if (near) return 1;
   }
   return 0;
 }
@@ -252,7 +324,7 @@ static int cs_col_screen1(const cs_col_t* c, const casadi_real* F, const casadi_
 static int cs_col_screen(const casadi_real** in, const casadi_real* e) {
   int j, any = 0;
   for (j = 0; j < CS_NCOL; ++j) {
-    cs_col_near[j] = cs_col_screen1(CS_COL + j, e + CS_COL[j].fout, in[CS_COL[j].pin],
+    cs_col_near[j] = cs_col_screen1(j, e + CS_COL[j].fout, in[CS_COL[j].pin],
                                     cs_col_influence[j]);
     any |= cs_col_near[j];
   }

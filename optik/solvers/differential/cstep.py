@@ -108,6 +108,25 @@ def _daqp_module() -> ctypes.CDLL | None:
         return None
 
 
+#: DAQP's functions the C step calls: the one-shot solve and its settings, then those of
+#: the persistent workspace (cstep.c's cs_daqp; without them every step calls the first).
+_ENTRY_POINTS = ("daqp_quadprog", "daqp_default_settings", "setup_daqp_main",
+                 "daqp_update_ldp", "daqp_solve", "free_daqp_workspace", "free_daqp_ldp")
+
+
+def _entry_points(lib: ctypes.CDLL) -> list[int | None]:
+    """The addresses of :data:`_ENTRY_POINTS` in ``lib`` (``None`` for a missing one)."""
+    out: list[int | None] = []
+    for name in _ENTRY_POINTS:
+        try:
+            out.append(ctypes.cast(getattr(lib, name), ctypes.c_void_p).value)
+        except AttributeError:
+            out.append(None)
+    if None in out[:2]:
+        raise BuildError("DAQP's library lacks daqp_quadprog / daqp_default_settings")
+    return out
+
+
 def _header(prefix: str, tasks: ca.Function, box: ca.Function, m: int, ncol: int = 0) -> str:
     n = tasks.size1_in(0)
     numel = [tasks.numel_in(i) for i in range(tasks.n_in())]
@@ -138,8 +157,11 @@ class CompiledStep:
     inputs (``q`` first, as ``DiffIK._args`` makes it); returns the (dof,) velocity, or
     ``None`` when the Python path must run. ``thin(ik, q, dt)``: the whole
     :meth:`~optik.DiffIK.step` of ``ik`` in one call -- ``q`` and ``dt`` checked, the task
-    structure checked unchanged, the task inputs read from the tasks, the step -- or ``None``
-    for anything it does not take as it is (the full path then runs).
+    structure checked unchanged, the task inputs read from the tasks, the step, ``ik``'s
+    previous velocity set to the answer -- or ``None`` for anything it does not take as it
+    is (the full path then runs). DAQP's workspace is kept from call to call (one for the
+    single steps, one per thread of a batch) and reset before every solve: the answers are
+    those of a fresh ``daqp_quadprog``, bit for bit.
     """
 
     def __init__(self, tasks: ca.Function, box: ca.Function, m: int,
@@ -165,9 +187,8 @@ class CompiledStep:
         if fn is None or thin is None or batch is None:
             raise BuildError("the compiled DiffIK step needs the extension backend")
         daqp = daqp_library()
-        bind = lib.symbol(f"{prefix}_bind", ctypes.c_int, [ctypes.c_void_p, ctypes.c_void_p])
-        bind(ctypes.cast(daqp.daqp_quadprog, ctypes.c_void_p),
-             ctypes.cast(daqp.daqp_default_settings, ctypes.c_void_p))
+        bind = lib.symbol(f"{prefix}_bind", ctypes.c_int, [ctypes.c_void_p] * 7)
+        bind(*_entry_points(daqp))
         self.step: Callable[..., Any] = fn
         self.thin: Callable[..., Any] = thin
         self.batch: Callable[..., Any] = batch
@@ -432,25 +453,6 @@ def _limit_data(robot: Robot, px: Any, j: int, off: int, pin: int, rows: bool
     return data, entry
 
 
-def _rigid(T: np.ndarray) -> np.ndarray:
-    """Per pose of (N, 4, 4), whether ``FrameTask.target``'s fast check takes it as it is.
-
-    That is: the last row exactly [0, 0, 0, 1], finite, R^T R = I within 0.999e-6, det R > 0.
-    """
-    finite = np.isfinite(T)
-    fin = finite.all(axis=(1, 2))
-    T = np.where(finite, T, 0.0)  # the rows with a non-finite entry fail by `fin`
-    R = T[:, :3, :3]
-    ortho = np.abs(np.matmul(R.transpose(0, 2, 1), R) - _EYE3).max(axis=(1, 2)) < 0.999e-6
-    last = T[:, 3]
-    return np.asarray(fin & ortho & (np.linalg.det(R) > 0.0) & (last == _LAST).all(axis=1)
-                      & ~np.signbit(last[:, :3]).any(axis=1), dtype=bool)
-
-
-_EYE3 = np.eye(3)
-_LAST = np.array([0.0, 0.0, 0.0, 1.0])
-
-
 def step_batch(ik: Any, Q: Any, dt: Any, *, targets: Any = None, workers: int = 1
                ) -> np.ndarray:
     """:meth:`optik.DiffIK.step_batch`: ``N`` steps in one C call where the C step applies.
@@ -459,25 +461,72 @@ def step_batch(ik: Any, Q: Any, dt: Any, *, targets: Any = None, workers: int = 
     rows the C loop does not solve (and every row where no C step applies) run that very
     step. The tasks and ``ik.previous_velocity`` are left as they were.
     """
-    from ..._validate import as_array, as_configurations, count, period
+    from ..._validate import as_configurations, period
+
+    Qa = _taken(Q, ik._dof)
+    if Qa is None:
+        Qa = np.ascontiguousarray(as_configurations(Q, ik._dof), dtype=float)
+    dt = period(dt)
+    T = _batch_targets(ik, targets, Qa.shape[0])
+    return rows(ik, Qa, dt, T, _workers(workers), hold=False)[0]
+
+
+def _taken(x: Any, n: int, tail: tuple[int, ...] = ()) -> np.ndarray | None:
+    """``x`` itself if it is a finite C-contiguous float64 (N, n, *tail) array, else None.
+
+    None: the caller checks it in full (the error, or a converted copy).
+    """
+    if (type(x) is not np.ndarray or x.dtype.char != "d" or x.ndim != 2 + len(tail)
+            or x.shape[1] != n or x.shape[2:] != tail or not x.flags.c_contiguous):
+        return None
+    total = float(x.sum())
+    return x if total - total == 0.0 else None  # NaN for a NaN or inf entry (or overflow)
+
+
+def _workers(workers: Any) -> int:
+    if type(workers) is int and 1 <= workers <= 64:
+        return workers
+    from ..._validate import count
+
+    return count(workers, "workers", minimum=1, maximum=64)
+
+
+def _batch_targets(ik: Any, targets: Any, N: int) -> np.ndarray | None:
+    """``targets`` checked as (N, 4, 4) poses of ``ik.tasks[0]`` (a FrameTask), or None."""
+    from ..._validate import as_array
     from ...exceptions import InvalidInputError
     from ...tasks.frame import FrameTask
 
-    n = ik._dof
-    Qa = np.ascontiguousarray(as_configurations(Q, n), dtype=float)
-    dt = period(dt)
+    if targets is None:
+        return None
+    if not ik.tasks or not isinstance(ik.tasks[0], FrameTask):
+        got = type(ik.tasks[0]).__name__ if ik.tasks else "no task"
+        raise InvalidInputError("targets= sets tasks[0].target per row: tasks[0] must be "
+                                f"a FrameTask, got {got}")
+    T = _taken(targets, 4, (4,))
+    if T is not None and T.shape[0] == N:
+        return T
+    return np.ascontiguousarray(as_array(targets, (N, 4, 4), "targets"), dtype=float)
+
+
+def rows(ik: Any, Qa: np.ndarray, dt: float, T: np.ndarray | None, workers: int, *,
+         hold: bool, previous: np.ndarray | None = None
+         ) -> tuple[np.ndarray, list[str] | None]:
+    """``(V (N, dof), statuses)``: the steps of the rows of ``Qa`` (checked, C-contiguous).
+
+    The C loop where it applies; every other row through the DiffIK's own step, one by one:
+    ``ik.step`` (``hold`` false: a failed row raises its
+    :class:`~optik.exceptions.InfeasibleStepError`; ``statuses`` None), or the step of
+    :meth:`~optik.DiffIK.track` (``hold``: a failed row commands 0, ``statuses[i]`` each
+    row's QP status). Each such row starts from ``ik.previous_velocity`` as it was, or from
+    ``previous[i]`` (N, dof) when given (the C loop runs only where nothing reads it). The
+    tasks and ``ik.previous_velocity`` are left as they were.
+    """
     N = Qa.shape[0]
-    workers = count(workers, "workers", minimum=1, maximum=64)
-    T = None
-    if targets is not None:
-        if not ik.tasks or not isinstance(ik.tasks[0], FrameTask):
-            got = type(ik.tasks[0]).__name__ if ik.tasks else "no task"
-            raise InvalidInputError("targets= sets tasks[0].target per row: tasks[0] must be "
-                                    f"a FrameTask, got {got}")
-        T = np.ascontiguousarray(as_array(targets, (N, 4, 4), "targets"), dtype=float)
-    V = np.zeros((N, n))
+    V = np.zeros((N, ik._dof))
+    sts: list[str] | None = ["optimal"] * N if hold else None
     if N == 0:
-        return V
+        return V, sts
     with ik._lock:
         if ik._stale():
             ik._refresh()
@@ -494,24 +543,31 @@ def step_batch(ik: Any, Q: Any, dt: Any, *, targets: Any = None, workers: int = 
                         T, workers)
             if out is not None:
                 V, status = out
-                todo = status != 0
-                if T is not None:
-                    todo |= ~_rigid(T)
-        rows = np.flatnonzero(todo)
-        if rows.size:
+                todo = status  # (a target the C loop takes is rigid as the setter's)
+        if todo.any():
+            left = np.flatnonzero(todo)
             task = ik.tasks[0] if T is not None else None
             saved = task._T_d if task is not None else None
             v_prev = getattr(ik, "_v_prev", None)
             try:
-                for i in rows.tolist():
+                for i in left.tolist():
                     if task is not None and T is not None:
                         task.target = T[i]
-                    if v_prev is not None:  # every row from the same state (an acceleration
-                        ik._v_prev = v_prev  # limit reads the previous velocity)
-                    V[i] = ik.step(Qa[i], dt)
+                    if previous is not None:  # the row's own state (an acceleration limit
+                        ik._v_prev = previous[i].copy()  # reads the previous velocity)
+                    elif v_prev is not None:  # every row from the same state
+                        ik._v_prev = v_prev
+                    if sts is None:
+                        V[i] = ik.step(Qa[i], dt)
+                        continue
+                    v, st, res = ik._command(Qa[i], dt, None)
+                    if res is not None and not res.found:
+                        v = 0.0  # held: the robot stopped (as DiffIK.track)
+                    V[i] = v
+                    sts[i] = st
             finally:
                 if task is not None:
                     task._T_d = saved
                 if v_prev is not None:
                     ik._v_prev = v_prev
-    return V
+    return V, sts

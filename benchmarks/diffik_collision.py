@@ -37,7 +37,9 @@ within the influence distance ("active", by the exact distance at that step's
 configuration) and over the others ("free"); the tracking error (tool position against the
 target) over the free steps; and, for optik, the free steps replayed through a DiffIK
 without the collision limit (today's step) and with it, interleaved, ``--repeat`` times
-(the cost of a limit that has no active pair).
+(the cost of a limit that has no active pair: the compiled step screens every pair in C
+and, none being near, runs the step without the limit; ``geometry="capsules"`` also solves
+the active steps in C, their rows in the QP).
 
 The peers run in their own Python (``pip install pin-pink mink`` in a venv; they pin their
 own Pinocchio and MuJoCo) as a subprocess (``benchmarks/_diffik_peers.py``): give it with
@@ -159,11 +161,19 @@ def run_optik(robot: optik.Robot, scene: optik.Scene, Ts: np.ndarray, geometry: 
 
 
 def replay_free(robot: optik.Robot, scene: optik.Scene, Ts: np.ndarray, qs: np.ndarray,
-                free: np.ndarray, repeat: int, geometry: str) -> tuple[float, float]:
-    """Median step time [s] on the free steps: today's DiffIK vs one with the limit."""
+                free: np.ndarray, repeat: int, geometry: str) -> tuple[float, float, int]:
+    """Median step time [s] on the free steps: the plain C step (no limit) vs one with the
+    limit, interleaved; and how many of those steps the compiled step solved (its screen
+    finding no pair near)."""
     plain, _ = optik_ik(robot, None)
     coll, lims = optik_ik(robot, scene, geometry)
     idx = np.flatnonzero(free)
+    coll.step(qs[0], DT)
+    in_c = 0
+    for k in idx:  # (untimed) the compiled step's own call: None where it let Python run
+        coll.tasks[0].target = Ts[k]
+        in_c += coll._cstep is not None and coll._cstep[5] is not None and \
+            coll._cstep[5](coll, qs[k], DT) is not None
     tp, tc = [], []
     for _ in range(repeat):
         for ik, out in ((plain, tp), (coll, tc)):
@@ -174,7 +184,7 @@ def replay_free(robot: optik.Robot, scene: optik.Scene, Ts: np.ndarray, qs: np.n
                 ik.step(qs[k], DT)
                 out.append(time.perf_counter() - t0)
     assert lims[-1].last is None or not len(lims[-1].last)
-    return float(np.median(tp)), float(np.median(tc))
+    return float(np.median(tp)), float(np.median(tc)), int(in_c)
 
 
 # ------------------------------------------------------------------------------ checks
@@ -265,10 +275,11 @@ def main() -> None:
     for geometry, name in (("exact", "optik"), ("capsules", "optik-capsules")):
         free = ~rows[name]["active"]
         if free.any():
-            plain, coll = replay_free(robot, scene, Ts, runs[name][0], free, a.repeat,
-                                      geometry)
+            plain, coll, in_c = replay_free(robot, scene, Ts, runs[name][0], free, a.repeat,
+                                            geometry)
             rows[name]["replay_free_plain_us"] = plain * 1e6
             rows[name]["replay_free_limit_us"] = coll * 1e6
+            rows[name]["replay_free_in_c"] = f"{in_c}/{int(free.sum())}"
     print(f"\n{'':14} {'min d [mm]':>10} {'active':>7} {'active step':>12} {'free step':>10} "
           f"{'free err med/max [mm]':>22}")
     for name, r in rows.items():
@@ -283,9 +294,11 @@ def main() -> None:
     for name in ("optik", "optik-capsules"):
         r = rows[name]
         if "replay_free_plain_us" in r:
-            print(f"{name} free steps replayed: today's DiffIK {r['replay_free_plain_us']:.1f} "
-                  f"us, with the CollisionLimit {r['replay_free_limit_us']:.1f} us (ratio "
-                  f"{r['replay_free_limit_us'] / r['replay_free_plain_us']:.3f})")
+            print(f"{name} free steps replayed (no pair within the influence): the plain C "
+                  f"step (no limit) {r['replay_free_plain_us']:.1f} us, with the "
+                  f"CollisionLimit {r['replay_free_limit_us']:.1f} us (ratio "
+                  f"{r['replay_free_limit_us'] / r['replay_free_plain_us']:.3f}; "
+                  f"{r['replay_free_in_c']} of them screened and solved in C)")
         for peer in ("mink", "pink"):
             if peer in rows and rows[peer]["active_us"] and r["active_us"]:
                 print(f"active step: {name} / {peer} = "

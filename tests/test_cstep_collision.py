@@ -209,10 +209,11 @@ def test_settings_and_scene_changes_are_read_every_step(robot):
 @pytest.mark.parametrize("geometry", ["capsules", "exact"])
 def test_tracked_run_keeps_the_margin_by_coal(robot, geometry):
     """A path down through the board and in toward the base: exact distances (coal) of the
-    C-stepped run never below margin - 1 mm; the run is the Python step's."""
+    C-stepped run never below margin - 1 mm; the run and the screen's decisions at every
+    step are the Python step's."""
     sc = scene()
-    a, _ = make(robot, geometry, sc=sc)
-    b, _ = make(robot, geometry, sc=sc)
+    a, la = make(robot, geometry, sc=sc)
+    b, lb = make(robot, geometry, sc=sc)
     python_only(b)
     T0 = robot.fk(QC)
     way = np.array([T0[:3, 3], [0.45, 0.0, 0.15], [0.40, -0.30, 0.40], [0.12, -0.12, 0.35]])
@@ -231,6 +232,8 @@ def test_tracked_run_keeps_the_margin_by_coal(robot, geometry):
                 v = a.step(qa, DT)
             qa = qa + DT * v
             qb = qb + DT * b.step(qb, DT)
+            # the screen's decision along a smooth run (its certificate kept between steps)
+            assert (la.last is None) == (lb.last is None)
             dmin = min(dmin, robot.distances(qa, sc).min_distance)
     assert dmin >= 0.01 - 1e-3
     assert np.abs(qa - qb).max() < 1e-9

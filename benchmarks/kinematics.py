@@ -15,7 +15,7 @@ a call, the time of its compiled kernel and their difference, the glue (goal: <=
 kernel of a single evaluation is the per-row time of the same function's C batch loop (the
 evaluation alone: no argument checks, no result array); the kernel of ``fk_batch`` its C loop
 over the 1000 rows; the kernel of ``solve`` the compiled LM loop's own call (checks, the
-loop, the answer array). Each figure is the best of 15 interleaved runs (a shared machine's
+loop, the answer array). Each figure is the best of 41 interleaved runs (a shared machine's
 load hits the call and its kernel alike).
 """
 
@@ -104,7 +104,7 @@ def main(argv: list[str] | None = None) -> dict:
     print("\ngoals: single <= 10 us, batch <= 1 us per configuration; pinocchio's batch is a "
           "Python loop (it has no batch call)")
     print("\nGlue per entry point [us]: a call's time minus its compiled kernel's (goal <= 1 us; "
-          "best of 15 interleaved runs)")
+          "best of 41 interleaved runs)")
     print(f"{'robot':8s} {'entry point':32s} {'call':>10s} {'kernel':>10s} {'glue':>8s}")
     for name in out:
         for entry in GLUE_ENTRIES:
@@ -145,7 +145,7 @@ def glue(robot: optik.Robot, q: np.ndarray, Q: np.ndarray, min_time: float) -> d
         assert loop is not None, "the C batch loop of the extension"
         fns[f"kernel_{entry}"] = lambda loop=loop: loop(Q)
     fns["kernel_fk_batch"] = fns["kernel_fk"]
-    t = interleaved(fns, repeat=15, min_time=min_time / 10)
+    t = interleaved(fns, repeat=41, min_time=min_time / 60)
     for entry in ("fk", "jacobian", "fk_jacobian"):
         t[f"kernel_{entry}"] /= len(Q)
     return t

@@ -330,7 +330,9 @@ def _driver_unit(extension):
             "#define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION\n#include <numpy/arrayobject.h>\n"
             "#define OPTIK_EXTENSION 1\n" + src
             + "PyObject* (*const optik_lint_entry)(PyObject*, PyObject* const*, Py_ssize_t)"
-              " = LM_CALL;\n")
+              " = LM_CALL;\n"
+            + "PyObject* (*const optik_lint_result)(PyObject*, PyObject* const*, Py_ssize_t)"
+              " = LM_RESULT;\n")
 
 
 @compiled

@@ -155,7 +155,7 @@ def header_text(prefix: str, step: str, *, dof: int, rows: int, tdim: int,
         "LM_N": str(dof), "LM_M": str(rows), "LM_TDIM": str(tdim), "LM_NSTATS": str(_N_STATS),
         "LM_NPARAMS": str(len(PARAMS)), "LM_STEP": step, **sizes,
         "LM_SOLVE": f"{prefix}_solve", "LM_BATCH": f"{prefix}_batch",
-        "LM_CALL": f"{prefix}_call",
+        "LM_CALL": f"{prefix}_call", "LM_RESULT": f"{prefix}_result",
         "LM_LOWER": _c_array(lower), "LM_UPPER": _c_array(upper),
         "LM_SAMPLE_LOWER": _c_array(sample_lower), "LM_SAMPLE_UPPER": _c_array(sample_upper),
         "LM_WRAP": "{" + ", ".join("1" if x else "0" for x in wrap) + "}",
@@ -228,6 +228,8 @@ class CompiledIK:
         self.library = lib
         self.params = np.array(list(PARAMS.values()), dtype=float)
         self._call = lib.method(f"{self._prefix}_call")
+        # the same solve returning its IKResult built in C (the default solve's thin path)
+        self._result_call = lib.method(f"{self._prefix}_result")
         p, i, d, u = ctypes.c_void_p, ctypes.c_int, ctypes.c_double, ctypes.c_ulonglong
         # (ctypes releases the GIL around both: threads run them in parallel); a collision
         # build (.collision) takes one more pointer, the rows' data, after the parameters
@@ -251,7 +253,8 @@ class CompiledIK:
         ``header(extra=...)`` makes the generated header.
         """
         return build([step], extra_c=header() + driver_c(), name=tag,
-                     methods=[f"{self._prefix}_call"], flags=self.FLAGS)
+                     methods=[f"{self._prefix}_call", f"{self._prefix}_result"],
+                     flags=self.FLAGS)
 
     def direct(self, n: int, starts: int, max_iter: int, timeout: float) -> bool:
         """Whether ``n`` solves are short enough for the calling thread (see DIRECT_WORK)."""

@@ -606,3 +606,141 @@ fail:
   return out;
 }
 #endif
+
+
+#if defined(OPTIK_EXTENSION) && defined(LM_RESULT) && !defined(LM_COLLISION)
+/* result(Td, q0, max_iter, max_starts, tol_p, tol_r, budget, seed, mode, par, spec, t0, auto)
+   -> the optik.IKResult of the solve, built here (the thin default solve of
+   optik.solvers.lm.method.solve_default), or None for a solve the Python path finishes: the
+   check of the target or the start failed (status 3), or the errors overflowed.
+   spec = (IKResult, History, ((status, success, message) of the codes 0, 1, 2), "lm");
+   t0 = time.perf_counter() at the call's start (CLOCK_MONOTONIC, as lm_now); auto: add
+   info["requested"] = "auto". The fields are those of method._result, in its order. */
+enum { LMR_Q, LMR_SUCCESS, LMR_STATUS, LMR_ITERATIONS, LMR_POS, LMR_ANG, LMR_NORM, LMR_WITHIN,
+       LMR_HISTORY, LMR_TIME, LMR_METHOD, LMR_LABEL, LMR_STARTS, LMR_Q0, LMR_INFO, LMR_MESSAGE,
+       LMR_SOLUTIONS, LMR_MANIP, LMR_SOL_ITER, LMR_COMPILED, LMR_REQUESTED, LMR_SINGLE,
+       LMR_AUTO, LMR_NAMES };
+static const char* const lmr_names[LMR_NAMES] = {
+  "q", "success", "status", "iterations", "position_error", "orientation_error", "error_norm",
+  "within_limits", "history", "time", "method", "label", "starts", "q0", "info", "message",
+  "solutions", "manipulability_log", "solution_iteration", "compiled", "requested", "_single",
+  "auto"};
+static PyObject* lmr_str[LMR_NAMES];
+
+/* d[key] = v, v a new reference (stolen); 0, or -1 with an error set */
+static int lmr_set(PyObject* d, int key, PyObject* v) {
+  int r;
+  if (!v) return -1;
+  r = PyDict_SetItem(d, lmr_str[key], v);
+  Py_DECREF(v);
+  return r;
+}
+
+static PyObject* LM_RESULT(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
+  PyObject *td = NULL, *q0 = NULL, *pa = NULL, *q = NULL, *out = NULL;
+  PyObject *res = NULL, *d = NULL, *info = NULL, *h = NULL, *single = NULL, *empty = NULL;
+  PyObject *spec, *outcome, *rtype, *htype;
+  npy_intp nq = LM_N;
+  double st[LM_NSTATS], err, t0;
+  long max_iter, max_starts, mode;
+  double tol_p, tol_r, budget;
+  unsigned long long seed;
+  int code, i, want_auto;
+  (void)self;
+  if (nargs != 13) {
+    PyErr_SetString(PyExc_TypeError, "wrong number of arguments");
+    return NULL;
+  }
+  if (!lmr_str[0]) {
+    for (i = 0; i < LMR_NAMES; ++i) {
+      lmr_str[i] = PyUnicode_InternFromString(lmr_names[i]);
+      if (!lmr_str[i]) return NULL;
+    }
+  }
+  spec = args[10];
+  if (!PyTuple_CheckExact(spec) || PyTuple_GET_SIZE(spec) != 4
+      || !PyType_Check(PyTuple_GET_ITEM(spec, 0)) || !PyType_Check(PyTuple_GET_ITEM(spec, 1))
+      || !PyTuple_CheckExact(PyTuple_GET_ITEM(spec, 2))
+      || PyTuple_GET_SIZE(PyTuple_GET_ITEM(spec, 2)) != 3) {
+    PyErr_SetString(PyExc_TypeError, "spec must be (IKResult, History, outcomes, 'lm')");
+    return NULL;
+  }
+  rtype = PyTuple_GET_ITEM(spec, 0);
+  htype = PyTuple_GET_ITEM(spec, 1);
+  td = PyArray_FROM_OTF(args[0], NPY_DOUBLE, NPY_ARRAY_C_CONTIGUOUS | NPY_ARRAY_ALIGNED);
+  q0 = PyArray_FROM_OTF(args[1], NPY_DOUBLE, NPY_ARRAY_C_CONTIGUOUS | NPY_ARRAY_ALIGNED);
+  pa = PyArray_FROM_OTF(args[9], NPY_DOUBLE, NPY_ARRAY_C_CONTIGUOUS | NPY_ARRAY_ALIGNED);
+  if (!td || !q0 || !pa) goto fail;
+  if (PyArray_SIZE((PyArrayObject*)td) != LM_TDIM || PyArray_SIZE((PyArrayObject*)q0) != LM_N
+      || PyArray_SIZE((PyArrayObject*)pa) != LM_NPARAMS) {
+    PyErr_SetString(PyExc_ValueError, "wrong target, start or parameter size");
+    goto fail;
+  }
+  max_iter = PyLong_AsLong(args[2]); max_starts = PyLong_AsLong(args[3]);
+  tol_p = PyFloat_AsDouble(args[4]); tol_r = PyFloat_AsDouble(args[5]);
+  budget = PyFloat_AsDouble(args[6]); seed = PyLong_AsUnsignedLongLongMask(args[7]);
+  mode = PyLong_AsLong(args[8]);
+  t0 = PyFloat_AsDouble(args[11]);
+  want_auto = PyObject_IsTrue(args[12]);
+  if (want_auto < 0 || PyErr_Occurred()) goto fail;
+  q = PyArray_SimpleNew(1, &nq, NPY_DOUBLE);
+  if (!q) goto fail;
+  LM_SOLVE((const double*)PyArray_DATA((PyArrayObject*)td),
+           (const double*)PyArray_DATA((PyArrayObject*)q0), (int)max_iter, (int)max_starts,
+           tol_p, tol_r, budget, (lm_u64)seed, (int)mode,
+           (const double*)PyArray_DATA((PyArrayObject*)pa), NULL,
+           (double*)PyArray_DATA((PyArrayObject*)q), st);
+  code = (int)st[0];
+  if (code < 0 || code > 2 || !isfinite(st[3] + st[4])) {
+    Py_INCREF(Py_None);
+    out = Py_None;
+    goto fail;  /* not a failure: the common exit */
+  }
+  outcome = PyTuple_GET_ITEM(PyTuple_GET_ITEM(spec, 2), code);
+  if (!PyTuple_CheckExact(outcome) || PyTuple_GET_SIZE(outcome) != 3) {
+    PyErr_SetString(PyExc_TypeError, "an outcome must be (status, success, message)");
+    goto fail;
+  }
+  err = hypot(st[3], st[4]);
+  empty = PyTuple_New(0);
+  if (!empty) goto fail;
+  h = ((PyTypeObject*)htype)->tp_new((PyTypeObject*)htype, empty, NULL);
+  if (!h) goto fail;
+  single = Py_BuildValue("(Od)", q, err);
+  if (!single || PyObject_SetAttr(h, lmr_str[LMR_SINGLE], single)) goto fail;
+  info = PyDict_New();
+  if (!info || lmr_set(info, LMR_SOLUTIONS, PyLong_FromDouble(st[5]))
+      || lmr_set(info, LMR_MANIP, PyFloat_FromDouble(st[7]))
+      || lmr_set(info, LMR_SOL_ITER, PyLong_FromDouble(st[8]))
+      || PyDict_SetItem(info, lmr_str[LMR_COMPILED], Py_True)
+      || (want_auto && PyDict_SetItem(info, lmr_str[LMR_REQUESTED], lmr_str[LMR_AUTO])))
+    goto fail;
+  d = PyDict_New();
+  if (!d || PyDict_SetItem(d, lmr_str[LMR_Q], q)
+      || PyDict_SetItem(d, lmr_str[LMR_SUCCESS], PyTuple_GET_ITEM(outcome, 1))
+      || PyDict_SetItem(d, lmr_str[LMR_STATUS], PyTuple_GET_ITEM(outcome, 0))
+      || lmr_set(d, LMR_ITERATIONS, PyLong_FromDouble(st[1]))
+      || lmr_set(d, LMR_POS, PyFloat_FromDouble(st[3]))
+      || lmr_set(d, LMR_ANG, PyFloat_FromDouble(st[4]))
+      || lmr_set(d, LMR_NORM, PyFloat_FromDouble(err))
+      || PyDict_SetItem(d, lmr_str[LMR_WITHIN], Py_True)
+      || PyDict_SetItem(d, lmr_str[LMR_HISTORY], h)
+      || lmr_set(d, LMR_TIME, PyFloat_FromDouble(lm_now() - t0))
+      || PyDict_SetItem(d, lmr_str[LMR_METHOD], PyTuple_GET_ITEM(spec, 3))
+      || PyDict_SetItem(d, lmr_str[LMR_LABEL], Py_None)
+      || lmr_set(d, LMR_STARTS, PyLong_FromDouble(st[2]))
+      || PyDict_SetItem(d, lmr_str[LMR_Q0], args[1])
+      || PyDict_SetItem(d, lmr_str[LMR_INFO], info)
+      || PyDict_SetItem(d, lmr_str[LMR_MESSAGE], PyTuple_GET_ITEM(outcome, 2)))
+    goto fail;
+  res = ((PyTypeObject*)rtype)->tp_new((PyTypeObject*)rtype, empty, NULL);
+  if (!res || PyObject_GenericSetDict(res, d, NULL)) goto fail;
+  out = res;
+  res = NULL;
+fail:
+  Py_XDECREF(td); Py_XDECREF(q0); Py_XDECREF(pa); Py_XDECREF(q);
+  Py_XDECREF(res); Py_XDECREF(d); Py_XDECREF(info); Py_XDECREF(h); Py_XDECREF(single);
+  Py_XDECREF(empty);
+  return out;
+}
+#endif

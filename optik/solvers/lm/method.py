@@ -155,20 +155,22 @@ def solve_with(solver: CompiledIK, target: ArrayLike, td: FArr, start: FArr,
 
 
 _DEFAULT_ARGS: tuple | None = None  # the C loop's arguments of the default options
+#: What the C entry that builds the result needs: the classes, the outcome of each status
+#: code (as _result reads it from _OUTCOME) and the method's name.
+_SPEC = (IKResult, History, tuple(_OUTCOME[c] for c in range(3)), "lm")
 _POSE = (4, 4)
 
 
 def solve_default(robot: Robot, target: Any, q0: Any, requested: str) -> IKResult | None:
     """``optik.solve(robot, target, q0=q0)`` without options, thin, or ``None``.
 
-    For a float64 (4, 4) or (3,) ndarray target, ``q0`` None or a C-contiguous float64
-    (dof,) ndarray, and the tip's compiled solver built before (its extension entry): the
-    compiled loop's one call (it checks the target and the start in C) and the result, with
+    For a float64 (4, 4) or (3,) ndarray target, ``q0`` None or a float64 (dof,) ndarray, and
+    the tip's compiled solver built before (its extension entries): the compiled loop's one
+    call, which checks the target and the start and builds the :class:`IKResult` in C, with
     no option validation and no cache lookup. ``None`` for anything else (and for input the
     C check refuses): then the full path runs, and says what is wrong. The same answer as
-    the full path, bit for bit (tested).
+    the full path, bit for bit (tests/test_thin_entry_points.py).
     """
-    global _DEFAULT_ARGS
     t0 = time.perf_counter()
     if type(target) is not np.ndarray or target.dtype.char != "d":
         return None
@@ -180,29 +182,39 @@ def solve_default(robot: Robot, target: Any, q0: Any, requested: str) -> IKResul
         start = solver._default_start
         if start is None:
             start = solver._default_start = default_start(robot)
-    elif type(q0) is np.ndarray and q0.dtype.char == "d" and q0.shape == (solver.dof,) \
-            and q0.flags.c_contiguous:
+    elif type(q0) is np.ndarray and q0.dtype.char == "d" and q0.shape == (solver.dof,):
         start = q0
     else:
         return None
-    args = _DEFAULT_ARGS
-    if args is None:
-        d = OPTIONS.validate({}, method="lm")
-        args = _DEFAULT_ARGS = (d["max_iter"], d["restarts"] + 1, d["tol"], d["tol_angle"],
-                                d["timeout"], d["seed"], MODES[d["select"]], d["tol"])
-    td = target.reshape(-1) if target.flags.c_contiguous else np.ascontiguousarray(
-        target).reshape(-1)
-    q, st = solver._call(td, start, *args[:7], solver.params)
-    stats = st.tolist()
-    if stats[0] == 3 or not math.isfinite(stats[3] + stats[4]):
-        return None  # refused (the full path raises precisely) or huge: the full path
-    res = _result(q, stats, start, t0)
+    args = _DEFAULT_ARGS or _default_args()
+    build = solver._result_call
+    if build is not None:  # the result built in C (the target, the start made C-ordered there)
+        res = build(target, start, *args, solver.params, _SPEC, t0, requested == "auto")
+        if res is None:
+            return None  # refused (the full path raises precisely) or huge: the full path
+    else:
+        start = np.ascontiguousarray(start)
+        q, st = solver._call(np.ascontiguousarray(target).reshape(-1), start, *args,
+                             solver.params)
+        stats = st.tolist()
+        if stats[0] == 3 or not math.isfinite(stats[3] + stats[4]):
+            return None
+        res = _result(q, stats, start, t0)
+        if requested == "auto":
+            res.info["requested"] = "auto"
     if not res.success:  # a target beyond the reach bound: unreachable, proven
-        settle_unreachable_at(robot, res, td[[3, 7, 11]] if solver.tdim == 16 else td,
-                              frame=solver.frame, tol=args[7])
-    if requested == "auto":
-        res.info["requested"] = "auto"
+        p = target[:3, 3] if solver.tdim == 16 else target
+        settle_unreachable_at(robot, res, p, frame=solver.frame, tol=args[2])
     return res if solver._free is None else finish(robot, res)
+
+
+def _default_args() -> tuple:
+    """The C loop's arguments of the default options (computed once)."""
+    global _DEFAULT_ARGS
+    d = OPTIONS.validate({}, method="lm")
+    _DEFAULT_ARGS = (d["max_iter"], d["restarts"] + 1, d["tol"], d["tol_angle"],
+                     d["timeout"], d["seed"], MODES[d["select"]])
+    return _DEFAULT_ARGS
 
 
 def _errors(solver: CompiledIK, td: FArr, q: FArr) -> tuple[float, float]:

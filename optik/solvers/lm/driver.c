@@ -552,46 +552,63 @@ int LM_BATCH(const double* Tds, int tdim, const double* q0s, int q0_stride, int 
 #else
 #define LM_NARGS 10
 #endif
+/* The arguments the entry points share: Td, q0 and par as C-ordered float arrays (new
+   references, NULL when not made), the loop's scalars parsed. */
+typedef struct {
+  PyObject *td, *q0, *pa;
+  long max_iter, max_starts, mode;
+  double tol_p, tol_r, budget;
+  unsigned long long seed;
+} lm_args;
+
+/* a's fields from args (Td, q0, max_iter, max_starts, tol_p, tol_r, budget, seed, mode, par);
+   0, or -1 with an error set (the arrays made so far are in a: release them) */
+static int lm_parse(PyObject* const* args, lm_args* a) {
+  a->td = PyArray_FROM_OTF(args[0], NPY_DOUBLE, NPY_ARRAY_C_CONTIGUOUS | NPY_ARRAY_ALIGNED);
+  a->q0 = PyArray_FROM_OTF(args[1], NPY_DOUBLE, NPY_ARRAY_C_CONTIGUOUS | NPY_ARRAY_ALIGNED);
+  a->pa = PyArray_FROM_OTF(args[9], NPY_DOUBLE, NPY_ARRAY_C_CONTIGUOUS | NPY_ARRAY_ALIGNED);
+  if (!a->td || !a->q0 || !a->pa) return -1;
+  if (PyArray_SIZE((PyArrayObject*)a->td) != LM_TDIM
+      || PyArray_SIZE((PyArrayObject*)a->q0) != LM_N
+      || PyArray_SIZE((PyArrayObject*)a->pa) != LM_NPARAMS) {
+    PyErr_SetString(PyExc_ValueError, "wrong target, start or parameter size");
+    return -1;
+  }
+  a->max_iter = PyLong_AsLong(args[2]); a->max_starts = PyLong_AsLong(args[3]);
+  a->tol_p = PyFloat_AsDouble(args[4]); a->tol_r = PyFloat_AsDouble(args[5]);
+  a->budget = PyFloat_AsDouble(args[6]); a->seed = PyLong_AsUnsignedLongLongMask(args[7]);
+  a->mode = PyLong_AsLong(args[8]);
+  return PyErr_Occurred() ? -1 : 0;
+}
+
+static void lm_release(lm_args* a) {
+  Py_XDECREF(a->td); Py_XDECREF(a->q0); Py_XDECREF(a->pa);
+}
+
 static PyObject* LM_CALL(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
-  PyObject *td = NULL, *q0 = NULL, *pa = NULL, *q = NULL, *st = NULL, *out = NULL;
+  lm_args a = {0};
+  PyObject *q = NULL, *st = NULL, *out = NULL;
 #ifdef LM_COLLISION
   PyObject* co = NULL;
 #endif
   npy_intp nq = LM_N, ns = LM_NSTATS;
-  long max_iter, max_starts;
-  double tol_p, tol_r, budget;
-  unsigned long long seed;
-  long mode;
   (void)self;
   if (nargs != LM_NARGS) {
     PyErr_SetString(PyExc_TypeError, "wrong number of arguments");
     return NULL;
   }
-  td = PyArray_FROM_OTF(args[0], NPY_DOUBLE, NPY_ARRAY_C_CONTIGUOUS | NPY_ARRAY_ALIGNED);
-  q0 = PyArray_FROM_OTF(args[1], NPY_DOUBLE, NPY_ARRAY_C_CONTIGUOUS | NPY_ARRAY_ALIGNED);
-  pa = PyArray_FROM_OTF(args[9], NPY_DOUBLE, NPY_ARRAY_C_CONTIGUOUS | NPY_ARRAY_ALIGNED);
-  if (!td || !q0 || !pa) goto fail;
+  if (lm_parse(args, &a)) goto fail;
 #ifdef LM_COLLISION
   co = PyArray_FROM_OTF(args[10], NPY_DOUBLE, NPY_ARRAY_C_CONTIGUOUS | NPY_ARRAY_ALIGNED);
   if (!co) goto fail;
 #endif
-  if (PyArray_SIZE((PyArrayObject*)td) != LM_TDIM || PyArray_SIZE((PyArrayObject*)q0) != LM_N
-      || PyArray_SIZE((PyArrayObject*)pa) != LM_NPARAMS) {
-    PyErr_SetString(PyExc_ValueError, "wrong target, start or parameter size");
-    goto fail;
-  }
-  max_iter = PyLong_AsLong(args[2]); max_starts = PyLong_AsLong(args[3]);
-  tol_p = PyFloat_AsDouble(args[4]); tol_r = PyFloat_AsDouble(args[5]);
-  budget = PyFloat_AsDouble(args[6]); seed = PyLong_AsUnsignedLongLongMask(args[7]);
-  mode = PyLong_AsLong(args[8]);
-  if (PyErr_Occurred()) goto fail;
   q = PyArray_SimpleNew(1, &nq, NPY_DOUBLE);
   st = PyArray_SimpleNew(1, &ns, NPY_DOUBLE);
   if (!q || !st) goto fail;
-  LM_SOLVE((const double*)PyArray_DATA((PyArrayObject*)td),
-           (const double*)PyArray_DATA((PyArrayObject*)q0), (int)max_iter, (int)max_starts,
-           tol_p, tol_r, budget, (lm_u64)seed, (int)mode,
-           (const double*)PyArray_DATA((PyArrayObject*)pa),
+  LM_SOLVE((const double*)PyArray_DATA((PyArrayObject*)a.td),
+           (const double*)PyArray_DATA((PyArrayObject*)a.q0), (int)a.max_iter,
+           (int)a.max_starts, a.tol_p, a.tol_r, a.budget, (lm_u64)a.seed, (int)a.mode,
+           (const double*)PyArray_DATA((PyArrayObject*)a.pa),
 #ifdef LM_COLLISION
            (const double*)PyArray_DATA((PyArrayObject*)co),
 #endif
@@ -599,14 +616,13 @@ static PyObject* LM_CALL(PyObject* self, PyObject* const* args, Py_ssize_t nargs
            (double*)PyArray_DATA((PyArrayObject*)q), (double*)PyArray_DATA((PyArrayObject*)st));
   out = PyTuple_Pack(2, q, st);
 fail:
-  Py_XDECREF(td); Py_XDECREF(q0); Py_XDECREF(pa); Py_XDECREF(q); Py_XDECREF(st);
+  lm_release(&a); Py_XDECREF(q); Py_XDECREF(st);
 #ifdef LM_COLLISION
   Py_XDECREF(co);
 #endif
   return out;
 }
 #endif
-
 
 #if defined(OPTIK_EXTENSION) && defined(LM_RESULT) && !defined(LM_COLLISION)
 /* result(Td, q0, max_iter, max_starts, tol_p, tol_r, budget, seed, mode, par, spec, t0, auto)
@@ -637,14 +653,12 @@ static int lmr_set(PyObject* d, int key, PyObject* v) {
 }
 
 static PyObject* LM_RESULT(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
-  PyObject *td = NULL, *q0 = NULL, *pa = NULL, *q = NULL, *out = NULL;
+  lm_args a = {0};
+  PyObject *q = NULL, *out = NULL;
   PyObject *res = NULL, *d = NULL, *info = NULL, *h = NULL, *single = NULL, *empty = NULL;
   PyObject *spec, *outcome, *rtype, *htype;
   npy_intp nq = LM_N;
   double st[LM_NSTATS], err, t0;
-  long max_iter, max_starts, mode;
-  double tol_p, tol_r, budget;
-  unsigned long long seed;
   int code, i, want_auto;
   (void)self;
   if (nargs != 13) {
@@ -667,28 +681,16 @@ static PyObject* LM_RESULT(PyObject* self, PyObject* const* args, Py_ssize_t nar
   }
   rtype = PyTuple_GET_ITEM(spec, 0);
   htype = PyTuple_GET_ITEM(spec, 1);
-  td = PyArray_FROM_OTF(args[0], NPY_DOUBLE, NPY_ARRAY_C_CONTIGUOUS | NPY_ARRAY_ALIGNED);
-  q0 = PyArray_FROM_OTF(args[1], NPY_DOUBLE, NPY_ARRAY_C_CONTIGUOUS | NPY_ARRAY_ALIGNED);
-  pa = PyArray_FROM_OTF(args[9], NPY_DOUBLE, NPY_ARRAY_C_CONTIGUOUS | NPY_ARRAY_ALIGNED);
-  if (!td || !q0 || !pa) goto fail;
-  if (PyArray_SIZE((PyArrayObject*)td) != LM_TDIM || PyArray_SIZE((PyArrayObject*)q0) != LM_N
-      || PyArray_SIZE((PyArrayObject*)pa) != LM_NPARAMS) {
-    PyErr_SetString(PyExc_ValueError, "wrong target, start or parameter size");
-    goto fail;
-  }
-  max_iter = PyLong_AsLong(args[2]); max_starts = PyLong_AsLong(args[3]);
-  tol_p = PyFloat_AsDouble(args[4]); tol_r = PyFloat_AsDouble(args[5]);
-  budget = PyFloat_AsDouble(args[6]); seed = PyLong_AsUnsignedLongLongMask(args[7]);
-  mode = PyLong_AsLong(args[8]);
+  if (lm_parse(args, &a)) goto fail;
   t0 = PyFloat_AsDouble(args[11]);
   want_auto = PyObject_IsTrue(args[12]);
   if (want_auto < 0 || PyErr_Occurred()) goto fail;
   q = PyArray_SimpleNew(1, &nq, NPY_DOUBLE);
   if (!q) goto fail;
-  LM_SOLVE((const double*)PyArray_DATA((PyArrayObject*)td),
-           (const double*)PyArray_DATA((PyArrayObject*)q0), (int)max_iter, (int)max_starts,
-           tol_p, tol_r, budget, (lm_u64)seed, (int)mode,
-           (const double*)PyArray_DATA((PyArrayObject*)pa), NULL,
+  LM_SOLVE((const double*)PyArray_DATA((PyArrayObject*)a.td),
+           (const double*)PyArray_DATA((PyArrayObject*)a.q0), (int)a.max_iter,
+           (int)a.max_starts, a.tol_p, a.tol_r, a.budget, (lm_u64)a.seed, (int)a.mode,
+           (const double*)PyArray_DATA((PyArrayObject*)a.pa), NULL,
            (double*)PyArray_DATA((PyArrayObject*)q), st);
   code = (int)st[0];
   if (code < 0 || code > 2 || !isfinite(st[3] + st[4])) {
@@ -738,7 +740,7 @@ static PyObject* LM_RESULT(PyObject* self, PyObject* const* args, Py_ssize_t nar
   out = res;
   res = NULL;
 fail:
-  Py_XDECREF(td); Py_XDECREF(q0); Py_XDECREF(pa); Py_XDECREF(q);
+  lm_release(&a); Py_XDECREF(q);
   Py_XDECREF(res); Py_XDECREF(d); Py_XDECREF(info); Py_XDECREF(h); Py_XDECREF(single);
   Py_XDECREF(empty);
   return out;

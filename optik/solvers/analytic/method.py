@@ -38,7 +38,8 @@ from .. import options as op
 from ..collision import COLLISION_OPTIONS, judge, requirement
 from ..registry import Method, register
 from ..result import History, IKResult, Status
-from .compiled import closed_form
+from ._base import AnalyticOutcome
+from .compiled import INFO, closed_form, unreachable
 from .solve import analytic_solve, check_pitch
 
 __all__ = ["METHOD", "ClosedFormResult"]
@@ -58,10 +59,19 @@ def _tol_angle(opts: dict[str, Any]) -> float:
     return float(opts["tol"] if opts["tol_angle"] is None else opts["tol_angle"])
 
 
-def _results(robot: Robot, target: ArrayLike, opts: dict[str, Any]) -> list[IKResult]:
-    """The slow path: the numpy closed form, each solution checked by a task's FK call."""
+def _results(robot: Robot, target: ArrayLike, opts: dict[str, Any],
+             out: tuple[Any, ...] | None = None) -> list[IKResult]:
+    """The slow path: the numpy closed form, each solution checked by a task's FK call.
+
+    ``out``: an evaluation of the compiled closed form (:func:`_evaluate`) in which no branch
+    is valid; where the compiled diagnostics say why (:func:`.compiled.unreachable`), the
+    unreachable result's message and best effort come from them instead.
+    """
     t0 = time.perf_counter()
-    outcome = analytic_solve(robot, target, phi=opts["phi"])
+    made = None if out is None or out[3][0] != -1 else unreachable(robot, out[0], out[1],
+                                                                   out[2])
+    outcome = AnalyticOutcome([], False, made[0], made[1]) if made is not None else \
+        analytic_solve(robot, target, phi=opts["phi"])
     task = make_task(robot, target)  # for the independent FK check of every solution
     bound = task.bind(robot, jacobian="geometric")
     elapsed = time.perf_counter() - t0
@@ -79,7 +89,7 @@ def _results(robot: Robot, target: ArrayLike, opts: dict[str, Any]) -> list[IKRe
                          within_limits=robot.within_limits(q),
                          history=History(q[None, :].copy(), np.array([en])),
                          time=elapsed, method="analytic", message=outcome.message,
-                         info={"closed_form": True})]
+                         info={"closed_form": True, **({"compiled": True} if made else {})})]
     results: list[IKResult] = []
     for sol in outcome.solutions:
         q = wrap_into_limits(robot, np.asarray(sol.q, dtype=float))
@@ -132,82 +142,88 @@ class _Lazy:
         obj.__dict__[self.name] = value
 
 
+_NI = len(INFO)  # columns of a compiled info row
+
+
 class ClosedFormResult(IKResult):
     """An :class:`IKResult` of a verified closed-form solution, its fields made on access.
 
-    The same fields as every result, read on first access from the row of the compiled
-    closed form's output it came from (a closed-form solve is so short that building 16
-    fields for each of 8 solutions would cost more than the solve itself). Made by the fast
-    path of the ``analytic`` method; pickles (and copies) as a plain :class:`IKResult`.
+    The same fields as every result, read on first access from the outputs of the compiled
+    closed form it came from (a closed-form solve is so short that building 16 fields for
+    each of 8 solutions would cost more than the solve itself). Made by the ``analytic``
+    method (by the thin C entry points of ``thin.c``, or by the Python path here, the same
+    way); pickles (and copies) as a plain :class:`IKResult`.
     """
 
-    _s: tuple[Any, Any, Any]  # (q, compiled row, context): see below
+    __slots__ = ("_i", "_s")
+    # _s = (A, context), shared by the results of one call: row _i of A is [q (dof), info
+    # row (compiled.INFO: valid, within, pos, ang, label, bits, dist, ...)], and context =
+    # (closed form, elapsed [s], q0, message, message outside the limits)
+    _s: tuple[np.ndarray, tuple[Any, ...]]
+    _i: int
     status = Status.CONVERGED
     iterations = 0
     starts = 1
     method = "analytic"
 
-    # _s = (q, row, context): row = info row [valid, within, pos, ang, label, bits, dist],
-    # context = (closed form, elapsed [s], q0, message, message outside the limits)
-
     @_Lazy
     def q(self) -> np.ndarray:  # type: ignore[override]
-        """``q``, from the compiled row (see :class:`IKResult`)."""
-        return self._s[0]
+        """``q``, from the compiled outputs (see :class:`IKResult`)."""
+        return self._s[0][self._i, :-_NI]
 
     @_Lazy
     def success(self) -> bool:  # type: ignore[override]
-        """``success``, from the compiled row (see :class:`IKResult`)."""
-        return self._s[1][1] == 1.0
+        """``success``, from the compiled outputs (see :class:`IKResult`)."""
+        return bool(self._s[0][self._i, 1 - _NI] == 1.0)
 
-    within_limits = _Lazy(lambda self: self._s[1][1] == 1.0)
+    within_limits = _Lazy(lambda self: bool(self._s[0][self._i, 1 - _NI] == 1.0))
     within_limits.name = "within_limits"
 
     @_Lazy
     def position_error(self) -> float:  # type: ignore[override]
-        """``position_error``, from the compiled row (see :class:`IKResult`)."""
-        return self._s[1][2]
+        """``position_error``, from the compiled outputs (see :class:`IKResult`)."""
+        return float(self._s[0][self._i, 2 - _NI])
 
     @_Lazy
     def orientation_error(self) -> float:  # type: ignore[override]
-        """``orientation_error``, from the compiled row (see :class:`IKResult`)."""
-        return self._s[1][3]
+        """``orientation_error``, from the compiled outputs (see :class:`IKResult`)."""
+        return float(self._s[0][self._i, 3 - _NI])
 
     @_Lazy
     def error_norm(self) -> float:  # type: ignore[override]
-        """``error_norm``, from the compiled row (see :class:`IKResult`)."""
-        p, a = self._s[1][2], self._s[1][3]
+        """``error_norm``, from the compiled outputs (see :class:`IKResult`)."""
+        p, a = self.position_error, self.orientation_error
         return math.sqrt(p * p + a * a)
 
     @_Lazy
     def label(self) -> str:  # type: ignore[override]
-        """``label``, from the compiled row (see :class:`IKResult`)."""
-        return self._s[2][0].labels[int(self._s[1][4])]
+        """``label``, from the compiled outputs (see :class:`IKResult`)."""
+        return self._s[1][0].labels[int(self._s[0][self._i, 4 - _NI])]  # type: ignore[no-any-return]
 
     @_Lazy
     def time(self) -> float:  # type: ignore[override]
-        """``time``, from the compiled row (see :class:`IKResult`)."""
-        return self._s[2][1]
+        """``time``, from the compiled outputs (see :class:`IKResult`)."""
+        return self._s[1][1]  # type: ignore[no-any-return]
 
     @_Lazy
     def q0(self) -> Any:  # type: ignore[override]
-        """``q0``, from the compiled row (see :class:`IKResult`)."""
-        return self._s[2][2]
+        """``q0``, from the compiled outputs (see :class:`IKResult`)."""
+        return self._s[1][2]
 
     @_Lazy
     def message(self) -> str:  # type: ignore[override]
-        """``message``, from the compiled row (see :class:`IKResult`)."""
-        return self._s[2][3] if self._s[1][1] == 1.0 else self._s[2][4]
+        """``message``, from the compiled outputs (see :class:`IKResult`)."""
+        return self._s[1][3] if self.within_limits else self._s[1][4]  # type: ignore[no-any-return]
 
     @_Lazy
     def history(self) -> History:  # type: ignore[override]
-        """``history``, from the compiled row (see :class:`IKResult`)."""
+        """``history``, from the compiled outputs (see :class:`IKResult`)."""
         return History.single(self.q, self.error_norm)
 
     @_Lazy
     def info(self) -> dict[str, Any]:  # type: ignore[override]
         """``closed_form``, ``compiled``; ``singular``, ``continuous``, ``free_joint``."""
-        return _info(self._s[2][0], int(self._s[1][5]))
+        return _info(self._s[1][0], int(self._s[0][self._i, 5 - _NI]))
 
     def __reduce__(self) -> Any:
         return (_plain, (IKResult, {f.name: getattr(self, f.name) for f in fields(IKResult)}))
@@ -219,8 +235,14 @@ def _plain(cls: type, values: dict[str, Any]) -> IKResult:
 
 def _evaluate(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[str, Any],
               mode: float) -> tuple[Any, np.ndarray, np.ndarray, list[float], Any] | None:
-    """One call of the compiled closed form; ``None`` where the slow path must answer."""
+    """One call of the compiled closed form: ``(cf, Q, info, best as a list, best)``.
+
+    ``None`` where it cannot evaluate (a target or ``q0`` the slow path refuses precisely);
+    ``best[0] < 0`` where no branch is valid (-1) or an input is not finite (-2).
+    """
     cf = closed_form(robot)
+    if cf.entries is not None and _THIN_ALL not in vars(robot):
+        _install(robot, cf)
     phi = opts["phi"]
     st = cf.structure
     if phi is not None or st.target == "pitch":
@@ -253,10 +275,41 @@ def _evaluate(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[
         par = _pars[key] = np.array([mode, float(opts["tol"]), 0.0 if phi is None else phi,
                                      _tol_angle(opts)])
     Q, info, best = (cf.closest if mode else cf.function)(x, start, par)
-    b = best.tolist()
-    if b[0] < 0:
-        return None
-    return cf, Q, info, b, best
+    return cf, Q, info, best.tolist(), best
+
+
+#: The robot attributes that hold the thin entry points (see :func:`_install`).
+_THIN_ALL, _THIN_ONE = "_analytic_all", "_analytic_one"
+
+
+def _install(robot: Robot, cf: Any) -> None:
+    """Put the thin C entry points of ``cf`` on the robot, bound to their constants.
+
+    ``robot._analytic_all(target, q0)`` and ``robot._analytic_one(target, q0)`` (``thin.c``)
+    are what :func:`optik.solve_all` / :func:`optik.solve` with ``method="analytic"`` and no
+    option call first: one C call that checks the target and the start, evaluates the
+    closed form and builds the :class:`ClosedFormResult` s with the defaults of
+    :data:`OPTIONS`; ``None`` (anything else) sends the call down the Python path. An
+    attribute of the robot, so no per-call cache lookup.
+    """
+    bind = cf.entries[2]
+    d = OPTIONS.validate({}, method="analytic")
+    tol = float(d["tol"])
+    tol_angle = _tol_angle(d)
+    nb = cf.n_branches
+    msgs = tuple(f"{n} solution{'s' if n != 1 else ''}" for n in range(nb + 1))
+    first = np.array([0.0, tol, 0.0, tol_angle])
+    near = np.array([1.0, tol, 0.0, tol_angle])
+    out = "; outside the joint limits (no solution within them)"
+    slots = (ClosedFormResult._s, ClosedFormResult._i)
+    state_all = (ClosedFormResult, slots, cf, first, msgs,
+                 tuple(m + "; outside the joint limits" for m in msgs))
+    state_one = (ClosedFormResult, slots, cf, first, near,
+                 "the closed-form solution nearest to q0",
+                 "the closed-form solution nearest to q0" + out,
+                 "the first closed-form solution", "the first closed-form solution" + out)
+    setattr(robot, _THIN_ONE, bind(1, state_one))
+    setattr(robot, _THIN_ALL, bind(0, state_all))
 
 
 def _info(cf: Any, bits: int) -> dict[str, Any]:
@@ -324,8 +377,8 @@ def _run(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[str, 
         return _run_scene(robot, target, q0, opts, check)
     t0 = time.perf_counter()
     out = _evaluate(robot, target, q0, opts, 0.0 if q0 is None else 1.0)
-    if out is None:
-        sols = _results(robot, target, opts)
+    if out is None or out[3][0] < 0:
+        sols = _results(robot, target, opts, out)
         if not sols:  # every solution filtered out: report the first one, flagged
             return _results(robot, target, {**opts, "limits": "flag"})[0]
         return sols[0]
@@ -337,7 +390,9 @@ def _run(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[str, 
     if not within:
         msg += "; outside the joint limits (no solution within them)"
     res = _new(ClosedFormResult)
-    res._s = (best[1:], r, (cf, time.perf_counter() - t0, q0, msg, msg))
+    res._s = (np.concatenate([best[1:], info[int(b[0])]])[None],
+              (cf, time.perf_counter() - t0, q0, msg, msg))
+    res._i = 0
     return res
 
 
@@ -351,8 +406,8 @@ def _run_all(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[s
         return sols  # flagged: the colliding ones are the evidence
     t0 = time.perf_counter()
     out = _evaluate(robot, target, q0, opts, 0.0)
-    if out is None:
-        return _results(robot, target, opts)
+    if out is None or out[3][0] < 0:
+        return _results(robot, target, opts, out)
     cf, Q, info, _b, _best = out
     keep = opts["limits"] == "filter"
     rows = [(i, r) for i, r in enumerate(info.tolist())
@@ -361,9 +416,11 @@ def _run_all(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[s
     msg = f"{n} solution{'s' if n != 1 else ''}"
     ctx = (cf, time.perf_counter() - t0, q0, msg, msg + "; outside the joint limits")
     results: list[IKResult] = []
-    for i, r in rows:
+    keep_rows = [i for i, _ in rows]
+    shared = (np.concatenate([Q[keep_rows], info[keep_rows]], axis=1), ctx)
+    for k in range(n):
         res = _new(ClosedFormResult)
-        res._s = (Q[i], r, ctx)
+        res._s, res._i = shared, k
         results.append(res)
     return results
 

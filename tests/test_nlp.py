@@ -419,3 +419,32 @@ def test_the_deferred_continuation_rescues_the_best_failed_start(panda):
         assert res.info["solves"] == 3 and res.info["run_solves"] == 1, i
         rescued += 1
     assert rescued == 2
+
+
+def test_restarts_are_the_nearest_of_their_candidates(panda):
+    # each restart is the draw nearest the target among _CANDIDATES draws of the same seeded
+    # stream (by FK: metres + _ANGLE_WEIGHT m per radian); the first start is q0 itself
+    from optik.solvers.multistart import Starts
+    from optik.spatial import pose_distance
+
+    rng = np.random.default_rng(4)
+    q, q0 = panda.random_configurations(2, rng=rng)
+    T = panda.fk(q)
+    near = nlp._NearStarts(panda, q0, 7, target=T, frame=None)
+    plain = Starts(panda, q0, 7)
+    assert np.array_equal(near(0), q0)
+    for _ in range(3):
+        cands = [plain.draw() for _ in range(nlp._CANDIDATES)]
+        dist = [sum(w * e for w, e in zip((1.0, nlp._ANGLE_WEIGHT),
+                                           pose_distance(panda.fk(c), T), strict=True))
+                for c in cands]
+        got = near(1)
+        assert np.array_equal(got, cands[int(np.argmin(dist))])
+        assert panda.within_limits(got)
+    # a position target: the position distance alone
+    p = T[:3, 3]
+    near_p = nlp._NearStarts(panda, q0, 9, target=p, frame=None)
+    plain_p = Starts(panda, q0, 9)
+    cands = [plain_p.draw() for _ in range(nlp._CANDIDATES)]
+    best = cands[int(np.argmin([np.linalg.norm(panda.fk(c)[:3, 3] - p) for c in cands]))]
+    assert np.array_equal(near_p(1), best)

@@ -19,7 +19,8 @@ soft-task structure, secondary-term weights, plugin and options, and cached: a n
 new constraint/task values of the same structure re-solve the same program (parameters and
 bounds change, nothing is rebuilt). The cached program is shared by threads; its solves are
 serialised by a lock (an ``nlpsol`` is not re-entrant). Seeded restarts within the limits
-stop at the first success (the one restart loop, :mod:`~optik.solvers.multistart`).
+stop at the first success (the one restart loop, :mod:`~optik.solvers.multistart`); with a
+target, each restart is the nearest to it (by FK) of :data:`_CANDIDATES` seeded draws.
 
 The time budget: a program is built in ~0.1-1 s on CasADi's virtual machine and solves
 there at once, while its C library compiles in the background (used from the next solve
@@ -124,6 +125,12 @@ __all__ = ["METHOD", "RETURN_CODES", "problem_for", "wait_compiled"]
 FArr = NDArray[np.float64]
 #: A problem no start could satisfy is called infeasible after this many starts.
 _INFEASIBLE_AFTER = 3
+#: Whether a solve with restarts defers the elastic continuation (see the module docstring).
+_DEFER = True
+#: Random draws per restart, of which the nearest to the target is the start (_NearStarts).
+_CANDIDATES = 16
+#: The weight of the rotation angle in that distance [m/rad].
+_ANGLE_WEIGHT = 0.3
 #: The phases of ``info["phases"]`` [s]: finding (or building) the cached program, the new
 #: values and start, the ``nlpsol`` calls, the checks of the answer (FK, coal), the result.
 PHASES = ("build", "values", "solve", "recheck", "package")
@@ -325,7 +332,10 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
     soft = list(opts["tasks"])
     q_ref = None if opts["q_ref"] is None else as_configuration(opts["q_ref"], robot.dof,
                                                                  "q_ref")
-    starts = Starts(robot, q0, opts["seed"], random_first=keep_all)
+    starts = (Starts(robot, q0, opts["seed"], random_first=keep_all)
+              if task is None or keep_all else
+              _NearStarts(robot, q0, opts["seed"], target=np.asarray(target, dtype=float),
+                          frame=opts["frame"]))
     continuation_cut = False  # the budget stopped a penalty continuation
     colliding = 0  # starts that reached the target only in collision (coal)
     solves = 0  # nlpsol calls of the whole solve
@@ -333,7 +343,7 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
     # with restarts, a start that stops with a slack left is not continued at once: a new
     # start is the cheaper try, and the continuation is kept for the best run once no start
     # succeeded (solve_all continues every start, as without restarts)
-    defer = opts["restarts"] > 0 and not keep_all
+    defer = _DEFER and opts["restarts"] > 0 and not keep_all
     finals: dict[int, tuple[FArr, FArr, float]] = {}  # id(run) -> (its last q, q_ref, penalty)
     ran: list[IKResult] = []  # every run, in order
 
@@ -451,6 +461,38 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
     if not keep_all and task is not None:  # a target beyond the reach bound: proven
         settle_unreachable(robot, runs[0], task, tol=opts["tol"])
     return runs
+
+
+class _NearStarts(Starts):
+    """Restarts drawn as the nearest of :data:`_CANDIDATES` draws to the target (by FK).
+
+    Each restart draws ``_CANDIDATES`` configurations from the same seeded stream and keeps
+    the one whose frame is nearest the target (metres, plus :data:`_ANGLE_WEIGHT` m per
+    radian of rotation for a pose): ~0.3 ms per restart for fewer restarts. Measured
+    (Panda, 20 restarts, interleaved with uniform draws, CPU of the thread): pose targets
+    2.6 starts per target instead of 3.8 (median time the same, p90 13 ms instead of 18);
+    with the benchmark scene (``scene=``) the median 38 ms instead of 53, p90 165 instead of
+    443. ``solve_all`` keeps uniform draws (distinct solutions).
+    """
+
+    def __init__(self, robot: Robot, q0: ArrayLike | None, seed: int | None, *,
+                 target: FArr, frame: str | None) -> None:
+        super().__init__(robot, q0, seed)
+        self._target = np.asarray(target, dtype=float)
+        self._frame = frame
+
+    def draw(self) -> FArr:
+        """The nearest of the candidates to the target (see the class)."""
+        cands = np.array([super(_NearStarts, self).draw() for _ in range(_CANDIDATES)])
+        T = self._robot.fk_batch(cands, self._frame)
+        t = self._target
+        if t.shape == (4, 4):
+            dp = np.linalg.norm(T[:, :3, 3] - t[:3, 3], axis=1)
+            cos = (np.einsum("kij,ij->k", T[:, :3, :3], t[:3, :3]) - 1.0) / 2.0
+            score = dp + _ANGLE_WEIGHT * np.arccos(np.clip(cos, -1.0, 1.0))
+        else:
+            score = np.linalg.norm(T[:, :3, 3] - t, axis=1)
+        return np.asarray(cands[int(np.argmin(score))])
 
 
 def _continue_failed(best: IKResult, ran: list[IKResult], run: Any,

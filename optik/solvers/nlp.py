@@ -73,7 +73,12 @@ qpOASES (its licence banner is silenced). IPOPT's own work (~0.1 ms per iteratio
 it 4-8x slower; ``plugin="ipopt"`` keeps the bounds exact (``bound_relax_factor`` 0) so its
 answers pass the limit check. DAQP inside sqpmethod measured 35 % (it hits ``max_iter``
 often); OSQP and ProxQP are not exact enough for 1e-6 m. The elastic continuation
-(``penalty_updates=2``) raised sqpmethod's one-start rate from 50-58 % to 55-67 %.
+(``penalty_updates=2``) raised sqpmethod's one-start rate from 50-58 % to 55-67 %. (The
+table is from before the slacks' curvature, :data:`~optik.solvers.nlp_problem.
+SLACK_CURVATURE`; with it, 400 pose / 300 box + cone targets, one start: qrqp 205-208 /
+179, DAQP 194-205 / 162 (with the first solve's curvature, 100, at every penalty) -- DAQP
+no longer runs into ``max_iter``, the slack block being strictly convex now -- so qrqp
+stays the default.)
 
 Success is decided outside the solver: the target reached in metres and radians (FK), every
 constraint's violation (numpy, from FK) at most ``tol_constraints``, the joint limits met.
@@ -483,7 +488,12 @@ class _NearStarts(Starts):
 
     def draw(self) -> FArr:
         """The nearest of the candidates to the target (see the class)."""
-        cands = np.array([super(_NearStarts, self).draw() for _ in range(_CANDIDATES)])
+        if not self._state:
+            self._state.extend([np.random.default_rng(self._seed),
+                                *self._robot.sampling_bounds()])
+        rng, lo, hi = self._state
+        cands = rng.uniform(lo, hi, size=(_CANDIDATES, lo.shape[0]))  # the same stream as
+        # _CANDIDATES draws of Starts.draw, in one call
         T = self._robot.fk_batch(cands, self._frame)
         t = self._target
         if t.shape == (4, 4):

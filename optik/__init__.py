@@ -77,7 +77,13 @@ from .registries import (
 from .report import Report, compare
 from .robot import Robot
 from .solvers import BatchResult, IKResult, Status, method_options, solve, solve_all, solve_batch
-from .solvers.differential import DiffIK, InfeasibleStepError, StepResult, TrackResult
+from .solvers.differential import (
+    DiffIK,
+    InfeasibleStepError,
+    StepResult,
+    TrackBatchResult,
+    TrackResult,
+)
 from .solvers.result import History
 from .tasks import (
     AxisAlignTask,
@@ -147,6 +153,7 @@ __all__ = [
     "Status",
     "StepResult",
     "Task",
+    "TrackBatchResult",
     "TrackResult",
     "URDFError",
     "UnknownRobotError",

@@ -115,6 +115,25 @@ def test_the_c_screen_decides_as_the_python_screen(robot, geometry):
     assert seen == {True, False}
 
 
+
+def test_the_c_screen_decides_as_the_python_screen_along_a_smooth_path(robot):
+    """Small steps (a few mm of link motion each): the screen's certificate re-references
+    the links that moved as it goes, and decides every step as the Python screen."""
+    ik, lim = make(robot)
+    screen = screen_of(ik)
+    rng = np.random.default_rng(7)
+    seen = set()
+    for _ in range(3):
+        a, b = QC + rng.normal(0.0, 0.5, (2, robot.dof))
+        for s in np.linspace(0.0, 1.0, 120):
+            q = np.clip((1 - s) * a + s * b, robot.lower, robot.upper)
+            low = _low(lim, robot, q)
+            for infl in (0.03, 0.08):
+                if abs(low - infl) > 1e-12:
+                    assert screen(q, infl) == (low < infl,), (q, infl, low)
+                    seen.add(low < infl)
+    assert seen == {True, False}
+
 def _same_last(a, b):
     if a.last is None or b.last is None:
         assert a.last is None and b.last is None
@@ -238,3 +257,45 @@ def test_tracked_run_keeps_the_margin_by_coal(robot, geometry):
     assert dmin >= 0.01 - 1e-3
     assert np.abs(qa - qb).max() < 1e-9
     assert in_c >= (180 if geometry == "capsules" else 10)  # (exact: the free steps)
+
+
+def test_the_collision_step_c_compiles_without_warnings(robot, tmp_path):
+    """cstep_screen.c, cstep.c and cstep_rows.c as the build assembles them for a DiffIK with
+    a CollisionLimit (its generated header; the CasADi functions stubbed), -Wall -Wextra
+    -Werror, Python's, numpy's and DAQP's headers as system headers."""
+    import subprocess
+    import sysconfig
+    from pathlib import Path
+
+    from optik.build import _codegen, compiler
+
+    inc = sysconfig.get_paths()["include"]
+    if not (Path(inc) / "Python.h").is_file():
+        pytest.skip("no Python headers")
+    ik, _ = make(robot)
+    col = cstep._collision_parts(ik, ik._fn.function)
+    assert col is not None
+    box = ik._box_fn.function
+    m = ik._cstep[3].shape[0] if ik._cstep[3] is not None else 0
+    prefix = f"lint_{col.digest}"
+    stub = ["#define casadi_real double", "#define casadi_int long long int"]
+    for f in (col.tasks, box):  # what build() generates before the step's C
+        n = f.name()
+        stub += [f"#define {n}_OPTIK_SZ_IW 4", f"#define {n}_OPTIK_SZ_W 4",
+                 f"static int {n}_optik_rm(const casadi_real** in, casadi_real** out, "
+                 "casadi_int* iw, casadi_real* w) { (void)in; (void)out; (void)iw; (void)w; "
+                 "return 0; }"]
+    sig = "PyObject* (*const lint_{0})(PyObject*, PyObject* const*, Py_ssize_t) = {1}_{0};\n"
+    text = (_codegen.EXT_PRELUDE + "\n".join(stub) + "\n"
+            + cstep._header(prefix, col.tasks, box, m, col.n) + col.header
+            + cstep.step_c("cstep_screen.c") + cstep.step_c() + cstep.step_c("cstep_rows.c")
+            + "".join(sig.format(x, prefix) for x in ("step", "thin", "batch", "screen")))
+    src = tmp_path / "cstep_unit.c"
+    src.write_text(text)
+    proc = subprocess.run([compiler(), "-O2", "-fPIC", "-pthread", "-Wall", "-Wextra",
+                           "-Werror", "-isystem", inc, "-isystem", np.get_include(),
+                           "-isystem", str(cstep._VENDOR / "include"), "-c", str(src),
+                           "-o", str(tmp_path / "c.o")], capture_output=True, text=True,
+                          check=False)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == ""

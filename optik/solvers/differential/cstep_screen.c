@@ -170,24 +170,27 @@ static const casadi_real* cs_col_ends(const cs_col_t* c, const casadi_real* F, i
   return ends;
 }
 
-/* What the screen of limit j last proved, a certificate any later step may use: at the
-   frames' poses F and obstacles p of the reference, each pair's bound was at least lam[i]
-   (-INFINITY: nothing proved). Every bound below is 1-Lipschitz in the capsules' ends (the
-   distances of segments, of a segment to a plane, a point, a segment; a ball test's
+/* What the screen of limit j has proved, a certificate any later step may use: with each
+   link l at its reference pose F[l] (and the obstacles at p), each pair's bound was at least
+   lam[i] (-INFINITY: nothing proved). Every bound below is 1-Lipschitz in the capsules' ends
+   (the distances of segments, of a segment to a plane, a point, a segment; a ball test's
    distance of centres; for a box, the smallest distance of the points where its bound's
    tangents touch less a piece's length, which the bound is at least): a link whose ends
-   moved by at most delta[l] since the reference changes it by at most that. So a pair
-   whose lam[i] less its links' delta is still beyond the influence needs no look. */
+   moved by at most delta[l] from its reference changes it by at most that. So a pair whose
+   lam[i] less its links' delta is still beyond the influence needs no look. A link that
+   moved more than CS_COL_RESET is re-referenced alone: its pose now is its reference and
+   its pairs' lam fall by the delta it had (what the bound may have lost on the way), so
+   nothing proved is thrown away; new obstacles start the certificate afresh. */
 typedef struct {
   int valid;
-  casadi_real F[12 * CS_COL_MAXF], p[CS_COL_OBST * CS_COL_MAXO > 0 ? CS_COL_OBST * CS_COL_MAXO : 1];
+  casadi_real F[12 * CS_COL_MAXL], p[CS_COL_OBST * CS_COL_MAXO > 0 ? CS_COL_OBST * CS_COL_MAXO : 1];
   casadi_real lam[CS_COL_MAXP];
 } cs_col_cert_t;
 
 static cs_col_cert_t cs_col_cert[CS_NCOL];
 
-/* how far (m) a link may move from the reference before the screen starts afresh */
-#define CS_COL_RESET 0.03
+/* how far (m) a link may move from its reference before it is re-referenced */
+#define CS_COL_RESET 0.005
 
 /* The bounds of pair i: returns a lower bound of it, 1-Lipschitz as above, and sets *near
    when a capsule pair's own bound (the screen's formula) is below the influence (the
@@ -271,33 +274,47 @@ static int cs_col_screen1(int j, const casadi_real* F, const casadi_real* p,
   const cs_col_t* c = CS_COL + j;
   cs_col_cert_t* cert = cs_col_cert + j;
   casadi_real centre[3 * CS_COL_MAXL], ends[6 * CS_COL_MAXC], obj[4 * CS_COL_MAXO];
-  casadi_real delta[CS_COL_MAXL], moved = 0.0;
+  casadi_real delta[CS_COL_MAXL], shift[CS_COL_MAXL], moved = 0.0;
   signed char have[CS_COL_MAXL];
-  int i, l, near = 0, centred = 0;
+  int i, l, near = 0, centred = 0, shifted = 0;
   size_t np_ = sizeof(casadi_real) * CS_COL_OBST * c->nobj;
-  if (cert->valid && (!c->nobj || !memcmp(p, cert->p, np_))) {
-    for (l = 0; l < c->nl; ++l) { /* how far each link's ends moved: |dt| + |dR|_F |y| */
-      const casadi_real *f = F + 12 * c->lf[l], *g = cert->F + 12 * c->lf[l];
-      casadi_real r2 = 0.0, t2 = 0.0, x;
-      for (i = 0; i < 9; ++i) x = f[i] - g[i], r2 += x * x;
-      for (i = 9; i < 12; ++i) x = f[i] - g[i], t2 += x * x;
-      delta[l] = (sqrt(t2) + sqrt(r2) * c->ball[6 * l + 5]) * (1 + 1e-12);
-      moved = delta[l] > moved ? delta[l] : moved;
-    }
-  } else {
-    moved = INFINITY;
-  }
-  if (moved > CS_COL_RESET) { /* afresh: this step is the reference */
-    memcpy(cert->F, F, sizeof(casadi_real) * 12 * c->nf);
+  if (!cert->valid || (c->nobj && memcmp(p, cert->p, np_))) { /* afresh: every link's pose
+                                                                 now is its reference */
+    for (l = 0; l < c->nl; ++l) memcpy(cert->F + 12 * l, F + 12 * c->lf[l], sizeof(casadi_real) * 12);
     if (c->nobj) memcpy(cert->p, p, np_);
     for (i = 0; i < c->npair; ++i) cert->lam[i] = -INFINITY;
     for (l = 0; l < c->nl; ++l) delta[l] = 0.0;
     cert->valid = 1;
+  } else {
+    for (l = 0; l < c->nl; ++l) { /* how far each link's ends moved: |dt| + |dR|_F |y| */
+      const casadi_real *f = F + 12 * c->lf[l], *g = cert->F + 12 * l;
+      casadi_real x0 = f[0] - g[0], x1 = f[1] - g[1], x2 = f[2] - g[2], x3 = f[3] - g[3],
+                  x4 = f[4] - g[4], x5 = f[5] - g[5], x6 = f[6] - g[6], x7 = f[7] - g[7],
+                  x8 = f[8] - g[8], t0 = f[9] - g[9], t1 = f[10] - g[10], t2 = f[11] - g[11];
+      casadi_real r2 = x0 * x0 + x1 * x1 + x2 * x2 + x3 * x3 + x4 * x4 + x5 * x5 + x6 * x6
+                       + x7 * x7 + x8 * x8;
+      delta[l] = (sqrt(t0 * t0 + t1 * t1 + t2 * t2) + sqrt(r2) * c->ball[6 * l + 5])
+                 * (1 + 1e-12);
+      moved = delta[l] > moved ? delta[l] : moved;
+    }
+    if (moved > CS_COL_RESET) { /* the links that moved too far: re-referenced (their
+                                   pairs' lam fall by shift in the loop below) */
+      shifted = 1;
+      for (l = 0; l < c->nl; ++l) {
+        shift[l] = 0.0;
+        if (delta[l] > CS_COL_RESET) {
+          shift[l] = delta[l];
+          delta[l] = 0.0;
+          memcpy(cert->F + 12 * l, F + 12 * c->lf[l], sizeof(casadi_real) * 12);
+        }
+      }
+    }
   }
   for (l = 0; l < c->nl; ++l) have[l] = 0;
   for (i = 0; i < c->npair; ++i) {
     int la = c->pair[2 * i], lb = c->pair[2 * i + 1];
     casadi_real dd = delta[la] + (lb >= 0 ? delta[lb] : 0.0), v;
+    if (shifted) cert->lam[i] -= shift[la] + (lb >= 0 ? shift[lb] : 0.0);
     if (cert->lam[i] - dd >= influence + CS_COL_SLACK) continue; /* proved apart */
     if (!centred) { /* the centres and the obstacles' balls, once per screen */
       centred = 1;
@@ -314,7 +331,13 @@ static int cs_col_screen1(int j, const casadi_real* F, const casadi_real* p,
     }
     v = cs_col_pair(c, i, F, p, obj, centre, ends, have, influence, &near);
     cert->lam[i] = v - dd; /* at the reference */
-    if (near) return 1;
+    if (near) { /* (the pairs not looked at still fall by their links' shift) */
+      for (++i; shifted && i < c->npair; ++i) {
+        lb = c->pair[2 * i + 1];
+        cert->lam[i] -= shift[c->pair[2 * i]] + (lb >= 0 ? shift[lb] : 0.0);
+      }
+      return 1;
+    }
   }
   return 0;
 }

@@ -644,7 +644,7 @@ static PyObject* CS_THIN_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
     k += 4;
   }
 #if CS_NCOL /* the CollisionLimits' inputs (cstep_rows.c) */
-  if (cs_col_inputs(d, robot, clims, PyDict_GetItem(d, cs_s_lim_versions), in, &k, clim, cds))
+  if (cs_col_inputs(d, robot, clims, cs_get(d, cs_s_lim_versions), in, &k, clim, cds))
     goto done;
 #endif
   if (k != CS_NIN) goto done;

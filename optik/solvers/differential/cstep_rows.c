@@ -163,7 +163,7 @@ static int cs_col_intern(void) {
 
 /* A float entry of a dict (exactly a float), else NaN. */
 static double cs_col_float(PyObject* d, PyObject* key) {
-  PyObject* x = PyDict_GetItem(d, key);
+  PyObject* x = cs_get(d, key);
   return x && PyFloat_CheckExact(x) ? PyFloat_AS_DOUBLE(x) : NAN;
 }
 
@@ -173,7 +173,7 @@ static int cs_col_read(PyObject* const* ds) {
   int j;
   if (!cs_col_s_influence && cs_col_intern()) { PyErr_Clear(); return 1; }
   for (j = 0; j < CS_NCOL; ++j) {
-    PyObject* form = PyDict_GetItem(ds[j], cs_col_s_form);
+    PyObject* form = cs_get(ds[j], cs_col_s_form);
     cs_col_form_t* f = cs_col_form + j;
     casadi_real infl = cs_col_float(ds[j], cs_col_s_influence);
     f->margin = cs_col_float(ds[j], cs_col_s_margin);
@@ -194,7 +194,7 @@ static int cs_col_finish(PyObject* const* lims, PyObject* const* ds) {
   for (j = 0; j < CS_NCOL; ++j) {
     PyObject* last;
     if (!cs_col_near[j]) { /* no pair near: CollisionLimit._idle */
-      last = PyDict_GetItem(ds[j], cs_col_s_last);
+      last = cs_get(ds[j], cs_col_s_last);
       if (last != Py_None && PyDict_SetItem(ds[j], cs_col_s_last, Py_None)) return -1;
       continue;
     }
@@ -253,10 +253,10 @@ static int cs_col_inputs(PyObject* d, PyObject* robot, PyObject* clims, PyObject
     return 1;
   (void)d;
   for (j = 0; j < CS_NCOL; ++j) {
-    PyObject* v = PyDict_GetItem(ds[j], cs_s_version); /* (the thin step's names) */
-    PyObject* p = PyDict_GetItem(ds[j], cs_col_s_params);
+    PyObject* v = cs_get(ds[j], cs_s_version); /* (the thin step's names) */
+    PyObject* p = cs_get(ds[j], cs_col_s_params);
     int same;
-    if (!v || !p || PyDict_GetItem(ds[j], cs_s_robot) != robot || *k >= CS_NIN) return 1;
+    if (!v || !p || cs_get(ds[j], cs_s_robot) != robot || *k >= CS_NIN) return 1;
     same = v == PyList_GET_ITEM(versions, j)
         || PyObject_RichCompareBool(v, PyList_GET_ITEM(versions, j), Py_EQ) == 1;
     if (PyErr_Occurred()) PyErr_Clear();

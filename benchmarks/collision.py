@@ -3,6 +3,7 @@
     python3 benchmarks/collision.py [--n 200] [--seed 0] [--margin 0.01] [--workers 1,2]
                                     [--repeat 10] [--drake-python PATH] [--no-drake]
                                     [--drake-restarts 10] [--nlp-n N] [--nlp-restarts 20]
+                                    [--nlp-plugins sqpmethod,sqp]
                                     [--qp-n N] [--qp-restarts 20]
                                     [--infeasible 10] [--mesh] [--ablation]
                                     [--json out.json] [--quick]
@@ -32,7 +33,8 @@ Rows:
 - optik's ``method="nlp"`` with ``scene=``, ``margin=`` and ``--nlp-restarts`` (default 20)
   seeded restarts (the smooth minimum-distance row of :mod:`optik.solvers.nlp_collision`,
   coal confirming), on the first ``--nlp-n`` targets (default: all), timed once its program
-  runs compiled (built and compiled untimed);
+  runs compiled (built and compiled untimed); one row per ``--nlp-plugins`` entry (default
+  ``sqpmethod,sqp``: CasADi's SQP with qrqp, and the SQP loop compiled in C with DAQP);
 - optik's ``method="qp"`` (the per-step QP iterated, with its collision limit) with
   ``scene=`` and ``--qp-restarts`` (default 20), where ``qp`` takes ``scene=``, on the first
   ``--qp-n`` targets (default: all);
@@ -343,6 +345,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--nlp-n", type=int, default=None,
                     help="targets for method='nlp' (default: all; 0: skip)")
     ap.add_argument("--nlp-restarts", type=int, default=20)
+    ap.add_argument("--nlp-plugins", default="sqpmethod,sqp",
+                    help="method='nlp' plugins, one row each (default: sqpmethod,sqp)")
     ap.add_argument("--qp-n", type=int, default=None,
                     help="targets for method='qp' where it takes scene= (default: all; 0: skip)")
     ap.add_argument("--qp-restarts", type=int, default=20)
@@ -388,13 +392,17 @@ def main(argv: list[str] | None = None) -> dict:
     n_nlp = a.n if a.nlp_n is None else min(a.nlp_n, a.n)
     has_qp = "scene" in optik.method_options("qp") if "qp" in optik.method_names() else False
     n_qp = (a.n if a.qp_n is None else min(a.qp_n, a.n)) if has_qp else 0
-    for method, n_m, restarts in (("nlp", n_nlp, a.nlp_restarts), ("qp", n_qp, a.qp_restarts)):
+    plugins = [p for p in a.nlp_plugins.split(",") if p]
+    for label, n_m, kw in ([(f"optik nlp {p}, scene=, {a.nlp_restarts} restarts", n_nlp,
+                             {"method": "nlp", "plugin": p, "restarts": a.nlp_restarts})
+                            for p in plugins]
+                           + [(f"optik qp, scene=, {a.qp_restarts} restarts", n_qp,
+                               {"method": "qp", "restarts": a.qp_restarts})]):
         if not n_m:
             continue
-        mrec = run_optik(robot, scene, T[:n_m], S[:n_m], a.margin, with_scene=True,
-                         method=method, restarts=restarts)
+        mrec = run_optik(robot, scene, T[:n_m], S[:n_m], a.margin, with_scene=True, **kw)
         mchecks = [ck(r["q"], t) for r, t in zip(mrec, T, strict=False)]
-        mrow = summarize(f"optik {method}, scene=, {restarts} restarts", mrec, mchecks, ck)
+        mrow = summarize(label, mrec, mchecks, ck)
         mst: dict[str, int] = {}
         for r in mrec:
             mst[r["status"]] = mst.get(r["status"], 0) + 1
@@ -452,8 +460,9 @@ def main(argv: list[str] | None = None) -> dict:
         SI = robot.random_configurations(len(TI), rng=a.seed + 202)
         infeasible = {"n": len(TI), "hand": [(d, list(p)) for d, p in why], "solvers": {}}
         entrants = [("optik default, scene=", {}),
-                    *([(f"optik nlp, scene=, {a.nlp_restarts} restarts",
-                        {"method": "nlp", "restarts": a.nlp_restarts})] if n_nlp else []),
+                    *[(f"optik nlp {p}, scene=, {a.nlp_restarts} restarts",
+                       {"method": "nlp", "plugin": p, "restarts": a.nlp_restarts})
+                      for p in (plugins if n_nlp else [])],
                     *([(f"optik qp, scene=, {a.qp_restarts} restarts",
                         {"method": "qp", "restarts": a.qp_restarts})] if n_qp else [])]
         for label, kw in entrants:

@@ -25,13 +25,15 @@
    lam_f, lam_g -> B dense), their work sizes, the blocks SQP_NBLK / SQP_BLK_OFF /
    SQP_BLK_IDX, and the exported names SQP_SOLVE, SQP_BIND.
 
-   All state of a solve is in one heap block of that solve: SQP_SOLVE is reentrant (ctypes
-   releases the GIL around it). Compiled with -ffp-contract=off. */
+   All state of a solve is in one heap block of the calling thread (kept for its next solve,
+   DAQP's workspace in it): SQP_SOLVE is reentrant across threads (ctypes releases the GIL
+   around it). Compiled with -ffp-contract=off. */
 #ifndef SQP_NX
 #error "compile nlp_sqp.c after its generated header (optik.solvers.nlp_sqp)"
 #endif
 
 #include <math.h>
+#include <pthread.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
@@ -41,14 +43,109 @@
 
 typedef void (*sqp_quadprog_t)(DAQPResult*, DAQPProblem*, DAQPSettings*);
 typedef void (*sqp_settings_t)(DAQPSettings*);
+typedef int (*sqp_setup_t)(DAQPProblem*, DAQPWorkspace*, c_float*, int);
+typedef int (*sqp_update_t)(int, DAQPWorkspace*, DAQPProblem*);
+typedef void (*sqp_wsolve_t)(DAQPResult*, DAQPWorkspace*);
+typedef void (*sqp_free_t)(DAQPWorkspace*);
 static sqp_quadprog_t sqp_quadprog = 0;
+static sqp_setup_t sqp_setup = 0;
+static sqp_update_t sqp_update = 0;
+static sqp_wsolve_t sqp_wsolve = 0;
+static sqp_free_t sqp_free_ws = 0, sqp_free_ldp = 0;
 static DAQPSettings sqp_daqp_defaults;
 
-/* DAQP's entry points (the daqp module's library or the vendored sources, cstep.py). */
-int SQP_BIND(void* quadprog, void* default_settings) {
+/* DAQP's entry points (the daqp module's library or the vendored sources, cstep.py):
+   daqp_quadprog and daqp_default_settings, then (all or none; without them every QP is
+   daqp_quadprog's one-shot call) setup_daqp_main, daqp_update_ldp, daqp_solve,
+   free_daqp_workspace and free_daqp_ldp for the kept workspace (sqp_daqp below). */
+int SQP_BIND(void* quadprog, void* default_settings, void* setup, void* update, void* solve,
+             void* free_ws, void* free_ldp) {
   sqp_quadprog = (sqp_quadprog_t)quadprog;
   ((sqp_settings_t)default_settings)(&sqp_daqp_defaults);
+  if (setup && update && solve && free_ws && free_ldp) {
+    sqp_setup = (sqp_setup_t)setup;
+    sqp_update = (sqp_update_t)update;
+    sqp_wsolve = (sqp_wsolve_t)solve;
+    sqp_free_ws = (sqp_free_t)free_ws;
+    sqp_free_ldp = (sqp_free_t)free_ldp;
+  }
   return 0;
+}
+
+/* ---- DAQP with a kept workspace: daqp_quadprog less its allocations ----
+
+   As the compiled DiffIK step keeps it (cstep.c's cs_daqp): the first QP sets the workspace
+   up as daqp_quadprog does and keeps it (one per thread and program, with the rest of the
+   solve's work, sqp_work); every later QP first puts it back in the state a fresh
+   allocation leaves (the iterate zero, no proximal directions, no working set, state 0),
+   then forms the LDP with the mask setup_daqp_ldp uses -- the constraint senses included,
+   so the working set a warm start marks in them is activated as daqp_quadprog activates
+   it -- and solves: the same operations on the same data as daqp_quadprog. The QP's
+   structure (n = SQP_NX, m = SQP_M, ms = SQP_NX, equalities by sense, no equality
+   elimination: eq_reduction is off) is the program's. A solve that leaves a part
+   daqp_quadprog would have allocated on the way (equality elimination, branch and bound,
+   hierarchy, AVI, soft weights) drops the workspace: the next QP sets it up again. */
+typedef struct {
+  DAQPWorkspace w;
+  DAQPSettings settings; /* the workspace's settings (this solve's) */
+  c_float *u, *xold;     /* the iterate buffers as allocated (check_unconstrained swaps them) */
+  int ready;
+} sqp_daqp;
+
+#define SQP_DAQP_MASK (DAQP_UPDATE_unconstrained | DAQP_UPDATE_eliminate | DAQP_UPDATE_M \
+                       | DAQP_UPDATE_d | DAQP_UPDATE_sense | DAQP_UPDATE_Rinv | DAQP_UPDATE_v)
+
+static void sqp_daqp_drop(sqp_daqp* p) {
+  if (!p->ready) return;
+  p->w.u = p->w.x = p->u; /* the buffers it allocated, whatever the last solve swapped */
+  p->w.xold = p->xold;
+  p->w.settings = 0;      /* ours: not freed */
+  sqp_free_ws(&p->w);
+  sqp_free_ldp(&p->w);
+  p->ready = 0;
+}
+
+static void sqp_daqp_solve(sqp_daqp* p, DAQPResult* r, DAQPProblem* qp) {
+  DAQPWorkspace* w = &p->w;
+  int i, flag;
+  if (!sqp_setup) { /* no kept workspace: DAQP's own one-shot call */
+    sqp_quadprog(r, qp, &p->settings);
+    return;
+  }
+  if (!p->ready) { /* the first QP: daqp_quadprog's setup, kept */
+    memset(w, 0, sizeof(*w));
+    w->settings = &p->settings;
+    flag = sqp_setup(qp, w, &r->setup_time,
+                     DAQP_UPDATE_unconstrained | DAQP_UPDATE_eliminate);
+    r->exitflag = flag;
+    if (flag < 0) return; /* (setup_daqp_main freed what it allocated) */
+    p->u = w->u;
+    p->xold = w->xold;
+    p->ready = 1;
+  } else { /* as allocate_daqp_workspace and allocate_daqp_ldp leave it */
+    w->settings = &p->settings;
+    w->u = w->x = p->u;
+    w->xold = p->xold;
+    memset(w->u, 0, SQP_NX * sizeof(c_float));
+    memset(w->prox_mask, 0, SQP_NX * sizeof(int));
+    for (i = 0; i < SQP_NX; ++i) w->scaling[i] = 1;
+    w->n_prox = 0;
+    w->state = 0;
+    w->soft_slack = 0;
+    w->outer_iter = 1;
+    w->sing_ind = DAQP_EMPTY_IND; /* reset_daqp_workspace */
+    w->n_active = 0;
+    w->reuse_ind = 0;
+    flag = sqp_update(SQP_DAQP_MASK, w, qp);
+    r->exitflag = flag;
+    if (flag < 0) {
+      sqp_daqp_drop(p);
+      return;
+    }
+  }
+  sqp_wsolve(r, w);
+  if (w->eq || w->bnb || w->hierarchy || w->avi || w->rho_ls || !w->v || !w->Rinv)
+    sqp_daqp_drop(p); /* not the plain dense QP this workspace is kept for */
 }
 
 /* The options, in the order of nlp_sqp.OPTIONS. */
@@ -83,7 +180,22 @@ typedef struct {
   int piv[SQP_M], where[SQP_M], ws[SQP_M];
   double blk[SQP_BLK_MAX * SQP_BLK_MAX], vec[SQP_BLK_MAX * SQP_BLK_MAX];
   int sense[SQP_M];
+  sqp_daqp daqp; /* DAQP's workspace, kept from QP to QP and solve to solve */
 } sqp_work;
+
+/* Each thread's sqp_work of this program, kept from solve to solve (freed, DAQP's workspace
+   with it, when the thread ends): a solve neither allocates nor sets DAQP up again. */
+static pthread_key_t sqp_key;
+static pthread_once_t sqp_once = PTHREAD_ONCE_INIT;
+static int sqp_key_ok = 0;
+
+static void sqp_release(void* p) {
+  sqp_work* k = (sqp_work*)p;
+  sqp_daqp_drop(&k->daqp);
+  free(k);
+}
+
+static void sqp_make_key(void) { sqp_key_ok = pthread_key_create(&sqp_key, sqp_release) == 0; }
 
 static const int sqp_blk_off[SQP_NBLK + 1] = SQP_BLK_OFF;
 static const int sqp_blk_idx[SQP_NX] = SQP_BLK_IDX;
@@ -357,11 +469,10 @@ static int sqp_fg(sqp_work* k, const double* x, const double* p, double* f, doub
 int SQP_SOLVE(const double* x0, const double* p, const double* lbx, const double* ubx,
               const double* lbg, const double* ubg, const double* opt, double budget,
               double* x_out, double* st) {
-  sqp_work* k;
-  DAQPSettings settings;
+  sqp_work* k = 0;
   DAQPProblem qp;
   DAQPResult r;
-  int st_exit = 0;
+  int st_exit = 0, kept = 0;
   int i, j, ok, iter = 0, status, ls_failed = 0, qp_iter = 0, polished = 0, warm = 0, cold = 0;
   int max_iter = (int)opt[O_MAX_ITER], min_iter = (int)opt[O_MIN_ITER];
   int max_ls = (int)opt[O_MAX_ITER_LS], sweeps = (int)opt[O_MAX_SWEEPS];
@@ -373,11 +484,22 @@ int SQP_SOLVE(const double* x0, const double* p, const double* lbx, const double
   memset(st, 0, S_N * sizeof(double));
   memcpy(x_out, x0, SQP_NX * sizeof(double));
   if (!sqp_quadprog) { st[S_STATUS] = R_NO_QP; return R_NO_QP; }
-  k = (sqp_work*)calloc(1, sizeof(sqp_work));
-  if (!k) { st[S_STATUS] = R_NO_MEMORY; return R_NO_MEMORY; }
-  settings = sqp_daqp_defaults;
-  if (opt[O_QP_TOL] > 0) settings.primal_tol = opt[O_QP_TOL];
-  settings.eq_reduction = -1;
+  pthread_once(&sqp_once, sqp_make_key);
+  if (sqp_key_ok) k = (sqp_work*)pthread_getspecific(sqp_key);
+  if (k) { /* this thread's, from its last solve: what a solve reads before it writes */
+    kept = 1;
+    memset(k->lam, 0, sizeof(k->lam));
+    memset(k->dlam, 0, sizeof(k->dlam));
+    memset(k->dx, 0, sizeof(k->dx));
+    memset(k->ws, 0, sizeof(k->ws));
+  } else {
+    k = (sqp_work*)calloc(1, sizeof(sqp_work));
+    if (!k) { st[S_STATUS] = R_NO_MEMORY; return R_NO_MEMORY; }
+    if (sqp_key_ok && pthread_setspecific(sqp_key, k) == 0) kept = 1;
+  }
+  k->daqp.settings = sqp_daqp_defaults;
+  if (opt[O_QP_TOL] > 0) k->daqp.settings.primal_tol = opt[O_QP_TOL];
+  k->daqp.settings.eq_reduction = DAQP_EQ_REDUCTION_OFF;
   memcpy(k->x, x0, SQP_NX * sizeof(double));
   memcpy(k->lbz, lbx, SQP_NX * sizeof(double));
   memcpy(k->ubz, ubx, SQP_NX * sizeof(double));
@@ -469,7 +591,7 @@ int SQP_SOLVE(const double* x0, const double* p, const double* lbx, const double
     memset(&r, 0, sizeof(r));
     r.x = k->dx;
     r.lam = k->dlam;
-    sqp_quadprog(&r, &qp, &settings);
+    sqp_daqp_solve(&k->daqp, &r, &qp);
     qp_iter += r.iter;
     t_qp += sqp_now() - tick;
     tick = sqp_now();
@@ -483,7 +605,7 @@ int SQP_SOLVE(const double* x0, const double* p, const double* lbx, const double
       memset(&r, 0, sizeof(r));
       r.x = k->dx;
       r.lam = k->dlam;
-      sqp_quadprog(&r, &qp, &settings);
+      sqp_daqp_solve(&k->daqp, &r, &qp);
       qp_iter += r.iter;
       cold++;
       if ((r.exitflag != 1 && r.exitflag != 2 && r.exitflag != 4)
@@ -553,6 +675,9 @@ int SQP_SOLVE(const double* x0, const double* p, const double* lbx, const double
   st[S_T_QP] = t_qp;
   st[S_T_POLISH] = t_polish;
   st[S_QP_EXIT] = st_exit;
-  free(k);
+  if (!kept) {
+    sqp_daqp_drop(&k->daqp);
+    free(k);
+  }
   return status;
 }

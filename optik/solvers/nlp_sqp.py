@@ -172,7 +172,7 @@ class CompiledSQP:
 
     def __init__(self, x: ca.SX, p: ca.SX, f: ca.SX, g: ca.SX, *,
                  hess_lag: ca.Function | None = None, flags: tuple[str, ...] = ()) -> None:
-        from .differential.cstep import _include_flag, daqp_library
+        from .differential.cstep import _entry_points, _include_flag, daqp_library
 
         self.nx, self.ng, self.np = int(x.numel()), int(g.numel()), int(p.numel())
         lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", self.ng)
@@ -195,8 +195,8 @@ class CompiledSQP:
         lib = build([fg, jac, hess], extra_c=header + sqp_c(), name="nlp_sqp",
                     flags=[_include_flag(), *flags], backend="ctypes")
         ptr = ctypes.c_void_p
-        bind = lib.symbol(f"{prefix}_bind", ctypes.c_int, [ptr, ptr])
-        bind(ctypes.cast(daqp.daqp_quadprog, ptr), ctypes.cast(daqp.daqp_default_settings, ptr))
+        bind = lib.symbol(f"{prefix}_bind", ctypes.c_int, [ptr] * 7)
+        bind(*_entry_points(daqp))  # DAQP's one-shot call and those of the kept workspace
         self._solve = lib.symbol(f"{prefix}_solve", ctypes.c_int,
                                  [ptr] * 7 + [ctypes.c_double, ptr, ptr])
         self.library = lib

@@ -77,14 +77,15 @@ often); OSQP and ProxQP are not exact enough for 1e-6 m. The elastic continuatio
 
 ``plugin="sqp"`` (:mod:`~optik.solvers.nlp_sqp`, opt-in): ``sqpmethod``'s loop compiled into
 one C call per solve, its QPs solved by DAQP and made exact from DAQP's working set: the
-same steps as ``sqpmethod`` + qpOASES (whose success rates it matches exactly). One run of
-``benchmarks/nlp.py`` (100 targets, one start, CPU time per target, load 10-11 on the 2
-cores): pose 60 %, 1.38 ms; box + orientation 62 %, 1.16 ms; keep-out 73 %, 1.49 ms; 20
-restarts 100 %, 2.18 ms -- ``sqpmethod`` + qrqp 60 / 64 / 74 %, 2.75 / 3.25 / 3.48 ms, 100 %
-3.24 ms; Drake + SNOPT 14 / 62 / 71 %, 3.92 / 2.89 / 2.80 ms (the plugin: 0.35 / 0.40 / 0.53
-of Drake's time). It is not the default: on the box and keep-out sets it solves two and one
-targets fewer than qrqp (whose inexact answers to some QPs take other paths; with qpOASES's
-exact answers ``sqpmethod`` solves the same targets as the plugin).
+same steps as ``sqpmethod`` + qpOASES (whose success rates it matches). One run of
+``benchmarks/nlp.py`` (300 targets, one start, CPU time per target, load 7.5-9.7 on the 2
+cores): pose 51.0 %, 1.77 ms; box + orientation 54.7 %, 1.31 ms; keep-out 74.3 %, 1.93 ms;
+20 restarts 100 %, 2.12 ms -- ``sqpmethod`` + qrqp 50.3 / 58.3 / 78.7 %, 3.58 / 4.77 / 3.01
+ms, 99.7 % 4.62 ms; Drake + SNOPT 15.0 / 56.0 / 70.0 %, 4.53 / 2.53 / 2.64 ms (the plugin:
+0.39 / 0.52 / 0.73 of Drake's time). It is not the default: on the box and keep-out sets it
+solves 11 and 13 of 300 targets fewer than qrqp (whose inexact answers to some QPs take
+other paths; with qpOASES's exact answers ``sqpmethod`` solves 162 and 223, the plugin 164
+and 223).
 
 Success is decided outside the solver: the target reached in metres and radians (FK), every
 constraint's violation (numpy, from FK) at most ``tol_constraints``, the joint limits met.

@@ -816,7 +816,8 @@ class NLPProblem:
             if self._nlp is not None:  # the sqp plugin: the whole loop in C
                 nlp = self._nlp
                 lib = CompiledSQP(nlp["x"], nlp["p"], nlp["f"], nlp["g"],
-                                  hess_lag=self._hess_lag, flags=_NLP_FLAGS)
+                                  hess_lag=self._hess_lag, jac_fg=self._jac_fg,
+                                  flags=_NLP_FLAGS)
             else:
                 fs = [vm.oracle(), *(vm.get_function(name) for name in vm.get_function())]
                 lib = str(compile_functions(fs, name="optik_nlp", flags=_NLP_FLAGS))

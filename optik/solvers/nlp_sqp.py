@@ -164,6 +164,9 @@ class CompiledSQP:
         g: The (ng, 1) ``SX`` rows.
         hess_lag: A ``casadi.Function`` ``(x, p, lam_f, lam_g) -> H`` to use as the Hessian
             of the Lagrangian (``sqpmethod``'s ``hess_lag``), or ``None`` for the exact one.
+        jac_fg: A ``casadi.Function`` ``(x, p) -> (f, grad f, g, dg/dx)`` to use for the
+            derivatives (``sqpmethod``'s ``jac_fg``: the problem's own, e.g. a large row's
+            gradient by a reverse sweep), or ``None`` for CasADi's ``jacobian`` of ``g``.
         flags: Extra compiler flags of the library.
 
     Raises:
@@ -171,7 +174,8 @@ class CompiledSQP:
     """
 
     def __init__(self, x: ca.SX, p: ca.SX, f: ca.SX, g: ca.SX, *,
-                 hess_lag: ca.Function | None = None, flags: tuple[str, ...] = ()) -> None:
+                 hess_lag: ca.Function | None = None, jac_fg: ca.Function | None = None,
+                 flags: tuple[str, ...] = ()) -> None:
         from .differential.cstep import _entry_points, _include_flag, daqp_library
 
         self.nx, self.ng, self.np = int(x.numel()), int(g.numel()), int(p.numel())
@@ -183,9 +187,11 @@ class CompiledSQP:
         blocks = _blocks(H)
         cse = {"cse": True}
         fg = named_function("optik_sqp_fg", [x, p], [f, g], ["x", "p"], ["f", "g"], cse)
-        jac = named_function("optik_sqp_jac", [x, p],
-                             [f, ca.densify(ca.gradient(f, x)), g,
-                              ca.densify(ca.jacobian(g, x))],
+        if jac_fg is None:
+            gf, J = ca.gradient(f, x), ca.jacobian(g, x)
+        else:
+            _, gf, _, J = jac_fg(x, p)
+        jac = named_function("optik_sqp_jac", [x, p], [f, ca.densify(gf), g, ca.densify(J)],
                              ["x", "p"], ["f", "gf", "g", "J"], cse)
         hess = named_function("optik_sqp_hess", [x, p, lam_f, lam_g], [ca.densify(H)],
                               ["x", "p", "lam_f", "lam_g"], ["H"], cse)

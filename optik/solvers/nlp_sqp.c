@@ -226,7 +226,7 @@ static int sqp_finite(int n, const double* v) {
    1e-9) and its multipliers have the working set's signs; else DAQP's answer stays.
    Returns 1 when it was kept. */
 static int sqp_polish(sqp_work* k) {
-  int i, j, c, n = 0, nr = 0;
+  int i, j, c, n = 0;
   double tol = 1e-9;
   memcpy(k->dx0, k->dx, SQP_NX * sizeof(double));
   memcpy(k->dlam0, k->dlam, SQP_M * sizeof(double));
@@ -241,7 +241,6 @@ static int sqp_polish(sqp_work* k) {
   }
   /* positions: free variables first, then held rows */
   for (i = 0; i < SQP_NX; ++i) k->piv[i] = k->where[i] < 0 ? n++ : -1;
-  nr = n;
   for (i = 0; i < SQP_NG; ++i) k->piv[SQP_NX + i] = k->where[SQP_NX + i] >= 0 ? n++ : -1;
   if (n == 0) return 1;
   memset(k->K, 0, (size_t)n * n * sizeof(double));

@@ -84,11 +84,11 @@ stays the default.)
 ``plugin="sqp"`` (:mod:`~optik.solvers.nlp_sqp`, opt-in): ``sqpmethod``'s loop compiled into
 one C call per solve, its QPs solved by DAQP and made exact from DAQP's working set: the
 same steps as ``sqpmethod`` + qpOASES (whose success rates it matches). One run of
-``benchmarks/nlp.py`` (300 targets, one start, CPU time per target, load 7.5-9.7 on the 2
-cores): pose 51.0 %, 1.77 ms; box + orientation 54.7 %, 1.31 ms; keep-out 74.3 %, 1.93 ms;
-20 restarts 100 %, 2.12 ms -- ``sqpmethod`` + qrqp 50.3 / 58.3 / 78.7 %, 3.58 / 4.77 / 3.01
-ms, 99.7 % 4.62 ms; Drake + SNOPT 15.0 / 56.0 / 70.0 %, 4.53 / 2.53 / 2.64 ms (the plugin:
-0.39 / 0.52 / 0.73 of Drake's time). It is not the default: on the box and keep-out sets it
+``benchmarks/nlp.py`` (300 targets, one start, CPU time per target, load 3.1-5.5 on the 2
+cores): pose 51.0 %, 1.29 ms; box + orientation 54.7 %, 1.04 ms; keep-out 74.3 %, 1.05 ms;
+20 restarts 100 %, 1.75 ms -- ``sqpmethod`` + qrqp 50.3 / 58.3 / 78.7 %, 3.53 / 3.50 / 2.49
+ms, 99.7 % 3.32 ms; Drake + SNOPT 15.0 / 56.0 / 70.0 %, 3.75 / 2.62 / 2.70 ms (the plugin:
+0.34 / 0.40 / 0.39 of Drake's time). It is not the default: on the box and keep-out sets it
 solves 11 and 13 of 300 targets fewer than qrqp (whose inexact answers to some QPs take
 other paths; with qpOASES's exact answers ``sqpmethod`` solves 162 and 223, the plugin 164
 and 223).

@@ -1328,9 +1328,9 @@ def scenes(draw: Draw, robot: optik.Robot) -> Any:
     from optik.geometry import Box, Capsule, Cylinder, Plane, Sphere
     from optik.spatial import exp_so3, make_transform
 
-    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1), label="scene seed"))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     objs: list[Any] = []
-    for i in range(draw(st.integers(0, 4), label="objects")):
+    for i in range(draw(st.integers(0, 4))):
         kind = draw(st.sampled_from(["sphere", "box", "capsule", "cylinder", "plane"]))
         pose = make_transform(exp_so3(rng.normal(size=3)),
                               [rng.uniform(-0.7, 0.7), rng.uniform(-0.7, 0.7),

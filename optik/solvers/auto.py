@@ -21,6 +21,7 @@ from .._validate import real_array
 from ..build import BuildError, backend
 from ..exceptions import InvalidOptionError
 from ..robot import Robot
+from ..tasks import ERRORS
 from . import options as op
 from .collision import requirement
 from .lm.compiled import cached, compiled_ik
@@ -95,7 +96,8 @@ def _auto_collision(robot: Robot, target: np.ndarray, q0: ArrayLike | None,
 OPTIONS = LM_OPTIONS.extend(
     op.Option("task", None, op.optional(op.choice("pose", "position", "orientation")),
               "'pose' (default for a (4, 4) target), 'position' or 'orientation'"),
-    op.Option("error", "rotvec", op.anything, "orientation-error kind (not rotvec: dls runs)"),
+    op.Option("error", "rotvec", op.choice(*ERRORS),
+              "orientation-error kind (not rotvec: dls runs)"),
     op.Option("weights", None, op.anything, "per-component weights (given: dls runs)"),
 )
 METHOD = register(Method("auto", OPTIONS, _auto,

@@ -64,3 +64,15 @@ def test_the_compiled_sqp_loop_compiles_without_warnings(tmp_path):
     assert proc.returncode == 0, proc.stderr[-4000:]
     assert proc.stderr == ""
 
+
+
+def test_every_shipped_c_file_is_checked_by_a_warning_test():
+    """A new .c file in the package needs a -Wall -Wextra -Werror test somewhere."""
+    tests = Path(__file__).resolve().parent
+    texts = [p.read_text(encoding="utf-8") for p in sorted(tests.glob("test_*.py"))]
+    checking = [t for t in texts if '"-Wextra"' in t and '"-Werror"' in t]
+    shipped = sorted(p for p in ROOT.rglob("*.c") if "_vendor" not in p.parts)
+    assert shipped and checking
+    unchecked = [p.relative_to(ROOT).as_posix() for p in shipped
+                 if not any(p.name in t for t in checking)]
+    assert not unchecked, unchecked

@@ -41,7 +41,7 @@ def _proto(name: str) -> str:
 
 
 def test_the_compiled_sqp_loop_compiles_without_warnings(tmp_path):
-    """optik/solvers/nlp_sqp.c after a stub of its generated header (two blocks)."""
+    """optik/solvers/nlp_sqp.c (with daqp_kept.c) after a stub of its generated header."""
     from optik.solvers.differential.cstep import _include_flag
     from optik.solvers.nlp_sqp import _header, sqp_c
 

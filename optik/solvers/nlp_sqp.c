@@ -41,112 +41,20 @@
 #define SQP_M (SQP_NX + SQP_NG)
 #define SQP_INF 1e30 /* DAQP's infinity */
 
-typedef void (*sqp_quadprog_t)(DAQPResult*, DAQPProblem*, DAQPSettings*);
-typedef void (*sqp_settings_t)(DAQPSettings*);
-typedef int (*sqp_setup_t)(DAQPProblem*, DAQPWorkspace*, c_float*, int);
-typedef int (*sqp_update_t)(int, DAQPWorkspace*, DAQPProblem*);
-typedef void (*sqp_wsolve_t)(DAQPResult*, DAQPWorkspace*);
-typedef void (*sqp_free_t)(DAQPWorkspace*);
-static sqp_quadprog_t sqp_quadprog = 0;
-static sqp_setup_t sqp_setup = 0;
-static sqp_update_t sqp_update = 0;
-static sqp_wsolve_t sqp_wsolve = 0;
-static sqp_free_t sqp_free_ws = 0, sqp_free_ldp = 0;
-static DAQPSettings sqp_daqp_defaults;
+/* DAQP with a kept workspace (dk_daqp, dk_solve, dk_drop, dk_bind): the text of
+   optik/build/c/daqp_kept.c, put here by the Python side (cstep.with_daqp_kept). */
+#include "daqp_kept.c"
 
 /* DAQP's entry points (the daqp module's library or the vendored sources, cstep.py):
    daqp_quadprog and daqp_default_settings, then (all or none; without them every QP is
    daqp_quadprog's one-shot call) setup_daqp_main, daqp_update_ldp, daqp_solve,
-   free_daqp_workspace and free_daqp_ldp for the kept workspace (sqp_daqp below). */
+   free_daqp_workspace and free_daqp_ldp for the kept workspace (daqp_kept.c). */
 int SQP_BIND(void* quadprog, void* default_settings, void* setup, void* update, void* solve,
              void* free_ws, void* free_ldp) {
-  sqp_quadprog = (sqp_quadprog_t)quadprog;
-  ((sqp_settings_t)default_settings)(&sqp_daqp_defaults);
-  if (setup && update && solve && free_ws && free_ldp) {
-    sqp_setup = (sqp_setup_t)setup;
-    sqp_update = (sqp_update_t)update;
-    sqp_wsolve = (sqp_wsolve_t)solve;
-    sqp_free_ws = (sqp_free_t)free_ws;
-    sqp_free_ldp = (sqp_free_t)free_ldp;
-  }
+  dk_bind(quadprog, default_settings, setup, update, solve, free_ws, free_ldp);
   return 0;
 }
 
-/* ---- DAQP with a kept workspace: daqp_quadprog less its allocations ----
-
-   As the compiled DiffIK step keeps it (cstep.c's cs_daqp): the first QP sets the workspace
-   up as daqp_quadprog does and keeps it (one per thread and program, with the rest of the
-   solve's work, sqp_work); every later QP first puts it back in the state a fresh
-   allocation leaves (the iterate zero, no proximal directions, no working set, state 0),
-   then forms the LDP with the mask setup_daqp_ldp uses -- the constraint senses included,
-   so the working set a warm start marks in them is activated as daqp_quadprog activates
-   it -- and solves: the same operations on the same data as daqp_quadprog. The QP's
-   structure (n = SQP_NX, m = SQP_M, ms = SQP_NX, equalities by sense, no equality
-   elimination: eq_reduction is off) is the program's. A solve that leaves a part
-   daqp_quadprog would have allocated on the way (equality elimination, branch and bound,
-   hierarchy, AVI, soft weights) drops the workspace: the next QP sets it up again. */
-typedef struct {
-  DAQPWorkspace w;
-  DAQPSettings settings; /* the workspace's settings (this solve's) */
-  c_float *u, *xold;     /* the iterate buffers as allocated (check_unconstrained swaps them) */
-  int ready;
-} sqp_daqp;
-
-#define SQP_DAQP_MASK (DAQP_UPDATE_unconstrained | DAQP_UPDATE_eliminate | DAQP_UPDATE_M \
-                       | DAQP_UPDATE_d | DAQP_UPDATE_sense | DAQP_UPDATE_Rinv | DAQP_UPDATE_v)
-
-static void sqp_daqp_drop(sqp_daqp* p) {
-  if (!p->ready) return;
-  p->w.u = p->w.x = p->u; /* the buffers it allocated, whatever the last solve swapped */
-  p->w.xold = p->xold;
-  p->w.settings = 0;      /* ours: not freed */
-  sqp_free_ws(&p->w);
-  sqp_free_ldp(&p->w);
-  p->ready = 0;
-}
-
-static void sqp_daqp_solve(sqp_daqp* p, DAQPResult* r, DAQPProblem* qp) {
-  DAQPWorkspace* w = &p->w;
-  int i, flag;
-  if (!sqp_setup) { /* no kept workspace: DAQP's own one-shot call */
-    sqp_quadprog(r, qp, &p->settings);
-    return;
-  }
-  if (!p->ready) { /* the first QP: daqp_quadprog's setup, kept */
-    memset(w, 0, sizeof(*w));
-    w->settings = &p->settings;
-    flag = sqp_setup(qp, w, &r->setup_time,
-                     DAQP_UPDATE_unconstrained | DAQP_UPDATE_eliminate);
-    r->exitflag = flag;
-    if (flag < 0) return; /* (setup_daqp_main freed what it allocated) */
-    p->u = w->u;
-    p->xold = w->xold;
-    p->ready = 1;
-  } else { /* as allocate_daqp_workspace and allocate_daqp_ldp leave it */
-    w->settings = &p->settings;
-    w->u = w->x = p->u;
-    w->xold = p->xold;
-    memset(w->u, 0, SQP_NX * sizeof(c_float));
-    memset(w->prox_mask, 0, SQP_NX * sizeof(int));
-    for (i = 0; i < SQP_NX; ++i) w->scaling[i] = 1;
-    w->n_prox = 0;
-    w->state = 0;
-    w->soft_slack = 0;
-    w->outer_iter = 1;
-    w->sing_ind = DAQP_EMPTY_IND; /* reset_daqp_workspace */
-    w->n_active = 0;
-    w->reuse_ind = 0;
-    flag = sqp_update(SQP_DAQP_MASK, w, qp);
-    r->exitflag = flag;
-    if (flag < 0) {
-      sqp_daqp_drop(p);
-      return;
-    }
-  }
-  sqp_wsolve(r, w);
-  if (w->eq || w->bnb || w->hierarchy || w->avi || w->rho_ls || !w->v || !w->Rinv)
-    sqp_daqp_drop(p); /* not the plain dense QP this workspace is kept for */
-}
 
 /* The options, in the order of nlp_sqp.OPTIONS. */
 enum { O_MAX_ITER, O_MIN_ITER, O_TOL_PR, O_TOL_DU, O_MIN_STEP, O_MAX_ITER_LS, O_BETA, O_C1,
@@ -180,7 +88,7 @@ typedef struct {
   int piv[SQP_M], where[SQP_M], ws[SQP_M];
   double blk[SQP_BLK_MAX * SQP_BLK_MAX], vec[SQP_BLK_MAX * SQP_BLK_MAX];
   int sense[SQP_M];
-  sqp_daqp daqp; /* DAQP's workspace, kept from QP to QP and solve to solve */
+  dk_daqp daqp; /* DAQP's workspace, kept from QP to QP and solve to solve */
 } sqp_work;
 
 /* Each thread's sqp_work of this program, kept from solve to solve (freed, DAQP's workspace
@@ -191,7 +99,7 @@ static int sqp_key_ok = 0;
 
 static void sqp_release(void* p) {
   sqp_work* k = (sqp_work*)p;
-  sqp_daqp_drop(&k->daqp);
+  dk_drop(&k->daqp);
   free(k);
 }
 
@@ -482,7 +390,7 @@ int SQP_SOLVE(const double* x0, const double* p, const double* lbx, const double
   double tick = 0.0, t_eval = 0.0, t_hess = 0.0, t_qp = 0.0, t_polish = 0.0;
   memset(st, 0, S_N * sizeof(double));
   memcpy(x_out, x0, SQP_NX * sizeof(double));
-  if (!sqp_quadprog) { st[S_STATUS] = R_NO_QP; return R_NO_QP; }
+  if (!dk_quadprog) { st[S_STATUS] = R_NO_QP; return R_NO_QP; }
   pthread_once(&sqp_once, sqp_make_key);
   if (sqp_key_ok) k = (sqp_work*)pthread_getspecific(sqp_key);
   if (k) { /* this thread's, from its last solve: what a solve reads before it writes */
@@ -496,7 +404,7 @@ int SQP_SOLVE(const double* x0, const double* p, const double* lbx, const double
     if (!k) { st[S_STATUS] = R_NO_MEMORY; return R_NO_MEMORY; }
     if (sqp_key_ok && pthread_setspecific(sqp_key, k) == 0) kept = 1;
   }
-  k->daqp.settings = sqp_daqp_defaults;
+  k->daqp.settings = dk_defaults;
   if (opt[O_QP_TOL] > 0) k->daqp.settings.primal_tol = opt[O_QP_TOL];
   k->daqp.settings.eq_reduction = DAQP_EQ_REDUCTION_OFF;
   memcpy(k->x, x0, SQP_NX * sizeof(double));
@@ -590,7 +498,7 @@ int SQP_SOLVE(const double* x0, const double* p, const double* lbx, const double
     memset(&r, 0, sizeof(r));
     r.x = k->dx;
     r.lam = k->dlam;
-    sqp_daqp_solve(&k->daqp, &r, &qp);
+    dk_solve(&k->daqp, &r, &qp, SQP_NX);
     qp_iter += r.iter;
     t_qp += sqp_now() - tick;
     tick = sqp_now();
@@ -604,7 +512,7 @@ int SQP_SOLVE(const double* x0, const double* p, const double* lbx, const double
       memset(&r, 0, sizeof(r));
       r.x = k->dx;
       r.lam = k->dlam;
-      sqp_daqp_solve(&k->daqp, &r, &qp);
+      dk_solve(&k->daqp, &r, &qp, SQP_NX);
       qp_iter += r.iter;
       cold++;
       if ((r.exitflag != 1 && r.exitflag != 2 && r.exitflag != 4)
@@ -675,7 +583,7 @@ int SQP_SOLVE(const double* x0, const double* p, const double* lbx, const double
   st[S_T_POLISH] = t_polish;
   st[S_QP_EXIT] = st_exit;
   if (!kept) {
-    sqp_daqp_drop(&k->daqp);
+    dk_drop(&k->daqp);
     free(k);
   }
   return status;

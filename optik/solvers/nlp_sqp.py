@@ -79,7 +79,10 @@ STATUS = {0: "Solve_Succeeded", 1: "Maximum_Iterations_Exceeded",
 @functools.cache
 def sqp_c() -> str:
     """The text of ``nlp_sqp.c``, the program-independent C loop (package data)."""
-    return resources.files(__package__).joinpath("nlp_sqp.c").read_text(encoding="utf-8")
+    from .differential.cstep import with_daqp_kept
+
+    return with_daqp_kept(resources.files(__package__).joinpath("nlp_sqp.c").read_text(
+        encoding="utf-8"))
 
 
 def check_options(options: Mapping[str, Any], where: str = "plugin_options") -> dict[str, float]:

@@ -33,109 +33,20 @@
 #define CS_BOX_IW CS_CAT(CS_BOX, _OPTIK_SZ_IW)
 #define CS_BOX_W CS_CAT(CS_BOX, _OPTIK_SZ_W)
 
-typedef void (*cs_quadprog_t)(DAQPResult*, DAQPProblem*, DAQPSettings*);
-typedef void (*cs_settings_t)(DAQPSettings*);
-typedef int (*cs_setup_t)(DAQPProblem*, DAQPWorkspace*, c_float*, int);
-typedef int (*cs_update_t)(int, DAQPWorkspace*, DAQPProblem*);
-typedef void (*cs_wsolve_t)(DAQPResult*, DAQPWorkspace*);
-typedef void (*cs_free_t)(DAQPWorkspace*);
-static cs_quadprog_t cs_quadprog = 0;
-static cs_setup_t cs_setup = 0;
-static cs_update_t cs_update = 0;
-static cs_wsolve_t cs_wsolve = 0;
-static cs_free_t cs_free_ws = 0, cs_free_ldp = 0;
-static DAQPSettings cs_settings;
+/* DAQP with a kept workspace (dk_daqp, dk_solve, dk_drop, dk_bind): the text of
+   optik/build/c/daqp_kept.c, put here by the Python side (cstep.with_daqp_kept). */
+#include "daqp_kept.c"
 
 /* DAQP's entry points (from the library cstep.py compiles from the vendored sources, or the
    daqp module's): daqp_quadprog and daqp_default_settings, then (all or none, else every
    step calls daqp_quadprog) setup_daqp_main, daqp_update_ldp, daqp_solve,
-   free_daqp_workspace and free_daqp_ldp for the persistent workspace (cs_daqp below). */
+   free_daqp_workspace and free_daqp_ldp for the kept workspace (daqp_kept.c). */
 int CS_BIND(void* quadprog, void* default_settings, void* setup, void* update, void* solve,
             void* free_ws, void* free_ldp) {
-  cs_quadprog = (cs_quadprog_t)quadprog;
-  ((cs_settings_t)default_settings)(&cs_settings);
-  if (setup && update && solve && free_ws && free_ldp) {
-    cs_setup = (cs_setup_t)setup;
-    cs_update = (cs_update_t)update;
-    cs_wsolve = (cs_wsolve_t)solve;
-    cs_free_ws = (cs_free_t)free_ws;
-    cs_free_ldp = (cs_free_t)free_ldp;
-  }
+  dk_bind(quadprog, default_settings, setup, update, solve, free_ws, free_ldp);
   return 0;
 }
 
-/* ---- DAQP with a persistent workspace: daqp_quadprog less its allocations ----
-
-   daqp_quadprog sets up a workspace (allocate_daqp_workspace, setup_daqp_ldp), solves and
-   frees it, every call. Here the workspace is set up by the first solve and kept (one per
-   cs_work: one for the single step, one per thread of the batch); every later solve first
-   puts it back in the state a fresh allocation leaves (the iterate zero, no proximal
-   directions, no working set, state 0: nothing of the previous QP is re-used, no warm
-   start), then forms the LDP with the mask setup_daqp_ldp uses and solves it: the same
-   operations on the same data as daqp_quadprog, so the same answer bit for bit (the
-   structure of the QP -- n, m, ms, no soft, binary or equality constraints -- is that of
-   the C step, fixed at compile time). A solve that leaves a part daqp_quadprog would
-   have allocated on the way (equality elimination, branch and bound, hierarchy, AVI) drops
-   the workspace: the next one sets it up again. */
-typedef struct {
-  DAQPWorkspace w;
-  c_float *u, *xold; /* the iterate buffers as allocated (check_unconstrained swaps them) */
-  int ready;
-} cs_daqp;
-
-#define CS_DAQP_MASK (DAQP_UPDATE_unconstrained | DAQP_UPDATE_eliminate | DAQP_UPDATE_M \
-                      | DAQP_UPDATE_d | DAQP_UPDATE_sense | DAQP_UPDATE_Rinv | DAQP_UPDATE_v)
-
-static void cs_daqp_drop(cs_daqp* p) {
-  if (!p->ready) return;
-  p->w.u = p->w.x = p->u; /* the buffers it allocated, whatever the last solve swapped */
-  p->w.xold = p->xold;
-  p->w.settings = 0;      /* ours: not freed */
-  cs_free_ws(&p->w);
-  cs_free_ldp(&p->w);
-  p->ready = 0;
-}
-
-static void cs_daqp_solve(cs_daqp* p, DAQPResult* r, DAQPProblem* qp) {
-  DAQPWorkspace* w = &p->w;
-  int i, flag;
-  if (!cs_setup) { /* no persistent workspace: DAQP's own one-shot call */
-    cs_quadprog(r, qp, &cs_settings);
-    return;
-  }
-  if (!p->ready) { /* the first solve: daqp_quadprog's setup, kept */
-    memset(w, 0, sizeof(*w));
-    w->settings = &cs_settings;
-    flag = cs_setup(qp, w, &r->setup_time, DAQP_UPDATE_unconstrained | DAQP_UPDATE_eliminate);
-    r->exitflag = flag;
-    if (flag < 0) return; /* (setup_daqp_main freed what it allocated) */
-    p->u = w->u;
-    p->xold = w->xold;
-    p->ready = 1;
-  } else { /* as allocate_daqp_workspace and allocate_daqp_ldp leave it */
-    w->u = w->x = p->u;
-    w->xold = p->xold;
-    memset(w->u, 0, CS_N * sizeof(c_float));
-    memset(w->prox_mask, 0, CS_N * sizeof(int));
-    for (i = 0; i < CS_N; ++i) w->scaling[i] = 1;
-    w->n_prox = 0;
-    w->state = 0;
-    w->soft_slack = 0;
-    w->outer_iter = 1;
-    w->sing_ind = DAQP_EMPTY_IND; /* reset_daqp_workspace */
-    w->n_active = 0;
-    w->reuse_ind = 0;
-    flag = cs_update(CS_DAQP_MASK, w, qp);
-    r->exitflag = flag;
-    if (flag < 0) {
-      cs_daqp_drop(p);
-      return;
-    }
-  }
-  cs_wsolve(r, w);
-  if (w->eq || w->bnb || w->hierarchy || w->avi || w->rho_ls || !w->v || !w->Rinv)
-    cs_daqp_drop(p); /* not the plain dense QP this workspace is kept for */
-}
 
 /* Work of one step (the GIL is held: one step at a time). */
 typedef struct cs_work {
@@ -144,7 +55,7 @@ typedef struct cs_work {
   casadi_real H[CS_N * CS_N], c[CS_N], e[CS_NE > 0 ? CS_NE : 1];
   casadi_real bu[CS_N + CS_M], bl[CS_N + CS_M], lam[CS_N + CS_M], x[CS_N];
   int sense[CS_N + CS_M];
-  cs_daqp daqp; /* DAQP's workspace, kept from step to step */
+  dk_daqp daqp; /* DAQP's workspace, kept from step to step */
 } cs_work;
 
 /* The step from evaluated inputs: 0 with the clipped answer in x; 1 when the Python path
@@ -192,7 +103,8 @@ static int cs_solve(const casadi_real** in, casadi_real dt_inv, const casadi_rea
   memset(&r, 0, sizeof(r));
   r.x = k->x;
   r.lam = k->lam;
-  cs_daqp_solve(&k->daqp, &r, &qp);
+  if (!k->daqp.ready) k->daqp.settings = dk_defaults; /* DAQP's defaults: the step's */
+  dk_solve(&k->daqp, &r, &qp, CS_N);
   if (r.exitflag != 1 && r.exitflag != 2) return 1;
   for (i = 0; i < CS_N; ++i) {
     casadi_real v = k->x[i];
@@ -279,7 +191,7 @@ static void* cs_rows(void* arg) {
     if (!j->status[r]) memcpy(j->out + r * CS_N, k->x, sizeof(k->x));
   }
   if (!j->k) {
-    cs_daqp_drop(&k->daqp);
+    dk_drop(&k->daqp);
     free(k);
   }
   return 0;
@@ -366,7 +278,7 @@ static PyObject* CS_STEP_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
 #endif
   (void)self;
   if (nargs != 5 + (CS_NCOL > 0) || !PyList_CheckExact(args[0])
-      || PyList_GET_SIZE(args[0]) != CS_NIN || !PyFloat_CheckExact(args[1]) || !cs_quadprog)
+      || PyList_GET_SIZE(args[0]) != CS_NIN || !PyFloat_CheckExact(args[1]) || !dk_quadprog)
     Py_RETURN_NONE;
   for (i = 0; i < CS_NIN; ++i) {
     in[i] = cs_vector(PyList_GET_ITEM(args[0], i), CS_NUMEL[i]);
@@ -541,7 +453,7 @@ static PyObject* CS_THIN_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
   double dt, acc = 0.0;
   Py_ssize_t i, j, k = 1, nt = 0, nkeep = 0;
   (void)self;
-  if (nargs != 3 || !cs_quadprog || !PyFloat_CheckExact(args[2])) Py_RETURN_NONE;
+  if (nargs != 3 || !dk_quadprog || !PyFloat_CheckExact(args[2])) Py_RETURN_NONE;
   if (!cs_s_cstep && cs_intern()) return NULL;
   dt = PyFloat_AS_DOUBLE(args[2]);
   if (!(dt > 0.0) || !isfinite(dt)) Py_RETURN_NONE;
@@ -692,7 +604,7 @@ static PyObject* CS_BATCH_CALL(PyObject* self, PyObject* const* args, Py_ssize_t
   (void)self;
   if (CS_NCOL || nargs != 9 || !PyList_CheckExact(args[0]) || PyList_GET_SIZE(args[0]) != CS_NIN
       || !PyFloat_CheckExact(args[2]) || !PyLong_CheckExact(args[6])
-      || !PyLong_CheckExact(args[8]) || !cs_quadprog || !PyArray_CheckExact(args[1]))
+      || !PyLong_CheckExact(args[8]) || !dk_quadprog || !PyArray_CheckExact(args[1]))
     Py_RETURN_NONE;
   for (i = 1; i < CS_NIN; ++i) {
     in[i] = cs_vector(PyList_GET_ITEM(args[0], i), CS_NUMEL[i]);

@@ -53,7 +53,24 @@ _daqp: list[Any] = []
 
 def step_c(name: str = "cstep.c") -> str:
     """The C of the step: ``cstep.c`` (and ``cstep_screen.c``, ``cstep_rows.c``), package data."""
-    return resources.files(__package__).joinpath(name).read_text()
+    return with_daqp_kept(resources.files(__package__).joinpath(name).read_text())
+
+
+#: The line of a C file that stands for ``optik/build/c/daqp_kept.c`` (DAQP's kept workspace,
+#: shared by the C step and the compiled SQP loop).
+DAQP_KEPT_LINE = '#include "daqp_kept.c"\n'
+
+
+def with_daqp_kept(text: str) -> str:
+    """``text`` with its ``#include "daqp_kept.c"`` line replaced by that file's text.
+
+    Put in as text, not included by the compiler, so that the library's content-derived
+    name covers it.
+    """
+    if DAQP_KEPT_LINE not in text:
+        return text
+    kept = resources.files("optik.build").joinpath("c/daqp_kept.c").read_text()
+    return text.replace(DAQP_KEPT_LINE, kept, 1)
 
 
 def _vendor_digest() -> str:

@@ -131,7 +131,7 @@ static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real
   memset(&r, 0, sizeof(r));
   r.x = k->x;
   r.lam = cs_col_lam;
-  cs_quadprog(&r, &qp, &cs_settings);
+  dk_quadprog(&r, &qp, &dk_defaults);
   if (r.exitflag != 1 && r.exitflag != 2) return 1;
   for (i = 0; i < CS_N; ++i) {
     casadi_real v = k->x[i];

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import optik
-from optik.geometry import Box, Capsule, Cylinder, Plane, Sphere
+from optik.geometry import Box, Capsule, Cylinder, Mesh, Plane, Sphere
 from optik.solvers import nlp as nlp_method
 from optik.solvers.nlp_collision import MinimumDistance
 
@@ -248,3 +248,163 @@ def test_solve_all_nlp_with_a_scene_keeps_the_free_solutions(robot):
     for s in sols:
         assert s.success
         check_answer(robot, scene, T[0], s, 0.01, self_collision=False)
+
+
+# ------------------------------------------------------- the row in C (the compiled SQP loop)
+def _program(robot, scene, margin, influence, *, compiled=True, self_collision=True):
+    """NLPProblem of the minimum-distance row and a pose target, plugin="sqp", compiled
+    (``compiled=False``: the symbolic row in the generated code, as before the row in C)."""
+    from optik.solvers import nlp_collision
+    from optik.solvers.nlp_problem import NLPProblem
+
+    check = optik.collision.CollisionCheck(robot, scene, self_collision=self_collision,
+                                           margin=margin)
+    mind = MinimumDistance(check, influence=influence)
+    before = nlp_collision.COMPILED_ROW
+    nlp_collision.COMPILED_ROW = compiled
+    try:
+        prob = NLPProblem(robot, [mind], target=np.eye(4), plugin="sqp", codegen=True)
+    finally:
+        nlp_collision.COMPILED_ROW = before
+    return prob, mind
+
+
+def _crate_scene(shift=(0.0, 0.0, 0.0)):
+    """Every primitive kind and a mesh, each moved by ``shift`` [m]."""
+    from .test_collision_ik import _cube
+
+    s = np.asarray(shift, dtype=float)
+    v, f = _cube(0.1)
+    R = optik.spatial.exp_so3([0, 0, 0.3 + s[0]])
+    return optik.Scene([
+        Plane(offset=s[2], allow=["panda_link0", "panda_link1"], name="floor"),
+        Box([0.8, 1.2, 0.05], np.array([0.65, 0.0, 0.175]) + s, name="table"),
+        Box([0.4, 0.3, 0.02], optik.spatial.make_transform(R, np.array([0.5, 0.6, 0.5]) + s),
+            name="board"),
+        Sphere(0.07, center=np.array([0.45, -0.35, 0.55]) + s, name="ball"),
+        Capsule(0.04, 0.6, np.array([-0.35, -0.35, 0.5]) + s, name="pole"),
+        Cylinder(0.05, 0.4, optik.spatial.make_transform(optik.spatial.exp_so3([1.5, 0, 0]),
+                                                         np.array([0.1, -0.6, 0.45]) + s),
+                 name="pipe"),
+        Mesh(vertices=v + np.array([0.3, 0.3, 0.6]), faces=f, name="crate")])
+
+
+@pytest.mark.skipif(optik.build.backend() == "casadi", reason="needs a C compiler")
+def test_the_row_in_c_is_the_symbolic_row_value_and_gradient(robot):
+    """The compiled loop's derivative function (the row from C, pairs culled by bounding
+    balls) equals the symbolic program's (every one of the rows) to 1e-12, at configurations
+    with rows near, inside and beyond the margin's reach, for every kind of obstacle (a mesh
+    among them) and the self pairs; and another scene's values re-use the library."""
+    scene = _crate_scene()
+    prob, mind = _program(robot, scene, 0.01, 0.05)
+    assert prob.evaluation == "c" and prob._sqp.external is not None, prob.c_row_note
+    hook = prob._sqp.external
+    T = robot.fk(np.full(7, 0.3))
+    prob.update([mind], target=T)
+    n = robot.dof
+    rng = np.random.default_rng(7)
+    Q = robot.random_configurations(60, rng=rng)
+    active = penetrating = 0
+    for q in Q:
+        P = np.concatenate([q, prob._p, [100.0]])
+        x = np.concatenate([q, rng.uniform(0, 0.1, 2 * prob.n_g)])  # slacks enter too
+        f, gf, g, J = hook.derivatives(x, P)
+        ref = prob._jac_fg(x, P)
+        assert math.isclose(f, float(ref[0]), rel_tol=1e-13, abs_tol=1e-13)
+        assert np.allclose(gf, np.asarray(ref[1]).ravel(), rtol=0, atol=1e-12)
+        assert np.allclose(g, np.asarray(ref[2]).ravel(), rtol=0, atol=1e-12)
+        assert np.allclose(J, np.asarray(ca_dense(ref[3])), rtol=0, atol=1e-12)
+        d = mind.approx(q)
+        active += bool((d < 0.06).any())
+        penetrating += bool((d < 0.0).any())
+        row = g[-1] - x[n + prob.n_g - 1] + x[-1]  # the row without its slacks
+        assert row >= -1e-15 and (row > 1e-12) == bool((d < 0.06).any())
+    assert active >= 20 and penetrating >= 5  # the samples cover the row's pieces
+    # the obstacles moved, another margin and influence: values only, the same library
+    moved = _crate_scene((0.03, -0.02, 0.01))
+    check2 = optik.collision.CollisionCheck(robot, moved, margin=0.03)
+    mind2 = MinimumDistance(check2, influence=0.02)
+    assert mind2.structure() == mind.structure()
+    prob.update([mind2], target=T)
+    for q in Q[:10]:
+        P = np.concatenate([q, prob._p, [100.0]])
+        x = np.concatenate([q, np.zeros(2 * prob.n_g)])
+        _, _, g, J = hook.derivatives(x, P)
+        ref = prob._jac_fg(x, P)
+        assert np.allclose(g, np.asarray(ref[2]).ravel(), rtol=0, atol=1e-12)
+        assert np.allclose(J, ca_dense(ref[3]), rtol=0, atol=1e-12)
+
+
+def ca_dense(m):
+    import casadi as ca
+
+    return np.asarray(ca.DM(m).full())
+
+
+@pytest.mark.skipif(optik.build.backend() == "casadi", reason="needs a C compiler")
+def test_the_compiled_loop_with_the_row_in_c_takes_the_steps_of_the_symbolic_program(robot):
+    """plugin="sqp" with the row in C against the same compiled loop on the symbolic row's
+    generated code (every ball row evaluated): the same status and iterations and q within
+    1e-9 from every seeded start; every answer that meets the row is collision-free per
+    coal."""
+    scene = small_scene()
+    c_prob, mind = _program(robot, scene, 0.01, 0.01, self_collision=False)
+    s_prob, _ = _program(robot, scene, 0.01, 0.01, compiled=False, self_collision=False)
+    assert c_prob._sqp.external is not None
+    assert s_prob.evaluation == "c" and s_prob._sqp.external is None
+    _, T, S = free_targets(robot, scene, 6, seed=31)
+    met = 0
+    for i in range(len(T)):
+        qc, sc = c_prob.solve(S[i], constraints=[mind], target=T[i])
+        qs, ss = s_prob.solve(S[i], constraints=[mind], target=T[i])
+        assert (sc["return_status"], sc["iter_count"]) == (ss["return_status"],
+                                                           ss["iter_count"])
+        assert np.abs(qc - qs).max() <= 1e-9
+        if sc["violation"] <= 1e-9 and sc["slack"] <= 1e-9:
+            met += 1
+            assert robot.distances(qc, scene, self_collision=False).min_distance >= \
+                0.01 - TOL
+    assert met >= 2
+
+
+@pytest.mark.skipif(optik.build.backend() == "casadi", reason="needs a C compiler")
+def test_solves_with_the_row_in_c_have_no_false_success(robot):
+    """method="nlp", plugin="sqp" on a seeded scene with every primitive kind and self
+    pairs: every claimed success is collision-free per coal (every pair), reaches the target
+    and is within the limits; most targets are solved."""
+    from .test_collision_ik import table_scene
+
+    scene = table_scene()
+    _, T, S = free_targets(robot, scene, 6, seed=47)
+    ok = 0
+    for i in range(len(T)):
+        res = optik.solve(robot, T[i], method="nlp", plugin="sqp", q0=S[i], scene=scene,
+                          margin=0.01, restarts=20)
+        if res.success:
+            ok += 1
+            check_answer(robot, scene, T[i], res, 0.01)
+    assert ok >= 5
+
+
+def test_the_row_in_c_compiles_without_warnings(tmp_path):
+    """nlp_collision.c after a stub of its generated header, -Wall -Wextra -Werror."""
+    import subprocess
+
+    from optik.solvers.nlp_collision import compiled_row_c
+
+    cc = optik.build.compiler()
+    if cc is None:
+        pytest.skip("no C compiler")
+    stub = "\n".join([
+        "typedef double casadi_real;", "typedef long long int casadi_int;",
+        "#define COLNLP_N 7", "#define COLNLP_NG 7", "#define COLNLP_ROW 6",
+        "#define COLNLP_PAR 7", "#define COLNLP_COL 9", "#define COLNLP_FG stub_fg",
+        "#define COLNLP_JAC stub_jac", "#define COLNLP_EXT_FG stub_col_fg",
+        "#define COLNLP_EXT_JAC stub_col_jac", "#define COLNLP_BIND stub_col_bind", ""])
+    unit = tmp_path / "nlp_collision_unit.c"
+    unit.write_text(stub + compiled_row_c())
+    proc = subprocess.run([cc, "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-c", str(unit),
+                           "-o", str(tmp_path / "row.o")], capture_output=True, text=True,
+                          check=False)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    assert proc.stderr == ""

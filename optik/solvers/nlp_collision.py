@@ -23,6 +23,16 @@ each primitive obstacle's pose and size -- are parameters of the program
 (:meth:`MinimumDistance.parameters`), so another margin or a scene whose objects moved
 re-solves the same program (a mesh obstacle's covering balls are part of the structure).
 
+In the compiled SQP loop (``plugin="sqp"``) the row's value and gradient are not CasADi
+code: the generated functions leave the row's value out and ``nlp_collision.c`` adds it
+(:class:`CompiledRow`), from the ball rows of the collision library of ``method="lm"``
+(:mod:`optik.solvers.lm.collision`) below ``margin + influence``, each pair culled by its
+links' bounding balls -- a row beyond that adds nothing to the sum or its gradient, and a
+culled pair's bound is a lower bound of its rows, so the value is the sum over every row
+(to rounding), at the cost of the rows near the margin instead of all of them. The rows'
+layout (:func:`~optik.solvers.lm.collision.pack_rows`, with the obstacles' poses) is part
+of the parameters, so that a moved obstacle still re-solves the same library.
+
 The row is what the solver sees; what success means is decided on the given geometry:
 :meth:`MinimumDistance.violation` is ``max(0, margin - exact minimum distance)`` (coal), and
 :func:`optik.solvers.collision.judge` gives the verdict.
@@ -30,22 +40,28 @@ The row is what the solver sees; what success means is decided on the given geom
 
 from __future__ import annotations
 
+import ctypes
+import functools
 import hashlib
 import math
+from importlib import resources
 from typing import Any
 
 import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..build import BuildError, Library
 from ..collision import ApproximateDistances, CollisionCheck
 from ..collision.sdf import sphere_pair_distances
 from ..constraints import Constraint
 from ..exceptions import GeometryError
 from ..geometry import Box, Capsule, Cylinder, Mesh, Plane, Shape, Sphere
 from ..robot import Robot
+from .lm.collision import PackedRows, pack_rows
 
-__all__ = ["DEFAULT_INFLUENCE", "MinimumDistance"]
+__all__ = ["COMPILED_ROW", "DEFAULT_INFLUENCE", "CompiledRow", "MinimumDistance",
+           "compiled_row_c"]
 
 FArr = NDArray[np.float64]
 Sym = Any
@@ -53,6 +69,15 @@ Sym = Any
 DEFAULT_INFLUENCE = 0.01
 #: Parameters per primitive obstacle: its rotation (9, column-major), position (3), sizes (3).
 _OBJ_PARAMS = 15
+#: Whether the compiled SQP loop evaluates the row in C (:class:`CompiledRow`); ``False``: the
+#: generated code of the whole symbolic row, as before (for comparisons).
+COMPILED_ROW = True
+
+
+@functools.cache
+def compiled_row_c() -> str:
+    """The text of ``nlp_collision.c`` (package data)."""
+    return resources.files(__package__).joinpath("nlp_collision.c").read_text(encoding="utf-8")
 
 
 def _digest(*parts: Any) -> str:
@@ -100,8 +125,12 @@ class MinimumDistance(Constraint):
         scene = check.scene
         self._objects: list[Shape] = list(scene) if scene is not None else []
         self._prims = [i for i, o in enumerate(self._objects) if not isinstance(o, Mesh)]
-        self.n_params = 2 + _OBJ_PARAMS * len(self._prims)
+        #: The rows in ``collision.c``'s layout (every pair, none set apart as rigid), read
+        #: by :class:`CompiledRow` from the parameters.
+        self.packed: PackedRows = pack_rows(self.approx)
+        self.n_params = 2 + _OBJ_PARAMS * len(self._prims) + len(self.packed.data)
         self._structure: tuple | None = None
+        self._params: FArr | None = None
 
     # ---------------------------------------------------------------- structure and values
     def structure(self) -> tuple:
@@ -128,13 +157,26 @@ class MinimumDistance(Constraint):
         return ("MinimumDistance", ad.pairs, rows, ad.smoothing, tuple(kinds))
 
     def parameters(self) -> FArr:
-        """``[margin, 1 / influence]``, then per primitive obstacle its pose and sizes."""
-        out = [self.check.margin, 1.0 / self.influence]
-        for i in self._prims:
-            o = self._objects[i]
-            T = o._pose
-            out += [*T[:3, :3].flatten(order="F"), *T[:3, 3], *_sizes(o)]
-        return np.asarray(out, dtype=float)
+        """``[margin, 1 / influence]``, per primitive obstacle its pose and sizes, the rows.
+
+        The rows: :attr:`packed` (what :class:`CompiledRow` reads). Made once per instance.
+        """
+        if self._params is None:
+            out = [self.check.margin, 1.0 / self.influence]
+            for i in self._prims:
+                o = self._objects[i]
+                T = o._pose
+                out += [*T[:3, :3].flatten(order="F"), *T[:3, 3], *_sizes(o)]
+            self._params = np.concatenate([np.asarray(out, dtype=float), self.packed.data])
+        return self._params
+
+    def compiled_row(self, robot: Robot, *, row: int, par: int, ng: int) -> CompiledRow:
+        """The row in C for the compiled SQP loop (see :class:`CompiledRow`).
+
+        Raises:
+            BuildError: No collision library (no compiler), or one of other balls.
+        """
+        return CompiledRow(self, robot, row=row, par=par, ng=ng)
 
     def bounds(self) -> tuple[FArr, FArr]:
         """``(-inf, 1/2)``: the penalty sum at most that of one row at the margin."""
@@ -189,6 +231,88 @@ class MinimumDistance(Constraint):
     def __repr__(self) -> str:
         return (f"MinimumDistance({self.check!r}, influence={self.influence:g}, "
                 f"{len(self.approx)} ball rows)")
+
+
+class CompiledRow:
+    """The minimum-distance row of one program in C, for the compiled SQP loop.
+
+    :class:`~optik.solvers.nlp_sqp.CompiledSQP` is built from the program with this row's
+    value left out (0, plus its elastic slacks); :meth:`source` wraps the generated ``(f,
+    g)`` and derivative functions with ``nlp_collision.c``, which adds the row's value and
+    gradient from the collision library's ``active`` entry point
+    (:meth:`optik.solvers.lm.collision.CollisionIK.active_rows`: the ball rows below
+    ``margin + influence`` and their gradients, pairs culled by bounding balls), bound by
+    :meth:`bind`. The library is that of ``method="lm"`` for the robot's tip (built once per
+    robot, shared with the default solve with ``scene=``).
+
+    Args:
+        constraint: The row.
+        robot: The robot of the program.
+        row: Its index in the program's rows ``g``.
+        par: Where its parameters start in the program's parameter vector.
+        ng: The program's number of rows.
+
+    Raises:
+        BuildError: No collision library (no compiler), or one of other balls.
+    """
+
+    def __init__(self, constraint: MinimumDistance, robot: Robot, *, row: int, par: int,
+                 ng: int) -> None:
+        from .lm.collision import collision_ik
+
+        solver = collision_ik(robot)
+        if solver.spheres is not constraint.approx.spheres:
+            raise BuildError("the collision library has other balls than the program's row")
+        self.solver = solver
+        self.row, self.par, self.ng, self.n = int(row), int(par), int(ng), robot.dof
+        self.col = self.par + 2 + _OBJ_PARAMS * len(constraint._prims)
+        self._active = ctypes.cast(solver._active_fn, ctypes.c_void_p).value
+
+    def source(self, prefix: str, fg: ca.Function, jac: ca.Function
+               ) -> tuple[str, tuple[str, str]]:
+        """The C of the wrapped ``fg`` and ``jac`` (after their prototypes) and their names."""
+        names = (f"{prefix}_col_fg", f"{prefix}_col_jac")
+        self._jac = (names[1], jac.sz_arg(), jac.sz_res(), jac.sz_iw(), jac.sz_w(),
+                     jac.size1_in(0), jac.size1_out(2))
+        head = "\n".join([
+            f"/* ---- the minimum-distance row in C; collision library "
+            f"{self.solver.library.path.name} ---- */",
+            f"#define COLNLP_N {self.n}", f"#define COLNLP_NG {self.ng}",
+            f"#define COLNLP_ROW {self.row}", f"#define COLNLP_PAR {self.par}",
+            f"#define COLNLP_COL {self.col}", f"#define COLNLP_FG {fg.name()}",
+            f"#define COLNLP_JAC {jac.name()}", f"#define COLNLP_EXT_FG {names[0]}",
+            f"#define COLNLP_EXT_JAC {names[1]}", f"#define COLNLP_BIND {prefix}_col_bind",
+            ""])
+        return "\n" + head + compiled_row_c(), names
+
+    def bind(self, lib: Library, prefix: str) -> None:
+        """Point the loaded library at the collision library's rows."""
+        lib.symbol(f"{prefix}_col_bind", ctypes.c_int, [ctypes.c_void_p])(self._active)
+        self.library = lib
+
+    def derivatives(self, x: ArrayLike, p: ArrayLike) -> tuple[float, FArr, FArr, FArr]:
+        """What the loop's derivative function computes at ``(x, p)``, for comparisons.
+
+        Returns:
+            ``(f, grad f (nx,), g (ng,), dg/dx (ng, nx))`` of the program (every row; the
+            minimum-distance row from C).
+
+        Raises:
+            BuildError: The function failed (a bad ``p``).
+        """
+        name, n_arg, n_res, n_iw, n_w, nx, ng = self._jac
+        fn = self.library.symbol(name, ctypes.c_int, [ctypes.c_void_p] * 4 + [ctypes.c_int])
+        xa = np.ascontiguousarray(x, dtype=float)
+        pa = np.ascontiguousarray(p, dtype=float)
+        f, gf, g, J = np.zeros(1), np.zeros(nx), np.zeros(ng), np.zeros(ng * nx)
+        arg = (ctypes.c_void_p * max(1, n_arg))(xa.ctypes.data, pa.ctypes.data)
+        res = (ctypes.c_void_p * max(1, n_res))(f.ctypes.data, gf.ctypes.data, g.ctypes.data,
+                                                J.ctypes.data)
+        iw = np.zeros(max(1, n_iw), dtype=np.int64)
+        w = np.zeros(max(1, n_w))
+        if fn(arg, res, iw.ctypes.data, w.ctypes.data, 0):
+            raise BuildError(f"{name} failed")
+        return float(f[0]), gf, g, J.reshape(nx, ng).T
 
 
 def _mesh_balls(ad: ApproximateDistances, oi: int) -> tuple[FArr, FArr]:

@@ -537,6 +537,11 @@ class NLPProblem:
             else np.zeros(0)
         self._deadline: float | None = None
         self.compile_note = ""
+        #: Why the minimum-distance row is not evaluated in C by the compiled loop ("": it
+        #: is, or there is none; see nlp_collision.CompiledRow).
+        self.c_row_note = ""
+        self._nlp_c_row: dict[str, Any] | None = None
+        self._c_row = (0, 0)
         # a user's own iteration callback stays; else the budget is checked per iteration
         self._stopper: _Deadline | None = None
         if stoppable and "iteration_callback" not in self.options:
@@ -606,9 +611,11 @@ class NLPProblem:
         q_ref = ca.SX.sym("q_ref", n)
         ps, gs, self._slices = [q_ref], [], []
         k = 0
+        offsets = []  # where each constraint's parameters start in P
         for c in self.constraints:
             p = ca.SX.sym(f"p{len(ps)}", c.n_params)
             e = c.expression(robot, q, p)
+            offsets.append(sum(int(v.numel()) for v in ps))
             ps.append(p)
             gs.append(e.g)
             self._slices.append((k, k + e.g.numel()))
@@ -619,40 +626,99 @@ class NLPProblem:
         ps.append(rho)
         P = ca.vertcat(*ps)
         G = ca.vertcat(*gs) if gs else ca.SX(0, 1)
+        # the compiled loop's program when a row is evaluated in C (the minimum-distance
+        # row, nlp_collision.CompiledRow): that row's value left out of the generated code
+        crow = self._c_row_index()
+        G0 = None
+        if crow is not None:
+            gs0 = list(gs)
+            gs0[crow] = ca.SX.zeros(gs[crow].shape)
+            G0 = ca.vertcat(*gs0)
+            self._c_row = (crow, offsets[crow])
         # one graph for the objective and the rows: the frames' kinematics that many
         # constraints and terms repeat is evaluated once (and so are its derivatives)
+        f_plain = f
         f, G = ca.cse([f, G])
         self.n_g, self.n_p = int(G.numel()), int(P.numel())
         self._structure = tuple(c.structure() for c in self.constraints)
         # the rows alone (to start the elastic slacks): on the VM, compiled with the program
         self._g = CompiledFunction(named_function("optik_nlp_g", [q, P], [G]),
                                    compile=False)
-        x = q
-        if self.elastic and self.n_g:
-            # l1 elastic rows: g(q) + s+ - s- within the bounds, s+- >= 0, penalty * sum(s):
-            # every linearised subproblem is feasible, and s = 0 at a solution once the
-            # penalty exceeds the multipliers (an exact penalty).
-            sp, sn = ca.SX.sym("s_plus", self.n_g), ca.SX.sym("s_minus", self.n_g)
-            x = ca.vertcat(q, sp, sn)
-            # plus a curvature: the slacks' QP block well-conditioned (the penalty stays exact)
-            # with a target, the user's constraints weigh CONSTRAINT_PRIORITY times its rows:
-            # a target the constraints keep out of reach is missed, the constraints are not
-            # (with the curvature, equal weights would split the gap between the two)
-            w = np.ones(self.n_g)
-            if self._has_target:
-                w[self._slices[0][1]:] = CONSTRAINT_PRIORITY
-            wd = ca.DM(w)
-            f = f + rho * (ca.dot(wd, sp + sn) + (0.5 * SLACK_CURVATURE) * (
-                ca.dot(wd, sp * sp + sn * sn)))
-            G = G + sp - sn
+        x, f, G = self._elastic(q, rho, f, G)
         self._hess_lag = self._hessian(x, P, f, G)
         self._jac_fg = self._jacobian(x, P, f, G)
+        if G0 is not None:
+            x0, f0, G0 = self._elastic(q, rho, *ca.cse([f_plain, G0]))
+            self._nlp_c_row = {"x": x0, "p": P, "f": f0, "g": G0,
+                               "hess_lag": self._hessian(x0, P, f0, G0),
+                               "jac_fg": self._jacobian(x0, P, f0, G0)}
         self._make_solver({"x": x, "p": P, "f": f, "g": G})
         nx = int(x.numel())
         self._lbx = np.concatenate([robot.lower, np.zeros(nx - n)])
         self._ubx = np.concatenate([robot.upper, np.full(nx - n, math.inf)])
         self._values(self.constraints)
         self.builds += 1
+
+    def _elastic(self, q: ca.SX, rho: ca.SX, f: ca.SX, G: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+        """The decision variables, the objective and the rows with the elastic slacks."""
+        if not (self.elastic and self.n_g):
+            return q, f, G
+        # l1 elastic rows: g(q) + s+ - s- within the bounds, s+- >= 0, penalty * sum(s):
+        # every linearised subproblem is feasible, and s = 0 at a solution once the
+        # penalty exceeds the multipliers (an exact penalty).
+        sp, sn = ca.SX.sym("s_plus", self.n_g), ca.SX.sym("s_minus", self.n_g)
+        x = ca.vertcat(q, sp, sn)
+        # plus a curvature: the slacks' QP block well-conditioned (the penalty stays exact)
+        # with a target, the user's constraints weigh CONSTRAINT_PRIORITY times its rows:
+        # a target the constraints keep out of reach is missed, the constraints are not
+        # (with the curvature, equal weights would split the gap between the two)
+        w = np.ones(self.n_g)
+        if self._has_target:
+            w[self._slices[0][1]:] = CONSTRAINT_PRIORITY
+        wd = ca.DM(w)
+        f = f + rho * (ca.dot(wd, sp + sn) + (0.5 * SLACK_CURVATURE) * (
+            ca.dot(wd, sp * sp + sn * sn)))
+        return x, f, G + sp - sn
+
+    def _c_row_index(self) -> int | None:
+        """The constraint the compiled loop evaluates in C, or ``None``.
+
+        With ``plugin="sqp"`` and :data:`optik.solvers.nlp_collision.COMPILED_ROW`: the one
+        constraint of one row that has a ``compiled_row`` (the minimum-distance row); none
+        when there are several.
+        """
+        from . import nlp_collision
+
+        if self.plugin != "sqp" or not nlp_collision.COMPILED_ROW:
+            return None
+        found = [i for i, c in enumerate(self.constraints)
+                 if callable(getattr(c, "compiled_row", None))]
+        if len(found) != 1:
+            return None
+        a, b = self._slices[found[0]]
+        return found[0] if b - a == 1 else None
+
+    def _compiled_sqp(self) -> CompiledSQP:
+        """The sqp plugin's compiled loop: with the row in C where there is one, else plain.
+
+        Raises:
+            BuildError: The loop does not compile.
+        """
+        nlp = self._nlp
+        assert nlp is not None
+        c_row = getattr(self, "_nlp_c_row", None)
+        if c_row is not None:
+            i, par = self._c_row
+            try:
+                hook = self.constraints[i].compiled_row(self.robot, row=self._slices[i][0],
+                                                        par=par, ng=self.n_g)
+                return CompiledSQP(c_row["x"], c_row["p"], c_row["f"], c_row["g"],
+                                   hess_lag=c_row["hess_lag"], jac_fg=c_row["jac_fg"],
+                                   flags=_NLP_FLAGS, external=hook)
+            except BuildError as exc:  # the symbolic row, compiled
+                self.c_row_note = f"the row in C did not build: {_last_line(exc)}"
+        return CompiledSQP(nlp["x"], nlp["p"], nlp["f"], nlp["g"], hess_lag=self._hess_lag,
+                           jac_fg=self._jac_fg, flags=_NLP_FLAGS)
 
     def _hessian(self, x: ca.SX, P: ca.SX, f: ca.SX, G: ca.SX) -> ca.Function | None:
         """The Hessian of the Lagrangian without the rows of constraints that ask for it.
@@ -814,10 +880,7 @@ class NLPProblem:
             # derivative functions the plugin evaluates
             lib: Any
             if self._nlp is not None:  # the sqp plugin: the whole loop in C
-                nlp = self._nlp
-                lib = CompiledSQP(nlp["x"], nlp["p"], nlp["f"], nlp["g"],
-                                  hess_lag=self._hess_lag, jac_fg=self._jac_fg,
-                                  flags=_NLP_FLAGS)
+                lib = self._compiled_sqp()
             else:
                 fs = [vm.oracle(), *(vm.get_function(name) for name in vm.get_function())]
                 lib = str(compile_functions(fs, name="optik_nlp", flags=_NLP_FLAGS))

@@ -129,10 +129,12 @@ def _blocks(H: ca.SX) -> tuple[list[int], list[int]]:
 
 
 def _header(prefix: str, fg: ca.Function, jac: ca.Function, hess: ca.Function, nx: int,
-            ng: int, npar: int, blocks: tuple[list[int], list[int]]) -> str:
+            ng: int, npar: int, blocks: tuple[list[int], list[int]],
+            entries: tuple[str, str] | None = None) -> str:
     off, idx = blocks
     sizes = max(off[i + 1] - off[i] for i in range(len(off) - 1)) if len(off) > 1 else 1
     fs = (fg.name(), jac.name(), hess.name())
+    called = entries or fs[:2]  # the loop's (f, g) and derivative functions
 
     def most(what: str) -> str:
         return _max([f"{n}_SZ_{what}" for n in fs])
@@ -140,7 +142,8 @@ def _header(prefix: str, fg: ca.Function, jac: ca.Function, hess: ca.Function, n
     lines = [f"/* ---- optik compiled SQP {prefix}: generated header ---- */",
              '#include "api.h"',
              f"#define SQP_NX {nx}", f"#define SQP_NG {ng}", f"#define SQP_NP {npar}",
-             f"#define SQP_FG {fs[0]}", f"#define SQP_JAC {fs[1]}", f"#define SQP_HESS {fs[2]}",
+             f"#define SQP_FG {called[0]}", f"#define SQP_JAC {called[1]}",
+             f"#define SQP_HESS {fs[2]}",
              f"#define SQP_SZ_ARG {most('ARG')}", f"#define SQP_SZ_RES {most('RES')}",
              f"#define SQP_SZ_IW {most('IW')}", f"#define SQP_SZ_W {most('W')}",
              f"#define SQP_NBLK {len(off) - 1}", f"#define SQP_BLK_MAX {max(1, sizes)}",
@@ -171,6 +174,12 @@ class CompiledSQP:
             derivatives (``sqpmethod``'s ``jac_fg``: the problem's own, e.g. a large row's
             gradient by a reverse sweep), or ``None`` for CasADi's ``jacobian`` of ``g``.
         flags: Extra compiler flags of the library.
+        external: Rows whose values the generated functions leave out and hand-written C
+            adds (:class:`optik.solvers.nlp_collision.CompiledRow`, the minimum-distance
+            row): its ``source(prefix, fg, jac)`` (the generated functions) gives the C of
+            the two functions the loop calls instead of them and their names,
+            ``bind(library, prefix)``
+            is called once the library is loaded; ``None``: the generated functions alone.
 
     Raises:
         BuildError: No compiler, a compile error, or no DAQP to bind.
@@ -178,7 +187,7 @@ class CompiledSQP:
 
     def __init__(self, x: ca.SX, p: ca.SX, f: ca.SX, g: ca.SX, *,
                  hess_lag: ca.Function | None = None, jac_fg: ca.Function | None = None,
-                 flags: tuple[str, ...] = ()) -> None:
+                 flags: tuple[str, ...] = (), external: Any = None) -> None:
         from .differential.cstep import _entry_points, _include_flag, daqp_library
 
         self.nx, self.ng, self.np = int(x.numel()), int(g.numel()), int(p.numel())
@@ -199,10 +208,15 @@ class CompiledSQP:
         hess = named_function("optik_sqp_hess", [x, p, lam_f, lam_g], [ca.densify(H)],
                               ["x", "p", "lam_f", "lam_g"], ["H"], cse)
         prefix = f"{hess.name()}_{jac.name()}"[:120]
-        header = _header(prefix, fg, jac, hess, self.nx, self.ng, self.np, blocks)
+        ext_c, entries = ("", None) if external is None else \
+            external.source(prefix, fg, jac)
+        header = _header(prefix, fg, jac, hess, self.nx, self.ng, self.np, blocks, entries)
         daqp = daqp_library()
-        lib = build([fg, jac, hess], extra_c=header + sqp_c(), name="nlp_sqp",
+        lib = build([fg, jac, hess], extra_c=header + ext_c + sqp_c(), name="nlp_sqp",
                     flags=[_include_flag(), *flags], backend="ctypes")
+        if external is not None:
+            external.bind(lib, prefix)
+        self.external = external
         ptr = ctypes.c_void_p
         bind = lib.symbol(f"{prefix}_bind", ctypes.c_int, [ptr] * 7)
         bind(*_entry_points(daqp))  # DAQP's one-shot call and those of the kept workspace

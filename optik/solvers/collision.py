@@ -35,6 +35,7 @@ refusing it.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Collection, Mapping
 from typing import Any, cast
 
@@ -43,6 +44,7 @@ from numpy.typing import ArrayLike
 from ..collision import Clearance, CollisionCheck
 from ..collision.check import as_scene
 from ..exceptions import InvalidOptionError
+from ..geometry import Box
 from ..robot import Robot
 from . import options as op
 from . import registry
@@ -188,7 +190,8 @@ def judge(res: IKResult, check: CollisionCheck, *, reached: bool, colliding: int
 
 
 def fixed_clearance(check: CollisionCheck, target: ArrayLike, frame: str | None,
-                    fixed: Collection[str]) -> tuple[float, tuple[str, str]] | None:
+                    fixed: Collection[str], *, below: float | None = None
+                    ) -> tuple[float, tuple[str, str]] | None:
     """The exact clearance, at every solution of a pose target, of the links it fixes.
 
     A link that does not move, or moves rigidly with ``frame``, is at the same pose at every
@@ -196,44 +199,115 @@ def fixed_clearance(check: CollisionCheck, target: ArrayLike, frame: str | None,
     object is then known before any solve (coal, on the given geometry). Below the margin,
     every solution collides.
 
+    Shape pairs are pruned by bounding balls (a pair whose bound cannot beat the closest one
+    found is not computed), so that a hand far from everything costs few coal queries.
+
     Args:
         check: The requirement.
         target: (4, 4) pose of ``frame`` [m].
         frame: The target frame (``None``: the tip).
         fixed: The links whose pose every solution fixes (:func:`~.lm.collision.rigid_links`).
+        below: Only pairs closer than this matter [m]: those whose bound is at least
+            ``below`` are not computed (``None``: every pair may be the closest).
 
     Returns:
-        ``(distance [m], (link, object))`` of the closest such pair, or ``None`` (no scene,
-        or no fixed link with shapes).
+        ``(distance [m], (link, object))`` of the closest such pair (with ``below``: of the
+        pairs closer than ``below``), or ``None`` (no scene, no fixed link with shapes, or
+        none closer than ``below``).
     """
     import coal
     import numpy as np
 
+    from ..collision.model import _scene_bounds
+
     scene = check.scene
     if scene is None or not fixed:
         return None
-    robot = cast(Robot, check.robot)  # the CollisionCheck of an optik.Robot
+    shapes, H, still, radii = _fixed_poses(check, frame, fixed)
+    if not shapes:
+        return None
     Td = np.asarray(target, dtype=float)
-    q1, q2 = robot.random_configurations(2, rng=0)
-    inv = np.linalg.inv(robot.fk(q1, frame))
+    # every shape's bounding-ball centre in the base frame (a still link's is where it is)
+    Cw = np.where(still[:, None], H[:, :3], H @ Td[:3, :3].T + Td[:3, 3])
+    oc, orad, onrm, ooff, isplane = _scene_bounds(scene)
+    # per shape and object a lower bound of the distance (<= max(d, 0)): the shape's
+    # bounding ball against the object's, against a half-space or a box exactly
+    diff = Cw[:, None, :] - oc[None, :, :]
+    lbs = np.where(isplane[None, :], Cw @ onrm.T - ooff[None, :],
+                   np.sqrt((diff * diff).sum(axis=2)) - orad[None, :]) - radii[:, None]
+    objects = list(scene)
+    boxes = [i for i, o in enumerate(objects) if isinstance(o, Box)]
+    if boxes:  # the distance from the ball's centre to the box (0 inside)
+        R = np.stack([objects[i]._pose[:3, :3] for i in boxes])
+        t = np.stack([objects[i]._pose[:3, 3] for i in boxes])
+        h = np.stack([0.5 * objects[i]._size for i in boxes])
+        local = np.einsum("kbj,bji->kbi", Cw[:, None, :] - t[None], R)
+        out = np.maximum(np.abs(local) - h[None], 0.0)
+        lbs[:, boxes] = np.sqrt((out * out).sum(axis=2)) - radii[:, None]
+    allowed = np.array([[link in o.allow for o in objects] for link, *_ in shapes],
+                       dtype=bool).reshape(lbs.shape)
+    cut = math.inf if below is None else float(below)
+    order = np.argsort(np.where(allowed, math.inf, lbs), axis=None, kind="stable")
     req, res = coal.DistanceRequest(), coal.DistanceResult()
     Tobj = scene.coal_transforms()
     best: tuple[float, tuple[str, str]] | None = None
-    for g in check.collision:
-        if g.link not in fixed:
-            continue
-        T1 = robot.fk(q1, g.frame)
-        still = np.allclose(T1, robot.fk(q2, g.frame), atol=1e-9, rtol=0)
-        Tw = (T1 if still else Td @ inv @ T1) @ g.offset
-        for shp in g.shapes:
-            P = Tw @ shp._pose
-            Ts = coal.Transform3s(P[:3, :3].copy(), P[:3, 3].copy())
-            for i, obj in enumerate(scene):
-                if g.link in obj.allow:
-                    continue
-                res.clear()
-                d = float(coal.distance(shp.coal_geometry(), Ts, obj.coal_geometry(),
-                                        Tobj[i], req, res))
-                if best is None or d < best[0]:
-                    best = (d, (g.link, obj.name or ""))
+    m = len(objects)
+    flat = lbs.ravel().tolist()
+    ok = (~allowed).ravel().tolist()
+    for k in order.tolist():
+        lb = flat[k]
+        if not ok[k] or (lb > 0 and lb >= min(cut, best[0] if best else cut)):
+            break  # in order of the bounds: no later pair can be closer (or below the cut)
+        a, i = divmod(k, m)
+        link, is_still, Trel, shp = shapes[a]
+        P = Trel if is_still else Td @ Trel
+        res.clear()
+        d = float(coal.distance(shp.coal_geometry(), coal.Transform3s(P[:3, :3].copy(),
+                                                                       P[:3, 3].copy()),
+                                objects[i].coal_geometry(), Tobj[i], req, res))
+        if d < cut and (best is None or d < best[0]):
+            best = (d, (link, objects[i].name or ""))
     return best
+
+
+def _fixed_poses(check: CollisionCheck, frame: str | None, fixed: Collection[str]
+                 ) -> tuple[list[tuple[str, bool, Any, Any]], Any, Any, Any]:
+    """The shapes of the fixed links, for :func:`fixed_clearance`.
+
+    Returns:
+        ``(shapes, H, still, radii)``: per shape its link, whether the link is still, its
+        pose (in the base frame if still, else relative to ``frame``) and the shape; (k, 3)
+        the centres of their bounding balls in the same frames; (k,) the still
+        flags; (k,) the balls' radii. Cached per robot, frame and fixed links, for the
+        robot's current collision model.
+    """
+    import numpy as np
+
+    robot = cast(Robot, check.robot)  # the CollisionCheck of an optik.Robot
+    rc = check.collision
+    model = rc.spheres()  # a new object whenever the collision geometry changes
+
+    def make() -> tuple[Any, tuple[list[tuple[str, bool, Any, Any]], Any, Any, Any]]:
+        q1, q2 = robot.random_configurations(2, rng=0)
+        inv = np.linalg.inv(robot.fk(q1, frame))
+        shapes, H, radii = [], [], []
+        for g in rc:
+            if g.link not in fixed:
+                continue
+            T1 = robot.fk(q1, g.frame)
+            still = bool(np.allclose(T1, robot.fk(q2, g.frame), atol=1e-9, rtol=0))
+            Tg = (T1 if still else inv @ T1) @ g.offset
+            for shp in g.shapes:
+                Trel = Tg @ shp._pose
+                c, r = shp._bound()
+                shapes.append((g.link, still, Trel, shp))
+                H.append(Trel[:3, :3] @ c + Trel[:3, 3])
+                radii.append(r)
+        out = (shapes, np.array(H, dtype=float).reshape(-1, 3),
+               np.array([s[1] for s in shapes], dtype=bool), np.array(radii, dtype=float))
+        return model, out  # the model kept alive with its entry: its id is not reused
+
+    key = ("fixed_clearance_poses", frame, frozenset(fixed), id(model))
+    got_model, poses = robot.cached(key, make)
+    assert got_model is model
+    return poses

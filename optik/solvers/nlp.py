@@ -404,7 +404,8 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
                 colliding += 1
                 res.info["collides"] = True
         if mind is not None and keep_all:
-            judge(res, mind.check, reached=_reached(robot, res, user_cons, opts))
+            judge(res, mind.check, reached=_reached(robot, res, user_cons, opts),
+                  clearance=mind.clearance(robot, res.q))
         run_phases["recheck"] = res.info.pop("_recheck") + (
             time.thread_time() - res.info.pop("_packaged"))
         run_phases["package"] = time.thread_time() - tc - run_phases["recheck"]
@@ -451,7 +452,7 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
     if mind is not None and kind == "pose" and tgt is not None:
         # the links a pose target fixes: their clearance is known before any solve
         proof = fixed_clearance(mind.check, tgt, opts["frame"],
-                                _rigid(robot, opts["frame"], kind))
+                                _rigid(robot, opts["frame"], kind), below=mind.check.margin)
         if proof is not None and proof[0] >= mind.check.margin - TOLERANCE:
             proof = None
         if proof is not None:
@@ -470,7 +471,7 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
         tj = time.thread_time()
         judge(best, mind.check, reached=_reached(robot, best, user_cons, opts),
               colliding=colliding, fixed=_rigid(robot, opts["frame"], kind),
-              info={"influence": mind.influence})
+              info={"influence": mind.influence}, clearance=mind.clearance(robot, best.q))
         if proof is not None and not best.success:
             d, (link, obj) = proof
             best.status = Status.INFEASIBLE

@@ -44,6 +44,7 @@ import ctypes
 import functools
 import hashlib
 import math
+import threading
 from importlib import resources
 from typing import Any
 
@@ -52,7 +53,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..build import BuildError, Library
-from ..collision import ApproximateDistances, CollisionCheck
+from ..collision import ApproximateDistances, Clearance, CollisionCheck
 from ..collision.sdf import sphere_pair_distances
 from ..constraints import Constraint
 from ..exceptions import GeometryError
@@ -131,6 +132,9 @@ class MinimumDistance(Constraint):
         self.n_params = 2 + _OBJ_PARAMS * len(self._prims) + len(self.packed.data)
         self._structure: tuple | None = None
         self._params: FArr | None = None
+        #: The last clearance computed (:meth:`clearance`) and its configuration.
+        self.last: Clearance | None = None
+        self._last_q: FArr | None = None
 
     # ---------------------------------------------------------------- structure and values
     def structure(self) -> tuple:
@@ -224,9 +228,36 @@ class MinimumDistance(Constraint):
 
     def violation(self, robot: Robot, q: ArrayLike) -> float:
         """``max(0, margin - d)`` [m], ``d`` the exact minimum distance (coal, given geometry)."""
-        clr = self.check.verify(self._q(robot, q))
-        self.last = clr
+        clr = self.clearance(robot, q)
         return 0.0 if clr.free else max(0.0, self.check.margin - clr.min_distance)
+
+    def clearance(self, robot: Robot, q: ArrayLike) -> Clearance:
+        """The exact clearance at ``q`` (coal): the closest pair only.
+
+        Pairs are searched in the order of the ball rows' bounds where the collision library
+        of ``method="lm"`` is built (:func:`~optik.solvers.lm.collision.cached_collision`:
+        1-5 coal queries), else of the shapes' bounding balls. The last one is kept
+        (``last``) and returned again for the same ``q``.
+        """
+        qa = self._q(robot, q)
+        if self.last is not None and self._last_q is not None and \
+                np.array_equal(qa, self._last_q):
+            return self.last
+        clr = self.check.verify(qa, self._bounds(robot, qa))
+        self.last, self._last_q = clr, qa.copy()
+        return clr
+
+    def _bounds(self, robot: Robot, q: FArr) -> FArr | None:
+        """Per pair a lower bound of its exact distance at ``q`` (the ball rows), or None."""
+        from .lm.collision import cached_collision
+
+        solver = cached_collision(robot)
+        if solver is None or solver.spheres is not self.approx.spheres:
+            return None
+        # pairs culled 3 cm above the rows' minimum: the exact minimum is within the balls'
+        # excess of it, so the culled pairs' bounds still prune (as method "lm" does)
+        low = solver.culled_minimum(q, self.packed, self.check.margin + self.influence)[0]
+        return solver.pair_bounds(q, self.packed, (low if math.isfinite(low) else 0.0) + 0.03)
 
     def __repr__(self) -> str:
         return (f"MinimumDistance({self.check!r}, influence={self.influence:g}, "
@@ -267,6 +298,8 @@ class CompiledRow:
         self.row, self.par, self.ng, self.n = int(row), int(par), int(ng), robot.dof
         self.col = self.par + 2 + _OBJ_PARAMS * len(constraint._prims)
         self._active = ctypes.cast(solver._active_fn, ctypes.c_void_p).value
+        self._fg_call: tuple | None = None
+        self._lock = threading.Lock()
 
     def source(self, prefix: str, fg: ca.Function, jac: ca.Function
                ) -> tuple[str, tuple[str, str]]:
@@ -274,6 +307,8 @@ class CompiledRow:
         names = (f"{prefix}_col_fg", f"{prefix}_col_jac")
         self._jac = (names[1], jac.sz_arg(), jac.sz_res(), jac.sz_iw(), jac.sz_w(),
                      jac.size1_in(0), jac.size1_out(2))
+        self._fg = (names[0], fg.sz_arg(), fg.sz_res(), fg.sz_iw(), fg.sz_w(),
+                    fg.size1_in(0), fg.size1_out(1))
         head = "\n".join([
             f"/* ---- the minimum-distance row in C; collision library "
             f"{self.solver.library.path.name} ---- */",
@@ -289,6 +324,29 @@ class CompiledRow:
         """Point the loaded library at the collision library's rows."""
         lib.symbol(f"{prefix}_col_bind", ctypes.c_int, [ctypes.c_void_p])(self._active)
         self.library = lib
+
+    def rows(self, x: ArrayLike, p: ArrayLike) -> FArr:
+        """(ng,) the program's rows ``g(x, p)`` as the loop computes them (this one from C).
+
+        Raises:
+            BuildError: The function failed (a bad ``p``).
+        """
+        if self._fg_call is None:
+            name, n_arg, n_res, n_iw, n_w, nx, ng = self._fg
+            fn = self.library.symbol(name, ctypes.c_int, [ctypes.c_void_p] * 4 + [ctypes.c_int])
+            work = (np.zeros(max(1, n_iw), dtype=np.int64), np.zeros(max(1, n_w)))
+            self._fg_call = (fn, n_arg, n_res, work, nx, ng)
+        fn, n_arg, n_res, (iw, w), nx, ng = self._fg_call
+        xa = np.ascontiguousarray(x, dtype=float)
+        pa = np.ascontiguousarray(p, dtype=float)
+        f, g = np.zeros(1), np.zeros(ng)
+        arg = (ctypes.c_void_p * max(1, n_arg))(xa.ctypes.data, pa.ctypes.data)
+        res = (ctypes.c_void_p * max(1, n_res))(f.ctypes.data, g.ctypes.data)
+        with self._lock:  # one work vector
+            failed = fn(arg, res, iw.ctypes.data, w.ctypes.data, 0)
+        if failed:
+            raise BuildError(f"{name} failed")
+        return g
 
     def derivatives(self, x: ArrayLike, p: ArrayLike) -> tuple[float, FArr, FArr, FArr]:
         """What the loop's derivative function computes at ``(x, p)``, for comparisons.

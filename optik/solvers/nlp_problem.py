@@ -1046,7 +1046,9 @@ class NLPProblem:
         ref = x0 if q_ref is None else as_configuration(q_ref, n, "q_ref")
         P = np.concatenate([ref, self._p, [penalty]])
         if self._lbx.shape[0] > n:  # elastic: start the slacks where the rows are satisfied
-            g0 = self._g(x0, P)[0]
+            ext = None if self._sqp is None else self._sqp.external
+            g0 = self._g(x0, P)[0] if ext is None else \
+                ext.rows(np.concatenate([x0, np.zeros(self._lbx.shape[0] - n)]), P)
             x0 = np.concatenate([x0, np.maximum(self._lbg - g0, 0.0),
                                  np.maximum(g0 - self._ubg, 0.0)])
         t1 = time.thread_time()

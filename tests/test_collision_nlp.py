@@ -408,3 +408,33 @@ def test_the_row_in_c_compiles_without_warnings(tmp_path):
                           check=False)
     assert proc.returncode == 0, proc.stderr[-4000:]
     assert proc.stderr == ""
+
+
+def test_fixed_clearance_is_the_exact_minimum_over_the_fixed_links(robot):
+    """fixed_clearance (pairs pruned by bounding balls, boxes exactly) against coal on every
+    pair of the links a pose fixes, at the configuration itself (where those links are at
+    their target poses); with ``below`` only the pairs closer than that."""
+    from optik.solvers.collision import fixed_clearance
+    from optik.solvers.lm.collision import rigid_links
+
+    from .test_collision_ik import table_scene
+
+    scene = table_scene()
+    check = optik.collision.CollisionCheck(robot, scene, margin=0.01)
+    fixed = rigid_links(robot, robot.tip)
+    close = 0
+    for q in robot.random_configurations(80, rng=5):
+        d = robot.distances(q, scene, self_collision=False)
+        mine = [k for k, (a, _) in enumerate(d.pairs) if a in fixed]
+        k = min(mine, key=lambda k: d.distance[k])
+        got = fixed_clearance(check, robot.fk(q), None, fixed)
+        assert got is not None and math.isclose(got[0], d.distance[k], abs_tol=1e-9)
+        assert got[1] == d.pairs[k] or math.isclose(
+            d.distance[d.pairs.index(got[1])], got[0], abs_tol=1e-9)
+        cut = fixed_clearance(check, robot.fk(q), None, fixed, below=0.05)
+        if d.distance[k] < 0.05:
+            close += 1
+            assert cut is not None and math.isclose(cut[0], got[0], abs_tol=1e-12)
+        else:
+            assert cut is None
+    assert close >= 10

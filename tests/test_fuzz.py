@@ -1387,6 +1387,8 @@ def _scene_call_options(data: Any, robot: optik.Robot, method: str) -> tuple[dic
         opts.update(restarts=data.draw(st.integers(0, 1)), timeout=2.0)
         if method == "qp":
             opts["max_iter"] = 40
+        else:  # the compiled SQP loop too (its minimum-distance row in C once compiled)
+            opts["plugin"] = data.draw(st.sampled_from(["sqpmethod", "sqp"]), label="plugin")
     return opts, opts["scene"], opts["margin"]
 
 

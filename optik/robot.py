@@ -124,6 +124,11 @@ def _unbound(q: Any) -> None:
     return None
 
 
+def _unbound_solve(target: Any, q0: Any, method: Any) -> None:
+    """The thin default solve before its compiled solver is built: the full path runs."""
+    return None
+
+
 def _limit_number(v: Any, name: str) -> float:
     """A joint limit: a real number, infinities allowed, NaN not."""
     from ._validate import real_number
@@ -199,8 +204,10 @@ class Robot:
         self._jacobian_tip: Callable[[Any], Any] = _unbound
         self._fk_jacobian_tip: Callable[[Any], Any] = _unbound
         self._fk_batch_tip: Callable[[Any], Any] = _unbound
-        # the compiled LM solvers of the tip, [position, pose] (optik.solvers.lm.method)
+        # the compiled LM solvers of the tip, [position, pose] (optik.solvers.lm.method), and
+        # the thin default solve, _lm_thin(target, q0, method) (lm.method.install_thin)
         self._default_ik: list[Any] = [None, None]
+        self._lm_thin: Callable[[Any, Any, Any], Any] = _unbound_solve
         self._objects: dict[tuple, Any] = {}  # see cached()
         self._object_locks: dict[tuple, threading.Lock] = {}
         self._objects_lock = threading.Lock()

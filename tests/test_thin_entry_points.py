@@ -6,12 +6,20 @@ The Python path is the reference: every thin call must give its answer bit for b
 input the C checks refuse must reach the Python path's precise error.
 """
 
+import copy
+import pickle
+import struct
+from dataclasses import fields
+
 import numpy as np
 import pytest
 
 import optik
 from optik.solvers import registry
-from optik.solvers.result import finish
+from optik.solvers.lm import method as lm_method
+from optik.solvers.lm.method import CompiledLMResult
+from optik.solvers.reach import settle_unreachable_at
+from optik.solvers.result import IKResult, finish
 
 pytestmark = pytest.mark.skipif(optik.build.backend() != "extension",
                                 reason="the thin paths need the C extension")
@@ -69,6 +77,8 @@ def test_what_the_c_checks_refuse_gets_the_python_paths_error(robot):
 def test_the_default_solve_is_the_full_path_bit_for_bit(robot):
     rng = np.random.default_rng(1)
     reach = robot.reach()
+    T0 = robot.fk(robot.random_configurations(1, rng=rng)[0])
+    optik.solve(robot, T0), optik.solve(robot, np.ascontiguousarray(T0[:3, 3]))  # built
     for k in range(12):
         q = robot.random_configurations(1, rng=rng)[0]
         T = robot.fk(q)
@@ -81,12 +91,104 @@ def test_the_default_solve_is_the_full_path_bit_for_bit(robot):
                     a = optik.solve(robot, target, q0=q0, method=method)
                     m = registry.get(method)
                     b = finish(robot, m.run(robot, target, q0, m.validate({})))
+                    if "timeout" in (a.info.get("run_status"), b.info.get("run_status")):
+                        # the 5 ms budget (CPU time) ended one of the two: another run
+                        assert a.status == b.status == "unreachable" and not a.success
+                        continue
+                    assert type(a) is CompiledLMResult, (method, k)
                     assert a.q.tobytes() == b.q.tobytes(), (method, k)
                     assert (a.status, a.success, a.iterations, a.starts, a.position_error,
-                            a.orientation_error, a.info, a.message) == \
+                            a.orientation_error, a.error_norm, a.info, a.message) == \
                         (b.status, b.success, b.iterations, b.starts, b.position_error,
-                         b.orientation_error, b.info, b.message)
+                         b.orientation_error, b.error_norm, b.info, b.message)
+                    b.time = a.time
+                    assert a == b and b == a  # every field (the arrays by value)
     assert robot._default_ik[1] is not None and robot._default_ik[0] is not None
+    assert robot._lm_thin is robot._default_ik[1]._thin or \
+        robot._lm_thin is robot._default_ik[0]._thin  # the other kind: its partner
+
+
+def _eager(robot, res):
+    """The result the Python path builds (lm.method._result, then what solve does after it)
+    from the statistics of the thin result ``res``: the reference, field by field."""
+    stats = list(struct.unpack(f"{len(res._x) // 8}d", res._x))
+    out = lm_method._result(res._raw.copy(), stats[:-1], res.q0, 0.0)
+    if stats[-1]:
+        out.info["requested"] = "auto"
+    if not out.success:
+        solver = robot._default_ik[res._pose]
+        settle_unreachable_at(robot, out, res._target, frame=solver.frame, tol=1e-6)
+    out = finish(robot, out)
+    out.time = res.time
+    return out
+
+
+def test_the_lazy_result_equals_the_eager_one_field_by_field(robot):
+    """The thin result (slots set in C, info / history / error norm made on access) against
+    the Python path's eager one made from the same loop output, failures included; pickles
+    and copies are plain IKResults equal to it."""
+    rng = np.random.default_rng(5)
+    reach = robot.reach()
+    seen = set()
+    wrapped = 0
+    for k in range(10):
+        q = robot.random_configurations(1, rng=rng)[0]
+        T = robot.fk(q)
+        targets = [T, np.ascontiguousarray(T[:3, 3])]
+        if np.isfinite(reach):
+            far = T.copy()
+            far[:3, 3] *= 2.5 * reach / max(np.linalg.norm(far[:3, 3]), 1e-9)
+            targets.append(far)
+        for target in targets:
+            for q0 in (None, robot.random_configurations(1, rng=rng)[0] * 3.0):
+                optik.solve(robot, target, q0=q0)  # (the first call may build the solver)
+                a = optik.solve(robot, target, q0=q0, method=("auto", "lm")[k % 2])
+                assert type(a) is CompiledLMResult
+                a._pose = target.shape == (4, 4)
+                a._target = target[:3, 3] if a._pose else target
+                b = _eager(robot, a)
+                seen.add(a.status.value)
+                for f in fields(IKResult):
+                    x, y = getattr(a, f.name), getattr(b, f.name)
+                    if isinstance(x, np.ndarray):
+                        assert x.dtype == y.dtype and x.tobytes() == y.tobytes(), f.name
+                    elif f.name == "history":
+                        assert x.q.tobytes() == y.q.tobytes() and \
+                            x.error.tobytes() == y.error.tobytes()
+                    else:
+                        assert x == y and type(x) is type(y), f.name
+                assert a == b and repr(a) == repr(b) and bool(a) == bool(b)
+                for c in (pickle.loads(pickle.dumps(a)), copy.copy(a), copy.deepcopy(a)):
+                    assert type(c) is IKResult and c == a
+                a.info["mine"] = 1  # made once, then a plain (mutable) attribute
+                assert a.info["mine"] == 1 and a.history is a.history
+                wrapped += a.q is not a._raw  # an unlimited angle wrapped (finish, in Python)
+    assert "converged" in seen
+    assert bool(wrapped) == bool(robot._free_revolute.any())
+    if np.isfinite(reach):
+        assert "unreachable" in seen
+
+
+def test_the_thin_solve_takes_strided_input_and_leaves_the_rest(robot):
+    """Strided float64 arrays are read in C (the same answer); other dtypes, lists and
+    options go down the full path, with its answer."""
+    rng = np.random.default_rng(9)
+    q = robot.random_configurations(1, rng=rng)[0]
+    T = robot.fk(q)
+    q0 = q + 0.05
+    ref = optik.solve(robot, T, q0=q0)
+    wide = np.zeros((robot.dof, 3))
+    wide[:, 1] = q0
+    Tw = np.zeros((4, 8))
+    Tw[:, ::2] = T
+    for target, start in ((T, wide[:, 1]), (Tw[:, ::2], q0), (np.asfortranarray(T), q0)):
+        res = optik.solve(robot, target, q0=start)
+        assert type(res) is CompiledLMResult and res.q.tobytes() == ref.q.tobytes()
+    for target, start in ((T.astype(np.float32), q0), (T, q0.tolist()), (T.tolist(), q0),
+                          (T, q0.astype(np.float32))):
+        res = optik.solve(robot, target, q0=start)
+        assert type(res) is IKResult and res.success
+    assert optik.solve(robot, T, q0=q0, method="dls").method == "dls"
 
 
 def test_the_default_solve_refuses_what_the_full_path_refuses(robot):

@@ -24,7 +24,6 @@ from .batch import batch_starts, batch_targets, check_workers, empty_batch
 from .collision import COLLISION_KEYS, refuse
 from .lm import OPTIONS as LM_OPTIONS
 from .lm import solve_batch_lm
-from .lm.method import solve_default
 from .result import BatchResult, IKResult, finish, wrap_unlimited
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -159,14 +158,15 @@ def solve(robot: Robot, target: ArrayLike, *, method: str = "auto",
         GeometryError: A bad ``scene`` (``NoCollisionGeometryError``: a robot without
             collision geometry asked for collision avoidance).
     """
-    if method == "analytic" and not options:  # the thin path: one C call (analytic.method)
-        res = getattr(robot, "_analytic_one", _no_thin)(target, q0)
-        if res is not None:
-            return res  # type: ignore[no-any-return]
-    if not options and (method == "auto" or method == "lm") and type(robot) is Robot:
-        res = solve_default(robot, target, q0, method)  # the thin path, or None
-        if res is not None:
-            return res
+    if not options:  # the thin paths: one C call each, None for what they do not take
+        if method == "analytic":  # (analytic.method)
+            res = getattr(robot, "_analytic_one", _no_thin)(target, q0)
+            if res is not None:
+                return res  # type: ignore[no-any-return]
+        elif type(robot) is Robot:  # "auto" and "lm" (lm.method.install_thin)
+            res = robot._lm_thin(target, q0, method)
+            if res is not None:
+                return res  # type: ignore[no-any-return]
     m = registry.get(method)
     if options and not COLLISION_KEYS.isdisjoint(options) and "scene" not in m.options:
         options = refuse(method, options)

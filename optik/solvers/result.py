@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import weakref
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from enum import Enum
 from typing import Any
 
@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from ..joints import wrap_angle
 
 __all__ = ["BatchResult", "History", "IKResult", "Status", "better", "distinct_successes",
-           "finish", "finish_best", "wrap_unlimited"]
+           "finish", "finish_best", "made_on_access", "wrap_unlimited"]
 
 
 class Status(str, Enum):
@@ -124,7 +124,40 @@ class History:
         return f"History({len(self)} iterates)"
 
 
-@dataclass
+class made_on_access:  # noqa: N801 - a descriptor, used like a decorator
+    """A field of a result subclass computed on first access, then a plain attribute.
+
+    ``fn(result)`` makes the value; it is stored in the instance's ``__dict__``, which wins
+    over this (non-data) descriptor from then on: the next read is a plain attribute read,
+    and an assignment simply replaces the value.
+    """
+
+    __slots__ = ("fn", "name")
+
+    def __init__(self, fn: Any, name: str) -> None:
+        self.fn = fn
+        self.name = name
+
+    def __get__(self, obj: Any, cls: Any = None) -> Any:
+        if obj is None:
+            return self
+        v = obj.__dict__[self.name] = self.fn(obj)
+        return v
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Whether two field values are equal: arrays by shape and value, dicts item by item."""
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and \
+            a.shape == b.shape and bool(np.array_equal(a, b, equal_nan=a.dtype.kind == "f"))
+    if isinstance(a, History) and isinstance(b, History):
+        return _same(a.q, b.q) and _same(a.error, b.error)
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(v, b[k]) for k, v in a.items())
+    return bool(a == b) or (isinstance(a, float) and isinstance(b, float) and a != a and b != b)
+
+
+@dataclass(eq=False)
 class IKResult:
     """The outcome of one IK solve (one solution).
 
@@ -179,6 +212,18 @@ class IKResult:
         are.)
         """
         return bool(self.success)
+
+    def __eq__(self, other: object) -> bool:
+        """Field by field (arrays by value, the history by its arrays), whatever the subclass.
+
+        (A result built lazily -- the thin paths' -- equals the one the Python path makes.)
+        """
+        if not isinstance(other, IKResult):
+            return NotImplemented
+        return all(_same(getattr(self, f.name), getattr(other, f.name))
+                   for f in fields(IKResult))
+
+    __hash__ = None  # type: ignore[assignment]  # mutable, compared by value
 
     def __repr__(self) -> str:
         lab = f", label={self.label!r}" if self.label else ""

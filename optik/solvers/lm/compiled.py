@@ -192,10 +192,14 @@ class CompiledIK:
         # and the solver must not keep the robot alive (it would never leave the cache)
         self._robot = weakref.ref(robot)
         self.dof = robot.dof
-        # for the default solve's thin path (method.solve_default): the default start, built
+        # for the default solve's thin path (method.install_thin): the default start, built
         # on first use, and whether any revolute joint is unlimited (its answer then wrapped)
         self._default_start: NDArray[np.float64] | None = None
         self._free = True if robot._free_revolute.any() else None
+        # the thin default solve of this solver (bound in C, method.install_thin), and the
+        # list holding the other kind's (the target of the other shape goes there)
+        self._thin: Callable[..., object] | None = None
+        self._partner: list[object] = [None]
         name = robot.tip if frame is None else robot.model.check_frame(frame)
         if name is None:
             raise InvalidInputError(f"robot {robot.name!r} has several end frames "
@@ -228,8 +232,8 @@ class CompiledIK:
         self.library = lib
         self.params = np.array(list(PARAMS.values()), dtype=float)
         self._call = lib.method(f"{self._prefix}_call")
-        # the same solve returning its IKResult built in C (the default solve's thin path)
-        self._result_call = lib.method(f"{self._prefix}_result")
+        # the bind of the thin default solve (driver.c's LM_RESULT; method.install_thin)
+        self._bind_thin = lib.method(f"{self._prefix}_result")
         p, i, d, u = ctypes.c_void_p, ctypes.c_int, ctypes.c_double, ctypes.c_ulonglong
         # (ctypes releases the GIL around both: threads run them in parallel); a collision
         # build (.collision) takes one more pointer, the rows' data, after the parameters
@@ -370,9 +374,16 @@ def compiled_ik(robot: Robot, frame: str | None = None, kind: str = "pose") -> C
     robot; the solver refers to the robot weakly.
     """
     solver = robot.cached(("lm", frame, kind), lambda: CompiledIK(robot, frame, kind))
-    if frame is None:  # the default solve's thin path reads it as an attribute, no lookup
+    if frame is None and robot._default_ik[kind == "pose"] is not solver:
         robot._default_ik[kind == "pose"] = solver
+        for hook in ON_DEFAULT:  # the default solve's thin path (lm.method.install_thin)
+            hook(robot, solver)
     return solver
+
+
+#: Called as ``hook(robot, solver)`` when the tip's solver of a kind is first handed out by
+#: :func:`compiled_ik` (:mod:`.method` adds the install of the thin default solve).
+ON_DEFAULT: list[Callable[[Robot, CompiledIK], None]] = []
 
 
 def cached(robot: Robot, frame: str | None, kind: str) -> CompiledIK | None:

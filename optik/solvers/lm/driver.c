@@ -14,7 +14,8 @@
      LM_WRAP                   (LM_N) 1 for a revolute joint with a range wider than a turn
      LM_SOLVE, LM_BATCH        the exported names of lm_solve and lm_batch (unique per robot,
      LM_CALL                   so that no two libraries share a symbol), and of the CPython
-                               entry point (extension backend only)
+     LM_RESULT                 entry points (extension backend only): the solve's call, and
+                               the bind of the thin default solve (at the end of this file)
 
    A collision build (optik/solvers/lm/collision.py) also defines LM_COLLISION, and
    collision.c (the ball rows and the null-space step) precedes this file: the solve then
@@ -625,124 +626,272 @@ fail:
 #endif
 
 #if defined(OPTIK_EXTENSION) && defined(LM_RESULT) && !defined(LM_COLLISION)
-/* result(Td, q0, max_iter, max_starts, tol_p, tol_r, budget, seed, mode, par, spec, t0, auto)
-   -> the optik.IKResult of the solve, built here (the thin default solve of
-   optik.solvers.lm.method.solve_default), or None for a solve the Python path finishes: the
-   check of the target or the start failed (status 3), or the errors overflowed.
-   spec = (IKResult, History, ((status, success, message) of the codes 0, 1, 2), "lm");
-   t0 = time.perf_counter() at the call's start (CLOCK_MONOTONIC, as lm_now); auto: add
-   info["requested"] = "auto". The fields are those of method._result, in its order. */
-enum { LMR_Q, LMR_SUCCESS, LMR_STATUS, LMR_ITERATIONS, LMR_POS, LMR_ANG, LMR_NORM, LMR_WITHIN,
-       LMR_HISTORY, LMR_TIME, LMR_METHOD, LMR_LABEL, LMR_STARTS, LMR_Q0, LMR_INFO, LMR_MESSAGE,
-       LMR_SOLUTIONS, LMR_MANIP, LMR_SOL_ITER, LMR_COMPILED, LMR_REQUESTED, LMR_SINGLE,
-       LMR_AUTO, LMR_NAMES };
-static const char* const lmr_names[LMR_NAMES] = {
-  "q", "success", "status", "iterations", "position_error", "orientation_error", "error_norm",
-  "within_limits", "history", "time", "method", "label", "starts", "q0", "info", "message",
-  "solutions", "manipulability_log", "solution_iteration", "compiled", "requested", "_single",
-  "auto"};
-static PyObject* lmr_str[LMR_NAMES];
+#include <structmember.h>
+/* The thin default solve: optik.solve(robot, target, q0=q0) without options (method "auto"
+   or "lm") in one C call from Python. LM_RESULT(state) returns thin(target, q0, method)
+   bound to state, which robot._lm_thin holds (optik.solvers.lm.method.install_thin).
 
-/* d[key] = v, v a new reference (stolen); 0, or -1 with an error set */
-static int lmr_set(PyObject* d, int key, PyObject* v) {
-  int r;
+   thin takes a float64 ndarray target ((4, 4) pose or (3,) position, any strides), q0 None or
+   a float64 (LM_N,) ndarray, and method "auto" or "lm"; it checks them, runs LM_SOLVE with the
+   default options and builds the result: an instance of state's class (CompiledLMResult)
+   whose slots are set here (its info dict, history and error norm are made from them on
+   first access). It returns None for anything else -- another type, shape, dtype or method,
+   a target or start the C check refuses (status 3), errors that overflowed -- and the Python
+   path then answers (and says what is wrong). A target of the other kind goes to the partner
+   (the other kind's thin call, in the list state[6]) when there is one. A failed solve, or
+   an answer with an unlimited revolute joint outside (-pi, pi], is handed to
+   state[7](result, target), which finishes it (the reach bound, the wrapping) and returns it.
+
+   state = (cls, the member descriptors of its slots (LMT_NSLOTS, in the order of the enum),
+            default start (LM_N,), par (LM_NPARAMS,), (max_iter, starts, tol_p, tol_r, budget,
+            seed, mode), ((status, success, message) of the codes 0, 1, 2), [partner or None],
+            finish, (indices of the unlimited revolute joints), "auto", "lm") */
+enum { LMT_Q, LMT_SUCCESS, LMT_STATUS, LMT_ITERATIONS, LMT_POS, LMT_ANG, LMT_TIME, LMT_STARTS,
+       LMT_Q0, LMT_MESSAGE, LMT_RAW, LMT_X, LMT_NSLOTS };
+#define LMT_NSTATE 11
+#define LMT_NX (LM_NSTATS + 1) /* the doubles of slot _x: the stats, then 1.0 for "auto" */
+#define LMT_CAPSULE "optik.lm.thin"
+
+typedef struct {
+  PyObject* state; /* owns everything below */
+  PyTypeObject* cls;
+  Py_ssize_t off[LMT_NSLOTS];
+  PyObject *start, *partner, *finish, *auto_str, *lm_str;
+  PyObject* outcome[3][3];
+  const double* par;
+  int max_iter, starts, mode, nfree, free[LM_N];
+  double tol_p, tol_r, budget;
+  lm_u64 seed;
+} lmt_state;
+
+static void lmt_free(PyObject* capsule) {
+  lmt_state* s = (lmt_state*)PyCapsule_GetPointer(capsule, LMT_CAPSULE);
+  if (!s) return;
+  Py_XDECREF(s->state);
+  PyMem_Free(s);
+}
+
+/* x, a float64 ndarray of shape (d0,) (d1 = 0) or (d0, d1) and any strides, into out
+   (row-major): 0, or 1 when it is anything else */
+static int lmt_array(PyObject* x, npy_intp d0, npy_intp d1, double* out) {
+  PyArrayObject* a = (PyArrayObject*)x;
+  npy_intp i, n, s0, s1;
+  const char* p;
+  if (!PyArray_CheckExact(x) || PyArray_TYPE(a) != NPY_DOUBLE || !PyArray_ISNOTSWAPPED(a)
+      || !PyArray_ISALIGNED(a) || PyArray_NDIM(a) != (d1 ? 2 : 1) || PyArray_DIM(a, 0) != d0
+      || (d1 && PyArray_DIM(a, 1) != d1))
+    return 1;
+  p = PyArray_BYTES(a);
+  s0 = PyArray_STRIDE(a, 0);
+  s1 = d1 ? PyArray_STRIDE(a, 1) : 0;
+  n = d1 ? d0 * d1 : d0;
+  for (i = 0; i < n; ++i)
+    out[i] = *(const double*)(p + (d1 ? (i / d1) * s0 + (i % d1) * s1 : i * s0));
+  return 0;
+}
+
+#if LM_TDIM == 16
+#define LMT_D0 4
+#define LMT_D1 4
+#else
+#define LMT_D0 3
+#define LMT_D1 0
+#endif
+
+/* whether x has the shape of the other kind of target ((3,) for a pose build, else (4, 4)) */
+static int lmt_other_kind(PyObject* x) {
+  PyArrayObject* a = (PyArrayObject*)x;
+  if (!PyArray_CheckExact(x)) return 0;
+  if (LM_TDIM == 16) return PyArray_NDIM(a) == 1 && PyArray_DIM(a, 0) == 3;
+  return PyArray_NDIM(a) == 2 && PyArray_DIM(a, 0) == 4 && PyArray_DIM(a, 1) == 4;
+}
+
+/* slot k of r = v (a new reference, stolen); 0, or -1 when v is NULL (an error is set) */
+static int lmt_put(const lmt_state* s, PyObject* r, int k, PyObject* v) {
   if (!v) return -1;
-  r = PyDict_SetItem(d, lmr_str[key], v);
-  Py_DECREF(v);
+  *(PyObject**)((char*)r + s->off[k]) = v;
+  return 0;
+}
+
+static PyObject* lmt_borrowed(PyObject* v) {
+  Py_INCREF(v);
+  return v;
+}
+
+static PyObject* lmt_call(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
+  double t0 = lm_now(), td[LM_TDIM], qb[LM_N], st[LM_NSTATS], *xd;
+  const double* q0p;
+  lmt_state* s = (lmt_state*)PyCapsule_GetPointer(self, LMT_CAPSULE);
+  PyObject *m, *q, *x, *r, *q0, *const* out;
+  npy_intp nq = LM_N;
+  int code, i, want_auto, finish;
+  if (!s) return NULL;
+  if (nargs != 3) Py_RETURN_NONE;
+  m = args[2];
+  if (m == s->auto_str) want_auto = 1;
+  else if (m == s->lm_str) want_auto = 0;
+  else if (PyUnicode_CheckExact(m) && PyUnicode_Compare(m, s->auto_str) == 0) want_auto = 1;
+  else if (PyUnicode_CheckExact(m) && PyUnicode_Compare(m, s->lm_str) == 0) want_auto = 0;
+  else Py_RETURN_NONE;
+  if (lmt_array(args[0], LMT_D0, LMT_D1, td)) {
+    PyObject* partner = PyList_GET_ITEM(s->partner, 0);
+    if (partner == Py_None || !lmt_other_kind(args[0])) Py_RETURN_NONE;
+    return PyObject_Vectorcall(partner, args, (size_t)nargs, NULL);
+  }
+  q0 = args[1];
+  if (q0 == Py_None) {
+    q0 = s->start;
+    q0p = (const double*)PyArray_DATA((PyArrayObject*)q0);
+  } else {
+    if (lmt_array(q0, LM_N, 0, qb)) Py_RETURN_NONE;
+    q0p = qb;
+  }
+  q = PyArray_SimpleNew(1, &nq, NPY_DOUBLE);
+  if (!q) return NULL;
+  LM_SOLVE(td, q0p, s->max_iter, s->starts, s->tol_p, s->tol_r, s->budget, s->seed, s->mode,
+           s->par, NULL, (double*)PyArray_DATA((PyArrayObject*)q), st);
+  code = (int)st[0];
+  if (code < 0 || code > 2 || !isfinite(st[3] + st[4])) {
+    Py_DECREF(q);
+    Py_RETURN_NONE; /* refused (the Python path raises precisely) or huge: the Python path */
+  }
+  x = PyBytes_FromStringAndSize(NULL, (Py_ssize_t)(LMT_NX * sizeof(double)));
+  r = x ? s->cls->tp_alloc(s->cls, 0) : NULL;
+  if (!r) {
+    Py_DECREF(q);
+    Py_XDECREF(x);
+    return NULL;
+  }
+  xd = (double*)PyBytes_AS_STRING(x);
+  for (i = 0; i < LM_NSTATS; ++i) xd[i] = st[i];
+  xd[LM_NSTATS] = want_auto ? 1.0 : 0.0;
+  out = s->outcome[code];
+  Py_INCREF(q);
+  if (lmt_put(s, r, LMT_Q, q) || lmt_put(s, r, LMT_RAW, q) || lmt_put(s, r, LMT_X, x)
+      || lmt_put(s, r, LMT_STATUS, lmt_borrowed(out[0]))
+      || lmt_put(s, r, LMT_SUCCESS, lmt_borrowed(out[1]))
+      || lmt_put(s, r, LMT_MESSAGE, lmt_borrowed(out[2]))
+      || lmt_put(s, r, LMT_Q0, lmt_borrowed(q0))
+      || lmt_put(s, r, LMT_ITERATIONS, PyLong_FromDouble(st[1]))
+      || lmt_put(s, r, LMT_STARTS, PyLong_FromDouble(st[2]))
+      || lmt_put(s, r, LMT_POS, PyFloat_FromDouble(st[3]))
+      || lmt_put(s, r, LMT_ANG, PyFloat_FromDouble(st[4]))
+      || lmt_put(s, r, LMT_TIME, PyFloat_FromDouble(lm_now() - t0))) {
+    Py_DECREF(r);
+    return NULL;
+  }
+  finish = code != 0;
+  for (i = 0; i < s->nfree; ++i) {
+    double v = ((const double*)PyArray_DATA((PyArrayObject*)q))[s->free[i]];
+    if (v <= -0.5 * LM_TWO_PI || v > 0.5 * LM_TWO_PI) finish = 1;
+  }
+  if (finish) { /* a failure (the reach bound) or an angle to wrap: the Python side */
+    PyObject* done = PyObject_CallFunctionObjArgs(s->finish, r, args[0], NULL);
+    Py_DECREF(r);
+    return done;
+  }
   return r;
 }
 
+static PyMethodDef lmt_def = {
+    "thin_solve", (PyCFunction)(void (*)(void))lmt_call, METH_FASTCALL,
+    "thin_solve(target, q0, method): the default solve's IKResult, or None"};
+
+/* the byte offset of the object slot of member descriptor d: 0, or -1 when it is not one */
+static int lmt_offset(PyObject* d, Py_ssize_t* off) {
+  PyMemberDef* mem;
+  if (Py_TYPE(d) != &PyMemberDescr_Type) return -1;
+  mem = ((PyMemberDescrObject*)d)->d_member;
+  if (mem->type != T_OBJECT_EX || (mem->flags & READONLY)) return -1;
+  *off = mem->offset;
+  return 0;
+}
+
+/* state's fields into s (borrowed: s->state owns them); 0, or -1 (not an error set) */
+static int lmt_read(PyObject* state, lmt_state* s) {
+  PyObject *slots, *a, *outs, *fr;
+  PyArrayObject *st0, *par;
+  Py_ssize_t i, j;
+  if (!PyTuple_CheckExact(state) || PyTuple_GET_SIZE(state) != LMT_NSTATE) return -1;
+  s->cls = (PyTypeObject*)PyTuple_GET_ITEM(state, 0);
+  slots = PyTuple_GET_ITEM(state, 1);
+  s->start = PyTuple_GET_ITEM(state, 2);
+  a = PyTuple_GET_ITEM(state, 4);
+  outs = PyTuple_GET_ITEM(state, 5);
+  s->partner = PyTuple_GET_ITEM(state, 6);
+  s->finish = PyTuple_GET_ITEM(state, 7);
+  fr = PyTuple_GET_ITEM(state, 8);
+  s->auto_str = PyTuple_GET_ITEM(state, 9);
+  s->lm_str = PyTuple_GET_ITEM(state, 10);
+  if (!PyType_Check((PyObject*)s->cls) || !PyTuple_CheckExact(slots)
+      || PyTuple_GET_SIZE(slots) != LMT_NSLOTS || !PyArray_CheckExact(s->start)
+      || !PyArray_CheckExact(PyTuple_GET_ITEM(state, 3)) || !PyTuple_CheckExact(a)
+      || PyTuple_GET_SIZE(a) != 7 || !PyTuple_CheckExact(outs) || PyTuple_GET_SIZE(outs) != 3
+      || !PyList_CheckExact(s->partner) || PyList_GET_SIZE(s->partner) != 1
+      || !PyCallable_Check(s->finish) || !PyTuple_CheckExact(fr)
+      || PyTuple_GET_SIZE(fr) > LM_N || !PyUnicode_CheckExact(s->auto_str)
+      || !PyUnicode_CheckExact(s->lm_str))
+    return -1;
+  for (i = 0; i < LMT_NSLOTS; ++i)
+    if (lmt_offset(PyTuple_GET_ITEM(slots, i), &s->off[i])) return -1;
+  st0 = (PyArrayObject*)s->start;
+  par = (PyArrayObject*)PyTuple_GET_ITEM(state, 3);
+  if (PyArray_TYPE(st0) != NPY_DOUBLE || !PyArray_IS_C_CONTIGUOUS(st0)
+      || PyArray_SIZE(st0) != LM_N || PyArray_TYPE(par) != NPY_DOUBLE
+      || !PyArray_IS_C_CONTIGUOUS(par) || PyArray_SIZE(par) != LM_NPARAMS)
+    return -1;
+  s->par = (const double*)PyArray_DATA(par);
+  for (i = 0; i < 3; ++i) {
+    PyObject* o = PyTuple_GET_ITEM(outs, i);
+    if (!PyTuple_CheckExact(o) || PyTuple_GET_SIZE(o) != 3) return -1;
+    for (j = 0; j < 3; ++j) s->outcome[i][j] = PyTuple_GET_ITEM(o, j);
+  }
+  s->max_iter = (int)PyLong_AsLong(PyTuple_GET_ITEM(a, 0));
+  s->starts = (int)PyLong_AsLong(PyTuple_GET_ITEM(a, 1));
+  s->tol_p = PyFloat_AsDouble(PyTuple_GET_ITEM(a, 2));
+  s->tol_r = PyFloat_AsDouble(PyTuple_GET_ITEM(a, 3));
+  s->budget = PyFloat_AsDouble(PyTuple_GET_ITEM(a, 4));
+  s->seed = (lm_u64)PyLong_AsUnsignedLongLongMask(PyTuple_GET_ITEM(a, 5));
+  s->mode = (int)PyLong_AsLong(PyTuple_GET_ITEM(a, 6));
+  s->nfree = (int)PyTuple_GET_SIZE(fr);
+  for (i = 0; i < s->nfree; ++i) {
+    long k = PyLong_AsLong(PyTuple_GET_ITEM(fr, i));
+    if (k < 0 || k >= LM_N) return -1;
+    s->free[i] = (int)k;
+  }
+  if (PyErr_Occurred()) {
+    PyErr_Clear();
+    return -1;
+  }
+  return 0;
+}
+
+/* LM_RESULT(state): thin(target, q0, method) bound to state (see above) */
 static PyObject* LM_RESULT(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
-  lm_args a = {0};
-  PyObject *q = NULL, *out = NULL;
-  PyObject *res = NULL, *d = NULL, *info = NULL, *h = NULL, *single = NULL, *empty = NULL;
-  PyObject *spec, *outcome, *rtype, *htype;
-  npy_intp nq = LM_N;
-  double st[LM_NSTATS], err, t0;
-  int code, i, want_auto;
+  lmt_state* s;
+  PyObject *capsule, *fn;
   (void)self;
-  if (nargs != 13) {
-    PyErr_SetString(PyExc_TypeError, "wrong number of arguments");
+  if (nargs != 1) {
+    PyErr_SetString(PyExc_TypeError, "the thin solve's bind takes one state tuple");
     return NULL;
   }
-  if (!lmr_str[0]) {
-    for (i = 0; i < LMR_NAMES; ++i) {
-      lmr_str[i] = PyUnicode_InternFromString(lmr_names[i]);
-      if (!lmr_str[i]) return NULL;
-    }
-  }
-  spec = args[10];
-  if (!PyTuple_CheckExact(spec) || PyTuple_GET_SIZE(spec) != 4
-      || !PyType_Check(PyTuple_GET_ITEM(spec, 0)) || !PyType_Check(PyTuple_GET_ITEM(spec, 1))
-      || !PyTuple_CheckExact(PyTuple_GET_ITEM(spec, 2))
-      || PyTuple_GET_SIZE(PyTuple_GET_ITEM(spec, 2)) != 3) {
-    PyErr_SetString(PyExc_TypeError, "spec must be (IKResult, History, outcomes, 'lm')");
+  s = (lmt_state*)PyMem_Calloc(1, sizeof(lmt_state));
+  if (!s) return PyErr_NoMemory();
+  if (lmt_read(args[0], s)) {
+    PyMem_Free(s);
+    PyErr_SetString(PyExc_TypeError, "a bad state for the thin solve (see driver.c)");
     return NULL;
   }
-  rtype = PyTuple_GET_ITEM(spec, 0);
-  htype = PyTuple_GET_ITEM(spec, 1);
-  if (lm_parse(args, &a)) goto fail;
-  t0 = PyFloat_AsDouble(args[11]);
-  want_auto = PyObject_IsTrue(args[12]);
-  if (want_auto < 0 || PyErr_Occurred()) goto fail;
-  q = PyArray_SimpleNew(1, &nq, NPY_DOUBLE);
-  if (!q) goto fail;
-  LM_SOLVE((const double*)PyArray_DATA((PyArrayObject*)a.td),
-           (const double*)PyArray_DATA((PyArrayObject*)a.q0), (int)a.max_iter,
-           (int)a.max_starts, a.tol_p, a.tol_r, a.budget, (lm_u64)a.seed, (int)a.mode,
-           (const double*)PyArray_DATA((PyArrayObject*)a.pa), NULL,
-           (double*)PyArray_DATA((PyArrayObject*)q), st);
-  code = (int)st[0];
-  if (code < 0 || code > 2 || !isfinite(st[3] + st[4])) {
-    Py_INCREF(Py_None);
-    out = Py_None;
-    goto fail;  /* not a failure: the common exit */
+  Py_INCREF(args[0]);
+  s->state = args[0];
+  capsule = PyCapsule_New(s, LMT_CAPSULE, lmt_free);
+  if (!capsule) {
+    Py_DECREF(args[0]);
+    PyMem_Free(s);
+    return NULL;
   }
-  outcome = PyTuple_GET_ITEM(PyTuple_GET_ITEM(spec, 2), code);
-  if (!PyTuple_CheckExact(outcome) || PyTuple_GET_SIZE(outcome) != 3) {
-    PyErr_SetString(PyExc_TypeError, "an outcome must be (status, success, message)");
-    goto fail;
-  }
-  err = hypot(st[3], st[4]);
-  empty = PyTuple_New(0);
-  if (!empty) goto fail;
-  h = ((PyTypeObject*)htype)->tp_new((PyTypeObject*)htype, empty, NULL);
-  if (!h) goto fail;
-  single = Py_BuildValue("(Od)", q, err);
-  if (!single || PyObject_SetAttr(h, lmr_str[LMR_SINGLE], single)) goto fail;
-  info = PyDict_New();
-  if (!info || lmr_set(info, LMR_SOLUTIONS, PyLong_FromDouble(st[5]))
-      || lmr_set(info, LMR_MANIP, PyFloat_FromDouble(st[7]))
-      || lmr_set(info, LMR_SOL_ITER, PyLong_FromDouble(st[8]))
-      || PyDict_SetItem(info, lmr_str[LMR_COMPILED], Py_True)
-      || (want_auto && PyDict_SetItem(info, lmr_str[LMR_REQUESTED], lmr_str[LMR_AUTO])))
-    goto fail;
-  d = PyDict_New();
-  if (!d || PyDict_SetItem(d, lmr_str[LMR_Q], q)
-      || PyDict_SetItem(d, lmr_str[LMR_SUCCESS], PyTuple_GET_ITEM(outcome, 1))
-      || PyDict_SetItem(d, lmr_str[LMR_STATUS], PyTuple_GET_ITEM(outcome, 0))
-      || lmr_set(d, LMR_ITERATIONS, PyLong_FromDouble(st[1]))
-      || lmr_set(d, LMR_POS, PyFloat_FromDouble(st[3]))
-      || lmr_set(d, LMR_ANG, PyFloat_FromDouble(st[4]))
-      || lmr_set(d, LMR_NORM, PyFloat_FromDouble(err))
-      || PyDict_SetItem(d, lmr_str[LMR_WITHIN], Py_True)
-      || PyDict_SetItem(d, lmr_str[LMR_HISTORY], h)
-      || lmr_set(d, LMR_TIME, PyFloat_FromDouble(lm_now() - t0))
-      || PyDict_SetItem(d, lmr_str[LMR_METHOD], PyTuple_GET_ITEM(spec, 3))
-      || PyDict_SetItem(d, lmr_str[LMR_LABEL], Py_None)
-      || lmr_set(d, LMR_STARTS, PyLong_FromDouble(st[2]))
-      || PyDict_SetItem(d, lmr_str[LMR_Q0], args[1])
-      || PyDict_SetItem(d, lmr_str[LMR_INFO], info)
-      || PyDict_SetItem(d, lmr_str[LMR_MESSAGE], PyTuple_GET_ITEM(outcome, 2)))
-    goto fail;
-  res = ((PyTypeObject*)rtype)->tp_new((PyTypeObject*)rtype, empty, NULL);
-  if (!res || PyObject_GenericSetDict(res, d, NULL)) goto fail;
-  out = res;
-  res = NULL;
-fail:
-  lm_release(&a); Py_XDECREF(q);
-  Py_XDECREF(res); Py_XDECREF(d); Py_XDECREF(info); Py_XDECREF(h); Py_XDECREF(single);
-  Py_XDECREF(empty);
-  return out;
+  fn = PyCFunction_New(&lmt_def, capsule);
+  Py_DECREF(capsule);
+  return fn;
 }
 #endif

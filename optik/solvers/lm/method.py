@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import math
 import os
+import struct
 import time
 from collections.abc import Callable
+from dataclasses import fields
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -29,13 +31,14 @@ from .. import options as op
 from ..collision import COLLISION_OPTIONS, INFEASIBLE_AFTER, judge, requirement
 from ..reach import settle_unreachable_at
 from ..registry import Method, register
-from ..result import BatchResult, History, IKResult, Status, finish
-from .compiled import _N_STATS, DIRECT_BUDGET, CompiledIK, cached, compiled_ik
+from ..result import BatchResult, History, IKResult, Status, finish, made_on_access
+from .compiled import _N_STATS, DIRECT_BUDGET, ON_DEFAULT, CompiledIK, cached, compiled_ik
 
 if TYPE_CHECKING:
     from ...collision import Clearance, CollisionCheck
 
-__all__ = ["METHOD", "MODES", "OPTIONS", "solve_batch_lm", "solve_collision", "solve_with"]
+__all__ = ["METHOD", "MODES", "OPTIONS", "CompiledLMResult", "install_thin", "solve_batch_lm",
+           "solve_collision", "solve_with"]
 
 FArr = NDArray[np.float64]
 #: ``select`` -> the C loop's mode.
@@ -155,10 +158,96 @@ def solve_with(solver: CompiledIK, target: ArrayLike, td: FArr, start: FArr,
 
 
 _DEFAULT_ARGS: tuple | None = None  # the C loop's arguments of the default options
-#: What the C entry that builds the result needs: the classes, the outcome of each status
-#: code (as _result reads it from _OUTCOME) and the method's name.
-_SPEC = (IKResult, History, tuple(_OUTCOME[c] for c in range(3)), "lm")
-_POSE = (4, 4)
+_unpack = struct.Struct(f"{_N_STATS + 1}d").unpack
+
+
+def _lm_info(res: CompiledLMResult) -> dict[str, Any]:
+    """The info of a thin result (as :func:`_result` makes it), from its statistics."""
+    st = _unpack(res._x)
+    info = {"solutions": int(st[5]), "manipulability_log": st[7],
+            "solution_iteration": int(st[8]), "compiled": True}
+    if st[_N_STATS]:
+        info["requested"] = "auto"
+    return info
+
+
+class CompiledLMResult(IKResult):
+    """The :class:`IKResult` of the thin default solve, built in C (``driver.c``).
+
+    The same fields and values as the result of the full path (:func:`_result`; equal field
+    by field): the scalar ones in slots set by the C call, ``error_norm``, ``history`` and
+    ``info`` made on first access from the solve's statistics (then plain attributes). A
+    default solve returns the result of a call shorter than the Python objects of a whole
+    result would take to make. Pickles and copies as a plain :class:`IKResult`.
+    """
+
+    __slots__ = ("_raw", "_x", "iterations", "message", "orientation_error", "position_error",
+                 "q", "q0", "starts", "status", "success", "time")
+    # _raw: q as the loop returned it (before any wrapping: the history's); _x: the loop's
+    # statistics (STATS) and 1.0 when "auto" was asked for, as float64 bytes
+    _raw: NDArray[np.float64]
+    _x: bytes
+    within_limits = True
+    method = "lm"
+    label = None
+    error_norm = made_on_access(  # type: ignore[assignment]
+        lambda r: math.hypot(r.position_error, r.orientation_error), "error_norm")
+    history = made_on_access(  # type: ignore[assignment]
+        lambda r: History.single(r._raw, r.error_norm), "history")
+    info = made_on_access(_lm_info, "info")  # type: ignore[assignment]
+
+    def __reduce__(self) -> Any:
+        return (_plain, (IKResult, {f.name: getattr(self, f.name) for f in fields(IKResult)}))
+
+
+def _plain(cls: type, values: dict[str, Any]) -> IKResult:
+    return cls(**values)  # type: ignore[no-any-return]
+
+
+#: The slots the C call sets, in the order of driver.c's LMT_* enum.
+_THIN_SLOTS = tuple(getattr(CompiledLMResult, n) for n in (
+    "q", "success", "status", "iterations", "position_error", "orientation_error", "time",
+    "starts", "q0", "message", "_raw", "_x"))
+
+
+def install_thin(robot: Robot, solver: CompiledIK) -> None:
+    """Bind the thin default solve of ``solver`` (the tip's, one kind) and put it on the robot.
+
+    ``robot._lm_thin(target, q0, method)`` is what :func:`optik.solve` without options calls
+    first (``driver.c``'s thin entry: the checks, the loop and the result in one C call, no
+    lookup); it returns ``None`` for what it does not take, and the full path answers. The
+    first kind built is the robot's attribute and the second its partner (a target of the
+    other shape is handed to it in C). Nothing on the ctypes backend.
+    """
+    if solver._bind_thin is None or solver._thin is not None:
+        return
+    if solver._default_start is None:
+        solver._default_start = default_start(robot)
+    tol = _default_args()[2]
+    pose = solver.tdim == 16
+    frame = solver.frame
+
+    def finish_thin(res: IKResult, target: FArr) -> IKResult:
+        """A failed thin solve (the reach bound) or one with an angle to wrap."""
+        r = solver.robot
+        if not res.success:  # a target beyond the reach bound: unreachable, proven
+            settle_unreachable_at(r, res, target[:3, 3] if pose else target, frame=frame,
+                                  tol=tol)
+        return res if solver._free is None else finish(r, res)
+
+    free = tuple(int(i) for i in np.flatnonzero(robot._free_revolute))
+    state = (CompiledLMResult, _THIN_SLOTS, solver._default_start, solver.params,
+             _default_args(), tuple(_OUTCOME[c] for c in range(3)), solver._partner,
+             finish_thin, free, "auto", "lm")
+    solver._thin = solver._bind_thin(state)
+    other = robot._default_ik[not pose]
+    if other is not None and other._thin is not None and robot._lm_thin is other._thin:
+        other._partner[0] = solver._thin
+    else:
+        robot._lm_thin = solver._thin
+
+
+ON_DEFAULT.append(install_thin)
 
 
 def solve_default(robot: Robot, target: Any, q0: Any, requested: str) -> IKResult | None:
@@ -166,46 +255,13 @@ def solve_default(robot: Robot, target: Any, q0: Any, requested: str) -> IKResul
 
     For a float64 (4, 4) or (3,) ndarray target, ``q0`` None or a float64 (dof,) ndarray, and
     the tip's compiled solver built before (its extension entries): the compiled loop's one
-    call, which checks the target and the start and builds the :class:`IKResult` in C, with
-    no option validation and no cache lookup. ``None`` for anything else (and for input the
-    C check refuses): then the full path runs, and says what is wrong. The same answer as
-    the full path, bit for bit (tests/test_thin_entry_points.py).
+    call (``robot._lm_thin``, :func:`install_thin`), which checks the target and the start and
+    builds the result in C, with no option validation and no cache lookup. ``None`` for
+    anything else (and for input the C check refuses): then the full path runs, and says
+    what is wrong. The same answer as the full path, bit for bit
+    (tests/test_thin_entry_points.py).
     """
-    t0 = time.perf_counter()
-    if type(target) is not np.ndarray or target.dtype.char != "d":
-        return None
-    shape = target.shape
-    solver = robot._default_ik[shape == _POSE] if shape == _POSE or shape == (3,) else None
-    if solver is None or solver._call is None:
-        return None
-    if q0 is None:
-        start = solver._default_start
-        if start is None:
-            start = solver._default_start = default_start(robot)
-    elif type(q0) is np.ndarray and q0.dtype.char == "d" and q0.shape == (solver.dof,):
-        start = q0
-    else:
-        return None
-    args = _DEFAULT_ARGS or _default_args()
-    build = solver._result_call
-    if build is not None:  # the result built in C (the target, the start made C-ordered there)
-        res = build(target, start, *args, solver.params, _SPEC, t0, requested == "auto")
-        if res is None:
-            return None  # refused (the full path raises precisely) or huge: the full path
-    else:
-        start = np.ascontiguousarray(start)
-        q, st = solver._call(np.ascontiguousarray(target).reshape(-1), start, *args,
-                             solver.params)
-        stats = st.tolist()
-        if stats[0] == 3 or not math.isfinite(stats[3] + stats[4]):
-            return None
-        res = _result(q, stats, start, t0)
-        if requested == "auto":
-            res.info["requested"] = "auto"
-    if not res.success:  # a target beyond the reach bound: unreachable, proven
-        p = target[:3, 3] if solver.tdim == 16 else target
-        settle_unreachable_at(robot, res, p, frame=solver.frame, tol=args[2])
-    return res if solver._free is None else finish(robot, res)
+    return robot._lm_thin(target, q0, requested)  # type: ignore[no-any-return]
 
 
 def _default_args() -> tuple:

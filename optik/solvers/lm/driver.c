@@ -719,7 +719,7 @@ static PyObject* lmt_borrowed(PyObject* v) {
 }
 
 static PyObject* lmt_call(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
-  double t0 = lm_now(), td[LM_TDIM], qb[LM_N], st[LM_NSTATS], *xd;
+  double td[LM_TDIM], qb[LM_N], st[LM_NSTATS], *xd;
   const double* q0p;
   lmt_state* s = (lmt_state*)PyCapsule_GetPointer(self, LMT_CAPSULE);
   PyObject *m, *q, *x, *r, *q0, *const* out;
@@ -776,7 +776,7 @@ static PyObject* lmt_call(PyObject* self, PyObject* const* args, Py_ssize_t narg
       || lmt_put(s, r, LMT_STARTS, PyLong_FromDouble(st[2]))
       || lmt_put(s, r, LMT_POS, PyFloat_FromDouble(st[3]))
       || lmt_put(s, r, LMT_ANG, PyFloat_FromDouble(st[4]))
-      || lmt_put(s, r, LMT_TIME, PyFloat_FromDouble(lm_now() - t0))) {
+      || lmt_put(s, r, LMT_TIME, PyFloat_FromDouble(st[6]))) {
     Py_DECREF(r);
     return NULL;
   }

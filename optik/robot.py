@@ -199,11 +199,21 @@ class Robot:
         # the validated fast calls of fk / jacobian / fk_jacobian, by (kind, frame, reference)
         # (see CompiledFunction.checked): one C call that checks q and evaluates
         self._fast: dict[tuple, Callable[[Any], Any]] = {}
-        # the same for the default frame (and the world reference): attributes, no lookup
+        # the same for the default frame (and the world reference): attributes, no lookup;
+        # for a named frame (world reference), one dict per entry point keyed by the name
+        # (no tuple made per call); the batch entries likewise (CompiledFunction.checked_batch)
         self._fk_tip: Callable[[Any], Any] = _unbound
         self._jacobian_tip: Callable[[Any], Any] = _unbound
         self._fk_jacobian_tip: Callable[[Any], Any] = _unbound
         self._fk_batch_tip: Callable[[Any], Any] = _unbound
+        self._jacobian_batch_tip: Callable[[Any], Any] = _unbound
+        self._fk_jacobian_batch_tip: Callable[[Any], Any] = _unbound
+        self._fk_at: dict[str, Callable[[Any], Any]] = {}
+        self._jacobian_at: dict[str, Callable[[Any], Any]] = {}
+        self._fk_jacobian_at: dict[str, Callable[[Any], Any]] = {}
+        self._fk_batch_at: dict[str, Callable[[Any], Any]] = {}
+        self._jacobian_batch_at: dict[str, Callable[[Any], Any]] = {}
+        self._fk_jacobian_batch_at: dict[str, Callable[[Any], Any]] = {}
         # the compiled LM solvers of the tip, [position, pose] (optik.solvers.lm.method), and
         # the thin default solve, _lm_thin(target, q0, method) (lm.method.install_thin)
         self._default_ik: list[Any] = [None, None]
@@ -996,7 +1006,7 @@ class Robot:
             if r is not None:
                 return r  # type: ignore[no-any-return]
         elif type(frame) is str:
-            r = self._fast.get(("fk", frame, None), _unbound)(q)
+            r = self._fk_at.get(frame, _unbound)(q)
             if r is not None:
                 return r  # type: ignore[no-any-return]
         if _batched(q):
@@ -1016,7 +1026,8 @@ class Robot:
                 ``"local"`` (body Jacobian, the frame's own coordinates).
         """
         r = (self._jacobian_tip(q) if frame is None and type(reference) is str
-             and reference == "world" else self._named_fast("jacobian", frame, reference, q))
+             and reference == "world"
+             else self._named_fast(self._jacobian_at, "jacobian", frame, reference, q))
         if r is not None:  # the validated fast call (see _single)
             return r  # type: ignore[no-any-return]
         if _batched(q):
@@ -1032,7 +1043,8 @@ class Robot:
         An (N, dof) ``q`` gives (N, 4, 4) and (N, 6, dof), as :meth:`fk_jacobian_batch`.
         """
         r = (self._fk_jacobian_tip(q) if frame is None and type(reference) is str
-             and reference == "world" else self._named_fast("fk_jacobian", frame, reference, q))
+             and reference == "world"
+             else self._named_fast(self._fk_jacobian_at, "fk_jacobian", frame, reference, q))
         if r is not None:  # the validated fast call (see _single)
             return r  # type: ignore[no-any-return]
         if _batched(q):
@@ -1042,9 +1054,15 @@ class Robot:
         return self._single("fk_jacobian", frame, reference, kind,  # type: ignore[return-value]
                             qa)
 
-    def _named_fast(self, entry: str, frame: Any, reference: Any, q: Any) -> Any:
-        """The validated fast call of ``entry`` for another frame or reference, or None."""
+    def _named_fast(self, at: dict[str, Callable[[Any], Any]], entry: str, frame: Any,
+                    reference: Any, q: Any) -> Any:
+        """The validated fast call of ``entry`` for a named frame or the local reference.
+
+        ``at``: the entry's calls by frame name (world reference). ``None`` when not bound yet.
+        """
         if type(frame) in _NAMES and type(reference) is str:
+            if reference == "world" and frame is not None:
+                return at.get(frame, _unbound)(q)  # one probe by name, no tuple
             return self._fast.get((entry, frame, reference), _unbound)(q)
         return None
 
@@ -1060,42 +1078,85 @@ class Robot:
         out = cf(qa)
         if cf.checked is not None and (frame is None or type(frame) is str):
             self._fast[(entry, frame, reference)] = cf.checked
-            if frame is None and reference in (None, "world"):
-                setattr(self, f"_{entry}_tip", cf.checked)
+            if reference in (None, "world"):
+                if frame is None:
+                    setattr(self, f"_{entry}_tip", cf.checked)
+                else:
+                    getattr(self, f"_{entry}_at")[frame] = cf.checked
         return out
+
+    def _batch_fast(self, entry: str, frame: Any, q: Any) -> Any:
+        """The validated batch call of ``entry`` (world reference), or None.
+
+        ``None``: not bound yet, or input it refuses (the checked path then answers).
+        """
+        if frame is None:
+            return getattr(self, f"_{entry}_tip")(q)
+        if type(frame) is str:
+            return getattr(self, f"_{entry}_at").get(frame, _unbound)(q)
+        return None
+
+    def _bind_batch(self, entry: str, frame: Any, cf: CompiledFunction) -> None:
+        """Remember ``cf``'s validated batch call for ``entry`` and ``frame`` (world)."""
+        if cf.checked_batch is None:
+            return
+        if frame is None:
+            setattr(self, f"_{entry}_tip", cf.checked_batch)
+        elif type(frame) is str:
+            getattr(self, f"_{entry}_at")[frame] = cf.checked_batch
 
     def fk_batch(self, q: ArrayLike, frame: str | None = None) -> NDArray[np.float64]:
         """Poses for (N, dof) configurations: returns (N, 4, 4).
 
-        For the default frame, a float64 (N, dof) array with N >= 1 takes one validated C
-        call (shape, dtype and finiteness checked in C: the loop and the result built
-        there); anything else, or another frame, the checked Python path (the same values).
+        A float64 (N, dof) array with N >= 1 takes one validated C call (shape, dtype and
+        finiteness checked in C: the loop and the result built there), for the default frame
+        and, once used, for a named one; anything else the checked Python path (the same
+        values).
         """
-        if frame is None:
-            r = self._fk_batch_tip(q)
-            if r is not None:
-                return r  # type: ignore[no-any-return]
+        r = self._fk_batch_tip(q) if frame is None else self._batch_fast("fk_batch", frame, q)
+        if r is not None:
+            return r  # type: ignore[no-any-return]
         qa = as_configurations(q, self.dof)
         cf = self.function("fk", frame)
         out = cf.batch(qa)[0]
-        if frame is None and cf.checked_batch is not None:
-            self._fk_batch_tip = cf.checked_batch
+        self._bind_batch("fk_batch", frame, cf)
         return out
 
     def jacobian_batch(
         self, q: ArrayLike, frame: str | None = None, reference: Reference = "world"
     ) -> NDArray[np.float64]:
-        """Jacobians for (N, dof) configurations: returns (N, 6, dof)."""
-        qa = as_configurations(q, self.dof)
-        return self.function(self._jac_kind(reference), frame).batch(qa)[0]
+        """Jacobians for (N, dof) configurations: returns (N, 6, dof).
+
+        In the world reference, a float64 (N, dof) array with N >= 1 takes one validated C
+        call, as :meth:`fk_batch` does.
+        """
+        kind = self._jac_kind(reference)
+        return self._batch_entry("jacobian_batch", kind, frame, q)[0]  # type: ignore[no-any-return]
 
     def fk_jacobian_batch(
         self, q: ArrayLike, frame: str | None = None, reference: Reference = "world"
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Poses (N, 4, 4) and Jacobians (N, 6, dof) for (N, dof) configurations."""
-        qa = as_configurations(q, self.dof)
+        """Poses (N, 4, 4) and Jacobians (N, 6, dof) for (N, dof) configurations.
+
+        In the world reference, a float64 (N, dof) array with N >= 1 takes one validated C
+        call, as :meth:`fk_batch` does.
+        """
         kind = "fk_jacobian" if self._jac_kind(reference) == "jacobian" else "fk_jacobian_local"
-        return self.function(kind, frame).batch(qa)  # type: ignore[return-value]
+        return self._batch_entry("fk_jacobian_batch", kind, frame, q)  # type: ignore[return-value]
+
+    def _batch_entry(self, entry: str, kind: str, frame: str | None, q: ArrayLike
+                     ) -> tuple[NDArray[np.float64], ...]:
+        """The outputs of the batch ``entry`` (function ``kind``): thin in the world reference."""
+        world = kind in ("jacobian", "fk_jacobian")
+        r = self._batch_fast(entry, frame, q) if world else None
+        if r is not None:
+            return r if type(r) is tuple else (r,)
+        qa = as_configurations(q, self.dof)
+        cf = self.function(kind, frame)
+        out = cf.batch(qa)
+        if world:
+            self._bind_batch(entry, frame, cf)
+        return out
 
     @staticmethod
     def _jac_kind(reference: str) -> str:

@@ -208,3 +208,49 @@ def test_the_default_solve_refuses_what_the_full_path_refuses(robot):
         optik.solve("robot", T)
     res = optik.solve(robot, T.tolist())  # not an ndarray: the full path, the same answer
     assert res.q.tobytes() == optik.solve(robot, T).q.tobytes()
+
+
+def test_named_frames_and_the_jacobian_batches_take_the_checked_c_calls(robot):
+    """A named frame (world reference) and jacobian_batch / fk_jacobian_batch are bound to
+    their C entries on first use (one dict probe by name, no tuple per call): the Python
+    path's values bit for bit, and its errors for what the C checks refuse."""
+    rng = np.random.default_rng(3)
+    Q = robot.random_configurations(6, rng=rng)
+    frames = [f for f in robot.model.frames if f != robot.tip][-2:]
+    for frame in [*frames, None]:
+        for entry, kind in (("fk", "fk"), ("jacobian", "jacobian"),
+                            ("fk_jacobian", "fk_jacobian")):
+            fn = getattr(robot, entry)
+            ref = robot.function(kind, frame)
+            fn(Q[0], frame)
+            if frame is not None:
+                assert getattr(robot, f"_{entry}_at")[frame] is ref.checked, entry
+            for q in Q:
+                a, b = fn(q, frame), ref(np.array(q))
+                a = a if isinstance(a, tuple) else (a,)
+                assert all(x.tobytes() == y.tobytes() for x, y in zip(a, b, strict=True))
+            with pytest.raises(optik.NonFiniteError):
+                fn(np.full(robot.dof, np.nan), frame)
+            with pytest.raises(optik.ShapeError):
+                fn(np.zeros(robot.dof + 1), frame)
+        for entry, kind in (("fk_batch", "fk"), ("jacobian_batch", "jacobian"),
+                            ("fk_jacobian_batch", "fk_jacobian")):
+            fn = getattr(robot, entry)
+            want = robot.function(kind, frame).batch(Q)
+            first = fn(Q, frame)
+            bound = getattr(robot, f"_{entry}_tip") if frame is None else \
+                getattr(robot, f"_{entry}_at")[frame]
+            assert bound is robot.function(kind, frame).checked_batch, entry
+            for X in (Q, np.asfortranarray(Q), Q.tolist()):
+                out = fn(X, frame)
+                out = out if isinstance(out, tuple) else (out,)
+                assert all(x.flags.c_contiguous and x.tobytes() == y.tobytes()
+                           for x, y in zip(out, want, strict=True)), entry
+            assert type(first) is type(fn(Q, frame))
+            with pytest.raises(optik.NonFiniteError):
+                fn(np.stack([Q[0], np.full(robot.dof, np.inf)]), frame)
+            with pytest.raises(optik.ShapeError):
+                fn(np.zeros((2, robot.dof + 1)), frame)
+    # the local reference keeps its own (checked) path, the same values
+    J = robot.jacobian_batch(Q, reference="local")
+    np.testing.assert_array_equal(J[2], robot.jacobian(Q[2], reference="local"))

@@ -239,7 +239,9 @@ def test_time_budget_and_unreachable_targets(method):
         res = optik.solve(robot, T, method=method, timeout=budget, restarts=10**6)
         cpu, wall = time.thread_time() - c, time.perf_counter() - t
         assert budget <= cpu < 2 * budget + 0.003, cpu  # 2x plus the call overhead
-        assert wall < 2 * budget + 0.1  # plus whatever the OS took away (a shared machine)
+        # the budget is CPU time; the wall clock only guards against a hang (on 2 cores at a
+        # load of 10 the thread gets a fifth of a core: 0.04 s of CPU took 0.15 s of wall)
+        assert wall < 10 * (2 * budget + 0.003) + 0.5
         # beyond the reach bound: unreachable, proven; what the loop said is kept
         assert res.status == optik.Status.UNREACHABLE and not res.success
         assert res.info["run_status"] == "timeout" and res.info["reach"] < 3.0

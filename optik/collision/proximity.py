@@ -69,7 +69,13 @@ OBSTACLE_SIZE = 15
 #: Pieces of a capsule's segment in its bound to a box (tighter with more, each a few flops).
 BOX_PIECES = 4
 #: Shape pairs above which :meth:`Proximity.near` prunes with bounding balls before coal.
-_PRUNE = 12
+_PRUNE = 24
+#: Below this distance [m] a pair counts as touching: its normal is read from coal, not
+#: from the witness points.
+_APART = 1e-6
+_NO_INT, _NO_FLOAT, _NO_POINTS = np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3))
+for _a in (_NO_INT, _NO_FLOAT, _NO_POINTS):
+    _a.flags.writeable = False
 _SCREEN_KINDS = {"sphere": "sphere", "box": "box", "capsule": "capsule",
                  "cylinder": "capsule", "plane": "plane", "mesh": "sphere"}
 
@@ -392,6 +398,10 @@ class Proximity:
 
         self._pool = [coal.Transform3s() for _ in shapes]
         self._req, self._res = coal.DistanceRequest(), coal.DistanceResult()
+        self._fns: dict[int, Any] = {}  # item -> coal.ComputeDistance (_functor)
+        self._frame_cols: IArr | None = None  # rates()' index tables, built on first use
+        self._item_frames: tuple[IArr, IArr]
+        self._origins: FArr
         # witness points on curved surfaces are only as good as sqrt(2 R tol): 1e-9 m keeps
         # them within ~1e-5 m (the rows' Jacobians depend on them), at no measurable cost
         self._req.gjk_tolerance = 1e-9
@@ -459,6 +469,10 @@ class Proximity:
         self.item_pair = np.array(item_pair, dtype=np.int64)
         starts = np.searchsorted(self.item_pair, np.arange(len(pairs) + 1))
         self._ranges = [(int(starts[i]), int(starts[i + 1])) for i in range(len(pairs))]
+        # per body pair, its shape pairs (item, shape a, shape b or -1 - object): near()'s
+        # work list, plain Python
+        self._work = [[(i, int(self.items[i, 0]), int(self.items[i, 1])) for i in range(*r)]
+                      for r in self._ranges]
         self.kinds = tuple(kinds)
         self._structure = (robot.name, self.links, self.self_collision, geometry,
                            tuple(zip(kinds, allows, strict=True)))
@@ -743,6 +757,7 @@ class Proximity:
                 else:
                     cen[i], rad[i] = o.bounding_sphere()
             self._obj_geoms = [o.coal_geometry() for o in objs]
+            self._fns = {it: f for it, f in self._fns.items() if self.items[it, 1] >= 0}
             sc = self._scene_cache = (scene, tr, cen, rad, nrm, plane)
         return sc[1], sc[2], sc[3], sc[4], sc[5]
 
@@ -761,64 +776,100 @@ class Proximity:
         Returns:
             A :class:`NearPairs` (shape pairs in item order).
         """
-        import coal
-
-        cand = np.arange(len(self.pairs)) if lower is None else \
-            np.flatnonzero(lower < influence)
-        ranges = self._ranges
-        idx = [i for p in cand.tolist() for i in range(*ranges[p])]
+        cand = range(len(self.pairs)) if lower is None else \
+            np.flatnonzero(lower < influence).tolist()
+        work = self._work
+        idx = [w for p in cand for w in work[p]]
         if not idx:
-            return NearPairs(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0),
-                             np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), len(cand), 0)
+            return NearPairs(_NO_INT, _NO_INT, _NO_FLOAT, _NO_POINTS, _NO_POINTS, _NO_POINTS,
+                             len(cand), 0)
         if shapes is None:
             shapes = self.shape_kinematics()(q)[0]
         S = shapes.reshape(-1, 3, 4)
-        items = self.items
-        trs, oc, orad, onrm, oplane = self._scene_data()
+        trs = self._scene_data()[0]
         if len(idx) > _PRUNE:
-            ii = np.array(idx)
-            sa, sb = items[ii, 0], items[ii, 1]
-            own = sb >= 0
-            c = np.einsum("kij,kj->ki", S[sa, :, :3], self._ball_local[sa]) + S[sa, :, 3]
-            lb = np.empty(len(ii))
-            if own.any():
-                sbo = sb[own]
-                cb = np.einsum("kij,kj->ki", S[sbo, :, :3], self._ball_local[sbo]) \
-                    + S[sbo, :, 3]
-                lb[own] = np.sqrt(((c[own] - cb) ** 2).sum(axis=1)) - self._ball_r[sa[own]] \
-                    - self._ball_r[sbo]
-            if not own.all():
-                o = -1 - sb[~own]
-                co = c[~own]
-                lb[~own] = np.where(oplane[o], (co * onrm[o, :3]).sum(axis=1) - onrm[o, 3],
-                                    np.sqrt(((co - oc[o]) ** 2).sum(axis=1)) - orad[o]) \
-                    - self._ball_r[sa[~own]]
-            idx = ii[lb < influence].tolist()
+            idx = self._pruned(idx, S, influence)
         pool = self._pool
-        pairs = [(int(a), int(b)) for a, b in items[idx].tolist()] if idx else []
-        used = {a for a, _ in pairs} | {b for _, b in pairs if b >= 0}
-        for u in used:
-            pool[u].setTransform(S[u, :, :3], S[u, :, 3])
+        # contiguous copies: coal reads a strided view several times slower
+        R, t = list(np.ascontiguousarray(S[:, :, :3])), list(np.ascontiguousarray(S[:, :, 3]))
+        for u in {x for _, a, b in idx for x in (a, b) if x >= 0}:
+            pool[u].setTransform(R[u], t[u])
         req, res = self._req, self._res
-        geoms, ogeoms = self._geoms, self._obj_geoms
-        dist_fn = coal.distance
-        got: list[tuple[int, float, Any, Any, Any]] = []
-        for it, (a, b) in zip(idx, pairs, strict=True):
+        fns = self._fns
+        got: list[int] = []
+        dist: list[float] = []
+        pts: list[float] = []
+        touch = False
+        for it, a, b in idx:
+            fn = fns.get(it)
+            if fn is None:
+                fn = fns[it] = self._functor(a, b)
             res.clear()
-            if b >= 0:
-                dist = dist_fn(geoms[a], pool[a], geoms[b], pool[b], req, res)
-            else:
-                dist = dist_fn(geoms[a], pool[a], ogeoms[-1 - b], trs[-1 - b], req, res)
-            if dist < influence:
-                # copies: coal hands out views of the result it reuses
-                got.append((it, dist, res.getNearestPoint1().copy(),
-                            res.getNearestPoint2().copy(), res.normal.copy()))
+            d = fn(pool[a], pool[b] if b >= 0 else trs[-1 - b], req, res)
+            if d < influence:
+                got.append(it)
+                dist.append(d)
+                pts += res.getNearestPoint1().tolist()  # (copies)
+                pts += res.getNearestPoint2().tolist()
+                if d < _APART:
+                    touch = True
         k = len(got)
-        item = np.array([g[0] for g in got], dtype=np.int64)
-        return NearPairs(item, self.item_pair[item], np.array([g[1] for g in got]),
-                         np.array([g[2] for g in got]).reshape(k, 3),
-                         np.array([g[3] for g in got]).reshape(k, 3),
-                         np.array([g[4] for g in got]).reshape(k, 3), len(cand), len(idx))
+        item = np.array(got, dtype=np.int64)
+        P = np.array(pts).reshape(k, 2, 3)
+        D = np.array(dist)
+        if not touch:
+            # apart, coal's normal is the unit vector from one witness point to the other
+            N = (P[:, 1] - P[:, 0]) / D[:, None]
+        else:
+            N = self._normals(idx, got, pool, trs)
+        return NearPairs(item, self.item_pair[item], D, P[:, 0], P[:, 1], N, len(cand),
+                         len(idx))
+
+    def _normals(self, idx: list[tuple[int, int, int]], got: list[int], pool: list,
+                 trs: list) -> FArr:
+        """(k, 3) coal's normals of the shape pairs ``got`` (a pair touches or penetrates)."""
+        which = set(got)
+        req, res = self._req, self._res
+        out: list[float] = []
+        for it, a, b in idx:
+            if it in which:
+                res.clear()
+                self._fns[it](pool[a], pool[b] if b >= 0 else trs[-1 - b], req, res)
+                out += res.normal.tolist()
+        return np.array(out).reshape(-1, 3)
+
+    def _pruned(self, idx: list[tuple[int, int, int]], S: FArr, influence: float
+                ) -> list[tuple[int, int, int]]:
+        """The shape pairs of ``idx`` whose bounding balls are closer than ``influence``."""
+        _, oc, orad, onrm, oplane = self._scene_data()
+        ii = np.array([w[0] for w in idx])
+        sa, sb = self.items[ii, 0], self.items[ii, 1]
+        own = sb >= 0
+        c = np.einsum("kij,kj->ki", S[sa, :, :3], self._ball_local[sa]) + S[sa, :, 3]
+        lb = np.empty(len(ii))
+        if own.any():
+            sbo = sb[own]
+            cb = np.einsum("kij,kj->ki", S[sbo, :, :3], self._ball_local[sbo]) + S[sbo, :, 3]
+            lb[own] = np.sqrt(((c[own] - cb) ** 2).sum(axis=1)) - self._ball_r[sa[own]] \
+                - self._ball_r[sbo]
+        if not own.all():
+            o = -1 - sb[~own]
+            co = c[~own]
+            lb[~own] = np.where(oplane[o], (co * onrm[o, :3]).sum(axis=1) - onrm[o, 3],
+                                np.sqrt(((co - oc[o]) ** 2).sum(axis=1)) - orad[o]) \
+                - self._ball_r[sa[~own]]
+        return [w for w, keep in zip(idx, (lb < influence).tolist(), strict=True) if keep]
+
+    def _functor(self, a: int, b: int) -> Any:
+        """The coal distance functor of the shape pair ``(a, b)`` (``b < 0``: object ``-1 - b``).
+
+        It keeps the pair's dispatch (and its solver's last state) between steps: a third of
+        the time of ``coal.distance`` on a primitive pair.
+        """
+        import coal
+
+        other = self._geoms[b] if b >= 0 else self._obj_geoms[-1 - b]
+        return coal.ComputeDistance(self._geoms[a], other)
 
     def rates(self, near: NearPairs, O: FArr, J: FArr) -> FArr:
         """(k, dof) the rows ``d_dot / v`` of the near shape pairs (witness-point Jacobians).
@@ -836,23 +887,30 @@ class Proximity:
         dof = J.shape[1]
         if not k:
             return np.zeros((0, dof))
-        J6 = J.reshape(-1, 6, dof)
         it = near.item
-        sa, sb = self.items[it, 0], self.items[it, 1]
+        nf = len(self.frames)
+        if self._frame_cols is None:
+            # per shape pair the frames its two shapes move with (an object: the zero block
+            # nf); per frame its six columns in the wrenches' matrix
+            f = np.append(self.shape_frame, nf)
+            self._item_frames = (f[self.items[:, 0]], f[np.where(self.items[:, 1] >= 0,
+                                                                   self.items[:, 1], -1)])
+            self._frame_cols = 6 * np.arange(nf + 1)[:, None] + _SIX
+            self._origins = np.zeros((nf + 1, 3))
+        fa, fb = self._item_frames[0][it], self._item_frames[1][it]
+        Oe = self._origins
+        Oe[:nf] = O
         n = near.normal
-        own = sb >= 0
-        fa = self.shape_frame[sa]
-        w = np.empty((k, 6))
-        w[:, :3] = -n
-        w[:, 3:] = -_cross(near.point_a - O[fa], n)
-        rate = np.einsum("ki,kin->kn", w, J6[fa])
-        if own.any():
-            fb = self.shape_frame[sb[own]]
-            wb = np.empty((int(own.sum()), 6))
-            wb[:, :3] = n[own]
-            wb[:, 3:] = _cross(near.point_b[own] - O[fb], n[own])
-            rate[own] += np.einsum("ki,kin->kn", wb, J6[fb])
-        return rate
+        # the wrenches [n; (p - o) x n] of both witness points (the object's into the zero
+        # block), one (k, 6 (nf + 1)) matrix, times J: one product
+        P = np.concatenate((near.point_a - Oe[fa], near.point_b - Oe[fb]))
+        N = np.concatenate((n, n))
+        c = P[:, _YZX] * N[:, _ZXY] - P[:, _ZXY] * N[:, _YZX]
+        W = np.zeros((k, 6 * (nf + 1)))
+        rk = _rows_of(k)
+        W[rk, self._frame_cols[fa]] = -np.concatenate((n, c[:k]), axis=1)
+        W[rk, self._frame_cols[fb]] += np.concatenate((n, c[k:]), axis=1)
+        return W[:, :6 * nf].dot(J)  # type: ignore[no-any-return]
 
     def distance_rows(self, q: FArr, lower: FArr | None, influence: float, *,
                       parameters: FArr | None = None) -> tuple[NearPairs, FArr]:
@@ -891,10 +949,13 @@ class Proximity:
         return int(s - int(first))
 
 
-def _cross(a: FArr, b: FArr) -> FArr:
-    """Row-wise ``a x b`` of (k, 3) arrays (``np.cross`` costs ~10x more on small arrays)."""
-    out = np.empty_like(a)
-    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
-    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
-    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-    return out
+_SIX = np.arange(6)
+_YZX, _ZXY = np.array([1, 2, 0]), np.array([2, 0, 1])
+_ROWS: list[IArr] = []
+
+
+def _rows_of(k: int) -> IArr:
+    """(k, 1) row indices ``0 .. k-1`` (kept: built once per size)."""
+    while len(_ROWS) <= k:
+        _ROWS.append(np.arange(len(_ROWS))[:, None])
+    return _ROWS[k]

@@ -359,11 +359,14 @@ def test_rows_come_and_go_without_a_rebuild_and_far_away_nothing_changes(robot):
 
 
 @needs_erd
-def test_self_collision_stops_at_the_margin(robot):
-    # the hand driven toward the robot's own base column
+@pytest.mark.parametrize("geometry", ["exact", "capsules"])
+def test_self_collision_stops_at_the_margin(robot, geometry):
+    # the hand driven toward the robot's own base column, nearly parallel to link 2 at the
+    # end (one capsule row alone, its witness point jumping end to end, let it 1.2 mm in)
     start = robot.fk(QC)[:3, 3]
     _, dmin, _ = track_line(robot, None, start, [0.05, 0.05, 0.35], 250,
-                             limit=CollisionLimit(None, margin=0.02, influence=0.06))
+                             limit=CollisionLimit(None, margin=0.02, influence=0.06,
+                                                  geometry=geometry))
     assert dmin.min() >= 0.02 - 1e-3
     assert dmin.min() <= 0.03  # it did come close: the limit was at work
 

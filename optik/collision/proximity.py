@@ -68,6 +68,8 @@ GEOMETRIES = ("exact", "spheres", "capsules")
 OBSTACLE_SIZE = 15
 #: Pieces of a capsule's segment in its bound to a box (tighter with more, each a few flops).
 BOX_PIECES = 4
+#: Capsules longer than this [m] add rows for their end balls (:meth:`Proximity.capsule_pairs`).
+END_BALLS = 1e-3
 #: Shape pairs above which :meth:`Proximity.near` prunes with bounding balls before coal.
 _PRUNE = 24
 #: Below this distance [m] a pair counts as touching: its normal is read from coal, not
@@ -182,6 +184,25 @@ def _capsule_obstacle(kind: str, a: Any, b: Any, r: Any, p: Any) -> Any:
     return ca.mmin(ca.vertcat(*lows)) - r
 
 
+def _ball_obstacle(kind: str, x: Any, r: Any, p: Any) -> Any:
+    """Lower bound of the distance from the ball ``(x, r)`` to an obstacle.
+
+    Planes, spheres and capsules exactly, a box by its signed distance (the obstacle kinds
+    of the screen: a cylinder as its capsule, a mesh as its bounding ball).
+    """
+    R = ca.reshape(p[0:9], 3, 3)
+    t, s = p[9:12], p[12:15]
+    xl = ca.mtimes(R.T, x - t)
+    if kind == "plane":
+        return xl[2] - r
+    if kind == "sphere":
+        return ca.norm_2(xl) - s[0] - r
+    if kind == "capsule":
+        e = ca.vertcat(0, 0, s[1])
+        return _point_segment_distance(xl, -e - ca.vertcat(0, 0, 1e-9), e) - s[0] - r
+    return _box_sdf(xl, s)[0] - r
+
+
 _HELPERS: dict[str, ca.Function] = {}
 
 
@@ -193,6 +214,10 @@ def _bound_expr(kind: str) -> tuple[list, Any, list]:
     p = ca.SX.sym("p", OBSTACLE_SIZE)
     if kind == "segments":
         return [a, b, c, d, r], _segment_distance(a, b, c, d) - r, [a, b, c, d]
+    if kind == "ball_segment":
+        return [a, c, d, r], _point_segment_distance(a, c, d) - r, [a, c, d]
+    if kind.startswith("ball_"):
+        return [a, r, p], _ball_obstacle(kind[5:], a, r, p), [a]
     return [a, b, r, p], _capsule_obstacle(kind[8:], a, b, r, p), [a, b]
 
 
@@ -612,10 +637,19 @@ class Proximity:
     def capsule_pairs(self) -> tuple[IArr, IArr, IArr]:
         """The capsule pairs of :meth:`capsule_rows_function` (built once).
 
+        Every two capsules of a body pair, then the *end balls* of its capsules (the ball of
+        a capsule's radius at each end of a segment longer than :data:`END_BALLS`) against
+        the other capsule or the obstacle: the ball is inside the capsule, so its bound is
+        never below the capsule's, and its row keeps that end away where the capsule's own
+        row, linearized at one witness point, does not see it -- a capsule nearly parallel
+        to the other capsule or to a face, its nearest point jumping from one end to the
+        other from step to step.
+
         Returns:
             ``pair`` (n_cp,) the body pair of each capsule pair; ``ends`` (n_cp, 4) the
             indices of its segments' ends in the function's ``E`` (the first capsule's two,
-            then the other's, ``-1`` for an obstacle); ``end_frame`` (n_ends,) the collision
+            then the other's, ``-1`` for an obstacle; an end ball: its end, ``-1``, then
+            the other capsule's ends or ``-1, -1``); ``end_frame`` (n_ends,) the collision
             frame each end moves with (index into :attr:`frames`).
         """
         if self._cap_pairs is None:
@@ -626,17 +660,25 @@ class Proximity:
                 f = self.frames.index(self.robot.collision[self.links[li]].frame)
                 frame_of += [f] * (2 * len(caps))
                 n += 2 * len(caps)
-            pair, ends = [], []
+            long = [[float(np.linalg.norm(b - a)) > END_BALLS for a, b, _ in caps]
+                    for caps in self._link_caps]
+            pair, ends, balls = [], [], []
             for i, (ia, ib) in enumerate(self._body.tolist()):
                 for ka in range(len(self._link_caps[ia])):
                     ea = [start[ia] + 2 * ka, start[ia] + 2 * ka + 1]
                     if ib >= 0:
                         for kb in range(len(self._link_caps[ib])):
+                            eb = [start[ib] + 2 * kb, start[ib] + 2 * kb + 1]
                             pair.append(i)
-                            ends.append([*ea, start[ib] + 2 * kb, start[ib] + 2 * kb + 1])
+                            ends.append([*ea, *eb])
+                            balls += [(i, [e, -1, *eb]) for e in ea if long[ia][ka]]
+                            balls += [(i, [e, -1, *ea]) for e in eb if long[ib][kb]]
                     else:
                         pair.append(i)
                         ends.append([*ea, -1, -1])
+                        balls += [(i, [e, -1, -1, -1]) for e in ea if long[ia][ka]]
+            pair += [b[0] for b in balls]
+            ends += [b[1] for b in balls]
             self._cap_pairs = (np.array(pair, dtype=np.int64),
                                np.array(ends, dtype=np.int64).reshape(-1, 4),
                                np.array(frame_of, dtype=np.int64))
@@ -670,7 +712,16 @@ class Proximity:
             zero6 = ca.SX.zeros(6, 1)
             for i, e in zip(pair.tolist(), ends.tolist(), strict=True):
                 ib = int(self._body[i, 1])
-                if ib >= 0:
+                if e[1] < 0:  # an end ball: the gradient in its centre (and the segment's)
+                    if e[2] >= 0:
+                        v, g = _gradient_helper("ball_segment")(
+                            E[e[0]], E[e[2]], E[e[3]], radius[e[0]] + radius[e[2]])
+                        g = ca.vertcat(g[0:3], ca.SX.zeros(3, 1), g[3:9])
+                    else:
+                        o = -1 - ib
+                        v, g = _gradient_helper("ball_" + self.kinds[o])(
+                            E[e[0]], radius[e[0]], p[OBSTACLE_SIZE * o: OBSTACLE_SIZE * (o + 1)])
+                elif ib >= 0:
                     v, g = seg(E[e[0]], E[e[1]], E[e[2]], E[e[3]],
                                radius[e[0]] + radius[e[2]])
                 else:

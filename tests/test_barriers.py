@@ -626,3 +626,91 @@ def test_collision_rows_win_over_the_acceleration_limit_and_the_step_says_so(rob
     assert relaxed is not None and relaxed.relaxed == ["JointAccelerationLimit"]
     assert any(c.startswith("JointAccelerationLimit") for c in relaxed.conflict)
     assert any(c.startswith("CollisionLimit") for c in relaxed.conflict)
+
+
+def _acceleration_excess(acc, robot, q, v, v_prev, dt=DT):
+    acc.previous_velocity = v_prev
+    box = acc.bounds(robot, q, dt)
+    return np.maximum(np.maximum(box.lower - v, v - box.upper), 0.0) / dt, box
+
+
+@needs_erd
+def test_a_relaxed_step_exceeds_the_acceleration_limit_by_the_least_and_reports_it(robot):
+    """Braking at a_max cannot keep the margin: the step keeps the collision rows exactly and
+    exceeds the acceleration box by the least-squares smallest excess (an independent SLSQP
+    oracle over the same hard constraints), reported per joint."""
+    from scipy.optimize import minimize
+
+    from optik.limits import JointAccelerationLimit
+
+    scene = capsule_scene()
+
+    def make(acc):
+        return optik.DiffIK(robot, [optik.FrameTask(robot.fk(QC), gain=10.0),
+                                    optik.PostureTask(QC, weight=1e-3)],
+                            limits=[*joint_limits(), CollisionLimit(scene, margin=0.01,
+                                                                    influence=0.05),
+                                    *([acc] if acc else [])])
+
+    acc = JointAccelerationLimit(5.0)
+    ik, free_ik = make(acc), make(None)
+    q = QC.copy()
+    checked = 0
+    for k in range(60):
+        s = min(1.0, (k + 1) / 42)
+        T = robot.fk(QC)
+        T[:3, 3] = (1 - s) * T[:3, 3] + s * np.array([0.43, 0.0, 0.1])
+        ik.tasks[0].target = T
+        v_prev = ik.previous_velocity.copy()
+        res = ik.solve_step(q, DT)
+        assert res.found
+        if not res.relaxed:
+            assert not res.acceleration_excess.any()
+        else:
+            got, box = _acceleration_excess(JointAccelerationLimit(5.0), robot, q, res.v, v_prev)
+            assert np.allclose(res.acceleration_excess, got, atol=1e-6)
+            assert got.max() > 0 and "exceeded by up to" in res.message
+            # the hard constraints of the step (without the acceleration limit) hold exactly
+            free_ik.tasks[0].target = T
+            hard = free_ik.solve_step(q, DT).constraints
+            assert hard.violation(res.v) <= 1e-7
+            # the least excess: SLSQP on the squared excess over the same constraints
+            cons = [{"type": "ineq", "fun": lambda v, G=hard.G, h=hard.h: h - G @ v,
+                     "jac": lambda v, G=hard.G: -G}] if hard.G is not None else []
+
+            def f(v, lo=box.lower, hi=box.upper):
+                e = np.maximum(np.maximum(lo - v, v - hi), 0.0)
+                return float(e @ e) / DT**2, (2 * np.where(v < lo, -e, e)) / DT**2
+
+            opt = minimize(f, hard.lb * 0 + np.clip(res.v, hard.lb, hard.ub), jac=True,
+                           bounds=list(zip(hard.lb, hard.ub, strict=True)),
+                           constraints=cons, method="SLSQP",
+                           options={"ftol": 1e-14, "maxiter": 500})
+            best = np.sqrt(max(opt.fun, 0.0))
+            assert np.linalg.norm(got) <= best * (1 + 1e-3) + 1e-6, (np.linalg.norm(got), best)
+            # dropping the limit altogether (the old answer) exceeds it by more
+            dropped = _acceleration_excess(JointAccelerationLimit(5.0), robot, q,
+                                           free_ik.solve_step(q, DT).v, v_prev)[0]
+            assert np.linalg.norm(got) <= np.linalg.norm(dropped) + 1e-9
+            checked += 1
+        q = q + DT * res.v
+        assert robot.distances(q, scene).min_distance >= 0.01 - 1e-3
+    assert checked >= 1
+
+
+def test_infeasible_even_without_the_acceleration_limit_names_the_rows():
+    from optik.limits import JointAccelerationLimit
+
+    p0 = PANDA.fk(Q0)[:3, 3]
+    box = PositionBox(p0 - 0.05, p0 + 0.05)
+    ik = optik.DiffIK(PANDA, [optik.PostureTask(Q0, weight=1e-3)],
+                      equality=[optik.FrameTask(p0 + np.array([0.3, 0.0, 0.0]), gain=10.0)],
+                      limits=[JointVelocityLimit(), Barrier(box, gain=0.1),
+                              JointAccelerationLimit(2.0)])
+    with pytest.raises(InfeasibleStepError) as err:
+        ik.step(Q0, DT)
+    res = err.value.result
+    assert "even without JointAccelerationLimit" in res.message
+    assert any(c.startswith("Barrier(PositionBox) row 0 <=") for c in res.conflict)
+    assert any(c.startswith("equality[0] (FrameTask)") for c in res.conflict)
+    assert not any(c.startswith("JointAccelerationLimit") for c in res.conflict)

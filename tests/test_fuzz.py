@@ -1551,8 +1551,8 @@ def test_diffik_configuration_limits_are_never_crossed(data):
         q1 = q + v * dt
         assert np.all(q1 >= robot.lower - 1e-6) and np.all(q1 <= robot.upper + 1e-6), res
         assert np.all(np.abs(v) <= vel * (1 + 1e-6) + 1e-9), res
-        if "accel" in made and not res.relaxed:
-            a = made["accel"].acceleration(robot)
+        if "accel" in made:  # a relaxed step: beyond a_max by the excess it reports
+            a = made["accel"].acceleration(robot) + res.acceleration_excess
             assert np.all(np.abs(v - v_prev) <= a * dt * (1 + 1e-6) + 1e-9), (v - v_prev, res)
         if "barrier" in made:
             p = robot.fk(q1)[:3, 3]

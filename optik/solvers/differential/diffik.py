@@ -40,7 +40,8 @@ the largest size (the constant rows first), so a step hands the QP a view of pla
 whose number of rows changes from step to step and nothing is rebuilt.
 :attr:`DiffIK.previous_velocity` (the last step's ``v``) is the state the acceleration limits
 and the low-acceleration task read; a step the acceleration limits make infeasible is solved
-again without them (:attr:`StepResult.relaxed`).
+again with them relaxed by the least excess that keeps every other limit
+(:attr:`StepResult.relaxed`, :attr:`StepResult.acceleration_excess`).
 
 Robustness: a step is finite or fails honestly (:class:`StepResult` with ``found`` false, or
 :class:`InfeasibleStepError` from :meth:`DiffIK.step`): a QP whose terms overflow is a
@@ -84,6 +85,7 @@ from ..._validate import (
 from ...build import named_function
 from ...exceptions import InvalidInputError, InvalidOptionError, OptikError
 from ...limits import (
+    Box,
     ConfigurationLimit,
     JointAccelerationLimit,
     JointVelocityLimit,
@@ -157,9 +159,15 @@ class StepResult:
         conflict: When the QP is infeasible: the constraints that conflict (a minimal set:
             without any one of them the rest is feasible), named -- a joint's bound, a row's
             label (a barrier's bound, a collision pair), a hard task's row.
-        relaxed: The limits this step was solved without (the
+        relaxed: The limits this step relaxed (the
             :class:`~optik.limits.JointAccelerationLimit` s, when braking at their bound
-            could not keep the other rows: then ``conflict`` says why), else empty.
+            could not keep the other rows: then ``conflict`` says why), else empty. A
+            relaxed step keeps every other limit, row and hard task exactly and exceeds the
+            acceleration box by the least it must (see :attr:`acceleration_excess`).
+        acceleration_excess: (dof,) how far each joint's step lies beyond the acceleration
+            limits' box (``|v - v_prev| <= a_max dt`` and the braking bound), over ``dt``
+            [rad/s^2] / [m/s^2]: the least-squares smallest excess that lets the other
+            limits hold; zeros when nothing was relaxed.
     """
 
     v: FArr
@@ -175,6 +183,26 @@ class StepResult:
     message: str = ""
     conflict: list[str] = field(default_factory=list)
     relaxed: list[str] = field(default_factory=list)
+    acceleration_excess: FArr | None = None
+
+    def __post_init__(self) -> None:
+        if self.acceleration_excess is None:
+            self.acceleration_excess = np.zeros(self.v.shape)
+
+
+class _WidenedAcceleration(JointAccelerationLimit):
+    """A relaxed step's acceleration box, widened by the least excess (a fixed rate box)."""
+
+    def __init__(self, lower: FArr, upper: FArr) -> None:
+        Limit.__init__(self, "JointAccelerationLimit (relaxed)")
+        self._box = Box(lower, upper)
+
+    def _prepare(self, robot: Any) -> None:
+        return None
+
+    def bounds(self, robot: Any, q: ArrayLike, dt: float | None) -> Box | None:
+        """The widened box (whatever ``q`` and ``dt``)."""
+        return self._box
 
 
 _Method = Callable[..., Any]
@@ -1099,25 +1127,90 @@ class DiffIK:
         """:meth:`solve_step` on checked inputs (``ffs`` None: no feed-forward).
 
         A step the acceleration limits make infeasible (the arm cannot brake in time for a
-        barrier or a collision row) is solved again without them: the configuration's
-        safety wins over the acceleration bound, as the velocity limit wins over the
-        position box. The result then says so (``relaxed``, and in its message); the first
-        answer's conflict is kept as the evidence.
+        barrier or a collision row) is solved again with them *relaxed*, by priority: every
+        other limit and hard task kept exactly, the acceleration box widened per joint by
+        the smallest excess (least squares) that lets them hold, then the tasks' best step
+        within that (:meth:`_relax_acceleration`). The result says so (``relaxed``,
+        ``acceleration_excess``, the message); the first answer's conflict is kept as the
+        evidence. When even without the acceleration limits the step is infeasible, that
+        result is returned (not found), its ``conflict`` naming the rows that clash.
         """
         res = self._solve_with(qa, dt_, ffs, x0, self._limits, None)
         if res.found or res.status != "infeasible" or self._relaxed is None:
             return res
         lims, index = self._relaxed
-        again = self._solve_with(qa, dt_, ffs, x0, lims, index)
-        if not again.found:
-            return res
         names = [lim.name for lim in self._limits.limits
                  if isinstance(lim, JointAccelerationLimit)]
+        free = self._solve_with(qa, dt_, ffs, x0, lims, index)
+        if not free.found:
+            free.message = (f"infeasible even without {', '.join(names)}: {free.message}")
+            return free
+        again = self._relax_acceleration(qa, dt_, ffs, x0, free) or free
+        lo, hi = self._acceleration_box(qa, dt_)
+        excess = np.maximum(np.maximum(lo - again.v, again.v - hi), 0.0) / dt_
         again.relaxed = names
+        again.acceleration_excess = excess
         again.conflict = res.conflict
-        again.message = (f"{again.message}; without {', '.join(names)} (infeasible with them: "
-                         f"{'; '.join(res.conflict) or res.message})")
+        worst = int(np.argmax(excess))
+        again.message = (f"{again.message}; {', '.join(names)} relaxed (infeasible with them: "
+                         f"{'; '.join(res.conflict) or res.message}): exceeded by up to "
+                         f"{excess[worst]:.4g} rad/s^2 (joint {worst}), the least that keeps "
+                         "the other limits")
         return again
+
+    def _acceleration_box(self, qa: FArr, dt_: float) -> tuple[FArr, FArr]:
+        """The acceleration limits' box on ``v`` at this step (their intersection)."""
+        n = self._dof
+        lo, hi = np.full(n, -np.inf), np.full(n, np.inf)
+        for lim in self._limits.limits:
+            if isinstance(lim, JointAccelerationLimit):
+                box = lim.bounds(self.robot, qa, dt_)
+                if box is not None:
+                    np.maximum(lo, box.lower, out=lo)
+                    np.minimum(hi, box.upper, out=hi)
+        return lo, hi
+
+    def _relax_acceleration(self, qa: FArr, dt_: float, ffs: list[FArr] | None,
+                            x0: FArr | None, free: StepResult) -> StepResult | None:
+        """The step with the acceleration box widened by the least excess, or None.
+
+        ``free`` is the step without the acceleration limits (found): its constraints are the
+        hard ones. One QP in ``(v, s)``: ``min |s|^2`` (and ``1e-8 |v - v_free|^2``, to make
+        it strictly convex) over the hard box, rows and hard tasks with ``lo - s <= v <= hi
+        + s``, ``s >= 0``; then the step itself with the acceleration box ``[lo - s, hi +
+        s]`` (None if either fails: the caller keeps ``free``).
+        """
+        n = self._dof
+        lo, hi = self._acceleration_box(qa, dt_)
+        sc = free.constraints
+        eps = 1e-8
+        H = np.diag(np.r_[np.full(n, eps), np.ones(n)])
+        c = np.r_[-eps * free.v, np.zeros(n)]
+        eye = np.eye(n)
+        up, dn = np.flatnonzero(np.isfinite(hi)), np.flatnonzero(np.isfinite(lo))
+        Gs = [np.hstack([eye[up], -eye[up]]), np.hstack([-eye[dn], -eye[dn]])]
+        hs = [hi[up], -lo[dn]]
+        if sc.G is not None and sc.h is not None:
+            Gs.append(np.hstack([sc.G, np.zeros_like(sc.G)]))
+            hs.append(sc.h)
+        A = b = None
+        if self._n_eq:
+            out = self._call(qa, ffs, dt_)
+            pos = 2 * self._nL + (self._nL if self._nL > 1 else 0)
+            A, b = np.hstack([out[pos], np.zeros_like(out[pos])]), out[pos + 1]
+        sol = self.qp.solve_arrays(H, c, np.r_[sc.lb, np.zeros(n)], np.r_[sc.ub, np.full(
+            n, np.inf)], np.vstack(Gs), np.concatenate(hs), A, b,
+            warm_start=np.r_[free.v, np.zeros(n)], verify=True)
+        if not sol.found:
+            return None
+        slack = np.maximum(sol.x[n:], 0.0)
+        tol = 1e-9 * (1.0 + np.abs(np.where(np.isfinite(lo), lo, 0.0)) +
+                      np.abs(np.where(np.isfinite(hi), hi, 0.0)))
+        wide = _WidenedAcceleration(lo - slack - tol, hi + slack + tol)
+        lims, index = self._relaxed  # type: ignore[misc]
+        got = self._solve_with(qa, dt_, ffs, x0, LimitSet(self.robot, [*lims.limits, wide]),
+                               index)
+        return got if got.found else None
 
     def _solve_with(self, qa: FArr, dt_: float, ffs: list[FArr] | None, x0: FArr | None,
                     limits: LimitSet, index: dict[int, int] | None) -> StepResult:

@@ -714,3 +714,58 @@ def test_infeasible_even_without_the_acceleration_limit_names_the_rows():
     assert any(c.startswith("Barrier(PositionBox) row 0 <=") for c in res.conflict)
     assert any(c.startswith("equality[0] (FrameTask)") for c in res.conflict)
     assert not any(c.startswith("JointAccelerationLimit") for c in res.conflict)
+
+
+# ------------------------------------------------------------------------------ tracking
+@needs_erd
+def test_every_qp_scheme_keeps_the_scene_along_a_tracked_path(robot):
+    """The schemes that solve a QP keep the margin on a line through the board (coal on every
+    sample); the closed-form ones refuse a scene, naming the ones that can."""
+    from optik.solvers.differential.tracking import SchemeCannotKeepSceneError
+
+    scene = capsule_scene()
+    T0 = robot.fk(QC)
+    traj = optik.clik.line(T0[:3, 3], [0.43, 0.0, 0.1], 1.0, orientation=T0[:3, :3])
+    posture = optik.PostureTask(QC, weight=1e-3)
+
+    def clearance(qs):
+        return min(robot.distances(q, scene).min_distance for q in qs)
+
+    runs = {}
+    for name, lim in (("given a CollisionLimit", CollisionLimit(scene, margin=0.01)),
+                      ("given the scene", scene)):
+        res = optik.clik.track(robot, optik.clik.DiffIKScheme(gain=10.0, tasks=[posture]),
+                               traj, q0=QC, dt=DT, duration=1.5, scene=lim)
+        runs[name] = res
+    ik = optik.DiffIK(robot, [optik.FrameTask(T0, gain=10.0), posture],
+                      limits=[*joint_limits(), CollisionLimit(scene, margin=0.01)])
+    runs["DiffIK.track"] = ik.track(QC, lambda t: traj(t)[0], DT, steps=150)
+    for name, res in runs.items():
+        d = clearance(res.q)
+        assert d >= 0.01 - 1e-3, (name, d)
+        assert d <= 0.02, (name, d)  # the board was in the way: the rows were at work
+    # without the scene the same scheme runs into the board (the test can fail)
+    free = optik.clik.track(robot, optik.clik.DiffIKScheme(gain=10.0, tasks=[posture]), traj,
+                            q0=QC, dt=DT, duration=1.5)
+    assert clearance(free.q) < 0.0
+    for scheme in (optik.clik.PseudoInverse(), optik.clik.Transpose(),
+                   optik.clik.OnlineNewton(), optik.clik.AngleAxis()):
+        with pytest.raises(SchemeCannotKeepSceneError, match="DiffIKScheme") as e:
+            optik.clik.track(robot, scheme, traj, q0=QC, dt=DT, steps=3, scene=scene)
+        assert isinstance(e.value, optik.InvalidInputError) and "solves no QP" in str(e.value)
+
+
+def test_a_tracking_problem_refuses_the_scene_for_a_scheme_without_a_qp():
+    from pathlib import Path
+
+    from optik.problems import ProblemFileError, load_problem
+
+    path = Path(__file__).parent.parent / "problems" / "tracking_obstacle.toml"
+    if ROBOTS is None:
+        pytest.skip("example-robot-data not installed")
+    text = path.read_text() + '\n[[solvers]]\nlabel = "pinv"\nmethod = "clik_pinv"\nscene = true\n'
+    with pytest.raises(ProblemFileError) as e:
+        load_problem("bad.toml", text=text)
+    assert e.value.key == "solvers[1].scene" and "qp" in str(e.value)
+    ok = load_problem("ok.toml", text=text.replace("scene = true\n", ""))
+    assert "runs without the scene" in ok.solvers[1].note

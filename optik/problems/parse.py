@@ -987,6 +987,11 @@ def _solvers(file: str, top: _Reader, kind: str, *, frame: str | None,
         if kind == "tracking":
             assert trajectory is not None
             cfg = _tracking_solver(file, r, cfg, trajectory)
+            if r.has("scene") and use_scene and cfg.method != "qp":
+                raise r.error("scene", f"method {cfg.method!r} is a closed-form velocity law "
+                              "and solves no QP: it cannot keep the scene (it is judged "
+                              "against it); only the per-step QP can, through a [[limits]] "
+                              "CollisionLimit", valid=["qp"])
             if collision is not None and cfg.available:
                 how = ("the problem's CollisionLimit rows keep it" if enforced
                        and cfg.method == "qp" else "runs without the scene (only the qp "

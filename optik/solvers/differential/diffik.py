@@ -88,6 +88,7 @@ from ...limits import (
     Box,
     ConfigurationLimit,
     JointAccelerationLimit,
+    JointPositionLimit,
     JointVelocityLimit,
     Limit,
     LimitSet,
@@ -1732,9 +1733,12 @@ class DiffIKScheme(Scheme):
         **options: Passed to ``optik.DiffIK`` (``limits``, ``backend``, ``damping``, ...).
     """
 
+    solves_qp = True
+
     def __init__(self, *, gain: float = 10.0, tasks: Sequence[Task] = (), name: str = "QP (DiffIK)",
                  jacobian: str = "geometric", **options: Any) -> None:
         super().__init__(name=name, jacobian=jacobian)
+        self._extra_limits: list[Limit] = []  # a run's scene (track(scene=...)), per bind
         self.gain = real_number(gain, "gain", minimum=0.0)
         self.tasks = _task_list(tasks, "tasks")
         valid = [p for p in inspect.signature(DiffIK).parameters
@@ -1752,6 +1756,11 @@ class DiffIKScheme(Scheme):
         assert self.task is not None
         self.task.gain = self.gain
         opts = {"jacobian": self.jacobian, **self.options}
+        if self._extra_limits:
+            own = opts.get("limits")
+            own = [JointPositionLimit(), JointVelocityLimit()] if own is None else \
+                ([own] if isinstance(own, Limit) else list(own))
+            opts["limits"] = [*own, *self._extra_limits]
         self._ik = DiffIK(robot, [self.task, *self.tasks], **opts)
         self._ik.evaluate(np.zeros(robot.dof))  # load the compiled code now, not in a step
         self._ff: list[Any] = [None] * (1 + len(self.tasks))

@@ -350,6 +350,10 @@ class Scheme(ABC):
     target_time: ClassVar[str] = "current"
     #: The orientation error the scheme is written for (``None``: any; the loop's ``error``).
     error: ClassVar[str | None] = None
+    #: Whether each step solves a QP, which can then keep limits and a scene (``scene=`` of
+    #: :func:`~.tracking.track`): the per-step QP's :class:`~.diffik.DiffIKScheme` only; the
+    #: closed-form velocity laws cannot.
+    solves_qp: ClassVar[bool] = False
 
     def __init__(self, *, name: str, jacobian: str = "geometric") -> None:
         self.name = str(name)

@@ -522,7 +522,7 @@ def track(robot: Robot, scheme: Scheme, trajectory: Trajectory, *, q0: ArrayLike
           frame: str | None = None, weights: ArrayLike | None = None,
           error: str | None = None, tol: float = 1e-6,
           tol_angle: float | None = None, stop_at_tol: bool = False,
-          max_speed: float = 1e6, T: float | None = None) -> TrackResult:
+          max_speed: float = 1e6, scene: Any = None, T: float | None = None) -> TrackResult:
     """Run ``scheme`` along ``trajectory`` at the period ``dt``: ``q_{k+1} = q_k + dt qdot_k``.
 
     At sample ``t_k = k dt`` the reference ``(x_d, xdot_d) = trajectory(t_k)`` is recorded
@@ -557,6 +557,12 @@ def track(robot: Robot, scheme: Scheme, trajectory: Trajectory, *, q0: ArrayLike
         stop_at_tol: Stop at the first sample within ``tol`` (an iterative solve).
         max_speed: A commanded joint speed above this [rad/s] counts as divergence (> 0;
             ``inf``: only a non-finite velocity does).
+        scene: Obstacles to keep clear of: an :class:`optik.limits.CollisionLimit` (its
+            margin, influence and gain), or a :class:`optik.Scene` / list of shapes (a
+            ``CollisionLimit`` with its defaults: 1 cm margin, 5 cm influence); the robot's
+            self pairs are kept too. Only a scheme that solves a QP (``scheme.solves_qp``:
+            :class:`~.diffik.DiffIKScheme`) can: its QP gets the collision rows, added to its
+            own limits for this run.
         T: Deprecated alias of ``dt``.
 
     Returns:
@@ -567,11 +573,14 @@ def track(robot: Robot, scheme: Scheme, trajectory: Trajectory, *, q0: ArrayLike
             or gains; a run larger than :data:`MAX_STEPS` / :data:`MAX_RECORDED`; an
             ``error`` the scheme is not written for.
         InvalidOptionError: An unknown ``error``.
+        SchemeCannotKeepSceneError: ``scene`` given to a scheme that solves no QP (it names
+            the schemes that can).
     """
     if not isinstance(robot, Robot):
         raise InvalidInputError(f"robot must be an optik.Robot, got {type(robot).__name__}")
     if not isinstance(scheme, Scheme):
         raise InvalidInputError(f"scheme must be an optik.clik.Scheme, got {type(scheme).__name__}")
+    extra = _scene_limits(scheme, scene)
     if not callable(trajectory):
         raise InvalidInputError(f"trajectory must be a callable t -> (x_d, xdot_d), got "
                                 f"{type(trajectory).__name__}")
@@ -593,8 +602,33 @@ def track(robot: Robot, scheme: Scheme, trajectory: Trajectory, *, q0: ArrayLike
     x0, _ = split(trajectory(0.0))
     task = FrameTask(x0, frame, weights=weights, error=err)
     monitor = FrameTask(x0, frame, weights=weights, error=err)
+    if scheme.solves_qp:
+        scheme._extra_limits = extra  # type: ignore[attr-defined]
     scheme.bind(robot, task)
     return run(robot, scheme, trajectory, q0=q, dt=dt_, steps=N,
                monitor=frame_monitor(robot, monitor), lower=robot.lower, upper=robot.upper,
                vmax=robot.velocity_limits, tol=tp, tol_angle=tr, stop_at_tol=bool(stop_at_tol),
                max_speed=speed)
+
+
+#: The schemes whose step solves a QP (and can keep a scene: :func:`track`'s ``scene``).
+QP_SCHEMES = ("DiffIKScheme",)
+
+
+class SchemeCannotKeepSceneError(InvalidInputError):
+    """A scene (collision rows) given to a tracking scheme that solves no QP."""
+
+
+def _scene_limits(scheme: Scheme, scene: Any) -> list[Any]:
+    """The limits :func:`track`'s ``scene`` adds to ``scheme``'s QP (checked), or []."""
+    if scene is None:
+        return []
+    if not scheme.solves_qp:
+        raise SchemeCannotKeepSceneError(
+            f"scene: scheme {scheme.name!r} ({type(scheme).__name__}) is a closed-form velocity "
+            f"law and solves no QP, so it cannot keep collision rows; the schemes that can: "
+            f"{', '.join(QP_SCHEMES)} (optik.clik.DiffIKScheme, method \"qp\" in a problem "
+            "file)")
+    from ...limits import CollisionLimit
+
+    return [scene if isinstance(scene, CollisionLimit) else CollisionLimit(scene)]

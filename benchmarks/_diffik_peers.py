@@ -169,7 +169,8 @@ def _match_geoms(model, p: dict) -> dict[str, list[int]]:
                  for o in p["scene"]}
     free = [g for g in range(model.ngeom) if g not in obstacles]
     out: dict[str, list[int]] = {link: [] for link in p["links"]}
-    for link, kind, x, y, z, r in p["shapes"]:
+    worst = [0.0, 0.0, 0.0]  # centre [m], half-length [m], axis angle [rad]
+    for link, kind, x, y, z, r, half, *axis in p["shapes"]:
         best, gap = None, 1e-5
         for g in free:
             if model.geom_type[g] != types[kind] or abs(model.geom_size[g][0] - r) > 1e-9:
@@ -181,6 +182,12 @@ def _match_geoms(model, p: dict) -> dict[str, list[int]]:
             raise RuntimeError(f"no MuJoCo geom for the {kind} of {link} at {[x, y, z]}")
         free.remove(best)
         out[link].append(best)
+        worst[0] = max(worst[0], gap)
+        if kind in ("cylinder", "capsule"):
+            worst[1] = max(worst[1], abs(float(model.geom_size[best][1]) - half))
+            ax = data.geom_xmat[best].reshape(3, 3)[:, 2]
+            worst[2] = max(worst[2], float(np.arccos(min(1.0, abs(float(ax @ axis))))))
+    out["_worst"] = worst  # type: ignore[assignment]
     return out
 
 
@@ -190,12 +197,15 @@ def run_mink(p: dict) -> dict:
 
     model = _mujoco_model(p)
     geoms_of = _match_geoms(model, p)
+    worst = geoms_of.pop("_worst")
     pairs = [(geoms_of[a], geoms_of[b]) for a, b in p["self_pairs"]]
+    named = [(a, b) for a, b in p["self_pairs"]]
     for o in p["scene"]:
         gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, o["name"])
         for link in p["links"]:
             if link not in o["allow"]:
                 pairs.append((geoms_of[link], [gid]))
+                named.append((link, o["name"]))
     dt = p["dt"]
     q = np.array(p["q0"], dtype=float)
     cfg = mink.Configuration(model, q.copy())
@@ -220,8 +230,22 @@ def run_mink(p: dict) -> dict:
         times.append(time.perf_counter() - t0)
         q = q + dt * v
         qs.append(q.copy())
+    # the geom pairs asked for that mink's filter (weld, parent-child) leaves out, by body pair
+    kept = {tuple(x) for x in collision.geom_id_pairs}
+    dropped = {}
+    for (ga, gb), nm in zip(pairs, named, strict=True):
+        n = sum((min(a, b), max(a, b)) not in kept for a in ga for b in gb)
+        if n:
+            dropped[" - ".join(nm)] = n
+    asked = sum(len(ga) * len(gb) for ga, gb in pairs)
+    geometry = (f"{sum(map(len, geoms_of.values()))} geoms matched to optik's shapes by type "
+                f"and radius (centres within {worst[0]:.1e} m, half-lengths within "
+                f"{worst[1]:.1e} m, axes within {worst[2]:.1e} rad at q0); "
+                f"{asked - len(kept)} of the {asked} geom pairs asked for left out by mink's "
+                f"weld/parent filter: {dropped or 'none'}")
     return {"q": np.array(qs).tolist(), "times": times, "pairs": collision.max_num_contacts,
-            "note": f"CollisionAvoidanceLimit over {collision.max_num_contacts} geom pairs"}
+            "note": f"CollisionAvoidanceLimit over {collision.max_num_contacts} geom pairs",
+            "geometry": geometry}
 
 
 def main() -> None:

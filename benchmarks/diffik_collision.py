@@ -197,7 +197,11 @@ def check_run(robot: optik.Robot, scene: optik.Scene, Ts: np.ndarray, qs: np.nda
     err = np.array([np.linalg.norm(robot.fk(q)[:3, 3] - T[:3, 3])
                     for q, T in zip(qs[1:], Ts, strict=True)])
     free = ~active
-    return {"min_distance": float(d_after.min()), "active_steps": int(active.sum()),
+    k = int(np.argmin(d_after))
+    res = robot.distances(qs[k], scene)
+    closest = " - ".join(res.pairs[int(np.argmin(res.distance))])
+    return {"min_distance": float(d_after.min()), "closest": closest,
+            "active_steps": int(active.sum()),
             "steps": len(Ts),
             "active_us": float(np.median(times[active]) * 1e6) if active.any() else None,
             "free_us": float(np.median(times[free]) * 1e6) if free.any() else None,
@@ -213,8 +217,11 @@ def run_peers(python: str, robot: optik.Robot, scene: optik.Scene, Ts: np.ndarra
 
     px = Proximity(robot, None)
     S = px.shape_kinematics()(Q0)[0].reshape(-1, 3, 4)
+    # each shape: link, kind, centre, radius, half-length and axis at Q0 (the peers check
+    # their geometry against it)
     shapes = [[px.links[px.shape_link[i]], s.kind, *S[i, :, 3].tolist(),
-               float(getattr(s, "radius", 0.0))] for i, s in enumerate(px._shapes)]
+               float(getattr(s, "radius", 0.0)), 0.5 * float(getattr(s, "length", 0.0)),
+               *S[i, :, 2].tolist()] for i, s in enumerate(px._shapes)]
     tip_in_parent = np.linalg.inv(robot.fk(Q0, "panda_link7")) @ robot.fk(Q0)
     p = {"shapes": shapes, "tip_parent": "panda_link7",
          "tip_in_parent": tip_in_parent.reshape(-1).tolist(), "urdf": peer_urdf(),
@@ -268,6 +275,7 @@ def main() -> None:
                 continue
             runs[name] = (np.array(r["q"]), np.array(r["times"]))
             rows.setdefault(name, {})["note"] = r.get("note", "")
+            rows[name]["geometry"] = r.get("geometry", "")
     elif not a.no_peers:
         print("no peers' Python (--peers-python / OPTIK_PEERS_PYTHON): optik alone")
     for name, (qs, times) in runs.items():
@@ -287,9 +295,13 @@ def main() -> None:
         fr = "-" if r["free_us"] is None else f"{r['free_us']:.0f} us"
         err = "-" if r["free_error_median_mm"] is None else \
             f"{r['free_error_median_mm']:.2f} / {r['free_error_max_mm']:.2f}"
-        ok = "" if r["min_distance"] >= MARGIN - 1e-3 else "  PENETRATES the margin"
+        ok = "" if r["min_distance"] >= MARGIN - 1e-3 else \
+            f"  PENETRATES the margin ({r['closest']})"
         print(f"{name:14} {r['min_distance'] * 1e3:10.2f} {r['active_steps']:7d} {act:>12} "
               f"{fr:>10} {err:>22}{ok}")
+    for name in ("mink", "pink"):
+        if rows.get(name, {}).get("geometry"):
+            print(f"{name}'s geometry: {rows[name]['geometry']}")
     print()
     for name in ("optik", "optik-capsules"):
         r = rows[name]

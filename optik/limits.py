@@ -809,7 +809,9 @@ class CollisionLimit(ConfigurationLimit):
             ``"spheres"`` (its covering balls,
             :meth:`~optik.collision.RobotCollision.spheres`: conservative, the rows against
             balls) or ``"capsules"`` (no coal in the step: the rows are the compiled capsule
-            bounds of the screen and their Jacobians, one per body pair -- exact for links
+            bounds of the screen and their Jacobians, one per capsule pair and one per end
+            ball of a capsule, which keeps a capsule's far end away when it lies nearly
+            parallel to the other one -- exact for links
             made of a cylinder with a sphere of its radius at each end against planes,
             balls, capsules and such links, a lower bound of the exact distance elsewhere,
             e.g. against a box; the fastest, never less safe).

@@ -359,11 +359,14 @@ def test_rows_come_and_go_without_a_rebuild_and_far_away_nothing_changes(robot):
 
 
 @needs_erd
-def test_self_collision_stops_at_the_margin(robot):
-    # the hand driven toward the robot's own base column
+@pytest.mark.parametrize("geometry", ["exact", "capsules"])
+def test_self_collision_stops_at_the_margin(robot, geometry):
+    # the hand driven toward the robot's own base column, nearly parallel to link 2 at the
+    # end (one capsule row alone, its witness point jumping end to end, let it 1.2 mm in)
     start = robot.fk(QC)[:3, 3]
     _, dmin, _ = track_line(robot, None, start, [0.05, 0.05, 0.35], 250,
-                             limit=CollisionLimit(None, margin=0.02, influence=0.06))
+                             limit=CollisionLimit(None, margin=0.02, influence=0.06,
+                                                  geometry=geometry))
     assert dmin.min() >= 0.02 - 1e-3
     assert dmin.min() <= 0.03  # it did come close: the limit was at work
 
@@ -623,3 +626,146 @@ def test_collision_rows_win_over_the_acceleration_limit_and_the_step_says_so(rob
     assert relaxed is not None and relaxed.relaxed == ["JointAccelerationLimit"]
     assert any(c.startswith("JointAccelerationLimit") for c in relaxed.conflict)
     assert any(c.startswith("CollisionLimit") for c in relaxed.conflict)
+
+
+def _acceleration_excess(acc, robot, q, v, v_prev, dt=DT):
+    acc.previous_velocity = v_prev
+    box = acc.bounds(robot, q, dt)
+    return np.maximum(np.maximum(box.lower - v, v - box.upper), 0.0) / dt, box
+
+
+@needs_erd
+def test_a_relaxed_step_exceeds_the_acceleration_limit_by_the_least_and_reports_it(robot):
+    """Braking at a_max cannot keep the margin: the step keeps the collision rows exactly and
+    exceeds the acceleration box by the least-squares smallest excess (an independent SLSQP
+    oracle over the same hard constraints), reported per joint."""
+    from scipy.optimize import minimize
+
+    from optik.limits import JointAccelerationLimit
+
+    scene = capsule_scene()
+
+    def make(acc):
+        return optik.DiffIK(robot, [optik.FrameTask(robot.fk(QC), gain=10.0),
+                                    optik.PostureTask(QC, weight=1e-3)],
+                            limits=[*joint_limits(), CollisionLimit(scene, margin=0.01,
+                                                                    influence=0.05),
+                                    *([acc] if acc else [])])
+
+    acc = JointAccelerationLimit(5.0)
+    ik, free_ik = make(acc), make(None)
+    q = QC.copy()
+    checked = 0
+    for k in range(60):
+        s = min(1.0, (k + 1) / 42)
+        T = robot.fk(QC)
+        T[:3, 3] = (1 - s) * T[:3, 3] + s * np.array([0.43, 0.0, 0.1])
+        ik.tasks[0].target = T
+        v_prev = ik.previous_velocity.copy()
+        res = ik.solve_step(q, DT)
+        assert res.found
+        if not res.relaxed:
+            assert not res.acceleration_excess.any()
+        else:
+            got, box = _acceleration_excess(JointAccelerationLimit(5.0), robot, q, res.v, v_prev)
+            assert np.allclose(res.acceleration_excess, got, atol=1e-6)
+            assert got.max() > 0 and "exceeded by up to" in res.message
+            # the hard constraints of the step (without the acceleration limit) hold exactly
+            free_ik.tasks[0].target = T
+            hard = free_ik.solve_step(q, DT).constraints
+            assert hard.violation(res.v) <= 1e-7
+            # the least excess: SLSQP on the squared excess over the same constraints
+            cons = [{"type": "ineq", "fun": lambda v, G=hard.G, h=hard.h: h - G @ v,
+                     "jac": lambda v, G=hard.G: -G}] if hard.G is not None else []
+
+            def f(v, lo=box.lower, hi=box.upper):
+                e = np.maximum(np.maximum(lo - v, v - hi), 0.0)
+                return float(e @ e) / DT**2, (2 * np.where(v < lo, -e, e)) / DT**2
+
+            opt = minimize(f, hard.lb * 0 + np.clip(res.v, hard.lb, hard.ub), jac=True,
+                           bounds=list(zip(hard.lb, hard.ub, strict=True)),
+                           constraints=cons, method="SLSQP",
+                           options={"ftol": 1e-14, "maxiter": 500})
+            best = np.sqrt(max(opt.fun, 0.0))
+            assert np.linalg.norm(got) <= best * (1 + 1e-3) + 1e-6, (np.linalg.norm(got), best)
+            # dropping the limit altogether (the old answer) exceeds it by more
+            dropped = _acceleration_excess(JointAccelerationLimit(5.0), robot, q,
+                                           free_ik.solve_step(q, DT).v, v_prev)[0]
+            assert np.linalg.norm(got) <= np.linalg.norm(dropped) + 1e-9
+            checked += 1
+        q = q + DT * res.v
+        assert robot.distances(q, scene).min_distance >= 0.01 - 1e-3
+    assert checked >= 1
+
+
+def test_infeasible_even_without_the_acceleration_limit_names_the_rows():
+    from optik.limits import JointAccelerationLimit
+
+    p0 = PANDA.fk(Q0)[:3, 3]
+    box = PositionBox(p0 - 0.05, p0 + 0.05)
+    ik = optik.DiffIK(PANDA, [optik.PostureTask(Q0, weight=1e-3)],
+                      equality=[optik.FrameTask(p0 + np.array([0.3, 0.0, 0.0]), gain=10.0)],
+                      limits=[JointVelocityLimit(), Barrier(box, gain=0.1),
+                              JointAccelerationLimit(2.0)])
+    with pytest.raises(InfeasibleStepError) as err:
+        ik.step(Q0, DT)
+    res = err.value.result
+    assert "even without JointAccelerationLimit" in res.message
+    assert any(c.startswith("Barrier(PositionBox) row 0 <=") for c in res.conflict)
+    assert any(c.startswith("equality[0] (FrameTask)") for c in res.conflict)
+    assert not any(c.startswith("JointAccelerationLimit") for c in res.conflict)
+
+
+# ------------------------------------------------------------------------------ tracking
+@needs_erd
+def test_every_qp_scheme_keeps_the_scene_along_a_tracked_path(robot):
+    """The schemes that solve a QP keep the margin on a line through the board (coal on every
+    sample); the closed-form ones refuse a scene, naming the ones that can."""
+    from optik.solvers.differential.tracking import SchemeCannotKeepSceneError
+
+    scene = capsule_scene()
+    T0 = robot.fk(QC)
+    traj = optik.clik.line(T0[:3, 3], [0.43, 0.0, 0.1], 1.0, orientation=T0[:3, :3])
+    posture = optik.PostureTask(QC, weight=1e-3)
+
+    def clearance(qs):
+        return min(robot.distances(q, scene).min_distance for q in qs)
+
+    runs = {}
+    for name, lim in (("given a CollisionLimit", CollisionLimit(scene, margin=0.01)),
+                      ("given the scene", scene)):
+        res = optik.clik.track(robot, optik.clik.DiffIKScheme(gain=10.0, tasks=[posture]),
+                               traj, q0=QC, dt=DT, duration=1.5, scene=lim)
+        runs[name] = res
+    ik = optik.DiffIK(robot, [optik.FrameTask(T0, gain=10.0), posture],
+                      limits=[*joint_limits(), CollisionLimit(scene, margin=0.01)])
+    runs["DiffIK.track"] = ik.track(QC, lambda t: traj(t)[0], DT, steps=150)
+    for name, res in runs.items():
+        d = clearance(res.q)
+        assert d >= 0.01 - 1e-3, (name, d)
+        assert d <= 0.02, (name, d)  # the board was in the way: the rows were at work
+    # without the scene the same scheme runs into the board (the test can fail)
+    free = optik.clik.track(robot, optik.clik.DiffIKScheme(gain=10.0, tasks=[posture]), traj,
+                            q0=QC, dt=DT, duration=1.5)
+    assert clearance(free.q) < 0.0
+    for scheme in (optik.clik.PseudoInverse(), optik.clik.Transpose(),
+                   optik.clik.OnlineNewton(), optik.clik.AngleAxis()):
+        with pytest.raises(SchemeCannotKeepSceneError, match="DiffIKScheme") as e:
+            optik.clik.track(robot, scheme, traj, q0=QC, dt=DT, steps=3, scene=scene)
+        assert isinstance(e.value, optik.InvalidInputError) and "solves no QP" in str(e.value)
+
+
+def test_a_tracking_problem_refuses_the_scene_for_a_scheme_without_a_qp():
+    from pathlib import Path
+
+    from optik.problems import ProblemFileError, load_problem
+
+    path = Path(__file__).parent.parent / "problems" / "tracking_obstacle.toml"
+    if ROBOTS is None:
+        pytest.skip("example-robot-data not installed")
+    text = path.read_text() + '\n[[solvers]]\nlabel = "pinv"\nmethod = "clik_pinv"\nscene = true\n'
+    with pytest.raises(ProblemFileError) as e:
+        load_problem("bad.toml", text=text)
+    assert e.value.key == "solvers[1].scene" and "qp" in str(e.value)
+    ok = load_problem("ok.toml", text=text.replace("scene = true\n", ""))
+    assert "runs without the scene" in ok.solvers[1].note

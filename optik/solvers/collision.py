@@ -240,7 +240,7 @@ def fixed_clearance(check: CollisionCheck, target: ArrayLike, frame: str | None,
     if boxes:  # the distance from the ball's centre to the box (0 inside)
         R = np.stack([objects[i]._pose[:3, :3] for i in boxes])
         t = np.stack([objects[i]._pose[:3, 3] for i in boxes])
-        h = np.stack([0.5 * objects[i]._size for i in boxes])
+        h = np.stack([0.5 * cast(Box, objects[i]).size for i in boxes])
         local = np.einsum("kbj,bji->kbi", Cw[:, None, :] - t[None], R)
         out = np.maximum(np.abs(local) - h[None], 0.0)
         lbs[:, boxes] = np.sqrt((out * out).sum(axis=2)) - radii[:, None]

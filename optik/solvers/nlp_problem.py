@@ -710,8 +710,8 @@ class NLPProblem:
         if c_row is not None:
             i, par = self._c_row
             try:
-                hook = self.constraints[i].compiled_row(self.robot, row=self._slices[i][0],
-                                                        par=par, ng=self.n_g)
+                row_fn = self.constraints[i].compiled_row  # type: ignore[attr-defined]
+                hook = row_fn(self.robot, row=self._slices[i][0], par=par, ng=self.n_g)
                 return CompiledSQP(c_row["x"], c_row["p"], c_row["f"], c_row["g"],
                                    hess_lag=c_row["hess_lag"], jac_fg=c_row["jac_fg"],
                                    flags=_NLP_FLAGS, external=hook)

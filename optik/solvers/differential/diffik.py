@@ -198,7 +198,7 @@ class _WidenedAcceleration(JointAccelerationLimit):
         Limit.__init__(self, "JointAccelerationLimit (relaxed)")
         self._box = Box(lower, upper)
 
-    def _prepare(self, robot: Any) -> None:
+    def _prepare(self, robot: Any) -> Any:  # nothing to prepare: the box is fixed
         return None
 
     def bounds(self, robot: Any, q: ArrayLike, dt: float | None) -> Box | None:

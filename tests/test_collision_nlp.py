@@ -251,9 +251,10 @@ def test_solve_all_nlp_with_a_scene_keeps_the_free_solutions(robot):
 
 
 # ------------------------------------------------------- the row in C (the compiled SQP loop)
-def _program(robot, scene, margin, influence, *, compiled=True, self_collision=True):
-    """NLPProblem of the minimum-distance row and a pose target, plugin="sqp", compiled
-    (``compiled=False``: the symbolic row in the generated code, as before the row in C)."""
+def _program(robot, scene, margin, influence, *, compiled=True, self_collision=True,
+             plugin="sqp"):
+    """NLPProblem of the minimum-distance row and a pose target, compiled (``compiled=False``:
+    the symbolic row in the generated code, as before the row in C)."""
     from optik.solvers import nlp_collision
     from optik.solvers.nlp_problem import NLPProblem
 
@@ -263,7 +264,7 @@ def _program(robot, scene, margin, influence, *, compiled=True, self_collision=T
     before = nlp_collision.COMPILED_ROW
     nlp_collision.COMPILED_ROW = compiled
     try:
-        prob = NLPProblem(robot, [mind], target=np.eye(4), plugin="sqp", codegen=True)
+        prob = NLPProblem(robot, [mind], target=np.eye(4), plugin=plugin, codegen=True)
     finally:
         nlp_collision.COMPILED_ROW = before
     return prob, mind
@@ -342,24 +343,29 @@ def ca_dense(m):
 
 
 @pytest.mark.skipif(optik.build.backend() == "casadi", reason="needs a C compiler")
-def test_the_compiled_loop_with_the_row_in_c_takes_the_steps_of_the_symbolic_program(robot):
-    """plugin="sqp" with the row in C against the same compiled loop on the symbolic row's
-    generated code (every ball row evaluated): the same status and iterations and q within
-    1e-9 from every seeded start; every answer that meets the row is collision-free per
-    coal."""
+@pytest.mark.parametrize("plugin", ["sqp", "sqpmethod"])
+def test_the_compiled_loop_with_the_row_in_c_takes_the_steps_of_the_symbolic_program(robot,
+                                                                                     plugin):
+    """The row in C (the compiled SQP loop; sqpmethod on externals) against the same plugin
+    on the symbolic row's generated code (every ball row evaluated): the same status and q
+    within 1e-9 from every seeded start (the loop: the same iterations); every answer that
+    meets the row is collision-free per coal."""
     scene = small_scene()
-    c_prob, mind = _program(robot, scene, 0.01, 0.01, self_collision=False)
-    s_prob, _ = _program(robot, scene, 0.01, 0.01, compiled=False, self_collision=False)
-    assert c_prob._sqp.external is not None
-    assert s_prob.evaluation == "c" and s_prob._sqp.external is None
+    c_prob, mind = _program(robot, scene, 0.01, 0.01, self_collision=False, plugin=plugin)
+    s_prob, _ = _program(robot, scene, 0.01, 0.01, compiled=False, self_collision=False,
+                         plugin=plugin)
+    assert c_prob.evaluation == "c" and c_prob._row is not None, c_prob.c_row_note
+    assert s_prob.evaluation == "c" and s_prob._row is None
     _, T, S = free_targets(robot, scene, 6, seed=31)
     met = 0
     for i in range(len(T)):
         qc, sc = c_prob.solve(S[i], constraints=[mind], target=T[i])
         qs, ss = s_prob.solve(S[i], constraints=[mind], target=T[i])
-        assert (sc["return_status"], sc["iter_count"]) == (ss["return_status"],
-                                                           ss["iter_count"])
+        assert sc["return_status"] == ss["return_status"]
         assert np.abs(qc - qs).max() <= 1e-9
+        # the compiled loop's QPs are exact: the same steps; qrqp's stopping iterations at
+        # the 1e-10 tolerances can differ by a few (a dense Jacobian instead of a sparse one)
+        assert abs(sc["iter_count"] - ss["iter_count"]) <= (0 if plugin == "sqp" else 4)
         if sc["violation"] <= 1e-9 and sc["slack"] <= 1e-9:
             met += 1
             assert robot.distances(qc, scene, self_collision=False).min_distance >= \
@@ -368,18 +374,22 @@ def test_the_compiled_loop_with_the_row_in_c_takes_the_steps_of_the_symbolic_pro
 
 
 @pytest.mark.skipif(optik.build.backend() == "casadi", reason="needs a C compiler")
-def test_solves_with_the_row_in_c_have_no_false_success(robot):
-    """method="nlp", plugin="sqp" on a seeded scene with every primitive kind and self
-    pairs: every claimed success is collision-free per coal (every pair), reaches the target
-    and is within the limits; most targets are solved."""
+@pytest.mark.parametrize("plugin", ["sqp", "sqpmethod"])
+def test_solves_with_the_row_in_c_have_no_false_success(robot, plugin):
+    """method="nlp" (its program compiled, the row in C) on a seeded scene with every
+    primitive kind and self pairs: every claimed success is collision-free per coal (every
+    pair), reaches the target and is within the limits; most targets are solved."""
     from .test_collision_ik import table_scene
 
     scene = table_scene()
     _, T, S = free_targets(robot, scene, 6, seed=47)
+    optik.solve(robot, T[0], method="nlp", plugin=plugin, q0=S[0], scene=scene, margin=0.01)
+    assert nlp_method.wait_compiled()
     ok = 0
     for i in range(len(T)):
-        res = optik.solve(robot, T[i], method="nlp", plugin="sqp", q0=S[i], scene=scene,
+        res = optik.solve(robot, T[i], method="nlp", plugin=plugin, q0=S[i], scene=scene,
                           margin=0.01, restarts=20)
+        assert res.info["evaluation"] == "c"
         if res.success:
             ok += 1
             check_answer(robot, scene, T[i], res, 0.01)

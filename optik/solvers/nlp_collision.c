@@ -112,3 +112,42 @@ int COLNLP_EXT_JAC(const casadi_real** arg, casadi_real** res, casadi_int* iw, c
     for (k = 0; k < COLNLP_N; ++k) res[3][COLNLP_ROW + (size_t)k * COLNLP_NG] += grad[k];
   return 0;
 }
+
+#ifdef COLNLP_EXTERNAL
+/* The two functions under CasADi's external API (for casadi.external, sqpmethod's jac_fg and
+   its program): every query delegated to the generated function they wrap. */
+#define COLNLP_CAT_(a, b) a##b
+#define COLNLP_CAT(a, b) COLNLP_CAT_(a, b)
+#define COLNLP_META(W, G)                                                                  \
+  CASADI_SYMBOL_EXPORT int COLNLP_CAT(W, _checkout)(void) { return COLNLP_CAT(G, _checkout)(); } \
+  CASADI_SYMBOL_EXPORT void COLNLP_CAT(W, _release)(int mem) { COLNLP_CAT(G, _release)(mem); } \
+  CASADI_SYMBOL_EXPORT void COLNLP_CAT(W, _incref)(void) { COLNLP_CAT(G, _incref)(); }          \
+  CASADI_SYMBOL_EXPORT void COLNLP_CAT(W, _decref)(void) { COLNLP_CAT(G, _decref)(); }          \
+  CASADI_SYMBOL_EXPORT casadi_int COLNLP_CAT(W, _n_in)(void) { return COLNLP_CAT(G, _n_in)(); } \
+  CASADI_SYMBOL_EXPORT casadi_int COLNLP_CAT(W, _n_out)(void) { return COLNLP_CAT(G, _n_out)(); } \
+  CASADI_SYMBOL_EXPORT casadi_real COLNLP_CAT(W, _default_in)(casadi_int i) {                \
+    return COLNLP_CAT(G, _default_in)(i);                                                    \
+  }                                                                                          \
+  CASADI_SYMBOL_EXPORT const char* COLNLP_CAT(W, _name_in)(casadi_int i) {                   \
+    return COLNLP_CAT(G, _name_in)(i);                                                       \
+  }                                                                                          \
+  CASADI_SYMBOL_EXPORT const char* COLNLP_CAT(W, _name_out)(casadi_int i) {                  \
+    return COLNLP_CAT(G, _name_out)(i);                                                      \
+  }                                                                                          \
+  CASADI_SYMBOL_EXPORT const casadi_int* COLNLP_CAT(W, _sparsity_in)(casadi_int i) {         \
+    return COLNLP_CAT(G, _sparsity_in)(i);                                                   \
+  }                                                                                          \
+  CASADI_SYMBOL_EXPORT const casadi_int* COLNLP_CAT(W, _sparsity_out)(casadi_int i) {        \
+    return COLNLP_CAT(G, _sparsity_out)(i);                                                  \
+  }                                                                                          \
+  CASADI_SYMBOL_EXPORT int COLNLP_CAT(W, _work)(casadi_int* sz_arg, casadi_int* sz_res,      \
+                                                casadi_int* sz_iw, casadi_int* sz_w) {       \
+    return COLNLP_CAT(G, _work)(sz_arg, sz_res, sz_iw, sz_w);                                \
+  }                                                                                          \
+  CASADI_SYMBOL_EXPORT int COLNLP_CAT(W, _work_bytes)(casadi_int* sz_arg, casadi_int* sz_res, \
+                                                      casadi_int* sz_iw, casadi_int* sz_w) { \
+    return COLNLP_CAT(G, _work_bytes)(sz_arg, sz_res, sz_iw, sz_w);                          \
+  }
+COLNLP_META(COLNLP_EXT_FG, COLNLP_FG)
+COLNLP_META(COLNLP_EXT_JAC, COLNLP_JAC)
+#endif

@@ -301,9 +301,12 @@ class CompiledRow:
         self._fg_call: tuple | None = None
         self._lock = threading.Lock()
 
-    def source(self, prefix: str, fg: ca.Function, jac: ca.Function
-               ) -> tuple[str, tuple[str, str]]:
-        """The C of the wrapped ``fg`` and ``jac`` (after their prototypes) and their names."""
+    def source(self, prefix: str, fg: ca.Function, jac: ca.Function, *,
+               external: bool = False) -> tuple[str, tuple[str, str]]:
+        """The C of the wrapped ``fg`` and ``jac`` (after their code) and their names.
+
+        ``external``: under CasADi's whole external API (for ``casadi.external``).
+        """
         names = (f"{prefix}_col_fg", f"{prefix}_col_jac")
         self._jac = (names[1], jac.sz_arg(), jac.sz_res(), jac.sz_iw(), jac.sz_w(),
                      jac.size1_in(0), jac.size1_out(2))
@@ -317,7 +320,7 @@ class CompiledRow:
             f"#define COLNLP_COL {self.col}", f"#define COLNLP_FG {fg.name()}",
             f"#define COLNLP_JAC {jac.name()}", f"#define COLNLP_EXT_FG {names[0]}",
             f"#define COLNLP_EXT_JAC {names[1]}", f"#define COLNLP_BIND {prefix}_col_bind",
-            ""])
+            *(["#define COLNLP_EXTERNAL 1"] if external else []), ""])
         return "\n" + head + compiled_row_c(), names
 
     def bind(self, lib: Library, prefix: str) -> None:

@@ -56,14 +56,14 @@ import sys
 import threading
 import time
 from collections.abc import Iterator, Mapping, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._validate import as_array, as_configuration
-from ..build import BuildError, CompiledFunction, compile_functions, compiler, named_function
+from ..build import BuildError, CompiledFunction, build, compile_functions, compiler, named_function
 from ..constraints import Constraint, PoseEquality, PositionBox
 from ..exceptions import InvalidInputError, InvalidOptionError, SolverNotFoundError
 from ..robot import Robot
@@ -383,6 +383,16 @@ def _merge(base: dict[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+class _RowProgram(NamedTuple):
+    """``sqpmethod``'s program with its minimum-distance row in C (``NLPProblem._row_program``)."""
+
+    nlp: dict[str, Any]
+    jac_fg: ca.Function
+    hess_lag: ca.Function | None
+    hook: Any
+    library: Any
+
+
 class NLPProblem:
     """IK as one CasADi nonlinear program, built once and solved many times.
 
@@ -542,6 +552,7 @@ class NLPProblem:
         self.c_row_note = ""
         self._nlp_c_row: dict[str, Any] | None = None
         self._c_row = (0, 0)
+        self._row: Any = None  # the CompiledRow of the compiled program in use, if any
         # a user's own iteration callback stays; else the budget is checked per iteration
         self._stopper: _Deadline | None = None
         if stoppable and "iteration_callback" not in self.options:
@@ -683,13 +694,13 @@ class NLPProblem:
     def _c_row_index(self) -> int | None:
         """The constraint the compiled loop evaluates in C, or ``None``.
 
-        With ``plugin="sqp"`` and :data:`optik.solvers.nlp_collision.COMPILED_ROW`: the one
-        constraint of one row that has a ``compiled_row`` (the minimum-distance row); none
-        when there are several.
+        With ``plugin="sqp"`` or ``"sqpmethod"`` and
+        :data:`optik.solvers.nlp_collision.COMPILED_ROW`: the one constraint of one row that
+        has a ``compiled_row`` (the minimum-distance row); none when there are several.
         """
         from . import nlp_collision
 
-        if self.plugin != "sqp" or not nlp_collision.COMPILED_ROW:
+        if self.plugin not in ("sqp", "sqpmethod") or not nlp_collision.COMPILED_ROW:
             return None
         found = [i for i, c in enumerate(self.constraints)
                  if callable(getattr(c, "compiled_row", None))]
@@ -719,6 +730,61 @@ class NLPProblem:
                 self.c_row_note = f"the row in C did not build: {_last_line(exc)}"
         return CompiledSQP(nlp["x"], nlp["p"], nlp["f"], nlp["g"], hess_lag=self._hess_lag,
                            jac_fg=self._jac_fg, flags=_NLP_FLAGS)
+
+    def _row_program(self) -> _RowProgram | None:
+        """``sqpmethod``'s program with the minimum-distance row in C, or ``None``.
+
+        The functions of the program without that row's value (``(x, p) -> (f, g)``, the
+        derivatives, the Hessian of the Lagrangian) are generated into one library with
+        ``nlp_collision.c``, which adds the row; ``sqpmethod`` then runs an ``MX`` program
+        calling them (``casadi.external``), the derivatives as its ``jac_fg`` and
+        ``hess_lag``. ``None`` (the symbolic row compiled as before) when there is no such
+        row or it does not build (``c_row_note`` says why).
+        """
+        c_row = self._nlp_c_row
+        if c_row is None or self.plugin != "sqpmethod":
+            return None
+        i, par = self._c_row
+        x, P, f0, G0 = c_row["x"], c_row["p"], c_row["f"], c_row["g"]
+        try:
+            hook = self.constraints[i].compiled_row(self.robot, row=self._slices[i][0],
+                                                    par=par, ng=self.n_g)
+            cse = {"cse": True}
+            fg = named_function("optik_nlp_row_fg", [x, P], [f0, G0], ["x", "p"], ["f", "g"],
+                                cse)
+            jac = c_row["jac_fg"]
+            if jac is None:
+                gf, J = ca.gradient(f0, x), ca.jacobian(G0, x)
+            else:
+                _, gf, _, J = jac(x, P)
+            jac = named_function("optik_nlp_row_jac", [x, P], [f0, ca.densify(gf), G0,
+                                                                ca.densify(J)],
+                                 ["x", "p"], ["f", "grad_f_x", "g", "jac_g_x"], cse)
+            hess = c_row["hess_lag"]
+            if hess is not None:
+                lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", self.n_g)
+                hess = named_function("optik_nlp_row_hess", [x, P, lam_f, lam_g],
+                                      [hess(x, P, lam_f, lam_g)],
+                                      ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"], cse)
+            prefix = f"{jac.name()}"[:120]
+            ext_c, (fg_name, jac_name) = hook.source(prefix, fg, jac, external=True)
+            lib = build([fg, jac] + ([hess] if hess is not None else []), extra_c=ext_c,
+                        name="nlp_row", flags=list(_NLP_FLAGS), backend="ctypes")
+            hook.bind(lib, prefix)
+            path = str(lib.path)
+            # (x, p) -> (f, g) has no derivatives of its own: sqpmethod takes them from
+            # jac_fg and hess_lag, and builds (never evaluates) a gradient for lam_p, which
+            # is not computed (calc_lam_p False); finite differences stand in for it
+            fg_ext = ca.external(fg_name, path, {"enable_fd": True})
+            jac_ext = ca.external(jac_name, path)
+            hess_ext = None if hess is None else ca.external(hess.name(), path)
+        except (BuildError, RuntimeError, OSError) as exc:
+            self.c_row_note = f"the row in C did not build: {_last_line(exc)}"
+            return None
+        X = ca.MX.sym("x", x.numel())
+        Pm = ca.MX.sym("p", P.numel())
+        fx, gx = fg_ext(X, Pm)
+        return _RowProgram({"x": X, "p": Pm, "f": fx, "g": gx}, jac_ext, hess_ext, hook, lib)
 
     def _hessian(self, x: ca.SX, P: ca.SX, f: ca.SX, G: ca.SX) -> ca.Function | None:
         """The Hessian of the Lagrangian without the rows of constraints that ask for it.
@@ -830,9 +896,16 @@ class NLPProblem:
                            for k, v in opts.items() if k in SQPMETHOD_NAMES})
         if self._stopper is not None:
             opts["iteration_callback"] = self._stopper
-        if isinstance(what, dict) and getattr(self, "_hess_lag", None) is not None:
+        if isinstance(what, _RowProgram):  # the minimum-distance row in C (_row_program)
+            opts["jac_fg"] = what.jac_fg
+            opts["calc_lam_p"] = False
+            if what.hess_lag is not None:
+                opts["hess_lag"] = what.hess_lag
+            what = what.nlp
+        elif isinstance(what, dict) and getattr(self, "_hess_lag", None) is not None:
             opts["hess_lag"] = self._hess_lag
-        if isinstance(what, dict) and getattr(self, "_jac_fg", None) is not None:
+        if isinstance(what, dict) and "jac_fg" not in opts and \
+                getattr(self, "_jac_fg", None) is not None:
             opts["jac_fg"] = self._jac_fg
         with _quiet_stdout(True):  # qpOASES's banner, IPOPT's text about a refused option
             try:
@@ -882,8 +955,10 @@ class NLPProblem:
             if self._nlp is not None:  # the sqp plugin: the whole loop in C
                 lib = self._compiled_sqp()
             else:
-                fs = [vm.oracle(), *(vm.get_function(name) for name in vm.get_function())]
-                lib = str(compile_functions(fs, name="optik_nlp", flags=_NLP_FLAGS))
+                lib = self._row_program()
+                if lib is None:
+                    fs = [vm.oracle(), *(vm.get_function(name) for name in vm.get_function())]
+                    lib = str(compile_functions(fs, name="optik_nlp", flags=_NLP_FLAGS))
             g = CompiledFunction(self._g.function, compile=True)
             g(np.zeros(self.robot.dof), np.zeros(self.n_p))  # built here, not in a solve
         except (BuildError, RuntimeError, OSError) as exc:
@@ -901,6 +976,7 @@ class NLPProblem:
             return
         if isinstance(ready[0], CompiledSQP):
             self._sqp, self._g = ready
+            self._row = ready[0].external
             self.evaluation = "c"
             return
         try:
@@ -909,6 +985,8 @@ class NLPProblem:
             self.compile_note = f"not compiled: {_last_line(exc)}"
             return
         self._g = ready[1]
+        if isinstance(ready[0], _RowProgram):
+            self._row = ready[0].hook
         self.evaluation = "c"
 
     def wait_compiled(self, timeout: float | None = None) -> bool:
@@ -1046,9 +1124,9 @@ class NLPProblem:
         ref = x0 if q_ref is None else as_configuration(q_ref, n, "q_ref")
         P = np.concatenate([ref, self._p, [penalty]])
         if self._lbx.shape[0] > n:  # elastic: start the slacks where the rows are satisfied
-            ext = None if self._sqp is None else self._sqp.external
-            g0 = self._g(x0, P)[0] if ext is None else \
-                ext.rows(np.concatenate([x0, np.zeros(self._lbx.shape[0] - n)]), P)
+            row = self._row  # the compiled program's own rows when its row is in C
+            g0 = self._g(x0, P)[0] if row is None else \
+                row.rows(np.concatenate([x0, np.zeros(self._lbx.shape[0] - n)]), P)
             x0 = np.concatenate([x0, np.maximum(self._lbg - g0, 0.0),
                                  np.maximum(g0 - self._ubg, 0.0)])
         t1 = time.thread_time()

@@ -396,8 +396,20 @@ def test_solves_with_the_row_in_c_have_no_false_success(robot, plugin):
     assert ok >= 5
 
 
-def test_the_row_in_c_compiles_without_warnings(tmp_path):
-    """nlp_collision.c after a stub of its generated header, -Wall -Wextra -Werror."""
+_META = """int {f}_checkout(void); void {f}_release(int mem); void {f}_incref(void);
+void {f}_decref(void); casadi_int {f}_n_in(void); casadi_int {f}_n_out(void);
+casadi_real {f}_default_in(casadi_int i); const char* {f}_name_in(casadi_int i);
+const char* {f}_name_out(casadi_int i); const casadi_int* {f}_sparsity_in(casadi_int i);
+const casadi_int* {f}_sparsity_out(casadi_int i);
+int {f}_work(casadi_int* a, casadi_int* r, casadi_int* iw, casadi_int* w);
+int {f}_work_bytes(casadi_int* a, casadi_int* r, casadi_int* iw, casadi_int* w);
+"""
+
+
+@pytest.mark.parametrize("external", [False, True])
+def test_the_row_in_c_compiles_without_warnings(tmp_path, external):
+    """nlp_collision.c after a stub of its generated header (with and without CasADi's
+    external API for its two functions), -Wall -Wextra -Werror."""
     import subprocess
 
     from optik.solvers.nlp_collision import compiled_row_c
@@ -407,10 +419,12 @@ def test_the_row_in_c_compiles_without_warnings(tmp_path):
         pytest.skip("no C compiler")
     stub = "\n".join([
         "typedef double casadi_real;", "typedef long long int casadi_int;",
+        "#define CASADI_SYMBOL_EXPORT", *(_META.format(f=f) for f in ("stub_fg", "stub_jac")),
         "#define COLNLP_N 7", "#define COLNLP_NG 7", "#define COLNLP_ROW 6",
         "#define COLNLP_PAR 7", "#define COLNLP_COL 9", "#define COLNLP_FG stub_fg",
         "#define COLNLP_JAC stub_jac", "#define COLNLP_EXT_FG stub_col_fg",
-        "#define COLNLP_EXT_JAC stub_col_jac", "#define COLNLP_BIND stub_col_bind", ""])
+        "#define COLNLP_EXT_JAC stub_col_jac", "#define COLNLP_BIND stub_col_bind",
+        *(["#define COLNLP_EXTERNAL 1"] if external else []), ""])
     unit = tmp_path / "nlp_collision_unit.c"
     unit.write_text(stub + compiled_row_c())
     proc = subprocess.run([cc, "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-c", str(unit),

@@ -291,15 +291,16 @@ def _crate_scene(shift=(0.0, 0.0, 0.0)):
 
 
 @pytest.mark.skipif(optik.build.backend() == "casadi", reason="needs a C compiler")
-def test_the_row_in_c_is_the_symbolic_row_value_and_gradient(robot):
+@pytest.mark.parametrize("plugin", ["sqp", "sqpmethod"])
+def test_the_row_in_c_is_the_symbolic_row_value_and_gradient(robot, plugin):
     """The compiled loop's derivative function (the row from C, pairs culled by bounding
     balls) equals the symbolic program's (every one of the rows) to 1e-12, at configurations
     with rows near, inside and beyond the margin's reach, for every kind of obstacle (a mesh
     among them) and the self pairs; and another scene's values re-use the library."""
     scene = _crate_scene()
-    prob, mind = _program(robot, scene, 0.01, 0.05)
-    assert prob.evaluation == "c" and prob._sqp.external is not None, prob.c_row_note
-    hook = prob._sqp.external
+    prob, mind = _program(robot, scene, 0.01, 0.05, plugin=plugin)
+    assert prob.evaluation == "c" and prob._row is not None, prob.c_row_note
+    hook = prob._row
     T = robot.fk(np.full(7, 0.3))
     prob.update([mind], target=T)
     n = robot.dof

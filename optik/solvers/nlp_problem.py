@@ -959,8 +959,11 @@ class NLPProblem:
                 if lib is None:
                     fs = [vm.oracle(), *(vm.get_function(name) for name in vm.get_function())]
                     lib = str(compile_functions(fs, name="optik_nlp", flags=_NLP_FLAGS))
-            g = CompiledFunction(self._g.function, compile=True)
-            g(np.zeros(self.robot.dof), np.zeros(self.n_p))  # built here, not in a solve
+            if isinstance(lib, _RowProgram) or getattr(lib, "external", None) is not None:
+                g = self._g  # unused: the rows come from the program's own (with its row in C)
+            else:
+                g = CompiledFunction(self._g.function, compile=True)
+                g(np.zeros(self.robot.dof), np.zeros(self.n_p))  # built here, not in a solve
         except (BuildError, RuntimeError, OSError) as exc:
             why = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
             self.compile_note = f"not compiled: {why}"

@@ -463,3 +463,18 @@ def test_fixed_clearance_is_the_exact_minimum_over_the_fixed_links(robot):
         else:
             assert cut is None
     assert close >= 10
+
+
+def test_ipopt_takes_the_minimum_distance_row_too(robot):
+    """plugin="ipopt" with scene= (its Hessian without the row's curvature, the upper
+    triangle as IPOPT takes it): the successes are collision-free per coal."""
+    scene = small_scene()
+    _, T, S = free_targets(robot, scene, 3, seed=5)
+    ok = 0
+    for i in range(len(T)):
+        res = optik.solve(robot, T[i], method="nlp", plugin="ipopt", q0=S[i], scene=scene,
+                          margin=0.01, self_collision=False, restarts=3)
+        if res.success:
+            ok += 1
+            check_answer(robot, scene, T[i], res, 0.01, self_collision=False)
+    assert ok >= 2

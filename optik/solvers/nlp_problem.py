@@ -804,6 +804,8 @@ class NLPProblem:
         rows = np.flatnonzero(keep).tolist()
         L = lam_f * f + (ca.dot(lam_g[rows], G[rows]) if rows else 0)
         H = ca.hessian(L, x)[0]
+        if self.plugin == "ipopt":  # IPOPT takes the upper triangle only
+            H = ca.triu(H)
         return ca.Function("nlp_hess_l", [x, P, lam_f, lam_g], [H],
                            ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"], {"cse": True})
 
@@ -904,8 +906,8 @@ class NLPProblem:
             what = what.nlp
         elif isinstance(what, dict) and getattr(self, "_hess_lag", None) is not None:
             opts["hess_lag"] = self._hess_lag
-        if isinstance(what, dict) and "jac_fg" not in opts and \
-                getattr(self, "_jac_fg", None) is not None:
+        if isinstance(what, dict) and "jac_fg" not in opts and plugin == "sqpmethod" and \
+                getattr(self, "_jac_fg", None) is not None:  # (IPOPT has no such option)
             opts["jac_fg"] = self._jac_fg
         with _quiet_stdout(True):  # qpOASES's banner, IPOPT's text about a refused option
             try:

@@ -21,8 +21,9 @@ Part 1b (UR5; ``--eaik-python`` or ``OPTIK_EAIK_PYTHON`` names a Python with ``E
 own venv): all solutions of the same poses by optik and by EAIK (subproblem decomposition,
 C++) given optik's own DH table; solutions per pose, poses without one (EAIK's least-squares
 answers not counted), the worst FK error, the time per pose and optik / EAIK; and optik's
-compiled kernel alone (its C loop over the poses) and the glue (the call from Python minus
-the kernel, each the best of 30 rounds over all the poses).
+compiled kernel alone (its C loop over the poses) and the glue (the optik column minus the
+kernel): the call and the kernel are timed the same way, chunk by chunk of 10 poses in the
+same rounds (which alternate with EAIK's), the best round per chunk kept for each.
 
 Part 2 (PUMA 560, planar 2R, RRP polar, elbow arm, rexarm4): optik's closed form vs optik's
 own numerical ``solve_all`` (Newton from seeded restarts) on a few poses: whether both find
@@ -254,30 +255,39 @@ def part2(n: int, restarts: int, seed: int) -> dict:
     return out
 
 
-def kernel_and_glue(robot: optik.Robot, Ts: list[np.ndarray], rounds: int = 30
-                    ) -> tuple[float, float]:
-    """Per pose [us]: optik's compiled closed form alone (all branches, the FK checks, the
-    selection; its C loop over all the poses, no Python), and the glue: a call of
-    ``optik.solve_all`` from Python minus that. Both over the whole set, the best of
-    ``rounds`` rounds each, alternating."""
+def kernel_loop(robot: optik.Robot, Ts: list[np.ndarray], repeat: int = 20
+                ) -> Callable[[], object]:
+    """A call that runs optik's compiled closed form alone on the poses ``Ts``: all branches,
+    the FK checks, the selection, with the defaults of ``solve_all`` -- its C loop over the
+    poses (repeated ``repeat`` times, so that the one ctypes call is amortized), no Python
+    per pose. Per pose it takes ``t / (repeat * len(Ts))``."""
+    import ctypes
+
     from optik.solvers.analytic import closed_form
 
     fn = closed_form(robot).function
-    X = np.array([T.reshape(16) for T in Ts])
+    X = np.ascontiguousarray(np.tile(np.array([T.reshape(16) for T in Ts]), (repeat, 1)))
     z = np.zeros(robot.dof)
     par = np.array([0.0, 1e-9, 0.0, 1e-9])  # the defaults of solve_all
-    solve_all = optik.solve_all
-    best_k = best_c = math.inf
-    for _ in range(rounds):
-        t0 = time.perf_counter()
-        fn.batch(X, z, par, broadcast=(False, True, True))
-        best_k = min(best_k, time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        for T in Ts:
-            solve_all(robot, T, method="analytic")
-        best_c = min(best_c, time.perf_counter() - t0)
-    n = len(Ts)
-    return 1e6 * best_k / n, 1e6 * (best_c - best_k) / n
+    ref = fn.batch(X, z, par, broadcast=(False, True, True))  # (also builds the library)
+    ins = [X, z, par]
+    outs = [np.empty_like(r) for r in ref]
+    vp, ll = ctypes.c_void_p, ctypes.c_longlong
+    in_p = (vp * 3)(*[x.ctypes.data for x in ins])
+    out_p = (vp * len(outs))(*[o.ctypes.data for o in outs])
+    in_s = (ll * 3)(16, 0, 0)
+    out_s = (ll * len(outs))(*[int(np.prod(o.shape[1:])) for o in outs])
+    iw, w = np.zeros_like(fn._iw), np.zeros_like(fn._w)
+    args = (in_p, out_p, in_s, out_s, len(X), iw.ctypes.data, w.ctypes.data)
+    run = fn._batch
+    run(*args)
+    assert all(np.array_equal(o, r) for o, r in zip(outs, ref, strict=True))
+    keep = (ins, outs, iw, w, in_p, out_p, in_s, out_s)  # args holds their addresses only
+
+    def kernel(keep: tuple = keep) -> None:
+        run(*args)
+
+    return kernel
 
 
 def part_eaik(python: str | None, n: int, rounds: int, seed: int) -> dict:
@@ -326,20 +336,28 @@ def part_eaik(python: str | None, n: int, rounds: int, seed: int) -> dict:
                    "eaik_worst_fk": max((fk_error(ur5, np.array(q), T) for s, T in
                                          zip(exact, Ts, strict=True) for q in s), default=0.0)}
             chunks = range(0, len(Ts), 10)
+            kernels = [kernel_loop(ur5, Ts[i0:i0 + 10]) for i0 in chunks]
             best_o = [math.inf] * len(chunks)
+            best_k = [math.inf] * len(chunks)
             best_e = [math.inf] * len(chunks)
+            solve_all = optik.solve_all
             for _ in range(rounds):
-                for c, i0 in enumerate(chunks):
+                for c, i0 in enumerate(chunks):  # the call and its kernel, chunk by chunk
                     t0 = time.perf_counter()
                     for T in Ts[i0:i0 + 10]:
-                        optik.solve_all(ur5, T, method="analytic")
-                    best_o[c] = min(best_o[c], time.perf_counter() - t0)
+                        solve_all(ur5, T, method="analytic")
+                    t1 = time.perf_counter()
+                    kernels[c]()
+                    t2 = time.perf_counter()
+                    best_o[c] = min(best_o[c], t1 - t0)
+                    best_k[c] = min(best_k[c], (t2 - t1) / 20)
                 te = ask(time={"poses": [T.tolist() for T in Ts], "chunk": 10})["times"]
                 best_e = [min(x, y) for x, y in zip(best_e, te, strict=True)]
             row["optik_us"] = 1e6 * sum(best_o) / len(Ts)
             row["eaik_us"] = 1e6 * sum(best_e) / len(Ts)
             row["ratio"] = row["optik_us"] / row["eaik_us"]
-            row["kernel_us"], row["glue_us"] = kernel_and_glue(ur5, Ts)
+            row["kernel_us"] = 1e6 * sum(best_k) / len(Ts)
+            row["glue_us"] = row["optik_us"] - row["kernel_us"]
             out[name] = row
             print(f"{name:12s} {len(Ts):5d} {row['optik_solutions']:5.2f} "
                   f"{row['eaik_solutions']:5.2f} {row['optik_none']:4d} {row['eaik_none']:4d} "
@@ -347,8 +365,10 @@ def part_eaik(python: str | None, n: int, rounds: int, seed: int) -> dict:
                   f"{row['optik_us']:6.2f} {row['eaik_us']:6.2f} {row['ratio']:5.2f}x   "
                   f"{row['kernel_us']:6.2f} {row['glue_us']:5.2f}")
         print("(EAIK's answers flagged least-squares are not counted as solutions; kernel: "
-              "optik's compiled closed form alone, its loop over the poses in C; glue: the "
-              "call from Python minus the kernel, both the best of 30 rounds over all poses)")
+              "optik's compiled closed form alone, its C loop over each chunk of 10 poses "
+              "(20 times, one ctypes call); glue: the optik column minus the kernel -- both "
+              "timed chunk by chunk in the same rounds, the best of the rounds per chunk)")
+        print(f"load average {os.getloadavg()[0]:.1f} (1 min) on {os.cpu_count()} cores")
     return out
 
 

@@ -9,19 +9,22 @@ optik and Pinocchio, and the ratio optik / Pinocchio (< 1: optik is faster). Goa
 call within 10 us, a batch within 1 us per configuration.
 
 The glue table (issue 23) says per entry point -- ``robot.fk``, ``robot.jacobian``,
-``robot.fk_jacobian``, ``robot.fk_batch`` (1000 configurations) and the default
-``optik.solve`` (``method="lm"`` on a pose target, from a start 0.05 rad away) -- the time of
-a call, the time of its compiled kernel and their difference, the glue (goal: <= 1 us). The
+``robot.fk_jacobian``, the first two for a named frame, ``robot.fk_batch`` and
+``robot.jacobian_batch`` (1000 configurations, per row) and the default ``optik.solve``
+(on a pose target, from a start 0.05 rad away) -- the time of a call, the time of its
+compiled kernel, their difference (the glue; goal: <= 1 us), Pinocchio's time for the same
+and the ratio of the call to it, all in one interleaved run, with the machine's load. The
 kernel of a single evaluation is the per-row time of the same function's C batch loop (the
-evaluation alone: no argument checks, no result array); the kernel of ``fk_batch`` its C loop
-over the 1000 rows; the kernel of ``solve`` the compiled LM loop's own call (checks, the
-loop, the answer array). Each figure is the best of 41 interleaved runs (a shared machine's
-load hits the call and its kernel alike).
+evaluation alone: no argument checks, no result array); the kernel of a batch its C loop over
+the rows; the kernel of ``solve`` the per-target time of the compiled LM loop's C batch over
+copies of the same target and start (no Python per target). Each figure is the best of 41
+interleaved runs (a shared machine's load hits the call and its kernel alike).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 import numpy as np
@@ -40,6 +43,7 @@ def main(argv: list[str] | None = None) -> dict:
     import pinocchio as pin
 
     print(environment())
+    load0 = os.getloadavg()[0]
     rows = []
     fk_rows = []
     out = {}
@@ -83,7 +87,11 @@ def main(argv: list[str] | None = None) -> dict:
         t_ob = per_call(lambda Q=Q, robot=robot: robot.fk_jacobian_batch(Q),
                         min_time=min_time) / len(Q)
         t_pb = per_call(pin_batch, min_time=min_time) / len(Q)
-        out[name] = glue(robot, q, Q, min_time)
+        named = robot.model.frames[-3]  # the named frame of the glue table (same name there)
+        pid = model.getFrameId(named)
+        pin.framesForwardKinematics(model, data, qp)
+        np.testing.assert_allclose(robot.fk(q, named), data.oMf[pid].homogeneous, atol=1e-10)
+        out[name] = glue(robot, q, Q, min_time, pin_glue(pin, model, data, (fid, pid), qp, Qp))
         rows.append((name, t_o1, t_p1, t_ob, t_pb))
         fk_rows.append((name, t_f1, t_pf))
         out[name] |= {"fk_optik": t_f1, "fk_pin": t_pf, "single_optik": t_o1,
@@ -101,53 +109,138 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"{'robot':8s} {'optik':>8s} {'pinocchio':>10s} {'ratio':>6s}")
     for name, a, b in fk_rows:
         print(f"{name:8s} {a * 1e6:8.2f} {b * 1e6:10.2f} {a / b:6.2f}")
+    out["load"] = (load0, os.getloadavg()[0])
     print("\ngoals: single <= 10 us, batch <= 1 us per configuration; pinocchio's batch is a "
           "Python loop (it has no batch call)")
-    print("\nGlue per entry point [us]: a call's time minus its compiled kernel's (goal <= 1 us; "
-          "best of 41 interleaved runs)")
-    print(f"{'robot':8s} {'entry point':32s} {'call':>10s} {'kernel':>10s} {'glue':>8s}")
-    for name in out:
-        for entry in GLUE_ENTRIES:
+    print("\nGlue per entry point [us]: a call's time minus its compiled kernel's (goal <= 1 us), "
+          "and the call against Pinocchio's equivalent (best of 41 interleaved runs; load "
+          f"average {out['load'][0]:.1f} before, {out['load'][1]:.1f} after, "
+          f"{os.cpu_count()} cores)")
+    print(f"{'robot':8s} {'entry point':36s} {'call':>9s} {'kernel':>9s} {'glue':>7s} "
+          f"{'pinocchio':>10s} {'ratio':>6s}")
+    for name in ("panda", "ur5"):
+        for entry, label in GLUE_ENTRIES.items():
             c, k = out[name][f"call_{entry}"], out[name][f"kernel_{entry}"]
-            print(f"{name:8s} {GLUE_ENTRIES[entry]:32s} {c * 1e6:10.3f} {k * 1e6:10.3f} "
-                  f"{(c - k) * 1e6:8.3f}")
+            p = out[name].get(f"pin_{entry}")
+            peer = f"{p * 1e6:10.3f} {c / p:6.2f}" if p else f"{'--':>10s} {'--':>6s}"
+            print(f"{name:8s} {label:36s} {c * 1e6:9.3f} {k * 1e6:9.3f} {(c - k) * 1e6:7.3f} "
+                  f"{peer}")
+    print("(kernel: fk / jacobian / fk_jacobian and their named-frame and batch forms, the "
+          "per-row time of the function's C batch loop; solve, the per-target time of the "
+          "compiled LM loop's C batch over the same target and start -- no Python per row. "
+          "Pinocchio: forwardKinematics + updateFramePlacement; computeFrameJacobian; "
+          "framesForwardKinematics + computeJointJacobians + getFrameJacobian; the batches "
+          "as Python loops of those, per row; no peer for solve)")
     return out
 
 
 #: The entry points of the glue table and how they are called.
 GLUE_ENTRIES = {"fk": "robot.fk(q)", "jacobian": "robot.jacobian(q)",
-                "fk_jacobian": "robot.fk_jacobian(q)", "fk_batch": "robot.fk_batch(Q) (N=1000)",
+                "fk_jacobian": "robot.fk_jacobian(q)",
+                "fk_named": "robot.fk(q, frame) (a named frame)",
+                "jacobian_named": "robot.jacobian(q, frame)",
+                "fk_batch": "robot.fk_batch(Q) (per row, N=1000)",
+                "jacobian_batch": "robot.jacobian_batch(Q) (per row)",
                 "solve": "optik.solve(robot, T, q0=q0)"}
 
 
-def glue(robot: optik.Robot, q: np.ndarray, Q: np.ndarray, min_time: float) -> dict:
-    """``call_<entry>`` and ``kernel_<entry>`` [s] of each of :data:`GLUE_ENTRIES`."""
-    from optik.solvers import registry
-    from optik.solvers.lm.method import MODES, cached, target_vector
+def pin_glue(pin: object, model: object, data: object, fids: tuple[int, int], qp: np.ndarray,
+             Qp: np.ndarray) -> dict:
+    """Pinocchio's equivalent of each entry point of :data:`GLUE_ENTRIES` (not ``solve``)."""
+    fid, pid = fids
+    P = pin  # (the module: attributes read once here)
+    fk, upd, jac = P.forwardKinematics, P.updateFramePlacement, P.computeFrameJacobian  # type: ignore[attr-defined]
+    world = P.LOCAL_WORLD_ALIGNED  # type: ignore[attr-defined]
+    ffk, jj, gfj = (P.framesForwardKinematics, P.computeJointJacobians,  # type: ignore[attr-defined]
+                    P.getFrameJacobian)  # type: ignore[attr-defined]
 
-    T = robot.fk(q)
-    robot.jacobian(q), robot.fk_jacobian(q)  # compiled (and bound) before timing
-    q0 = np.ascontiguousarray(q + 0.05)
-    assert optik.solve(robot, T, q0=q0).success
-    opts = registry.get("lm").validate({})
+    def fk_jacobian() -> None:
+        ffk(model, data, qp)
+        jj(model, data, qp)
+        gfj(model, data, fid, world)
+
+    def fk_rows() -> None:
+        for x in Qp:
+            fk(model, data, x)
+            upd(model, data, fid)
+
+    def jacobian_rows() -> None:
+        for x in Qp:
+            jac(model, data, x, fid, world)
+
+    return {"pin_fk": lambda: (fk(model, data, qp), upd(model, data, fid)),
+            "pin_jacobian": lambda: jac(model, data, qp, fid, world),
+            "pin_fk_jacobian": fk_jacobian,
+            "pin_fk_named": lambda: (fk(model, data, qp), upd(model, data, pid)),
+            "pin_jacobian_named": lambda: jac(model, data, qp, pid, world),
+            "pin_fk_batch": fk_rows, "pin_jacobian_batch": jacobian_rows}
+
+
+def lm_kernel(robot: optik.Robot, T: np.ndarray, q0: np.ndarray, n: int = 100
+              ) -> tuple[object, int]:
+    """A call of the compiled LM loop's C batch over ``n`` copies of one target and start
+    (the default options; ctypes, no Python per row), and ``n``: the kernel of the default
+    solve is its time / n. Checked to give the default solve's answer."""
+    from optik.solvers.lm.method import _default_args, cached, target_vector
+
     solver = cached(robot, None, "pose")
     td, _ = target_vector(T)
-    args = (opts["max_iter"], opts["restarts"] + 1, opts["tol"], opts["tol_angle"],
-            opts["timeout"], opts["seed"], MODES[opts["select"]])
-    assert solver._call is not None, "the compiled LM loop's extension entry"
+    TD = np.ascontiguousarray(np.tile(td, (n, 1)))
+    q0c = np.ascontiguousarray(q0)
+    Q, S = np.empty((n, robot.dof)), np.empty((n, solver.n_stats))
+    stop = np.zeros(1, dtype=np.intc)
+    max_iter, starts, tol_p, tol_r, budget, seed, mode = _default_args()
+    args = (TD.ctypes.data, 16, q0c.ctypes.data, 0, n, 0, max_iter, starts, tol_p, tol_r,
+            budget, seed, mode, solver.params.ctypes.data, stop.ctypes.data, Q.ctypes.data,
+            S.ctypes.data)
+    run = solver._batch
+    run(*args)
+    res = optik.solve(robot, T, q0=q0)
+    assert Q[0].tobytes() == res.q.tobytes() and S[0, 1] == res.iterations
+    keep = (TD, q0c, Q, S, stop, solver.params)  # args holds their addresses only
+
+    def kernel(keep: tuple = keep) -> None:
+        run(*args)
+
+    return kernel, n
+
+
+def glue(robot: optik.Robot, q: np.ndarray, Q: np.ndarray, min_time: float, pin_fns: dict
+         ) -> dict:
+    """``call_<entry>``, ``kernel_<entry>`` and ``pin_<entry>`` [s] of :data:`GLUE_ENTRIES`
+    (per row for the batches), measured in one interleaved run."""
+    frame = robot.model.frames[-3]  # a named frame (not the tip)
+    T = robot.fk(q)
+    q0 = np.ascontiguousarray(q + 0.05)
+    assert optik.solve(robot, T, q0=q0).success and optik.solve(robot, T, q0=q0).success
+    for entry in ("fk", "jacobian", "fk_jacobian"):  # compiled and bound before timing
+        getattr(robot, entry)(q), getattr(robot, entry)(q, frame)
+    robot.fk_batch(Q), robot.jacobian_batch(Q)
+    solve_kernel, n = lm_kernel(robot, T, q0)
+    solve = optik.solve
     fns: dict = {"call_fk": lambda: robot.fk(q), "call_jacobian": lambda: robot.jacobian(q),
                  "call_fk_jacobian": lambda: robot.fk_jacobian(q),
+                 "call_fk_named": lambda: robot.fk(q, frame),
+                 "call_jacobian_named": lambda: robot.jacobian(q, frame),
                  "call_fk_batch": lambda: robot.fk_batch(Q),
-                 "call_solve": lambda: optik.solve(robot, T, q0=q0),
-                 "kernel_solve": lambda: solver._call(td, q0, *args, solver.params)}
-    for entry, kind in (("fk", "fk"), ("jacobian", "jacobian"), ("fk_jacobian", "fk_jacobian")):
-        loop = robot.function(kind).checked_batch
+                 "call_jacobian_batch": lambda: robot.jacobian_batch(Q),
+                 "call_solve": lambda: solve(robot, T, q0=q0), "kernel_solve": solve_kernel,
+                 **pin_fns}
+    for entry, kind, at in (("fk", "fk", None), ("jacobian", "jacobian", None),
+                            ("fk_jacobian", "fk_jacobian", None), ("fk_named", "fk", frame),
+                            ("jacobian_named", "jacobian", frame)):
+        loop = robot.function(kind, at).checked_batch
         assert loop is not None, "the C batch loop of the extension"
         fns[f"kernel_{entry}"] = lambda loop=loop: loop(Q)
     fns["kernel_fk_batch"] = fns["kernel_fk"]
+    fns["kernel_jacobian_batch"] = fns["kernel_jacobian"]
     t = interleaved(fns, repeat=41, min_time=min_time / 60)
-    for entry in ("fk", "jacobian", "fk_jacobian"):
-        t[f"kernel_{entry}"] /= len(Q)
+    rows = len(Q)
+    for key in list(t):
+        if (key.startswith("kernel_") and key != "kernel_solve") or key in (
+                "call_fk_batch", "call_jacobian_batch", "pin_fk_batch", "pin_jacobian_batch"):
+            t[key] /= rows
+    t["kernel_solve"] /= n
     return t
 
 

@@ -124,8 +124,8 @@ def _unbound(q: Any) -> None:
     return None
 
 
-def _unbound_solve(target: Any, q0: Any, method: Any) -> None:
-    """The thin default solve before its compiled solver is built: the full path runs."""
+def _unbound_solve(target: Any, q0: Any, method: Any = None) -> None:
+    """A thin solve before its compiled code is built: the full path runs."""
     return None
 
 
@@ -163,6 +163,11 @@ class Robot:
         name: Robot name.
         params: The parameters a built-in robot was made with (empty otherwise).
     """
+
+    # the thin closed forms, (target, q0) -> results or None: replaced per robot by the C
+    # entries of its compiled closed form (optik.solvers.analytic.method._install)
+    _analytic_all: Callable[[Any, Any], Any] = staticmethod(_unbound_solve)  # type: ignore[assignment]
+    _analytic_one: Callable[[Any, Any], Any] = staticmethod(_unbound_solve)  # type: ignore[assignment]
 
     def __init__(
         self, model: KinematicModel, *, compile: bool | None = None, name: str | None = None

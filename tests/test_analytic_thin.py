@@ -225,10 +225,10 @@ def test_thin_results_pickle_and_copy_as_plain_results(bots):
 def test_no_thin_path_where_an_option_is_needed_or_nothing_is_compiled():
     rex = robots.load("rexarm4")  # the tool pitch phi is required
     optik.solve_all(rex, rex.fk(np.zeros(4))[:3, 3], method="analytic", phi=0.0)
-    assert closed_form(rex).entries is None and not hasattr(rex, "_analytic_all")
+    assert closed_form(rex).entries is None and "_analytic_all" not in vars(rex)
     plain = robots.load("planar2r", compile=False)  # CasADi's virtual machine
     sols = optik.solve_all(plain, [1.0, 0.5], method="analytic")
-    assert sols and closed_form(plain).entries is None and not hasattr(plain, "_analytic_all")
+    assert sols and closed_form(plain).entries is None and "_analytic_all" not in vars(plain)
 
 
 def test_thin_c_compiles_without_warnings(tmp_path):

@@ -160,7 +160,8 @@ def solve(robot: Robot, target: ArrayLike, *, method: str = "auto",
     """
     if not options:  # the thin paths: one C call each, None for what they do not take
         if method == "analytic":  # (analytic.method)
-            res = getattr(robot, "_analytic_one", _no_thin)(target, q0)
+            res = (robot._analytic_one if type(robot) is Robot else
+                   getattr(robot, "_analytic_one", _no_thin))(target, q0)
             if res is not None:
                 return res  # type: ignore[no-any-return]
         elif type(robot) is Robot:  # "auto" and "lm" (lm.method.install_thin)
@@ -199,7 +200,8 @@ def solve_all(robot: Robot, target: ArrayLike, *, method: str,
         SolverNotFoundError: Unknown method, or one that returns a single solution only.
     """
     if method == "analytic" and not options:  # the thin path: one C call (analytic.method)
-        out = getattr(robot, "_analytic_all", _no_thin)(target, q0)
+        out = (robot._analytic_all if type(robot) is Robot else
+               getattr(robot, "_analytic_all", _no_thin))(target, q0)
         if out is not None:
             return out  # type: ignore[no-any-return]
     m = registry.get(method)

@@ -156,10 +156,10 @@ class ClosedFormResult(IKResult):
     """
 
     __slots__ = ("_i", "_s")
-    # _s = (A, context), shared by the results of one call: row _i of A is [q (dof), info
-    # row (compiled.INFO: valid, within, pos, ang, label, bits, dist, ...)], and context =
-    # (closed form, elapsed [s], q0, message, message outside the limits)
-    _s: tuple[np.ndarray, tuple[Any, ...]]
+    # _s = (A, closed form, elapsed [s], q0, message, message outside the limits), shared by
+    # the results of one call: row _i of A is [q (dof), info row (compiled.INFO: valid,
+    # within, pos, ang, label, bits, dist, ...)]
+    _s: tuple[Any, ...]
     _i: int
     status = Status.CONVERGED
     iterations = 0
@@ -198,22 +198,22 @@ class ClosedFormResult(IKResult):
     @_Lazy
     def label(self) -> str:  # type: ignore[override]
         """``label``, from the compiled outputs (see :class:`IKResult`)."""
-        return self._s[1][0].labels[int(self._s[0][self._i, 4 - _NI])]  # type: ignore[no-any-return]
+        return self._s[1].labels[int(self._s[0][self._i, 4 - _NI])]  # type: ignore[no-any-return]
 
     @_Lazy
     def time(self) -> float:  # type: ignore[override]
         """``time``, from the compiled outputs (see :class:`IKResult`)."""
-        return self._s[1][1]  # type: ignore[no-any-return]
+        return self._s[2]  # type: ignore[no-any-return]
 
     @_Lazy
     def q0(self) -> Any:  # type: ignore[override]
         """``q0``, from the compiled outputs (see :class:`IKResult`)."""
-        return self._s[1][2]
+        return self._s[3]
 
     @_Lazy
     def message(self) -> str:  # type: ignore[override]
         """``message``, from the compiled outputs (see :class:`IKResult`)."""
-        return self._s[1][3] if self.within_limits else self._s[1][4]  # type: ignore[no-any-return]
+        return self._s[4] if self.within_limits else self._s[5]  # type: ignore[no-any-return]
 
     @_Lazy
     def history(self) -> History:  # type: ignore[override]
@@ -223,7 +223,7 @@ class ClosedFormResult(IKResult):
     @_Lazy
     def info(self) -> dict[str, Any]:  # type: ignore[override]
         """``closed_form``, ``compiled``; ``singular``, ``continuous``, ``free_joint``."""
-        return _info(self._s[1][0], int(self._s[0][self._i, 5 - _NI]))
+        return _info(self._s[1], int(self._s[0][self._i, 5 - _NI]))
 
     def __reduce__(self) -> Any:
         return (_plain, (IKResult, {f.name: getattr(self, f.name) for f in fields(IKResult)}))
@@ -390,8 +390,8 @@ def _run(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[str, 
     if not within:
         msg += "; outside the joint limits (no solution within them)"
     res = _new(ClosedFormResult)
-    res._s = (np.concatenate([best[1:], info[int(b[0])]])[None],
-              (cf, time.perf_counter() - t0, q0, msg, msg))
+    res._s = (np.concatenate([best[1:], info[int(b[0])]])[None], cf, time.perf_counter() - t0,
+              q0, msg, msg)
     res._i = 0
     return res
 
@@ -414,10 +414,10 @@ def _run_all(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[s
             if r[0] == 1.0 and (r[1] == 1.0 or not keep)]
     n = len(rows)
     msg = f"{n} solution{'s' if n != 1 else ''}"
-    ctx = (cf, time.perf_counter() - t0, q0, msg, msg + "; outside the joint limits")
     results: list[IKResult] = []
     keep_rows = [i for i, _ in rows]
-    shared = (np.concatenate([Q[keep_rows], info[keep_rows]], axis=1), ctx)
+    shared = (np.concatenate([Q[keep_rows], info[keep_rows]], axis=1), cf,
+              time.perf_counter() - t0, q0, msg, msg + "; outside the joint limits")
     for k in range(n):
         res = _new(ClosedFormResult)
         res._s, res._i = shared, k

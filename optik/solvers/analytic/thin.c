@@ -4,8 +4,9 @@
  * option reach the compiled closed form through one C call each (robot._analytic_all and
  * robot._analytic_one: the functions of optik_cf_bind bound to their constants): the target
  * and the start are checked here, the closed form is evaluated, and the results are built
- * here too (the ClosedFormResult objects of optik.solvers.analytic.method: one shared array
- * whose row i is [q (dof), info (CF_NINFO)] of result i, the fields read from it lazily). Anything this does not take (another type, shape or dtype, a non-finite
+ * here too (the ClosedFormResult objects of optik.solvers.analytic.method: one shared tuple
+ * (A, closed form, elapsed, q0, message, message outside the limits) whose array A has row i
+ * = [q (dof), info (CF_NINFO)] of result i, the fields read from it lazily). Anything this does not take (another type, shape or dtype, a non-finite
  * entry, a target without a verified solution) returns None without a Python error, and the
  * Python path (the reference) answers.
  *
@@ -137,7 +138,7 @@ static PyObject* cf_all(PyObject* state, PyObject* x, PyObject* q0) {
   double xb[CF_NX], qb[CF_DOF], best[CF_DOF + 1], Qb[CF_NB * CF_DOF], ib[CF_NB * CF_NINFO];
   const double* in[3];
   double* out[3];
-  PyObject *A = NULL, *ctx = NULL, *list = NULL, *shared = NULL, *el;
+  PyObject *A = NULL, *list = NULL, *shared = NULL, *el;
   PyTypeObject* cls;
   double t0 = cf_now(), *ad;
   Py_ssize_t i, k, c, n = 0, off[2];
@@ -169,12 +170,10 @@ static PyObject* cf_all(PyObject* state, PyObject* x, PyObject* q0) {
   }
   el = PyFloat_FromDouble(cf_now() - t0);
   if (!el) goto fail;
-  ctx = PyTuple_Pack(5, PyTuple_GET_ITEM(state, 2), el, q0,
-                     PyTuple_GET_ITEM(PyTuple_GET_ITEM(state, 4), n),
-                     PyTuple_GET_ITEM(PyTuple_GET_ITEM(state, 5), n));
+  shared = PyTuple_Pack(6, A, PyTuple_GET_ITEM(state, 2), el, q0,
+                        PyTuple_GET_ITEM(PyTuple_GET_ITEM(state, 4), n),
+                        PyTuple_GET_ITEM(PyTuple_GET_ITEM(state, 5), n));
   Py_DECREF(el);
-  if (!ctx) goto fail;
-  shared = PyTuple_Pack(2, A, ctx);
   if (!shared) goto fail;
   list = PyList_New(n);
   if (!list) goto fail;
@@ -188,12 +187,10 @@ static PyObject* cf_all(PyObject* state, PyObject* x, PyObject* q0) {
     PyList_SET_ITEM(list, k, r);
   }
   Py_DECREF(A);
-  Py_DECREF(ctx);
   Py_DECREF(shared);
   return list;
 fail:
   Py_XDECREF(A);
-  Py_XDECREF(ctx);
   Py_XDECREF(shared);
   Py_XDECREF(list);
   return NULL;
@@ -206,7 +203,7 @@ static PyObject* cf_one(PyObject* state, PyObject* x, PyObject* q0) {
   double xb[CF_NX], qb[CF_DOF], best[CF_DOF + 1], Qb[CF_NB * CF_DOF], ib[CF_NB * CF_NINFO];
   const double* in[3];
   double* out[3];
-  PyObject *A = NULL, *ctx = NULL, *shared = NULL, *el, *zero, *msg, *r = NULL;
+  PyObject *A = NULL, *shared = NULL, *el, *zero, *msg, *r = NULL;
   double t0 = cf_now(), *ad;
   int closest, rc;
   Py_ssize_t j, c, off[2];
@@ -237,10 +234,8 @@ static PyObject* cf_one(PyObject* state, PyObject* x, PyObject* q0) {
   msg = PyTuple_GET_ITEM(state, (closest ? 5 : 7) + (ib[j * CF_NINFO + 1] == 1.0 ? 0 : 1));
   el = PyFloat_FromDouble(cf_now() - t0);
   if (!el) goto done;
-  ctx = PyTuple_Pack(5, PyTuple_GET_ITEM(state, 2), el, q0, msg, msg);
+  shared = PyTuple_Pack(6, A, PyTuple_GET_ITEM(state, 2), el, q0, msg, msg);
   Py_DECREF(el);
-  if (!ctx) goto done;
-  shared = PyTuple_Pack(2, A, ctx);
   if (!shared) goto done;
   zero = PyLong_FromLong(0);
   if (!zero) goto done;
@@ -248,7 +243,6 @@ static PyObject* cf_one(PyObject* state, PyObject* x, PyObject* q0) {
   Py_DECREF(zero);
 done:
   Py_XDECREF(A);
-  Py_XDECREF(ctx);
   Py_XDECREF(shared);
   return r;
 }

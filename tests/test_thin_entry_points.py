@@ -254,3 +254,16 @@ def test_named_frames_and_the_jacobian_batches_take_the_checked_c_calls(robot):
     # the local reference keeps its own (checked) path, the same values
     J = robot.jacobian_batch(Q, reference="local")
     np.testing.assert_array_equal(J[2], robot.jacobian(Q[2], reference="local"))
+
+
+def test_a_robot_subclass_keeps_the_full_path():
+    class Mine(optik.Robot):
+        pass
+
+    base = optik.robots.load("ur5")
+    robot = Mine(base.model)
+    T = robot.fk(np.full(6, 0.3))
+    for _ in range(2):
+        res = optik.solve(robot, T)
+        assert type(res) is IKResult and res.success
+    assert robot._lm_thin(T, None, "auto") is None

@@ -64,6 +64,11 @@ def _no_thin(target: Any, q0: Any) -> None:
     return None
 
 
+def _no_thin_solve(target: Any, q0: Any, method: Any) -> None:
+    """The thin default solve of an object that is not a robot: nothing (the full path)."""
+    return None
+
+
 def _check_robot(robot: Any) -> Robot:
     if not isinstance(robot, Robot):
         raise InvalidInputError(f"robot must be an optik.Robot, got {type(robot).__name__}")
@@ -164,8 +169,12 @@ def solve(robot: Robot, target: ArrayLike, *, method: str = "auto",
                    getattr(robot, "_analytic_one", _no_thin))(target, q0)
             if res is not None:
                 return res  # type: ignore[no-any-return]
-        elif type(robot) is Robot:  # "auto" and "lm" (lm.method.install_thin)
-            res = robot._lm_thin(target, q0, method)
+        else:  # "auto" and "lm" (lm.method.install_thin: an exact Robot's, else None)
+            try:
+                thin = robot._lm_thin
+            except AttributeError:  # not a robot: the full path says so
+                thin = _no_thin_solve
+            res = thin(target, q0, method)
             if res is not None:
                 return res  # type: ignore[no-any-return]
     m = registry.get(method)

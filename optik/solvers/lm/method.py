@@ -217,9 +217,10 @@ def install_thin(robot: Robot, solver: CompiledIK) -> None:
     first (``driver.c``'s thin entry: the checks, the loop and the result in one C call, no
     lookup); it returns ``None`` for what it does not take, and the full path answers. The
     first kind built is the robot's attribute and the second its partner (a target of the
-    other shape is handed to it in C). Nothing on the ctypes backend.
+    other shape is handed to it in C). Nothing on the ctypes backend, nor for a subclass of
+    :class:`~optik.Robot` (what a solve does may be changed there: the full path runs).
     """
-    if solver._bind_thin is None or solver._thin is not None:
+    if solver._bind_thin is None or solver._thin is not None or type(robot) is not Robot:
         return
     if solver._default_start is None:
         solver._default_start = default_start(robot)

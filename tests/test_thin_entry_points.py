@@ -267,3 +267,18 @@ def test_a_robot_subclass_keeps_the_full_path():
         res = optik.solve(robot, T)
         assert type(res) is IKResult and res.success
     assert robot._lm_thin(T, None, "auto") is None
+
+
+def test_a_robot_and_its_thin_solve_are_freed():
+    """The bound C call refers to its solver weakly: nothing keeps a dropped robot alive."""
+    import gc
+    import weakref
+
+    robot = optik.robots.load("ur5")
+    T = robot.fk(np.full(6, 0.3))
+    optik.solve(robot, T), optik.solve(robot, T[:3, 3].copy())
+    assert type(optik.solve(robot, T)) is CompiledLMResult
+    refs = [weakref.ref(robot), *(weakref.ref(s) for s in robot._default_ik)]
+    del robot
+    gc.collect()
+    assert all(r() is None for r in refs)

@@ -14,6 +14,7 @@ import math
 import os
 import struct
 import time
+import weakref
 from collections.abc import Callable
 from dataclasses import fields
 from typing import TYPE_CHECKING, Any
@@ -228,18 +229,26 @@ def install_thin(robot: Robot, solver: CompiledIK) -> None:
     pose = solver.tdim == 16
     frame = solver.frame
 
+    # (weakly: the solver holds the bound call, whose state holds this function, and the
+    # capsule between them is invisible to the garbage collector)
+    ref = weakref.ref(solver)
+    free = solver._free
+
     def finish_thin(res: IKResult, target: FArr) -> IKResult:
         """A failed thin solve (the reach bound) or one with an angle to wrap."""
-        r = solver.robot
+        owner = ref()
+        if owner is None:  # pragma: no cover - the solver's call outlived it
+            return res
+        r = owner.robot
         if not res.success:  # a target beyond the reach bound: unreachable, proven
             settle_unreachable_at(r, res, target[:3, 3] if pose else target, frame=frame,
                                   tol=tol)
-        return res if solver._free is None else finish(r, res)
+        return res if free is None else finish(r, res)
 
-    free = tuple(int(i) for i in np.flatnonzero(robot._free_revolute))
+    unlimited = tuple(int(i) for i in np.flatnonzero(robot._free_revolute))
     state = (CompiledLMResult, _THIN_SLOTS, solver._default_start, solver.params,
              _default_args(), tuple(_OUTCOME[c] for c in range(3)), solver._partner,
-             finish_thin, free, "auto", "lm")
+             finish_thin, unlimited, "auto", "lm")
     solver._thin = solver._bind_thin(state)
     other = robot._default_ik[not pose]
     if other is not None and other._thin is not None and robot._lm_thin is other._thin:

@@ -254,3 +254,31 @@ def test_named_frames_and_the_jacobian_batches_take_the_checked_c_calls(robot):
     # the local reference keeps its own (checked) path, the same values
     J = robot.jacobian_batch(Q, reference="local")
     np.testing.assert_array_equal(J[2], robot.jacobian(Q[2], reference="local"))
+
+
+def test_a_robot_subclass_keeps_the_full_path():
+    class Mine(optik.Robot):
+        pass
+
+    base = optik.robots.load("ur5")
+    robot = Mine(base.model)
+    T = robot.fk(np.full(6, 0.3))
+    for _ in range(2):
+        res = optik.solve(robot, T)
+        assert type(res) is IKResult and res.success
+    assert robot._lm_thin(T, None, "auto") is None
+
+
+def test_a_robot_and_its_thin_solve_are_freed():
+    """The bound C call refers to its solver weakly: nothing keeps a dropped robot alive."""
+    import gc
+    import weakref
+
+    robot = optik.robots.load("ur5")
+    T = robot.fk(np.full(6, 0.3))
+    optik.solve(robot, T), optik.solve(robot, T[:3, 3].copy())
+    assert type(optik.solve(robot, T)) is CompiledLMResult
+    refs = [weakref.ref(robot), *(weakref.ref(s) for s in robot._default_ik)]
+    del robot
+    gc.collect()
+    assert all(r() is None for r in refs)

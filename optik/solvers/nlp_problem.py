@@ -709,6 +709,12 @@ class NLPProblem:
         a, b = self._slices[found[0]]
         return found[0] if b - a == 1 else None
 
+    def _row_hook(self) -> Any:
+        """The compiled row's hook of the one constraint that has a ``compiled_row``."""
+        i, par = self._c_row
+        row_fn = self.constraints[i].compiled_row  # type: ignore[attr-defined]
+        return row_fn(self.robot, row=self._slices[i][0], par=par, ng=self.n_g)
+
     def _compiled_sqp(self) -> CompiledSQP:
         """The sqp plugin's compiled loop: with the row in C where there is one, else plain.
 
@@ -719,10 +725,8 @@ class NLPProblem:
         assert nlp is not None
         c_row = getattr(self, "_nlp_c_row", None)
         if c_row is not None:
-            i, par = self._c_row
             try:
-                row_fn = self.constraints[i].compiled_row  # type: ignore[attr-defined]
-                hook = row_fn(self.robot, row=self._slices[i][0], par=par, ng=self.n_g)
+                hook = self._row_hook()
                 return CompiledSQP(c_row["x"], c_row["p"], c_row["f"], c_row["g"],
                                    hess_lag=c_row["hess_lag"], jac_fg=c_row["jac_fg"],
                                    flags=_NLP_FLAGS, external=hook)
@@ -744,11 +748,9 @@ class NLPProblem:
         c_row = self._nlp_c_row
         if c_row is None or self.plugin != "sqpmethod":
             return None
-        i, par = self._c_row
         x, P, f0, G0 = c_row["x"], c_row["p"], c_row["f"], c_row["g"]
         try:
-            hook = self.constraints[i].compiled_row(self.robot, row=self._slices[i][0],
-                                                    par=par, ng=self.n_g)
+            hook = self._row_hook()
             cse = {"cse": True}
             fg = named_function("optik_nlp_row_fg", [x, P], [f0, G0], ["x", "p"], ["f", "g"],
                                 cse)

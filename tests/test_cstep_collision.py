@@ -207,11 +207,18 @@ def test_settings_and_scene_changes_are_read_every_step(robot):
     python_only(b)
     q = QC + np.array([0.0, -0.2, 0.0, 0.3, 0.0, -0.2, 0.0])
     solved = 0
-    for infl, gain, shift in ((0.05, 0.5, (0, 0, 0)), (0.3, 0.2, (0, 0, 0)),
-                              (0.3, 0.2, (0.0, 0.1, 0.25)), (0.02, 0.9, (-0.1, 0, 0.1)),
-                              (0.15, 0.7, (0.0, 0.0, 0.3))):
+    # (the C step keeps what it read of a limit while its __dict__ is unchanged: every
+    # setting written between two steps must be seen by the next)
+    for infl, gain, shift, form in ((0.05, 0.5, (0, 0, 0), "barrier"),
+                                    (0.3, 0.2, (0, 0, 0), "barrier"),
+                                    (0.3, 0.2, (0, 0, 0), "damper"),
+                                    (0.3, 0.2, (0.0, 0.1, 0.25), "damper"),
+                                    (0.3, 0.2, (0.0, 0.1, 0.25), "barrier"),
+                                    (0.02, 0.9, (-0.1, 0, 0.1), "barrier"),
+                                    (0.15, 0.7, (0.0, 0.0, 0.3), "barrier")):
         for lim in (la, lb):
-            lim.influence, lim.gain, lim.scene = infl, gain, scene(shift)
+            lim.influence, lim.gain, lim.form = infl, gain, form
+            lim.scene = scene(shift)
         v = a._cstep[5](a, q, DT)
         try:
             v_p = b.step(q, DT)
@@ -222,7 +229,7 @@ def test_settings_and_scene_changes_are_read_every_step(robot):
         solved += 1
         assert np.abs(v - v_p).max() <= 1e-12 * max(1.0, float(np.abs(v).max()))
         _same_last(la, lb)
-    assert solved >= 3
+    assert solved >= 4
 
 
 @pytest.mark.parametrize("geometry", ["capsules", "exact"])

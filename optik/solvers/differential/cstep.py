@@ -455,6 +455,10 @@ def _limit_data(robot: Robot, px: Any, j: int, off: int, pin: int, rows: bool
         lcap.append(lcap[-1] + len(caps))
     kinds = [_KINDS[k] for k in px.kinds]
     _, cends, eframe = px.capsule_pairs()
+    body = np.asarray(px._body, dtype=int).reshape(-1, 2)
+    nl = len(px.links)
+    groups = [np.flatnonzero(body[:, 0] == ln) for ln in range(nl)]  # by first link
+    members = [np.flatnonzero((body[:, 0] == ln) | (body[:, 1] == ln)) for ln in range(nl)]
     data = [_c_array("int", f"cs_col_lf_{j}", lf),
             _c_array("casadi_real", f"cs_col_ball_{j}", ball),
             _c_array("int", f"cs_col_lcap_{j}", lcap),
@@ -462,11 +466,16 @@ def _limit_data(robot: Robot, px: Any, j: int, off: int, pin: int, rows: bool
             _c_array("int", f"cs_col_pair_{j}", px._body),
             _c_array("int", f"cs_col_kind_{j}", kinds),
             _c_array("int", f"cs_col_cends_{j}", cends if rows else [0]),
-            _c_array("int", f"cs_col_eframe_{j}", eframe if rows else [0])]
+            _c_array("int", f"cs_col_eframe_{j}", eframe if rows else [0]),
+            _c_array("int", f"cs_col_gstart_{j}", np.cumsum([0, *map(len, groups)])),
+            _c_array("int", f"cs_col_gpair_{j}", np.concatenate([[0], *groups])[1:]),
+            _c_array("int", f"cs_col_lstart_{j}", np.cumsum([0, *map(len, members)])),
+            _c_array("int", f"cs_col_lpair_{j}", np.concatenate([[0], *members])[1:])]
     entry = (f"{{{len(px.links)}, {len(px._body)}, {len(kinds)}, {len(px.frames)}, {off}, "
              f"{pin}, "
              + ", ".join(f"cs_col_{x}_{j}" for x in ("lf", "ball", "lcap", "cap", "pair",
-                                                      "kind")) + "}")
+                                                      "kind", "gstart", "gpair", "lstart",
+                                                      "lpair")) + "}")
     return data, entry
 
 

@@ -161,6 +161,31 @@ static int cs_col_intern(void) {
   return 0;
 }
 
+/* What the C step last read of each limit's __dict__, kept while that dict is unchanged:
+   CPython before 3.12 gives every dict a version tag (PEP 509) that changes with each
+   modification of it, so an equal tag on the same dict means the same entries (the
+   settings, _version, _params, _robot, last) and nothing is looked up again. Later
+   versions read the entries at every step. */
+#if PY_VERSION_HEX < 0x030C0000
+#define CS_COL_TAG(d) (((PyDictObject*)(d))->ma_version_tag)
+#else
+#define CS_COL_TAG(d) ((uint64_t)0)
+#endif
+typedef struct {
+  PyObject* dict;           /* (borrowed: compared, never used) */
+  uint64_t tag;             /* its version tag when read */
+  PyObject *version, *params, *robot; /* as read (borrowed from the dict: alive while the
+                                         tag stands) */
+  int inputs, idle;         /* those read; `last` known to be None */
+} cs_col_seen_t;
+static cs_col_seen_t cs_col_seen[CS_NCOL];
+
+/* Whether limit j's dict d is as the C step last read it. */
+static int cs_col_unchanged(int j, PyObject* d) {
+  return PY_VERSION_HEX < 0x030C0000 && cs_col_seen[j].dict == d
+         && cs_col_seen[j].tag == CS_COL_TAG(d);
+}
+
 /* A float entry of a dict (exactly a float), else NaN. */
 static double cs_col_float(PyObject* d, PyObject* key) {
   PyObject* x = cs_get(d, key);
@@ -173,9 +198,13 @@ static int cs_col_read(PyObject* const* ds) {
   int j;
   if (!cs_col_s_influence && cs_col_intern()) { PyErr_Clear(); return 1; }
   for (j = 0; j < CS_NCOL; ++j) {
-    PyObject* form = cs_get(ds[j], cs_col_s_form);
+    PyObject* form;
     cs_col_form_t* f = cs_col_form + j;
-    casadi_real infl = cs_col_float(ds[j], cs_col_s_influence);
+    casadi_real infl;
+    if (cs_col_unchanged(j, ds[j])) continue; /* the settings as read last */
+    cs_col_seen[j].dict = 0;
+    form = cs_get(ds[j], cs_col_s_form);
+    infl = cs_col_float(ds[j], cs_col_s_influence);
     f->margin = cs_col_float(ds[j], cs_col_s_margin);
     f->gain = cs_col_float(ds[j], cs_col_s_gain);
     if (!form || !PyUnicode_Check(form) || !(infl > f->margin) || !(f->margin >= 0.0)
@@ -183,6 +212,9 @@ static int cs_col_read(PyObject* const* ds) {
       return 1;
     f->barrier = form == cs_col_s_barrier || PyUnicode_CompareWithASCIIString(form, "barrier") == 0;
     cs_col_influence[j] = infl;
+    cs_col_seen[j].dict = ds[j];
+    cs_col_seen[j].tag = CS_COL_TAG(ds[j]);
+    cs_col_seen[j].inputs = cs_col_seen[j].idle = 0;
   }
   return 0;
 }
@@ -194,10 +226,17 @@ static int cs_col_finish(PyObject* const* lims, PyObject* const* ds) {
   for (j = 0; j < CS_NCOL; ++j) {
     PyObject* last;
     if (!cs_col_near[j]) { /* no pair near: CollisionLimit._idle */
+      int same = cs_col_unchanged(j, ds[j]);
+      if (same && cs_col_seen[j].idle) continue;
       last = cs_get(ds[j], cs_col_s_last);
       if (last != Py_None && PyDict_SetItem(ds[j], cs_col_s_last, Py_None)) return -1;
+      if (same) { /* (only `last` written: the rest as read) */
+        cs_col_seen[j].tag = CS_COL_TAG(ds[j]);
+        cs_col_seen[j].idle = 1;
+      }
       continue;
     }
+    cs_col_seen[j].dict = 0; /* (_rows_from_c writes the dict) */
     {
       npy_intp n = cs_col_nact[j];
       PyObject *act = PyArray_SimpleNew(1, &n, NPY_LONGLONG), *bound, *got;
@@ -253,10 +292,21 @@ static int cs_col_inputs(PyObject* d, PyObject* robot, PyObject* clims, PyObject
     return 1;
   (void)d;
   for (j = 0; j < CS_NCOL; ++j) {
-    PyObject* v = cs_get(ds[j], cs_s_version); /* (the thin step's names) */
-    PyObject* p = cs_get(ds[j], cs_col_s_params);
+    cs_col_seen_t* seen = cs_col_seen + j;
+    PyObject *v, *p, *r;
     int same;
-    if (!v || !p || cs_get(ds[j], cs_s_robot) != robot || *k >= CS_NIN) return 1;
+    if (seen->inputs && cs_col_unchanged(j, ds[j])) {
+      v = seen->version, p = seen->params, r = seen->robot;
+    } else {
+      v = cs_get(ds[j], cs_s_version); /* (the thin step's names) */
+      p = cs_get(ds[j], cs_col_s_params);
+      r = cs_get(ds[j], cs_s_robot);
+      if (cs_col_unchanged(j, ds[j])) {
+        seen->version = v, seen->params = p, seen->robot = r;
+        seen->inputs = v && p && r;
+      }
+    }
+    if (!v || !p || r != robot || *k >= CS_NIN) return 1;
     same = v == PyList_GET_ITEM(versions, j)
         || PyObject_RichCompareBool(v, PyList_GET_ITEM(versions, j), Py_EQ) == 1;
     if (PyErr_Occurred()) PyErr_Clear();
@@ -284,6 +334,7 @@ static PyObject* CS_SCREEN_CALL(PyObject* self, PyObject* const* args, Py_ssize_
     if (!in[i]) Py_RETURN_NONE;
   }
   for (i = 0; i < CS_NCOL; ++i) {
+    cs_col_seen[i].dict = 0; /* (the next step reads the limit's own influence) */
     cs_col_influence[i] = PyFloat_AsDouble(PyTuple_GET_ITEM(args[1], i));
     if (PyErr_Occurred()) return NULL;
   }

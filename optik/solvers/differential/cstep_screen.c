@@ -33,6 +33,11 @@ typedef struct {
                               1.5 h + r (the box bound's slack about its middle) */
   const int* pair;         /* (npair, 2) link, other link or -1 - obstacle */
   const int* kind;         /* (nobj,) 0 plane, 1 sphere, 2 capsule, 3 box */
+  const int* gstart;       /* (nl + 1,) the pairs of link l's group (its pairs whose first
+                              link it is): gpair[gstart[l] .. gstart[l + 1]) */
+  const int* gpair;        /* (npair,) */
+  const int* lstart;       /* (nl + 1,) every pair link l is in: lpair[lstart[l] ..) */
+  const int* lpair;        /* (<= 2 npair,) */
 } cs_col_t;
 
 static const cs_col_t CS_COL[CS_NCOL] = CS_COL_TABLE;
@@ -160,12 +165,12 @@ static void cs_col_apply(const casadi_real* F, const casadi_real* y, casadi_real
 static const casadi_real* cs_col_ends(const cs_col_t* c, const casadi_real* F, int l,
                                       casadi_real* ends, signed char* have) {
   int k;
-  if (!have[l]) {
+  if (!(have[l] & 1)) {
     for (k = c->lcap[l]; k < c->lcap[l + 1]; ++k) {
       cs_col_apply(F + 12 * c->lf[l], c->cap + 9 * k, ends + 6 * k);
       cs_col_apply(F + 12 * c->lf[l], c->cap + 9 * k + 3, ends + 6 * k + 3);
     }
-    have[l] = 1;
+    have[l] |= 1;
   }
   return ends;
 }
@@ -185,6 +190,7 @@ typedef struct {
   int valid;
   casadi_real F[12 * CS_COL_MAXL], p[CS_COL_OBST * CS_COL_MAXO > 0 ? CS_COL_OBST * CS_COL_MAXO : 1];
   casadi_real lam[CS_COL_MAXP];
+  casadi_real gmin[CS_COL_MAXL]; /* per link's group: the least lam of its pairs */
 } cs_col_cert_t;
 
 static cs_col_cert_t cs_col_cert[CS_NCOL];
@@ -192,19 +198,29 @@ static cs_col_cert_t cs_col_cert[CS_NCOL];
 /* how far (m) a link may move from its reference before it is re-referenced */
 #define CS_COL_RESET 0.005
 
+/* the centre of link l's ball in the base frame (once per screen) */
+static const casadi_real* cs_col_centre(const cs_col_t* c, const casadi_real* F, int l,
+                                        casadi_real* centre, signed char* have) {
+  if (!(have[l] & 2)) {
+    cs_col_apply(F + 12 * c->lf[l], c->ball + 6 * l, centre + 3 * l);
+    have[l] |= 2;
+  }
+  return centre + 3 * l;
+}
+
 /* The bounds of pair i: returns a lower bound of it, 1-Lipschitz as above, and sets *near
    when a capsule pair's own bound (the screen's formula) is below the influence (the
    value is then -INFINITY: the look stopped there). */
 static casadi_real cs_col_pair(const cs_col_t* c, int i, const casadi_real* F,
                                const casadi_real* p, const casadi_real* obj,
-                               const casadi_real* centre, casadi_real* ends,
+                               casadi_real* centre, casadi_real* ends,
                                signed char* have, casadi_real influence, int* near) {
   int la = c->pair[2 * i], lb = c->pair[2 * i + 1], l, ka, kb;
-  const casadi_real* ca_ = centre + 3 * la;
+  const casadi_real* ca_ = cs_col_centre(c, F, la, centre, have);
   casadi_real reach = influence + CS_COL_SLACK, d[3], low = INFINITY, v;
   const casadi_real* E;
   if (lb >= 0) {
-    const casadi_real* cb = centre + 3 * lb;
+    const casadi_real* cb = cs_col_centre(c, F, lb, centre, have);
     d[0] = ca_[0] - cb[0], d[1] = ca_[1] - cb[1], d[2] = ca_[2] - cb[2];
     v = sqrt(cs_col_dot(d, d)) - c->ball[6 * la + 3] - c->ball[6 * lb + 3];
     if (v >= reach) return v; /* the links' balls apart */
@@ -268,76 +284,92 @@ static casadi_real cs_col_pair(const cs_col_t* c, int i, const casadi_real* F,
   }
 }
 
-/* Whether some pair of limit j is closer than `influence` by the screen's bound. */
+/* Whether some pair of limit j is closer than `influence` by the screen's bound.
+
+   The pairs are looked at by group (the pairs of each link whose first link it is); a
+   group whose least lam, less its link's delta and the largest delta of any link, is still
+   beyond the influence is proved apart whole (a free step costs the links' deltas and one
+   test per link). A link re-referenced lowers the lam of each of its pairs (and their
+   groups' minima) by its delta at once. */
 static int cs_col_screen1(int j, const casadi_real* F, const casadi_real* p,
                           casadi_real influence) {
   const cs_col_t* c = CS_COL + j;
   cs_col_cert_t* cert = cs_col_cert + j;
   casadi_real centre[3 * CS_COL_MAXL], ends[6 * CS_COL_MAXC], obj[4 * CS_COL_MAXO];
-  casadi_real delta[CS_COL_MAXL], shift[CS_COL_MAXL], moved = 0.0;
+  casadi_real delta[CS_COL_MAXL], dmax = 0.0;
+  const casadi_real reach = influence + CS_COL_SLACK;
   signed char have[CS_COL_MAXL];
-  int i, l, near = 0, centred = 0, shifted = 0;
+  int i, l, g, near = 0, centred = 0;
   size_t np_ = sizeof(casadi_real) * CS_COL_OBST * c->nobj;
   if (!cert->valid || (c->nobj && memcmp(p, cert->p, np_))) { /* afresh: every link's pose
                                                                  now is its reference */
     for (l = 0; l < c->nl; ++l) memcpy(cert->F + 12 * l, F + 12 * c->lf[l], sizeof(casadi_real) * 12);
     if (c->nobj) memcpy(cert->p, p, np_);
     for (i = 0; i < c->npair; ++i) cert->lam[i] = -INFINITY;
-    for (l = 0; l < c->nl; ++l) delta[l] = 0.0;
+    for (l = 0; l < c->nl; ++l) delta[l] = 0.0, cert->gmin[l] = -INFINITY;
     cert->valid = 1;
   } else {
-    for (l = 0; l < c->nl; ++l) { /* how far each link's ends moved: |dt| + |dR|_F |y| */
-      const casadi_real *f = F + 12 * c->lf[l], *g = cert->F + 12 * l;
-      casadi_real x0 = f[0] - g[0], x1 = f[1] - g[1], x2 = f[2] - g[2], x3 = f[3] - g[3],
-                  x4 = f[4] - g[4], x5 = f[5] - g[5], x6 = f[6] - g[6], x7 = f[7] - g[7],
-                  x8 = f[8] - g[8], t0 = f[9] - g[9], t1 = f[10] - g[10], t2 = f[11] - g[11];
+    for (l = 0; l < c->nl; ++l) { /* how far each link's ends moved: |dt| + |dR|_2 |y|, and
+                                     |dR|_2 = |dR|_F / sqrt 2 for two rotations */
+      const casadi_real *f = F + 12 * c->lf[l], *r = cert->F + 12 * l;
+      casadi_real x0 = f[0] - r[0], x1 = f[1] - r[1], x2 = f[2] - r[2], x3 = f[3] - r[3],
+                  x4 = f[4] - r[4], x5 = f[5] - r[5], x6 = f[6] - r[6], x7 = f[7] - r[7],
+                  x8 = f[8] - r[8], t0 = f[9] - r[9], t1 = f[10] - r[10], t2 = f[11] - r[11];
       casadi_real r2 = x0 * x0 + x1 * x1 + x2 * x2 + x3 * x3 + x4 * x4 + x5 * x5 + x6 * x6
                        + x7 * x7 + x8 * x8;
-      delta[l] = (sqrt(t0 * t0 + t1 * t1 + t2 * t2) + sqrt(r2) * c->ball[6 * l + 5])
-                 * (1 + 1e-12);
-      moved = delta[l] > moved ? delta[l] : moved;
-    }
-    if (moved > CS_COL_RESET) { /* the links that moved too far: re-referenced (their
-                                   pairs' lam fall by shift in the loop below) */
-      shifted = 1;
-      for (l = 0; l < c->nl; ++l) {
-        shift[l] = 0.0;
-        if (delta[l] > CS_COL_RESET) {
-          shift[l] = delta[l];
-          delta[l] = 0.0;
-          memcpy(cert->F + 12 * l, F + 12 * c->lf[l], sizeof(casadi_real) * 12);
+      casadi_real dl = (sqrt(t0 * t0 + t1 * t1 + t2 * t2) + sqrt(0.5 * r2) * c->ball[6 * l + 5])
+                       * (1 + 1e-12);
+      if (dl > CS_COL_RESET) { /* moved too far: re-referenced, its pairs' lam fall by dl */
+        int k;
+        for (k = c->lstart[l]; k < c->lstart[l + 1]; ++k) {
+          int q = c->lpair[k], ga = c->pair[2 * q];
+          casadi_real v = cert->lam[q] - dl;
+          cert->lam[q] = v;
+          cert->gmin[ga] = v < cert->gmin[ga] ? v : cert->gmin[ga];
         }
+        memcpy(cert->F + 12 * l, f, sizeof(casadi_real) * 12);
+        dl = 0.0;
       }
+      delta[l] = dl;
+      dmax = dl > dmax ? dl : dmax;
     }
   }
-  for (l = 0; l < c->nl; ++l) have[l] = 0;
-  for (i = 0; i < c->npair; ++i) {
-    int la = c->pair[2 * i], lb = c->pair[2 * i + 1];
-    casadi_real dd = delta[la] + (lb >= 0 ? delta[lb] : 0.0), v;
-    if (shifted) cert->lam[i] -= shift[la] + (lb >= 0 ? shift[lb] : 0.0);
-    if (cert->lam[i] - dd >= influence + CS_COL_SLACK) continue; /* proved apart */
-    if (!centred) { /* the centres and the obstacles' balls, once per screen */
-      centred = 1;
-      for (l = 0; l < c->nl; ++l) cs_col_apply(F + 12 * c->lf[l], c->ball + 6 * l, centre + 3 * l);
-      for (l = 0; l < c->nobj; ++l) { /* a plane: its normal; else a ball containing it */
-        const casadi_real* po = p + CS_COL_OBST * l;
-        casadi_real* o = obj + 4 * l;
-        o[0] = po[9], o[1] = po[10], o[2] = po[11];
-        if (c->kind[l] == 0) o[0] = po[6], o[1] = po[7], o[2] = po[8], o[3] = 0.0;
-        else if (c->kind[l] == 1) o[3] = po[12];
-        else if (c->kind[l] == 2) o[3] = po[12] + po[13];
-        else o[3] = sqrt(po[12] * po[12] + po[13] * po[13] + po[14] * po[14]);
+  for (g = 0; g < c->nl; ++g) {
+    casadi_real low = INFINITY;
+    int k;
+    if (cert->gmin[g] - delta[g] - dmax >= reach) continue; /* the whole group apart */
+    for (k = c->gstart[g]; k < c->gstart[g + 1]; ++k) {
+      int la, lb, q = c->gpair[k];
+      casadi_real dd, v;
+      la = c->pair[2 * q], lb = c->pair[2 * q + 1];
+      dd = delta[la] + (lb >= 0 ? delta[lb] : 0.0);
+      if (cert->lam[q] - dd < reach) { /* not proved apart: looked at */
+        if (!centred) { /* the obstacles' balls, once per screen (the links' centres and
+                           capsule ends: as the pairs need them) */
+          centred = 1;
+          for (l = 0; l < c->nl; ++l) have[l] = 0;
+          for (l = 0; l < c->nobj; ++l) { /* a plane: its normal; else a ball containing it */
+            const casadi_real* po = p + CS_COL_OBST * l;
+            casadi_real* o = obj + 4 * l;
+            o[0] = po[9], o[1] = po[10], o[2] = po[11];
+            if (c->kind[l] == 0) o[0] = po[6], o[1] = po[7], o[2] = po[8], o[3] = 0.0;
+            else if (c->kind[l] == 1) o[3] = po[12];
+            else if (c->kind[l] == 2) o[3] = po[12] + po[13];
+            else o[3] = sqrt(po[12] * po[12] + po[13] * po[13] + po[14] * po[14]);
+          }
+        }
+        v = cs_col_pair(c, q, F, p, obj, centre, ends, have, influence, &near);
+        cert->lam[q] = v - dd; /* at the reference */
+        if (near) { /* the group's least lam over the pairs looked at and those not */
+          for (; k < c->gstart[g + 1]; ++k)
+            low = cert->lam[c->gpair[k]] < low ? cert->lam[c->gpair[k]] : low;
+          cert->gmin[g] = low;
+          return 1;
+        }
       }
+      low = cert->lam[q] < low ? cert->lam[q] : low;
     }
-    v = cs_col_pair(c, i, F, p, obj, centre, ends, have, influence, &near);
-    cert->lam[i] = v - dd; /* at the reference */
-    if (near) { /* (the pairs not looked at still fall by their links' shift) */
-      for (++i; shifted && i < c->npair; ++i) {
-        lb = c->pair[2 * i + 1];
-        cert->lam[i] -= shift[c->pair[2 * i]] + (lb >= 0 ? shift[lb] : 0.0);
-      }
-      return 1;
-    }
+    cert->gmin[g] = low;
   }
   return 0;
 }

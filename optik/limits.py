@@ -805,7 +805,11 @@ class CollisionLimit(ConfigurationLimit):
         gain: ``"barrier"``: fraction in (0, 1]; ``"damper"``: speed [m/s] > 0.
         form: ``"barrier"`` or ``"damper"``.
         self_collision: Check the robot's self pairs too.
-        geometry: ``"exact"`` (the geometry as given, coal's distances and witness points),
+        geometry: ``"exact"`` (the geometry as given: coal's distances and witness points;
+            a pair whose links are their capsules -- each cylinder capped by balls of its
+            radius, the usual URDF links -- against such a link, a plane, a ball or a
+            capsule by the compiled capsule rows, whose bounds are then its exact distances
+            within the URDF's rounding, at most 0.2 mm and never above them),
             ``"spheres"`` (its covering balls,
             :meth:`~optik.collision.RobotCollision.spheres`: conservative, the rows against
             balls) or ``"capsules"`` (no coal in the step: the rows are the compiled capsule
@@ -908,6 +912,8 @@ class CollisionLimit(ConfigurationLimit):
         px = self._bind(robot)
         if self.geometry == "capsules":
             return max(len(px.items), len(px.capsule_pairs()[0]))
+        if self.geometry == "exact" and px.capsule_exact.any():
+            return len(px.items) + len(px.capsule_pairs()[0])
         return len(px.items)
 
     def _expressions(self, robot: Robot, prefix: str) -> LimitExpressions:
@@ -939,11 +945,13 @@ class CollisionLimit(ConfigurationLimit):
         if near is None or not len(near):
             return []
         if self._last_labels is None:
+            px = self._data
             if self.geometry == "capsules":
-                px = self._data
                 labs = [f"{' - '.join(px.pairs[p])} (capsule bound)" for p in near.pair.tolist()]
-            else:
-                labs = self._data.labels(near)
+            else:  # (a pair measured by its capsules has no witness points)
+                labs = [f"{' - '.join(px.pairs[p])} (capsules)" if w else lab for lab, p, w in
+                        zip(px.labels(near), near.pair.tolist(),
+                            np.isnan(near.point_a[:, 0]).tolist(), strict=True)]
             self._last_labels = [f"{self.name}: {lab} at {d:.4g} m" for lab, d in
                                  zip(labs, near.distance.tolist(), strict=True)]
         return list(self._last_labels)
@@ -955,6 +963,8 @@ class CollisionLimit(ConfigurationLimit):
         px = self._data
         if self.geometry == "capsules":
             near, rates = self._bound_rows(px, q)
+        elif self.geometry == "exact" and px.capsule_exact.any():
+            near, rates = self._exact_rows(px, q, values[0].reshape(-1))
         else:
             near, rates = px.distance_rows(q, values[0].reshape(-1), self.influence,
                                            parameters=self._params)
@@ -979,6 +989,32 @@ class CollisionLimit(ConfigurationLimit):
         """
         act, bound, rows = px.capsule_rows(q, self.influence, self._params)
         return self._capsule_near(px, act, bound), rows
+
+    def _exact_rows(self, px: Any, q: Array, lower: Array) -> tuple[Any, Array]:
+        """``geometry="exact"``: the near pairs' rows, each pair the cheapest exact way.
+
+        A body pair whose capsules are its shapes (:attr:`Proximity.capsule_exact
+        <optik.collision.proximity.Proximity.capsule_exact>`: the usual cylinder-and-balls
+        links, against each other, planes, balls and capsules) from the compiled capsule
+        rows (their bounds are the exact distances, with the end balls' rows); the others
+        (a box, a mesh, ...) from coal's distances and witness points.
+        """
+        exact = px.capsule_exact
+        near = lower < self.influence
+        parts: list[tuple[Any, Array]] = []
+        if (near & exact).any():
+            act, bound, rows = px.capsule_rows(q, self.influence, self._params)
+            keep = exact[px.capsule_pairs()[0][act]]
+            parts.append((self._capsule_near(px, act[keep], bound[keep]), rows[keep]))
+        if (near & ~exact).any():
+            parts.append(px.distance_rows(q, np.where(exact, np.inf, lower), self.influence,
+                                          parameters=self._params))
+        if len(parts) == 1:
+            return parts[0]
+        (a, ra), (b, rb) = parts
+        return (_near_pairs(*(np.concatenate((getattr(a, f), getattr(b, f))) for f in (
+            "item", "pair", "distance", "point_a", "point_b", "normal")),
+            a.screened + b.screened, a.computed + b.computed), np.concatenate((ra, rb)))
 
     @staticmethod
     def _capsule_near(px: Any, act: Any, bound: Any) -> Any:

@@ -463,6 +463,36 @@ def test_capsule_rows_are_the_gradient_of_lower_bounds_of_the_exact_distance(rob
 
 
 @needs_erd
+def test_exact_pairs_measured_by_their_capsules_are_coals_distances(robot):
+    """geometry="exact" takes the capsule rows for the pairs whose capsules are their shapes
+    (the Panda's cylinder-and-balls links, against each other, the floor and a ball): there
+    the smallest capsule bound is coal's exact distance (within the URDF's rounding, 0.1 mm,
+    never above it); the board's pairs are not among them (a box: coal)."""
+    scene = capsule_scene()
+    px = Proximity(robot, scene)
+    assert px.capsule_exact.any() and not px.capsule_exact.all()
+    assert not any(px.capsule_exact[i] for i, p in enumerate(px.pairs) if p[1] == "board")
+    worst = 0.0
+    for q in robot.random_configurations(20, rng=np.random.default_rng(9)):
+        act, bound, _ = px.capsule_rows(q, np.inf)
+        best = np.full(len(px.pairs), np.inf)
+        np.minimum.at(best, px.capsule_pairs()[0][act], bound)
+        exact = robot.distances(q, scene)
+        by_name = {tuple(p): d for p, d in zip(exact.pairs, exact.distance, strict=True)}
+        for i in np.flatnonzero(px.capsule_exact):
+            d = by_name[tuple(px.pairs[i])]
+            assert best[i] <= d + 1e-9
+            worst = max(worst, d - best[i])
+    assert worst <= 2e-4, worst
+    # the rows' labels say which way each pair was measured
+    lim = CollisionLimit(scene)
+    qs, _, ik = track_line(robot, scene, robot.fk(QC)[:3, 3], [0.45, 0.0, 0.12], 120,
+                           limit=lim)
+    labels = ik.solve_step(qs[-1], DT).constraints.labels or ()
+    assert any("(capsules)" in x for x in labels) or any("board (shapes" in x for x in labels)
+
+
+@needs_erd
 def test_capsule_geometry_keeps_the_margin_and_names_its_rows(robot):
     scene = capsule_scene()
     lim = CollisionLimit(scene, geometry="capsules")

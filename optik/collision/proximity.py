@@ -68,6 +68,9 @@ GEOMETRIES = ("exact", "spheres", "capsules")
 OBSTACLE_SIZE = 15
 #: Pieces of a capsule's segment in its bound to a box (tighter with more, each a few flops).
 BOX_PIECES = 4
+#: How far [m] a cylinder's end ball may be off its end and radius for the link to count as
+#: its capsule (:func:`_capsules_exact`; a URDF's rounding, ``rpy="1.57 0 0"``, is ~1e-4).
+CAPPED = 1e-4
 #: Capsules longer than this [m] add rows for their end balls (:meth:`Proximity.capsule_pairs`).
 END_BALLS = 1e-3
 #: Shape pairs above which :meth:`Proximity.near` prunes with bounding balls before coal.
@@ -330,6 +333,28 @@ def _link_capsules(link: Any, centres: FArr, radii: FArr, geometry: str
     return out
 
 
+def _capsules_exact(shapes: list[tuple[FArr, Shape]]) -> bool:
+    """Whether a link's capsules (:func:`_link_capsules`) are its shapes, within :data:`CAPPED`.
+
+    Balls and capsules are their own capsules; a cylinder's capsule (its hemispherical caps)
+    is inside the link when a ball of the cylinder's radius sits on each end (the usual
+    cylinder-and-two-balls links of URDFs): within :data:`CAPPED` of the radius and of the
+    end, the capsule then exceeds the link by less than about twice that.
+    """
+    balls = [(T[:3, 3], s.radius) for T, s in shapes if isinstance(s, Sphere)]
+    for T, s in shapes:
+        if isinstance(s, Sphere | Capsule):
+            continue
+        if not isinstance(s, Cylinder):
+            return False
+        h = 0.5 * s.length * T[:3, 2]
+        for e in (T[:3, 3] - h, T[:3, 3] + h):
+            if not any(abs(r - s.radius) <= CAPPED and np.linalg.norm(c - e) <= CAPPED
+                       for c, r in balls):
+                return False
+    return True
+
+
 @dataclass(eq=False)
 class NearPairs:
     """The shape pairs closer than the influence distance at one configuration.
@@ -375,6 +400,8 @@ class Proximity:
             for scene object ``o``; grouped by body pair.
         item_pair: (m,) the body pair of each shape pair.
         frames: The model frames the collision links move with (rows of the Jacobians).
+        capsule_exact: (n,) the body pairs whose capsule bounds (:meth:`capsule_rows`) are
+            their exact distances (``geometry="exact"``; see :meth:`_set_exact_pairs`).
 
     Raises:
         NoCollisionGeometryError: The robot has no collision shapes.
@@ -448,6 +475,9 @@ class Proximity:
             m = sm.link_index == li
             c = sm.centers[m] @ g.offset[:3, :3].T + g.offset[:3, 3]
             self._link_caps.append(_link_capsules(g, c, sm.radii[m], geometry))
+        # the links their capsules measure exactly (each cylinder capped by balls of its radius)
+        self._link_exact = [geometry == "exact" and _capsules_exact(
+            [(g.offset @ s._pose, s) for s in g.shapes]) for g in links]
         # the pairs
         index = {n: i for i, n in enumerate(self.links)}
         by_link: dict[int, list[int]] = {}
@@ -502,6 +532,7 @@ class Proximity:
         self._structure = (robot.name, self.links, self.self_collision, geometry,
                            tuple(zip(kinds, allows, strict=True)))
         self.scene = scene
+        self._set_exact_pairs()
         self._kin: CompiledFunction | None = None
         self._detail: CompiledFunction | None = None
         self._screen_fn: CompiledFunction | None = None
@@ -544,6 +575,20 @@ class Proximity:
                                 "than the scene this was built for: build a new one")
         self.scene = scene
         self._scene_cache = None
+        self._set_exact_pairs()
+
+    def _set_exact_pairs(self) -> None:
+        """:attr:`capsule_exact`: the body pairs whose capsule bounds are their exact distances.
+
+        Both links measured exactly by their capsules (:func:`_capsules_exact`), or such a
+        link against a plane, a ball or a capsule (the bound to a box, a cylinder, a mesh is
+        a lower bound only).
+        """
+        objs = list(self.scene) if self.scene is not None else []
+        ok = [isinstance(o, Plane | Sphere | Capsule) for o in objs]
+        ex = self._link_exact
+        self.capsule_exact = np.array([ex[a] and (ex[b] if b >= 0 else ok[-1 - b])
+                                       for a, b in self._body.tolist()], dtype=bool)
 
     # ------------------------------------------------------------------ the screen
     def screen_parameters(self) -> FArr:

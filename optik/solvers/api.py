@@ -24,7 +24,6 @@ from .batch import batch_starts, batch_targets, check_workers, empty_batch
 from .collision import COLLISION_KEYS, refuse
 from .lm import OPTIONS as LM_OPTIONS
 from .lm import solve_batch_lm
-from .lm.method import solve_default
 from .result import BatchResult, IKResult, finish, wrap_unlimited
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -62,6 +61,11 @@ def method_options(method: str, *, all_solutions: bool = False) -> dict[str, Any
 
 def _no_thin(target: Any, q0: Any) -> None:
     """The thin path of the closed forms of a robot without one: nothing (``_install``)."""
+    return None
+
+
+def _no_thin_solve(target: Any, q0: Any, method: Any) -> None:
+    """The thin default solve of an object that is not a robot: nothing (the full path)."""
     return None
 
 
@@ -159,14 +163,20 @@ def solve(robot: Robot, target: ArrayLike, *, method: str = "auto",
         GeometryError: A bad ``scene`` (``NoCollisionGeometryError``: a robot without
             collision geometry asked for collision avoidance).
     """
-    if method == "analytic" and not options:  # the thin path: one C call (analytic.method)
-        res = getattr(robot, "_analytic_one", _no_thin)(target, q0)
-        if res is not None:
-            return res  # type: ignore[no-any-return]
-    if not options and (method == "auto" or method == "lm") and type(robot) is Robot:
-        res = solve_default(robot, target, q0, method)  # the thin path, or None
-        if res is not None:
-            return res
+    if not options:  # the thin paths: one C call each, None for what they do not take
+        if method == "analytic":  # (analytic.method)
+            res = (robot._analytic_one if type(robot) is Robot else
+                   getattr(robot, "_analytic_one", _no_thin))(target, q0)
+            if res is not None:
+                return res  # type: ignore[no-any-return]
+        else:  # "auto" and "lm" (lm.method.install_thin: an exact Robot's, else None)
+            try:
+                thin = robot._lm_thin
+            except AttributeError:  # not a robot: the full path says so
+                thin = _no_thin_solve
+            res = thin(target, q0, method)
+            if res is not None:
+                return res  # type: ignore[no-any-return]
     m = registry.get(method)
     if options and not COLLISION_KEYS.isdisjoint(options) and "scene" not in m.options:
         options = refuse(method, options)
@@ -199,7 +209,8 @@ def solve_all(robot: Robot, target: ArrayLike, *, method: str,
         SolverNotFoundError: Unknown method, or one that returns a single solution only.
     """
     if method == "analytic" and not options:  # the thin path: one C call (analytic.method)
-        out = getattr(robot, "_analytic_all", _no_thin)(target, q0)
+        out = (robot._analytic_all if type(robot) is Robot else
+               getattr(robot, "_analytic_all", _no_thin))(target, q0)
         if out is not None:
             return out  # type: ignore[no-any-return]
     m = registry.get(method)

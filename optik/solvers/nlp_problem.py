@@ -56,14 +56,14 @@ import sys
 import threading
 import time
 from collections.abc import Iterator, Mapping, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._validate import as_array, as_configuration
-from ..build import BuildError, CompiledFunction, compile_functions, compiler, named_function
+from ..build import BuildError, CompiledFunction, build, compile_functions, compiler, named_function
 from ..constraints import Constraint, PoseEquality, PositionBox
 from ..exceptions import InvalidInputError, InvalidOptionError, SolverNotFoundError
 from ..robot import Robot
@@ -383,6 +383,16 @@ def _merge(base: dict[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+class _RowProgram(NamedTuple):
+    """``sqpmethod``'s program with its minimum-distance row in C (``NLPProblem._row_program``)."""
+
+    nlp: dict[str, Any]
+    jac_fg: ca.Function
+    hess_lag: ca.Function | None
+    hook: Any
+    library: Any
+
+
 class NLPProblem:
     """IK as one CasADi nonlinear program, built once and solved many times.
 
@@ -537,6 +547,12 @@ class NLPProblem:
             else np.zeros(0)
         self._deadline: float | None = None
         self.compile_note = ""
+        #: Why the minimum-distance row is not evaluated in C by the compiled loop ("": it
+        #: is, or there is none; see nlp_collision.CompiledRow).
+        self.c_row_note = ""
+        self._nlp_c_row: dict[str, Any] | None = None
+        self._c_row = (0, 0)
+        self._row: Any = None  # the CompiledRow of the compiled program in use, if any
         # a user's own iteration callback stays; else the budget is checked per iteration
         self._stopper: _Deadline | None = None
         if stoppable and "iteration_callback" not in self.options:
@@ -606,9 +622,11 @@ class NLPProblem:
         q_ref = ca.SX.sym("q_ref", n)
         ps, gs, self._slices = [q_ref], [], []
         k = 0
+        offsets = []  # where each constraint's parameters start in P
         for c in self.constraints:
             p = ca.SX.sym(f"p{len(ps)}", c.n_params)
             e = c.expression(robot, q, p)
+            offsets.append(sum(int(v.numel()) for v in ps))
             ps.append(p)
             gs.append(e.g)
             self._slices.append((k, k + e.g.numel()))
@@ -619,40 +637,154 @@ class NLPProblem:
         ps.append(rho)
         P = ca.vertcat(*ps)
         G = ca.vertcat(*gs) if gs else ca.SX(0, 1)
+        # the compiled loop's program when a row is evaluated in C (the minimum-distance
+        # row, nlp_collision.CompiledRow): that row's value left out of the generated code
+        crow = self._c_row_index()
+        G0 = None
+        if crow is not None:
+            gs0 = list(gs)
+            gs0[crow] = ca.SX.zeros(gs[crow].shape)
+            G0 = ca.vertcat(*gs0)
+            self._c_row = (crow, offsets[crow])
         # one graph for the objective and the rows: the frames' kinematics that many
         # constraints and terms repeat is evaluated once (and so are its derivatives)
+        f_plain = f
         f, G = ca.cse([f, G])
         self.n_g, self.n_p = int(G.numel()), int(P.numel())
         self._structure = tuple(c.structure() for c in self.constraints)
         # the rows alone (to start the elastic slacks): on the VM, compiled with the program
         self._g = CompiledFunction(named_function("optik_nlp_g", [q, P], [G]),
                                    compile=False)
-        x = q
-        if self.elastic and self.n_g:
-            # l1 elastic rows: g(q) + s+ - s- within the bounds, s+- >= 0, penalty * sum(s):
-            # every linearised subproblem is feasible, and s = 0 at a solution once the
-            # penalty exceeds the multipliers (an exact penalty).
-            sp, sn = ca.SX.sym("s_plus", self.n_g), ca.SX.sym("s_minus", self.n_g)
-            x = ca.vertcat(q, sp, sn)
-            # plus a curvature: the slacks' QP block well-conditioned (the penalty stays exact)
-            # with a target, the user's constraints weigh CONSTRAINT_PRIORITY times its rows:
-            # a target the constraints keep out of reach is missed, the constraints are not
-            # (with the curvature, equal weights would split the gap between the two)
-            w = np.ones(self.n_g)
-            if self._has_target:
-                w[self._slices[0][1]:] = CONSTRAINT_PRIORITY
-            wd = ca.DM(w)
-            f = f + rho * (ca.dot(wd, sp + sn) + (0.5 * SLACK_CURVATURE) * (
-                ca.dot(wd, sp * sp + sn * sn)))
-            G = G + sp - sn
+        x, f, G = self._elastic(q, rho, f, G)
         self._hess_lag = self._hessian(x, P, f, G)
         self._jac_fg = self._jacobian(x, P, f, G)
+        if G0 is not None:
+            x0, f0, G0 = self._elastic(q, rho, *ca.cse([f_plain, G0]))
+            self._nlp_c_row = {"x": x0, "p": P, "f": f0, "g": G0,
+                               "hess_lag": self._hessian(x0, P, f0, G0),
+                               "jac_fg": self._jacobian(x0, P, f0, G0)}
         self._make_solver({"x": x, "p": P, "f": f, "g": G})
         nx = int(x.numel())
         self._lbx = np.concatenate([robot.lower, np.zeros(nx - n)])
         self._ubx = np.concatenate([robot.upper, np.full(nx - n, math.inf)])
         self._values(self.constraints)
         self.builds += 1
+
+    def _elastic(self, q: ca.SX, rho: ca.SX, f: ca.SX, G: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+        """The decision variables, the objective and the rows with the elastic slacks."""
+        if not (self.elastic and self.n_g):
+            return q, f, G
+        # l1 elastic rows: g(q) + s+ - s- within the bounds, s+- >= 0, penalty * sum(s):
+        # every linearised subproblem is feasible, and s = 0 at a solution once the
+        # penalty exceeds the multipliers (an exact penalty).
+        sp, sn = ca.SX.sym("s_plus", self.n_g), ca.SX.sym("s_minus", self.n_g)
+        x = ca.vertcat(q, sp, sn)
+        # plus a curvature: the slacks' QP block well-conditioned (the penalty stays exact)
+        # with a target, the user's constraints weigh CONSTRAINT_PRIORITY times its rows:
+        # a target the constraints keep out of reach is missed, the constraints are not
+        # (with the curvature, equal weights would split the gap between the two)
+        w = np.ones(self.n_g)
+        if self._has_target:
+            w[self._slices[0][1]:] = CONSTRAINT_PRIORITY
+        wd = ca.DM(w)
+        f = f + rho * (ca.dot(wd, sp + sn) + (0.5 * SLACK_CURVATURE) * (
+            ca.dot(wd, sp * sp + sn * sn)))
+        return x, f, G + sp - sn
+
+    def _c_row_index(self) -> int | None:
+        """The constraint the compiled loop evaluates in C, or ``None``.
+
+        With ``plugin="sqp"`` or ``"sqpmethod"`` and
+        :data:`optik.solvers.nlp_collision.COMPILED_ROW`: the one constraint of one row that
+        has a ``compiled_row`` (the minimum-distance row); none when there are several.
+        """
+        from . import nlp_collision
+
+        if self.plugin not in ("sqp", "sqpmethod") or not nlp_collision.COMPILED_ROW:
+            return None
+        found = [i for i, c in enumerate(self.constraints)
+                 if callable(getattr(c, "compiled_row", None))]
+        if len(found) != 1:
+            return None
+        a, b = self._slices[found[0]]
+        return found[0] if b - a == 1 else None
+
+    def _compiled_sqp(self) -> CompiledSQP:
+        """The sqp plugin's compiled loop: with the row in C where there is one, else plain.
+
+        Raises:
+            BuildError: The loop does not compile.
+        """
+        nlp = self._nlp
+        assert nlp is not None
+        c_row = getattr(self, "_nlp_c_row", None)
+        if c_row is not None:
+            i, par = self._c_row
+            try:
+                row_fn = self.constraints[i].compiled_row  # type: ignore[attr-defined]
+                hook = row_fn(self.robot, row=self._slices[i][0], par=par, ng=self.n_g)
+                return CompiledSQP(c_row["x"], c_row["p"], c_row["f"], c_row["g"],
+                                   hess_lag=c_row["hess_lag"], jac_fg=c_row["jac_fg"],
+                                   flags=_NLP_FLAGS, external=hook)
+            except BuildError as exc:  # the symbolic row, compiled
+                self.c_row_note = f"the row in C did not build: {_last_line(exc)}"
+        return CompiledSQP(nlp["x"], nlp["p"], nlp["f"], nlp["g"], hess_lag=self._hess_lag,
+                           jac_fg=self._jac_fg, flags=_NLP_FLAGS)
+
+    def _row_program(self) -> _RowProgram | None:
+        """``sqpmethod``'s program with the minimum-distance row in C, or ``None``.
+
+        The functions of the program without that row's value (``(x, p) -> (f, g)``, the
+        derivatives, the Hessian of the Lagrangian) are generated into one library with
+        ``nlp_collision.c``, which adds the row; ``sqpmethod`` then runs an ``MX`` program
+        calling them (``casadi.external``), the derivatives as its ``jac_fg`` and
+        ``hess_lag``. ``None`` (the symbolic row compiled as before) when there is no such
+        row or it does not build (``c_row_note`` says why).
+        """
+        c_row = self._nlp_c_row
+        if c_row is None or self.plugin != "sqpmethod":
+            return None
+        i, par = self._c_row
+        x, P, f0, G0 = c_row["x"], c_row["p"], c_row["f"], c_row["g"]
+        try:
+            hook = self.constraints[i].compiled_row(self.robot, row=self._slices[i][0],
+                                                    par=par, ng=self.n_g)
+            cse = {"cse": True}
+            fg = named_function("optik_nlp_row_fg", [x, P], [f0, G0], ["x", "p"], ["f", "g"],
+                                cse)
+            jac = c_row["jac_fg"]
+            if jac is None:
+                gf, J = ca.gradient(f0, x), ca.jacobian(G0, x)
+            else:
+                _, gf, _, J = jac(x, P)
+            jac = named_function("optik_nlp_row_jac", [x, P], [f0, ca.densify(gf), G0,
+                                                                ca.densify(J)],
+                                 ["x", "p"], ["f", "grad_f_x", "g", "jac_g_x"], cse)
+            hess = c_row["hess_lag"]
+            if hess is not None:
+                lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", self.n_g)
+                hess = named_function("optik_nlp_row_hess", [x, P, lam_f, lam_g],
+                                      [hess(x, P, lam_f, lam_g)],
+                                      ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"], cse)
+            prefix = f"{jac.name()}"[:120]
+            ext_c, (fg_name, jac_name) = hook.source(prefix, fg, jac, external=True)
+            lib = build([fg, jac] + ([hess] if hess is not None else []), extra_c=ext_c,
+                        name="nlp_row", flags=list(_NLP_FLAGS), backend="ctypes")
+            hook.bind(lib, prefix)
+            path = str(lib.path)
+            # (x, p) -> (f, g) has no derivatives of its own: sqpmethod takes them from
+            # jac_fg and hess_lag, and builds (never evaluates) a gradient for lam_p, which
+            # is not computed (calc_lam_p False); finite differences stand in for it
+            fg_ext = ca.external(fg_name, path, {"enable_fd": True})
+            jac_ext = ca.external(jac_name, path)
+            hess_ext = None if hess is None else ca.external(hess.name(), path)
+        except (BuildError, RuntimeError, OSError) as exc:
+            self.c_row_note = f"the row in C did not build: {_last_line(exc)}"
+            return None
+        X = ca.MX.sym("x", x.numel())
+        Pm = ca.MX.sym("p", P.numel())
+        fx, gx = fg_ext(X, Pm)
+        return _RowProgram({"x": X, "p": Pm, "f": fx, "g": gx}, jac_ext, hess_ext, hook, lib)
 
     def _hessian(self, x: ca.SX, P: ca.SX, f: ca.SX, G: ca.SX) -> ca.Function | None:
         """The Hessian of the Lagrangian without the rows of constraints that ask for it.
@@ -672,6 +804,8 @@ class NLPProblem:
         rows = np.flatnonzero(keep).tolist()
         L = lam_f * f + (ca.dot(lam_g[rows], G[rows]) if rows else 0)
         H = ca.hessian(L, x)[0]
+        if self.plugin == "ipopt":  # IPOPT takes the upper triangle only
+            H = ca.triu(H)
         return ca.Function("nlp_hess_l", [x, P, lam_f, lam_g], [H],
                            ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"], {"cse": True})
 
@@ -764,9 +898,16 @@ class NLPProblem:
                            for k, v in opts.items() if k in SQPMETHOD_NAMES})
         if self._stopper is not None:
             opts["iteration_callback"] = self._stopper
-        if isinstance(what, dict) and getattr(self, "_hess_lag", None) is not None:
+        if isinstance(what, _RowProgram):  # the minimum-distance row in C (_row_program)
+            opts["jac_fg"] = what.jac_fg
+            opts["calc_lam_p"] = False
+            if what.hess_lag is not None:
+                opts["hess_lag"] = what.hess_lag
+            what = what.nlp
+        elif isinstance(what, dict) and getattr(self, "_hess_lag", None) is not None:
             opts["hess_lag"] = self._hess_lag
-        if isinstance(what, dict) and getattr(self, "_jac_fg", None) is not None:
+        if isinstance(what, dict) and "jac_fg" not in opts and plugin == "sqpmethod" and \
+                getattr(self, "_jac_fg", None) is not None:  # (IPOPT has no such option)
             opts["jac_fg"] = self._jac_fg
         with _quiet_stdout(True):  # qpOASES's banner, IPOPT's text about a refused option
             try:
@@ -814,15 +955,17 @@ class NLPProblem:
             # derivative functions the plugin evaluates
             lib: Any
             if self._nlp is not None:  # the sqp plugin: the whole loop in C
-                nlp = self._nlp
-                lib = CompiledSQP(nlp["x"], nlp["p"], nlp["f"], nlp["g"],
-                                  hess_lag=self._hess_lag, jac_fg=self._jac_fg,
-                                  flags=_NLP_FLAGS)
+                lib = self._compiled_sqp()
             else:
-                fs = [vm.oracle(), *(vm.get_function(name) for name in vm.get_function())]
-                lib = str(compile_functions(fs, name="optik_nlp", flags=_NLP_FLAGS))
-            g = CompiledFunction(self._g.function, compile=True)
-            g(np.zeros(self.robot.dof), np.zeros(self.n_p))  # built here, not in a solve
+                lib = self._row_program()
+                if lib is None:
+                    fs = [vm.oracle(), *(vm.get_function(name) for name in vm.get_function())]
+                    lib = str(compile_functions(fs, name="optik_nlp", flags=_NLP_FLAGS))
+            if isinstance(lib, _RowProgram) or getattr(lib, "external", None) is not None:
+                g = self._g  # unused: the rows come from the program's own (with its row in C)
+            else:
+                g = CompiledFunction(self._g.function, compile=True)
+                g(np.zeros(self.robot.dof), np.zeros(self.n_p))  # built here, not in a solve
         except (BuildError, RuntimeError, OSError) as exc:
             why = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
             self.compile_note = f"not compiled: {why}"
@@ -838,6 +981,7 @@ class NLPProblem:
             return
         if isinstance(ready[0], CompiledSQP):
             self._sqp, self._g = ready
+            self._row = ready[0].external
             self.evaluation = "c"
             return
         try:
@@ -846,6 +990,8 @@ class NLPProblem:
             self.compile_note = f"not compiled: {_last_line(exc)}"
             return
         self._g = ready[1]
+        if isinstance(ready[0], _RowProgram):
+            self._row = ready[0].hook
         self.evaluation = "c"
 
     def wait_compiled(self, timeout: float | None = None) -> bool:
@@ -983,7 +1129,9 @@ class NLPProblem:
         ref = x0 if q_ref is None else as_configuration(q_ref, n, "q_ref")
         P = np.concatenate([ref, self._p, [penalty]])
         if self._lbx.shape[0] > n:  # elastic: start the slacks where the rows are satisfied
-            g0 = self._g(x0, P)[0]
+            row = self._row  # the compiled program's own rows when its row is in C
+            g0 = self._g(x0, P)[0] if row is None else \
+                row.rows(np.concatenate([x0, np.zeros(self._lbx.shape[0] - n)]), P)
             x0 = np.concatenate([x0, np.maximum(self._lbg - g0, 0.0),
                                  np.maximum(g0 - self._ubg, 0.0)])
         t1 = time.thread_time()

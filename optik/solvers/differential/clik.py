@@ -43,13 +43,21 @@ from .schemes import (
     TaskGradient,
     Transpose,
 )
-from .tracking import MAX_RECORDED, MAX_STEPS, RUN_STATUSES, TrackResult, track
+from .tracking import (
+    MAX_RECORDED,
+    MAX_STEPS,
+    RUN_STATUSES,
+    SchemeCannotKeepSceneError,
+    TrackResult,
+    track,
+)
 from .trajectories import Trajectory, circle, constant, line
 
 __all__ = [  # the namespace: every scheme, the loop, its result, trajectories, pseudo-inverses
     "FEEDFORWARDS", "MAX_RECORDED", "MAX_STEPS", "RUN_STATUSES", "AngleAxis", "DiffIKScheme",
     "JointCentering",
-    "OnlineNewton", "Posture", "PseudoInverse", "Scheme", "Stability", "StepInfo",
+    "OnlineNewton", "Posture", "PseudoInverse", "Scheme", "SchemeCannotKeepSceneError", "Stability",
+    "StepInfo",
     "TaskGradient", "TrackResult", "Trajectory", "Transpose", "circle", "constant",
     "diffik_available", "left_pinv", "line", "right_pinv", "track",
 ]

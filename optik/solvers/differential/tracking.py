@@ -47,8 +47,8 @@ from ...tasks import FrameTask, RelativeFrameTask, Task
 from .schemes import Scheme
 from .trajectories import Trajectory, split
 
-__all__ = ["MAX_RECORDED", "MAX_STEPS", "RUN_STATUSES", "TrackBatchResult", "TrackResult", "run",
-           "run_batch", "sample_count", "track"]
+__all__ = ["MAX_RECORDED", "MAX_STEPS", "RUN_STATUSES", "SchemeCannotKeepSceneError",
+           "TrackBatchResult", "TrackResult", "run", "run_batch", "sample_count", "track"]
 
 FArr = NDArray[np.float64]
 

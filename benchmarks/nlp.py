@@ -175,7 +175,7 @@ def run_optik(robot: optik.Robot, ref: Reference, problems: list[dict], starts: 
 
     call(problems[0], starts[0])  # untimed warm-up: builds (or loads) the program
     optik.solvers.nlp.wait_compiled()  # the C library compiles in the background: time it
-    times, cpu, ok, worst, claimed, iters, solves = [], [], 0, 0.0, 0, [], []
+    times, cpu, ok, worst, claimed, iters, solves, goods = [], [], 0, 0.0, 0, [], [], []
     phases: dict[str, list[float]] = {k: [] for k in (*PHASES, "other")}
     for pb, q0 in zip(problems, starts, strict=True):
         c, t, th = time.process_time(), time.perf_counter(), time.thread_time()
@@ -185,6 +185,7 @@ def run_optik(robot: optik.Robot, ref: Reference, problems: list[dict], starts: 
         thread = time.thread_time() - th
         good, v = success(ref, res.q, pb)
         ok += good
+        goods.append(good)
         claimed += res.success
         iters.append(res.info.get("total_iterations", res.iterations))
         solves.append(res.info.get("solves", 1))
@@ -202,6 +203,10 @@ def run_optik(robot: optik.Robot, ref: Reference, problems: list[dict], starts: 
             "cpu_ms": 1e3 * float(np.median(cpu)),
             "iters": float(np.median(iters)), "worst": worst,
             "solves": float(np.mean(solves)),
+            "solves_hist": {int(k): int(v) for k, v in zip(*np.unique(solves, return_counts=True),
+                                                           strict=True)},
+            "solves_ok": float(np.mean([s for s, g in zip(solves, goods, strict=True) if g]
+                                       or [float("nan")])),
             "phases_ms": {k: 1e3 * float(np.mean(v)) for k, v in phases.items()}}
 
 
@@ -301,6 +306,9 @@ def main(argv: list[str] | None = None) -> dict:
                 robot, ref, cases["pose"], starts, CONFIGS[name], args.restarts)
     print_table(rows, args.n)
     print_phases(rows)
+    print_solves(rows)
+    print(f"empty Python loop on this machine: {empty_loop_ns():.1f} ns per iteration "
+          f"(python3 -m timeit -n 2000 'for i in range(1000): pass', best of 5 / 1000)")
     load1 = os.getloadavg()
     print(f"load average (1, 5, 15 min) before: {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}; "
           f"after: {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f} (2-core machine: compare "
@@ -327,6 +335,27 @@ def print_phases(rows: dict[str, dict]) -> None:
         py = (total - ph["solve"]) / total if total > 0 else float("nan")
         print(f"{case:12s} {name:14s} " + " ".join(f"{ph[c]:8.3f}" for c in cols)
               + f" {total:8.3f} {100 * py:6.1f}% {r['solves']:7.2f}")
+
+
+def print_solves(rows: dict[str, dict]) -> None:
+    """Per optik row, the ``nlpsol`` calls per target: their histogram, the mean over all
+    targets and over those solved (``res.info["solves"]``)."""
+    print("\nnlpsol calls per target (res.info['solves']): {calls: targets}, mean over all, "
+          "mean over the solved ones")
+    for key, r in rows.items():
+        if "solves_hist" not in r:
+            continue
+        case, name = key.split("|")
+        print(f"{case:12s} {name:14s} {r['solves_hist']}  all {r['solves']:.2f}  solved "
+              f"{r['solves_ok']:.2f}")
+
+
+def empty_loop_ns() -> float:
+    """The CPython cost of one empty loop iteration [ns] (the machine's Python speed)."""
+    import timeit
+
+    best = min(timeit.repeat("for i in range(1000): pass", number=2000, repeat=5))
+    return best / 2000 / 1000 * 1e9
 
 
 def print_table(rows: dict[str, dict], n: int) -> None:

@@ -481,7 +481,9 @@ def analytic_options(draw: Draw, robot: optik.Robot, target: Any, method: str = 
 def nlp_options(draw: Draw, robot: optik.Robot, target: Any, method: str = "") -> dict:
     return {**_pick(draw, {"tol": st.sampled_from([1e-6, 1e-4]),
                            "tol_angle": st.sampled_from([1e-5, 1e-3]),
-                           "restarts": st.integers(0, 1), "seed": st.integers(0, 100)}),
+                           "restarts": st.integers(0, 1), "seed": st.integers(0, 100),
+                           "relax_limits": st.sampled_from([0.0, 0.1, 0.5]),
+                           "elastic_restarts": st.integers(0, 2)}),
             "timeout": 5.0}
 
 

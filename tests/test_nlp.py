@@ -347,20 +347,61 @@ def _reached_by_fk(robot, q, T):
             and angle_between(Tq[:3, :3], T[:3, :3]) <= 1e-5 and robot.within_limits(q))
 
 
-def test_one_solve_per_target_from_a_good_start(panda):
+@pytest.mark.parametrize("plugin", ["sqpmethod", "sqp"])
+def test_one_solve_per_target_from_a_good_start(panda, plugin):
     # a feasible pose target from a start near one of its solutions, or at it: one nlpsol
-    # call (no continuation), the count in info; at the solution itself the solver stops
-    # well before its limit (without the slacks' curvature qrqp's first step walked away
-    # from it and sqpmethod ran into max_iter)
+    # call (no continuation, no elastic restart), the count in info; at the solution itself
+    # the solver stops well before its limit (without the slacks' curvature qrqp's first
+    # step walked away from it and sqpmethod ran into max_iter)
     rng = np.random.default_rng(5)
     Q = panda.random_configurations(12, rng=rng)
     for k, q in enumerate(Q):
         T = panda.fk(q)
         q0 = q if k < 3 else np.clip(q + rng.normal(0.0, 0.1, 7), panda.lower, panda.upper)
-        res = optik.solve(panda, T, method="nlp", q0=q0)
+        res = optik.solve(panda, T, method="nlp", q0=q0, plugin=plugin)
         assert res.success and _reached_by_fk(panda, res.q, T), (k, res.message)
         assert res.info["solves"] == 1 and res.info["run_solves"] == 1, k
+        assert "elastic_restart" not in res.info, k
         assert res.iterations < 50, (k, res.iterations)
+
+
+def _seeded_pose(k):
+    """The k-th seeded (target configuration, start) pair of the rescue tests."""
+    rng = np.random.default_rng(3)
+    for _ in range(k + 1):
+        q, q0 = robots.load("panda").random_configurations(2, rng=rng)
+    return q, q0
+
+
+@pytest.mark.parametrize("plugin", ["sqpmethod", "sqp"])
+def test_the_relaxed_continuation_gets_out_of_the_limits(panda, plugin):
+    # a seeded pose target whose one start stops with a slack left, where the continuation
+    # within the limits stays; through the relaxed limits, then finished within them, it
+    # reaches the target (FK and the limits checked here)
+    q, q0 = _seeded_pose(12)
+    T = panda.fk(q)
+    res = optik.solve(panda, T, method="nlp", q0=q0, plugin=plugin, elastic_restarts=0)
+    assert res.success and _reached_by_fk(panda, res.q, T), res.message
+    assert res.info["solves"] == 4  # the start, x10 and x100 relaxed, within the limits
+    hard = optik.solve(panda, T, method="nlp", q0=q0, plugin=plugin, elastic_restarts=0,
+                       relax_limits=0)
+    assert not hard.success and not _reached_by_fk(panda, hard.q, T)
+    assert hard.info["solves"] == 3
+
+
+@pytest.mark.parametrize("plugin", ["sqpmethod", "sqp"])
+def test_the_elastic_restart_rescues_a_start_the_continuation_left(panda, plugin):
+    # a seeded pose target whose one start and its continuation end with a slack left:
+    # restarted from the start with the first penalty x10 (relaxed, then within the
+    # limits), the run reaches the target (FK-checked here); without the restart it fails
+    q, q0 = _seeded_pose(38)
+    T = panda.fk(q)
+    res = optik.solve(panda, T, method="nlp", q0=q0, plugin=plugin)
+    assert res.success and _reached_by_fk(panda, res.q, T), res.message
+    assert res.info["elastic_restart"] and res.info["solves"] == 6
+    no = optik.solve(panda, T, method="nlp", q0=q0, plugin=plugin, elastic_restarts=0)
+    assert not no.success and not _reached_by_fk(panda, no.q, T)
+    assert no.info["solves"] == 4 and "elastic_restart" not in no.info
 
 
 def test_solve_counts_and_phases_are_reported(panda):
@@ -373,11 +414,17 @@ def test_solve_counts_and_phases_are_reported(panda):
     wall = time.perf_counter() - t
     assert not res.success and res.starts == 3
     # with restarts a start is not continued at once: three starts of one solve each, then
-    # each of them continued (penalty_updates = 2 more solves each), which fails too
-    assert res.info["solves"] == 3 + 3 * 2 and res.info["run_solves"] == 1
+    # each of them continued (x10 from where it stopped, x100 through the relaxed limits,
+    # finished within them: 3 solves) and restarted from its start (relaxed, finished: 2),
+    # which fails too
+    assert res.info["solves"] == 3 + 3 * 5 and res.info["run_solves"] == 1
     assert "continued" not in res.info
-    alone = optik.solve(panda, None, method="nlp", constraints=far)  # one start: continued
-    assert alone.info["solves"] == alone.info["run_solves"] == 3
+    # one start: at once the start, x10 and x100 relaxed, finished, the restart (2)
+    alone = optik.solve(panda, None, method="nlp", constraints=far)
+    assert alone.info["solves"] == alone.info["run_solves"] == 6
+    few = optik.solve(panda, None, method="nlp", constraints=far, elastic_restarts=0,
+                      relax_limits=0)
+    assert few.info["solves"] == 3
     ph = res.info["phases"]
     assert set(ph) == set(nlp.PHASES) and all(v >= 0.0 for v in ph.values())
     assert ph["solve"] > 0.0 and sum(ph.values()) <= wall + 1e-3  # CPU within the wall time

@@ -13,7 +13,7 @@ finite limits), ``manipulability=w`` (``-w det(J J^T)`` of the target frame's Ja
 Yoshikawa's measure squared, maximised), ``W``/``q_ref`` (the regularisation),
 ``plugin``/``plugin_options`` (the nlpsol plugin and its options; ``solver`` /
 ``solver_options`` are their deprecated names), ``max_iter`` (the plugin's iteration limit
-per solve), ``penalty``/``penalty_updates`` (the elastic rows).
+per solve), ``penalty``/``penalty_updates``/``elastic_restarts`` (the elastic rows).
 
 One :class:`~optik.solvers.nlp_problem.NLPProblem` is built per robot, constraint structure,
 soft-task structure, secondary-term weights, plugin and options, and cached: a new target or
@@ -42,15 +42,30 @@ continued at once (a new start is the cheaper try: on pose targets ~50 % of fres
 succeed, ~15 % of continued ones); once no start succeeded, the runs are continued from
 where they stopped, the least violated first, until one succeeds (``info["continued"]``):
 the continuations of the immediate schedule, paid only by a target no fresh start reached.
+Where the runs stop with a slack left, 2-3 joints are mostly at their limits (measured on
+the benchmark's failures): a local minimum of the infeasibility *within the limits*, where
+the exact continuation stays (raising the penalty only shrinks the slack; qrqp, whose QP
+answers can leave the QP's bounds, gets out of some by accident: from the same stopping
+points its continuation succeeded on 10 of 20 keep-out targets, the exact one's on none).
+So the continuation runs through joint bounds widened by ``relax_limits`` (default 0.1) of
+each finite range, and its answer is then finished by a solve within the limits (from it
+clipped); a run still left with a slack is restarted from its *start* the same way with
+the first penalty x10 (x100, ... : ``elastic_restarts``, default 1; none with
+``penalty_updates=0``, one call per start), that answer kept when it ends with less slack
+(``info["elastic_restart"]``). Every answer is still checked
+within the limits. Measured (``benchmarks/nlp.py``'s 300 Panda targets, one start; pose /
+box + orientation / keep-out; seed 0 and, not tuned on, seed 1): the default 151 / 175 /
+236 -> 177 / 208 / 264 and 150 / 178 / 233 -> 178 / 206 / 249 successes, ``plugin="sqp"``
+153 / 164 / 223 -> 177 / 209 / 246 and 146 / 161 / 204 -> 174 / 194 / 231, at ~1.5 more
+calls per target (paid by the runs that fail: a failure is 6 calls).
+
 A run that ends without a slack is one ``nlpsol`` call: every success from a start near a
-solution, and 87 % of the successes from random starts (Panda pose targets, one start);
+solution, and ~87 % of the successes from random starts (Panda pose targets, one start);
 ``info["solves"]`` counts the calls of the whole solve (every start), ``info["run_solves"]``
-those of the returned run. The continuation is where the rest of the successes come from
-(measured, 400 targets: 181 with one call, +24 with a second, +3 with a third), so it stays;
-a larger first penalty (300, 1000) or a x100 step found fewer. ``info["phases"]``: the CPU
-seconds of the calling thread per phase of the solve (:data:`PHASES`: the cached program
-found, the values, the ``nlpsol`` calls, the checks of each answer, the result), summed over
-the starts.
+those of the returned run. A larger first penalty (300, 1000) or a x100 step found fewer.
+``info["phases"]``: the CPU seconds of the calling thread per phase of the solve
+(:data:`PHASES`: the cached program found, the values, the ``nlpsol`` calls, the checks of
+each answer, the result), summed over the starts.
 
 Why the default is ``sqpmethod`` + qrqp (``benchmarks/nlp.py``: Panda, 100 seeded targets,
 one start each, tight 1e-6 m / 1e-5 rad, limits hard, Pinocchio-checked; one run on a shared
@@ -180,6 +195,13 @@ OPTIONS = op.OptionSpec(
     op.Option("penalty_updates", 2, op.integer(minimum=0),
               "re-solves from where an elastic run stopped with the constraints unmet, the "
               "penalty x10 each"),
+    op.Option("relax_limits", 0.1, op.number(strict=False),
+              "the continuation's joint bounds widened by this fraction of each finite range "
+              "(its answer then re-solved within the limits; 0: the limits)"),
+    op.Option("elastic_restarts", 1, op.integer(minimum=0),
+              "re-solves from the start with the first penalty x10, x100, ... once the "
+              "continuation from where an elastic run stopped left the constraints unmet "
+              "(none with penalty_updates=0: one call per start)"),
     op.Option("tasks", (), _tasks, "soft tasks (optik.tasks) added to the objective"),
     op.Option("centering", 0.0, op.number(strict=False), "weight of the joint-centering term"),
     op.Option("manipulability", 0.0, op.number(strict=False),
@@ -370,31 +392,71 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
     finals: dict[int, tuple[FArr, FArr, float]] = {}  # id(run) -> (its last q, q_ref, penalty)
     ran: list[IKResult] = []  # every run, in order
 
-    def run(x: FArr, ref: FArr, start: FArr, pen: float, updates: int, ts: float
-            ) -> IKResult:
-        """Solve from ``x`` at penalty ``pen``, continue up to ``updates`` times, package."""
+    def run(x: FArr, ref: FArr, start: FArr, pen: float, updates: int, ts: float,
+            fresh: int = 0) -> IKResult:
+        """One run: solved from ``x``, continued, restarted from ``start``; packaged.
+
+        The solve at penalty ``pen``, up to ``updates`` continuations, then up to ``fresh``
+        restarts of the elastic phase from ``start``.
+        """
         nonlocal continuation_cut, colliding, solves
-        # values and solve in one locked call: the cached program may be shared by threads;
-        # the answer is checked once, by _package
-        q, stats = prob.solve(x, q_ref=ref, constraints=cons, target=tgt, tasks=soft,
-                              penalty=pen, deadline=deadline, check=False)
-        run_phases = dict(stats["phases"])
-        iters, calls = int(stats.get("iter_count", 0) or 0), 1
-        for _ in range(updates if prob.elastic else 0):
-            # an elastic run that stopped with a slack left: a local minimum of the penalty
-            # function with this penalty; continue from there with a larger one
-            if stats["slack"] <= opts["tol_constraints"]:
-                break
+        run_phases = dict.fromkeys(("values", "solve", "check"), 0.0)
+        count = [0, 0]  # nlpsol calls and iterations of this run
+
+        def one(y: FArr, p: float, relax: float = 0.0) -> tuple[FArr, dict[str, Any]]:
+            # values and solve in one locked call: the cached program may be shared by
+            # threads; the answer is checked once, by _package
+            qy, st = prob.solve(y, q_ref=ref, constraints=cons, target=tgt, tasks=soft,
+                                penalty=p, deadline=deadline, check=False, relax=relax)
+            count[0] += 1
+            count[1] += int(st.get("iter_count", 0) or 0)
+            for k, v in st["phases"].items():
+                run_phases[k] += v
+            return qy, st
+
+        def unmet(st: dict[str, Any]) -> bool:
+            """A slack left, and the budget not spent (else the cut is recorded)."""
+            nonlocal continuation_cut
+            if st["slack"] <= opts["tol_constraints"]:
+                return False
             if deadline is not None and time.perf_counter() > deadline:
                 continuation_cut = True
-                break
+                return False
+            return True
+
+        def relaxed(y: FArr, p: float, relax: float) -> tuple[FArr, dict[str, Any]]:
+            # through joint bounds widened by relax_limits of each range, then within the
+            # limits from that answer clipped: the stopping points are mostly at the limits
+            # (2-3 joints), where a solve within them stays
+            qy, st = one(y, p, relax)
+            if relax > 0 and not (deadline is not None and time.perf_counter() > deadline):
+                qy, st = one(qy, p)
+            return qy, st
+
+        q, stats = one(x, pen)
+        relax = opts["relax_limits"] if prob.elastic else 0.0
+        done = 0  # continuations
+        while done < (updates if prob.elastic else 0) and unmet(stats):
+            # an elastic run that stopped with a slack left: a local minimum of the penalty
+            # function with this penalty; continue from there with a larger one (through
+            # the relaxed limits; finished within them below)
             pen *= 10.0
-            q, stats = prob.solve(q, q_ref=ref, constraints=cons, target=tgt, tasks=soft,
-                                  penalty=pen, deadline=deadline, check=False)
-            calls += 1
-            iters += int(stats.get("iter_count", 0) or 0)
-            for k, v in stats["phases"].items():
-                run_phases[k] += v
+            done += 1
+            q, stats = one(q, pen, relax)
+        if done and relax > 0 and not (deadline is not None and time.perf_counter() > deadline):
+            q, stats = one(q, pen)
+        restarted = False
+        for j in range(fresh if prob.elastic else 0):
+            # still a slack left: the continuation stayed at a local minimum of the
+            # infeasibility; the elastic phase restarted from the start with a larger
+            # penalty takes another path (kept when it ends with less slack)
+            if not unmet(stats):
+                break
+            p2 = prob.penalty * 10.0 ** (j + 1)
+            q2, st2 = relaxed(start, p2, relax)
+            if st2["slack"] < stats["slack"]:
+                q, stats, pen, restarted = q2, st2, p2, True
+        calls, iters = count
         solves += calls
         stats["iter_count"], stats["penalty"] = iters, pen
         tc = time.thread_time()
@@ -409,6 +471,8 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
             time.thread_time() - res.info.pop("_packaged"))
         run_phases["package"] = time.thread_time() - tc - run_phases["recheck"]
         res.info["solves"] = calls
+        if restarted:
+            res.info["elastic_restart"] = True
         res.info["phases"] = {k: run_phases.get(k, 0.0) for k in PHASES}
         for k in PHASES:
             phases[k] += res.info["phases"][k]
@@ -420,7 +484,8 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
         ref = q_ref if q_ref is not None else (start if starts.first_is_random
                                                else starts.first)
         return run(start, ref, start, prob.penalty, 0 if defer else opts["penalty_updates"],
-                   time.perf_counter())
+                   time.perf_counter(),
+                   0 if defer or opts["penalty_updates"] == 0 else opts["elastic_restarts"])
 
     def verdict(best: IKResult, runs: Runs) -> None:
         runs.cut = runs.cut or continuation_cut
@@ -546,7 +611,7 @@ def _continue_failed(best: IKResult, ran: list[IKResult], run: Any,
             break
         q, ref, pen = finals[id(failed)]
         more: IKResult = run(q, ref, failed.q0, 10.0 * pen, opts["penalty_updates"] - 1,
-                             time.perf_counter())
+                             time.perf_counter(), opts["elastic_restarts"])
         iterations += more.iterations
         if more.success:
             more.info["continued"] = True  # a failed start, continued after the others

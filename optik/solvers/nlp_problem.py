@@ -928,7 +928,7 @@ class NLPProblem:
               constraints: Sequence[Constraint] | None = None,
               target: ArrayLike | None = None, tasks: Sequence[Task] | None = None,
               penalty: float | None = None, deadline: float | None = None,
-              check: bool = True) -> tuple[FloatArray, dict[str, Any]]:
+              check: bool = True, relax: float = 0.0) -> tuple[FloatArray, dict[str, Any]]:
         """Solve from ``q0``.
 
         Thread-safe: an ``nlpsol`` object is not re-entrant, so the update of the values and
@@ -947,6 +947,10 @@ class NLPProblem:
             check: Recompute the violation at the answer (``stats["violation"]``,
                 ``stats["within_limits"]``); ``False`` leaves them out, for a caller that
                 checks the answer itself (``method="nlp"`` does, once per start).
+            relax: Widen the joint bounds of this solve by this fraction (>= 0) of each
+                finite joint range on both sides (0: the limits): a path through the
+                limits for a continuation, whose answer may lie outside them (a solve
+                within them from the clipped answer finishes it).
 
         Returns:
             ``(q, stats)``: the solver's final (dof,) ``q`` and its statistics
@@ -958,6 +962,10 @@ class NLPProblem:
             and ``"check"``.
         """
         t0 = time.thread_time()
+        relax = float(relax)
+        if not (math.isfinite(relax) and relax >= 0):
+            raise InvalidInputError(f"relax must be a finite number >= 0 (a fraction of the "
+                                    f"joint ranges), got {relax!r}")
         with self._lock:
             if self._library is not None:
                 self._switch()
@@ -969,17 +977,24 @@ class NLPProblem:
             try:
                 return self._solve(q0, q_ref,
                                    self.penalty if penalty is None else float(penalty),
-                                   check, t0)
+                                   check, t0, relax)
             finally:
                 self._deadline = None
                 if self._stopper is not None:
                     self._stopper.deadline = None
 
     def _solve(self, q0: ArrayLike, q_ref: ArrayLike | None, penalty: float, check: bool,
-               t0: float) -> tuple[FloatArray, dict[str, Any]]:
+               t0: float, relax: float = 0.0) -> tuple[FloatArray, dict[str, Any]]:
         robot = self.robot
         n = robot.dof
-        x0 = np.clip(as_configuration(q0, n, "q0"), self._lbx[:n], self._ubx[:n])
+        lbx, ubx = self._lbx, self._ubx
+        if relax > 0:
+            lbx, ubx = lbx.copy(), ubx.copy()
+            span = ubx[:n] - lbx[:n]
+            wide = np.where(np.isfinite(span), relax * span, 0.0)
+            lbx[:n] -= wide
+            ubx[:n] += wide
+        x0 = np.clip(as_configuration(q0, n, "q0"), lbx[:n], ubx[:n])
         ref = x0 if q_ref is None else as_configuration(q_ref, n, "q_ref")
         P = np.concatenate([ref, self._p, [penalty]])
         if self._lbx.shape[0] > n:  # elastic: start the slacks where the rows are satisfied
@@ -990,12 +1005,12 @@ class NLPProblem:
         if self._sqp is not None:  # the sqp plugin's compiled loop: one C call
             d = self._deadline
             budget = 0.0 if d is None else max(d - time.perf_counter(), 1e-12)
-            xs, stats = self._sqp.solve(x0, P, self._lbx, self._ubx, self._lbg, self._ubg,
+            xs, stats = self._sqp.solve(x0, P, lbx, ubx, self._lbg, self._ubg,
                                         self._sqp_opts, budget)
             f_val, error = float(stats["f"]), ""
         else:
             try:
-                sol = self.nlpsol(x0=x0, p=P, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg,
+                sol = self.nlpsol(x0=x0, p=P, lbx=lbx, ubx=ubx, lbg=self._lbg,
                                   ubg=self._ubg)
                 xs = np.array(sol["x"], dtype=float).ravel()
                 f_val = float(sol["f"])

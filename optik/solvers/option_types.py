@@ -178,8 +178,8 @@ class NLPOptions(CollisionOptions, total=False):
     """Frame of the target (default: the tip)."""
     constraints: Sequence[Constraint]
     """Hard constraints (:mod:`optik.constraints`)."""
-    plugin: Literal["sqpmethod", "ipopt"]
-    """The ``nlpsol`` plugin (default ``"sqpmethod"``)."""
+    plugin: Literal["sqpmethod", "ipopt", "sqp"]
+    """The ``nlpsol`` plugin (default ``"sqpmethod"``; ``"sqp"``: the compiled loop)."""
     plugin_options: Mapping[str, Any] | None
     """Options merged into the plugin's (e.g. ``{"qpsol": "qrqp"}``)."""
     max_iter: int | None
@@ -206,6 +206,11 @@ class NLPOptions(CollisionOptions, total=False):
     """Weight of the l1 penalty of the elastic slacks (default 100)."""
     penalty_updates: int
     """Re-solves with the penalty x10 when an elastic run stopped with constraints unmet."""
+    relax_limits: float
+    """The continuation's joint bounds widened by this fraction of each range (default 0.1)."""
+    elastic_restarts: int
+    """Re-solves from the start with the penalty x10, x100, ... once that left them unmet
+    (default 1)."""
     tasks: Sequence[Task]
     """Soft tasks (:mod:`optik.tasks`) added to the objective."""
     centering: float

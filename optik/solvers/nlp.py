@@ -103,10 +103,11 @@ same steps as ``sqpmethod`` + qpOASES (whose success rates it matches). One run 
 cores): pose 51.0 %, 1.29 ms; box + orientation 54.7 %, 1.04 ms; keep-out 74.3 %, 1.05 ms;
 20 restarts 100 %, 1.75 ms -- ``sqpmethod`` + qrqp 50.3 / 58.3 / 78.7 %, 3.53 / 3.50 / 2.49
 ms, 99.7 % 3.32 ms; Drake + SNOPT 15.0 / 56.0 / 70.0 %, 3.75 / 2.62 / 2.70 ms (the plugin:
-0.34 / 0.40 / 0.39 of Drake's time). It is not the default: on the box and keep-out sets it
-solves 11 and 13 of 300 targets fewer than qrqp (whose inexact answers to some QPs take
-other paths; with qpOASES's exact answers ``sqpmethod`` solves 162 and 223, the plugin 164
-and 223).
+0.34 / 0.40 / 0.39 of Drake's time). With the relaxed continuation and the elastic restart
+(above; 300 targets, load 9-12): 59.0 / 69.7 / 82.0 % at 0.31 / 0.47 / 0.44 of Drake's CPU
+time, qrqp 59.0 / 69.3 / 88.0 % at 0.60 / 2.45 / 0.87. It is not the default: on the
+keep-out set it solves 18 of 300 targets fewer than qrqp, whose inexact answers to some QPs
+take other paths (with qpOASES's exact answers ``sqpmethod`` takes the plugin's steps).
 
 Success is decided outside the solver: the target reached in metres and radians (FK), every
 constraint's violation (numpy, from FK) at most ``tol_constraints``, the joint limits met.

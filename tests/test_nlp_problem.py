@@ -255,3 +255,25 @@ def test_weights_that_overflow_the_objective_are_refused(panda):
     with pytest.raises(optik.InvalidInputError, match="W must hold weights"):
         NLPProblem(panda, target=panda.fk(np.zeros(7)), W=[1e300] * 7, codegen=False)
     NLPProblem(panda, target=panda.fk(np.zeros(7)), W=[1e100] * 7, codegen=False)
+
+
+def test_a_relaxed_solve_widens_the_joint_bounds_only_by_the_fraction(panda):
+    # a target just beyond joint 4's upper limit: within the limits the program cannot
+    # reach it; with the bounds widened by 0.1 of each range it does, and the answer lies
+    # outside the limits by less than that widening (the bounds are honoured)
+    q = np.array([0.2, 0.3, -0.1, panda.upper[3] + 0.1, 0.2, 1.8, 0.3])
+    T = panda.fk(q)
+    prob = NLPProblem(panda, target=T, codegen=False)
+    q0 = np.clip(q, panda.lower, panda.upper)
+    qa, sa = prob.solve(q0)
+    assert sa["slack"] > 1e-6 and panda.within_limits(qa)
+    qb, sb = prob.solve(q0, relax=0.1)
+    span = panda.upper - panda.lower
+    assert sb["slack"] <= 1e-9 and sb["violation"] <= 1e-6 and not panda.within_limits(qb)
+    assert np.all(qb >= panda.lower - 0.1 * span - 1e-9)
+    assert np.all(qb <= panda.upper + 0.1 * span + 1e-9)
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(optik.InvalidInputError, match="relax"):
+            prob.solve(q0, relax=bad)
+    with pytest.raises(optik.InvalidOptionError, match="relax_limits"):
+        optik.solve(panda, T, method="nlp", relax_limits=-1.0)

@@ -30,8 +30,10 @@ Ratios: each median time over Drake + SNOPT's in the same run (< 1: faster than 
 A second table splits optik's time per target into its phases (``res.info["phases"]``: the
 cached program found, the new values, the ``nlpsol`` calls, the re-checks, the result, and
 the rest of the call), CPU time of the calling thread, with the Python share (all but the
-``nlpsol`` calls) and the ``nlpsol`` calls per target (``res.info["solves"]``); the load
-average is printed before and after.
+``nlpsol`` calls) and the ``nlpsol`` calls per target (``res.info["solves"]``); a third
+their histogram per row (over all targets and over the solved ones); then the machine's
+empty-loop cost (ns per iteration of ``for i in range(1000): pass``, the Python speed the
+glue's share depends on) and the load average before and after.
 """
 
 from __future__ import annotations

@@ -483,7 +483,8 @@ def nlp_options(draw: Draw, robot: optik.Robot, target: Any, method: str = "") -
                            "tol_angle": st.sampled_from([1e-5, 1e-3]),
                            "restarts": st.integers(0, 1), "seed": st.integers(0, 100),
                            "relax_limits": st.sampled_from([0.0, 0.1, 0.5]),
-                           "elastic_restarts": st.integers(0, 2)}),
+                           "elastic_restarts": st.integers(0, 2),
+                           "rescue": st.sampled_from([None, False])}),
             "timeout": 5.0}
 
 
@@ -1693,8 +1694,9 @@ _SQP_VALUES = st.one_of(st.sampled_from([0, 1, 2, 3, 50, 0.5, 0.8, 1e-4, 1e-12, 
 @budget(20)
 @given(data=st.data())
 def test_nlp_sqp_plugin_never_lies_and_honours_its_budget(data):
-    """plugin="sqp" (the compiled SQP loop): a success is real by FK, every field finite, a
-    time budget honoured, bad options an InvalidOptionError naming them."""
+    """plugin="sqp" (the compiled SQP loop, with and without the default's rescue): a success
+    is real by FK, every field finite, a time budget honoured, bad options an
+    InvalidOptionError naming them."""
     from time import perf_counter
 
     from optik.solvers.nlp_sqp import OPTIONS
@@ -1711,7 +1713,9 @@ def test_nlp_sqp_plugin_never_lies_and_honours_its_budget(data):
     options = {k: data.draw(_SQP_VALUES, label=k) for k in names} if junk else {}
     timeout = data.draw(st.sampled_from([None, 1e-4, 0.02, 5.0]), label="timeout")
     opts = {"plugin": "sqp", "plugin_options": options, "timeout": timeout,
-            "restarts": data.draw(st.integers(0, 3), label="restarts")}
+            "restarts": data.draw(st.integers(0, 3), label="restarts"),
+            # the default's rescue (sqpmethod + qrqp from the start of a failed run)
+            "rescue": data.draw(st.sampled_from([None, True, False]), label="rescue")}
     if not junk:  # the C loop, not the VM that runs while it compiles
         optik.solve(robot, target, method="nlp", **opts)
         optik.solvers.nlp.wait_compiled(300)

@@ -79,6 +79,12 @@ def test_infeasible_sets_are_reported_as_infeasible(panda):
     assert not res.success and res.status == optik.Status.INFEASIBLE
 
 
+def _programs_per_structure(robot):
+    """Programs the default builds per structure: the compiled loop and its rescue's
+    ``sqpmethod`` program (which runs alone until the loop is compiled), or ``sqpmethod``."""
+    return 2 if optik.build.compiler() is not None and robot.compiles else 1
+
+
 def test_one_program_per_structure(panda, monkeypatch):
     built = []
     orig = nlp.NLPProblem.__init__
@@ -96,9 +102,10 @@ def test_one_program_per_structure(panda, monkeypatch):
         box = PositionBox(T[:3, 3] - 0.05, T[:3, 3] + 0.05)
         res = optik.solve(fresh, T, method="nlp", q0=q + 0.05, constraints=[box])
         assert res.success
-    assert len(built) == 1
+    per = _programs_per_structure(fresh)
+    assert len(built) == per
     optik.solve(fresh, fresh.fk(Q[0]), method="nlp", q0=Q[0], plugin="ipopt")
-    assert len(built) == 2  # another solver is another program
+    assert len(built) == per + 1  # another solver is another program
 
 
 def test_solve_all_returns_distinct_feasible_solutions():
@@ -187,10 +194,11 @@ def test_tasks_are_part_of_the_structure(monkeypatch):
     for q in Q:  # new task targets: the same program
         optik.solve(fresh, fresh.fk(q)[:3, 3], method="nlp", q0=q,
                     tasks=[PostureTask(q + 0.1, weight=1.0)])
-    assert len(built) == 1
+    per = _programs_per_structure(fresh)
+    assert len(built) == per
     optik.solve(fresh, fresh.fk(Q[0])[:3, 3], method="nlp", q0=Q[0], centering=1.0,
                 tasks=[PostureTask(Q[0], weight=1.0)])
-    assert len(built) == 2
+    assert len(built) == 2 * per
     with pytest.raises(optik.InvalidOptionError, match="tasks"):
         optik.solve(fresh, fresh.fk(Q[0]), method="nlp", tasks=["posture"])
 
@@ -404,13 +412,78 @@ def test_the_elastic_restart_rescues_a_start_the_continuation_left(panda, plugin
     assert no.info["solves"] == 4 and "elastic_restart" not in no.info
 
 
+_HAS_CC = optik.build.compiler() is not None
+
+
+@pytest.mark.skipif(not _HAS_CC, reason="the default is the compiled loop where C compiles")
+def test_the_default_is_the_compiled_loop_and_its_answer(panda):
+    # a feasible target from a good start: the loop's own answer, bit for bit, one call
+    rng = np.random.default_rng(9)
+    q, = panda.random_configurations(1, rng=rng)
+    T = panda.fk(q)
+    q0 = np.clip(q + 0.1, panda.lower, panda.upper)
+    optik.solve(panda, T, method="nlp", q0=q0)
+    nlp.wait_compiled()  # the C loop (until then sqpmethod runs the program on the VM)
+    res = optik.solve(panda, T, method="nlp", q0=q0)
+    own = optik.solve(panda, T, method="nlp", q0=q0, plugin="sqp")
+    assert res.success and _reached_by_fk(panda, res.q, T)
+    assert res.info["plugin"] == "sqp" and res.info["evaluation"] == "c"
+    assert res.info["rescue"] is False and res.info["solves"] == 1
+    assert np.array_equal(res.q, own.q) and "rescue" not in own.info
+    # sqpmethod's options keep sqpmethod (as before the loop was the default), no rescue
+    qp = optik.solve(panda, T, method="nlp", q0=q0, plugin_options={"qpsol": "qpoases"})
+    assert qp.success and qp.info["plugin"] == "sqpmethod" and "rescue" not in qp.info
+    for bad, kw in (("rescue", {"rescue": True, "plugin": "sqpmethod"}),
+                    ("rescue", {"rescue": True, "plugin": "ipopt"}),
+                    ("rescue", {"rescue": "yes"})):
+        with pytest.raises(optik.InvalidOptionError, match=bad) as exc:
+            optik.solve(panda, T, method="nlp", q0=q0, **kw)
+        assert exc.value.option == bad
+
+
+@pytest.mark.skipif(not _HAS_CC, reason="the default is the compiled loop where C compiles")
+def test_the_rescue_solves_a_target_the_compiled_loop_fails(panda):
+    # a seeded pose target the loop's whole schedule fails from its start: sqpmethod +
+    # qrqp from the same start reaches it (FK and limits checked here), reported as such
+    q, q0 = _seeded_pose(21)
+    T = panda.fk(q)
+    optik.solve(panda, T, method="nlp", q0=q0)
+    nlp.wait_compiled()
+    alone = optik.solve(panda, T, method="nlp", q0=q0, plugin="sqp")
+    assert not alone.success and not _reached_by_fk(panda, alone.q, T)
+    assert alone.info["evaluation"] == "c"
+    res = optik.solve(panda, T, method="nlp", q0=q0)
+    assert res.success and _reached_by_fk(panda, res.q, T), res.message
+    assert res.info["rescue"] is True and res.info["plugin"] == "sqpmethod"
+    assert res.info["solves"] > alone.info["solves"]  # the loop's calls and the rescue's
+    ref = optik.solve(panda, T, method="nlp", q0=q0, plugin="sqpmethod")
+    assert np.array_equal(res.q, ref.q)  # the rescue is sqpmethod's run from the start
+    opted = optik.solve(panda, T, method="nlp", q0=q0, plugin="sqp", rescue=True)
+    assert opted.success and np.array_equal(opted.q, res.q)
+    off = optik.solve(panda, T, method="nlp", q0=q0, rescue=False)
+    assert not off.success and "rescue" not in off.info and np.array_equal(off.q, alone.q)
+    # an infeasible set: the loop's verdict stays (a failed rescue's answer is not kept),
+    # the rescue's calls counted
+    far = [PositionBox([3.0, 3.0, 3.0], [3.1, 3.1, 3.1])]
+    optik.solve(panda, None, method="nlp", constraints=far)
+    nlp.wait_compiled()
+    bad = optik.solve(panda, None, method="nlp", constraints=far)
+    own = optik.solve(panda, None, method="nlp", constraints=far, plugin="sqp")
+    assert not bad.success and bad.info["rescue"] is False and bad.status == own.status
+    assert np.array_equal(bad.q, own.q) and bad.info["solves"] == own.info["solves"] + 6
+    # the budget: a rescue is not begun once it is spent
+    cut = optik.solve(panda, T, method="nlp", q0=q0, timeout=1e-4)
+    assert not cut.success and not cut.info.get("rescue")
+
+
 def test_solve_counts_and_phases_are_reported(panda):
     rng = np.random.default_rng(8)
     q, = panda.random_configurations(1, rng=rng)
     T = panda.fk(q)
     far = [PositionBox([3.0, 3.0, 3.0], [3.1, 3.1, 3.1])]  # unreachable: every start fails
     t = time.perf_counter()
-    res = optik.solve(panda, None, method="nlp", constraints=far, restarts=2)
+    res = optik.solve(panda, None, method="nlp", constraints=far, restarts=2,
+                      plugin="sqpmethod")  # the schedule's counts (the rescue's: below)
     wall = time.perf_counter() - t
     assert not res.success and res.starts == 3
     # with restarts a start is not continued at once: three starts of one solve each, then
@@ -420,10 +493,10 @@ def test_solve_counts_and_phases_are_reported(panda):
     assert res.info["solves"] == 3 + 3 * 5 and res.info["run_solves"] == 1
     assert "continued" not in res.info
     # one start: at once the start, x10 and x100 relaxed, finished, the restart (2)
-    alone = optik.solve(panda, None, method="nlp", constraints=far)
+    alone = optik.solve(panda, None, method="nlp", constraints=far, plugin="sqpmethod")
     assert alone.info["solves"] == alone.info["run_solves"] == 6
     few = optik.solve(panda, None, method="nlp", constraints=far, elastic_restarts=0,
-                      relax_limits=0)
+                      relax_limits=0, plugin="sqpmethod")
     assert few.info["solves"] == 3
     ph = res.info["phases"]
     assert set(ph) == set(nlp.PHASES) and all(v >= 0.0 for v in ph.values())

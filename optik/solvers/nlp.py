@@ -2,9 +2,11 @@
 
 ``minimize 1/2 ||q - q_ref||^2_W + 1/2 sum ||e_task||^2 + centering + manipulability terms``
 subject to the target (a pose equality, or a position), the constraints of
-:mod:`optik.constraints`, and the joint limits as bounds; solved by ``sqpmethod`` (exact
-Hessian, eigen-reflected, QP plugin qrqp; the default), IPOPT, or ``"sqp"``: ``sqpmethod``'s
-loop compiled in C with DAQP (:mod:`~optik.solvers.nlp_sqp`).
+:mod:`optik.constraints`, and the joint limits as bounds; solved by ``"sqp"``:
+``sqpmethod``'s loop compiled in C with DAQP (:mod:`~optik.solvers.nlp_sqp`), a failed run
+rescued by ``sqpmethod`` + qrqp (the default where a C compiler is found), by
+``sqpmethod`` (exact Hessian, eigen-reflected, QP plugin qrqp; the default without one, or
+with ``plugin_options``), or IPOPT.
 
 Options beyond the target: ``constraints=[...]`` (hard), ``tasks=[...]`` (soft, any
 :class:`optik.tasks.Task`: its weighted residual squared in the objective, targets as
@@ -12,8 +14,9 @@ parameters), ``centering=w`` (``w/2 sum ((q_i - mid_i) / range_i)^2`` over the j
 finite limits), ``manipulability=w`` (``-w det(J J^T)`` of the target frame's Jacobian,
 Yoshikawa's measure squared, maximised), ``W``/``q_ref`` (the regularisation),
 ``plugin``/``plugin_options`` (the nlpsol plugin and its options; ``solver`` /
-``solver_options`` are their deprecated names), ``max_iter`` (the plugin's iteration limit
-per solve), ``penalty``/``penalty_updates``/``elastic_restarts`` (the elastic rows).
+``solver_options`` are their deprecated names), ``rescue`` (see below), ``max_iter`` (the
+plugin's iteration limit per solve), ``penalty``/``penalty_updates``/``elastic_restarts``
+(the elastic rows).
 
 One :class:`~optik.solvers.nlp_problem.NLPProblem` is built per robot, constraint structure,
 soft-task structure, secondary-term weights, plugin and options, and cached: a new target or
@@ -67,7 +70,8 @@ those of the returned run. A larger first penalty (300, 1000) or a x100 step fou
 (:data:`PHASES`: the cached program found, the values, the ``nlpsol`` calls, the checks of
 each answer, the result), summed over the starts.
 
-Why the default is ``sqpmethod`` + qrqp (``benchmarks/nlp.py``: Panda, 100 seeded targets,
+Why ``sqpmethod``'s QP plugin is qrqp (the default plugin until the compiled loop with its
+rescue replaced it; ``benchmarks/nlp.py``: Panda, 100 seeded targets,
 one start each, tight 1e-6 m / 1e-5 rad, limits hard, Pinocchio-checked; one run on a shared
 2-core machine, median CPU time per solve; Drake + SNOPT in the same run):
 
@@ -105,9 +109,31 @@ cores): pose 51.0 %, 1.29 ms; box + orientation 54.7 %, 1.04 ms; keep-out 74.3 %
 ms, 99.7 % 3.32 ms; Drake + SNOPT 15.0 / 56.0 / 70.0 %, 3.75 / 2.62 / 2.70 ms (the plugin:
 0.34 / 0.40 / 0.39 of Drake's time). With the relaxed continuation and the elastic restart
 (above; 300 targets, load 9-12): 59.0 / 69.7 / 82.0 % at 0.31 / 0.47 / 0.44 of Drake's CPU
-time, qrqp 59.0 / 69.3 / 88.0 % at 0.60 / 2.45 / 0.87. It is not the default: on the
-keep-out set it solves 18 of 300 targets fewer than qrqp, whose inexact answers to some QPs
-take other paths (with qpOASES's exact answers ``sqpmethod`` takes the plugin's steps).
+time, qrqp 59.0 / 69.3 / 88.0 % at 0.60 / 2.45 / 0.87. On the keep-out set it solved 18
+of 300 targets fewer than qrqp, whose inexact answers to some QPs take other paths (with
+qpOASES's exact answers ``sqpmethod`` takes the plugin's steps).
+
+The default (``plugin=None``) is therefore the compiled loop with a rescue: a run whose
+whole schedule (continuation, elastic restart) fails is run again from its start by
+``sqpmethod`` + qrqp (the same schedule; a program of the same structure, built at the
+first rescue, not when less than :data:`_RESCUE_BUILD` s of a budget are left), and that
+answer is returned when it succeeds (``info["rescue"]``: whether it was; ``info["plugin"]``
+then ``"sqpmethod"``; ``info["solves"]`` counts both runs' calls): about the union of both
+plugins' successes at the loop's cost on the targets it solves. Continuing qrqp from the
+loop's stopping point instead (its q and penalty) rescued fewer (100 targets: 68 / 78 / 88
+successes against 69 / 83 / 90 from the start). ``rescue=False`` turns it off,
+``plugin="sqp"`` alone runs without it (``rescue=True`` adds it), ``plugin="sqpmethod"``
+and ``"ipopt"`` are unchanged; without a C compiler the default is ``sqpmethod``, and
+until a structure's loop is compiled (in the background, seconds after its first solve)
+the default runs the rescue's program alone (``sqpmethod`` + qrqp: the same answers on the
+VM and compiled, where the loop's VM stand-in, ``sqpmethod`` + qpOASES, hot-starts its QPs
+from the last solve's).
+Measured (``benchmarks/nlp.py --n 300``, one start, CPU time, one run at load 9.5-11 on the
+2 cores; pose / box + orientation / keep-out): the default 62.7 / 81.0 / 92.3 % at 0.60 /
+0.45 / 0.51 of Drake + SNOPT's median CPU time (4.86 / 2.64 / 2.44 ms), the loop alone
+59.0 / 69.7 / 82.0 % at 0.49 / 0.39 / 0.47, ``sqpmethod`` + qrqp alone (the default
+before) 59.0 / 69.3 / 88.0 % at 0.99 / 1.80 / 0.96, Drake + SNOPT 15.0 / 56.0 / 70.0 %;
+0 false successes. A failed target now costs both schedules (10-12 calls instead of 6).
 
 Success is decided outside the solver: the target reached in metres and radians (FK), every
 constraint's violation (numpy, from FK) at most ``tol_constraints``, the joint limits met.
@@ -139,9 +165,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._validate import as_array, as_configuration, real_array
+from ..build import compiler
 from ..collision.check import TOLERANCE
 from ..constraints import Constraint
-from ..exceptions import InvalidInputError
+from ..exceptions import InvalidInputError, InvalidOptionError
 from ..joints import wrap_into_limits
 from ..robot import Robot
 from ..tasks import Task, make_task
@@ -165,6 +192,9 @@ _DEFER = True
 _CANDIDATES = 16
 #: The weight of the rotation angle in that distance [m/rad].
 _ANGLE_WEIGHT = 0.3
+#: The rescue's program is not built when less of the budget than this is left [s] (its
+#: build, ~0.1-1 s on CasADi's VM, would overrun it).
+_RESCUE_BUILD = 2.0
 #: The phases of ``info["phases"]`` [s]: finding (or building) the cached program, the new
 #: values and start, the ``nlpsol`` calls, the checks of the answer (FK, coal), the result.
 PHASES = ("build", "values", "solve", "recheck", "package")
@@ -177,7 +207,12 @@ _tasks = op.instances(Task, "optik.tasks objects")
 OPTIONS = op.OptionSpec(
     op.Option("frame", None, op.optional(op.anything), "frame of the target (default: tip)"),
     op.Option("constraints", (), _constraints, "hard constraints (optik.constraints)"),
-    op.Option("plugin", "sqpmethod", op.choice(*NLP_PLUGINS), "the nlpsol plugin"),
+    op.Option("plugin", None, op.optional(op.choice(*NLP_PLUGINS)),
+              "the nlpsol plugin (None: 'sqp' with the rescue where a C compiler is found, "
+              "else 'sqpmethod'; 'sqpmethod' with plugin_options)"),
+    op.Option("rescue", None, op.optional(op.boolean),
+              "plugin 'sqp': a failed run continued by sqpmethod + qrqp from where it "
+              "stopped (None: on for the default plugin)"),
     op.Option("plugin_options", None, lambda name, v: check_option_values(v, name),
               "options merged into the plugin's (e.g. {'qpsol': 'qpoases'})"),
     op.Option("max_iter", None, op.optional(op.integer(minimum=1)),
@@ -364,15 +399,48 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
     cons = user_cons + ([mind] if mind is not None else [])
     if task is None and not cons:
         raise InvalidInputError("method 'nlp' needs a target or constraints (or both)")
+    opts = dict(opts)
+    default = opts["plugin"] is None
+    opts["plugin"], use_rescue = _plugin_and_rescue(robot, opts)
     if opts["plugin_options"] is not None:  # before they key the cache
         check_plugin_options(opts["plugin"], opts["plugin_options"])
     phases = dict.fromkeys(PHASES, 0.0)  # seconds of the whole solve, per phase
     tb = time.thread_time()
-    prob = problem_for(robot, kind, opts["frame"], cons, plugin=opts["plugin"],
-                       plugin_options=_with_max_iter(opts), W=opts["W"],
-                       elastic=opts["elastic"], tasks=opts["tasks"],
-                       centering=opts["centering"], manipulability=opts["manipulability"],
-                       penalty=opts["penalty"], stoppable=deadline is not None)
+
+    def program(plugin: str, plugin_options: Mapping[str, Any] | None) -> NLPProblem:
+        return problem_for(robot, kind, opts["frame"], cons, plugin=plugin,
+                           plugin_options=plugin_options, W=opts["W"],
+                           elastic=opts["elastic"], tasks=opts["tasks"],
+                           centering=opts["centering"],
+                           manipulability=opts["manipulability"],
+                           penalty=opts["penalty"], stoppable=deadline is not None)
+
+    prob = program(opts["plugin"], _with_max_iter(opts))
+
+    def rescue_program() -> NLPProblem | None:
+        """The rescue's ``sqpmethod`` program, kept on ``prob``: built at its first use.
+
+        Not built (``None``) when less than :data:`_RESCUE_BUILD` seconds of the budget
+        are left.
+        """
+        key = ("rescue", opts["max_iter"])
+        got = prob.companions.get(key)
+        if got is None:
+            if deadline is not None and deadline - time.perf_counter() < _RESCUE_BUILD:
+                return None
+            tr = time.thread_time()
+            got = prob.companions[key] = program("sqpmethod", _with_max_iter(
+                {**opts, "plugin": "sqpmethod", "plugin_options": None}))
+            phases["build"] += time.thread_time() - tr
+        return got
+
+    if default and use_rescue and not prob.runs_compiled():
+        # until the loop's C is compiled (seconds after a structure's first solve), the
+        # default runs the rescue's program, sqpmethod + qrqp (the same answers on the VM
+        # and compiled; the loop's VM stand-in, sqpmethod + qpOASES, hot-starts its QPs)
+        alone = rescue_program()
+        if alone is not None:
+            prob, use_rescue = alone, False
     phases["build"] = time.thread_time() - tb
     tgt = None if task is None else np.asarray(target, dtype=float)
     soft = list(opts["tasks"])
@@ -394,11 +462,12 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
     ran: list[IKResult] = []  # every run, in order
 
     def run(x: FArr, ref: FArr, start: FArr, pen: float, updates: int, ts: float,
-            fresh: int = 0) -> IKResult:
+            fresh: int = 0, rescue: bool = False, prob: NLPProblem = prob) -> IKResult:
         """One run: solved from ``x``, continued, restarted from ``start``; packaged.
 
         The solve at penalty ``pen``, up to ``updates`` continuations, then up to ``fresh``
-        restarts of the elastic phase from ``start``.
+        restarts of the elastic phase from ``start``; with ``rescue``, a run that failed is
+        then run again from ``start`` by the ``sqpmethod`` program (the rescue).
         """
         nonlocal continuation_cut, colliding, solves
         run_phases = dict.fromkeys(("values", "solve", "check"), 0.0)
@@ -479,14 +548,42 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
             phases[k] += res.info["phases"][k]
         finals[id(res)] = (q, ref, pen)
         ran.append(res)
-        return res
+        if rescue:
+            res.info["rescue"] = False
+        if not rescue or res.success or res.status == Status.TIMEOUT or (
+                deadline is not None and time.perf_counter() > deadline):
+            return res
+        rp = rescue_program()
+        if rp is None:
+            return res
+        # the compiled loop's run failed: the run again from its start by sqpmethod + qrqp,
+        # whose inexact QP answers take other paths (leaving some of the limit-bound
+        # stopping points the exact steps stay at); its answer kept when it succeeds.
+        # Measured (benchmarks/nlp.py, 100 targets, one start; pose / box + orientation /
+        # keep-out): from the start 69 / 83 / 90 successes, from the loop's stopping point
+        # (its q and penalty) 68 / 78 / 88, the loop alone 68 / 72 / 82, qrqp alone 66 / 71 / 82
+        before = colliding
+        upd = opts["penalty_updates"]
+        alt = run(start, ref, start, prob.penalty, upd, ts,
+                  opts["elastic_restarts"] if upd else 0, False, rp)
+        best = alt if alt.success else res  # a failed rescue: the loop's own verdict
+        colliding = before + int(bool(best.info.get("collides"))) - int(
+            bool(res.info.get("collides")))
+        best.info["rescue"] = best is alt
+        best.info["solves"] = res.info["solves"] + alt.info["solves"]
+        best.info["phases"] = {k: res.info["phases"][k] + alt.info["phases"][k]
+                               for k in PHASES}
+        best.iterations = res.iterations + alt.iterations
+        best.time = time.perf_counter() - ts
+        return best
 
     def attempt(start: FArr, index: int) -> IKResult:
         ref = q_ref if q_ref is not None else (start if starts.first_is_random
                                                else starts.first)
         return run(start, ref, start, prob.penalty, 0 if defer else opts["penalty_updates"],
                    time.perf_counter(),
-                   0 if defer or opts["penalty_updates"] == 0 else opts["elastic_restarts"])
+                   0 if defer or opts["penalty_updates"] == 0 else opts["elastic_restarts"],
+                   use_rescue and not defer)
 
     def verdict(best: IKResult, runs: Runs) -> None:
         runs.cut = runs.cut or continuation_cut
@@ -525,7 +622,8 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
     runs = multistart(attempt, starts, restarts=restarts, t0=t0, deadline=deadline,
                       keep_all=keep_all, key="violation_total", verdict=verdict)
     if defer:
-        runs = [_continue_failed(runs[0], ran, run, finals, opts, prob, deadline, t0)]
+        runs = [_continue_failed(runs[0], ran, run, finals, opts, prob, deadline, t0,
+                                 rescue=use_rescue)]
     if not keep_all:  # the whole solve's counts: every start's
         runs[0].info["run_solves"] = runs[0].info["solves"]
         runs[0].info["solves"] = solves
@@ -591,7 +689,8 @@ class _NearStarts(Starts):
 
 def _continue_failed(best: IKResult, ran: list[IKResult], run: Any,
                      finals: dict[int, tuple[FArr, FArr, float]], opts: dict[str, Any],
-                     prob: NLPProblem, deadline: float | None, t0: float) -> IKResult:
+                     prob: NLPProblem, deadline: float | None, t0: float, *,
+                     rescue: bool = False) -> IKResult:
     """The deferred continuation: the failed starts continued, best first, until one succeeds.
 
     ``best`` is the finished best run of a solve with restarts and ``ran`` every run. When
@@ -600,19 +699,20 @@ def _continue_failed(best: IKResult, ran: list[IKResult], run: Any,
     ``penalty_updates`` times, in the order of their violation, until one succeeds or the
     budget ends: the same continuations as without restarts, run only for a target that no
     fresh start reached. A success replaces ``best`` (with the solve's totals); otherwise
-    ``best`` stays, with the verdict of the starts.
+    ``best`` stays, with the verdict of the starts. With ``rescue`` (the default plugin),
+    the least violated run's continuation is rescued by ``sqpmethod`` when it fails.
     """
     if best.success or not prob.elastic or opts["penalty_updates"] <= 0:
         return best
     iterations = int(best.info.get("total_iterations", best.iterations))
     todo = sorted((r for r in ran if r.info["slack"] > opts["tol_constraints"]),
                   key=lambda r: r.info["violation_total"])
-    for failed in todo:
+    for i, failed in enumerate(todo):
         if deadline is not None and time.perf_counter() > deadline:
             break
         q, ref, pen = finals[id(failed)]
         more: IKResult = run(q, ref, failed.q0, 10.0 * pen, opts["penalty_updates"] - 1,
-                             time.perf_counter(), opts["elastic_restarts"])
+                             time.perf_counter(), opts["elastic_restarts"], rescue and i == 0)
         iterations += more.iterations
         if more.success:
             more.info["continued"] = True  # a failed start, continued after the others
@@ -620,6 +720,29 @@ def _continue_failed(best: IKResult, ran: list[IKResult], run: Any,
     best.info["total_iterations"] = iterations
     best.time = time.perf_counter() - t0
     return best
+
+
+def _plugin_and_rescue(robot: Robot, opts: dict[str, Any]) -> tuple[str, bool]:
+    """The plugin of this solve and whether a failed run is rescued by ``sqpmethod``.
+
+    ``plugin=None`` (the default): ``"sqp"`` with the rescue where its loop compiles (a C
+    compiler, the robot's kinematics compiled), else ``"sqpmethod"``; with
+    ``plugin_options`` (``sqpmethod``'s, as before the compiled loop was the default),
+    ``"sqpmethod"``. ``rescue=None``: on for the default plugin only.
+
+    Raises:
+        InvalidOptionError: ``rescue=True`` with a plugin other than ``"sqp"``.
+    """
+    plugin, rescue = opts["plugin"], opts["rescue"]
+    default = plugin is None
+    if default:
+        plugin = "sqp" if (opts["plugin_options"] is None and robot.compiles
+                           and compiler() is not None) else "sqpmethod"
+    if rescue and plugin != "sqp":
+        raise InvalidOptionError(
+            f"option rescue=True takes plugin 'sqp' (or the default plugin where it is "
+            f"'sqp'), got plugin {plugin!r}", option="rescue", valid=["sqp"])
+    return plugin, bool(plugin == "sqp" and (default if rescue is None else rescue))
 
 
 def _reached(robot: Robot, res: IKResult, cons: Sequence[Constraint], opts: dict[str, Any]

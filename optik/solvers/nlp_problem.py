@@ -437,6 +437,8 @@ class NLPProblem:
         compile_note: Why the program is not compiled (``""``: it is, or its library is
             still compiling): no compiler, too large to compile cheaply, a failed build.
         elastic: Whether the rows are elastic.
+        companions: Programs of the same structure for another plugin, kept with this one
+            by their user (``method="nlp"`` keeps its rescue's ``sqpmethod`` program here).
 
     Example:
         >>> import numpy as np, optik
@@ -536,6 +538,7 @@ class NLPProblem:
         self._sqp_opts = np.array(list(opts.values()), dtype=float) if plugin == "sqp" \
             else np.zeros(0)
         self._deadline: float | None = None
+        self.companions: dict[Any, NLPProblem] = {}
         self.compile_note = ""
         # a user's own iteration callback stays; else the budget is checked per iteration
         self._stopper: _Deadline | None = None
@@ -847,6 +850,10 @@ class NLPProblem:
             return
         self._g = ready[1]
         self.evaluation = "c"
+
+    def runs_compiled(self) -> bool:
+        """Whether the next solve runs compiled C (the library is there or in use)."""
+        return self.evaluation == "c" or self._library is not None
 
     def wait_compiled(self, timeout: float | None = None) -> bool:
         """Wait for the background compilation; whether the program now runs compiled C.

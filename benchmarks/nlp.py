@@ -63,12 +63,12 @@ ANGLE = np.deg2rad(5.0)
 KEEPOUT_LINKS = ("panda_link4", "panda_link5", "panda_link6")
 # name: options of optik.solve(method="nlp") (besides constraints, q0, restarts)
 CONFIGS: dict[str, dict] = {
-    "default": {},
-    "qrqp": {"plugin": "sqpmethod", "plugin_options": {"qpsol": "qrqp"}},
+    "default": {},  # the compiled loop with its sqpmethod + qrqp rescue (optik.solvers.nlp)
+    "qrqp": {"plugin": "sqpmethod", "plugin_options": {"qpsol": "qrqp"}},  # the old default
     "qpoases": {"plugin": "sqpmethod", "plugin_options": {"qpsol": "qpoases"}},
     "ipopt": {"plugin": "ipopt"},
     "ipopt-elastic": {"plugin": "ipopt", "elastic": True},
-    "sqp": {"plugin": "sqp"},  # sqpmethod's loop compiled in C with DAQP (optik.solvers.nlp_sqp)
+    "sqp": {"plugin": "sqp"},  # the loop alone, no rescue (optik.solvers.nlp_sqp)
 }
 # Drake's SNOPT defaults. Measured (40 pose targets): tightening "Major feasibility tolerance"
 # to 1e-9 left tight success at 10 %, adding "Major optimality tolerance" 1e-9 cut SNOPT's own

@@ -133,7 +133,12 @@ Measured (``benchmarks/nlp.py --n 300``, one start, CPU time, one run at load 9.
 0.45 / 0.51 of Drake + SNOPT's median CPU time (4.86 / 2.64 / 2.44 ms), the loop alone
 59.0 / 69.7 / 82.0 % at 0.49 / 0.39 / 0.47, ``sqpmethod`` + qrqp alone (the default
 before) 59.0 / 69.3 / 88.0 % at 0.99 / 1.80 / 0.96, Drake + SNOPT 15.0 / 56.0 / 70.0 %;
-0 false successes. A failed target now costs both schedules (10-12 calls instead of 6).
+0 false successes. A failed target now costs both schedules (10-12 calls instead of 6),
+which raises the pose median (the loop alone: 0.49). Lighter schedules measured (200
+targets, pose / box + orientation successes, mean calls per target): the full one 119 /
+164, 6.04 / 4.42; the rescue without its elastic restart 118 / 158, 5.21 / 4.00; the loop
+without its elastic restart 117 / 157, 5.18 / 3.90 (the loop alone 107 / 134): fewer
+successes for ~15 % fewer calls, so both schedules stay whole.
 
 Success is decided outside the solver: the target reached in metres and radians (FK), every
 constraint's violation (numpy, from FK) at most ``tol_constraints``, the joint limits met.
@@ -820,4 +825,5 @@ def _run_all(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
 
 METHOD = register(Method("nlp", OPTIONS, _run, _run_all, _ALL,
                          summary="one CasADi NLP: target and constraints hard, limits as "
-                                 "bounds (sqpmethod or IPOPT)"))
+                                 "bounds (the SQP loop in C with a sqpmethod rescue, "
+                                 "sqpmethod or IPOPT)"))

@@ -970,6 +970,8 @@ for name, r in robots.items():
             opts = {"timeout": None} if "timeout" in d else {}
             if "restarts" in d:
                 opts["restarts"] = 2
+            if m == "nlp":  # the default's compiled loop has no VM twin (its rescue,
+                opts["plugin"] = "sqpmethod"  # sqpmethod, runs alone until it compiles)
             for tgt in ((T, T[:3, 3]) if large else (T,)):
                 key = f"{name}/{k}/{m}/{np.shape(tgt)}"
                 try:

@@ -79,6 +79,12 @@ def test_infeasible_sets_are_reported_as_infeasible(panda):
     assert not res.success and res.status == optik.Status.INFEASIBLE
 
 
+def _programs_per_structure(robot):
+    """Programs the default builds per structure: the compiled loop and its rescue's
+    ``sqpmethod`` program (which runs alone until the loop is compiled), or ``sqpmethod``."""
+    return 2 if optik.build.compiler() is not None and robot.compiles else 1
+
+
 def test_one_program_per_structure(panda, monkeypatch):
     built = []
     orig = nlp.NLPProblem.__init__
@@ -96,9 +102,10 @@ def test_one_program_per_structure(panda, monkeypatch):
         box = PositionBox(T[:3, 3] - 0.05, T[:3, 3] + 0.05)
         res = optik.solve(fresh, T, method="nlp", q0=q + 0.05, constraints=[box])
         assert res.success
-    assert len(built) == 1
+    per = _programs_per_structure(fresh)
+    assert len(built) == per
     optik.solve(fresh, fresh.fk(Q[0]), method="nlp", q0=Q[0], plugin="ipopt")
-    assert len(built) == 2  # another solver is another program
+    assert len(built) == per + 1  # another solver is another program
 
 
 def test_solve_all_returns_distinct_feasible_solutions():
@@ -187,10 +194,11 @@ def test_tasks_are_part_of_the_structure(monkeypatch):
     for q in Q:  # new task targets: the same program
         optik.solve(fresh, fresh.fk(q)[:3, 3], method="nlp", q0=q,
                     tasks=[PostureTask(q + 0.1, weight=1.0)])
-    assert len(built) == 1
+    per = _programs_per_structure(fresh)
+    assert len(built) == per
     optik.solve(fresh, fresh.fk(Q[0])[:3, 3], method="nlp", q0=Q[0], centering=1.0,
                 tasks=[PostureTask(Q[0], weight=1.0)])
-    assert len(built) == 2
+    assert len(built) == 2 * per
     with pytest.raises(optik.InvalidOptionError, match="tasks"):
         optik.solve(fresh, fresh.fk(Q[0]), method="nlp", tasks=["posture"])
 
@@ -347,20 +355,125 @@ def _reached_by_fk(robot, q, T):
             and angle_between(Tq[:3, :3], T[:3, :3]) <= 1e-5 and robot.within_limits(q))
 
 
-def test_one_solve_per_target_from_a_good_start(panda):
+@pytest.mark.parametrize("plugin", ["sqpmethod", "sqp"])
+def test_one_solve_per_target_from_a_good_start(panda, plugin):
     # a feasible pose target from a start near one of its solutions, or at it: one nlpsol
-    # call (no continuation), the count in info; at the solution itself the solver stops
-    # well before its limit (without the slacks' curvature qrqp's first step walked away
-    # from it and sqpmethod ran into max_iter)
+    # call (no continuation, no elastic restart), the count in info; at the solution itself
+    # the solver stops well before its limit (without the slacks' curvature qrqp's first
+    # step walked away from it and sqpmethod ran into max_iter)
     rng = np.random.default_rng(5)
     Q = panda.random_configurations(12, rng=rng)
     for k, q in enumerate(Q):
         T = panda.fk(q)
         q0 = q if k < 3 else np.clip(q + rng.normal(0.0, 0.1, 7), panda.lower, panda.upper)
-        res = optik.solve(panda, T, method="nlp", q0=q0)
+        res = optik.solve(panda, T, method="nlp", q0=q0, plugin=plugin)
         assert res.success and _reached_by_fk(panda, res.q, T), (k, res.message)
         assert res.info["solves"] == 1 and res.info["run_solves"] == 1, k
+        assert "elastic_restart" not in res.info, k
         assert res.iterations < 50, (k, res.iterations)
+
+
+def _seeded_pose(k):
+    """The k-th seeded (target configuration, start) pair of the rescue tests."""
+    rng = np.random.default_rng(3)
+    for _ in range(k + 1):
+        q, q0 = robots.load("panda").random_configurations(2, rng=rng)
+    return q, q0
+
+
+@pytest.mark.parametrize("plugin", ["sqpmethod", "sqp"])
+def test_the_relaxed_continuation_gets_out_of_the_limits(panda, plugin):
+    # a seeded pose target whose one start stops with a slack left, where the continuation
+    # within the limits stays; through the relaxed limits, then finished within them, it
+    # reaches the target (FK and the limits checked here)
+    q, q0 = _seeded_pose(12)
+    T = panda.fk(q)
+    res = optik.solve(panda, T, method="nlp", q0=q0, plugin=plugin, elastic_restarts=0)
+    assert res.success and _reached_by_fk(panda, res.q, T), res.message
+    assert res.info["solves"] == 4  # the start, x10 and x100 relaxed, within the limits
+    hard = optik.solve(panda, T, method="nlp", q0=q0, plugin=plugin, elastic_restarts=0,
+                       relax_limits=0)
+    assert not hard.success and not _reached_by_fk(panda, hard.q, T)
+    assert hard.info["solves"] == 3
+
+
+@pytest.mark.parametrize("plugin", ["sqpmethod", "sqp"])
+def test_the_elastic_restart_rescues_a_start_the_continuation_left(panda, plugin):
+    # a seeded pose target whose one start and its continuation end with a slack left:
+    # restarted from the start with the first penalty x10 (relaxed, then within the
+    # limits), the run reaches the target (FK-checked here); without the restart it fails
+    q, q0 = _seeded_pose(38)
+    T = panda.fk(q)
+    res = optik.solve(panda, T, method="nlp", q0=q0, plugin=plugin)
+    assert res.success and _reached_by_fk(panda, res.q, T), res.message
+    assert res.info["elastic_restart"] and res.info["solves"] == 6
+    no = optik.solve(panda, T, method="nlp", q0=q0, plugin=plugin, elastic_restarts=0)
+    assert not no.success and not _reached_by_fk(panda, no.q, T)
+    assert no.info["solves"] == 4 and "elastic_restart" not in no.info
+
+
+_HAS_CC = optik.build.compiler() is not None
+
+
+@pytest.mark.skipif(not _HAS_CC, reason="the default is the compiled loop where C compiles")
+def test_the_default_is_the_compiled_loop_and_its_answer(panda):
+    # a feasible target from a good start: the loop's own answer, bit for bit, one call
+    rng = np.random.default_rng(9)
+    q, = panda.random_configurations(1, rng=rng)
+    T = panda.fk(q)
+    q0 = np.clip(q + 0.1, panda.lower, panda.upper)
+    optik.solve(panda, T, method="nlp", q0=q0)
+    nlp.wait_compiled()  # the C loop (until then sqpmethod runs the program on the VM)
+    res = optik.solve(panda, T, method="nlp", q0=q0)
+    own = optik.solve(panda, T, method="nlp", q0=q0, plugin="sqp")
+    assert res.success and _reached_by_fk(panda, res.q, T)
+    assert res.info["plugin"] == "sqp" and res.info["evaluation"] == "c"
+    assert res.info["rescue"] is False and res.info["solves"] == 1
+    assert np.array_equal(res.q, own.q) and "rescue" not in own.info
+    # sqpmethod's options keep sqpmethod (as before the loop was the default), no rescue
+    qp = optik.solve(panda, T, method="nlp", q0=q0, plugin_options={"qpsol": "qpoases"})
+    assert qp.success and qp.info["plugin"] == "sqpmethod" and "rescue" not in qp.info
+    for bad, kw in (("rescue", {"rescue": True, "plugin": "sqpmethod"}),
+                    ("rescue", {"rescue": True, "plugin": "ipopt"}),
+                    ("rescue", {"rescue": "yes"})):
+        with pytest.raises(optik.InvalidOptionError, match=bad) as exc:
+            optik.solve(panda, T, method="nlp", q0=q0, **kw)
+        assert exc.value.option == bad
+
+
+@pytest.mark.skipif(not _HAS_CC, reason="the default is the compiled loop where C compiles")
+def test_the_rescue_solves_a_target_the_compiled_loop_fails(panda):
+    # a seeded pose target the loop's whole schedule fails from its start: sqpmethod +
+    # qrqp from the same start reaches it (FK and limits checked here), reported as such
+    q, q0 = _seeded_pose(21)
+    T = panda.fk(q)
+    optik.solve(panda, T, method="nlp", q0=q0)
+    nlp.wait_compiled()
+    alone = optik.solve(panda, T, method="nlp", q0=q0, plugin="sqp")
+    assert not alone.success and not _reached_by_fk(panda, alone.q, T)
+    assert alone.info["evaluation"] == "c"
+    res = optik.solve(panda, T, method="nlp", q0=q0)
+    assert res.success and _reached_by_fk(panda, res.q, T), res.message
+    assert res.info["rescue"] is True and res.info["plugin"] == "sqpmethod"
+    assert res.info["solves"] > alone.info["solves"]  # the loop's calls and the rescue's
+    ref = optik.solve(panda, T, method="nlp", q0=q0, plugin="sqpmethod")
+    assert np.array_equal(res.q, ref.q)  # the rescue is sqpmethod's run from the start
+    opted = optik.solve(panda, T, method="nlp", q0=q0, plugin="sqp", rescue=True)
+    assert opted.success and np.array_equal(opted.q, res.q)
+    off = optik.solve(panda, T, method="nlp", q0=q0, rescue=False)
+    assert not off.success and "rescue" not in off.info and np.array_equal(off.q, alone.q)
+    # an infeasible set: the loop's verdict stays (a failed rescue's answer is not kept),
+    # the rescue's calls counted
+    far = [PositionBox([3.0, 3.0, 3.0], [3.1, 3.1, 3.1])]
+    optik.solve(panda, None, method="nlp", constraints=far)
+    nlp.wait_compiled()
+    bad = optik.solve(panda, None, method="nlp", constraints=far)
+    own = optik.solve(panda, None, method="nlp", constraints=far, plugin="sqp")
+    assert not bad.success and bad.info["rescue"] is False and bad.status == own.status
+    assert np.array_equal(bad.q, own.q) and bad.info["solves"] == own.info["solves"] + 6
+    # the budget: a rescue is not begun once it is spent
+    cut = optik.solve(panda, T, method="nlp", q0=q0, timeout=1e-4)
+    assert not cut.success and not cut.info.get("rescue")
 
 
 def test_solve_counts_and_phases_are_reported(panda):
@@ -369,15 +482,22 @@ def test_solve_counts_and_phases_are_reported(panda):
     T = panda.fk(q)
     far = [PositionBox([3.0, 3.0, 3.0], [3.1, 3.1, 3.1])]  # unreachable: every start fails
     t = time.perf_counter()
-    res = optik.solve(panda, None, method="nlp", constraints=far, restarts=2)
+    res = optik.solve(panda, None, method="nlp", constraints=far, restarts=2,
+                      plugin="sqpmethod")  # the schedule's counts (the rescue's: below)
     wall = time.perf_counter() - t
     assert not res.success and res.starts == 3
     # with restarts a start is not continued at once: three starts of one solve each, then
-    # each of them continued (penalty_updates = 2 more solves each), which fails too
-    assert res.info["solves"] == 3 + 3 * 2 and res.info["run_solves"] == 1
+    # each of them continued (x10 from where it stopped, x100 through the relaxed limits,
+    # finished within them: 3 solves) and restarted from its start (relaxed, finished: 2),
+    # which fails too
+    assert res.info["solves"] == 3 + 3 * 5 and res.info["run_solves"] == 1
     assert "continued" not in res.info
-    alone = optik.solve(panda, None, method="nlp", constraints=far)  # one start: continued
-    assert alone.info["solves"] == alone.info["run_solves"] == 3
+    # one start: at once the start, x10 and x100 relaxed, finished, the restart (2)
+    alone = optik.solve(panda, None, method="nlp", constraints=far, plugin="sqpmethod")
+    assert alone.info["solves"] == alone.info["run_solves"] == 6
+    few = optik.solve(panda, None, method="nlp", constraints=far, elastic_restarts=0,
+                      relax_limits=0, plugin="sqpmethod")
+    assert few.info["solves"] == 3
     ph = res.info["phases"]
     assert set(ph) == set(nlp.PHASES) and all(v >= 0.0 for v in ph.values())
     assert ph["solve"] > 0.0 and sum(ph.values()) <= wall + 1e-3  # CPU within the wall time

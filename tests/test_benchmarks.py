@@ -31,7 +31,8 @@ def test_kinematics_benchmark_runs(capsys):
     if erd_robots_dir() is None:
         pytest.skip("example-robot-data not installed")
     out = load("kinematics").main(["--quick"])
-    assert set(out) == {"panda", "ur5"}
+    assert set(out) == {"panda", "ur5", "load"}  # load: before and after the run
+    assert len(out.pop("load")) == 2
     for row in out.values():
         assert all(row[k] > 0 for k in ("single_optik", "single_pin", "batch_optik", "batch_pin"))
     assert "ratio" in capsys.readouterr().out

@@ -196,6 +196,8 @@ def test_seed_none_is_a_fresh_seed_in_every_method(ur5, method):
     kw = {"restarts": 2, "max_iter": 2}
     runs = [optik.solve(ur5, far, method=method, seed=None, **kw) for _ in range(2)]
     assert all(np.isfinite(r.q).all() and not r.success for r in runs)
+    if method == "nlp":  # the same program on both calls: not one on the VM, one compiled
+        optik.solvers.nlp.wait_compiled(300)
     seeded = [optik.solve(ur5, far, method=method, seed=5, **kw) for _ in range(2)]
     assert np.array_equal(seeded[0].q, seeded[1].q)
     with pytest.raises(optik.InvalidOptionError, match="seed"):

@@ -211,6 +211,9 @@ class NLPOptions(CollisionOptions, total=False):
     elastic_restarts: int
     """Re-solves from the start with the penalty x10, x100, ... once that left them unmet
     (default 1)."""
+    rescue: bool | None
+    """A failed start run again by ``sqpmethod`` + qrqp, kept when it succeeds (default
+    ``None``: on for the default plugin only; ``True`` adds it to ``plugin="sqp"``)."""
     tasks: Sequence[Task]
     """Soft tasks (:mod:`optik.tasks`) added to the objective."""
     centering: float

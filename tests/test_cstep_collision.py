@@ -178,27 +178,43 @@ def test_c_step_equals_the_python_step_free_and_near(robot, form):
     assert kinds["free"] >= 10 and kinds["near"] >= 10, kinds
 
 
-def test_exact_geometry_free_steps_in_c_near_steps_in_python(robot):
+def _inexact_near(lim, robot, q):
+    """Whether a pair the capsule rows do not measure exactly is near by the Python screen."""
+    lower = np.asarray(lim.evaluate(robot, q)[0]).reshape(-1)
+    return bool((lower < lim.influence)[~lim.proximity.capsule_exact].any())
+
+
+def test_exact_geometry_steps_in_c_unless_an_inexact_pair_is_near(robot):
+    """geometry="exact": free steps, and near steps whose near pairs are all measured
+    exactly by their capsules (the box's are not), in C at 1e-12 of the Python step (the
+    rows of CollisionLimit._exact_rows); a step with the box near in Python."""
     a, la = make(robot, "exact")
     b, lb = make(robot, "exact")
     python_only(b)
-    qs, _ = states(robot, 40, 3)
-    n_c = 0
+    assert la.proximity.capsule_exact.any() and not la.proximity.capsule_exact.all()
+    qs, rng = states(robot, 80, 3)
+    kinds = {"free": 0, "near in C": 0, "python": 0}
     for q in qs:
+        T = target(robot, q, rng)
+        a.tasks[0].target = b.tasks[0].target = T
         v_c = a._cstep[5](a, q, DT)
         try:
             v_p = b.step(q, DT)
         except optik.InfeasibleStepError:
+            assert v_c is None
             continue
         near = _low(la, robot, q) < la.influence
-        assert (v_c is None) == near
+        assert (v_c is None) == (near and _inexact_near(la, robot, q))
         if v_c is not None:
-            n_c += 1
+            kinds["near in C" if near else "free"] += 1
             assert np.abs(v_c - v_p).max() <= 1e-12 * max(1.0, float(np.abs(v_p).max()))
-            assert la.last is None
+            _same_last(la, lb)
+            assert (la.last is None) == (not near)
+        else:
+            kinds["python"] += 1
         np.testing.assert_array_equal(a.step(q, DT), v_p)
         _same_last(la, lb)
-    assert 5 <= n_c < len(qs)
+    assert min(kinds.values()) >= 3, kinds
 
 
 def test_settings_and_scene_changes_are_read_every_step(robot):

@@ -399,7 +399,11 @@ def _build_collision_parts(robot: Robot, tasks: ca.Function, lims: list, ne: int
         frames = ca.Function("f", [robot.q_sym], [ca.vertcat(*poses)])
         outs.append(ca.densify(frames(ins[0])))
         onames.append(f"l{j}_frames")
-        rows = lim.geometry == "capsules"
+        # the compiled capsule rows: every pair's (geometry="capsules"), or those of the pairs
+        # they measure exactly (geometry="exact", Proximity.capsule_exact; a step with
+        # another pair near goes the Python way)
+        rows = lim.geometry == "capsules" or (lim.geometry == "exact"
+                                              and bool(px.capsule_exact.any()))
         data, entry = _limit_data(robot, px, j, off, names_in.index(f"l{j}_obstacles"), rows)
         code += data
         table.append(entry)
@@ -412,7 +416,12 @@ def _build_collision_parts(robot: Robot, tasks: ca.Function, lims: list, ne: int
             size[name] = max(size[name], v) if name != "MAXR" else size[name] + v
         if rows:
             rows_fns[j] = px.capsule_rows_function()
-        code += [f"#define CS_COL_ROWS_{j} {int(rows)}", f"#define CS_COL_NCP_{j} {ncp}"]
+        take = (np.ones(len(px._body), dtype=int) if lim.geometry == "capsules"
+                else np.asarray(px.capsule_exact, dtype=int))
+        code += [f"#define CS_COL_ROWS_{j} {int(rows)}", f"#define CS_COL_NCP_{j} {ncp}",
+                 f"#define CS_COL_MIXED_{j} {int(rows and not take.all())}",
+                 _c_array("int", f"cs_col_take_{j}", take),
+                 _c_array("int", f"cs_col_cpair_{j}", px.capsule_pairs()[0] if rows else [0])]
     n = len(lims)
 
     def table_of(ctype: str, name: str, entry: str) -> str:
@@ -425,6 +434,9 @@ def _build_collision_parts(robot: Robot, tasks: ca.Function, lims: list, ne: int
         "#define CS_COL_TABLE {" + ", ".join(table) + "}", *code,
         table_of("int", "CS_COL_ROWS", "CS_COL_ROWS_{j}"),
         table_of("int", "CS_COL_NCP", "CS_COL_NCP_{j}"),
+        table_of("int", "CS_COL_MIXED", "CS_COL_MIXED_{j}"),
+        table_of("int* const", "CS_COL_TAKE", "cs_col_take_{j}"),
+        table_of("int* const", "CS_COL_CPAIR", "cs_col_cpair_{j}"),
         table_of("int* const", "CS_COL_CENDS", "cs_col_cends_{j}"),
         table_of("int* const", "CS_COL_EFRAME", "cs_col_eframe_{j}"), ""])
     derived = named_function("optik_cstep_tasks", ins, outs, names_in, onames, {"cse": True})

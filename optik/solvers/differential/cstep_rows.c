@@ -7,8 +7,11 @@
  * cs_col_rows_eval, which cstep.py writes), d_dot = w^T J per capsule pair as
  * Proximity.capsule_rows computes them, the right-hand side that of CollisionLimit._fill
  * (barrier: gain / dt (d - margin); damper: gain (d - margin) / (influence - margin)),
- * appended to the constant rows; one DAQP solve with however many rows there are. Any
- * other near limit (coal's exact distances) returns 1: the Python path runs that step.
+ * appended to the constant rows; one DAQP solve with however many rows there are. A limit
+ * with geometry="exact" is taken so too when the pairs near are all pairs its capsules
+ * measure exactly (Proximity.capsule_exact: the rows of CollisionLimit._exact_rows, those
+ * capsule pairs only); any other near limit (coal's exact distances) returns 1: the Python
+ * path runs that step.
  *
  * After a step solved in C, each limit's `last` is what the Python step leaves: None when no
  * pair was near, else the NearPairs of its rows (CollisionLimit._rows_from_c). */
@@ -51,6 +54,25 @@ static int cs_col_rows_eval(int j, const casadi_real** in, casadi_real** out) {
                            : 1;
 }
 
+/* Whether a pair of limit j that its capsule rows do not measure exactly (CS_COL_TAKE[j]
+   false: a box, ... with geometry="exact") is closer than the influence by the screen's
+   bound (cs_col_pair): its step then goes the Python way (coal's distances). F: the
+   frames' poses of the limit, p: its obstacles' parameters. */
+static int cs_col_inexact_near(int j, const casadi_real* F, const casadi_real* p) {
+  const cs_col_t* c = CS_COL + j;
+  casadi_real centre[3 * CS_COL_MAXL], ends[6 * CS_COL_MAXC], obj[4 * CS_COL_MAXO];
+  signed char have[CS_COL_MAXL];
+  int i, near = 0;
+  for (i = 0; i < c->nl; ++i) have[i] = 0;
+  cs_col_objects(c, p, obj);
+  for (i = 0; i < c->npair; ++i) {
+    if (CS_COL_TAKE[j][i]) continue;
+    cs_col_pair(c, i, F, p, obj, centre, ends, have, cs_col_influence[j], &near);
+    if (near) return 1;
+  }
+  return 0;
+}
+
 /* The step of a screen that found a pair near, with the rows in the QP: 0 with the clipped
    answer in k->x; 1 when the Python path must run. */
 static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real* Hreg,
@@ -61,8 +83,10 @@ static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real
   DAQPProblem qp;
   DAQPResult r;
   int i, j, m = CS_M;
-  for (j = 0; j < CS_NCOL; ++j)
-    if (cs_col_near[j] && !CS_COL_ROWS[j]) return 1; /* coal's distances: Python */
+  for (j = 0; j < CS_NCOL; ++j) /* coal's distances: Python */
+    if (cs_col_near[j] && (!CS_COL_ROWS[j] || (CS_COL_MIXED[j] && cs_col_inexact_near(
+            j, k->e + CS_COL[j].fout, in[CS_COL[j].pin]))))
+      return 1;
   res[0] = k->H;
   res[1] = k->c;
   for (i = 2; i < CS_NOUT; ++i) res[i] = k->e + CS_EOFF[i - 2];
@@ -83,6 +107,8 @@ static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real
     int ncp = CS_COL_NCP[j], p, e, s, d;
     const int* ends = CS_COL_CENDS[j];
     const int* frame = CS_COL_EFRAME[j];
+    const int* take = CS_COL_TAKE[j];
+    const int* cpair = CS_COL_CPAIR[j];
     casadi_real rate = f->barrier ? f->gain / dt : 0.0;
     cs_col_nact[j] = 0;
     if (!cs_col_near[j]) continue;
@@ -95,7 +121,7 @@ static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real
     for (p = 0; p < ncp; ++p) {
       casadi_real* row;
       casadi_real gap;
-      if (!(cs_col_v[p] < infl)) continue;
+      if (!(cs_col_v[p] < infl) || !take[cpair[p]]) continue; /* (as _exact_rows keeps) */
       row = cs_col_A + (long)m * CS_N;
       for (d = 0; d < CS_N; ++d) row[d] = 0.0;
       for (s = 0; s < 4; ++s) { /* sum over its ends of w_e^T J_frame(e) */

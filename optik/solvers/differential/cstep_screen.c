@@ -284,6 +284,21 @@ static casadi_real cs_col_pair(const cs_col_t* c, int i, const casadi_real* F,
   }
 }
 
+/* The obstacles of cs_col_pair: per obstacle (4 numbers), a plane's normal, else the centre
+   and radius of a ball containing it. */
+static void cs_col_objects(const cs_col_t* c, const casadi_real* p, casadi_real* obj) {
+  int l;
+  for (l = 0; l < c->nobj; ++l) {
+    const casadi_real* po = p + CS_COL_OBST * l;
+    casadi_real* o = obj + 4 * l;
+    o[0] = po[9], o[1] = po[10], o[2] = po[11];
+    if (c->kind[l] == 0) o[0] = po[6], o[1] = po[7], o[2] = po[8], o[3] = 0.0;
+    else if (c->kind[l] == 1) o[3] = po[12];
+    else if (c->kind[l] == 2) o[3] = po[12] + po[13];
+    else o[3] = sqrt(po[12] * po[12] + po[13] * po[13] + po[14] * po[14]);
+  }
+}
+
 /* Whether some pair of limit j is closer than `influence` by the screen's bound.
 
    The pairs are looked at by group (the pairs of each link whose first link it is); a
@@ -348,15 +363,7 @@ static int cs_col_screen1(int j, const casadi_real* F, const casadi_real* p,
                            capsule ends: as the pairs need them) */
           centred = 1;
           for (l = 0; l < c->nl; ++l) have[l] = 0;
-          for (l = 0; l < c->nobj; ++l) { /* a plane: its normal; else a ball containing it */
-            const casadi_real* po = p + CS_COL_OBST * l;
-            casadi_real* o = obj + 4 * l;
-            o[0] = po[9], o[1] = po[10], o[2] = po[11];
-            if (c->kind[l] == 0) o[0] = po[6], o[1] = po[7], o[2] = po[8], o[3] = 0.0;
-            else if (c->kind[l] == 1) o[3] = po[12];
-            else if (c->kind[l] == 2) o[3] = po[12] + po[13];
-            else o[3] = sqrt(po[12] * po[12] + po[13] * po[13] + po[14] * po[14]);
-          }
+          cs_col_objects(c, p, obj);
         }
         v = cs_col_pair(c, q, F, p, obj, centre, ends, have, influence, &near);
         cert->lam[q] = v - dd; /* at the reference */

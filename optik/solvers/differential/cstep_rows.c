@@ -73,7 +73,8 @@ static int cs_col_inexact_near(int j, const casadi_real* F, const casadi_real* p
   return 0;
 }
 
-/* The step of a screen that found a pair near, with the rows in the QP: 0 with the clipped
+/* The step of a screen that found a pair near (right after cs_solve returned 2 on the same
+   k: its tasks' outputs are used as they are), with the rows in the QP: 0 with the clipped
    answer in k->x; 1 when the Python path must run. */
 static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real* Hreg,
                        const casadi_real* G, const casadi_real* h, cs_work* k) {
@@ -87,10 +88,7 @@ static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real
     if (cs_col_near[j] && (!CS_COL_ROWS[j] || (CS_COL_MIXED[j] && cs_col_inexact_near(
             j, k->e + CS_COL[j].fout, in[CS_COL[j].pin]))))
       return 1;
-  res[0] = k->H;
-  res[1] = k->c;
-  for (i = 2; i < CS_NOUT; ++i) res[i] = k->e + CS_EOFF[i - 2];
-  if (CS_TASKS_RM(in, res, k->iw, k->w)) return 1;
+  /* (k->H, k->c and k->e: the tasks as cs_solve evaluated them, just before its screen) */
   arg[0] = in[0];
   arg[1] = &dt_inv;
   res[0] = cs_col_bl;

@@ -217,6 +217,36 @@ def test_exact_geometry_steps_in_c_unless_an_inexact_pair_is_near(robot):
     assert min(kinds.values()) >= 3, kinds
 
 
+def test_a_declined_step_is_declined_once_and_only_at_its_state(robot):
+    """After the thin step hands a step to Python (the box near), the step call at that
+    very state declines without a second look; at another state it looks again (and
+    solves a free step as the thin step does)."""
+    a, la = make(robot, "exact")
+    b, _ = make(robot, "exact")
+    python_only(b)
+    qs, _ = states(robot, 60, 5)
+    declined = [q for q in qs if _low(la, robot, q) < la.influence
+                and _inexact_near(la, robot, q)]
+    free = [q for q in qs if _low(la, robot, q) >= la.influence + 0.01]
+    assert declined and free
+    cs = a._cstep
+    for q in declined[:4]:
+        assert cs[5](a, q, DT) is None
+        args = a._args(q, None, DT)
+        assert cs[2](args, 1.0 / DT, a._Hreg, cs[3], cs[4]) is None
+        assert cs[5](a, q, DT) is None
+        v = cs[2](a._args(free[0], None, DT), 1.0 / DT, a._Hreg, cs[3], cs[4])
+        assert v is not None  # (the memo is not another state's)
+        np.testing.assert_array_equal(v, cs[5](a, free[0], DT))
+        try:  # the public step (thin, step call, Python) as the Python twin
+            v_p = b.step(q, DT)
+        except optik.InfeasibleStepError:  # (a start in collision the step cannot leave)
+            with pytest.raises(optik.InfeasibleStepError):
+                a.step(q, DT)
+            continue
+        np.testing.assert_array_equal(a.step(q, DT), v_p)
+
+
 def test_settings_and_scene_changes_are_read_every_step(robot):
     a, la = make(robot, "capsules")
     b, lb = make(robot, "capsules")

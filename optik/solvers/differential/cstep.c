@@ -287,7 +287,10 @@ static PyObject* CS_STEP_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
   dt_inv = PyFloat_AS_DOUBLE(args[1]);
   if (cs_qp_data(args[2], args[3], args[4], &Hreg, &G, &h)) Py_RETURN_NONE;
 #if CS_NCOL /* args[5]: the DiffIK's CollisionLimits */
-  if (cs_col_limits(args[5], 0, clim, cds)) { cs_col_release(cds); Py_RETURN_NONE; }
+  if (cs_col_limits(args[5], 0, clim, cds) || cs_col_declined(in)) {
+    cs_col_release(cds); /* (declined: as the thin step just did at this very state) */
+    Py_RETURN_NONE;
+  }
 #endif
   r = cs_solve(in, dt_inv, Hreg, G, h, &cs_work_1);
 #if CS_NCOL

@@ -73,6 +73,41 @@ static int cs_col_inexact_near(int j, const casadi_real* F, const casadi_real* p
   return 0;
 }
 
+/* The state at which cs_col_step last handed a step to the Python path: its q, each limit's
+   influence and obstacles. That decision depends on nothing else (the screen's and
+   cs_col_inexact_near's bounds), so the step call that follows a declined thin step at the
+   same state (DiffIK.step: the thin step, then _command's step call) declines at once
+   instead of evaluating the tasks and the screen a second time (cs_col_declined). */
+static struct {
+  int set;
+  casadi_real q[CS_N], influence[CS_NCOL], p[CS_NCOL][CS_COL_OBST * CS_COL_MAXO + 1];
+} cs_col_memo;
+
+static void cs_col_remember(const casadi_real** in) {
+  int j;
+  memcpy(cs_col_memo.q, in[0], sizeof(cs_col_memo.q));
+  for (j = 0; j < CS_NCOL; ++j) {
+    cs_col_memo.influence[j] = cs_col_influence[j];
+    memcpy(cs_col_memo.p[j], in[CS_COL[j].pin], sizeof(casadi_real) * CS_COL_OBST * CS_COL[j].nobj);
+  }
+  cs_col_memo.set = 1;
+}
+
+/* Whether the step at `in` (the limits' influences read) is the one last declined (the
+   memo is used once). */
+static int cs_col_declined(const casadi_real** in) {
+  int j;
+  if (!cs_col_memo.set) return 0;
+  cs_col_memo.set = 0;
+  if (memcmp(cs_col_memo.q, in[0], sizeof(cs_col_memo.q))) return 0;
+  for (j = 0; j < CS_NCOL; ++j)
+    if (!(cs_col_memo.influence[j] == cs_col_influence[j])
+        || memcmp(cs_col_memo.p[j], in[CS_COL[j].pin],
+                  sizeof(casadi_real) * CS_COL_OBST * CS_COL[j].nobj))
+      return 0;
+  return 1;
+}
+
 /* The step of a screen that found a pair near (right after cs_solve returned 2 on the same
    k: its tasks' outputs are used as they are), with the rows in the QP: 0 with the clipped
    answer in k->x; 1 when the Python path must run. */
@@ -86,8 +121,10 @@ static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real
   int i, j, m = CS_M;
   for (j = 0; j < CS_NCOL; ++j) /* coal's distances: Python */
     if (cs_col_near[j] && (!CS_COL_ROWS[j] || (CS_COL_MIXED[j] && cs_col_inexact_near(
-            j, k->e + CS_COL[j].fout, in[CS_COL[j].pin]))))
+            j, k->e + CS_COL[j].fout, in[CS_COL[j].pin])))) {
+      cs_col_remember(in);
       return 1;
+    }
   /* (k->H, k->c and k->e: the tasks as cs_solve evaluated them, just before its screen) */
   arg[0] = in[0];
   arg[1] = &dt_inv;

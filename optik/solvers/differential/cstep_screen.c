@@ -395,6 +395,7 @@ static int cs_col_screen(const casadi_real** in, const casadi_real* e) {
 
 /* defined in cstep_rows.c, after cstep.c */
 struct cs_work;
+static int cs_col_declined(const casadi_real** in);
 static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real* Hreg,
                        const casadi_real* G, const casadi_real* h, struct cs_work* k);
 #ifdef OPTIK_EXTENSION

@@ -1028,7 +1028,8 @@ class CollisionLimit(ConfigurationLimit):
     def _rows_from_c(self, act: Any, bound: Any) -> None:
         """:attr:`last` after a step the compiled DiffIK step solved with this limit's rows.
 
-        ``act`` (k,) the capsule pairs of its rows (``geometry="capsules"``), ``bound`` (k,)
+        ``act`` (k,) the capsule pairs of its rows (``geometry="capsules"``, or ``"exact"``
+        with only pairs its capsules measure exactly near), ``bound`` (k,)
         their bounds [m] (:mod:`optik.solvers.differential.cstep`): as :meth:`_fill` leaves it.
         """
         self.last = self._capsule_near(self._data, act, bound)

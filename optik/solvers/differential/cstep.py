@@ -329,7 +329,8 @@ class _CollisionParts:
     poses of the limit's collision frames (12 numbers per frame: R row-major, then t; the FK
     the tasks compute anyway, shared by CSE); ``header``: the C data of each limit's screen
     (``cstep_screen.c``) and rows (``cstep_rows.c``); ``functions``: by limit, the compiled
-    capsule-row functions of those with ``geometry="capsules"`` (their own libraries, which
+    capsule-row functions of those with ``geometry="capsules"``, or ``"exact"`` with pairs
+    their capsules measure exactly (``Proximity.capsule_exact``) (their own libraries, which
     the C step calls: compiled with the step, they would make it too big for straight-line
     code); ``digest``: of all of it.
     """

@@ -7,8 +7,11 @@
  * cs_col_rows_eval, which cstep.py writes), d_dot = w^T J per capsule pair as
  * Proximity.capsule_rows computes them, the right-hand side that of CollisionLimit._fill
  * (barrier: gain / dt (d - margin); damper: gain (d - margin) / (influence - margin)),
- * appended to the constant rows; one DAQP solve with however many rows there are. Any
- * other near limit (coal's exact distances) returns 1: the Python path runs that step.
+ * appended to the constant rows; one DAQP solve with however many rows there are. A limit
+ * with geometry="exact" is taken so too when the pairs near are all pairs its capsules
+ * measure exactly (Proximity.capsule_exact: the rows of CollisionLimit._exact_rows, those
+ * capsule pairs only); any other near limit (coal's exact distances) returns 1: the Python
+ * path runs that step.
  *
  * After a step solved in C, each limit's `last` is what the Python step leaves: None when no
  * pair was near, else the NearPairs of its rows (CollisionLimit._rows_from_c). */
@@ -51,7 +54,62 @@ static int cs_col_rows_eval(int j, const casadi_real** in, casadi_real** out) {
                            : 1;
 }
 
-/* The step of a screen that found a pair near, with the rows in the QP: 0 with the clipped
+/* Whether a pair of limit j that its capsule rows do not measure exactly (CS_COL_TAKE[j]
+   false: a box, ... with geometry="exact") is closer than the influence by the screen's
+   bound (cs_col_pair): its step then goes the Python way (coal's distances). F: the
+   frames' poses of the limit, p: its obstacles' parameters. */
+static int cs_col_inexact_near(int j, const casadi_real* F, const casadi_real* p) {
+  const cs_col_t* c = CS_COL + j;
+  casadi_real centre[3 * CS_COL_MAXL], ends[6 * CS_COL_MAXC], obj[4 * CS_COL_MAXO];
+  signed char have[CS_COL_MAXL];
+  int i, near = 0;
+  for (i = 0; i < c->nl; ++i) have[i] = 0;
+  cs_col_objects(c, p, obj);
+  for (i = 0; i < c->npair; ++i) {
+    if (CS_COL_TAKE[j][i]) continue;
+    cs_col_pair(c, i, F, p, obj, centre, ends, have, cs_col_influence[j], &near);
+    if (near) return 1;
+  }
+  return 0;
+}
+
+/* The state at which cs_col_step last handed a step to the Python path: its q, each limit's
+   influence and obstacles. That decision depends on nothing else (the screen's and
+   cs_col_inexact_near's bounds), so the step call that follows a declined thin step at the
+   same state (DiffIK.step: the thin step, then _command's step call) declines at once
+   instead of evaluating the tasks and the screen a second time (cs_col_declined). */
+static struct {
+  int set;
+  casadi_real q[CS_N], influence[CS_NCOL], p[CS_NCOL][CS_COL_OBST * CS_COL_MAXO + 1];
+} cs_col_memo;
+
+static void cs_col_remember(const casadi_real** in) {
+  int j;
+  memcpy(cs_col_memo.q, in[0], sizeof(cs_col_memo.q));
+  for (j = 0; j < CS_NCOL; ++j) {
+    cs_col_memo.influence[j] = cs_col_influence[j];
+    memcpy(cs_col_memo.p[j], in[CS_COL[j].pin], sizeof(casadi_real) * CS_COL_OBST * CS_COL[j].nobj);
+  }
+  cs_col_memo.set = 1;
+}
+
+/* Whether the step at `in` (the limits' influences read) is the one last declined (the
+   memo is used once). */
+static int cs_col_declined(const casadi_real** in) {
+  int j;
+  if (!cs_col_memo.set) return 0;
+  cs_col_memo.set = 0;
+  if (memcmp(cs_col_memo.q, in[0], sizeof(cs_col_memo.q))) return 0;
+  for (j = 0; j < CS_NCOL; ++j)
+    if (!(cs_col_memo.influence[j] == cs_col_influence[j])
+        || memcmp(cs_col_memo.p[j], in[CS_COL[j].pin],
+                  sizeof(casadi_real) * CS_COL_OBST * CS_COL[j].nobj))
+      return 0;
+  return 1;
+}
+
+/* The step of a screen that found a pair near (right after cs_solve returned 2 on the same
+   k: its tasks' outputs are used as they are), with the rows in the QP: 0 with the clipped
    answer in k->x; 1 when the Python path must run. */
 static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real* Hreg,
                        const casadi_real* G, const casadi_real* h, cs_work* k) {
@@ -61,12 +119,13 @@ static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real
   DAQPProblem qp;
   DAQPResult r;
   int i, j, m = CS_M;
-  for (j = 0; j < CS_NCOL; ++j)
-    if (cs_col_near[j] && !CS_COL_ROWS[j]) return 1; /* coal's distances: Python */
-  res[0] = k->H;
-  res[1] = k->c;
-  for (i = 2; i < CS_NOUT; ++i) res[i] = k->e + CS_EOFF[i - 2];
-  if (CS_TASKS_RM(in, res, k->iw, k->w)) return 1;
+  for (j = 0; j < CS_NCOL; ++j) /* coal's distances: Python */
+    if (cs_col_near[j] && (!CS_COL_ROWS[j] || (CS_COL_MIXED[j] && cs_col_inexact_near(
+            j, k->e + CS_COL[j].fout, in[CS_COL[j].pin])))) {
+      cs_col_remember(in);
+      return 1;
+    }
+  /* (k->H, k->c and k->e: the tasks as cs_solve evaluated them, just before its screen) */
   arg[0] = in[0];
   arg[1] = &dt_inv;
   res[0] = cs_col_bl;
@@ -83,6 +142,8 @@ static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real
     int ncp = CS_COL_NCP[j], p, e, s, d;
     const int* ends = CS_COL_CENDS[j];
     const int* frame = CS_COL_EFRAME[j];
+    const int* take = CS_COL_TAKE[j];
+    const int* cpair = CS_COL_CPAIR[j];
     casadi_real rate = f->barrier ? f->gain / dt : 0.0;
     cs_col_nact[j] = 0;
     if (!cs_col_near[j]) continue;
@@ -95,7 +156,7 @@ static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real
     for (p = 0; p < ncp; ++p) {
       casadi_real* row;
       casadi_real gap;
-      if (!(cs_col_v[p] < infl)) continue;
+      if (!(cs_col_v[p] < infl) || !take[cpair[p]]) continue; /* (as _exact_rows keeps) */
       row = cs_col_A + (long)m * CS_N;
       for (d = 0; d < CS_N; ++d) row[d] = 0.0;
       for (s = 0; s < 4; ++s) { /* sum over its ends of w_e^T J_frame(e) */

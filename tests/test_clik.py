@@ -255,6 +255,20 @@ def test_diverged_run_is_a_status_not_nan(arm2):
     assert res.q.shape[0] == res.qdot.shape[0] + 1 == res.t.shape[0]
 
 
+@pytest.mark.parametrize("make", [lambda g: clik.Transpose(gain=g),
+                                  lambda g: clik.PseudoInverse(gain=g)])
+def test_an_overflowing_gain_stops_the_run_diverged_without_a_warning(make):
+    # A gain of 1e160 [1/s] (a fuzz draw had 1.3e154) overflows (P e)^T (P e): the run must stop
+    # "diverged" at step 0 with finite recorded states (RuntimeWarnings are errors here).
+    panda = optik.robots.load("panda")
+    q0 = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8])
+    x = panda.fk(q0 + 0.3)[:3, 3]
+    res = clik.track(panda, make(1e160), clik.constant(x), q0=q0, dt=0.04, steps=3)
+    assert res.status == "diverged" and res.info["diverged_at"] == 0
+    assert np.isfinite(res.q).all() and res.qdot.shape == (0, 7)
+    np.testing.assert_array_equal(res.q[0], q0)
+
+
 def test_diffik_hook(arm5):
     ref = clik.circle([0.5, 0.2], 0.1, 2.0)
     q0 = optik.solve(arm5, ref(0.0)[0], method="newton", q0=[0.3, 0.4, 0.3, 0.2, 0.1]).q

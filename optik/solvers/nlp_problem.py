@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import io
 import numbers
 import os
 import re
@@ -161,7 +162,9 @@ def _quiet_stdout(active: bool) -> Iterator[None]:
         fd = 1
     saved = os.dup(fd)
     try:
-        with open(os.devnull, "w") as null:
+        # CasADi sends its plugins' text through Python's sys.stdout (a capture such as
+        # pytest's, a notebook's), C's printf goes to the descriptor: both are silenced
+        with open(os.devnull, "w") as null, contextlib.redirect_stdout(io.StringIO()):
             os.dup2(null.fileno(), fd)
             try:
                 yield

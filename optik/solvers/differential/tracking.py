@@ -366,7 +366,10 @@ def run(robot: Robot, scheme: Scheme, trajectory: Trajectory, *, q0: FArr, dt: f
         elif xd is None and rate is not None:
             xd = rate(x, nxt[0], dt)
         t0 = time.perf_counter()
-        v = scheme.step(q, x, xd, dt)
+        # A huge gain or reference may overflow the scheme's products: the velocity is then
+        # not finite and the run stops "diverged" at this step (below), with no warning.
+        with np.errstate(over="ignore", invalid="ignore"):
+            v = scheme.step(q, x, xd, dt)
         times[k] = time.perf_counter() - t0
         info = scheme.last
         sts.append(info.status)

@@ -48,8 +48,8 @@ The building block of ``method="nlp"`` (:mod:`optik.solvers.nlp`), usable direct
 from __future__ import annotations
 
 import contextlib
-import math
 import io
+import math
 import numbers
 import os
 import re

@@ -212,6 +212,43 @@ _UR5_FK = ("import json, numpy as np, optik; u = optik.robots.load('ur5'); "
            "u.fk(q).tolist(), u.backend]))")
 
 
+_COMPILE_SAME = r"""
+import sys, time
+from optik.build import compile_source
+start = float(sys.argv[1])
+time.sleep(max(0.0, start - time.time()))
+src = "double lock_probe_%d(double x) { return x * %s; }\n" % (0, sys.argv[2])
+src += "".join(f"double lock_fill_{k}(double x) {{ return x * {k}.5 + lock_probe_0(x); }}\n"
+               for k in range(3000))
+print(compile_source(src, name="lockprobe"))
+"""
+
+
+@needs_cc
+def test_processes_sharing_a_cache_compile_a_library_once(tmp_path):
+    """Three processes start the same first build at once: one compiles, two wait and load."""
+    import shutil
+    import time
+
+    calls = tmp_path / "calls"
+    wrapper = tmp_path / "cc"
+    wrapper.write_text(f"#!/bin/sh\necho x >> {calls}\nexec {shutil.which('cc') or 'gcc'} "
+                       '"$@"\n')
+    wrapper.chmod(0o755)
+    cache = tmp_path / "cache"
+    env = {**_env(cache), "CC": str(wrapper)}
+    start = str(time.time() + 3.0)
+    procs = [subprocess.Popen([sys.executable, "-c", _COMPILE_SAME, start, "1.25"], env=env,
+                              cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for _ in range(3)]
+    outs = [p.communicate(timeout=600) for p in procs]
+    assert all(p.returncode == 0 for p in procs), [e[-2000:] for _, e in outs]
+    paths = {o.strip() for o, _ in outs}
+    assert len(paths) == 1 and ob._cache.verified(Path(paths.pop()))
+    assert calls.read_text().count("x") == 1  # one compile for three first builds
+    assert list(cache.glob("*.so.lock"))  # the lock it held stays (cleared by clear_cache)
+
+
 @needs_cc
 @pytest.mark.parametrize("damage", ["truncate", pytest.param("checksum", marks=pytest.mark.slow),
                                     pytest.param("no_checksum", marks=pytest.mark.slow)])

@@ -3,18 +3,22 @@
 A library is written to a temporary folder and moved into place, then its SHA-256 goes into a
 ``.sha256`` file next to it. :func:`verified` is what every load checks first: a damaged
 library (or checksum file) is deleted and rebuilt, never loaded; a library without its
-checksum may be another process's write in progress and is replaced atomically.
+checksum may be another process's write in progress and is replaced atomically. Processes
+sharing a cache (pytest-xdist workers, Ray workers, several notebooks) compile a library once:
+the first holds a lock file next to it (``.so.lock``, POSIX ``flock``), the others wait and
+load what it wrote.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import subprocess
 import tempfile
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from .. import _log
@@ -80,12 +84,49 @@ def _atomic_write(path: Path, text: str) -> None:
         raise
 
 
+def lock_file(lib: Path) -> Path:
+    """The lock file of ``lib``'s build (held by the one process compiling it)."""
+    return lib.with_name(lib.name + ".lock")
+
+
+@contextlib.contextmanager
+def _process_lock(lib: Path) -> Iterator[None]:
+    """Hold ``lib``'s build lock against other processes (a no-op without ``fcntl``).
+
+    The kernel releases it when its holder dies, so a killed build never blocks the next.
+    """
+    try:
+        import fcntl
+    except ImportError:  # no POSIX locks (Windows): two processes may both compile
+        yield
+        return
+    try:
+        fh = open(lock_file(lib), "a")  # closed below, after the unlock
+    except OSError:  # a read-only cache folder fails later with its own message
+        yield
+        return
+    try:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+    finally:
+        fh.close()
+
+
 def compile_into(cc: str, src: str, lib: Path, flags: Sequence[str]) -> None:
-    """Compile ``src`` into ``lib`` atomically, then write its checksum file."""
+    """Compile ``src`` into ``lib`` atomically, then write its checksum file.
+
+    Another process compiling the same library holds its lock: this one waits for it and
+    returns without compiling when the library it finished verifies.
+    """
     d = lib.parent
     try:
         d.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=d, prefix=".optik-tmp") as tmp:
+        with _process_lock(lib), tempfile.TemporaryDirectory(dir=d, prefix=".optik-tmp") as tmp:
+            if verified(lib):  # built by the process whose lock this one waited for
+                return
             c_file = Path(tmp) / "src.c"
             c_file.write_text(src)
             out = Path(tmp) / "lib.so"

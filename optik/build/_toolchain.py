@@ -44,7 +44,7 @@ def cache_dir() -> Path:
 def clear_cache() -> int:
     """Delete the compiled libraries in :func:`cache_dir`; returns how many were removed.
 
-    Their checksum files and any leftover temporary build folders go too. Libraries already
+    Their checksum and lock files and any leftover temporary build folders go too. Libraries already
     loaded in this process stay usable; later ones are rebuilt on demand.
     """
     d = cache_dir()
@@ -56,7 +56,7 @@ def clear_cache() -> int:
             if f.suffix == ".so" and f.is_file():
                 f.unlink()
                 n += 1
-            elif f.name.endswith(".so.sha256") or f.name.startswith(".optik-tmp"):
+            elif f.name.endswith((".so.sha256", ".so.lock")) or f.name.startswith(".optik-tmp"):
                 if f.is_dir():
                     shutil.rmtree(f, ignore_errors=True)
                 else:

@@ -7,8 +7,12 @@ input the C checks refuse must reach the Python path's precise error.
 """
 
 import copy
+import os
 import pickle
 import struct
+import subprocess
+import sys
+import time
 from dataclasses import fields
 
 import numpy as np
@@ -282,3 +286,148 @@ def test_a_robot_and_its_thin_solve_are_freed():
     del robot
     gc.collect()
     assert all(r() is None for r in refs)
+
+
+#: The default options, passed explicitly: the same solve down the general path (option
+#: validation, the method's run, finish).
+_DEFAULTS = {"tol": 1e-6, "tol_angle": 1e-5, "max_iter": 20, "restarts": 500, "seed": 0}
+
+
+def _key(v):
+    """A field's value as something ``==`` compares exactly (arrays: dtype and bytes)."""
+    if isinstance(v, np.ndarray):
+        return ("array", v.dtype.str, v.shape, v.tobytes())
+    if hasattr(v, "error") and hasattr(v, "q"):  # a History
+        return ("history", _key(v.q), _key(v.error))
+    return (type(v), v)
+
+
+def _differing(a, b):
+    """The fields of two results (``time`` aside) that differ in type or value."""
+    return [f.name for f in fields(IKResult)
+            if f.name != "time" and _key(getattr(a, f.name)) != _key(getattr(b, f.name))]
+
+
+def test_the_fast_path_and_the_general_path_agree_field_by_field(robot):
+    """``solve(robot, T, q0=q0)`` (the thin C call) against the same call with the default
+    options spelt out (the general path: validation, the method, finish): every field equal,
+    on seeded reachable, unreachable and position targets, strided or not."""
+    rng = np.random.default_rng(11)
+    reach = robot.reach()
+    optik.solve(robot, robot.fk(robot.random_configurations(1, rng=rng)[0]))  # built
+    kinds = set()
+    for _ in range(8):
+        q = robot.random_configurations(1, rng=rng)[0]
+        T = robot.fk(q)
+        targets = [T, np.ascontiguousarray(T[:3, 3]), T[::-1].copy()[::-1]]
+        if np.isfinite(reach):
+            far = T.copy()
+            far[:3, 3] *= 2.0 * reach / max(np.linalg.norm(far[:3, 3]), 1e-9)
+            targets.append(far)
+        for target in targets:
+            for q0 in (None, q + 0.05, robot.random_configurations(1, rng=rng)[0][::-1][::-1]):
+                for method in ("auto", "lm"):
+                    a = optik.solve(robot, target, q0=q0, method=method)
+                    b = optik.solve(robot, target, q0=q0, method=method, **_DEFAULTS)
+                    if "timeout" in (a.info.get("run_status"), b.info.get("run_status"),
+                                     a.status, b.status):
+                        continue  # the 5 ms budget ended one of the two: another run
+                    assert type(a) is CompiledLMResult and type(b) is IKResult
+                    kinds.add(a.status.value)
+                    assert a.time >= 0.0 and b.time >= 0.0
+                    assert _differing(a, b) == [], (method, target, q0)
+    assert "converged" in kinds
+    if np.isfinite(reach):
+        assert "unreachable" in kinds
+
+
+def _error_of(call):
+    try:
+        call()
+    except optik.OptikError as e:
+        return type(e), str(e)
+    raise AssertionError("no error")
+
+
+def test_the_fast_path_and_the_general_path_raise_alike(robot):
+    """Bad input through the default call and through the general path: the same error
+    class and text, whatever the C checks refused."""
+    n = robot.dof
+    T = robot.fk(np.full(n, 0.2))
+    optik.solve(robot, T), optik.solve(robot, np.ascontiguousarray(T[:3, 3]))
+    bad_pose = T.copy()
+    bad_pose[3] = [5.0, 5.0, 5.0, 6.0]
+    mirrored = T @ np.diag([-1.0, 1.0, 1.0, 1.0])
+    cases = [(bad_pose, None), (mirrored, None), (np.full((4, 4), np.nan), None),
+             (np.full(3, np.inf), None), (np.zeros((3, 3)), None), (np.zeros(5), None),
+             (T, np.full(n, np.nan)), (T, np.zeros(n + 1)), (T, np.zeros((n, 1))),
+             (T[:3, 3].copy(), np.full(n, -np.inf)), (T.astype(complex), None),
+             (np.array(["a"] * 3), None)]
+    for target, q0 in cases:
+        for method in ("auto", "lm"):
+            fast = _error_of(lambda t=target, s=q0, m=method: optik.solve(robot, t, q0=s,
+                                                                         method=m))
+            full = _error_of(lambda t=target, s=q0, m=method: optik.solve(
+                robot, t, q0=s, method=m, **_DEFAULTS))
+            assert fast == full, (target, q0, method)
+    assert _error_of(lambda: optik.solve("robot", T)) == \
+        _error_of(lambda: optik.solve("robot", T, **_DEFAULTS))
+    assert _error_of(lambda: optik.solve(robot, T, method="nope")) == \
+        _error_of(lambda: optik.solve(robot, T, method="nope", **_DEFAULTS))
+
+
+def test_strided_and_broadcast_input_is_read_in_c(robot):
+    """Negative, zero and non-unit strides of the target and the start: the thin call reads
+    them in C (a CompiledLMResult) with the contiguous copy's answer, bit for bit."""
+    rng = np.random.default_rng(4)
+    q = robot.random_configurations(1, rng=rng)[0]
+    T = robot.fk(q)
+    ref = optik.solve(robot, T, q0=np.full(robot.dof, 0.1))
+    starts = [np.broadcast_to(np.float64(0.1), (robot.dof,)),  # stride 0, read-only
+              np.full(robot.dof, 0.1)[::-1], np.repeat(np.full(robot.dof, 0.1), 2)[::2]]
+    targets = [T, T[::-1].copy()[::-1], T.T.copy().T, np.repeat(T, 2, axis=1)[:, ::2],
+               np.repeat(T, 3, axis=0)[::3]]
+    for target in targets:
+        for start in starts:
+            res = optik.solve(robot, target, q0=start)
+            assert type(res) is CompiledLMResult
+            assert res.q.tobytes() == ref.q.tobytes() and res.iterations == ref.iterations
+            assert res.q0.tobytes() == ref.q0.tobytes()
+    p = np.ascontiguousarray(T[:3, 3])
+    ref = optik.solve(robot, p)
+    for target in (p[::-1].copy()[::-1], np.repeat(p, 2)[::2], T[:3, 3]):
+        res = optik.solve(robot, target)
+        assert type(res) is CompiledLMResult and res.q.tobytes() == ref.q.tobytes()
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="needs sched_setaffinity")
+def test_the_budget_is_cpu_time_counted_after_its_window():
+    """The loop's budget (driver.c's lm_clock) is the solving thread's CPU time, counted once
+    a window of wall time (a sixteenth of the budget, at most 0.1 ms) has passed: with a busy
+    process on the same core the solve takes at least its budget of CPU time (a budget of
+    wall time would stop it at about half) and at most the budget plus the window (and the
+    call's own overhead)."""
+    robot = optik.robots.load("panda")
+    T = np.eye(4)
+    T[:3, 3] = [3.0, 0.0, 0.5]  # beyond reach: the loop runs until the budget ends it
+    optik.solve(robot, T, restarts=0)  # built
+    mask = os.sched_getaffinity(0)
+    cpu = min(mask)
+    busy = subprocess.Popen([sys.executable, "-c", f"import os\nos.sched_setaffinity(0, "
+                             f"{{{cpu}}})\nwhile True:\n    pass"])
+    try:
+        os.sched_setaffinity(0, {cpu})
+        time.sleep(0.05)  # the competitor runs
+        for budget in (0.003, 0.02):
+            for method in ("auto", "lm"):
+                c, t = time.thread_time(), time.perf_counter()
+                res = optik.solve(robot, T, method=method, timeout=budget, restarts=10**6)
+                used, wall = time.thread_time() - c, time.perf_counter() - t
+                assert res.info["run_status"] == "timeout" and not res.success
+                window = min(budget / 16, 1e-4)
+                assert budget <= used <= budget + window + 0.1 * budget + 0.002, \
+                    (budget, used, wall)
+    finally:
+        os.sched_setaffinity(0, mask)
+        busy.kill()
+        busy.wait()

@@ -19,7 +19,10 @@ revolute joints with a range wider than a turn are wrapped by whole turns instea
 It iterates from ``q0`` and then from seeded random starts within the limits, with early exit
 at the tolerances (metres for the position, radians for the rotation angle), a restart after
 two steps in a row that cut the error by less than 10 % or after ``max_iter`` steps, and a time
-budget (the solving thread's CPU time, so that a solve the OS preempts is not cut short).
+budget (the solving thread's CPU time, so that a solve the OS preempts is not cut short; it is
+counted once a window of wall time -- a sixteenth of the budget, at most 0.1 ms -- has passed,
+so that a short solve never reads the thread's CPU clock, a system call as long as the solve:
+a solve takes at least the budget and at most the budget plus the window in CPU time).
 ``select`` chooses among the solutions found: the first (speed), the closest to ``q0``
 (continuity) or the highest manipulability. ``benchmarks/ik_race.py --ablation`` measures what
 each of these choices is worth.

@@ -5,11 +5,12 @@ damped least-squares steps (a Cholesky solve of the smaller of ``J J^T + lambda 
 ``J^T J + lambda I``, an active set for the joint limits, wrapping of wide revolute joints)
 from ``q0`` and then from seeded random starts within the sampling bounds, until the target is
 reached (position and rotation-angle tolerances, iterates always within the joint limits), the
-starts are used up or the time budget (CPU time of the thread) is spent; three ways to choose
-among the solutions (first found, closest to ``q0``, highest manipulability); the tuning is a
-runtime vector (:data:`PARAMS`). It is the same C for every robot: :func:`driver_header`
-generates the per-robot part (dimensions, joint limits, the CasADi function's name and work
-sizes, the exported symbol names) that precedes it in the translation unit.
+starts are used up or the time budget (CPU time of the thread, counted after a short window
+of wall time: ``driver.c``) is spent; three ways to choose among the solutions (first found,
+closest to ``q0``, highest manipulability); the tuning is a runtime vector (:data:`PARAMS`).
+It is the same C for every robot: :func:`driver_header` generates the per-robot part
+(dimensions, joint limits, the CasADi function's name and work sizes, the exported symbol
+names) that precedes it in the translation unit.
 
 One library per robot, frame and task kind (:class:`CompiledIK`, built through
 :func:`optik.build.build`) holds the CasADi function ``(q, T_d) -> (e, J)`` and the driver:

@@ -78,22 +78,35 @@ static double lm_cpu(void) {
 #endif
   return lm_now();
 }
-/* The budget is CPU time of the solving thread: the wall clock (cheap) is read often, and
-   the thread's CPU clock (a system call) only when the wall clock says the budget is over. A
-   solve the OS preempts is thus not cut short (its wall time is the budget plus the time the
-   CPU was taken away). */
-typedef struct { double budget, cpu0, deadline; } lm_clock;
-static void lm_clock_start(lm_clock* c, double budget) {
+/* The budget is CPU time of the solving thread. Its clock is a system call (~0.5 us on a VM,
+   as long as a whole short solve), so it is first read once the solve has run for a window of
+   wall time -- a sixteenth of the budget, at most LM_CPU_WINDOW -- and the budget is counted
+   from there on: a solve shorter than the window never reads it, a longer one takes at most
+   the budget plus the window in CPU time (never less than the budget; both to the checks'
+   granularity, every 4 steps and at the end of each start). From then on the wall
+   clock (cheap) is read at every check, and the thread's CPU clock only when the wall clock
+   says the budget is over. A solve the OS preempts is thus not cut short (its wall time is the
+   budget, the window and the time the CPU was taken away). */
+#define LM_CPU_WINDOW 1e-4
+typedef struct { double budget, cpu0, deadline; int counting; } lm_clock;
+static void lm_clock_start(lm_clock* c, double budget, double t0) {
+  double window = budget / 16.0 < LM_CPU_WINDOW ? budget / 16.0 : LM_CPU_WINDOW;
   c->budget = budget;
   c->cpu0 = 0.0;
-  c->deadline = 0.0;
-  if (budget > 0) { c->cpu0 = lm_cpu(); c->deadline = lm_now() + budget; }
+  c->counting = 0;
+  c->deadline = budget > 0 ? t0 + window : 0.0;
 }
 static int lm_clock_over(lm_clock* c) {
   double now, used;
   if (!(c->budget > 0)) return 0;
   now = lm_now();
   if (now <= c->deadline) return 0;
+  if (!c->counting) { /* the window is over: the budget counts from here */
+    c->counting = 1;
+    c->cpu0 = lm_cpu();
+    c->deadline = now + c->budget;
+    return 0;
+  }
   used = lm_cpu() - c->cpu0;
   if (used >= c->budget) return 1;
   c->deadline = now + (c->budget - used);
@@ -315,7 +328,7 @@ int LM_SOLVE(const double* Td, const double* q0, int max_iter, int max_starts, d
   int cand_iter = 0, cfresh, cactive = 0;
   int reached, kc, cst, colliding = 0, nevals = 0;
 #endif
-  lm_clock_start(&clk, budget);
+  lm_clock_start(&clk, budget, t0);
   lm_read_par(par, &P);
   wr = P.w_rot; wr2 = wr * wr;
   ok = lm_valid(Td);
@@ -675,7 +688,7 @@ static void lmt_free(PyObject* capsule) {
    (row-major): 0, or 1 when it is anything else */
 static int lmt_array(PyObject* x, npy_intp d0, npy_intp d1, double* out) {
   PyArrayObject* a = (PyArrayObject*)x;
-  npy_intp i, n, s0, s1;
+  npy_intp i, j, s0, s1;
   const char* p;
   if (!PyArray_CheckExact(x) || PyArray_TYPE(a) != NPY_DOUBLE || !PyArray_ISNOTSWAPPED(a)
       || !PyArray_ISALIGNED(a) || PyArray_NDIM(a) != (d1 ? 2 : 1) || PyArray_DIM(a, 0) != d0
@@ -683,10 +696,17 @@ static int lmt_array(PyObject* x, npy_intp d0, npy_intp d1, double* out) {
     return 1;
   p = PyArray_BYTES(a);
   s0 = PyArray_STRIDE(a, 0);
-  s1 = d1 ? PyArray_STRIDE(a, 1) : 0;
-  n = d1 ? d0 * d1 : d0;
-  for (i = 0; i < n; ++i)
-    out[i] = *(const double*)(p + (d1 ? (i / d1) * s0 + (i % d1) * s1 : i * s0));
+  if (!d1) {
+    if (s0 == (npy_intp)sizeof(double)) memcpy(out, p, (size_t)d0 * sizeof(double));
+    else for (i = 0; i < d0; ++i) out[i] = *(const double*)(p + i * s0);
+    return 0;
+  }
+  s1 = PyArray_STRIDE(a, 1);
+  if (s1 == (npy_intp)sizeof(double) && s0 == d1 * s1)
+    memcpy(out, p, (size_t)(d0 * d1) * sizeof(double));
+  else
+    for (i = 0; i < d0; ++i)
+      for (j = 0; j < d1; ++j) out[i * d1 + j] = *(const double*)(p + i * s0 + j * s1);
   return 0;
 }
 
@@ -721,11 +741,16 @@ static PyObject* lmt_borrowed(PyObject* v) {
 static PyObject* lmt_call(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
   double td[LM_TDIM], qb[LM_N], st[LM_NSTATS], *xd;
   const double* q0p;
-  lmt_state* s = (lmt_state*)PyCapsule_GetPointer(self, LMT_CAPSULE);
+  /* the state is the capsule's context too (no check of its name per call: the capsule is
+     this function's own, made by LM_RESULT) */
+  lmt_state* s = (lmt_state*)PyCapsule_GetContext(self);
   PyObject *m, *q, *x, *r, *q0, *const* out;
   npy_intp nq = LM_N;
   int code, i, want_auto, finish;
-  if (!s) return NULL;
+  if (!s) {
+    if (!PyErr_Occurred()) PyErr_SetString(PyExc_SystemError, "the thin solve lost its state");
+    return NULL;
+  }
   if (nargs != 3) Py_RETURN_NONE;
   m = args[2];
   if (m == s->auto_str) want_auto = 1;
@@ -888,6 +913,10 @@ static PyObject* LM_RESULT(PyObject* self, PyObject* const* args, Py_ssize_t nar
   if (!capsule) {
     Py_DECREF(args[0]);
     PyMem_Free(s);
+    return NULL;
+  }
+  if (PyCapsule_SetContext(capsule, s)) {
+    Py_DECREF(capsule); /* (frees s and its reference to the state) */
     return NULL;
   }
   fn = PyCFunction_New(&lmt_def, capsule);

@@ -314,7 +314,8 @@ def test_the_fast_path_and_the_general_path_agree_field_by_field(robot):
     on seeded reachable, unreachable and position targets, strided or not."""
     rng = np.random.default_rng(11)
     reach = robot.reach()
-    optik.solve(robot, robot.fk(robot.random_configurations(1, rng=rng)[0]))  # built
+    T0 = robot.fk(robot.random_configurations(1, rng=rng)[0])
+    optik.solve(robot, T0), optik.solve(robot, np.ascontiguousarray(T0[:3, 3]))  # both built
     kinds = set()
     for _ in range(8):
         q = robot.random_configurations(1, rng=rng)[0]

@@ -26,7 +26,7 @@ from optik.build import _codegen, backend, compiler
 from optik.exceptions import NonFiniteError, ShapeError
 from optik.robot import Robot
 from optik.solvers.analytic import closed_form
-from optik.solvers.analytic.method import METHOD
+from optik.solvers.analytic.method import METHOD, REFERENCE_FIELDS, ClosedFormResult
 from optik.solvers.result import IKResult, finish
 
 H = math.pi / 2
@@ -222,6 +222,74 @@ def test_thin_results_pickle_and_copy_as_plain_results(bots):
             _same(c, s)
 
 
+def _same_value(name, a, b):
+    if name == "q":
+        assert type(a) is np.ndarray and a.dtype == b.dtype and a.shape == b.shape
+        assert a.flags.writeable == b.flags.writeable and a.flags.c_contiguous
+        assert np.array_equal(a, b) and a.base is b.base
+    elif name == "history":
+        assert np.array_equal(a.q, b.q) and np.array_equal(a.error, b.error)
+    elif name == "q0":
+        assert a is b  # the caller's, shared
+    else:
+        assert type(a) is type(b) and a == b, name
+
+
+@pytest.mark.parametrize("name", THIN)
+def test_the_fields_read_in_c_equal_their_python_functions(bots, name):
+    """Every field of every result (thin and Python path) against its Python function."""
+    robot = bots[name]
+    assert type(vars(ClosedFormResult)["q"]).__name__ == "_Field"  # the C descriptors
+    rng = np.random.default_rng(5)
+    targets, _ = _targets(name, robot, rng)
+    seen = 0
+    for target in targets:
+        for q0 in (None, robot.random_configurations(1, rng=rng)[0]):
+            made = [*(robot._analytic_all(target, q0) or ()),
+                    *_reference_all(robot, target, q0),
+                    *([robot._analytic_one(target, q0)] if robot._analytic_one(target, q0)
+                      else []), _reference_one(robot, target, q0)]
+            for r in made:
+                if not isinstance(r, ClosedFormResult):
+                    continue  # an unreachable target's plain result
+                seen += 1
+                for n, ref in REFERENCE_FIELDS.items():
+                    d = getattr(r, "_d", {})
+                    if n in d and n not in ("q", "info", "history"):
+                        continue  # set (finish wraps unlimited angles): not computed
+                    if n == "q" and n in d and d[n].base is not r._s[0]:
+                        continue
+                    _same_value(n, getattr(r, n), ref.fn(r))
+    assert seen > 3 * len(targets)
+
+
+def test_the_c_fields_cache_set_refuse_and_fall_back_as_the_python_ones(bots):
+    robot = bots["ur5"]
+    T = robot.fk(np.full(6, 0.3))
+    r = optik.solve_all(robot, T, method="analytic")[0]
+    assert r.q is r.q and r.info is r.info and r.history is r.history  # cached
+    r.q[0] += 1.0  # the cached array is the field
+    assert r.q[0] == r._s[0][r._i, 0]
+    r.success, r.label, r.q = False, "mine", np.zeros(6)  # set: kept in _d
+    assert r.success is False and r.label == "mine" and not r.q.any()
+    assert not r and r.within_limits  # the others still read from the row
+    with pytest.raises(AttributeError):
+        del r.position_error
+    with pytest.raises(TypeError):
+        ClosedFormResult.q.__get__(IKResult.__new__(IKResult))
+    assert ClosedFormResult.q.__doc__ and ClosedFormResult.q.fn is REFERENCE_FIELDS["q"].fn
+    # a row the C code does not know (Fortran-ordered): the Python functions answer
+    s = optik.solve_all(robot, T, method="analytic")[3]
+    odd = object.__new__(ClosedFormResult)
+    odd._s, odd._i = (np.asfortranarray(s._s[0]), *s._s[1:]), s._i
+    for n, ref in REFERENCE_FIELDS.items():
+        _same_value(n, getattr(odd, n), ref.fn(odd)) if n != "q" else \
+            np.testing.assert_array_equal(odd.q, s.q)
+    _same(odd, s)
+    fresh = ClosedFormResult(**_fields(s))  # built by __init__: every field set
+    _same(fresh, s)
+
+
 def test_no_thin_path_where_an_option_is_needed_or_nothing_is_compiled():
     rex = robots.load("rexarm4")  # the tool pitch phi is required
     optik.solve_all(rex, rex.fk(np.zeros(4))[:3, 3], method="analytic", phi=0.0)
@@ -250,7 +318,7 @@ static const int cf_unlimited[6] = {0, 0, 0, 0, 0, 1};
 """
     sig = "PyObject* (*const {})(PyObject*, PyObject* const*, Py_ssize_t) = {};\n"
     tail = (sig.format("lint_all", "optik_cf_all") + sig.format("lint_one", "optik_cf_one")
-            + sig.format("lint_bind", "optik_cf_bind"))
+            + sig.format("lint_bind", "optik_cf_bind") + sig.format("lint_lazy", "optik_cf_lazy"))
     src = tmp_path / "thin_unit.c"
     src.write_text(_codegen.EXT_PRELUDE + stub + text + tail)
     proc = subprocess.run([compiler(), "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror",

@@ -98,9 +98,10 @@ class ClosedForm:
         free_joints: Singular bit -> the 0-based indices of the joints it leaves arbitrary.
         stages: Per branch, its elbow sub-problem (:attr:`._assembly.Branch.stage`: the
             failure messages count one per sub-problem).
-        entries: The thin C entry points ``(all, one, bind)`` of the library (``thin.c``: the
-            checks, the call and the results in one C call), or ``None`` (no CPython
-            extension, or a structure that needs an option: the Python path answers).
+        entries: The thin C entry points ``(all, one, bind, lazy)`` of the library
+            (``thin.c``: the checks, the call and the results in one C call; ``lazy`` makes
+            the results' field descriptors), or ``None`` (no CPython extension, or a
+            structure that needs an option: the Python path answers).
     """
 
     structure: Structure
@@ -398,7 +399,7 @@ def _functions(robot: Any, structure: Structure, table: DHTable
 _FLAGS = ("-O1", "-finline-small-functions", "-fno-semantic-interposition")
 
 #: The entry points of ``thin.c``.
-_THIN = ("optik_cf_all", "optik_cf_one", "optik_cf_bind")
+_THIN = ("optik_cf_all", "optik_cf_one", "optik_cf_bind", "optik_cf_lazy")
 
 
 def _thin_source(robot: Any, structure: Structure, f0: ca.Function, f1: ca.Function) -> str:

@@ -120,7 +120,12 @@ _pars: dict[tuple, np.ndarray] = {}
 
 
 class _Lazy:
-    """A field computed on first access from the result's shared row (then stored)."""
+    """A field computed on first access from the result's shared row (then kept in ``_d``).
+
+    The Python reference of the fields; where the closed form's library has the CPython
+    entry points, the C descriptors of ``thin.c`` (:func:`_fast_fields`) take their place:
+    the same values, read in C, the same ``_d`` for what is set or cached.
+    """
 
     __slots__ = ("fn", "name")
 
@@ -131,7 +136,10 @@ class _Lazy:
     def __get__(self, obj: Any, cls: Any = None) -> Any:
         if obj is None:
             return self
-        d = obj.__dict__
+        try:
+            d = obj._d
+        except AttributeError:
+            d = obj._d = {}
         try:
             return d[self.name]
         except KeyError:
@@ -139,7 +147,10 @@ class _Lazy:
             return v
 
     def __set__(self, obj: Any, value: Any) -> None:
-        obj.__dict__[self.name] = value
+        try:
+            obj._d[self.name] = value
+        except AttributeError:
+            obj._d = {self.name: value}
 
 
 _NI = len(INFO)  # columns of a compiled info row
@@ -155,12 +166,13 @@ class ClosedFormResult(IKResult):
     way); pickles (and copies) as a plain :class:`IKResult`.
     """
 
-    __slots__ = ("_i", "_s")
+    __slots__ = ("_d", "_i", "_s")
     # _s = (A, closed form, elapsed [s], q0, message, message outside the limits), shared by
     # the results of one call: row _i of A is [q (dof), info row (compiled.INFO: valid,
-    # within, pos, ang, label, bits, dist, ...)]
+    # within, pos, ang, label, bits, dist, ...)]; _d: the fields set or cached (made on need)
     _s: tuple[Any, ...]
     _i: int
+    _d: dict[str, Any]
     status = Status.CONVERGED
     iterations = 0
     starts = 1
@@ -176,8 +188,10 @@ class ClosedFormResult(IKResult):
         """``success``, from the compiled outputs (see :class:`IKResult`)."""
         return bool(self._s[0][self._i, 1 - _NI] == 1.0)
 
-    within_limits = _Lazy(lambda self: bool(self._s[0][self._i, 1 - _NI] == 1.0))
-    within_limits.name = "within_limits"
+    @_Lazy
+    def within_limits(self) -> bool:  # type: ignore[override]
+        """``within_limits``, from the compiled outputs (see :class:`IKResult`)."""
+        return bool(self._s[0][self._i, 1 - _NI] == 1.0)
 
     @_Lazy
     def position_error(self) -> float:  # type: ignore[override]
@@ -192,7 +206,8 @@ class ClosedFormResult(IKResult):
     @_Lazy
     def error_norm(self) -> float:  # type: ignore[override]
         """``error_norm``, from the compiled outputs (see :class:`IKResult`)."""
-        p, a = self.position_error, self.orientation_error
+        row = self._s[0][self._i]
+        p, a = float(row[2 - _NI]), float(row[3 - _NI])
         return math.sqrt(p * p + a * a)
 
     @_Lazy
@@ -213,7 +228,8 @@ class ClosedFormResult(IKResult):
     @_Lazy
     def message(self) -> str:  # type: ignore[override]
         """``message``, from the compiled outputs (see :class:`IKResult`)."""
-        return self._s[4] if self.within_limits else self._s[5]  # type: ignore[no-any-return]
+        s = self._s
+        return s[4] if s[0][self._i, 1 - _NI] == 1.0 else s[5]  # type: ignore[no-any-return]
 
     @_Lazy
     def history(self) -> History:  # type: ignore[override]
@@ -231,6 +247,35 @@ class ClosedFormResult(IKResult):
 
 def _plain(cls: type, values: dict[str, Any]) -> IKResult:
     return cls(**values)
+
+
+#: The fields of :class:`ClosedFormResult` read in C where the library has the CPython entry
+#: points: name -> (kind, cached) of ``thin.c``'s ``optik_cf_lazy`` (``CF_K_*``: 0 the row's
+#: q, a view; 1 its "within" flag; 2, 3 its errors; 4 their norm; 5 its label; 6, 7, 8 the
+#: call's time, q0 and message; 9 the field's Python function). Cached: kept in ``_d``.
+_FIELDS = {"q": (0, True), "success": (1, False), "within_limits": (1, False),
+           "position_error": (2, False), "orientation_error": (3, False),
+           "error_norm": (4, False), "label": (5, False), "time": (6, False),
+           "q0": (7, False), "message": (8, False), "history": (9, True), "info": (9, True)}
+#: The Python fields (:class:`_Lazy`), the reference of the C ones.
+REFERENCE_FIELDS: dict[str, _Lazy] = {n: vars(ClosedFormResult)[n] for n in _FIELDS}
+_fast = [False]
+
+
+def _fast_fields(make: Any) -> None:
+    """Put the C field descriptors (``make``: ``thin.c``'s ``optik_cf_lazy``) on the class.
+
+    Once per process (every library's descriptors read any robot's rows: the row's width
+    says its ``dof``); the results made before read the same ``_d``.
+    """
+    if _fast[0]:
+        return
+    slots = (ClosedFormResult._s, ClosedFormResult._i, ClosedFormResult._d)
+    made = {n: make(ClosedFormResult, n, REFERENCE_FIELDS[n].fn, kind, cache, slots)
+            for n, (kind, cache) in _FIELDS.items()}
+    for n, d in made.items():
+        setattr(ClosedFormResult, n, d)
+    _fast[0] = True
 
 
 def _evaluate(robot: Robot, target: ArrayLike, q0: ArrayLike | None, opts: dict[str, Any],
@@ -293,6 +338,7 @@ def _install(robot: Robot, cf: Any) -> None:
     attribute of the robot, so no per-call cache lookup.
     """
     bind = cf.entries[2]
+    _fast_fields(cf.entries[3])
     d = OPTIONS.validate({}, method="analytic")
     tol = float(d["tol"])
     tol_angle = _tol_angle(d)

@@ -10,6 +10,13 @@
  * entry, a target without a verified solution) returns None without a Python error, and the
  * Python path (the reference) answers.
  *
+ * The fields of those results are read through the descriptors of optik_cf_lazy (installed on
+ * ClosedFormResult once per process): a field set or cached on the result lives in its slot _d
+ * (a dict, made on first need); any other field is read from the shared row in C (q: a view
+ * of the row, cached; the scalars: made on each access) -- the Python function of the field
+ * (the same value, the reference) answers for a row this code does not recognise, and gives
+ * info and history (cached).
+ *
  * Compiled into the closed form's library after the generated code, with a generated header
  * that defines:
  *   CF_NB, CF_DOF, CF_NX     branches, joints, target entries (16: a pose, 3: a position)
@@ -96,12 +103,12 @@ static void cf_wrap_unlimited(double* q) {
     if (cf_unlimited[j] && (q[j] <= -M_PI || q[j] > M_PI)) q[j] = cf_wrap(q[j]);
 }
 
-/* the offsets of the two slots (_s, _i) of the result class, from their member descriptors
-   (state[1]); 0 when they are not object slots */
-static int cf_offsets(PyObject* descs, Py_ssize_t* off) {
+/* the offsets of the slots (_s, _i[, _d]) of the result class, from their member
+   descriptors (a tuple of n); 0 when they are not object slots */
+static int cf_offsets_n(PyObject* descs, Py_ssize_t* off, Py_ssize_t n) {
   Py_ssize_t i;
-  if (!PyTuple_CheckExact(descs) || PyTuple_GET_SIZE(descs) != 2) return 0;
-  for (i = 0; i < 2; ++i) {
+  if (!PyTuple_CheckExact(descs) || PyTuple_GET_SIZE(descs) != n) return 0;
+  for (i = 0; i < n; ++i) {
     PyObject* d = PyTuple_GET_ITEM(descs, i);
     PyMemberDef* m;
     if (Py_TYPE(d) != &PyMemberDescr_Type) return 0;
@@ -111,6 +118,9 @@ static int cf_offsets(PyObject* descs, Py_ssize_t* off) {
   }
   return 1;
 }
+
+/* the offsets of _s and _i (state[1]) */
+static int cf_offsets(PyObject* descs, Py_ssize_t* off) { return cf_offsets_n(descs, off, 2); }
 
 /* a new instance of cls with its slots set to s and i (new references, not consumed) */
 static PyObject* cf_result(PyTypeObject* cls, const Py_ssize_t* off, PyObject* s, PyObject* i) {
@@ -245,6 +255,264 @@ done:
   Py_XDECREF(A);
   Py_XDECREF(shared);
   return r;
+}
+
+/* ---- the fields of ClosedFormResult (optik_cf_lazy) ---- */
+
+/* what a field is, read from row i of the results' array A = [q (dof), info (CF_NINFO)] */
+enum {
+  CF_K_Q,        /* q: a view of the row's first dof entries (cached in _d) */
+  CF_K_SUCCESS,  /* success and within_limits: info "within" == 1 */
+  CF_K_POS,      /* position_error: info "position_error" */
+  CF_K_ANG,      /* orientation_error: info "orientation_error" */
+  CF_K_NORM,     /* error_norm: sqrt(pos^2 + ang^2) */
+  CF_K_LABEL,    /* label: closed form.labels[info "label"] */
+  CF_K_TIME,     /* time: shared[2] */
+  CF_K_Q0,       /* q0: shared[3] */
+  CF_K_MESSAGE,  /* message: shared[4], or shared[5] outside the limits */
+  CF_K_PY,       /* the Python function of the field (info, history) */
+  CF_K_N
+};
+
+typedef struct {
+  PyObject_HEAD
+  PyTypeObject* owner; /* the result class */
+  PyObject* name;      /* the field's name: its key in _d */
+  PyObject* fn;        /* fn(result): the field's value, the reference */
+  int kind;            /* CF_K_* */
+  int cache;           /* 1: a computed value is kept in _d */
+  Py_ssize_t off[3];   /* the offsets of the slots _s, _i, _d */
+} cf_lazy;
+
+static PyObject* cf_labels_name = NULL; /* "labels" */
+
+static void cf_lazy_dealloc(PyObject* self) {
+  cf_lazy* L = (cf_lazy*)self;
+  PyTypeObject* tp = Py_TYPE(self);
+  Py_XDECREF(L->owner);
+  Py_XDECREF(L->name);
+  Py_XDECREF(L->fn);
+  tp->tp_free(self);
+  Py_DECREF(tp); /* a heap type */
+}
+
+#define CF_SLOT(obj, k) (*(PyObject**)((char*)(obj) + L->off[k]))
+
+/* the field computed in C from the shared row (a new reference), or the field's Python
+   function's value where the row is not the layout this code knows */
+static PyObject* cf_lazy_compute(cf_lazy* L, PyObject* obj) {
+  PyObject *s = CF_SLOT(obj, 0), *io = CF_SLOT(obj, 1), *A;
+  PyArrayObject* a;
+  const double* row;
+  Py_ssize_t i, w, dof;
+  if (L->kind == CF_K_PY || !s || !io || !PyTuple_CheckExact(s) || PyTuple_GET_SIZE(s) != 6
+      || !PyLong_CheckExact(io))
+    return PyObject_CallOneArg(L->fn, obj);
+  A = PyTuple_GET_ITEM(s, 0);
+  if (!PyArray_CheckExact(A)) return PyObject_CallOneArg(L->fn, obj);
+  a = (PyArrayObject*)A;
+  if (PyArray_NDIM(a) != 2 || PyArray_TYPE(a) != NPY_DOUBLE || !PyArray_ISCARRAY_RO(a)
+      || !PyArray_ISNOTSWAPPED(a) || PyArray_DIM(a, 1) <= CF_NINFO)
+    return PyObject_CallOneArg(L->fn, obj);
+  i = PyLong_AsSsize_t(io);
+  if (i < 0 || i >= PyArray_DIM(a, 0)) {
+    PyErr_Clear();
+    return PyObject_CallOneArg(L->fn, obj);
+  }
+  w = PyArray_DIM(a, 1);
+  dof = w - CF_NINFO;
+  row = (const double*)PyArray_DATA(a) + i * w;
+  switch (L->kind) {
+    case CF_K_Q: {
+      npy_intp dims[1];
+      PyObject* v;
+      PyArray_Descr* descr = PyArray_DESCR(a);
+      dims[0] = dof;
+      Py_INCREF(descr); /* stolen */
+      v = PyArray_NewFromDescr(&PyArray_Type, descr, 1, dims, NULL, (void*)row,
+                               PyArray_FLAGS(a) & (NPY_ARRAY_CARRAY), NULL);
+      if (!v) return NULL;
+      Py_INCREF(A);
+      if (PyArray_SetBaseObject((PyArrayObject*)v, A) < 0) {
+        Py_DECREF(v);
+        return NULL;
+      }
+      return v;
+    }
+    case CF_K_SUCCESS:
+      return PyBool_FromLong(row[dof + 1] == 1.0);
+    case CF_K_POS:
+      return PyFloat_FromDouble(row[dof + 2]);
+    case CF_K_ANG:
+      return PyFloat_FromDouble(row[dof + 3]);
+    case CF_K_NORM: {
+      double p = row[dof + 2], g = row[dof + 3];
+      return PyFloat_FromDouble(sqrt(p * p + g * g));
+    }
+    case CF_K_LABEL: {
+      PyObject *labels, *v;
+      double x = row[dof + 4];
+      if (!cf_labels_name) {
+        cf_labels_name = PyUnicode_InternFromString("labels");
+        if (!cf_labels_name) return NULL;
+      }
+      labels = PyObject_GetAttr(PyTuple_GET_ITEM(s, 1), cf_labels_name);
+      if (!labels) return NULL;
+      if (!PyTuple_CheckExact(labels) || !(x >= 0.0 && x < (double)PyTuple_GET_SIZE(labels))) {
+        Py_DECREF(labels);
+        return PyObject_CallOneArg(L->fn, obj);
+      }
+      v = PyTuple_GET_ITEM(labels, (Py_ssize_t)x);
+      Py_INCREF(v);
+      Py_DECREF(labels);
+      return v;
+    }
+    case CF_K_TIME:
+    case CF_K_Q0:
+    case CF_K_MESSAGE: {
+      PyObject* v = PyTuple_GET_ITEM(
+          s, L->kind == CF_K_TIME ? 2 : L->kind == CF_K_Q0 ? 3 : row[dof + 1] == 1.0 ? 4 : 5);
+      Py_INCREF(v);
+      return v;
+    }
+    default:
+      return PyObject_CallOneArg(L->fn, obj);
+  }
+}
+
+static PyObject* cf_lazy_get(PyObject* self, PyObject* obj, PyObject* type) {
+  cf_lazy* L = (cf_lazy*)self;
+  PyObject *d, *v;
+  (void)type;
+  if (obj == NULL) {
+    Py_INCREF(self);
+    return self;
+  }
+  if (!PyObject_TypeCheck(obj, L->owner)) {
+    PyErr_Format(PyExc_TypeError, "descriptor %R of %s does not apply to a %s", L->name,
+                 L->owner->tp_name, Py_TYPE(obj)->tp_name);
+    return NULL;
+  }
+  d = CF_SLOT(obj, 2);
+  if (d) {
+    if (!PyDict_Check(d)) return PyObject_CallOneArg(L->fn, obj);
+    v = PyDict_GetItemWithError(d, L->name);
+    if (v) {
+      Py_INCREF(v);
+      return v;
+    }
+    if (PyErr_Occurred()) return NULL;
+  }
+  v = cf_lazy_compute(L, obj);
+  if (v && L->cache) {
+    d = CF_SLOT(obj, 2);
+    if (!d) {
+      d = CF_SLOT(obj, 2) = PyDict_New();
+      if (!d) {
+        Py_DECREF(v);
+        return NULL;
+      }
+    }
+    if (PyDict_Check(d) && PyDict_SetItem(d, L->name, v) < 0) {
+      Py_DECREF(v);
+      return NULL;
+    }
+  }
+  return v;
+}
+
+/* r.field = value keeps value in _d; del r.field is refused (as the Python path does) */
+static int cf_lazy_set(PyObject* self, PyObject* obj, PyObject* value) {
+  cf_lazy* L = (cf_lazy*)self;
+  PyObject* d;
+  if (!PyObject_TypeCheck(obj, L->owner)) {
+    PyErr_Format(PyExc_TypeError, "descriptor %R of %s does not apply to a %s", L->name,
+                 L->owner->tp_name, Py_TYPE(obj)->tp_name);
+    return -1;
+  }
+  if (value == NULL) {
+    PyErr_Format(PyExc_AttributeError, "cannot delete the field %R of a result", L->name);
+    return -1;
+  }
+  d = CF_SLOT(obj, 2);
+  if (!d) {
+    d = CF_SLOT(obj, 2) = PyDict_New();
+    if (!d) return -1;
+  }
+  if (!PyDict_Check(d)) {
+    PyErr_SetString(PyExc_TypeError, "the slot _d of a result holds a dict");
+    return -1;
+  }
+  return PyDict_SetItem(d, L->name, value);
+}
+
+static PyObject* cf_lazy_doc(PyObject* self, void* closure) {
+  (void)closure;
+  return PyObject_GetAttrString(((cf_lazy*)self)->fn, "__doc__");
+}
+
+static PyObject* cf_lazy_fn(PyObject* self, void* closure) {
+  (void)closure;
+  Py_INCREF(((cf_lazy*)self)->fn);
+  return ((cf_lazy*)self)->fn;
+}
+
+static PyGetSetDef cf_lazy_getset[] = {
+    {"__doc__", cf_lazy_doc, NULL, NULL, NULL},
+    {"fn", cf_lazy_fn, NULL, "the field's Python function (the reference)", NULL},
+    {NULL, NULL, NULL, NULL, NULL},
+};
+
+static PyType_Slot cf_lazy_slots[] = {
+    {Py_tp_dealloc, (void*)cf_lazy_dealloc},
+    {Py_tp_descr_get, (void*)cf_lazy_get},
+    {Py_tp_descr_set, (void*)cf_lazy_set},
+    {Py_tp_getset, (void*)cf_lazy_getset},
+    {0, NULL},
+};
+
+static PyType_Spec cf_lazy_spec = {"optik.solvers.analytic.method._Field", sizeof(cf_lazy), 0,
+                                   Py_TPFLAGS_DEFAULT, cf_lazy_slots};
+
+static PyObject* cf_lazy_type = NULL; /* made on first use */
+
+/* optik_cf_lazy(owner, name, fn, kind, cache, (_s, _i, _d member descriptors)): the field
+   descriptor */
+static PyObject* optik_cf_lazy(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
+  cf_lazy* L;
+  long kind;
+  Py_ssize_t off[3];
+  (void)self;
+  if (nargs != 6 || !PyType_Check(args[0]) || !PyUnicode_Check(args[1])
+      || !PyCallable_Check(args[2]) || !PyLong_CheckExact(args[3])
+      || !cf_offsets_n(args[5], off, 3)) {
+    PyErr_SetString(PyExc_TypeError,
+                    "optik_cf_lazy(owner, name, fn, kind, cache, (_s, _i, _d slots))");
+    return NULL;
+  }
+  kind = PyLong_AsLong(args[3]);
+  if (kind < 0 || kind >= CF_K_N) {
+    PyErr_SetString(PyExc_ValueError, "optik_cf_lazy: unknown kind");
+    return NULL;
+  }
+  if (!cf_lazy_type) {
+    cf_lazy_type = PyType_FromSpec(&cf_lazy_spec);
+    if (!cf_lazy_type) return NULL;
+  }
+  L = PyObject_New(cf_lazy, (PyTypeObject*)cf_lazy_type);
+  if (!L) return NULL;
+  Py_INCREF(args[0]);
+  L->owner = (PyTypeObject*)args[0];
+  Py_INCREF(args[1]);
+  L->name = args[1];
+  Py_INCREF(args[2]);
+  L->fn = args[2];
+  L->kind = (int)kind;
+  L->cache = PyObject_IsTrue(args[4]) == 1;
+  L->off[0] = off[0];
+  L->off[1] = off[1];
+  L->off[2] = off[2];
+  return (PyObject*)L;
 }
 
 /* optik_cf_all(state, target, q0) and optik_cf_one(state, target, q0) */

@@ -18,12 +18,14 @@ table. ``solve_batch_analytic`` (the loop over poses in C; the closest solution 
 call for the whole set) is timed too.
 
 Part 1b (UR5; ``--eaik-python`` or ``OPTIK_EAIK_PYTHON`` names a Python with ``EAIK``, in its
-own venv): all solutions of the same poses by optik and by EAIK (subproblem decomposition,
-C++) given optik's own DH table; solutions per pose, poses without one (EAIK's least-squares
-answers not counted), the worst FK error, the time per pose and optik / EAIK; and optik's
-compiled kernel alone (its C loop over the poses) and the glue (the optik column minus the
-kernel): the call and the kernel are timed the same way, chunk by chunk of 10 poses in the
-same rounds (which alternate with EAIK's), the best round per chunk kept for each.
+own venv): all solutions of the same poses by optik, by EAIK (subproblem decomposition,
+C++) given optik's own DH table, and by ``ur-analytic-ik`` when installed; solutions per pose,
+poses without one (EAIK's least-squares answers not counted), the worst FK error, the time
+per call and optik / peer; optik's compiled kernel alone (its C loop over the poses) and the
+glue (the call minus the kernel; the peers have no call that times their kernel alone); and
+the call plus reading every solution's ``q`` (EAIK: its ``Q``; ur-analytic-ik returns the
+arrays), what a user pays. Every figure is timed chunk by chunk of 10 poses in the same
+rounds (optik's alternate with the peers'), the best round per chunk kept for each.
 
 Part 2 (PUMA 560, planar 2R, RRP polar, elbow arm, rexarm4): optik's closed form vs optik's
 own numerical ``solve_all`` (Newton from seeded restarts) on a few poses: whether both find
@@ -305,6 +307,10 @@ def part_eaik(python: str | None, n: int, rounds: int, seed: int) -> dict:
         print("\nEAIK: pass --eaik-python (a Python with EAIK installed, own venv) or set "
               "OPTIK_EAIK_PYTHON: skipped")
         return {}
+    try:
+        from ur_analytic_ik import ur5 as uaik
+    except ImportError:
+        uaik = None
     ur5 = optik.robots.load("ur5")
     a, d = ur5.params["a"], ur5.params["d"]
     rng = np.random.default_rng(seed + 23)
@@ -316,10 +322,15 @@ def part_eaik(python: str | None, n: int, rounds: int, seed: int) -> dict:
     with Peer(python, Path(__file__).with_name("_analytic_eaik.py")) as peer:
         ask = peer.ask
         info = ask(setup={"alpha": UR_ALPHA, "a": a, "d": d})
-        print(f"\nUR5, all solutions, optik vs EAIK {info['eaik']} (optik's DH table), "
-              "per pose from Python")
+        print(f"\nUR5, all solutions, optik vs EAIK {info['eaik']} (optik's DH table) and "
+              f"ur-analytic-ik{'' if uaik else ' (not installed)'}, per pose from Python [us]")
         print(f"{'':12s} {'poses':>5s} {'sol/pose':>11s} {'no sol':>9s} {'worst FK err':>19s} "
-              f"{'all solutions [us]':>24s}   {'kernel':>6s} {'glue':>5s}")
+              f"{'call':>20s} {'ratio':>5s} {'u-a-ik':>6s} {'ratio':>5s}   "
+              f"{'kernel':>6s} {'glue':>5s} {'EAIK batch':>10s}   {'call + every q':>20s}")
+        print(f"{'':12s} {'':5s} {'optik':>5s} {'EAIK':>5s} {'optik':>4s} {'EAIK':>4s} "
+              f"{'optik':>9s} {'EAIK':>9s} {'optik':>6s} {'EAIK':>6s} {'':6s} {'':5s} {'':6s} "
+              f"{'':5s}   {'optik':>6s} {'optik':>5s} {'1 thread':>10s}   "
+              f"{'optik':>6s} {'EAIK':>6s} {'u-a-ik':>6s}")
         for name, Q in sets.items():
             Ts = [ur5.fk(q) for q in Q]
             mine = [optik.solve_all(ur5, T, method="analytic") for T in Ts]
@@ -335,39 +346,66 @@ def part_eaik(python: str | None, n: int, rounds: int, seed: int) -> dict:
                                           strict=True) for r in s if r.success), default=0.0),
                    "eaik_worst_fk": max((fk_error(ur5, np.array(q), T) for s, T in
                                          zip(exact, Ts, strict=True) for q in s), default=0.0)}
+            if uaik is not None:
+                row["uaik_none"] = sum(not uaik.inverse_kinematics(T) for T in Ts)
             chunks = range(0, len(Ts), 10)
             kernels = [kernel_loop(ur5, Ts[i0:i0 + 10]) for i0 in chunks]
-            best_o = [math.inf] * len(chunks)
-            best_k = [math.inf] * len(chunks)
-            best_e = [math.inf] * len(chunks)
+            inf = [math.inf] * len(chunks)
+            best = {k: list(inf) for k in ("o", "k", "r", "u", "e", "er")}
+            best_eb = math.inf
             solve_all = optik.solve_all
             for _ in range(rounds):
-                for c, i0 in enumerate(chunks):  # the call and its kernel, chunk by chunk
+                for c, i0 in enumerate(chunks):  # the calls and the kernel, chunk by chunk
                     t0 = time.perf_counter()
                     for T in Ts[i0:i0 + 10]:
                         solve_all(ur5, T, method="analytic")
                     t1 = time.perf_counter()
                     kernels[c]()
                     t2 = time.perf_counter()
-                    best_o[c] = min(best_o[c], t1 - t0)
-                    best_k[c] = min(best_k[c], (t2 - t1) / 20)
-                te = ask(time={"poses": [T.tolist() for T in Ts], "chunk": 10})["times"]
-                best_e = [min(x, y) for x, y in zip(best_e, te, strict=True)]
-            row["optik_us"] = 1e6 * sum(best_o) / len(Ts)
-            row["eaik_us"] = 1e6 * sum(best_e) / len(Ts)
+                    for T in Ts[i0:i0 + 10]:  # as a user reads them: every solution's q
+                        [r.q for r in solve_all(ur5, T, method="analytic")]
+                    t3 = time.perf_counter()
+                    if uaik is not None:  # returns the solutions' arrays: call = read
+                        for T in Ts[i0:i0 + 10]:
+                            uaik.inverse_kinematics(T)
+                    t4 = time.perf_counter()
+                    for k, v in (("o", t1 - t0), ("k", (t2 - t1) / 20), ("r", t3 - t2),
+                                 ("u", t4 - t3)):
+                        best[k][c] = min(best[k][c], v)
+                te = ask(time={"poses": [T.tolist() for T in Ts], "chunk": 10})
+                best["e"] = [min(x, y) for x, y in zip(best["e"], te["times"], strict=True)]
+                best["er"] = [min(x, y) for x, y in zip(best["er"], te["read"], strict=True)]
+                best_eb = min(best_eb, te["batch"])
+            us = {k: 1e6 * sum(v) / len(Ts) for k, v in best.items()}
+            row.update(optik_us=us["o"], eaik_us=us["e"], kernel_us=us["k"],
+                       optik_read_us=us["r"], eaik_read_us=us["er"],
+                       eaik_batch_us=1e6 * best_eb / len(Ts))
             row["ratio"] = row["optik_us"] / row["eaik_us"]
-            row["kernel_us"] = 1e6 * sum(best_k) / len(Ts)
             row["glue_us"] = row["optik_us"] - row["kernel_us"]
+            row["read_ratio"] = row["optik_read_us"] / row["eaik_read_us"]
+            if uaik is not None:
+                row["uaik_us"] = us["u"]
+                row["uaik_ratio"] = row["optik_us"] / us["u"]
             out[name] = row
+            u = (f"{row['uaik_us']:6.2f} {row['uaik_ratio']:5.2f}" if uaik is not None
+                 else f"{'--':>6s} {'--':>5s}")
             print(f"{name:12s} {len(Ts):5d} {row['optik_solutions']:5.2f} "
                   f"{row['eaik_solutions']:5.2f} {row['optik_none']:4d} {row['eaik_none']:4d} "
                   f"{row['optik_worst_fk']:9.1e} {row['eaik_worst_fk']:9.1e}   "
-                  f"{row['optik_us']:6.2f} {row['eaik_us']:6.2f} {row['ratio']:5.2f}x   "
-                  f"{row['kernel_us']:6.2f} {row['glue_us']:5.2f}")
-        print("(EAIK's answers flagged least-squares are not counted as solutions; kernel: "
-              "optik's compiled closed form alone, its C loop over each chunk of 10 poses "
-              "(20 times, one ctypes call); glue: the optik column minus the kernel -- both "
-              "timed chunk by chunk in the same rounds, the best of the rounds per chunk)")
+                  f"{row['optik_us']:6.2f} {row['eaik_us']:6.2f} {row['ratio']:5.2f} {u}   "
+                  f"{row['kernel_us']:6.2f} {row['glue_us']:5.2f} {row['eaik_batch_us']:10.2f}   "
+                  f"{row['optik_read_us']:6.2f} {row['eaik_read_us']:6.2f} "
+                  f"{row.get('uaik_us', math.nan):6.2f}")
+        print("(EAIK's answers flagged least-squares are not counted as solutions; ratio: "
+              "optik / the peer, the same rounds; kernel: optik's compiled closed form alone, "
+              "its C loop over each chunk of 10 poses (20 times, one ctypes call); glue: the "
+              "call minus the kernel. The peers have no call that runs their kernel alone "
+              "(EAIK's IK_batched of the whole set on one thread, its C++ loop with its "
+              "result objects and a worker pool, is no faster than its single calls; "
+              "ur-analytic-ik has no batch): their glue is not separable. "
+              "Every figure: chunk by chunk of 10 poses in the same rounds, the best round "
+              "per chunk; call + every q: the call and reading each solution's q (EAIK: its "
+              "Q; ur-analytic-ik returns the arrays))")
         print(f"load average {os.getloadavg()[0]:.1f} (1 min) on {os.cpu_count()} cores")
     return out
 

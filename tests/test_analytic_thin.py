@@ -257,8 +257,8 @@ def test_the_fields_read_in_c_equal_their_python_functions(bots, name):
                     d = getattr(r, "_d", {})
                     if n in d and n not in ("q", "info", "history"):
                         continue  # set (finish wraps unlimited angles): not computed
-                    if n == "q" and n in d and d[n].base is not r._s[0]:
-                        continue
+                    if n == "q" and getattr(r, "_q", r.q).base is not r._s[0]:
+                        continue  # set by finish (unlimited angles wrapped)
                     _same_value(n, getattr(r, n), ref.fn(r))
     assert seen > 3 * len(targets)
 

@@ -153,6 +153,24 @@ class _Lazy:
             obj._d = {self.name: value}
 
 
+class _LazyQ(_Lazy):
+    """:class:`_Lazy` for ``q``, kept in its own slot ``_q`` (the field every user reads)."""
+
+    __slots__ = ()
+
+    def __get__(self, obj: Any, cls: Any = None) -> Any:
+        if obj is None:
+            return self
+        try:
+            return obj._q
+        except AttributeError:
+            v = obj._q = self.fn(obj)
+            return v
+
+    def __set__(self, obj: Any, value: Any) -> None:
+        obj._q = value
+
+
 _NI = len(INFO)  # columns of a compiled info row
 
 
@@ -166,19 +184,21 @@ class ClosedFormResult(IKResult):
     way); pickles (and copies) as a plain :class:`IKResult`.
     """
 
-    __slots__ = ("_d", "_i", "_s")
+    __slots__ = ("_d", "_i", "_q", "_s")
     # _s = (A, closed form, elapsed [s], q0, message, message outside the limits), shared by
     # the results of one call: row _i of A is [q (dof), info row (compiled.INFO: valid,
-    # within, pos, ang, label, bits, dist, ...)]; _d: the fields set or cached (made on need)
+    # within, pos, ang, label, bits, dist, ...)]; _d: the fields set or cached (made on need),
+    # _q: q (cached or set)
     _s: tuple[Any, ...]
     _i: int
     _d: dict[str, Any]
+    _q: np.ndarray
     status = Status.CONVERGED
     iterations = 0
     starts = 1
     method = "analytic"
 
-    @_Lazy
+    @_LazyQ
     def q(self) -> np.ndarray:  # type: ignore[override]
         """``q``, from the compiled outputs (see :class:`IKResult`)."""
         return self._s[0][self._i, :-_NI]
@@ -252,7 +272,8 @@ def _plain(cls: type, values: dict[str, Any]) -> IKResult:
 #: The fields of :class:`ClosedFormResult` read in C where the library has the CPython entry
 #: points: name -> (kind, cached) of ``thin.c``'s ``optik_cf_lazy`` (``CF_K_*``: 0 the row's
 #: q, a view; 1 its "within" flag; 2, 3 its errors; 4 their norm; 5 its label; 6, 7, 8 the
-#: call's time, q0 and message; 9 the field's Python function). Cached: kept in ``_d``.
+#: call's time, q0 and message; 9 the field's Python function). Cached: kept in ``_d``
+#: (``q`` in its slot ``_q``).
 _FIELDS = {"q": (0, True), "success": (1, False), "within_limits": (1, False),
            "position_error": (2, False), "orientation_error": (3, False),
            "error_norm": (4, False), "label": (5, False), "time": (6, False),
@@ -270,7 +291,7 @@ def _fast_fields(make: Any) -> None:
     """
     if _fast[0]:
         return
-    slots = (ClosedFormResult._s, ClosedFormResult._i, ClosedFormResult._d)
+    slots = (ClosedFormResult._s, ClosedFormResult._i, ClosedFormResult._d, ClosedFormResult._q)
     made = {n: make(ClosedFormResult, n, REFERENCE_FIELDS[n].fn, kind, cache, slots)
             for n, (kind, cache) in _FIELDS.items()}
     for n, d in made.items():

@@ -12,8 +12,9 @@
  *
  * The fields of those results are read through the descriptors of optik_cf_lazy (installed on
  * ClosedFormResult once per process): a field set or cached on the result lives in its slot _d
- * (a dict, made on first need); any other field is read from the shared row in C (q: a view
- * of the row, cached; the scalars: made on each access) -- the Python function of the field
+ * (a dict, made on first need; q in its own slot _q); any other field is read from the shared
+ * row in C (q: a view of the row, cached; the scalars: made on each access) -- the Python
+ * function of the field
  * (the same value, the reference) answers for a row this code does not recognise, and gives
  * info and history (cached).
  *
@@ -261,7 +262,7 @@ done:
 
 /* what a field is, read from row i of the results' array A = [q (dof), info (CF_NINFO)] */
 enum {
-  CF_K_Q,        /* q: a view of the row's first dof entries (cached in _d) */
+  CF_K_Q,        /* q: a view of the row's first dof entries (cached, or set, in _q) */
   CF_K_SUCCESS,  /* success and within_limits: info "within" == 1 */
   CF_K_POS,      /* position_error: info "position_error" */
   CF_K_ANG,      /* orientation_error: info "orientation_error" */
@@ -281,7 +282,7 @@ typedef struct {
   PyObject* fn;        /* fn(result): the field's value, the reference */
   int kind;            /* CF_K_* */
   int cache;           /* 1: a computed value is kept in _d */
-  Py_ssize_t off[3];   /* the offsets of the slots _s, _i, _d */
+  Py_ssize_t off[4];   /* the offsets of the slots _s, _i, _d, _q */
 } cf_lazy;
 
 static PyObject* cf_labels_name = NULL; /* "labels" */
@@ -393,6 +394,20 @@ static PyObject* cf_lazy_get(PyObject* self, PyObject* obj, PyObject* type) {
                  L->owner->tp_name, Py_TYPE(obj)->tp_name);
     return NULL;
   }
+  if (L->kind == CF_K_Q) { /* its own slot: no dict for the field every user reads */
+    v = CF_SLOT(obj, 3);
+    if (!v) {
+      v = cf_lazy_compute(L, obj);
+      if (!v) return NULL;
+      if (!CF_SLOT(obj, 3)) { /* (the Python fallback may have set it) */
+        Py_INCREF(v);
+        CF_SLOT(obj, 3) = v;
+      }
+      return v;
+    }
+    Py_INCREF(v);
+    return v;
+  }
   d = CF_SLOT(obj, 2);
   if (d) {
     if (!PyDict_Check(d)) return PyObject_CallOneArg(L->fn, obj);
@@ -433,6 +448,13 @@ static int cf_lazy_set(PyObject* self, PyObject* obj, PyObject* value) {
   if (value == NULL) {
     PyErr_Format(PyExc_AttributeError, "cannot delete the field %R of a result", L->name);
     return -1;
+  }
+  if (L->kind == CF_K_Q) {
+    PyObject* old = CF_SLOT(obj, 3);
+    Py_INCREF(value);
+    CF_SLOT(obj, 3) = value;
+    Py_XDECREF(old);
+    return 0;
   }
   d = CF_SLOT(obj, 2);
   if (!d) {
@@ -476,18 +498,18 @@ static PyType_Spec cf_lazy_spec = {"optik.solvers.analytic.method._Field", sizeo
 
 static PyObject* cf_lazy_type = NULL; /* made on first use */
 
-/* optik_cf_lazy(owner, name, fn, kind, cache, (_s, _i, _d member descriptors)): the field
-   descriptor */
+/* optik_cf_lazy(owner, name, fn, kind, cache, (_s, _i, _d, _q member descriptors)): the
+   field descriptor */
 static PyObject* optik_cf_lazy(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
   cf_lazy* L;
   long kind;
-  Py_ssize_t off[3];
+  Py_ssize_t off[4];
   (void)self;
   if (nargs != 6 || !PyType_Check(args[0]) || !PyUnicode_Check(args[1])
       || !PyCallable_Check(args[2]) || !PyLong_CheckExact(args[3])
-      || !cf_offsets_n(args[5], off, 3)) {
+      || !cf_offsets_n(args[5], off, 4)) {
     PyErr_SetString(PyExc_TypeError,
-                    "optik_cf_lazy(owner, name, fn, kind, cache, (_s, _i, _d slots))");
+                    "optik_cf_lazy(owner, name, fn, kind, cache, (_s, _i, _d, _q slots))");
     return NULL;
   }
   kind = PyLong_AsLong(args[3]);
@@ -512,6 +534,7 @@ static PyObject* optik_cf_lazy(PyObject* self, PyObject* const* args, Py_ssize_t
   L->off[0] = off[0];
   L->off[1] = off[1];
   L->off[2] = off[2];
+  L->off[3] = off[3];
   return (PyObject*)L;
 }
 

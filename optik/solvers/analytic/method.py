@@ -181,7 +181,11 @@ class ClosedFormResult(IKResult):
     closed form it came from (a closed-form solve is so short that building 16 fields for
     each of 8 solutions would cost more than the solve itself). Made by the ``analytic``
     method (by the thin C entry points of ``thin.c``, or by the Python path here, the same
-    way); pickles (and copies) as a plain :class:`IKResult`.
+    way); pickles (and copies) as a plain :class:`IKResult`. Where a closed form's library has
+    the CPython entry points, the fields are read in C (``thin.c``'s descriptors: ``q`` a
+    view of the row, made once; a read costs about what a plain attribute's does); the
+    Python functions here are their reference (:data:`REFERENCE_FIELDS`). A field set on a
+    result is kept (``_d``, ``q`` in ``_q``) and read back as set.
     """
 
     __slots__ = ("_d", "_i", "_q", "_s")

@@ -257,12 +257,13 @@ def part2(n: int, restarts: int, seed: int) -> dict:
     return out
 
 
-def kernel_loop(robot: optik.Robot, Ts: list[np.ndarray], repeat: int = 20
-                ) -> Callable[[], object]:
+def kernel_loop(robot: optik.Robot, Ts: list[np.ndarray], repeat: int = 20, *,
+                empty: bool = False) -> Callable[[], object]:
     """A call that runs optik's compiled closed form alone on the poses ``Ts``: all branches,
     the FK checks, the selection, with the defaults of ``solve_all`` -- its C loop over the
     poses (repeated ``repeat`` times, so that the one ctypes call is amortized), no Python
-    per pose. Per pose it takes ``t / (repeat * len(Ts))``."""
+    per pose. Per pose it takes ``t / (repeat * len(Ts))``. ``empty``: the same call over no
+    pose (the ctypes call's own time)."""
     import ctypes
 
     from optik.solvers.analytic import closed_form
@@ -280,10 +281,10 @@ def kernel_loop(robot: optik.Robot, Ts: list[np.ndarray], repeat: int = 20
     in_s = (ll * 3)(16, 0, 0)
     out_s = (ll * len(outs))(*[int(np.prod(o.shape[1:])) for o in outs])
     iw, w = np.zeros_like(fn._iw), np.zeros_like(fn._w)
-    args = (in_p, out_p, in_s, out_s, len(X), iw.ctypes.data, w.ctypes.data)
+    args = (in_p, out_p, in_s, out_s, 0 if empty else len(X), iw.ctypes.data, w.ctypes.data)
     run = fn._batch
     run(*args)
-    assert all(np.array_equal(o, r) for o, r in zip(outs, ref, strict=True))
+    assert empty or all(np.array_equal(o, r) for o, r in zip(outs, ref, strict=True))
     keep = (ins, outs, iw, w, in_p, out_p, in_s, out_s)  # args holds their addresses only
 
     def kernel(keep: tuple = keep) -> None:
@@ -350,8 +351,10 @@ def part_eaik(python: str | None, n: int, rounds: int, seed: int) -> dict:
                 row["uaik_none"] = sum(not uaik.inverse_kinematics(T) for T in Ts)
             chunks = range(0, len(Ts), 10)
             kernels = [kernel_loop(ur5, Ts[i0:i0 + 10]) for i0 in chunks]
+            once = [kernel_loop(ur5, Ts[i0:i0 + 10], 1) for i0 in chunks]
+            empty = kernel_loop(ur5, Ts[:1], 1, empty=True)
             inf = [math.inf] * len(chunks)
-            best = {k: list(inf) for k in ("o", "k", "r", "u", "e", "er")}
+            best = {k: list(inf) for k in ("o", "k", "k1", "z", "r", "u", "e", "er")}
             best_eb = math.inf
             solve_all = optik.solve_all
             for _ in range(rounds):
@@ -369,14 +372,20 @@ def part_eaik(python: str | None, n: int, rounds: int, seed: int) -> dict:
                         for T in Ts[i0:i0 + 10]:
                             uaik.inverse_kinematics(T)
                     t4 = time.perf_counter()
+                    once[c]()  # each pose once (the branch predictor has not seen it replayed)
+                    t5 = time.perf_counter()
+                    empty()
+                    t6 = time.perf_counter()
                     for k, v in (("o", t1 - t0), ("k", (t2 - t1) / 20), ("r", t3 - t2),
-                                 ("u", t4 - t3)):
+                                 ("u", t4 - t3), ("k1", t5 - t4), ("z", t6 - t5)):
                         best[k][c] = min(best[k][c], v)
                 te = ask(time={"poses": [T.tolist() for T in Ts], "chunk": 10})
                 best["e"] = [min(x, y) for x, y in zip(best["e"], te["times"], strict=True)]
                 best["er"] = [min(x, y) for x, y in zip(best["er"], te["read"], strict=True)]
                 best_eb = min(best_eb, te["batch"])
             us = {k: 1e6 * sum(v) / len(Ts) for k, v in best.items()}
+            row["kernel_once_us"] = us["k1"] - us["z"]  # without the ctypes call's own time
+            row["glue_once_us"] = us["o"] - row["kernel_once_us"]
             row.update(optik_us=us["o"], eaik_us=us["e"], kernel_us=us["k"],
                        optik_read_us=us["r"], eaik_read_us=us["er"],
                        eaik_batch_us=1e6 * best_eb / len(Ts))
@@ -396,10 +405,14 @@ def part_eaik(python: str | None, n: int, rounds: int, seed: int) -> dict:
                   f"{row['kernel_us']:6.2f} {row['glue_us']:5.2f} {row['eaik_batch_us']:10.2f}   "
                   f"{row['optik_read_us']:6.2f} {row['eaik_read_us']:6.2f} "
                   f"{row.get('uaik_us', math.nan):6.2f}")
+            print(f"{'':12s} kernel over each pose once (not replayed; minus the ctypes call's "
+                  f"own time) {row['kernel_once_us']:.2f} us, glue {row['glue_once_us']:.2f} us")
         print("(EAIK's answers flagged least-squares are not counted as solutions; ratio: "
               "optik / the peer, the same rounds; kernel: optik's compiled closed form alone, "
-              "its C loop over each chunk of 10 poses (20 times, one ctypes call); glue: the "
-              "call minus the kernel. The peers have no call that runs their kernel alone "
+              "its C loop over each chunk of 10 poses (20 times, one ctypes call: the branch "
+              "predictor sees the poses replayed), and over each pose once (one ctypes call a "
+              "chunk, its own time subtracted); glue: the call minus the kernel. The peers "
+              "have no call that runs their kernel alone "
               "(EAIK's IK_batched of the whole set on one thread, its C++ loop with its "
               "result objects and a worker pool, is no faster than its single calls; "
               "ur-analytic-ik has no batch): their glue is not separable. "

@@ -19,8 +19,10 @@ adjacency's allowed pairs skipped, the same geometry pairs for everyone) with ma
 influence 5 cm and the per-step barrier gain 0.5:
 
 - optik: ``optik.CollisionLimit(scene, margin=0.01, influence=0.05, gain=0.5)``
-  (``d_dot dt >= -0.5 (d - margin)`` from coal's exact distances and the witness points'
-  Jacobians; a compiled capsule screen decides which pairs coal looks at);
+  (``d_dot dt >= -0.5 (d - margin)`` from the exact distances and their gradients: the
+  Panda's links are their capsules, so every pair here -- the board's too, by the exact
+  capsule-box distance -- takes the compiled capsule rows, and every step is solved in C;
+  a compiled capsule screen decides which pairs are near);
 - mink 1.3: ``CollisionAvoidanceLimit(model, pairs, gain=0.5,
   minimum_distance_from_collisions=0.01, collision_detection_distance=0.05)`` on the same
   URDF loaded by MuJoCo (the same rows: ``d_dot dt >= -gain (d - d_min)``);
@@ -32,14 +34,16 @@ Each runs its own closed loop from the same start through the same targets; a st
 the peer's whole step (``configuration.update`` + ``solve_ik`` for the peers, ``ik.step``
 for optik). Every trajectory is then checked here with coal (``robot.distances``: every
 checked pair, the geometry as given): its minimum distance along the run (the goal: never
-below ``margin - 1 mm``). Reported: the median step time over the steps where some pair is
-within the influence distance ("active", by the exact distance at that step's
-configuration) and over the others ("free"); the tracking error (tool position against the
+below ``margin - 1 mm``). Reported: the median and the mean step time over the steps where
+some pair is within the influence distance ("active", by the exact distance at that step's
+configuration; both also for the active steps with the board within it and for the other
+active steps, against the peer's steps of the same class) and the median over the others
+("free"); the tracking error (tool position against the
 target) over the free steps; and, for optik, the free steps replayed through a DiffIK
 without the collision limit (today's step) and with it, interleaved, ``--repeat`` times
 (the cost of a limit that has no active pair: the compiled step screens every pair in C
-and, none being near, runs the step without the limit; ``geometry="capsules"`` also solves
-the active steps in C, their rows in the QP).
+and, none being near, runs the step without the limit; the active steps are solved in C
+too, their rows in the QP).
 
 The peers run in their own Python (``pip install pin-pink mink`` in a venv; they pin their
 own Pinocchio and MuJoCo) as a subprocess (``benchmarks/_diffik_peers.py``): give it with
@@ -191,9 +195,13 @@ def replay_free(robot: optik.Robot, scene: optik.Scene, Ts: np.ndarray, qs: np.n
 def check_run(robot: optik.Robot, scene: optik.Scene, Ts: np.ndarray, qs: np.ndarray,
               times: np.ndarray) -> dict:
     """Exact minimum distances along a run, active/free step times, tracking error."""
-    d_before = np.array([robot.distances(q, scene).min_distance for q in qs[:-1]])
+    before = [robot.distances(q, scene) for q in qs[:-1]]
+    d_before = np.array([r.min_distance for r in before])
     d_after = np.array([robot.distances(q, scene).min_distance for q in qs])
     active = d_before < INFLUENCE
+    # the active steps with the board (a box) within the influence, and the others
+    board = np.array([any(p[1] == "board" and d < INFLUENCE for p, d in
+                          zip(r.pairs, r.distance, strict=True)) for r in before])
     err = np.array([np.linalg.norm(robot.fk(q)[:3, 3] - T[:3, 3])
                     for q, T in zip(qs[1:], Ts, strict=True)])
     free = ~active
@@ -204,6 +212,11 @@ def check_run(robot: optik.Robot, scene: optik.Scene, Ts: np.ndarray, qs: np.nda
             "active_steps": int(active.sum()),
             "steps": len(Ts),
             "active_us": float(np.median(times[active]) * 1e6) if active.any() else None,
+            "active_mean_us": float(np.mean(times[active]) * 1e6) if active.any() else None,
+            "classes": {c: {"steps": int(m.sum()), "median_us": float(np.median(times[m]) * 1e6),
+                            "mean_us": float(np.mean(times[m]) * 1e6)}
+                        for c, m in (("board near", active & board),
+                                     ("others near", active & ~board)) if m.any()},
             "free_us": float(np.median(times[free]) * 1e6) if free.any() else None,
             "free_error_median_mm": float(np.median(err[free]) * 1e3) if free.any() else None,
             "free_error_max_mm": float(err[free].max() * 1e3) if free.any() else None,
@@ -288,16 +301,17 @@ def main() -> None:
             rows[name]["replay_free_plain_us"] = plain * 1e6
             rows[name]["replay_free_limit_us"] = coll * 1e6
             rows[name]["replay_free_in_c"] = f"{in_c}/{int(free.sum())}"
-    print(f"\n{'':14} {'min d [mm]':>10} {'active':>7} {'active step':>12} {'free step':>10} "
-          f"{'free err med/max [mm]':>22}")
+    print(f"\n{'':14} {'min d [mm]':>10} {'active':>7} {'active med/mean':>16} "
+          f"{'free step':>10} {'free err med/max [mm]':>22}")
     for name, r in rows.items():
-        act = "-" if r["active_us"] is None else f"{r['active_us']:.0f} us"
+        act = "-" if r["active_us"] is None else \
+            f"{r['active_us']:.0f} / {r['active_mean_us']:.0f} us"
         fr = "-" if r["free_us"] is None else f"{r['free_us']:.0f} us"
         err = "-" if r["free_error_median_mm"] is None else \
             f"{r['free_error_median_mm']:.2f} / {r['free_error_max_mm']:.2f}"
         ok = "" if r["min_distance"] >= MARGIN - 1e-3 else \
             f"  PENETRATES the margin ({r['closest']})"
-        print(f"{name:14} {r['min_distance'] * 1e3:10.2f} {r['active_steps']:7d} {act:>12} "
+        print(f"{name:14} {r['min_distance'] * 1e3:10.2f} {r['active_steps']:7d} {act:>16} "
               f"{fr:>10} {err:>22}{ok}")
     for name in ("mink", "pink"):
         if rows.get(name, {}).get("geometry"):
@@ -313,9 +327,19 @@ def main() -> None:
                   f"{r['replay_free_in_c']} of them screened and solved in C)")
         for peer in ("mink", "pink"):
             if peer in rows and rows[peer]["active_us"] and r["active_us"]:
-                print(f"active step: {name} / {peer} = "
-                      f"{r['active_us'] / rows[peer]['active_us']:.3f}  "
-                      f"({rows[peer].get('note', '')})")
+                o = rows[peer]
+                print(f"active step: {name} / {peer} = median "
+                      f"{r['active_us'] / o['active_us']:.3f}, mean "
+                      f"{r['active_mean_us'] / o['active_mean_us']:.3f}  "
+                      f"({o.get('note', '')})")
+                for c, x in r["classes"].items():
+                    y = o["classes"].get(c)
+                    if y:
+                        print(f"  {c:12}: {name} {x['steps']} steps median "
+                              f"{x['median_us']:.0f} / mean {x['mean_us']:.0f} us, {peer} "
+                              f"{y['steps']} steps {y['median_us']:.0f} / {y['mean_us']:.0f} "
+                              f"us: ratio median {x['median_us'] / y['median_us']:.3f}, mean "
+                              f"{x['mean_us'] / y['mean_us']:.3f}")
     print(f"load average after: {os.getloadavg()}")
     if a.json:
         for v in rows.values():

@@ -807,9 +807,10 @@ class CollisionLimit(ConfigurationLimit):
         self_collision: Check the robot's self pairs too.
         geometry: ``"exact"`` (the geometry as given: coal's distances and witness points;
             a pair whose links are their capsules -- each cylinder capped by balls of its
-            radius, the usual URDF links -- against such a link, a plane, a ball or a
-            capsule by the compiled capsule rows, whose bounds are then its exact distances
-            within the URDF's rounding, at most 0.2 mm and never above them),
+            radius, the usual URDF links -- against such a link, a plane, a ball, a capsule
+            or a box by the compiled capsule rows, whose bounds are then its exact distances
+            within the URDF's rounding, at most 0.2 mm and never above them: such a step
+            never leaves the compiled step),
             ``"spheres"`` (its covering balls,
             :meth:`~optik.collision.RobotCollision.spheres`: conservative, the rows against
             balls) or ``"capsules"`` (no coal in the step: the rows are the compiled capsule
@@ -817,8 +818,8 @@ class CollisionLimit(ConfigurationLimit):
             ball of a capsule, which keeps a capsule's far end away when it lies nearly
             parallel to the other one -- exact for links
             made of a cylinder with a sphere of its radius at each end against planes,
-            balls, capsules and such links, a lower bound of the exact distance elsewhere,
-            e.g. against a box; the fastest, never less safe).
+            balls, capsules, boxes and such links, a lower bound of the exact distance
+            elsewhere, e.g. against a cylinder or a mesh; the fastest, never less safe).
         name: A label for the evidence.
 
     Attributes:
@@ -997,18 +998,20 @@ class CollisionLimit(ConfigurationLimit):
         <optik.collision.proximity.Proximity.capsule_exact>`: the usual cylinder-and-balls
         links, against each other, planes, balls and capsules) from the compiled capsule
         rows (their bounds are the exact distances, with the end balls' rows); the others
-        (a box, a mesh, ...) from coal's distances and witness points.
+        (a cylinder or a mesh obstacle, a link of boxes, ...) from coal's distances and
+        witness points.
         """
         exact = px.capsule_exact
         near = lower < self.influence
         parts: list[tuple[Any, Array]] = []
+        J = None  # (the collision frames' Jacobians, evaluated once for both kinds of rows)
         if (near & exact).any():
-            act, bound, rows = px.capsule_rows(q, self.influence, self._params)
+            act, bound, rows, J = px.capsule_rows_jacobians(q, self.influence, self._params)
             keep = exact[px.capsule_pairs()[0][act]]
             parts.append((self._capsule_near(px, act[keep], bound[keep]), rows[keep]))
         if (near & ~exact).any():
             parts.append(px.distance_rows(q, np.where(exact, np.inf, lower), self.influence,
-                                          parameters=self._params))
+                                          parameters=self._params, jacobians=J))
         if len(parts) == 1:
             return parts[0]
         (a, ra), (b, rb) = parts

@@ -467,11 +467,14 @@ def test_exact_pairs_measured_by_their_capsules_are_coals_distances(robot):
     """geometry="exact" takes the capsule rows for the pairs whose capsules are their shapes
     (the Panda's cylinder-and-balls links, against each other, the floor and a ball): there
     the smallest capsule bound is coal's exact distance (within the URDF's rounding, 0.1 mm,
-    never above it); the board's pairs are not among them (a box: coal)."""
+    never above it); the board's pairs are among them (the exact capsule-box distance), a
+    cylinder obstacle's are not (coal)."""
     scene = capsule_scene()
     px = Proximity(robot, scene)
-    assert px.capsule_exact.any() and not px.capsule_exact.all()
-    assert not any(px.capsule_exact[i] for i, p in enumerate(px.pairs) if p[1] == "board")
+    assert px.capsule_exact.all()
+    post = Proximity(robot, scene_of(Cylinder(0.05, 0.4, make_transform(
+        np.eye(3), [0.4, 0.3, 0.2]), name="post")))
+    assert not any(post.capsule_exact[i] for i, p in enumerate(post.pairs) if p[1] == "post")
     worst = 0.0
     for q in robot.random_configurations(20, rng=np.random.default_rng(9)):
         act, bound, _ = px.capsule_rows(q, np.inf)
@@ -482,7 +485,8 @@ def test_exact_pairs_measured_by_their_capsules_are_coals_distances(robot):
         for i in np.flatnonzero(px.capsule_exact):
             d = by_name[tuple(px.pairs[i])]
             assert best[i] <= d + 1e-9
-            worst = max(worst, d - best[i])
+            if d >= 0:  # (penetrating, a capsule's depth can exceed each of its shapes')
+                worst = max(worst, d - best[i])
     assert worst <= 2e-4, worst
     # the rows' labels say which way each pair was measured
     lim = CollisionLimit(scene)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import optik
-from optik.geometry import Box, Capsule, Plane, Sphere
+from optik.geometry import Box, Capsule, Cylinder, Plane, Sphere
 from optik.limits import CollisionLimit, JointPositionLimit, JointVelocityLimit
 from optik.solvers.differential import cstep
 
@@ -37,20 +37,21 @@ def robot():
                                  "panda_hand_tcp", srdf=P / "srdf" / "panda.srdf")
 
 
-def scene(shift=(0.0, 0.0, 0.0)):
-    """Every kind the screen knows: a plane, a box (turned), a ball, a capsule (tilted)."""
+def scene(shift=(0.0, 0.0, 0.0), pole=Capsule):
+    """Every kind the screen knows: a plane, a box (turned), a ball, a capsule (tilted; or a
+    cylinder, ``pole=Cylinder``: a pair the capsule rows do not measure exactly)."""
     s = np.asarray(shift)
     box = np.eye(4)
     box[:3, :3] = optik.spatial.exp_so3([0.0, 0.0, 0.4])
     box[:3, 3] = np.array([0.45, 0.0, 0.30]) + s
-    pole = np.eye(4)
-    pole[:3, :3] = optik.spatial.exp_so3([np.pi / 2, 0.0, 0.3])
-    pole[:3, 3] = np.array([0.1, -0.45, 0.45]) + s
+    T = np.eye(4)
+    T[:3, :3] = optik.spatial.exp_so3([np.pi / 2, 0.0, 0.3])
+    T[:3, 3] = np.array([0.1, -0.45, 0.45]) + s
     return optik.Scene([
         Plane(offset=0.0, allow=["panda_link0", "panda_link1"], name="floor"),
         Box([0.3, 0.3, 0.03], box, name="board"),
         Sphere(0.06, center=np.array([0.35, -0.25, 0.45]) + s, name="ball"),
-        Capsule(0.04, 0.5, pole, name="pole")])
+        pole(0.04, 0.5, T, name="pole")])
 
 
 def make(robot, geometry="capsules", form="barrier", gain=0.5, sc=None):
@@ -186,10 +187,11 @@ def _inexact_near(lim, robot, q):
 
 def test_exact_geometry_steps_in_c_unless_an_inexact_pair_is_near(robot):
     """geometry="exact": free steps, and near steps whose near pairs are all measured
-    exactly by their capsules (the box's are not), in C at 1e-12 of the Python step (the
-    rows of CollisionLimit._exact_rows); a step with the box near in Python."""
-    a, la = make(robot, "exact")
-    b, lb = make(robot, "exact")
+    exactly by their capsules (the box's too; a cylinder obstacle's not), in C at 1e-12 of
+    the Python step (the rows of CollisionLimit._exact_rows); a step with the cylinder near
+    in Python."""
+    a, la = make(robot, "exact", sc=scene(pole=Cylinder))
+    b, lb = make(robot, "exact", sc=scene(pole=Cylinder))
     python_only(b)
     assert la.proximity.capsule_exact.any() and not la.proximity.capsule_exact.all()
     qs, rng = states(robot, 80, 3)
@@ -218,11 +220,11 @@ def test_exact_geometry_steps_in_c_unless_an_inexact_pair_is_near(robot):
 
 
 def test_a_declined_step_is_declined_once_and_only_at_its_state(robot):
-    """After the thin step hands a step to Python (the box near), the step call at that
+    """After the thin step hands a step to Python (the cylinder near), the step call at that
     very state declines without a second look; at another state it looks again (and
     solves a free step as the thin step does)."""
-    a, la = make(robot, "exact")
-    b, _ = make(robot, "exact")
+    a, la = make(robot, "exact", sc=scene(pole=Cylinder))
+    b, _ = make(robot, "exact", sc=scene(pole=Cylinder))
     python_only(b)
     qs, _ = states(robot, 60, 5)
     declined = [q for q in qs if _low(la, robot, q) < la.influence

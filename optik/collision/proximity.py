@@ -23,10 +23,11 @@ against the objects of a scene) for a per-step collision limit
    (``geometry="exact"``), or on the covering balls (``geometry="spheres"``: coal's
    sphere-primitive distances, a lower bound of the exact ones since the balls contain the
    links). ``geometry="capsules"`` skips coal: the rows are the screen's capsule bounds and
-   their gradients (:meth:`Proximity.capsule_rows`, one compiled call) --
+   their gradients (:meth:`Proximity.capsule_rows`, one compiled call; against a box the
+   exact capsule-box distance, :func:`capsule_box_distance`, not the screen's bound) --
    exact where a link is its capsules (a cylinder with a sphere of its radius at each end)
-   against a plane, a ball, a capsule or another such link, a lower bound elsewhere (a box,
-   a mesh), so a barrier on them is conservative.
+   against a plane, a ball, a capsule, a box or another such link, a lower bound elsewhere
+   (a cylinder, a mesh), so a barrier on them is conservative.
 3. **Witness-point Jacobians** (:meth:`Proximity.rates`): the rate of each distance,
    ``d_dot = n^T (J_b(p_b) - J_a(p_a)) v`` with ``J(p) = J_v - [p - o]_x J_w`` the Jacobian
    of the point ``p`` rigidly attached to the frame ``o`` of its link (a scene object is
@@ -47,7 +48,7 @@ from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ..build import CompiledFunction, named_function
 from ..exceptions import GeometryError
@@ -57,7 +58,7 @@ from .scene import Scene
 if TYPE_CHECKING:  # pragma: no cover
     from ..robot import Robot
 
-__all__ = ["GEOMETRIES", "NearPairs", "Proximity", "obstacle_parameters"]
+__all__ = ["GEOMETRIES", "NearPairs", "Proximity", "capsule_box_distance", "obstacle_parameters"]
 
 FArr = NDArray[np.float64]
 IArr = NDArray[np.int64]
@@ -187,6 +188,123 @@ def _capsule_obstacle(kind: str, a: Any, b: Any, r: Any, p: Any) -> Any:
     return ca.mmin(ca.vertcat(*lows)) - r
 
 
+#: The sign patterns of the pieces of a segment's squared distance to a box (per axis: below
+#: the slab, inside it, above it; not all inside): :func:`_segment_box`'s candidates.
+_BOX_PATTERNS = [s for s in itertools.product((-1, 0, 1), repeat=3) if any(s)]
+
+
+def _mn(x: Any, y: Any) -> Any:
+    """``min(x, y)`` as a select (inline in the generated C, where ``fmin`` is a call)."""
+    return ca.if_else(x < y, x, y)
+
+
+def _mx(x: Any, y: Any) -> Any:
+    """``max(x, y)`` as a select."""
+    return ca.if_else(x > y, x, y)
+
+
+def _clip01(x: Any) -> Any:
+    return _mn(_mx(x, 0.0), 1.0)
+
+
+def _sign1(x: Any) -> Any:
+    """The sign of ``x``, +1 at 0."""
+    return ca.sign(x) + (x == 0)
+
+
+def _segment_box(xa: Any, xb: Any, h: Any) -> tuple[Any, Any, Any]:
+    """The exact signed distance of the segment ``[xa, xb]`` to the box ``|x_i| <= h_i``.
+
+    In the box's frame. Returns ``(sd, t, m)``: the distance (negative: minus the penetration
+    depth, the shortest translation that separates them), the parameter ``t`` in [0, 1] of the
+    segment's witness point ``xa + t (xb - xa)`` and the unit direction ``m`` moving it away
+    from the box (so ``d sd / d xa = (1 - t) m``, ``d sd / d xb = t m``).
+
+    Apart: the squared distance along the segment is convex and continuously differentiable,
+    a quadratic on each piece where the same axes lie outside the slab on the same sides;
+    its minimum is an end or the stationary point of the quadratic of the piece it lies in,
+    so the smallest of the true distance at both ends and at the clamped stationary points of
+    all 26 such quadratics is the minimum (each candidate is evaluated exactly; a wrong
+    piece's point only gives a larger value). Intersecting: the depth is the distance of
+    the origin to the boundary of the box swept by the reversed segment, a zonotope whose
+    facets are normal to the box's axes and to ``u x e_i``; the smallest support value over
+    those 12 normals (separating axis theorem: positive for every one exactly when they
+    intersect).
+    """
+    u = xb - xa
+    # ---- apart: the candidates' parameters, the true squared distance at each
+    c = {(i, s): (xa[i] - s * h[i]) * u[i] for i in range(3) for s in (-1, 1)}
+    q = [u[i] * u[i] for i in range(3)]
+    best_f: Any = ca.SX(np.inf)
+    best_t: Any = ca.SX(0.0)
+    cands: list[Any] = [ca.SX(0.0), ca.SX(1.0)]
+    for pat in _BOX_PATTERNS:
+        num = sum(c[(i, s)] for i, s in enumerate(pat) if s)
+        den = sum(q[i] for i, s in enumerate(pat) if s)
+        cands.append(_clip01(-num / _mx(den, 1e-300)))
+    for tc in cands:
+        x = xa + tc * u
+        o = _mx(ca.fabs(x) - h, 0.0)
+        f = ca.dot(o, o)
+        better = f < best_f
+        best_t = ca.if_else(better, tc, best_t)
+        best_f = _mn(f, best_f)
+    x = xa + best_t * u
+    ax = ca.fabs(x)
+    o = _mx(ax - h, 0.0)
+    dist = ca.sqrt(ca.dot(o, o) + 1e-30)
+    m_out = _sign1(x) * o / dist
+    # ---- intersecting: the support values of the swept box over its facets' normals
+    lo, hi = _mn(xa, xb), _mx(xa, xb)
+    # where the segment lies in each slab (a face's witness lies in the others': the deepest
+    # end, moved into them when the segment runs along the face)
+    slab = []
+    for j in range(3):
+        flat = ca.fabs(u[j]) < 1e-300
+        uj = ca.if_else(flat, 1.0, u[j])
+        t1, t2 = (-h[j] - xa[j]) / uj, (h[j] - xa[j]) / uj
+        slab.append((ca.if_else(flat, -1e300, _mn(t1, t2)), ca.if_else(flat, 1e300, _mx(t1, t2))))
+    depth: Any = ca.SX(np.inf)
+    t_in: Any = ca.SX(0.0)
+    m_in: Any = ca.SX.zeros(3)
+    for i in range(3):
+        e = ca.DM.zeros(3)
+        e[i] = 1.0
+        j, k = (i + 1) % 3, (i + 2) % 3
+        t_lo = _mx(_mx(slab[j][0], slab[k][0]), 0.0)
+        t_hi = _mn(_mn(slab[j][1], slab[k][1]), 1.0)
+        for sg, val, te in ((1.0, h[i] - lo[i], ca.if_else(xa[i] <= xb[i], 0.0, 1.0)),
+                            (-1.0, h[i] + hi[i], ca.if_else(xa[i] >= xb[i], 0.0, 1.0))):
+            tv = _mn(_mx(te, t_lo), t_hi)
+            better = val < depth
+            t_in = ca.if_else(better, tv, t_in)
+            m_in = ca.if_else(better, sg * e, m_in)
+            depth = _mn(val, depth)
+    uu = q[0] + q[1] + q[2]
+    for i in range(3):
+        j, k = (i + 1) % 3, (i + 2) % 3
+        cc = q[j] + q[k]  # |u x e_i|^2
+        ok = cc > 1e-24 * uu
+        n = ca.sqrt(_mx(cc, 1e-300))
+        m = ca.SX.zeros(3)  # u x e_i / |u x e_i|
+        m[j], m[k] = u[k] / n, -u[j] / n
+        w = ca.dot(m, xa)
+        mm = _sign1(w) * m  # the side the segment leaves by
+        val = ca.if_else(ok, ca.fabs(m[j]) * h[j] + ca.fabs(m[k]) * h[k] - ca.fabs(w), 1e300)
+        # its witness: where the segment's line passes the box's edge along e_i on that side
+        v0 = ca.SX.zeros(3)
+        v0[j], v0[k] = _sign1(mm[j]) * h[j], _sign1(mm[k]) * h[k]
+        w0 = xa - v0
+        tv = _clip01(-(u[j] * w0[j] + u[k] * w0[k]) / _mx(cc, 1e-300))
+        better = val < depth
+        t_in = ca.if_else(better, tv, t_in)
+        m_in = ca.if_else(better, mm, m_in)
+        depth = _mn(val, depth)
+    inside = depth > 0
+    return (ca.if_else(inside, -depth, dist), ca.if_else(inside, t_in, best_t),
+            ca.if_else(inside, m_in, m_out))
+
+
 def _ball_obstacle(kind: str, x: Any, r: Any, p: Any) -> Any:
     """Lower bound of the distance from the ball ``(x, r)`` to an obstacle.
 
@@ -239,14 +357,70 @@ def _helper(kind: str) -> ca.Function:
     return f
 
 
+def _capsule_box(a: Any, b: Any, r: Any, p: Any) -> tuple[Any, Any, Any, Any]:
+    """The exact signed distance of the capsule ``[a, b]``, radius ``r``, to the box ``p``.
+
+    World frame (``p``: the box's 15 numbers, :func:`obstacle_parameters`). Returns
+    ``(d, t, n, x)``: the distance (negative: minus the penetration depth, as coal's), the
+    parameter of the segment's witness point ``x = a + t (b - a)`` and the unit normal ``n``
+    from the capsule toward the box (``d d / d a = -(1 - t) n``, ``d d / d b = -t n``); the
+    capsule's witness point is ``x + r n``, the box's ``x + (d + r) n``.
+    """
+    R = ca.reshape(p[0:9], 3, 3)
+    t, s = p[9:12], p[12:15]
+    xa, xb = ca.mtimes(R.T, a - t), ca.mtimes(R.T, b - t)
+    sd, tt, m = _segment_box(xa, xb, s)
+    return sd - r, tt, -ca.mtimes(R, m), a + tt * (b - a)
+
+
+def capsule_box_distance(a: ArrayLike, b: ArrayLike, radius: float, box: Box
+                         ) -> tuple[float, FArr, FArr, FArr]:
+    """The exact signed distance of a capsule to a box, its witness points and normal.
+
+    The formulas of the compiled rows of a link's capsule against a box
+    (:meth:`Proximity.capsule_rows`), evaluated once (a reference: slow).
+
+    Args:
+        a: (3,) one end of the capsule's segment [m].
+        b: (3,) the other end [m].
+        radius: The capsule's radius [m].
+        box: The :class:`~optik.geometry.Box` (its pose and size).
+
+    Returns:
+        ``(distance [m], point on the capsule (3,), point on the box (3,), normal (3,))``, as
+        coal reports them: negative distance = penetration depth, the normal from the capsule
+        toward the box, ``point_box - point_capsule = distance * normal``.
+    """
+    f = _HELPERS.get("capsule_box_distance")
+    if f is None:
+        sa, sb = ca.SX.sym("a", 3), ca.SX.sym("b", 3)
+        sr, sp = ca.SX.sym("r"), ca.SX.sym("p", OBSTACLE_SIZE)
+        d, _, n, x = _capsule_box(sa, sb, sr, sp)
+        f = _HELPERS["capsule_box_distance"] = ca.Function(
+            "optik_capsule_box_distance", [sa, sb, sr, sp], [d, x + sr * n, x + (d + sr) * n, n])
+    out = f(np.asarray(a, float), np.asarray(b, float), float(radius),
+            obstacle_parameters(box)[1])
+    return (float(out[0]), np.array(out[1]).reshape(3), np.array(out[2]).reshape(3),
+            np.array(out[3]).reshape(3))
+
+
 def _gradient_helper(kind: str) -> ca.Function:
     """:func:`_helper` with the bound's gradient in its segments' ends: ``(value, g)``.
 
     ``g`` (12,) is ``d value / d[a; b; c; d]`` of two segments, (6,) ``d / d[a; b]`` against
     an obstacle (reverse mode inside the helper: one call per pair gives its row's data).
+    ``"capsule_box_exact"``: the exact distance of a capsule to a box (:func:`_capsule_box`)
+    and its gradient at the witness point.
     """
     key = "grad_" + kind
     f = _HELPERS.get(key)
+    if f is None and kind == "capsule_box_exact":
+        ins = [ca.SX.sym("a", 3), ca.SX.sym("b", 3), ca.SX.sym("r"),
+               ca.SX.sym("p", OBSTACLE_SIZE)]
+        d, tt, n, _ = _capsule_box(*ins)
+        f = _HELPERS[key] = ca.Function(f"optik_bound_grad_{kind}", ins,
+                                        [d, ca.vertcat(-(1 - tt) * n, -tt * n)],
+                                        {"never_inline": True, "cse": True})
     if f is None:
         ins, out, ends = _bound_expr(kind)
         g = ca.gradient(out, ca.vertcat(*ends))
@@ -535,6 +709,7 @@ class Proximity:
         self._set_exact_pairs()
         self._kin: CompiledFunction | None = None
         self._detail: CompiledFunction | None = None
+        self._poses: CompiledFunction | None = None
         self._screen_fn: CompiledFunction | None = None
         self._cap_fn: CompiledFunction | None = None
         self._cap_pairs: tuple[IArr, IArr, IArr] | None = None
@@ -581,11 +756,12 @@ class Proximity:
         """:attr:`capsule_exact`: the body pairs whose capsule bounds are their exact distances.
 
         Both links measured exactly by their capsules (:func:`_capsules_exact`), or such a
-        link against a plane, a ball or a capsule (the bound to a box, a cylinder, a mesh is
-        a lower bound only).
+        link against a plane, a ball, a capsule or a box (the rows' exact capsule-box
+        distance, :func:`_segment_box`; the bound to a cylinder or a mesh is a lower bound
+        only).
         """
         objs = list(self.scene) if self.scene is not None else []
-        ok = [isinstance(o, Plane | Sphere | Capsule) for o in objs]
+        ok = [isinstance(o, Plane | Sphere | Capsule | Box) for o in objs]
         ex = self._link_exact
         self.capsule_exact = np.array([ex[a] and (ex[b] if b >= 0 else ok[-1 - b])
                                        for a, b in self._body.tolist()], dtype=bool)
@@ -771,7 +947,8 @@ class Proximity:
                                radius[e[0]] + radius[e[2]])
                 else:
                     o = -1 - ib
-                    v, g = _gradient_helper("capsule_" + self.kinds[o])(
+                    kind = "box_exact" if self.kinds[o] == "box" else self.kinds[o]
+                    v, g = _gradient_helper("capsule_" + kind)(
                         E[e[0]], E[e[1]], radius[e[0]],
                         p[OBSTACLE_SIZE * o: OBSTACLE_SIZE * (o + 1)])
                 w = []
@@ -802,6 +979,17 @@ class Proximity:
         Returns:
             ``(index (k,) into capsule_pairs(), bound (k,) [m], rows (k, dof) d bound / dq)``.
         """
+        act, bound, rows, _ = self.capsule_rows_jacobians(q, influence, parameters)
+        return act, bound, rows
+
+    def capsule_rows_jacobians(self, q: FArr, influence: float, parameters: FArr | None = None
+                               ) -> tuple[IArr, FArr, FArr, FArr]:
+        """:meth:`capsule_rows` and the collision frames' world Jacobians it evaluated.
+
+        Returns:
+            ``(index, bound, rows, J)``, ``J`` (6 n_frames, dof) as :meth:`shape_kinematics`'
+            (give it to :meth:`distance_rows` so the Jacobians are evaluated once).
+        """
         p = self.screen_parameters() if parameters is None else parameters
         v, W, J = self.capsule_rows_function()(q, p)
         v = v.reshape(-1)
@@ -809,14 +997,14 @@ class Proximity:
         k = act.shape[0]
         dof = J.shape[1]
         if not k:
-            return act, v[act], np.zeros((0, dof))
+            return act, v[act], np.zeros((0, dof)), J
         _, ends, end_frame = self.capsule_pairs()
         # an obstacle's "ends" (-1) read some frame: their wrenches are zero
         J6 = J.reshape(-1, 6, dof)[end_frame[ends[act]]]  # (k, 4, 6, dof)
         # the products summed in order along the 24 (numpy sums along an outer axis one term
         # after the other): the very sums of the compiled DiffIK step's rows (cstep_rows.c)
         rows = (W[act].reshape(k, 24, 1) * J6.reshape(k, 24, dof)).sum(axis=1)
-        return act, v[act], rows
+        return act, v[act], rows, J
 
     def shape_kinematics(self) -> CompiledFunction:
         """The compiled ``q -> (S, O, J)``: what the distances and their rates need.
@@ -834,6 +1022,18 @@ class Proximity:
             self._detail = robot.cached_function(("collision_shapes", fn.name()), lambda: fn,
                                                  matrix_outputs=("S", "O", "J"))
         return self._detail
+
+    def shape_poses(self) -> CompiledFunction:
+        """The compiled ``q -> (S, O)``: :meth:`shape_kinematics` without the Jacobians."""
+        if self._poses is None:
+            robot = self.robot
+            O, _, _ = self._kinematics_expr()
+            fn = named_function("optik_collision_shape_poses", [robot.q_sym],
+                                [ca.densify(self._shapes_expr()), ca.densify(O)],
+                                ["q"], ["S", "O"], {"cse": True})
+            self._poses = robot.cached_function(("collision_shape_poses", fn.name()),
+                                                lambda: fn, matrix_outputs=("S", "O"))
+        return self._poses
 
     # ------------------------------------------------------------------ distances
     def _scene_data(self) -> tuple[list, FArr, FArr, FArr, NDArray[np.bool_]]:
@@ -1009,7 +1209,8 @@ class Proximity:
         return W[:, :6 * nf].dot(J)  # type: ignore[no-any-return]
 
     def distance_rows(self, q: FArr, lower: FArr | None, influence: float, *,
-                      parameters: FArr | None = None) -> tuple[NearPairs, FArr]:
+                      parameters: FArr | None = None, jacobians: FArr | None = None
+                      ) -> tuple[NearPairs, FArr]:
         """The near shape pairs and their rows (distances and witness-point Jacobians).
 
         One compiled call for the shapes' poses and the kinematics (:meth:`shape_kinematics`),
@@ -1021,11 +1222,17 @@ class Proximity:
                 compute them.
             influence: The influence distance [m].
             parameters: :meth:`screen_parameters` (default: computed).
+            jacobians: (6 n_frames, dof) the collision frames' world Jacobians at ``q``
+                when already evaluated (:meth:`capsule_rows_jacobians`): the shapes' poses
+                are then computed alone (:meth:`shape_poses`).
         """
         if lower is None:
             p = self.screen_parameters() if parameters is None else parameters
             lower = self.screen_function()(q, p)[0]
-        S, O, J = self.shape_kinematics()(q)
+        if jacobians is None:
+            S, O, J = self.shape_kinematics()(q)
+        else:
+            (S, O), J = self.shape_poses()(q), jacobians
         near = self.near(q, lower, influence, shapes=S)
         return near, self.rates(near, O, J)
 

@@ -55,7 +55,9 @@ static int cs_col_rows_eval(int j, const casadi_real** in, casadi_real** out) {
 }
 
 /* Whether a pair of limit j that its capsule rows do not measure exactly (CS_COL_TAKE[j]
-   false: a box, ... with geometry="exact") is closer than the influence by the screen's
+   false: a cylinder or a mesh obstacle, a link of boxes, ... with geometry="exact"; a box
+   obstacle is measured exactly, Proximity's exact capsule-box distance) is closer than
+   the influence by the screen's
    bound (cs_col_pair): its step then goes the Python way (coal's distances). F: the
    frames' poses of the limit, p: its obstacles' parameters. */
 static int cs_col_inexact_near(int j, const casadi_real* F, const casadi_real* p) {

@@ -233,6 +233,28 @@ def test_the_vm_solves_while_the_library_compiles(panda):
         "not compiled")
 
 
+@pytest.mark.skipif(optik.build.compiler() is None or optik.build.backend() == "casadi",
+                    reason="needs a C compiler")
+def test_a_library_in_the_disk_cache_is_loaded_at_once(panda, tmp_path, monkeypatch):
+    """The library of a structure built before is loaded by the constructor: every solve runs
+    compiled (two seeded calls the same from the first); a note whose library is gone (the
+    cache cleared) compiles in the background as before."""
+    monkeypatch.setenv("OPTIK_CACHE_DIR", str(tmp_path))
+    T = panda.fk(np.array([0.1, 0.3, -0.2, -1.8, 0.1, 1.7, 0.4]))
+    first = NLPProblem(panda, target=T, plugin="sqp")
+    assert first.evaluation == "casadi" and not first._built_before()  # nothing built yet
+    assert first.wait_compiled(300) and first._built_before()
+    again = NLPProblem(panda, target=T, plugin="sqp")
+    assert again.evaluation == "c" and again._marker == first._marker
+    q0 = np.array([0.4, 0.1, 0.0, -1.5, 0.3, 1.2, 0.0])
+    (qa, sa), (qb, sb) = again.solve(q0), first.solve(q0)
+    assert np.array_equal(qa, qb) and sa["iter_count"] == sb["iter_count"]
+    first._marker.write_text(str(tmp_path / "gone.so"), encoding="utf-8")
+    stale = NLPProblem(panda, target=T, plugin="sqp")
+    assert stale.evaluation == "casadi"
+    assert stale.wait_compiled(300) and stale.evaluation == "c"
+
+
 def test_a_program_too_large_to_compile_quickly_stays_on_the_vm(panda, monkeypatch):
     from optik.solvers import nlp_problem
 

@@ -1,7 +1,11 @@
 """The compiled SQP loop (``plugin="sqp"``) against CasADi's ``sqpmethod``, checked by FK.
 
-The reference is ``sqpmethod`` with qpOASES: both solve every QP exactly, so both take the
-same steps and agree to rounding where they converge. (``sqpmethod``'s default QP plugin,
+The reference is ``sqpmethod`` with qpOASES: both solve every QP exactly, so the loop with
+sqpmethod's convexification (``augment=0``: eigenvalues reflected) takes the same steps and
+both agree to rounding where they converge. The loop's default (``augment=1``: an indefinite
+Hessian made positive definite on the equality rows' null space first) takes other steps
+where that applies; its answers are compared with the reference's from near starts (the
+same local solution) and its iterations counted. (``sqpmethod``'s default QP plugin,
 qrqp, returns answers to some of these QPs that violate the QP's own bounds, and then its
 path differs: ``test_qrqp_answers_violate_their_bounds`` shows one.)
 """
@@ -38,9 +42,14 @@ def panda():
     return optik.robots.load("panda")
 
 
-def _pair(robot, cons=(), **kw):
+#: The compiled loop configured as sqpmethod (the same steps).
+REFLECT = {"augment": 0}
+
+
+def _pair(robot, cons=(), plugin_options=REFLECT, **kw):
     """The compiled loop's program and the reference's (on CasADi's VM: nothing compiled)."""
-    c = NLPProblem(robot, cons, plugin="sqp", codegen=True, **kw)
+    c = NLPProblem(robot, cons, plugin="sqp", codegen=True, plugin_options=plugin_options,
+                   **kw)
     assert c.evaluation == "c", c.compile_note
     r = NLPProblem(robot, cons, codegen=False, **REFERENCE, **kw)
     return c, r
@@ -92,6 +101,53 @@ def test_pose_targets_agree_with_sqpmethod(panda):
     starts = rng.uniform(lo, hi, size=(12, 7))
     both = _compare(panda, c, r, starts, (), targets)
     assert both >= 3  # from random starts about half converge
+
+
+def test_the_augmented_hessian_converges_faster_to_the_same_answers(panda):
+    """The default loop (augment=1) on pose targets from near starts: the reference's answer
+    (within 1e-8, both checked by FK), converged by the loop's own tests (the gradient of
+    the Lagrangian small: the multipliers shifted back right), in fewer iterations in all
+    than the reflecting loop's."""
+    rng = np.random.default_rng(21)
+    lo, hi = panda.sampling_bounds()
+    c, r = _pair(panda, target=np.eye(4))
+    a, _ = _pair(panda, target=np.eye(4), plugin_options={})
+    iters = {"reflect": 0, "augment": 0}
+    solved = 0
+    for _ in range(10):
+        q_t = rng.uniform(lo, hi)
+        T = panda.fk(q_t)
+        q0 = np.clip(q_t + 0.6 * rng.normal(size=7), lo, hi)
+        qa, sa = a.solve(q0, target=T)
+        _, sc = c.solve(q0, target=T)
+        qr, sr = r.solve(q0, target=T)
+        if not (_met(panda, qa, (), T) and _met(panda, qr, (), T)):
+            continue
+        solved += 1
+        # converged by its own tests (a step below min_step_size ends a few: the multipliers
+        # of the augmented QP carry its conditioning's rounding, ~1e-9)
+        assert sa["return_status"] in ("Solve_Succeeded", "Search_Direction_Becomes_Too_Small")
+        assert sa["du_inf"] < (1e-10 if sa["return_status"] == "Solve_Succeeded" else 1e-7)
+        if sr["return_status"] == "Solve_Succeeded":
+            assert np.abs(qa - qr).max() <= 1e-8
+        iters["reflect"] += sc["iter_count"]
+        iters["augment"] += sa["iter_count"]
+    assert solved >= 5
+    assert iters["augment"] < iters["reflect"], iters
+
+
+def test_without_equality_rows_the_augmentation_changes_nothing(panda):
+    """A box + orientation program has no equality rows: both settings take the same steps."""
+    q_t = np.array([0.3, 0.4, -0.2, -1.8, 0.1, 2.0, 0.5])
+    T = panda.fk(q_t)
+    cons = [PositionBox(T[:3, 3] - 0.01, T[:3, 3] + 0.01), Orientation(T[:3, :3], 0.1)]
+    c, _ = _pair(panda, cons)
+    a, _ = _pair(panda, cons, plugin_options={})
+    rng = np.random.default_rng(2)
+    for q0 in np.clip(q_t + 0.8 * rng.normal(size=(4, 7)), *panda.sampling_bounds()):
+        qc, sc = c.solve(q0)
+        qa, sa = a.solve(q0)
+        assert sc["iter_count"] == sa["iter_count"] and np.array_equal(qc, qa)
 
 
 def _all_classes(robot):
@@ -198,7 +254,7 @@ def test_the_vm_runs_the_same_loop_until_compiled(panda):
     """Before its library is ready the plugin runs sqpmethod + qpOASES on the VM."""
     q_t = np.array([0.1, 0.3, -0.2, -1.8, 0.1, 1.7, 0.4])
     T = panda.fk(q_t)
-    vm = NLPProblem(panda, target=T, plugin="sqp", codegen=False)
+    vm = NLPProblem(panda, target=T, plugin="sqp", codegen=False, plugin_options=REFLECT)
     assert vm.evaluation == "casadi" and vm.options["max_iter"] == 50
     c, _ = _pair(panda, target=T)
     qa, sa = vm.solve(q_t + 0.2)

@@ -160,6 +160,7 @@ plugin (``info["plugin"]``) and how the program was evaluated (``info["evaluatio
 from __future__ import annotations
 
 import math
+import os
 import threading
 import time
 import weakref
@@ -482,7 +483,8 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
             # values and solve in one locked call: the cached program may be shared by
             # threads; the answer is checked once, by _package
             qy, st = prob.solve(y, q_ref=ref, constraints=cons, target=tgt, tasks=soft,
-                                penalty=p, deadline=deadline, check=False, relax=relax)
+                                penalty=p, deadline=deadline, check=False, relax=relax,
+                                target_checked=True)
             count[0] += 1
             count[1] += int(st.get("iter_count", 0) or 0)
             for k, v in st["phases"].items():
@@ -743,12 +745,27 @@ def _plugin_and_rescue(robot: Robot, opts: dict[str, Any]) -> tuple[str, bool]:
     default = plugin is None
     if default:
         plugin = "sqp" if (opts["plugin_options"] is None and robot.compiles
-                           and compiler() is not None) else "sqpmethod"
+                           and _has_compiler()) else "sqpmethod"
     if rescue and plugin != "sqp":
         raise InvalidOptionError(
             f"option rescue=True takes plugin 'sqp' (or the default plugin where it is "
             f"'sqp'), got plugin {plugin!r}", option="rescue", valid=["sqp"])
     return plugin, bool(plugin == "sqp" and (default if rescue is None else rescue))
+
+
+_compilers: dict[tuple[str | None, ...], bool] = {}
+
+
+def _has_compiler() -> bool:
+    """Whether :func:`optik.build.compiler` finds one, asked once per environment.
+
+    (Its search of the ``PATH`` is ~14 ``stat`` calls: once, not at every solve.)
+    """
+    key = tuple(os.environ.get(k) for k in ("OPTIK_COMPILE", "CC", "PATH"))
+    got = _compilers.get(key)
+    if got is None:
+        got = _compilers[key] = compiler() is not None
+    return got
 
 
 def _reached(robot: Robot, res: IKResult, cons: Sequence[Constraint], opts: dict[str, Any]

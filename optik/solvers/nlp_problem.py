@@ -184,6 +184,12 @@ _NLP_FLAGS = ("-O1",)
 #: largest functions as instruction tapes (optik.build._tape), so that the 170,000 of a
 #: 100-joint arm's program compile in ~3 s of CPU (as straight-line code: 80 s).
 _COMPILE_MAX = 2_000_000
+#: A program of at most this many instructions whose library is in the disk cache already
+#: (built by an earlier process) is generated and loaded in the constructor (the Panda's
+#: pose program, 10,900: ~0.3 s of CPU) instead of in the background: its solves then all
+#: run the same compiled program. A larger one still loads in the background (its code
+#: generation alone would hold up a solve with a budget).
+_SYNC_MAX = 20_000
 #: The largest weight of the objective's W (1/2 d^T W d must stay finite).
 _MAX_WEIGHT = 1e100
 #: Curvature of the elastic slacks relative to the penalty: the slacks cost
@@ -396,6 +402,21 @@ class _RowProgram(NamedTuple):
     library: Any
 
 
+class _CheckedPose(PoseEquality):
+    """A :class:`~optik.constraints.PoseEquality` of a target its caller has checked.
+
+    The same constraint (structure, rows, violation) without the check of ``T`` as a rigid
+    transform (``optik.solve`` has checked the target: :func:`~optik.tasks.make_task`); its
+    last row is set to ``[0, 0, 0, 1]`` as the check would.
+    """
+
+    def __init__(self, T: FloatArray, frame: str | None = None) -> None:
+        M = np.array(T, dtype=float)
+        M[3] = (0.0, 0.0, 0.0, 1.0)
+        self.T = M
+        self.frame = frame
+
+
 class NLPProblem:
     """IK as one CasADi nonlinear program, built once and solved many times.
 
@@ -582,10 +603,11 @@ class NLPProblem:
 
     # ------------------------------------------------------------------ construction
     @staticmethod
-    def _target_constraint(target: ArrayLike, frame: str | None) -> Constraint:
+    def _target_constraint(target: ArrayLike, frame: str | None, checked: bool = False
+                           ) -> Constraint:
         t = np.asarray(target, dtype=float)
         if t.shape == (4, 4):
-            return PoseEquality(t, frame)
+            return _CheckedPose(t, frame) if checked else PoseEquality(t, frame)
         if t.shape == (3,):
             p = as_array(t, (3,), "target")
             return PositionBox(p, p, frame)
@@ -928,6 +950,7 @@ class NLPProblem:
     def _make_solver(self, nlp: dict[str, Any]) -> None:
         """The nlpsol on CasADi's VM now; its functions compiled as C (now or in the back)."""
         self.nlpsol = self._nlpsol(nlp)
+        self._marker = None  # where its library is noted (_marker_path)
         self._nlp = nlp if self.plugin == "sqp" else None  # what the C loop is built from
         self.evaluation = "casadi"
         use_c = self.robot.compiles if self._codegen is None else self._codegen
@@ -943,7 +966,12 @@ class NLPProblem:
                                  "(codegen=True compiles anyway)")
             self._compiled.set()
             return
-        if self._codegen:
+        self._marker = self._marker_path(nlp)
+        if self._codegen or (size <= _SYNC_MAX and self._built_before()):
+            # codegen=True, or this structure's library is in the disk cache (built by an
+            # earlier process) and small (_SYNC_MAX): generated and loaded here, so that
+            # every solve runs the same compiled program (the VM's stand-ins take other
+            # steps: two seeded calls would differ across the switch)
             self._compile(self.nlpsol)
             self._switch()
         else:  # CasADi lets the solving thread run while this one generates the C;
@@ -951,6 +979,62 @@ class NLPProblem:
             # _COMPILE_MAX) so that the next one finds it in the cache
             threading.Thread(target=self._compile, args=(self.nlpsol,), daemon=False,
                              name="optik-nlp-compile").start()
+
+    def _marker_path(self, nlp: dict[str, Any]) -> Any:
+        """Where this structure's built library is noted (``None``: not noted).
+
+        A file in :func:`~optik.build.cache_dir` named by a digest of the program (its
+        serialized ``(x, p) -> (f, g)``, the plugin and its options, the constraint and
+        task structures, the hand-written C it compiles with) whose text is the path of the
+        library that was built for it: :meth:`_built_before` reads it. The library itself
+        is still found by :func:`~optik.build.build`'s own key (a stale note costs a
+        compile in the constructor, never a wrong library).
+        """
+        from ..build import cache_dir
+        from ..build._names import content_digest
+
+        try:
+            fg = ca.Function("optik_nlp_key", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]])
+            parts = [fg.serialize(), self.plugin, repr(sorted(self.options.items())),
+                     repr(self._structure),
+                     repr([self.task_structure(self.robot, t) for t in self.tasks]),
+                     repr(getattr(self, "_c_row", None) is not None)]
+            if self.plugin == "sqp":
+                from .nlp_sqp import sqp_c
+
+                parts.append(sqp_c())
+            if getattr(self, "_c_row", None) is not None:
+                from importlib import resources
+
+                parts.append(resources.files(__package__).joinpath(
+                    "nlp_collision.c").read_text(encoding="utf-8"))
+            return cache_dir() / f"nlp_built_{content_digest(chr(0).join(parts), digits=24)}"
+        except (RuntimeError, OSError, ValueError, TypeError):
+            return None
+
+    def _built_before(self) -> bool:
+        """Whether this structure's library was built before and is still in the cache."""
+        from pathlib import Path
+
+        m = self._marker
+        try:
+            return m is not None and Path(m.read_text(encoding="utf-8").strip()).is_file()
+        except (OSError, ValueError):
+            return False
+
+    def _note_built(self, lib: Any) -> None:
+        """Note the library built for this structure (see :meth:`_marker_path`)."""
+        # the sqpmethod plugin's library is a path, the others' a Library (its .path)
+        path = lib if isinstance(lib, str) else getattr(getattr(lib, "library", None),
+                                                        "path", None)
+        if self._marker is None or path is None:
+            return
+        try:
+            tmp = self._marker.with_name(f"{self._marker.name}.{os.getpid()}.tmp")
+            tmp.write_text(str(path), encoding="utf-8")
+            os.replace(tmp, self._marker)
+        except OSError:
+            pass
 
     def _compile(self, vm: ca.Function) -> None:
         """Generate and compile ``vm``'s functions (the switch to them is :meth:`_switch`).
@@ -979,6 +1063,7 @@ class NLPProblem:
             self.compile_note = f"not compiled: {why}"
         else:
             self._library = (lib, g)
+            self._note_built(lib)
         finally:
             self._compiled.set()
 
@@ -1044,7 +1129,8 @@ class NLPProblem:
 
     # ------------------------------------------------------------------ solving
     def update(self, constraints: Sequence[Constraint] | None = None, *,
-               target: ArrayLike | None = None, tasks: Sequence[Task] | None = None) -> None:
+               target: ArrayLike | None = None, tasks: Sequence[Task] | None = None,
+               target_checked: bool = False) -> None:
         """New values for the same structure: new constraints and/or a new target.
 
         Args:
@@ -1053,6 +1139,9 @@ class NLPProblem:
             target: A new target of the same kind (when the problem was built with one).
             tasks: Soft tasks of the same structure (see :meth:`task_structure`) with new
                 targets or weights.
+            target_checked: ``target`` is a (4, 4) pose its caller has checked as a rigid
+                transform (``optik.solve`` does, :func:`~optik.tasks.make_task`): not
+                checked again (~10 numpy calls per target).
 
         Raises:
             InvalidInputError: A different structure (build a new :class:`NLPProblem`).
@@ -1071,7 +1160,8 @@ class NLPProblem:
         if self._has_target:
             old = self.constraints[0]
             head = [old if target is None or self._same_target(old, target)
-                    else self._target_constraint(target, getattr(old, "frame", None))]
+                    else self._target_constraint(target, getattr(old, "frame", None),
+                                                 target_checked)]
         elif target is not None:
             raise InvalidInputError("the problem was built without a target")
         new = head + cons
@@ -1086,7 +1176,8 @@ class NLPProblem:
               constraints: Sequence[Constraint] | None = None,
               target: ArrayLike | None = None, tasks: Sequence[Task] | None = None,
               penalty: float | None = None, deadline: float | None = None,
-              check: bool = True, relax: float = 0.0) -> tuple[FloatArray, dict[str, Any]]:
+              check: bool = True, relax: float = 0.0, target_checked: bool = False
+              ) -> tuple[FloatArray, dict[str, Any]]:
         """Solve from ``q0``.
 
         Thread-safe: an ``nlpsol`` object is not re-entrant, so the update of the values and
@@ -1109,6 +1200,7 @@ class NLPProblem:
                 finite joint range on both sides (0: the limits): a path through the
                 limits for a continuation, whose answer may lie outside them (a solve
                 within them from the clipped answer finishes it).
+            target_checked: See :meth:`update`.
 
         Returns:
             ``(q, stats)``: the solver's final (dof,) ``q`` and its statistics
@@ -1128,7 +1220,8 @@ class NLPProblem:
             if self._library is not None:
                 self._switch()
             if constraints is not None or target is not None or tasks is not None:
-                self.update(constraints, target=target, tasks=tasks)
+                self.update(constraints, target=target, tasks=tasks,
+                            target_checked=target_checked)
             if self._stopper is not None:
                 self._stopper.deadline = deadline
             self._deadline = deadline

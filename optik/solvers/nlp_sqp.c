@@ -58,7 +58,7 @@ int SQP_BIND(void* quadprog, void* default_settings, void* setup, void* update, 
 
 /* The options, in the order of nlp_sqp.OPTIONS. */
 enum { O_MAX_ITER, O_MIN_ITER, O_TOL_PR, O_TOL_DU, O_MIN_STEP, O_MAX_ITER_LS, O_BETA, O_C1,
-       O_MARGIN, O_QP_TOL, O_MAX_SWEEPS, O_WARM, O_QP_CURV, O_N };
+       O_MARGIN, O_QP_TOL, O_MAX_SWEEPS, O_WARM, O_QP_CURV, O_AUGMENT, O_N };
 /* The statistics, in the order of nlp_sqp.STATS. */
 enum { S_STATUS, S_ITER, S_F, S_PR_INF, S_DU_INF, S_LS_FAILED, S_QP_ITER, S_SIGMA, S_POLISHED,
        S_COLD, S_T_EVAL, S_T_HESS, S_T_QP, S_T_POLISH, S_QP_EXIT, S_N };
@@ -88,6 +88,8 @@ typedef struct {
   int piv[SQP_M], where[SQP_M], ws[SQP_M];
   double blk[SQP_BLK_MAX * SQP_BLK_MAX], vec[SQP_BLK_MAX * SQP_BLK_MAX];
   int sense[SQP_M];
+  double E[SQP_NX * SQP_NX], Bt[SQP_NX * SQP_NX], L[SQP_NX * SQP_NX];
+  double rho; /* the augmentation of this iteration's B (0: none, see sqp_augment) */
   dk_daqp daqp; /* DAQP's workspace, kept from QP to QP and solve to solve */
 } sqp_work;
 
@@ -202,6 +204,50 @@ static void sqp_convexify(sqp_work* k, double margin, int sweeps) {
         k->B[idx[i] * SQP_NX + idx[j]] = s;
       }
   }
+}
+
+/* Bt = B + rho E; whether Bt - margin I is positive definite (a Cholesky factor in L). */
+static int sqp_shifted(sqp_work* k, double rho, double margin) {
+  int i;
+  for (i = 0; i < SQP_NX * SQP_NX; ++i) k->Bt[i] = k->B[i] + rho * k->E[i];
+  return sqp_above(SQP_NX, k->Bt, k->L, margin);
+}
+
+/* B made positive definite without changing the QP's answer where that is possible:
+   B + rho A_E' A_E, A_E the QP's equality rows (lbg == ubg). On the QP's feasible set
+   1/2 d' A_E' A_E d = 1/2 |b_E|^2 is a constant, so the QP has the same minimizer; and
+   B + rho A_E' A_E is positive definite for a large enough rho exactly when B is on the
+   null space of A_E (Finsler). The eigenvalue reflection instead changes B on that null
+   space too, which turns the SQP's local convergence linear (measured: the Panda's pose
+   programs, the gradient of the Lagrangian halved per iteration near the solution, ~20
+   iterations more). rho = `scale` (the largest entry of B, at least 1) or 100 scale, the
+   smaller that leaves B + rho A_E' A_E - margin I a Cholesky factor; k->rho the rho
+   taken (its QP multipliers are then shifted back: lam = lam' + rho A_E d). Returns 1
+   when B was augmented, 0 when neither made it positive definite (B unchanged). */
+static int sqp_augment(sqp_work* k, double margin) {
+  int i, j, r, neq = 0;
+  double scale = 1.0, rho;
+  for (i = 0; i < SQP_NG; ++i) neq += k->lbz[SQP_NX + i] == k->ubz[SQP_NX + i];
+  if (neq == 0) return 0;
+  for (i = 0; i < SQP_NX * SQP_NX; ++i) scale = fabs(k->B[i]) > scale ? fabs(k->B[i]) : scale;
+  for (j = 0; j < SQP_NX; ++j)
+    for (i = 0; i <= j; ++i) {
+      double s = 0.0;
+      for (r = 0; r < SQP_NG; ++r)
+        if (k->lbz[SQP_NX + r] == k->ubz[SQP_NX + r])
+          s += k->J[i * SQP_NG + r] * k->J[j * SQP_NG + r];
+      k->E[j * SQP_NX + i] = k->E[i * SQP_NX + j] = s;
+    }
+  /* rho = 100 scale first (measured on the Panda's pose programs: where 1e6 scale gives a
+     positive definite B, 100 scale does in all but a few per cent of the iterations, and
+     far from a solution most iterations have none: one factorization then); then scale */
+  rho = 100.0 * scale;
+  if (!sqp_shifted(k, rho, margin)) return 0;
+  if (sqp_shifted(k, scale, margin)) rho = scale;
+  else sqp_shifted(k, rho, margin);
+  memcpy(k->B, k->Bt, sizeof(k->B));
+  k->rho = rho;
+  return 1;
 }
 
 static double sqp_sum_viol(const double* z, const double* lb, const double* ub) {
@@ -385,6 +431,7 @@ int SQP_SOLVE(const double* x0, const double* p, const double* lbx, const double
   int max_ls = (int)opt[O_MAX_ITER_LS], sweeps = (int)opt[O_MAX_SWEEPS];
   double tol_pr = opt[O_TOL_PR], tol_du = opt[O_TOL_DU], min_step = opt[O_MIN_STEP];
   double beta = opt[O_BETA], c1 = opt[O_C1], margin = opt[O_MARGIN], curv = opt[O_QP_CURV];
+  int augment = opt[O_AUGMENT] != 0.0;
   double sigma = 0.0, f = 0.0, pr_inf = 0.0, du_inf = 0.0, one = 1.0;
   double deadline = budget > 0 ? sqp_now() + budget : 0.0;
   double tick = 0.0, t_eval = 0.0, t_hess = 0.0, t_qp = 0.0, t_polish = 0.0;
@@ -466,7 +513,10 @@ int SQP_SOLVE(const double* x0, const double* p, const double* lbx, const double
       status = R_NAN;
       break;
     }
-    sqp_convexify(k, margin, sweeps);
+    k->rho = 0.0;
+    if (!augment) sqp_convexify(k, margin, sweeps);
+    else if (!sqp_above(SQP_NX, k->B, k->L, margin) && !sqp_augment(k, margin))
+      sqp_convexify(k, margin, sweeps); /* positive definite as it is, augmented, or reflected */
     t_hess += sqp_now() - tick;
     tick = sqp_now();
     /* the QP's bounds (DAQP's infinity for none) and its rows (row-major) */
@@ -527,6 +577,13 @@ int SQP_SOLVE(const double* x0, const double* p, const double* lbx, const double
       t_polish += sqp_now() - tick;
     }
     polished += ok;
+    if (k->rho > 0.0) /* the multipliers of the QP with B, from those with B + rho A_E' A_E */
+      for (i = 0; i < SQP_NG; ++i)
+        if (k->lbz[SQP_NX + i] == k->ubz[SQP_NX + i]) {
+          double s = 0.0;
+          for (j = 0; j < SQP_NX; ++j) s += k->J[j * SQP_NG + i] * k->dx[j];
+          k->dlam[SQP_NX + i] += k->rho * s;
+        }
     for (i = 0; i < SQP_M; ++i) /* the working set of this QP: the next one's start */
       k->ws[i] = k->dlam[i] > 0.0 ? 1 : k->dlam[i] < 0.0 ? 3 : 0;
     warm = (int)opt[O_WARM];

@@ -59,9 +59,10 @@ OPTIONS: dict[str, float] = {
     "max_iter_eig": 50,
     "warm_start": 1,
     "qp_curvature": 1e-3,
+    "augment": 1,
 }
 #: Options that are whole numbers.
-_INTEGER = ("max_iter", "min_iter", "max_iter_ls", "max_iter_eig", "warm_start")
+_INTEGER = ("max_iter", "min_iter", "max_iter_ls", "max_iter_eig", "warm_start", "augment")
 #: The options ``sqpmethod`` takes under the same names (the fallback on CasADi's VM).
 SQPMETHOD_NAMES = ("max_iter", "min_iter", "tol_pr", "tol_du", "min_step_size", "max_iter_ls",
                    "beta", "c1", "convexify_margin", "max_iter_eig")

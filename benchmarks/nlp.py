@@ -33,7 +33,9 @@ the rest of the call), CPU time of the calling thread, with the Python share (al
 ``nlpsol`` calls) and the ``nlpsol`` calls per target (``res.info["solves"]``); a third
 their histogram per row (over all targets and over the solved ones); then the machine's
 empty-loop cost (ns per iteration of ``for i in range(1000): pass``, the Python speed the
-glue's share depends on) and the load average before and after.
+glue's share depends on) and the load average before and after. Each row of the first table
+carries the 1-min load and the empty-loop cost around its own runs (the mean of before and
+after them), so that every ratio comes with the machine's state when it was measured.
 """
 
 from __future__ import annotations
@@ -297,15 +299,23 @@ def main(argv: list[str] | None = None) -> dict:
     py = None if args.no_drake else drake_python(args.drake_python)
     if py is not None:
         t = time.perf_counter()
-        rows.update(run_drake(py, xml, base, tip, cases, starts, Q[:3], ref))
+        before = machine()
+        drake = run_drake(py, xml, base, tip, cases, starts, Q[:3], ref)
+        for r in drake.values():
+            r["machine"] = machine(before)
+        rows.update(drake)
         print(f"drake: {time.perf_counter() - t:.1f} s wall")
     for case, problems in cases.items():
         for name in args.configs.split(","):
+            before = machine()
             rows[f"{case}|{name}"] = run_optik(robot, ref, problems, starts, CONFIGS[name], 0)
+            rows[f"{case}|{name}"]["machine"] = machine(before)
     if "pose" in cases:
         for name in filter(None, args.restart_configs.split(",")):
+            before = machine()
             rows[f"pose x{args.restarts}|{name}"] = run_optik(
                 robot, ref, cases["pose"], starts, CONFIGS[name], args.restarts)
+            rows[f"pose x{args.restarts}|{name}"]["machine"] = machine(before)
     print_table(rows, args.n)
     print_phases(rows)
     print_solves(rows)
@@ -352,11 +362,20 @@ def print_solves(rows: dict[str, dict]) -> None:
               f"{r['solves_ok']:.2f}")
 
 
-def empty_loop_ns() -> float:
+def machine(before: tuple[float, float] | None = None) -> tuple[float, float]:
+    """(1-min load average, empty-loop ns) now, or the mean of ``before`` and now: the
+    machine's state around one row's runs, printed with its ratio."""
+    now = (os.getloadavg()[0], empty_loop_ns(repeat=3))
+    if before is None:
+        return now
+    return (0.5 * (before[0] + now[0]), 0.5 * (before[1] + now[1]))
+
+
+def empty_loop_ns(repeat: int = 5) -> float:
     """The CPython cost of one empty loop iteration [ns] (the machine's Python speed)."""
     import timeit
 
-    best = min(timeit.repeat("for i in range(1000): pass", number=2000, repeat=5))
+    best = min(timeit.repeat("for i in range(1000): pass", number=2000, repeat=repeat))
     return best / 2000 / 1000 * 1e9
 
 
@@ -366,17 +385,20 @@ def print_table(rows: dict[str, dict], n: int) -> None:
           f"wall time and of the CPU time (process_time; insensitive to other load)")
     print(f"{'case':12s} {'solver':14s} {'success':>8s} {'claimed':>8s} {'median ms':>10s} "
           f"{'p90 ms':>8s} {'cpu ms':>7s} {'iters':>6s} {'ratio':>6s} {'cpu ratio':>9s} "
-          f"{'worst viol.':>11s}")
+          f"{'worst viol.':>11s} {'load':>5s} {'loop ns':>7s}")
     for key, r in rows.items():
         case, name = key.split("|")
         base = rows.get(f"{case.split(' x')[0]}|drake-snopt")
         ratio = r["median_ms"] / base["median_ms"] if base else float("nan")
         cratio = r["cpu_ms"] / base["cpu_ms"] if base else float("nan")
+        m = r.get("machine", (float("nan"), float("nan")))
         print(f"{case:12s} {name:14s} {100 * r['success']:7.1f}% {100 * r['claimed']:7.1f}% "
               f"{r['median_ms']:10.3f} {r['p90_ms']:8.3f} {r['cpu_ms']:7.3f} {r['iters']:6.0f} "
-              f"{ratio:6.2f} {cratio:9.2f} {r['worst']:11.1e}")
+              f"{ratio:6.2f} {cratio:9.2f} {r['worst']:11.1e} {m[0]:5.1f} {m[1]:7.1f}")
     print("claimed: the solver's own verdict; worst viol.: the largest violation (Pinocchio) "
-          "among the answers the solver claimed")
+          "among the answers the solver claimed; load, loop ns: the 1-min load average and "
+          "the empty-loop cost (ns per iteration, the machine's Python speed) around the "
+          "row's runs (the mean of before and after)")
 
 
 if __name__ == "__main__":

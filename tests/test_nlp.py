@@ -103,9 +103,10 @@ def test_one_program_per_structure(panda, monkeypatch):
         res = optik.solve(fresh, T, method="nlp", q0=q + 0.05, constraints=[box])
         assert res.success
     per = _programs_per_structure(fresh)
-    assert len(built) == per
+    first = len(built)  # (the rescue's program: not built when none ran, see below)
+    assert 1 <= first <= per
     optik.solve(fresh, fresh.fk(Q[0]), method="nlp", q0=Q[0], plugin="ipopt")
-    assert len(built) == per + 1  # another solver is another program
+    assert len(built) == first + 1  # another solver is another program
 
 
 def test_solve_all_returns_distinct_feasible_solutions():
@@ -194,11 +195,15 @@ def test_tasks_are_part_of_the_structure(monkeypatch):
     for q in Q:  # new task targets: the same program
         optik.solve(fresh, fresh.fk(q)[:3, 3], method="nlp", q0=q,
                     tasks=[PostureTask(q + 0.1, weight=1.0)])
+    # one structure's programs: the loop's, and the rescue's where it ran (alone until the
+    # loop is compiled, or for a failed run; none when the loop's library is in the disk
+    # cache and every run succeeds)
     per = _programs_per_structure(fresh)
-    assert len(built) == per
+    first = len(built)
+    assert 1 <= first <= per
     optik.solve(fresh, fresh.fk(Q[0])[:3, 3], method="nlp", q0=Q[0], centering=1.0,
                 tasks=[PostureTask(Q[0], weight=1.0)])
-    assert len(built) == 2 * per
+    assert 1 <= len(built) - first <= per  # another structure: its own
     with pytest.raises(optik.InvalidOptionError, match="tasks"):
         optik.solve(fresh, fresh.fk(Q[0]), method="nlp", tasks=["posture"])
 

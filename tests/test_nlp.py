@@ -573,3 +573,24 @@ def test_restarts_are_the_nearest_of_their_candidates(panda):
     cands = [plain_p.draw() for _ in range(nlp._CANDIDATES)]
     best = cands[int(np.argmin([np.linalg.norm(panda.fk(c)[:3, 3] - p) for c in cands]))]
     assert np.array_equal(near_p(1), best)
+
+
+def test_the_packaged_target_errors_are_the_tasks(panda):
+    """The result's errors (one FK and an atan2, nlp._target_errors) are the task's own
+    (task.errors: a quaternion's angle) at every distance, down to 1e-9 rad and up to a
+    half turn."""
+    from optik.tasks import make_task
+
+    rng = np.random.default_rng(4)
+    lo, hi = panda.sampling_bounds()
+    for k in range(300):
+        q_t = rng.uniform(lo, hi)
+        q = q_t + rng.normal(size=7) * 10.0 ** (-9 + 9.5 * k / 300)
+        task = make_task(panda, panda.fk(q_t))
+        assert np.allclose(nlp._target_errors(panda, task, q), task.errors(panda, q),
+                           rtol=1e-12, atol=1e-15)
+    flip = np.diag([1.0, -1.0, -1.0, 1.0])  # a half turn about x
+    task = make_task(panda, panda.fk(q_t) @ flip)
+    assert abs(nlp._target_errors(panda, task, q_t)[1] - np.pi) < 1e-12
+    pos = make_task(panda, panda.fk(q_t)[:3, 3])  # a position task: its own errors
+    assert nlp._target_errors(panda, pos, q) == pos.errors(panda, q)

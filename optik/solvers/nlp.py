@@ -790,14 +790,15 @@ def _package(robot: Robot, task: Any, prob: NLPProblem, cons: Sequence[Constrain
     finite = bool(np.isfinite(q).all())
     if not finite:
         q = start.copy()
-    q = wrap_into_limits(robot, q)
-    within = robot.within_limits(q)
+    lo, hi, free = _limits(robot)
+    if not free and bool(((q >= lo) & (q <= hi)).all()):
+        q, within = np.array(q, dtype=float), True  # nothing to wrap (wrap_into_limits)
+    else:
+        q = wrap_into_limits(robot, q)
+        within = robot.within_limits(q)
     # the constraints other than the target, checked from FK
     viol = max([0.0, *(c.violation(robot, q) for c in cons)])
-    if task is not None:
-        pos, ang = task.errors(robot, q)
-    else:
-        pos = ang = 0.0
+    pos, ang = (0.0, 0.0) if task is None else _target_errors(robot, task, q)
     reached = pos <= opts["tol"] and ang <= opts["tol_angle"]
     t_check = time.thread_time() - tr
     ok = finite and within and reached and viol <= opts["tol_constraints"]
@@ -823,6 +824,34 @@ def _package(robot: Robot, task: Any, prob: NLPProblem, cons: Sequence[Constrain
                    method="nlp", q0=start.copy(), info=info, message=msg)
     info["_packaged"] = time.thread_time()  # what follows until the run returns: re-checks
     return res
+
+
+def _limits(robot: Robot) -> tuple[FArr, FArr, bool]:
+    """The joint limits and whether a revolute joint is unlimited (then wrapped), cached."""
+    def make() -> tuple[FArr, FArr, bool]:
+        lo, hi = np.array(robot.lower, dtype=float), np.array(robot.upper, dtype=float)
+        return lo, hi, bool((robot.revolute & ~np.isfinite(lo) & ~np.isfinite(hi)).any())
+
+    return robot.cached(("nlp_limits",), make)  # type: ignore[no-any-return]
+
+
+def _target_errors(robot: Robot, task: Any, q: FArr) -> tuple[float, float]:
+    """``task.errors(robot, q)`` of the task :func:`~optik.tasks.make_task` made of the target.
+
+    A pose target (every row, the default of ``method="nlp"``): the position error [m] and
+    the rotation angle of ``R^T R_d`` [rad] as ``atan2(|skew part| / 2, (tr - 1) / 2)``
+    (accurate at every angle), from one FK; other tasks: their own ``errors``.
+    """
+    Td = getattr(task, "target_pose", None) if task.kind == "pose" else None
+    if not isinstance(Td, np.ndarray) or Td.shape != (4, 4) or not bool(
+            (task.weights > 0).all()):
+        return task.errors(robot, q)  # type: ignore[no-any-return]
+    T = robot.fk(q, task.frame)
+    pos = math.hypot(*(Td[:3, 3] - T[:3, 3]).tolist())
+    (a, b, c), (d, e, f), (g, h, i) = (T[:3, :3].T @ Td[:3, :3]).tolist()
+    ang = math.atan2(0.5 * math.sqrt((h - f) ** 2 + (c - g) ** 2 + (d - b) ** 2),
+                     0.5 * (a + e + i - 1.0))
+    return pos, ang
 
 
 def _plain_stats(stats: dict[str, Any]) -> dict[str, Any]:

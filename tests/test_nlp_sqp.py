@@ -311,3 +311,47 @@ def test_collision_free_nlp_with_the_plugin_is_checked_by_coal():
             ok += 1
             check_answer(robot, scene, T[i], res, 0.01, self_collision=False)
     assert ok >= 3
+
+
+def test_the_loop_solves_in_several_threads_at_once(panda):
+    """Each thread has its own argument buffers (and C workspace): solves of one compiled
+    loop in four threads at once give what the same solves give one by one."""
+    import threading
+
+    c, _ = _pair(panda, target=np.eye(4))
+    sqp = c._sqp
+    rng = np.random.default_rng(13)
+    lo, hi = panda.sampling_bounds()
+    jobs = []
+    for _ in range(8):
+        T = panda.fk(rng.uniform(lo, hi))
+        c.update(target=T)
+        cap = {}
+        orig = sqp.solve
+
+        def grab(*a, _cap=cap, _orig=orig):
+            _cap["a"] = [np.array(v, copy=True) if isinstance(v, np.ndarray) else v
+                         for v in a]
+            return _orig(*a)
+
+        sqp.solve = grab
+        c.solve(rng.uniform(lo, hi), check=False)
+        del sqp.solve
+        jobs.append(cap["a"])
+    alone = [sqp.solve(*a) for a in jobs]
+    got = [[] for _ in jobs]
+    go = threading.Barrier(len(jobs))
+
+    def work(k):
+        go.wait()
+        for _ in range(20):
+            got[k].append(sqp.solve(*jobs[k]))
+
+    threads = [threading.Thread(target=work, args=(k,)) for k in range(len(jobs))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for (xa, sa), runs in zip(alone, got, strict=True):
+        for xb, sb in runs:
+            assert np.array_equal(xa, xb) and sa["iter_count"] == sb["iter_count"]

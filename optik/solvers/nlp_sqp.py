@@ -26,6 +26,7 @@ from __future__ import annotations
 import ctypes
 import functools
 import math
+import threading
 from collections.abc import Mapping
 from importlib import resources
 from typing import Any
@@ -70,6 +71,11 @@ SQPMETHOD_NAMES = ("max_iter", "min_iter", "tol_pr", "tol_du", "min_step_size", 
 STATS = ("status", "iter_count", "f", "pr_inf", "du_inf", "ls_failed", "qp_iter", "sigma",
          "polished", "cold_starts", "t_eval", "t_hessian", "t_qp", "t_polish",
          "qp_exitflag")
+#: The statistics that are counts (whole numbers).
+_COUNTS = frozenset(("iter_count", "ls_failed", "qp_iter", "polished", "cold_starts",
+                     "qp_exitflag"))
+#: The arguments of :meth:`CompiledSQP.solve` that go to C, in order.
+_ARGS = ("x0", "p", "lbx", "ubx", "lbg", "ubg", "opts")
 #: The C loop's status codes, as ``sqpmethod``'s return statuses (and optik's own).
 STATUS = {0: "Solve_Succeeded", 1: "Maximum_Iterations_Exceeded",
           2: "Search_Direction_Becomes_Too_Small", 3: "User_Requested_Stop",
@@ -225,6 +231,7 @@ class CompiledSQP:
                                  [ptr] * 7 + [ctypes.c_double, ptr, ptr])
         self.library = lib
         self.blocks = blocks
+        self._local = threading.local()
 
     def options(self, **changes: Any) -> FArr:
         """The option vector of the C loop (:data:`OPTIONS` with ``changes``, checked)."""
@@ -251,22 +258,42 @@ class CompiledSQP:
             ``ls_failed`` (line searches that ended at their trial limit), ``qp_iter``
             (DAQP's iterations in all) and ``sigma`` (the merit function's final penalty).
         """
-        arrs = [np.ascontiguousarray(a, dtype=float) for a in (x0, p, lbx, ubx, lbg, ubg)]
-        sizes = (self.nx, self.np, self.nx, self.nx, self.ng, self.ng)
-        for name, a, n in zip(("x0", "p", "lbx", "ubx", "lbg", "ubg"), arrs, sizes,
-                              strict=True):
-            if a.shape != (n,):
-                raise ShapeError(name, f"({n},)", a.shape)
-        opt = np.ascontiguousarray(opts, dtype=float)
-        x = np.empty(self.nx)
-        st = np.empty(len(STATS))
-        # a zero-length array has no buffer of its own: any valid pointer does
-        ptrs = [a.ctypes.data if a.size else x.ctypes.data for a in arrs]
-        self._solve(*ptrs, opt.ctypes.data, float(budget), x.ctypes.data, st.ctypes.data)
+        views, ptrs = self._buffers()
+        ins = (x0, p, lbx, ubx, lbg, ubg, opts)
+        for name, a, v in zip(_ARGS, ins, views[:7], strict=True):
+            shape = np.shape(a)
+            if shape != v.shape:
+                raise ShapeError(name, f"({v.shape[0]},)", shape)
+            v[:] = a
+        self._solve(*ptrs[:6], ptrs[6], float(budget), ptrs[7], ptrs[8])
+        x = views[7].copy()
+        st = views[8].tolist()
         code = int(st[0])
         stats: dict[str, Any] = {"return_status": STATUS.get(code, f"status {code}"),
                                  "success": code == 0}
-        for name, v in zip(STATS[1:], st[1:].tolist(), strict=True):
-            stats[name] = int(v) if name in ("iter_count", "ls_failed", "qp_iter", "polished",
-                                                 "cold_starts", "qp_exitflag") else v
+        for name, v in zip(STATS[1:], st[1:], strict=True):
+            stats[name] = int(v) if name in _COUNTS else v
         return x, stats
+
+    def _buffers(self) -> tuple[list[FArr], list[int]]:
+        """This thread's argument buffers of the C call and their addresses (made once).
+
+        One array holds ``x0, p, lbx, ubx, lbg, ubg, opts`` and the outputs ``x, stats``:
+        a solve copies its arguments in and its answer out, so that no array's address is
+        asked for per solve (numpy's ``.ctypes``: ~2 us each, nine per solve). Per thread:
+        solves in several threads run at once (ctypes releases the GIL).
+        """
+        got: tuple[list[FArr], list[int]] | None = getattr(self._local, "buffers", None)
+        if got is None:
+            sizes = (self.nx, self.np, self.nx, self.nx, self.ng, self.ng, len(OPTIONS),
+                     self.nx, len(STATS))
+            buf = np.zeros(sum(sizes) + 1)  # (+1: a zero-length view still points inside)
+            base = int(buf.ctypes.data)
+            views, ptrs, at = [], [], 0
+            for n in sizes:
+                views.append(buf[at:at + n])
+                ptrs.append(base + 8 * at)
+                at += n
+            got = self._local.buffers = (views, ptrs)
+            self._local.array = buf
+        return got

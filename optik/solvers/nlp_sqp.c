@@ -7,10 +7,12 @@
    gradient, g and its Jacobian at x (SQP_JAC); the convergence tests (primal infeasibility
    of [x; g] against the bounds below tol_pr, the inf-norm of the gradient of the Lagrangian
    below tol_du; the iteration limit; a step below min_step_size); the Hessian of the
-   Lagrangian (SQP_HESS, lam_f = 1) made positive definite block by block (the strongly
-   connected blocks of its sparsity, given by the generated header: each block's eigenvalues
-   replaced by max(margin, |lambda|), "eigen-reflect"; an empty 1x1 block becomes margin);
-   the QP
+   Lagrangian (SQP_HESS, lam_f = 1) made positive definite: with the option augment, first
+   as B + rho A_E' A_E over the equality rows where that suffices (sqp_augment: the QP's
+   minimizer unchanged), else -- and always without it, as sqpmethod -- block by block (the
+   strongly connected blocks of its sparsity, given by the generated header: each block's
+   eigenvalues replaced by max(margin, |lambda|), "eigen-reflect"; an empty 1x1 block
+   becomes margin); the QP
 
      minimize 1/2 d' B d + gf' d  s.t.  lbx - x <= d <= ubx - x,  lbg - g <= J d <= ubg - g
 

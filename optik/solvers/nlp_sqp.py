@@ -13,7 +13,15 @@ iteration there: no Python, no CasADi virtual machine between the iterations.
 The same program, the same algorithm as ``sqpmethod``: the answers agree with
 ``plugin="sqpmethod"`` where both converge (the QP is strictly convex, so its solution does
 not depend on the QP solver beyond rounding; ``tests/test_nlp_sqp.py`` compares them). What
-differs is where the time goes: ``benchmarks/nlp.py`` has both in one run.
+differs is where the time goes: ``benchmarks/nlp.py`` has both in one run. One step differs
+by default (``augment=1``): an indefinite Hessian is first made positive definite as
+``B + rho A_E^T A_E`` over the QP's equality rows (the pose target's), which leaves the QP's
+minimizer as it is where ``B`` is positive definite on their null space, and only else
+eigen-reflected as ``sqpmethod`` does; the reflection alone changes ``B`` on that null space
+and made the local convergence linear (the Panda's pose targets from random starts: the
+gradient of the Lagrangian halved per iteration, one-call successes in 18 iterations at the
+median, 13 with the augmentation; the successes the same). ``augment=0`` takes
+``sqpmethod``'s steps exactly (the tests' step-by-step comparison).
 
 :class:`~optik.solvers.nlp_problem.NLPProblem` builds a :class:`CompiledSQP` for
 ``plugin="sqp"`` (in the background, like the library of the other plugins; until it is
@@ -45,7 +53,9 @@ FArr = NDArray[np.float64]
 #: The loop's options and their defaults, in the order of the C ``opt`` vector. The first
 #: nine are ``sqpmethod``'s options of the same name (and optik's values of them);
 #: ``qp_primal_tol`` is DAQP's primal feasibility tolerance (0: DAQP's own default, 1e-6),
-#: ``max_iter_eig`` the sweeps of the Jacobi eigenvalue iteration per block.
+#: ``max_iter_eig`` the sweeps of the Jacobi eigenvalue iteration per block, ``augment``
+#: (1) an indefinite Hessian augmented on the equality rows before it is reflected (0:
+#: reflected, ``sqpmethod``'s steps; see the module docstring).
 OPTIONS: dict[str, float] = {
     "max_iter": 50,
     "min_iter": 0,

@@ -249,6 +249,8 @@ def test_a_library_in_the_disk_cache_is_loaded_at_once(panda, tmp_path, monkeypa
     q0 = np.array([0.4, 0.1, 0.0, -1.5, 0.3, 1.2, 0.0])
     (qa, sa), (qb, sb) = again.solve(q0), first.solve(q0)
     assert np.array_equal(qa, qb) and sa["iter_count"] == sb["iter_count"]
+    # a caller with a time budget (method "nlp" with a timeout): in the background as ever
+    assert NLPProblem(panda, target=T, plugin="sqp", load_cached=False).evaluation == "casadi"
     first._marker.write_text(str(tmp_path / "gone.so"), encoding="utf-8")
     stale = NLPProblem(panda, target=T, plugin="sqp")
     assert stale.evaluation == "casadi"

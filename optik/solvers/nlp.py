@@ -279,7 +279,8 @@ def problem_for(robot: Robot, target_kind: str | None, frame: str | None,
                 centering: float = 0.0, manipulability: float = 0.0,
                 penalty: float = 100.0, stoppable: bool = False,
                 solver: str | None = None,
-                solver_options: Mapping[str, Any] | None = None) -> NLPProblem:
+                solver_options: Mapping[str, Any] | None = None,
+                load_cached: bool = True) -> NLPProblem:
     """The cached program for this structure (built on first use).
 
     ``target_kind`` is ``"pose"``, ``"position"`` or ``None`` (constraints only). The key:
@@ -288,7 +289,7 @@ def problem_for(robot: Robot, target_kind: str | None, frame: str | None,
     ``stoppable`` (a program that checks a deadline at every iteration; see
     :class:`NLPProblem`).
     ``solver`` and ``solver_options`` are the deprecated names of ``plugin`` and
-    ``plugin_options``.
+    ``plugin_options``. ``load_cached`` (not part of the key): see :class:`NLPProblem`.
     """
     plugin = op.renamed(plugin, solver, new_name="plugin", old_name="solver",
                         default="sqpmethod", where="problem_for")
@@ -314,7 +315,7 @@ def problem_for(robot: Robot, target_kind: str | None, frame: str | None,
                           plugin=plugin, plugin_options=plugin_options,
                           elastic=elastic, tasks=tasks, centering=centering,
                           manipulability=manipulability, manipulability_frame=frame,
-                          penalty=penalty, stoppable=stoppable)
+                          penalty=penalty, stoppable=stoppable, load_cached=load_cached)
         with _lock:
             _programs.add(prog)
         return prog
@@ -419,7 +420,9 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
                            elastic=opts["elastic"], tasks=opts["tasks"],
                            centering=opts["centering"],
                            manipulability=opts["manipulability"],
-                           penalty=opts["penalty"], stoppable=deadline is not None)
+                           penalty=opts["penalty"], stoppable=deadline is not None,
+                           # with a budget a cached library loads in the background too
+                           load_cached=deadline is None)
 
     prob = program(opts["plugin"], _with_max_iter(opts))
 

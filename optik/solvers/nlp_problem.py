@@ -456,6 +456,10 @@ class NLPProblem:
         stoppable: Check a deadline (``solve(..., deadline=...)``) after every iteration of
             the plugin, through an ``iteration_callback`` (~50 us per iteration; without
             it a deadline is only checked between solves).
+        load_cached: With ``codegen=None``, a library of this structure that is in the disk
+            cache already (and small, :data:`_SYNC_MAX`) is loaded by the constructor
+            (~0.3 s; every solve then runs it); ``False``: in the background like a new
+            one (a caller with a time budget: ``method="nlp"`` with a ``timeout``).
 
     Attributes:
         robot: The robot.
@@ -510,6 +514,7 @@ class NLPProblem:
         stoppable: bool = False,
         solver: str | None = None,
         solver_options: Mapping[str, Any] | None = None,
+        load_cached: bool = True,
     ) -> None:
         plugin = renamed(plugin, solver, new_name="plugin", old_name="solver",
                          default="sqpmethod", where="NLPProblem")
@@ -554,6 +559,7 @@ class NLPProblem:
         if self.penalty <= 0:
             raise InvalidInputError(f"penalty must be > 0, got {self.penalty}")
         self._codegen = codegen
+        self._load_cached = bool(load_cached)
         self.tasks = list(tasks)
         for i, t in enumerate(self.tasks):
             if not isinstance(t, Task):
@@ -967,7 +973,8 @@ class NLPProblem:
             self._compiled.set()
             return
         self._marker = self._marker_path(nlp)
-        if self._codegen or (size <= _SYNC_MAX and self._built_before()):
+        if self._codegen or (self._load_cached and size <= _SYNC_MAX
+                             and self._built_before()):
             # codegen=True, or this structure's library is in the disk cache (built by an
             # earlier process) and small (_SYNC_MAX): generated and loaded here, so that
             # every solve runs the same compiled program (the VM's stand-ins take other

@@ -71,6 +71,8 @@ CONFIGS: dict[str, dict] = {
     "ipopt": {"plugin": "ipopt"},
     "ipopt-elastic": {"plugin": "ipopt", "elastic": True},
     "sqp": {"plugin": "sqp"},  # the loop alone, no rescue (optik.solvers.nlp_sqp)
+    # the loop with sqpmethod's convexification (no augmented Hessian: its steps exactly)
+    "sqp-reflect": {"plugin": "sqp", "plugin_options": {"augment": 0}},
 }
 # Drake's SNOPT defaults. Measured (40 pose targets): tightening "Major feasibility tolerance"
 # to 1e-9 left tight success at 10 %, adding "Major optimality tolerance" 1e-9 cut SNOPT's own

@@ -160,6 +160,7 @@ plugin (``info["plugin"]``) and how the program was evaluated (``info["evaluatio
 from __future__ import annotations
 
 import math
+import os
 import threading
 import time
 import weakref
@@ -278,7 +279,8 @@ def problem_for(robot: Robot, target_kind: str | None, frame: str | None,
                 centering: float = 0.0, manipulability: float = 0.0,
                 penalty: float = 100.0, stoppable: bool = False,
                 solver: str | None = None,
-                solver_options: Mapping[str, Any] | None = None) -> NLPProblem:
+                solver_options: Mapping[str, Any] | None = None,
+                load_cached: bool = True) -> NLPProblem:
     """The cached program for this structure (built on first use).
 
     ``target_kind`` is ``"pose"``, ``"position"`` or ``None`` (constraints only). The key:
@@ -287,7 +289,7 @@ def problem_for(robot: Robot, target_kind: str | None, frame: str | None,
     ``stoppable`` (a program that checks a deadline at every iteration; see
     :class:`NLPProblem`).
     ``solver`` and ``solver_options`` are the deprecated names of ``plugin`` and
-    ``plugin_options``.
+    ``plugin_options``. ``load_cached`` (not part of the key): see :class:`NLPProblem`.
     """
     plugin = op.renamed(plugin, solver, new_name="plugin", old_name="solver",
                         default="sqpmethod", where="problem_for")
@@ -313,7 +315,7 @@ def problem_for(robot: Robot, target_kind: str | None, frame: str | None,
                           plugin=plugin, plugin_options=plugin_options,
                           elastic=elastic, tasks=tasks, centering=centering,
                           manipulability=manipulability, manipulability_frame=frame,
-                          penalty=penalty, stoppable=stoppable)
+                          penalty=penalty, stoppable=stoppable, load_cached=load_cached)
         with _lock:
             _programs.add(prog)
         return prog
@@ -418,7 +420,9 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
                            elastic=opts["elastic"], tasks=opts["tasks"],
                            centering=opts["centering"],
                            manipulability=opts["manipulability"],
-                           penalty=opts["penalty"], stoppable=deadline is not None)
+                           penalty=opts["penalty"], stoppable=deadline is not None,
+                           # with a budget a cached library loads in the background too
+                           load_cached=deadline is None)
 
     prob = program(opts["plugin"], _with_max_iter(opts))
 
@@ -482,7 +486,8 @@ def _runs(robot: Robot, target: ArrayLike | None, q0: ArrayLike | None,
             # values and solve in one locked call: the cached program may be shared by
             # threads; the answer is checked once, by _package
             qy, st = prob.solve(y, q_ref=ref, constraints=cons, target=tgt, tasks=soft,
-                                penalty=p, deadline=deadline, check=False, relax=relax)
+                                penalty=p, deadline=deadline, check=False, relax=relax,
+                                target_checked=True)
             count[0] += 1
             count[1] += int(st.get("iter_count", 0) or 0)
             for k, v in st["phases"].items():
@@ -743,12 +748,27 @@ def _plugin_and_rescue(robot: Robot, opts: dict[str, Any]) -> tuple[str, bool]:
     default = plugin is None
     if default:
         plugin = "sqp" if (opts["plugin_options"] is None and robot.compiles
-                           and compiler() is not None) else "sqpmethod"
+                           and _has_compiler()) else "sqpmethod"
     if rescue and plugin != "sqp":
         raise InvalidOptionError(
             f"option rescue=True takes plugin 'sqp' (or the default plugin where it is "
             f"'sqp'), got plugin {plugin!r}", option="rescue", valid=["sqp"])
     return plugin, bool(plugin == "sqp" and (default if rescue is None else rescue))
+
+
+_compilers: dict[tuple[str | None, ...], bool] = {}
+
+
+def _has_compiler() -> bool:
+    """Whether :func:`optik.build.compiler` finds one, asked once per environment.
+
+    (Its search of the ``PATH`` is ~14 ``stat`` calls: once, not at every solve.)
+    """
+    key = tuple(os.environ.get(k) for k in ("OPTIK_COMPILE", "CC", "PATH"))
+    got = _compilers.get(key)
+    if got is None:
+        got = _compilers[key] = compiler() is not None
+    return got
 
 
 def _reached(robot: Robot, res: IKResult, cons: Sequence[Constraint], opts: dict[str, Any]
@@ -773,14 +793,15 @@ def _package(robot: Robot, task: Any, prob: NLPProblem, cons: Sequence[Constrain
     finite = bool(np.isfinite(q).all())
     if not finite:
         q = start.copy()
-    q = wrap_into_limits(robot, q)
-    within = robot.within_limits(q)
+    lo, hi, free = _limits(robot)
+    if not free and bool(((q >= lo) & (q <= hi)).all()):
+        q, within = np.array(q, dtype=float), True  # nothing to wrap (wrap_into_limits)
+    else:
+        q = wrap_into_limits(robot, q)
+        within = robot.within_limits(q)
     # the constraints other than the target, checked from FK
     viol = max([0.0, *(c.violation(robot, q) for c in cons)])
-    if task is not None:
-        pos, ang = task.errors(robot, q)
-    else:
-        pos = ang = 0.0
+    pos, ang = (0.0, 0.0) if task is None else _target_errors(robot, task, q)
     reached = pos <= opts["tol"] and ang <= opts["tol_angle"]
     t_check = time.thread_time() - tr
     ok = finite and within and reached and viol <= opts["tol_constraints"]
@@ -806,6 +827,34 @@ def _package(robot: Robot, task: Any, prob: NLPProblem, cons: Sequence[Constrain
                    method="nlp", q0=start.copy(), info=info, message=msg)
     info["_packaged"] = time.thread_time()  # what follows until the run returns: re-checks
     return res
+
+
+def _limits(robot: Robot) -> tuple[FArr, FArr, bool]:
+    """The joint limits and whether a revolute joint is unlimited (then wrapped), cached."""
+    def make() -> tuple[FArr, FArr, bool]:
+        lo, hi = np.array(robot.lower, dtype=float), np.array(robot.upper, dtype=float)
+        return lo, hi, bool((robot.revolute & ~np.isfinite(lo) & ~np.isfinite(hi)).any())
+
+    return robot.cached(("nlp_limits",), make)  # type: ignore[no-any-return]
+
+
+def _target_errors(robot: Robot, task: Any, q: FArr) -> tuple[float, float]:
+    """``task.errors(robot, q)`` of the task :func:`~optik.tasks.make_task` made of the target.
+
+    A pose target (every row, the default of ``method="nlp"``): the position error [m] and
+    the rotation angle of ``R^T R_d`` [rad] as ``atan2(|skew part| / 2, (tr - 1) / 2)``
+    (accurate at every angle), from one FK; other tasks: their own ``errors``.
+    """
+    Td = getattr(task, "target_pose", None) if task.kind == "pose" else None
+    if not isinstance(Td, np.ndarray) or Td.shape != (4, 4) or not bool(
+            (task.weights > 0).all()):
+        return task.errors(robot, q)  # type: ignore[no-any-return]
+    T = robot.fk(q, task.frame)
+    pos = math.hypot(*(Td[:3, 3] - T[:3, 3]).tolist())
+    (a, b, c), (d, e, f), (g, h, i) = (T[:3, :3].T @ Td[:3, :3]).tolist()
+    ang = math.atan2(0.5 * math.sqrt((h - f) ** 2 + (c - g) ** 2 + (d - b) ** 2),
+                     0.5 * (a + e + i - 1.0))
+    return pos, ang
 
 
 def _plain_stats(stats: dict[str, Any]) -> dict[str, Any]:

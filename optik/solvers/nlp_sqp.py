@@ -13,7 +13,15 @@ iteration there: no Python, no CasADi virtual machine between the iterations.
 The same program, the same algorithm as ``sqpmethod``: the answers agree with
 ``plugin="sqpmethod"`` where both converge (the QP is strictly convex, so its solution does
 not depend on the QP solver beyond rounding; ``tests/test_nlp_sqp.py`` compares them). What
-differs is where the time goes: ``benchmarks/nlp.py`` has both in one run.
+differs is where the time goes: ``benchmarks/nlp.py`` has both in one run. One step differs
+by default (``augment=1``): an indefinite Hessian is first made positive definite as
+``B + rho A_E^T A_E`` over the QP's equality rows (the pose target's), which leaves the QP's
+minimizer as it is where ``B`` is positive definite on their null space, and only else
+eigen-reflected as ``sqpmethod`` does; the reflection alone changes ``B`` on that null space
+and made the local convergence linear (the Panda's pose targets from random starts: the
+gradient of the Lagrangian halved per iteration, one-call successes in 18 iterations at the
+median, 13 with the augmentation; the successes the same). ``augment=0`` takes
+``sqpmethod``'s steps exactly (the tests' step-by-step comparison).
 
 :class:`~optik.solvers.nlp_problem.NLPProblem` builds a :class:`CompiledSQP` for
 ``plugin="sqp"`` (in the background, like the library of the other plugins; until it is
@@ -26,6 +34,7 @@ from __future__ import annotations
 import ctypes
 import functools
 import math
+import threading
 from collections.abc import Mapping
 from importlib import resources
 from typing import Any
@@ -44,7 +53,9 @@ FArr = NDArray[np.float64]
 #: The loop's options and their defaults, in the order of the C ``opt`` vector. The first
 #: nine are ``sqpmethod``'s options of the same name (and optik's values of them);
 #: ``qp_primal_tol`` is DAQP's primal feasibility tolerance (0: DAQP's own default, 1e-6),
-#: ``max_iter_eig`` the sweeps of the Jacobi eigenvalue iteration per block.
+#: ``max_iter_eig`` the sweeps of the Jacobi eigenvalue iteration per block, ``augment``
+#: (1) an indefinite Hessian augmented on the equality rows before it is reflected (0:
+#: reflected, ``sqpmethod``'s steps; see the module docstring).
 OPTIONS: dict[str, float] = {
     "max_iter": 50,
     "min_iter": 0,
@@ -59,9 +70,10 @@ OPTIONS: dict[str, float] = {
     "max_iter_eig": 50,
     "warm_start": 1,
     "qp_curvature": 1e-3,
+    "augment": 1,
 }
 #: Options that are whole numbers.
-_INTEGER = ("max_iter", "min_iter", "max_iter_ls", "max_iter_eig", "warm_start")
+_INTEGER = ("max_iter", "min_iter", "max_iter_ls", "max_iter_eig", "warm_start", "augment")
 #: The options ``sqpmethod`` takes under the same names (the fallback on CasADi's VM).
 SQPMETHOD_NAMES = ("max_iter", "min_iter", "tol_pr", "tol_du", "min_step_size", "max_iter_ls",
                    "beta", "c1", "convexify_margin", "max_iter_eig")
@@ -69,6 +81,11 @@ SQPMETHOD_NAMES = ("max_iter", "min_iter", "tol_pr", "tol_du", "min_step_size", 
 STATS = ("status", "iter_count", "f", "pr_inf", "du_inf", "ls_failed", "qp_iter", "sigma",
          "polished", "cold_starts", "t_eval", "t_hessian", "t_qp", "t_polish",
          "qp_exitflag")
+#: The statistics that are counts (whole numbers).
+_COUNTS = frozenset(("iter_count", "ls_failed", "qp_iter", "polished", "cold_starts",
+                     "qp_exitflag"))
+#: The arguments of :meth:`CompiledSQP.solve` that go to C, in order.
+_ARGS = ("x0", "p", "lbx", "ubx", "lbg", "ubg", "opts")
 #: The C loop's status codes, as ``sqpmethod``'s return statuses (and optik's own).
 STATUS = {0: "Solve_Succeeded", 1: "Maximum_Iterations_Exceeded",
           2: "Search_Direction_Becomes_Too_Small", 3: "User_Requested_Stop",
@@ -224,6 +241,7 @@ class CompiledSQP:
                                  [ptr] * 7 + [ctypes.c_double, ptr, ptr])
         self.library = lib
         self.blocks = blocks
+        self._local = threading.local()
 
     def options(self, **changes: Any) -> FArr:
         """The option vector of the C loop (:data:`OPTIONS` with ``changes``, checked)."""
@@ -250,22 +268,42 @@ class CompiledSQP:
             ``ls_failed`` (line searches that ended at their trial limit), ``qp_iter``
             (DAQP's iterations in all) and ``sigma`` (the merit function's final penalty).
         """
-        arrs = [np.ascontiguousarray(a, dtype=float) for a in (x0, p, lbx, ubx, lbg, ubg)]
-        sizes = (self.nx, self.np, self.nx, self.nx, self.ng, self.ng)
-        for name, a, n in zip(("x0", "p", "lbx", "ubx", "lbg", "ubg"), arrs, sizes,
-                              strict=True):
-            if a.shape != (n,):
-                raise ShapeError(name, f"({n},)", a.shape)
-        opt = np.ascontiguousarray(opts, dtype=float)
-        x = np.empty(self.nx)
-        st = np.empty(len(STATS))
-        # a zero-length array has no buffer of its own: any valid pointer does
-        ptrs = [a.ctypes.data if a.size else x.ctypes.data for a in arrs]
-        self._solve(*ptrs, opt.ctypes.data, float(budget), x.ctypes.data, st.ctypes.data)
+        views, ptrs = self._buffers()
+        ins = (x0, p, lbx, ubx, lbg, ubg, opts)
+        for name, a, v in zip(_ARGS, ins, views[:7], strict=True):
+            shape = np.shape(a)
+            if shape != v.shape:
+                raise ShapeError(name, f"({v.shape[0]},)", shape)
+            v[:] = a
+        self._solve(*ptrs[:6], ptrs[6], float(budget), ptrs[7], ptrs[8])
+        x = views[7].copy()
+        st = views[8].tolist()
         code = int(st[0])
         stats: dict[str, Any] = {"return_status": STATUS.get(code, f"status {code}"),
                                  "success": code == 0}
-        for name, v in zip(STATS[1:], st[1:].tolist(), strict=True):
-            stats[name] = int(v) if name in ("iter_count", "ls_failed", "qp_iter", "polished",
-                                                 "cold_starts", "qp_exitflag") else v
+        for name, v in zip(STATS[1:], st[1:], strict=True):
+            stats[name] = int(v) if name in _COUNTS else v
         return x, stats
+
+    def _buffers(self) -> tuple[list[FArr], list[int]]:
+        """This thread's argument buffers of the C call and their addresses (made once).
+
+        One array holds ``x0, p, lbx, ubx, lbg, ubg, opts`` and the outputs ``x, stats``:
+        a solve copies its arguments in and its answer out, so that no array's address is
+        asked for per solve (numpy's ``.ctypes``: ~2 us each, nine per solve). Per thread:
+        solves in several threads run at once (ctypes releases the GIL).
+        """
+        got: tuple[list[FArr], list[int]] | None = getattr(self._local, "buffers", None)
+        if got is None:
+            sizes = (self.nx, self.np, self.nx, self.nx, self.ng, self.ng, len(OPTIONS),
+                     self.nx, len(STATS))
+            buf = np.zeros(sum(sizes) + 1)  # (+1: a zero-length view still points inside)
+            base = int(buf.ctypes.data)
+            views, ptrs, at = [], [], 0
+            for n in sizes:
+                views.append(buf[at:at + n])
+                ptrs.append(base + 8 * at)
+                at += n
+            got = self._local.buffers = (views, ptrs)
+            self._local.array = buf
+        return got

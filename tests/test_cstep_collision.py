@@ -352,3 +352,91 @@ def test_the_collision_step_c_compiles_without_warnings(robot, tmp_path):
                           check=False)
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""
+
+
+def _batch_status(ik, Q, T, workers=1):
+    """The C batch loop's own status per row (0 solved in C, 2 a pair near), or None."""
+    cs = ik._cstep
+    out = cs[7](ik._args(Q[0], None, DT), Q, 1.0 / DT, ik._Hreg, cs[3], cs[4], 1, T, workers)
+    return None if out is None else out[1]
+
+
+@pytest.mark.parametrize("geometry", ["capsules", pytest.param("exact", marks=pytest.mark.slow)])
+def test_step_batch_with_collision_rows_equals_step_on_any_worker_count(robot, geometry):
+    """step_batch with a CollisionLimit: the C loop screens every row (each thread its own
+    certificates) and solves the free ones; row i is ``step`` on row i bit for bit (free and
+    near rows), for 1, 2 and 3 workers; ``last`` and the target as they were."""
+    ik, lim = make(robot, geometry)
+    one, _ = make(robot, geometry)
+    qs, rng = states(robot, 400, 11)
+    T = [target(robot, q, rng) for q in qs]
+    ok = []  # (the rows whose step is feasible: a start in collision may not be)
+    for q, t in zip(qs, T, strict=True):
+        one.tasks[0].target = t
+        try:
+            one.step(q, DT)
+            ok.append(True)
+        except optik.InfeasibleStepError:
+            ok.append(False)
+    Q = np.ascontiguousarray(qs[ok][:300])
+    T = np.ascontiguousarray(np.array(T)[ok][:300])
+    st = _batch_status(ik, Q, T)
+    assert st is not None and (st == 0).sum() >= 60 and (st == 2).sum() >= 60, np.bincount(st)
+    lim.last = "kept"  # (a sentinel: the batch leaves it)
+    keep = ik.tasks[0].target
+    V = {w: ik.step_batch(Q, DT, targets=T, workers=w) for w in (1, 2, 3)}
+    assert lim.last == "kept"
+    np.testing.assert_array_equal(ik.tasks[0].target, keep)
+    np.testing.assert_array_equal(V[2], V[1])
+    np.testing.assert_array_equal(V[3], V[1])
+    for i in range(len(Q)):
+        one.tasks[0].target = T[i]
+        np.testing.assert_array_equal(V[1][i], one.step(Q[i], DT), err_msg=f"row {i}")
+    # the same batch again (the threads' certificates kept from the first): the same rows
+    np.testing.assert_array_equal(ik.step_batch(Q, DT, targets=T, workers=2), V[1])
+    # obstacles moved in place between batches: the certificates start afresh
+    one2, l2 = make(robot, geometry)
+    l2.scene = scene((0.0, 0.0, 0.3))
+    want, rows = [], []
+    for i in range(120):
+        one2.tasks[0].target = T[i]
+        try:
+            want.append(one2.step(Q[i], DT))
+            rows.append(i)
+        except optik.InfeasibleStepError:
+            continue
+    lim.scene = scene((0.0, 0.0, 0.3))
+    got = ik.step_batch(Q[rows], DT, targets=T[rows], workers=1)
+    np.testing.assert_array_equal(got, np.array(want))
+    assert len(rows) >= 60
+
+
+def test_track_batch_with_a_scene_keeps_the_margin_by_coal(robot):
+    """track_batch of runs down through the board: each run the single track bit for bit,
+    1 worker as 2, and the exact distance (coal) of every recorded configuration at least
+    margin - 1 mm."""
+    sc = scene()
+    ik, _ = make(robot, "capsules", sc=sc)
+    rng = np.random.default_rng(5)
+    N, K = 260, 40
+    Q0 = np.clip(QC + rng.normal(0.0, 0.05, (N, robot.dof)), robot.lower, robot.upper)
+    T0 = robot.fk_batch(Q0)
+    goal = np.array([0.45, 0.0, 0.15]) + rng.uniform(-0.1, 0.1, (N, 3))
+    targets = np.repeat(T0[None], K + 1, axis=0)
+    for k in range(K + 1):
+        s = 0.5 - 0.5 * np.cos(np.pi * k / K)
+        targets[k, :, :3, 3] = (1 - s) * T0[:, :3, 3] + s * goal
+    r1 = ik.track_batch(Q0, targets, DT)
+    r2 = ik.track_batch(Q0, targets, DT, workers=2)
+    np.testing.assert_array_equal(r1.q, r2.q)
+    for i in (0, 1, N - 1):
+        one, _ = make(robot, "capsules", sc=sc)
+        tr = one.track(Q0[i], lambda t, i=i: targets[round(t / DT), i], DT, steps=K,
+                       feedforward=False)
+        np.testing.assert_array_equal(r1.q[i], tr.q, err_msg=f"run {i}")
+    near = 0
+    for i in range(0, N, 13):
+        d = np.array([robot.distances(q, sc).min_distance for q in r1.q[i]])
+        assert d.min() >= 0.01 - 1e-3, (i, d.min())
+        near += d.min() < 0.05
+    assert near >= 5  # (runs that came within the influence distance)

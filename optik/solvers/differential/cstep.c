@@ -56,6 +56,9 @@ typedef struct cs_work {
   casadi_real bu[CS_N + CS_M], bl[CS_N + CS_M], lam[CS_N + CS_M], x[CS_N];
   int sense[CS_N + CS_M];
   dk_daqp daqp; /* DAQP's workspace, kept from step to step */
+#if CS_NCOL
+  cs_col_state col; /* the collision screens' certificates (cstep_screen.c) */
+#endif
 } cs_work;
 
 /* The step from evaluated inputs: 0 with the clipped answer in x; 1 when the Python path
@@ -73,7 +76,7 @@ static int cs_solve(const casadi_real** in, casadi_real dt_inv, const casadi_rea
   for (i = 2; i < CS_NOUT; ++i) res[i] = k->e + CS_EOFF[i - 2];
   if (CS_TASKS_RM(in, res, k->iw, k->w)) return 1;
 #if CS_NCOL
-  if (cs_col_screen(in, k->e)) return 2; /* no pair near: the step without the limits */
+  if (cs_col_screen(&k->col, in, k->e)) return 2; /* no pair near: the step without the limits */
 #endif
   arg[0] = in[0];
   arg[1] = &dt_inv;
@@ -143,7 +146,14 @@ static pthread_mutex_t cs_pool_lock = PTHREAD_MUTEX_INITIALIZER;
 
 static cs_work* cs_work_new(void) {
   cs_work* k = (cs_work*)malloc(sizeof(cs_work));
-  if (k) k->daqp.ready = 0;
+  if (!k) return 0;
+  k->daqp.ready = 0;
+#if CS_NCOL
+  {
+    int j;
+    for (j = 0; j < CS_NCOL; ++j) k->col.cert[j].valid = 0;
+  }
+#endif
   return k;
 }
 
@@ -594,7 +604,11 @@ done:
 }
 
 /* batch(inputs: list, Q (N, CS_N), dt_inv, Hreg, G, h, tk: int, targets (N, 4, 4) or None,
-   workers: int) -> (V (N, CS_N), status (N,) int8) or None; the GIL is released meanwhile. */
+   workers: int[, limits: tuple]) -> (V (N, CS_N), status (N,) int8) or None; the GIL is
+   released meanwhile. With CollisionLimits (the tuple of them last: their settings read
+   once for the batch), each thread screens its rows with its own certificates
+   (cstep_screen.c); a row whose screen finds a pair near has status 2 (the caller runs
+   that row's step). */
 static PyObject* CS_BATCH_CALL(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
   const casadi_real* in[CS_NIN];
   const casadi_real *Q, *Hreg, *G = 0, *h = 0, *targets = 0;
@@ -605,7 +619,7 @@ static PyObject* CS_BATCH_CALL(PyObject* self, PyObject* const* args, Py_ssize_t
   long n, tk, workers;
   Py_ssize_t i;
   (void)self;
-  if (CS_NCOL || nargs != 9 || !PyList_CheckExact(args[0]) || PyList_GET_SIZE(args[0]) != CS_NIN
+  if (nargs != 9 + (CS_NCOL > 0) || !PyList_CheckExact(args[0]) || PyList_GET_SIZE(args[0]) != CS_NIN
       || !PyFloat_CheckExact(args[2]) || !PyLong_CheckExact(args[6])
       || !PyLong_CheckExact(args[8]) || !dk_quadprog || !PyArray_CheckExact(args[1]))
     Py_RETURN_NONE;
@@ -628,6 +642,14 @@ static PyObject* CS_BATCH_CALL(PyObject* self, PyObject* const* args, Py_ssize_t
     targets = cs_vector(args[7], 16 * (npy_intp)n);
     if (!targets || tk < 1 || tk >= CS_NIN || CS_NUMEL[tk] != 16) Py_RETURN_NONE;
   }
+#if CS_NCOL /* args[9]: the DiffIK's CollisionLimits, their settings read for the batch */
+  {
+    PyObject *clim[CS_NCOL], *cds[CS_NCOL] = {0};
+    int bad = cs_col_limits(args[9], 0, clim, cds);
+    cs_col_release(cds);
+    if (bad) Py_RETURN_NONE;
+  }
+#endif
   dims[0] = n;
   dims[1] = CS_N;
   V = PyArray_ZEROS(2, dims, NPY_DOUBLE, 0);

@@ -312,12 +312,15 @@ def resolve(ik: Any) -> tuple[Any, ...]:
     batch: Callable[..., Any] | None = cs.batch
     if col is not None:
         lims = tuple(lim for _, lim in clims)
-        fn_step = cs.step
+        fn_step, fn_batch = cs.step, cs.batch
 
         def step(inputs: list, dt_inv: float, Hreg: Any, G: Any, h: Any) -> Any:
             return fn_step(inputs, dt_inv, Hreg, G, h, lims)
 
-        batch = None  # (step_batch: a row at a time through the thin step)
+        def batch(inputs: list, Q: Any, dt_inv: float, Hreg: Any, G: Any, h: Any, tk: int,
+                  T: Any, workers: int) -> Any:
+            # (the rows whose screen finds a pair near: status 2, run by rows() one by one)
+            return fn_batch(inputs, Q, dt_inv, Hreg, G, h, tk, T, workers, lims)
     return (fn, box, step, G, h, cs.thin, tuple(_parameter_attributes(t) for t in ik._all),
             batch)
 
@@ -558,8 +561,10 @@ def rows(ik: Any, Qa: np.ndarray, dt: float, T: np.ndarray | None, workers: int,
     :class:`~optik.exceptions.InfeasibleStepError`; ``statuses`` None), or the step of
     :meth:`~optik.DiffIK.track` (``hold``: a failed row commands 0, ``statuses[i]`` each
     row's QP status). Each such row starts from ``ik.previous_velocity`` as it was, or from
-    ``previous[i]`` (N, dof) when given (the C loop runs only where nothing reads it). The
-    tasks and ``ik.previous_velocity`` are left as they were.
+    ``previous[i]`` (N, dof) when given (the C loop runs only where nothing reads it). With
+    collision limits the C loop screens every row (each thread its own certificates) and
+    solves the free ones; a row with a pair near runs the DiffIK's own step. The tasks,
+    ``ik.previous_velocity`` and the collision limits' ``last`` are left as they were.
     """
     N = Qa.shape[0]
     V = np.zeros((N, ik._dof))
@@ -588,6 +593,8 @@ def rows(ik: Any, Qa: np.ndarray, dt: float, T: np.ndarray | None, workers: int,
             task = ik.tasks[0] if T is not None else None
             saved = task._T_d if task is not None else None
             v_prev = getattr(ik, "_v_prev", None)
+            lasts = [(lim, {k: lim.__dict__[k] for k in ("last", "_last_labels")
+                            if k in lim.__dict__}) for _, lim in getattr(ik, "_clims", ())]
             try:
                 for i in left.tolist():
                     if task is not None and T is not None:
@@ -609,4 +616,6 @@ def rows(ik: Any, Qa: np.ndarray, dt: float, T: np.ndarray | None, workers: int,
                     task._T_d = saved
                 if v_prev is not None:
                     ik._v_prev = v_prev
+                for lim, kept in lasts:  # (a collision limit's rows: as before the batch)
+                    lim.__dict__.update(kept)
     return V, sts

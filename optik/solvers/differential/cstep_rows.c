@@ -120,7 +120,7 @@ static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real
   DAQPResult r;
   int i, j, m = CS_M;
   for (j = 0; j < CS_NCOL; ++j) /* coal's distances: Python */
-    if (cs_col_near[j] && (!CS_COL_ROWS[j] || (CS_COL_MIXED[j] && cs_col_inexact_near(
+    if (k->col.near[j] && (!CS_COL_ROWS[j] || (CS_COL_MIXED[j] && cs_col_inexact_near(
             j, k->e + CS_COL[j].fout, in[CS_COL[j].pin])))) {
       cs_col_remember(in);
       return 1;
@@ -146,7 +146,7 @@ static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real
     const int* cpair = CS_COL_CPAIR[j];
     casadi_real rate = f->barrier ? f->gain / dt : 0.0;
     cs_col_nact[j] = 0;
-    if (!cs_col_near[j]) continue;
+    if (!k->col.near[j]) continue;
     arg[0] = in[0];
     arg[1] = in[CS_COL[j].pin];
     res[0] = cs_col_v;
@@ -286,7 +286,7 @@ static int cs_col_finish(PyObject* const* lims, PyObject* const* ds) {
   int j;
   for (j = 0; j < CS_NCOL; ++j) {
     PyObject* last;
-    if (!cs_col_near[j]) { /* no pair near: CollisionLimit._idle */
+    if (!cs_work_1.col.near[j]) { /* no pair near: CollisionLimit._idle */
       int same = cs_col_unchanged(j, ds[j]);
       if (same && cs_col_seen[j].idle) continue;
       last = cs_get(ds[j], cs_col_s_last);
@@ -403,11 +403,11 @@ static PyObject* CS_SCREEN_CALL(PyObject* self, PyObject* const* args, Py_ssize_
   res[1] = cs_work_1.c;
   for (i = 2; i < CS_NOUT; ++i) res[i] = cs_work_1.e + CS_EOFF[i - 2];
   if (CS_TASKS_RM(in, res, cs_work_1.iw, cs_work_1.w)) Py_RETURN_NONE;
-  cs_col_screen(in, cs_work_1.e);
+  cs_col_screen(&cs_work_1.col, in, cs_work_1.e);
   out = PyTuple_New(CS_NCOL);
   if (!out) return NULL;
   for (i = 0; i < CS_NCOL; ++i) {
-    PyObject* b = cs_col_near[i] ? Py_True : Py_False;
+    PyObject* b = cs_work_1.col.near[i] ? Py_True : Py_False;
     Py_INCREF(b);
     PyTuple_SET_ITEM(out, i, b);
   }

@@ -46,10 +46,8 @@ static const cs_col_t CS_COL[CS_NCOL] = CS_COL_TABLE;
 #define CS_COL_SLACK 1e-9 /* a ball test skips a pair only this far beyond the influence */
 #define CS_COL_PIECES 4
 
-/* per limit: its influence distance [m] (set by the caller before each step) and whether a
-   pair was near at the last screen */
+/* per limit: its influence distance [m] (set by the caller before each step or batch) */
 static casadi_real cs_col_influence[CS_NCOL];
-static int cs_col_near[CS_NCOL];
 
 static casadi_real cs_col_clamp01(casadi_real x) { return fmin(fmax(x, 0.0), 1.0); }
 
@@ -175,28 +173,39 @@ static const casadi_real* cs_col_ends(const cs_col_t* c, const casadi_real* F, i
   return ends;
 }
 
-/* What the screen of limit j has proved, a certificate any later step may use: with each
-   link l at its reference pose F[l] (and the obstacles at p), each pair's bound was at least
-   lam[i] (-INFINITY: nothing proved). Every bound below is 1-Lipschitz in the capsules' ends
-   (the distances of segments, of a segment to a plane, a point, a segment; a ball test's
-   distance of centres; for a box, the smallest distance of the points where its bound's
-   tangents touch less a piece's length, which the bound is at least): a link whose ends
-   moved by at most delta[l] from its reference changes it by at most that. So a pair whose
-   lam[i] less its links' delta is still beyond the influence needs no look. A link that
-   moved more than CS_COL_RESET is re-referenced alone: its pose now is its reference and
-   its pairs' lam fall by the delta it had (what the bound may have lost on the way), so
-   nothing proved is thrown away; new obstacles start the certificate afresh. */
+/* What the screen of limit j has proved, a certificate any later step may use (kept per
+   worker: the single steps' one, one per thread of a batch). Every bound below is
+   1-Lipschitz in the capsules' ends (the distances of segments, of a segment to a plane, a
+   point, a segment; a ball test's distance of centres; for a box, the smallest distance of
+   the points where its bound's tangents touch less a piece's length, which the bound is at
+   least): a pair whose links' ends moved by at most m_a and m_b since it was looked at has
+   a bound at least its bound then less m_a + m_b. Each link's motion is accumulated from
+   screen to screen in D[l] (the motion between two screens: |dt| + |dR|_2 |y|, the
+   triangle inequality summing them), and a pair looked at keeps lam[i] = its bound then +
+   D[a] + D[b] then: it needs no look while lam[i] - D[a] - D[b] is beyond the influence (an
+   obstacle's D is D[nl] = 0). Nothing is lost at a look (the bound is kept at the poses it
+   was computed at) and a free step costs each link's motion and one test per pair. The
+   sums are rebased (lam[i] less its links' D, every D to 0) once a link's D passes
+   CS_COL_REBASE, so they stay small against the slack; new obstacles start it afresh. */
 typedef struct {
   int valid;
-  casadi_real F[12 * CS_COL_MAXL], p[CS_COL_OBST * CS_COL_MAXO > 0 ? CS_COL_OBST * CS_COL_MAXO : 1];
+  casadi_real F[12 * CS_COL_MAXL]; /* each link's pose at the last screen */
+  casadi_real p[CS_COL_OBST * CS_COL_MAXO > 0 ? CS_COL_OBST * CS_COL_MAXO : 1];
+  casadi_real obj[4 * CS_COL_MAXO]; /* cs_col_objects of p */
   casadi_real lam[CS_COL_MAXP];
-  casadi_real gmin[CS_COL_MAXL]; /* per link's group: the least lam of its pairs */
+  casadi_real D[CS_COL_MAXL + 1];
+  int pb[CS_COL_MAXP]; /* each pair's second link, nl for an obstacle */
 } cs_col_cert_t;
 
-static cs_col_cert_t cs_col_cert[CS_NCOL];
+/* What a worker's screens keep: per limit its certificate and whether a pair was near at
+   its last screen. */
+typedef struct {
+  cs_col_cert_t cert[CS_NCOL];
+  int near[CS_NCOL];
+} cs_col_state;
 
-/* how far (m) a link may move from its reference before it is re-referenced */
-#define CS_COL_RESET 0.005
+/* the accumulated motion [m] past which a limit's sums are rebased */
+#define CS_COL_REBASE 1.0
 
 /* the centre of link l's ball in the base frame (once per screen) */
 static const casadi_real* cs_col_centre(const cs_col_t* c, const casadi_real* F, int l,
@@ -299,34 +308,34 @@ static void cs_col_objects(const cs_col_t* c, const casadi_real* p, casadi_real*
   }
 }
 
-/* Whether some pair of limit j is closer than `influence` by the screen's bound.
-
-   The pairs are looked at by group (the pairs of each link whose first link it is); a
-   group whose least lam, less its link's delta and the largest delta of any link, is still
-   beyond the influence is proved apart whole (a free step costs the links' deltas and one
-   test per link). A link re-referenced lowers the lam of each of its pairs (and their
-   groups' minima) by its delta at once. */
+/* Whether some pair of limit j is closer than `influence` by the screen's bound (the
+   certificate cert only spares the looks at pairs it proves apart: the answer is that of a
+   look at every pair). */
 static int cs_col_screen1(int j, const casadi_real* F, const casadi_real* p,
-                          casadi_real influence) {
+                          casadi_real influence, cs_col_cert_t* cert) {
   const cs_col_t* c = CS_COL + j;
-  cs_col_cert_t* cert = cs_col_cert + j;
-  casadi_real centre[3 * CS_COL_MAXL], ends[6 * CS_COL_MAXC], obj[4 * CS_COL_MAXO];
-  casadi_real delta[CS_COL_MAXL], dmax = 0.0;
+  casadi_real centre[3 * CS_COL_MAXL], ends[6 * CS_COL_MAXC];
+  casadi_real* D = cert->D;
   const casadi_real reach = influence + CS_COL_SLACK;
   signed char have[CS_COL_MAXL];
-  int i, l, g, near = 0, centred = 0;
+  int i, l, near = 0, rebase = 0, looked = 0;
   size_t np_ = sizeof(casadi_real) * CS_COL_OBST * c->nobj;
-  if (!cert->valid || (c->nobj && memcmp(p, cert->p, np_))) { /* afresh: every link's pose
-                                                                 now is its reference */
+  if (!cert->valid || (c->nobj && memcmp(p, cert->p, np_))) { /* afresh */
     for (l = 0; l < c->nl; ++l) memcpy(cert->F + 12 * l, F + 12 * c->lf[l], sizeof(casadi_real) * 12);
     if (c->nobj) memcpy(cert->p, p, np_);
-    for (i = 0; i < c->npair; ++i) cert->lam[i] = -INFINITY;
-    for (l = 0; l < c->nl; ++l) delta[l] = 0.0, cert->gmin[l] = -INFINITY;
+    cs_col_objects(c, p, cert->obj);
+    for (i = 0; i < c->npair; ++i) {
+      cert->lam[i] = -INFINITY;
+      cert->pb[i] = c->pair[2 * i + 1] >= 0 ? c->pair[2 * i + 1] : c->nl;
+    }
+    for (l = 0; l <= c->nl; ++l) D[l] = 0.0;
     cert->valid = 1;
   } else {
-    for (l = 0; l < c->nl; ++l) { /* how far each link's ends moved: |dt| + |dR|_2 |y|, and
-                                     |dR|_2 = |dR|_F / sqrt 2 for two rotations */
-      const casadi_real *f = F + 12 * c->lf[l], *r = cert->F + 12 * l;
+    for (l = 0; l < c->nl; ++l) { /* how far each link's ends moved since the last screen:
+                                     |dt| + |dR|_2 |y|, |dR|_2 = |dR|_F / sqrt 2 for two
+                                     rotations */
+      const casadi_real* f = F + 12 * c->lf[l];
+      casadi_real* r = cert->F + 12 * l;
       casadi_real x0 = f[0] - r[0], x1 = f[1] - r[1], x2 = f[2] - r[2], x3 = f[3] - r[3],
                   x4 = f[4] - r[4], x5 = f[5] - r[5], x6 = f[6] - r[6], x7 = f[7] - r[7],
                   x8 = f[8] - r[8], t0 = f[9] - r[9], t1 = f[10] - r[10], t2 = f[11] - r[11];
@@ -334,61 +343,37 @@ static int cs_col_screen1(int j, const casadi_real* F, const casadi_real* p,
                        + x7 * x7 + x8 * x8;
       casadi_real dl = (sqrt(t0 * t0 + t1 * t1 + t2 * t2) + sqrt(0.5 * r2) * c->ball[6 * l + 5])
                        * (1 + 1e-12);
-      if (dl > CS_COL_RESET) { /* moved too far: re-referenced, its pairs' lam fall by dl */
-        int k;
-        for (k = c->lstart[l]; k < c->lstart[l + 1]; ++k) {
-          int q = c->lpair[k], ga = c->pair[2 * q];
-          casadi_real v = cert->lam[q] - dl;
-          cert->lam[q] = v;
-          cert->gmin[ga] = v < cert->gmin[ga] ? v : cert->gmin[ga];
-        }
-        memcpy(cert->F + 12 * l, f, sizeof(casadi_real) * 12);
-        dl = 0.0;
-      }
-      delta[l] = dl;
-      dmax = dl > dmax ? dl : dmax;
+      memcpy(r, f, sizeof(casadi_real) * 12);
+      D[l] += dl;
+      rebase |= D[l] > CS_COL_REBASE;
+    }
+    if (rebase) { /* each pair's bound at its look less the motion since, every D to 0 */
+      for (i = 0; i < c->npair; ++i) cert->lam[i] -= D[c->pair[2 * i]] + D[cert->pb[i]];
+      for (l = 0; l < c->nl; ++l) D[l] = 0.0;
     }
   }
-  for (g = 0; g < c->nl; ++g) {
-    casadi_real low = INFINITY;
-    int k;
-    if (cert->gmin[g] - delta[g] - dmax >= reach) continue; /* the whole group apart */
-    for (k = c->gstart[g]; k < c->gstart[g + 1]; ++k) {
-      int la, lb, q = c->gpair[k];
-      casadi_real dd, v;
-      la = c->pair[2 * q], lb = c->pair[2 * q + 1];
-      dd = delta[la] + (lb >= 0 ? delta[lb] : 0.0);
-      if (cert->lam[q] - dd < reach) { /* not proved apart: looked at */
-        if (!centred) { /* the obstacles' balls, once per screen (the links' centres and
-                           capsule ends: as the pairs need them) */
-          centred = 1;
-          for (l = 0; l < c->nl; ++l) have[l] = 0;
-          cs_col_objects(c, p, obj);
-        }
-        v = cs_col_pair(c, q, F, p, obj, centre, ends, have, influence, &near);
-        cert->lam[q] = v - dd; /* at the reference */
-        if (near) { /* the group's least lam over the pairs looked at and those not */
-          for (; k < c->gstart[g + 1]; ++k)
-            low = cert->lam[c->gpair[k]] < low ? cert->lam[c->gpair[k]] : low;
-          cert->gmin[g] = low;
-          return 1;
-        }
-      }
-      low = cert->lam[q] < low ? cert->lam[q] : low;
+  for (i = 0; i < c->npair; ++i) {
+    casadi_real moved = D[c->pair[2 * i]] + D[cert->pb[i]], v;
+    if (cert->lam[i] - moved >= reach) continue; /* proved apart */
+    if (!looked) { /* (the links' centres and capsule ends: as the pairs need them) */
+      looked = 1;
+      for (l = 0; l < c->nl; ++l) have[l] = 0;
     }
-    cert->gmin[g] = low;
+    v = cs_col_pair(c, i, F, p, cert->obj, centre, ends, have, influence, &near);
+    if (near) return 1;
+    cert->lam[i] = v + moved;
   }
   return 0;
 }
 
-/* The screen of every limit on the evaluated tasks' outputs e: cs_col_near[j] set; 1 when a
+/* The screen of every limit on the evaluated tasks' outputs e: s->near[j] set; 1 when a
    pair of some limit is near. */
-static int cs_col_screen(const casadi_real** in, const casadi_real* e) {
+static int cs_col_screen(cs_col_state* s, const casadi_real** in, const casadi_real* e) {
   int j, any = 0;
   for (j = 0; j < CS_NCOL; ++j) {
-    cs_col_near[j] = cs_col_screen1(j, e + CS_COL[j].fout, in[CS_COL[j].pin],
-                                    cs_col_influence[j]);
-    any |= cs_col_near[j];
+    s->near[j] = cs_col_screen1(j, e + CS_COL[j].fout, in[CS_COL[j].pin],
+                                cs_col_influence[j], s->cert + j);
+    any |= s->near[j];
   }
   return any;
 }

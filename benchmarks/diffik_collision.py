@@ -39,7 +39,10 @@ target) over the free steps; and, for optik, the free steps replayed through a D
 without the collision limit (today's step) and with it, interleaved, ``--repeat`` times
 (the cost of a limit that has no active pair: the compiled step screens every pair in C
 and, none being near, runs the step without the limit; ``geometry="capsules"`` also solves
-the active steps in C, their rows in the QP).
+the active steps in C, their rows in the QP). Last, the steps per second of
+``ik.step_batch`` on the run's states (N = 100 and 1,000 rows, 1 and 2 workers) without the
+limit and with it, and how many rows the C loop solved (a row with a pair near runs the
+DiffIK's own step).
 
 The peers run in their own Python (``pip install pin-pink mink`` in a venv; they pin their
 own Pinocchio and MuJoCo) as a subprocess (``benchmarks/_diffik_peers.py``): give it with
@@ -187,6 +190,39 @@ def replay_free(robot: optik.Robot, scene: optik.Scene, Ts: np.ndarray, qs: np.n
     return float(np.median(tp)), float(np.median(tc)), int(in_c)
 
 
+def batch_rates(robot: optik.Robot, scene: optik.Scene, qs: np.ndarray, Ts: np.ndarray,
+                sizes: tuple[int, ...], rounds: int) -> dict[str, dict]:
+    """Steps per second of ``step_batch`` on the run's states (its configurations and
+    targets, repeated up to the size): the DiffIK without the limit and with it (both
+    geometries), 1 and 2 workers, best of ``rounds``; with the limit, how many rows the C
+    loop solved (the others: a pair near, the DiffIK's own step)."""
+    out: dict[str, dict] = {}
+    n_max = max(sizes)
+    reps = -(-n_max // len(Ts))
+    Q = np.ascontiguousarray(np.tile(qs[:len(Ts)], (reps, 1))[:n_max])
+    T = np.ascontiguousarray(np.tile(Ts, (reps, 1, 1))[:n_max])
+    for name, sc, geometry in (("no limit", None, "exact"), ("exact", scene, "exact"),
+                               ("capsules", scene, "capsules")):
+        ik, _ = optik_ik(robot, sc, geometry)
+        ik.step(Q[0], DT)
+        row: dict = {}
+        for n in sizes:
+            for w in (1, 2):
+                best = np.inf
+                for _ in range(rounds):
+                    t0 = time.perf_counter()
+                    ik.step_batch(Q[:n], DT, targets=T[:n], workers=w)
+                    best = min(best, time.perf_counter() - t0)
+                row[f"N={n} w={w}"] = n / best
+            if sc is not None:
+                cs = ik._cstep
+                got = cs[7](ik._args(Q[0], None, DT), Q[:n], 1.0 / DT, ik._Hreg, cs[3], cs[4],
+                            1, T[:n], 1)
+                row[f"N={n} in C"] = int((got[1] == 0).sum()) if got is not None else 0
+        out[name] = row
+    return out
+
+
 # ------------------------------------------------------------------------------ checks
 def check_run(robot: optik.Robot, scene: optik.Scene, Ts: np.ndarray, qs: np.ndarray,
               times: np.ndarray) -> dict:
@@ -316,6 +352,13 @@ def main() -> None:
                 print(f"active step: {name} / {peer} = "
                       f"{r['active_us'] / rows[peer]['active_us']:.3f}  "
                       f"({rows[peer].get('note', '')})")
+    print(f"\nstep_batch steps/s on the run's states (load {os.getloadavg()[0]:.2f}):")
+    rates = batch_rates(robot, scene, runs["optik-capsules"][0], Ts, (100, 1000),
+                        2 if a.quick else 5)
+    for name, row in rates.items():
+        print(f"  {name:9} " + ", ".join(
+            f"{k}: {v:,.0f}" if "in C" not in k else f"{k}: {v}" for k, v in row.items()))
+    rows["batch"] = rates
     print(f"load average after: {os.getloadavg()}")
     if a.json:
         for v in rows.values():

@@ -355,7 +355,8 @@ def test_the_collision_step_c_compiles_without_warnings(robot, tmp_path):
 
 
 def _batch_status(ik, Q, T, workers=1):
-    """The C batch loop's own status per row (0 solved in C, 2 a pair near), or None."""
+    """The C batch loop's own status per row (0 solved in C, 1 left to the DiffIK's step),
+    or None."""
     cs = ik._cstep
     out = cs[7](ik._args(Q[0], None, DT), Q, 1.0 / DT, ik._Hreg, cs[3], cs[4], 1, T, workers)
     return None if out is None else out[1]
@@ -364,8 +365,9 @@ def _batch_status(ik, Q, T, workers=1):
 @pytest.mark.parametrize("geometry", ["capsules", pytest.param("exact", marks=pytest.mark.slow)])
 def test_step_batch_with_collision_rows_equals_step_on_any_worker_count(robot, geometry):
     """step_batch with a CollisionLimit: the C loop screens every row (each thread its own
-    certificates) and solves the free ones; row i is ``step`` on row i bit for bit (free and
-    near rows), for 1, 2 and 3 workers; ``last`` and the target as they were."""
+    certificates and buffers) and solves the free ones and, with geometry="capsules", the
+    near ones (their rows in the QP); row i is ``step`` on row i bit for bit (free and near
+    rows), for 1, 2 and 3 workers; ``last`` and the target as they were."""
     ik, lim = make(robot, geometry)
     one, _ = make(robot, geometry)
     qs, rng = states(robot, 400, 11)
@@ -381,7 +383,11 @@ def test_step_batch_with_collision_rows_equals_step_on_any_worker_count(robot, g
     Q = np.ascontiguousarray(qs[ok][:300])
     T = np.ascontiguousarray(np.array(T)[ok][:300])
     st = _batch_status(ik, Q, T)
-    assert st is not None and (st == 0).sum() >= 60 and (st == 2).sum() >= 60, np.bincount(st)
+    near = np.array([screen_of(ik)(q, 0.05)[0] for q in Q])
+    assert near.sum() >= 60 and (~near).sum() >= 60, near.sum()
+    assert st is not None and not st[~near].any()  # the free rows: in the C loop
+    if geometry == "capsules":  # the near rows too, their rows in the QP
+        assert (st[near] == 0).mean() >= 0.9, np.bincount(st[near])
     lim.last = "kept"  # (a sentinel: the batch leaves it)
     keep = ik.tasks[0].target
     V = {w: ik.step_batch(Q, DT, targets=T, workers=w) for w in (1, 2, 3)}

@@ -58,6 +58,7 @@ typedef struct cs_work {
   dk_daqp daqp; /* DAQP's workspace, kept from step to step */
 #if CS_NCOL
   cs_col_state col; /* the collision screens' certificates (cstep_screen.c) */
+  cs_col_buf* buf;  /* its collision steps' buffers (NULL: the single steps', cs_col_buf_1) */
 #endif
 } cs_work;
 
@@ -131,7 +132,7 @@ typedef struct {
   const casadi_real* targets;   /* (N, 16) poses of input `tk`, or NULL */
   int tk;
   long lo, hi;
-  casadi_real dt_inv;
+  casadi_real dt_inv, dt;
   const casadi_real *Hreg, *G, *h;
   casadi_real* out;             /* (N, CS_N) */
   signed char* status;          /* (N,): 0 solved here, 1 for the Python path */
@@ -152,6 +153,11 @@ static cs_work* cs_work_new(void) {
   {
     int j;
     for (j = 0; j < CS_NCOL; ++j) k->col.cert[j].valid = 0;
+    k->buf = cs_col_buf_new();
+    if (!k->buf) {
+      free(k);
+      return 0;
+    }
   }
 #endif
   return k;
@@ -198,10 +204,16 @@ static void* cs_rows(void* arg) {
       }
     }
     j->status[r] = (signed char)cs_solve(in, j->dt_inv, j->Hreg, j->G, j->h, k);
+#if CS_NCOL /* a pair near: the step with the rows, as the single step (status 1: Python) */
+    if (j->status[r] == 2 && !cs_col_step(in, j->dt, j->Hreg, j->G, j->h, k)) j->status[r] = 0;
+#endif
     if (!j->status[r]) memcpy(j->out + r * CS_N, k->x, sizeof(k->x));
   }
   if (!j->k) {
     dk_drop(&k->daqp);
+#if CS_NCOL
+    cs_col_buf_free(k->buf);
+#endif
     free(k);
   }
   return 0;
@@ -214,7 +226,7 @@ static void* cs_rows(void* arg) {
    one step is, so the answers do not depend on the split. 0, or 1 if a thread failed to
    start (its rows then run on the calling thread). */
 static int cs_batch(const casadi_real* const* in, const casadi_real* Q,
-                    const casadi_real* targets, int tk, long n, casadi_real dt_inv,
+                    const casadi_real* targets, int tk, long n, casadi_real dt_inv, casadi_real dt,
                     const casadi_real* Hreg, const casadi_real* G, const casadi_real* h,
                     casadi_real* out, signed char* status, int workers) {
   cs_job jobs[64];
@@ -231,7 +243,7 @@ static int cs_batch(const casadi_real* const* in, const casadi_real* Q,
     cs_job* j = jobs + w;
     if (pooled && !cs_pool[w]) cs_pool[w] = cs_work_new();
     j->k = pooled ? cs_pool[w] : 0;
-    j->in = in, j->Q = Q, j->targets = targets, j->tk = tk, j->dt_inv = dt_inv;
+    j->in = in, j->Q = Q, j->targets = targets, j->tk = tk, j->dt_inv = dt_inv, j->dt = dt;
     j->Hreg = Hreg, j->G = G, j->h = h, j->out = out, j->status = status;
     j->lo = w * chunk;
     j->hi = j->lo + chunk < n ? j->lo + chunk : n;
@@ -604,22 +616,23 @@ done:
 }
 
 /* batch(inputs: list, Q (N, CS_N), dt_inv, Hreg, G, h, tk: int, targets (N, 4, 4) or None,
-   workers: int[, limits: tuple]) -> (V (N, CS_N), status (N,) int8) or None; the GIL is
-   released meanwhile. With CollisionLimits (the tuple of them last: their settings read
-   once for the batch), each thread screens its rows with its own certificates
-   (cstep_screen.c); a row whose screen finds a pair near has status 2 (the caller runs
-   that row's step). */
+   workers: int[, limits: tuple, dt: float]) -> (V (N, CS_N), status (N,) int8) or None;
+   the GIL is released meanwhile. With CollisionLimits (their tuple and the period last:
+   their settings read once for the batch), each thread screens its rows with its own
+   certificates (cstep_screen.c) and solves a row with a pair near as the single step
+   does (cs_col_step, its own buffers); a row that step declines has status 1 (the caller
+   runs that row's step). */
 static PyObject* CS_BATCH_CALL(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
   const casadi_real* in[CS_NIN];
   const casadi_real *Q, *Hreg, *G = 0, *h = 0, *targets = 0;
   PyArrayObject* qa;
   PyObject *V, *S;
   npy_intp dims[2];
-  double dt_inv;
+  double dt_inv, dt;
   long n, tk, workers;
   Py_ssize_t i;
   (void)self;
-  if (nargs != 9 + (CS_NCOL > 0) || !PyList_CheckExact(args[0]) || PyList_GET_SIZE(args[0]) != CS_NIN
+  if (nargs != 9 + 2 * (CS_NCOL > 0) || !PyList_CheckExact(args[0]) || PyList_GET_SIZE(args[0]) != CS_NIN
       || !PyFloat_CheckExact(args[2]) || !PyLong_CheckExact(args[6])
       || !PyLong_CheckExact(args[8]) || !dk_quadprog || !PyArray_CheckExact(args[1]))
     Py_RETURN_NONE;
@@ -642,7 +655,11 @@ static PyObject* CS_BATCH_CALL(PyObject* self, PyObject* const* args, Py_ssize_t
     targets = cs_vector(args[7], 16 * (npy_intp)n);
     if (!targets || tk < 1 || tk >= CS_NIN || CS_NUMEL[tk] != 16) Py_RETURN_NONE;
   }
-#if CS_NCOL /* args[9]: the DiffIK's CollisionLimits, their settings read for the batch */
+  dt = 1.0 / dt_inv;
+#if CS_NCOL /* args[9]: the DiffIK's CollisionLimits, their settings read for the batch;
+               args[10]: dt (the rows' rates: gain / dt, as the single step's) */
+  if (!PyFloat_CheckExact(args[10])) Py_RETURN_NONE;
+  dt = PyFloat_AS_DOUBLE(args[10]);
   {
     PyObject *clim[CS_NCOL], *cds[CS_NCOL] = {0};
     int bad = cs_col_limits(args[9], 0, clim, cds);
@@ -656,7 +673,7 @@ static PyObject* CS_BATCH_CALL(PyObject* self, PyObject* const* args, Py_ssize_t
   S = PyArray_ZEROS(1, dims, NPY_INT8, 0);
   if (!V || !S) { Py_XDECREF(V); Py_XDECREF(S); return NULL; }
   Py_BEGIN_ALLOW_THREADS
-  cs_batch(in, Q, targets, (int)tk, n, dt_inv, Hreg, G, h,
+  cs_batch(in, Q, targets, (int)tk, n, dt_inv, dt, Hreg, G, h,
            (casadi_real*)PyArray_DATA((PyArrayObject*)V),
            (signed char*)PyArray_DATA((PyArrayObject*)S), (int)workers);
   Py_END_ALLOW_THREADS

@@ -216,13 +216,15 @@ class CompiledStep:
             self.screen = lib.method(f"{prefix}_screen")
             self._rows = collision.functions  # (their work arrays are the C step's)
             bind_rows = lib.symbol(f"{prefix}_bind_rows", ctypes.c_int,
-                                   [ctypes.c_int] + [ctypes.c_void_p] * 3)
+                                   [ctypes.c_int] + [ctypes.c_void_p] * 3
+                                   + [ctypes.c_long] * 2)
             for j, cf in collision.functions.items():
                 cf._prepare()
                 if getattr(cf, "_lib", None) is None:
                     raise BuildError("the capsule rows did not compile")
+                # (the sizes: a batch thread allocates work arrays of its own)
                 bind_rows(j, ctypes.cast(cf._fn, ctypes.c_void_p), cf._iw.ctypes.data,
-                          cf._w.ctypes.data)
+                          cf._w.ctypes.data, int(cf._iw.size), int(cf._w.size))
 
 
 def compiled_step(robot: Robot, tasks: ca.Function, box: ca.Function, m: int,
@@ -318,9 +320,10 @@ def resolve(ik: Any) -> tuple[Any, ...]:
             return fn_step(inputs, dt_inv, Hreg, G, h, lims)
 
         def batch(inputs: list, Q: Any, dt_inv: float, Hreg: Any, G: Any, h: Any, tk: int,
-                  T: Any, workers: int) -> Any:
-            # (the rows whose screen finds a pair near: status 2, run by rows() one by one)
-            return fn_batch(inputs, Q, dt_inv, Hreg, G, h, tk, T, workers, lims)
+                  T: Any, workers: int, dt: float | None = None) -> Any:
+            # (dt: the period itself, for the rows' rates gain / dt bit for bit as step's)
+            return fn_batch(inputs, Q, dt_inv, Hreg, G, h, tk, T, workers, lims,
+                            1.0 / dt_inv if dt is None else dt)
     return (fn, box, step, G, h, cs.thin, tuple(_parameter_attributes(t) for t in ik._all),
             batch)
 
@@ -583,8 +586,9 @@ def rows(ik: Any, Qa: np.ndarray, dt: float, T: np.ndarray | None, workers: int,
         if usable and T is not None:
             usable = _parameter_attributes(ik.tasks[0])[1] == ("_T_d",)
         if usable:
+            kw = {"dt": dt} if getattr(ik, "_clims", ()) else {}  # (collision rows' rates)
             out = cs[7](ik._args(Qa[0], None, dt), Qa, 1.0 / dt, ik._Hreg, cs[3], cs[4], tk,
-                        T, workers)
+                        T, workers, **kw)
             if out is not None:
                 V, status = out
                 todo = status  # (a target the C loop takes is rigid as the setter's)

@@ -16,42 +16,32 @@
  * After a step solved in C, each limit's `last` is what the Python step leaves: None when no
  * pair was near, else the NearPairs of its rows (CollisionLimit._rows_from_c). */
 
-#define CS_COL_MROWS (CS_M + CS_COL_MAXR)
-
 typedef struct {
   casadi_real gain, margin;
   int barrier;
 } cs_col_form_t;
 
 static cs_col_form_t cs_col_form[CS_NCOL];
-static casadi_real cs_col_A[CS_COL_MROWS * CS_N], cs_col_bu[CS_N + CS_COL_MROWS],
-    cs_col_bl[CS_N + CS_COL_MROWS], cs_col_lam[CS_N + CS_COL_MROWS];
-static int cs_col_sense[CS_N + CS_COL_MROWS];
-static casadi_real cs_col_v[CS_COL_MAXCP], cs_col_W[24 * CS_COL_MAXCP],
-    cs_col_J[CS_COL_MAXJ];
-/* per limit: its active capsule pairs and their bounds at the last step solved here */
-static long long cs_col_act[CS_NCOL][CS_COL_MAXCP];
-static casadi_real cs_col_bound[CS_NCOL][CS_COL_MAXCP];
-static int cs_col_nact[CS_NCOL];
+/* (the QP's and the rows' buffers: cs_col_buf, cstep_screen.c; the single steps' is
+   cs_col_buf_1, each batch thread has its own) */
 
 /* The capsule-row functions of the limits with geometry="capsules" (each in its own
    library: (q, obstacles) -> (v, W, J), row-major) and their work arrays, bound by cstep.py. */
 typedef int (*cs_col_rows_t)(const casadi_real**, casadi_real**, casadi_int*, casadi_real*);
 static cs_col_rows_t cs_col_rows_fn[CS_NCOL];
-static casadi_int* cs_col_rows_iw[CS_NCOL];
-static casadi_real* cs_col_rows_w[CS_NCOL];
 
-int CS_COL_BIND(int j, void* fn, void* iw, void* w) {
+int CS_COL_BIND(int j, void* fn, void* iw, void* w, long niw, long nw) {
   if (j < 0 || j >= CS_NCOL) return 1;
   cs_col_rows_fn[j] = (cs_col_rows_t)fn;
-  cs_col_rows_iw[j] = (casadi_int*)iw;
-  cs_col_rows_w[j] = (casadi_real*)w;
+  cs_col_buf_1.iw[j] = (casadi_int*)iw;
+  cs_col_buf_1.w[j] = (casadi_real*)w;
+  cs_col_rows_niw[j] = niw;
+  cs_col_rows_nw[j] = nw;
   return 0;
 }
 
-static int cs_col_rows_eval(int j, const casadi_real** in, casadi_real** out) {
-  return cs_col_rows_fn[j] ? cs_col_rows_fn[j](in, out, cs_col_rows_iw[j], cs_col_rows_w[j])
-                           : 1;
+static int cs_col_rows_eval(int j, const casadi_real** in, casadi_real** out, cs_col_buf* b) {
+  return cs_col_rows_fn[j] ? cs_col_rows_fn[j](in, out, b->iw[j], b->w[j]) : 1;
 }
 
 /* Whether a pair of limit j that its capsule rows do not measure exactly (CS_COL_TAKE[j]
@@ -118,24 +108,25 @@ static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real
   casadi_real dt_inv = 1.0 / dt;
   DAQPProblem qp;
   DAQPResult r;
+  cs_col_buf* b = k->buf ? k->buf : &cs_col_buf_1;
   int i, j, m = CS_M;
   for (j = 0; j < CS_NCOL; ++j) /* coal's distances: Python */
     if (k->col.near[j] && (!CS_COL_ROWS[j] || (CS_COL_MIXED[j] && cs_col_inexact_near(
             j, k->e + CS_COL[j].fout, in[CS_COL[j].pin])))) {
-      cs_col_remember(in);
+      if (b == &cs_col_buf_1) cs_col_remember(in); /* (a batch thread: nothing kept) */
       return 1;
     }
   /* (k->H, k->c and k->e: the tasks as cs_solve evaluated them, just before its screen) */
   arg[0] = in[0];
   arg[1] = &dt_inv;
-  res[0] = cs_col_bl;
-  res[1] = cs_col_bu;
+  res[0] = b->bl;
+  res[1] = b->bu;
   if (CS_BOX_RM(arg, res, k->iw, k->w)) return 1;
   for (i = 0; i < CS_N; ++i)
-    if (cs_col_bl[i] > CS_HUGE || cs_col_bu[i] < -CS_HUGE) return 1;
+    if (b->bl[i] > CS_HUGE || b->bu[i] < -CS_HUGE) return 1;
   for (i = 0; i < CS_N * CS_N; ++i) k->H[i] += Hreg[i];
-  if (CS_M) memcpy(cs_col_A, G, sizeof(casadi_real) * CS_M * CS_N);
-  for (i = 0; i < CS_M; ++i) cs_col_bu[CS_N + i] = h[i];
+  if (CS_M) memcpy(b->A, G, sizeof(casadi_real) * CS_M * CS_N);
+  for (i = 0; i < CS_M; ++i) b->bu[CS_N + i] = h[i];
   for (j = 0; j < CS_NCOL; ++j) {
     const cs_col_form_t* f = cs_col_form + j;
     casadi_real infl = cs_col_influence[j];
@@ -145,53 +136,53 @@ static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real
     const int* take = CS_COL_TAKE[j];
     const int* cpair = CS_COL_CPAIR[j];
     casadi_real rate = f->barrier ? f->gain / dt : 0.0;
-    cs_col_nact[j] = 0;
+    b->nact[j] = 0;
     if (!k->col.near[j]) continue;
     arg[0] = in[0];
     arg[1] = in[CS_COL[j].pin];
-    res[0] = cs_col_v;
-    res[1] = cs_col_W;
-    res[2] = cs_col_J;
-    if (cs_col_rows_eval(j, arg, res)) return 1;
+    res[0] = b->v;
+    res[1] = b->W;
+    res[2] = b->J;
+    if (cs_col_rows_eval(j, arg, res, b)) return 1;
     for (p = 0; p < ncp; ++p) {
       casadi_real* row;
       casadi_real gap;
-      if (!(cs_col_v[p] < infl) || !take[cpair[p]]) continue; /* (as _exact_rows keeps) */
-      row = cs_col_A + (long)m * CS_N;
+      if (!(b->v[p] < infl) || !take[cpair[p]]) continue; /* (as _exact_rows keeps) */
+      row = b->A + (long)m * CS_N;
       for (d = 0; d < CS_N; ++d) row[d] = 0.0;
       for (s = 0; s < 4; ++s) { /* sum over its ends of w_e^T J_frame(e) */
-        const casadi_real* w = cs_col_W + 24 * p + 6 * s;
+        const casadi_real* w = b->W + 24 * p + 6 * s;
         const casadi_real* J;
         if (ends[4 * p + s] < 0) continue;
-        J = cs_col_J + 6 * CS_N * frame[ends[4 * p + s]];
+        J = b->J + 6 * CS_N * frame[ends[4 * p + s]];
         for (e = 0; e < 6; ++e)
           for (d = 0; d < CS_N; ++d) row[d] += w[e] * J[e * CS_N + d];
       }
       for (d = 0; d < CS_N; ++d) row[d] = -row[d];
-      gap = cs_col_v[p] - f->margin;
-      cs_col_bu[CS_N + m] = f->barrier ? rate * gap : f->gain * gap / (infl - f->margin);
-      cs_col_act[j][cs_col_nact[j]] = p;
-      cs_col_bound[j][cs_col_nact[j]++] = cs_col_v[p];
+      gap = b->v[p] - f->margin;
+      b->bu[CS_N + m] = f->barrier ? rate * gap : f->gain * gap / (infl - f->margin);
+      b->act[j][b->nact[j]] = p;
+      b->bound[j][b->nact[j]++] = b->v[p];
       ++m;
     }
   }
-  for (i = 0; i < m; ++i) cs_col_bl[CS_N + i] = -INFINITY;
-  memset(cs_col_sense, 0, sizeof(cs_col_sense));
+  for (i = 0; i < m; ++i) b->bl[CS_N + i] = -INFINITY;
+  memset(b->sense, 0, sizeof(b->sense));
   qp.n = CS_N;
   qp.m = CS_N + m;
   qp.ms = CS_N;
   qp.H = k->H;
   qp.f = k->c;
-  qp.A = m ? cs_col_A : 0;
-  qp.bupper = cs_col_bu;
-  qp.blower = cs_col_bl;
-  qp.sense = cs_col_sense;
+  qp.A = m ? b->A : 0;
+  qp.bupper = b->bu;
+  qp.blower = b->bl;
+  qp.sense = b->sense;
   qp.break_points = 0;
   qp.nh = 0;
   qp.problem_type = 0;
   memset(&r, 0, sizeof(r));
   r.x = k->x;
-  r.lam = cs_col_lam;
+  r.lam = b->lam;
   dk_quadprog(&r, &qp, &dk_defaults);
   if (r.exitflag != 1 && r.exitflag != 2) return 1;
   for (i = 0; i < CS_N; ++i) {
@@ -200,8 +191,8 @@ static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real
   }
   for (i = 0; i < CS_N; ++i) {
     casadi_real v = k->x[i];
-    v = v < cs_col_bl[i] ? cs_col_bl[i] : v;
-    k->x[i] = v > cs_col_bu[i] ? cs_col_bu[i] : v;
+    v = v < b->bl[i] ? b->bl[i] : v;
+    k->x[i] = v > b->bu[i] ? b->bu[i] : v;
   }
   return 0;
 }
@@ -299,13 +290,13 @@ static int cs_col_finish(PyObject* const* lims, PyObject* const* ds) {
     }
     cs_col_seen[j].dict = 0; /* (_rows_from_c writes the dict) */
     {
-      npy_intp n = cs_col_nact[j];
+      npy_intp n = cs_col_buf_1.nact[j];
       PyObject *act = PyArray_SimpleNew(1, &n, NPY_LONGLONG), *bound, *got;
       if (!act) return -1;
       bound = PyArray_SimpleNew(1, &n, NPY_DOUBLE);
       if (!bound) { Py_DECREF(act); return -1; }
-      memcpy(PyArray_DATA((PyArrayObject*)act), cs_col_act[j], sizeof(long long) * n);
-      memcpy(PyArray_DATA((PyArrayObject*)bound), cs_col_bound[j], sizeof(casadi_real) * n);
+      memcpy(PyArray_DATA((PyArrayObject*)act), cs_col_buf_1.act[j], sizeof(long long) * n);
+      memcpy(PyArray_DATA((PyArrayObject*)bound), cs_col_buf_1.bound[j], sizeof(casadi_real) * n);
       got = PyObject_CallMethodObjArgs(lims[j], cs_col_s_from_c, act, bound, NULL);
       Py_DECREF(act);
       Py_DECREF(bound);

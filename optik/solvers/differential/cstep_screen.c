@@ -17,6 +17,7 @@
  * BOX_PIECES pieces) -- until one is below the influence. No pair near: the step is the
  * step without the limit. */
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
 
 typedef struct {
@@ -204,6 +205,49 @@ typedef struct {
   int near[CS_NCOL];
 } cs_col_state;
 
+/* What a worker's collision steps write (cs_col_step, cstep_rows.c): the QP with the rows,
+   the capsule rows' values and the Jacobians, the active pairs, and the capsule-row
+   functions' work arrays (the single steps': those cstep.py binds; a batch thread's: its
+   own, of the sizes bound). */
+#define CS_COL_MROWS (CS_M + CS_COL_MAXR)
+typedef struct {
+  casadi_real A[CS_COL_MROWS * CS_N], bu[CS_N + CS_COL_MROWS], bl[CS_N + CS_COL_MROWS],
+      lam[CS_N + CS_COL_MROWS];
+  int sense[CS_N + CS_COL_MROWS];
+  casadi_real v[CS_COL_MAXCP], W[24 * CS_COL_MAXCP], J[CS_COL_MAXJ];
+  long long act[CS_NCOL][CS_COL_MAXCP]; /* per limit: its active capsule pairs and their */
+  casadi_real bound[CS_NCOL][CS_COL_MAXCP]; /* bounds at the last step solved here */
+  int nact[CS_NCOL];
+  casadi_int* iw[CS_NCOL];
+  casadi_real* w[CS_NCOL];
+} cs_col_buf;
+
+/* the sizes of each limit's capsule-row work arrays (bound by cstep.py; 0: none) */
+static long cs_col_rows_niw[CS_NCOL], cs_col_rows_nw[CS_NCOL];
+
+static void cs_col_buf_free(cs_col_buf* b) {
+  int j;
+  if (!b) return;
+  for (j = 0; j < CS_NCOL; ++j) free(b->iw[j]), free(b->w[j]);
+  free(b);
+}
+
+/* A batch thread's buffers, its work arrays allocated, or NULL (no memory). */
+static cs_col_buf* cs_col_buf_new(void) {
+  cs_col_buf* b = (cs_col_buf*)calloc(1, sizeof(cs_col_buf));
+  int j;
+  if (!b) return 0;
+  for (j = 0; j < CS_NCOL; ++j) {
+    b->iw[j] = (casadi_int*)malloc(sizeof(casadi_int) * (size_t)(cs_col_rows_niw[j] + 1));
+    b->w[j] = (casadi_real*)malloc(sizeof(casadi_real) * (size_t)(cs_col_rows_nw[j] + 1));
+    if (!b->iw[j] || !b->w[j]) {
+      cs_col_buf_free(b);
+      return 0;
+    }
+  }
+  return b;
+}
+
 /* the accumulated motion [m] past which a limit's sums are rebased */
 #define CS_COL_REBASE 1.0
 
@@ -383,6 +427,7 @@ struct cs_work;
 static int cs_col_declined(const casadi_real** in);
 static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real* Hreg,
                        const casadi_real* G, const casadi_real* h, struct cs_work* k);
+static cs_col_buf cs_col_buf_1; /* the single steps' (cstep_rows.c) */
 #ifdef OPTIK_EXTENSION
 static void cs_col_release(PyObject** ds);
 static int cs_col_limits(PyObject* seq, int pairs, PyObject** lims, PyObject** ds);

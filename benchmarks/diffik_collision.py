@@ -216,8 +216,9 @@ def batch_rates(robot: optik.Robot, scene: optik.Scene, qs: np.ndarray, Ts: np.n
                 row[f"N={n} w={w}"] = n / best
             if sc is not None:
                 cs = ik._cstep
-                got = cs[7](ik._args(Q[0], None, DT), Q[:n], 1.0 / DT, ik._Hreg, cs[3], cs[4],
-                            1, T[:n], 1)
+                got = None if cs is None or cs[7] is None else cs[7](
+                    ik._args(Q[0], None, DT), Q[:n], 1.0 / DT, ik._Hreg, cs[3], cs[4], 1, T[:n],
+                    1)
                 row[f"N={n} in C"] = int((got[1] == 0).sum()) if got is not None else 0
         out[name] = row
     return out

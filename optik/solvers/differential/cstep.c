@@ -136,6 +136,7 @@ typedef struct {
   const casadi_real *Hreg, *G, *h;
   casadi_real* out;             /* (N, CS_N) */
   signed char* status;          /* (N,): 0 solved here, 1 for the Python path */
+  const void* set;              /* the collision limits' settings (cs_col_settings), or NULL */
   cs_work* k;                   /* its work (kept in cs_pool), or NULL: one of its own */
 } cs_job;
 
@@ -194,6 +195,9 @@ static void* cs_rows(void* arg) {
     return 0;
   }
   for (i = 0; i < CS_NIN; ++i) in[i] = j->in[i];
+#if CS_NCOL
+  k->col.set = (const cs_col_settings*)j->set; /* (the batch's copy, for its rows) */
+#endif
   for (r = j->lo; r < j->hi; ++r) {
     in[0] = j->Q + r * CS_N;
     if (j->targets) {
@@ -209,6 +213,9 @@ static void* cs_rows(void* arg) {
 #endif
     if (!j->status[r]) memcpy(j->out + r * CS_N, k->x, sizeof(k->x));
   }
+#if CS_NCOL
+  k->col.set = 0;
+#endif
   if (!j->k) {
     dk_drop(&k->daqp);
 #if CS_NCOL
@@ -228,7 +235,7 @@ static void* cs_rows(void* arg) {
 static int cs_batch(const casadi_real* const* in, const casadi_real* Q,
                     const casadi_real* targets, int tk, long n, casadi_real dt_inv, casadi_real dt,
                     const casadi_real* Hreg, const casadi_real* G, const casadi_real* h,
-                    casadi_real* out, signed char* status, int workers) {
+                    casadi_real* out, signed char* status, int workers, const void* set) {
   cs_job jobs[64];
   pthread_t th[64];
   int started[64];
@@ -244,7 +251,7 @@ static int cs_batch(const casadi_real* const* in, const casadi_real* Q,
     if (pooled && !cs_pool[w]) cs_pool[w] = cs_work_new();
     j->k = pooled ? cs_pool[w] : 0;
     j->in = in, j->Q = Q, j->targets = targets, j->tk = tk, j->dt_inv = dt_inv, j->dt = dt;
-    j->Hreg = Hreg, j->G = G, j->h = h, j->out = out, j->status = status;
+    j->Hreg = Hreg, j->G = G, j->h = h, j->out = out, j->status = status, j->set = set;
     j->lo = w * chunk;
     j->hi = j->lo + chunk < n ? j->lo + chunk : n;
     if (j->lo > j->hi) j->lo = j->hi;
@@ -631,6 +638,12 @@ static PyObject* CS_BATCH_CALL(PyObject* self, PyObject* const* args, Py_ssize_t
   double dt_inv, dt;
   long n, tk, workers;
   Py_ssize_t i;
+#if CS_NCOL
+  cs_col_settings set; /* (the limits' settings for this batch's threads) */
+  const void* setp = &set;
+#else
+  const void* setp = 0;
+#endif
   (void)self;
   if (nargs != 9 + 2 * (CS_NCOL > 0) || !PyList_CheckExact(args[0]) || PyList_GET_SIZE(args[0]) != CS_NIN
       || !PyFloat_CheckExact(args[2]) || !PyLong_CheckExact(args[6])
@@ -665,6 +678,7 @@ static PyObject* CS_BATCH_CALL(PyObject* self, PyObject* const* args, Py_ssize_t
     int bad = cs_col_limits(args[9], 0, clim, cds);
     cs_col_release(cds);
     if (bad) Py_RETURN_NONE;
+    set = cs_col_set;
   }
 #endif
   dims[0] = n;
@@ -675,7 +689,7 @@ static PyObject* CS_BATCH_CALL(PyObject* self, PyObject* const* args, Py_ssize_t
   Py_BEGIN_ALLOW_THREADS
   cs_batch(in, Q, targets, (int)tk, n, dt_inv, dt, Hreg, G, h,
            (casadi_real*)PyArray_DATA((PyArrayObject*)V),
-           (signed char*)PyArray_DATA((PyArrayObject*)S), (int)workers);
+           (signed char*)PyArray_DATA((PyArrayObject*)S), (int)workers, setp);
   Py_END_ALLOW_THREADS
   return Py_BuildValue("(NN)", V, S);
 }

@@ -16,13 +16,7 @@
  * After a step solved in C, each limit's `last` is what the Python step leaves: None when no
  * pair was near, else the NearPairs of its rows (CollisionLimit._rows_from_c). */
 
-typedef struct {
-  casadi_real gain, margin;
-  int barrier;
-} cs_col_form_t;
-
-static cs_col_form_t cs_col_form[CS_NCOL];
-/* (the QP's and the rows' buffers: cs_col_buf, cstep_screen.c; the single steps' is
+/* (the limits' settings: cs_col_settings, cstep_screen.c; the QP's and the rows' buffers: cs_col_buf, cstep_screen.c; the single steps' is
    cs_col_buf_1, each batch thread has its own) */
 
 /* The capsule-row functions of the limits with geometry="capsules" (each in its own
@@ -48,7 +42,8 @@ static int cs_col_rows_eval(int j, const casadi_real** in, casadi_real** out, cs
    false: a box, ... with geometry="exact") is closer than the influence by the screen's
    bound (cs_col_pair): its step then goes the Python way (coal's distances). F: the
    frames' poses of the limit, p: its obstacles' parameters. */
-static int cs_col_inexact_near(int j, const casadi_real* F, const casadi_real* p) {
+static int cs_col_inexact_near(int j, const casadi_real* F, const casadi_real* p,
+                               casadi_real influence) {
   const cs_col_t* c = CS_COL + j;
   casadi_real centre[3 * CS_COL_MAXL], ends[6 * CS_COL_MAXC], obj[4 * CS_COL_MAXO];
   signed char have[CS_COL_MAXL];
@@ -57,7 +52,7 @@ static int cs_col_inexact_near(int j, const casadi_real* F, const casadi_real* p
   cs_col_objects(c, p, obj);
   for (i = 0; i < c->npair; ++i) {
     if (CS_COL_TAKE[j][i]) continue;
-    cs_col_pair(c, i, F, p, obj, centre, ends, have, cs_col_influence[j], &near);
+    cs_col_pair(c, i, F, p, obj, centre, ends, have, influence, &near);
     if (near) return 1;
   }
   return 0;
@@ -77,7 +72,7 @@ static void cs_col_remember(const casadi_real** in) {
   int j;
   memcpy(cs_col_memo.q, in[0], sizeof(cs_col_memo.q));
   for (j = 0; j < CS_NCOL; ++j) {
-    cs_col_memo.influence[j] = cs_col_influence[j];
+    cs_col_memo.influence[j] = cs_col_set.influence[j];
     memcpy(cs_col_memo.p[j], in[CS_COL[j].pin], sizeof(casadi_real) * CS_COL_OBST * CS_COL[j].nobj);
   }
   cs_col_memo.set = 1;
@@ -91,7 +86,7 @@ static int cs_col_declined(const casadi_real** in) {
   cs_col_memo.set = 0;
   if (memcmp(cs_col_memo.q, in[0], sizeof(cs_col_memo.q))) return 0;
   for (j = 0; j < CS_NCOL; ++j)
-    if (!(cs_col_memo.influence[j] == cs_col_influence[j])
+    if (!(cs_col_memo.influence[j] == cs_col_set.influence[j])
         || memcmp(cs_col_memo.p[j], in[CS_COL[j].pin],
                   sizeof(casadi_real) * CS_COL_OBST * CS_COL[j].nobj))
       return 0;
@@ -109,10 +104,11 @@ static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real
   DAQPProblem qp;
   DAQPResult r;
   cs_col_buf* b = k->buf ? k->buf : &cs_col_buf_1;
+  const cs_col_settings* set = k->col.set ? k->col.set : &cs_col_set;
   int i, j, m = CS_M;
   for (j = 0; j < CS_NCOL; ++j) /* coal's distances: Python */
     if (k->col.near[j] && (!CS_COL_ROWS[j] || (CS_COL_MIXED[j] && cs_col_inexact_near(
-            j, k->e + CS_COL[j].fout, in[CS_COL[j].pin])))) {
+            j, k->e + CS_COL[j].fout, in[CS_COL[j].pin], set->influence[j])))) {
       if (b == &cs_col_buf_1) cs_col_remember(in); /* (a batch thread: nothing kept) */
       return 1;
     }
@@ -128,8 +124,8 @@ static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real
   if (CS_M) memcpy(b->A, G, sizeof(casadi_real) * CS_M * CS_N);
   for (i = 0; i < CS_M; ++i) b->bu[CS_N + i] = h[i];
   for (j = 0; j < CS_NCOL; ++j) {
-    const cs_col_form_t* f = cs_col_form + j;
-    casadi_real infl = cs_col_influence[j];
+    const cs_col_form_t* f = set->form + j;
+    casadi_real infl = set->influence[j];
     int ncp = CS_COL_NCP[j], p, e, s, d;
     const int* ends = CS_COL_CENDS[j];
     const int* frame = CS_COL_EFRAME[j];
@@ -251,7 +247,7 @@ static int cs_col_read(PyObject* const* ds) {
   if (!cs_col_s_influence && cs_col_intern()) { PyErr_Clear(); return 1; }
   for (j = 0; j < CS_NCOL; ++j) {
     PyObject* form;
-    cs_col_form_t* f = cs_col_form + j;
+    cs_col_form_t* f = cs_col_set.form + j;
     casadi_real infl;
     if (cs_col_unchanged(j, ds[j])) continue; /* the settings as read last */
     cs_col_seen[j].dict = 0;
@@ -263,7 +259,7 @@ static int cs_col_read(PyObject* const* ds) {
         || !(f->gain > 0.0))
       return 1;
     f->barrier = form == cs_col_s_barrier || PyUnicode_CompareWithASCIIString(form, "barrier") == 0;
-    cs_col_influence[j] = infl;
+    cs_col_set.influence[j] = infl;
     cs_col_seen[j].dict = ds[j];
     cs_col_seen[j].tag = CS_COL_TAG(ds[j]);
     cs_col_seen[j].inputs = cs_col_seen[j].idle = 0;
@@ -387,7 +383,7 @@ static PyObject* CS_SCREEN_CALL(PyObject* self, PyObject* const* args, Py_ssize_
   }
   for (i = 0; i < CS_NCOL; ++i) {
     cs_col_seen[i].dict = 0; /* (the next step reads the limit's own influence) */
-    cs_col_influence[i] = PyFloat_AsDouble(PyTuple_GET_ITEM(args[1], i));
+    cs_col_set.influence[i] = PyFloat_AsDouble(PyTuple_GET_ITEM(args[1], i));
     if (PyErr_Occurred()) return NULL;
   }
   res[0] = cs_work_1.H;

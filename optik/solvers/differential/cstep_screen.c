@@ -47,8 +47,19 @@ static const cs_col_t CS_COL[CS_NCOL] = CS_COL_TABLE;
 #define CS_COL_SLACK 1e-9 /* a ball test skips a pair only this far beyond the influence */
 #define CS_COL_PIECES 4
 
-/* per limit: its influence distance [m] (set by the caller before each step or batch) */
-static casadi_real cs_col_influence[CS_NCOL];
+/* The limits' settings as a step reads them: per limit its influence distance [m] and its
+   rows' form (cstep_rows.c). cs_col_set: as last read from the limits (the GIL held); a
+   batch's threads use a copy of their own (a single step of another DiffIK of the same
+   structure may read its limits meanwhile). */
+typedef struct {
+  casadi_real gain, margin;
+  int barrier;
+} cs_col_form_t;
+typedef struct {
+  casadi_real influence[CS_NCOL];
+  cs_col_form_t form[CS_NCOL];
+} cs_col_settings;
+static cs_col_settings cs_col_set;
 
 static casadi_real cs_col_clamp01(casadi_real x) { return fmin(fmax(x, 0.0), 1.0); }
 
@@ -203,6 +214,7 @@ typedef struct {
 typedef struct {
   cs_col_cert_t cert[CS_NCOL];
   int near[CS_NCOL];
+  const cs_col_settings* set; /* the settings its steps use (NULL: cs_col_set) */
 } cs_col_state;
 
 /* What a worker's collision steps write (cs_col_step, cstep_rows.c): the QP with the rows,
@@ -413,10 +425,11 @@ static int cs_col_screen1(int j, const casadi_real* F, const casadi_real* p,
 /* The screen of every limit on the evaluated tasks' outputs e: s->near[j] set; 1 when a
    pair of some limit is near. */
 static int cs_col_screen(cs_col_state* s, const casadi_real** in, const casadi_real* e) {
+  const cs_col_settings* set = s->set ? s->set : &cs_col_set;
   int j, any = 0;
   for (j = 0; j < CS_NCOL; ++j) {
     s->near[j] = cs_col_screen1(j, e + CS_COL[j].fout, in[CS_COL[j].pin],
-                                cs_col_influence[j], s->cert + j);
+                                set->influence[j], s->cert + j);
     any |= s->near[j];
   }
   return any;

@@ -446,3 +446,34 @@ def test_track_batch_with_a_scene_keeps_the_margin_by_coal(robot):
         assert d.min() >= 0.01 - 1e-3, (i, d.min())
         near += d.min() < 0.05
     assert near >= 5  # (runs that came within the influence distance)
+
+
+def test_step_batch_reads_its_own_limits_settings(robot):
+    """Two DiffIKs of one structure (one compiled step) whose limits differ in influence,
+    gain and form: each batch is its own DiffIK's single steps, whichever ran last."""
+    a, _ = make(robot, "capsules")
+    b, lb = make(robot, "capsules", form="damper", gain=0.3)
+    lb.influence = 0.2
+    assert a._cstep[5] is not None and a._cstep[5] is b._cstep[5]  # (one library)
+    rng = np.random.default_rng(3)
+    Q = np.clip(QC + rng.normal(0.0, 0.05, (60, robot.dof)), robot.lower, robot.upper)
+    T = np.array([target(robot, q, rng) for q in Q])
+    ok = []  # (rows whose step is feasible for both)
+    for q, t in zip(Q, T, strict=True):
+        try:
+            for ik in (a, b):
+                ik.tasks[0].target = t
+                ik.step(q, DT)
+            ok.append(True)
+        except optik.InfeasibleStepError:
+            ok.append(False)
+    Q, T = np.ascontiguousarray(Q[ok]), np.ascontiguousarray(T[ok])
+    assert len(Q) >= 30
+    Va = a.step_batch(Q, DT, targets=T)
+    Vb = b.step_batch(Q, DT, targets=T)
+    assert np.abs(Va - Vb).max() > 1e-6  # (the settings matter)
+    np.testing.assert_array_equal(a.step_batch(Q, DT, targets=T), Va)
+    for ik, V in ((b, Vb), (a, Va)):
+        for i in range(len(Q)):
+            ik.tasks[0].target = T[i]
+            np.testing.assert_array_equal(V[i], ik.step(Q[i], DT), err_msg=f"row {i}")

@@ -56,6 +56,10 @@ typedef struct cs_work {
   casadi_real bu[CS_N + CS_M], bl[CS_N + CS_M], lam[CS_N + CS_M], x[CS_N];
   int sense[CS_N + CS_M];
   dk_daqp daqp; /* DAQP's workspace, kept from step to step */
+#if CS_NCOL
+  cs_col_state col; /* the collision screens' certificates (cstep_screen.c) */
+  cs_col_buf* buf;  /* its collision steps' buffers (NULL: the single steps', cs_col_buf_1) */
+#endif
 } cs_work;
 
 /* The step from evaluated inputs: 0 with the clipped answer in x; 1 when the Python path
@@ -73,7 +77,7 @@ static int cs_solve(const casadi_real** in, casadi_real dt_inv, const casadi_rea
   for (i = 2; i < CS_NOUT; ++i) res[i] = k->e + CS_EOFF[i - 2];
   if (CS_TASKS_RM(in, res, k->iw, k->w)) return 1;
 #if CS_NCOL
-  if (cs_col_screen(in, k->e)) return 2; /* no pair near: the step without the limits */
+  if (cs_col_screen(&k->col, in, k->e)) return 2; /* no pair near: the step without the limits */
 #endif
   arg[0] = in[0];
   arg[1] = &dt_inv;
@@ -128,10 +132,11 @@ typedef struct {
   const casadi_real* targets;   /* (N, 16) poses of input `tk`, or NULL */
   int tk;
   long lo, hi;
-  casadi_real dt_inv;
+  casadi_real dt_inv, dt;
   const casadi_real *Hreg, *G, *h;
   casadi_real* out;             /* (N, CS_N) */
   signed char* status;          /* (N,): 0 solved here, 1 for the Python path */
+  const void* set;              /* the collision limits' settings (cs_col_settings), or NULL */
   cs_work* k;                   /* its work (kept in cs_pool), or NULL: one of its own */
 } cs_job;
 
@@ -143,7 +148,19 @@ static pthread_mutex_t cs_pool_lock = PTHREAD_MUTEX_INITIALIZER;
 
 static cs_work* cs_work_new(void) {
   cs_work* k = (cs_work*)malloc(sizeof(cs_work));
-  if (k) k->daqp.ready = 0;
+  if (!k) return 0;
+  k->daqp.ready = 0;
+#if CS_NCOL
+  {
+    int j;
+    for (j = 0; j < CS_NCOL; ++j) k->col.cert[j].valid = 0;
+    k->buf = cs_col_buf_new();
+    if (!k->buf) {
+      free(k);
+      return 0;
+    }
+  }
+#endif
   return k;
 }
 
@@ -178,6 +195,9 @@ static void* cs_rows(void* arg) {
     return 0;
   }
   for (i = 0; i < CS_NIN; ++i) in[i] = j->in[i];
+#if CS_NCOL
+  k->col.set = (const cs_col_settings*)j->set; /* (the batch's copy, for its rows) */
+#endif
   for (r = j->lo; r < j->hi; ++r) {
     in[0] = j->Q + r * CS_N;
     if (j->targets) {
@@ -188,10 +208,19 @@ static void* cs_rows(void* arg) {
       }
     }
     j->status[r] = (signed char)cs_solve(in, j->dt_inv, j->Hreg, j->G, j->h, k);
+#if CS_NCOL /* a pair near: the step with the rows, as the single step (status 1: Python) */
+    if (j->status[r] == 2 && !cs_col_step(in, j->dt, j->Hreg, j->G, j->h, k)) j->status[r] = 0;
+#endif
     if (!j->status[r]) memcpy(j->out + r * CS_N, k->x, sizeof(k->x));
   }
+#if CS_NCOL
+  k->col.set = 0;
+#endif
   if (!j->k) {
     dk_drop(&k->daqp);
+#if CS_NCOL
+    cs_col_buf_free(k->buf);
+#endif
     free(k);
   }
   return 0;
@@ -204,9 +233,9 @@ static void* cs_rows(void* arg) {
    one step is, so the answers do not depend on the split. 0, or 1 if a thread failed to
    start (its rows then run on the calling thread). */
 static int cs_batch(const casadi_real* const* in, const casadi_real* Q,
-                    const casadi_real* targets, int tk, long n, casadi_real dt_inv,
+                    const casadi_real* targets, int tk, long n, casadi_real dt_inv, casadi_real dt,
                     const casadi_real* Hreg, const casadi_real* G, const casadi_real* h,
-                    casadi_real* out, signed char* status, int workers) {
+                    casadi_real* out, signed char* status, int workers, const void* set) {
   cs_job jobs[64];
   pthread_t th[64];
   int started[64];
@@ -221,8 +250,8 @@ static int cs_batch(const casadi_real* const* in, const casadi_real* Q,
     cs_job* j = jobs + w;
     if (pooled && !cs_pool[w]) cs_pool[w] = cs_work_new();
     j->k = pooled ? cs_pool[w] : 0;
-    j->in = in, j->Q = Q, j->targets = targets, j->tk = tk, j->dt_inv = dt_inv;
-    j->Hreg = Hreg, j->G = G, j->h = h, j->out = out, j->status = status;
+    j->in = in, j->Q = Q, j->targets = targets, j->tk = tk, j->dt_inv = dt_inv, j->dt = dt;
+    j->Hreg = Hreg, j->G = G, j->h = h, j->out = out, j->status = status, j->set = set;
     j->lo = w * chunk;
     j->hi = j->lo + chunk < n ? j->lo + chunk : n;
     if (j->lo > j->hi) j->lo = j->hi;
@@ -594,18 +623,29 @@ done:
 }
 
 /* batch(inputs: list, Q (N, CS_N), dt_inv, Hreg, G, h, tk: int, targets (N, 4, 4) or None,
-   workers: int) -> (V (N, CS_N), status (N,) int8) or None; the GIL is released meanwhile. */
+   workers: int[, limits: tuple, dt: float]) -> (V (N, CS_N), status (N,) int8) or None;
+   the GIL is released meanwhile. With CollisionLimits (their tuple and the period last:
+   their settings read once for the batch), each thread screens its rows with its own
+   certificates (cstep_screen.c) and solves a row with a pair near as the single step
+   does (cs_col_step, its own buffers); a row that step declines has status 1 (the caller
+   runs that row's step). */
 static PyObject* CS_BATCH_CALL(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
   const casadi_real* in[CS_NIN];
   const casadi_real *Q, *Hreg, *G = 0, *h = 0, *targets = 0;
   PyArrayObject* qa;
   PyObject *V, *S;
   npy_intp dims[2];
-  double dt_inv;
+  double dt_inv, dt;
   long n, tk, workers;
   Py_ssize_t i;
+#if CS_NCOL
+  cs_col_settings set; /* (the limits' settings for this batch's threads) */
+  const void* setp = &set;
+#else
+  const void* setp = 0;
+#endif
   (void)self;
-  if (CS_NCOL || nargs != 9 || !PyList_CheckExact(args[0]) || PyList_GET_SIZE(args[0]) != CS_NIN
+  if (nargs != 9 + 2 * (CS_NCOL > 0) || !PyList_CheckExact(args[0]) || PyList_GET_SIZE(args[0]) != CS_NIN
       || !PyFloat_CheckExact(args[2]) || !PyLong_CheckExact(args[6])
       || !PyLong_CheckExact(args[8]) || !dk_quadprog || !PyArray_CheckExact(args[1]))
     Py_RETURN_NONE;
@@ -628,15 +668,28 @@ static PyObject* CS_BATCH_CALL(PyObject* self, PyObject* const* args, Py_ssize_t
     targets = cs_vector(args[7], 16 * (npy_intp)n);
     if (!targets || tk < 1 || tk >= CS_NIN || CS_NUMEL[tk] != 16) Py_RETURN_NONE;
   }
+  dt = 1.0 / dt_inv;
+#if CS_NCOL /* args[9]: the DiffIK's CollisionLimits, their settings read for the batch;
+               args[10]: dt (the rows' rates: gain / dt, as the single step's) */
+  if (!PyFloat_CheckExact(args[10])) Py_RETURN_NONE;
+  dt = PyFloat_AS_DOUBLE(args[10]);
+  {
+    PyObject *clim[CS_NCOL], *cds[CS_NCOL] = {0};
+    int bad = cs_col_limits(args[9], 0, clim, cds);
+    cs_col_release(cds);
+    if (bad) Py_RETURN_NONE;
+    set = cs_col_set;
+  }
+#endif
   dims[0] = n;
   dims[1] = CS_N;
   V = PyArray_ZEROS(2, dims, NPY_DOUBLE, 0);
   S = PyArray_ZEROS(1, dims, NPY_INT8, 0);
   if (!V || !S) { Py_XDECREF(V); Py_XDECREF(S); return NULL; }
   Py_BEGIN_ALLOW_THREADS
-  cs_batch(in, Q, targets, (int)tk, n, dt_inv, Hreg, G, h,
+  cs_batch(in, Q, targets, (int)tk, n, dt_inv, dt, Hreg, G, h,
            (casadi_real*)PyArray_DATA((PyArrayObject*)V),
-           (signed char*)PyArray_DATA((PyArrayObject*)S), (int)workers);
+           (signed char*)PyArray_DATA((PyArrayObject*)S), (int)workers, setp);
   Py_END_ALLOW_THREADS
   return Py_BuildValue("(NN)", V, S);
 }

@@ -313,6 +313,7 @@ def placo_same_qp(python: str | None, rounds: int, min_time: float) -> dict | No
                          "placo_cpu_us": med["placo_cpu"],
                          "cpu_ratio": med["optik_cpu"] / med["placo_cpu"]}
         out["load"] = (load0, os.getloadavg()[0])
+        out["glue"] = glue(ik, frame, Q, Ts, 51 if rounds > 3 else 21)
         print(f"{'scenario':<24} {'optik us':>9} {'PlaCo us':>9} {'optik/PlaCo':>12} "
               f"{'CPU us optik':>13} {'PlaCo':>7} {'CPU ratio':>10}")
         for mode in ("fixed", "retarget"):
@@ -323,7 +324,64 @@ def placo_same_qp(python: str | None, rounds: int, min_time: float) -> dict | No
         print(f"  (both sides: medians over runs of {len(Q)} steps; wall, and this thread's CPU "
               f"time, which the other processes of a loaded machine do not inflate; load "
               f"{out['load'][0]:.2f} -> {out['load'][1]:.2f})")
+        g = out["glue"]
+        if g:
+            print(f"  glue of ik.step (a call's time less its compiled kernel's, measured in the "
+                  f"same calls; best of {g['rounds']} interleaved runs of {len(Q)} steps): "
+                  f"fixed target {g['fixed']['best']:.2f} us (median {g['fixed']['median']:.2f}), "
+                  f"new target {g['retarget']['best']:.2f} us (median "
+                  f"{g['retarget']['median']:.2f}; the target setter apart: "
+                  f"{g['setter']['best']:.2f} us); load {g['load'][0]:.2f} -> {g['load'][1]:.2f}")
         return out
+
+
+def glue(ik: optik.DiffIK, frame: optik.FrameTask, Q: np.ndarray, Ts: np.ndarray,
+         rounds: int) -> dict | None:
+    """The glue of ``ik.step``: its time per call less the time its compiled kernel
+    (``cs_solve``: the tasks, the box, the QP, the clip) took in the same calls, by the C step's
+    own clock (:func:`optik.solvers.differential.cstep.kernel_clock`); the fixed-target and
+    new-target scenarios and the target setter alone timed in turn, ``rounds`` times; the best
+    and the median run. None where the step does not run in C."""
+    from optik.solvers.differential import cstep
+
+    clock = cstep.kernel_clock(ik)
+    if clock is None:
+        return None
+    qs = list(Q)
+    pairs = list(zip(qs, list(Ts), strict=True))
+
+    def fixed() -> None:
+        for q in qs:
+            ik.step(q, DT)
+
+    def retarget() -> None:
+        for q, T in pairs:
+            frame.target = T
+            ik.step(q, DT)
+
+    def setter() -> None:
+        for _, T in pairs:
+            frame.target = T
+
+    runs: dict[str, list[float]] = {"fixed": [], "retarget": [], "setter": []}
+    load0 = os.getloadavg()[0]
+    for _ in range(rounds):
+        # (the new-target runs less the setter's run just before them)
+        for name, fn in (("setter", setter), ("retarget", retarget), ("fixed", fixed)):
+            if name == "fixed":
+                frame.target = Ts[0]
+            clock(True)
+            t = time.perf_counter()
+            fn()
+            wall = time.perf_counter() - t
+            kernel, calls = clock(False)
+            if name != "setter" and calls != len(qs):
+                return None  # (a step went the Python way: no glue to measure)
+            less = runs["setter"][-1] if name == "retarget" else 0.0
+            runs[name].append((wall - kernel) / len(qs) * 1e6 - less)
+    return {name: {"best": float(min(v)), "median": float(np.median(v))}
+            for name, v in runs.items()} | {"rounds": rounds,
+                                            "load": (load0, os.getloadavg()[0])}
 
 
 def wall_and_cpu(fn: Callable[[], None], calls: int, min_time: float) -> tuple[float, float]:

@@ -519,3 +519,211 @@ def test_step_batch_takes_the_targets_the_setter_takes_as_they_are(panda):
     V = ik.step_batch(Q[rows], 0.01, targets=T[rows], workers=2)
     for k, (i, v) in enumerate(ok):
         _close(V[k], v, f"row {i}")
+
+
+# ---------------------------------------------------------------- the thin step's handle
+def _fresh(ik: optik.DiffIK, q: np.ndarray, dt: float) -> np.ndarray:
+    """The Python path's answer for ``ik`` as it is now (``_fast``: the twin of the C step),
+    ``ik``'s state left as it was."""
+    with ik._lock:
+        v_prev = ik._v_prev
+        if ik._stale():
+            ik._refresh()
+        sol = ik._fast(q, dt, None)
+        ik._v_prev = v_prev
+    assert sol is not None and sol.found
+    return sol.x.copy()
+
+
+def _handle_used(ik: optik.DiffIK) -> bool:
+    from optik.tasks.base import MUTATIONS
+
+    h = ik.__dict__.get("_cs_handle")
+    if h is None:
+        return False
+    return int(np.frombuffer(h[0], dtype=np.int64, count=1)[0]) == MUTATIONS[0]
+
+
+def test_every_change_reaches_the_next_thin_step(panda):
+    """Each mutation a user can make changes the next C step's answer as the Python path's
+    (its twin ``_fast`` on the same object, 1e-12): through the handle where nothing counted
+    changed, through a full read where something did."""
+    rng = np.random.default_rng(41)
+    Q = panda.random_configurations(30, rng=rng)
+    Ts = panda.fk_batch(np.clip(Q + rng.normal(0, 0.05, Q.shape), panda.lower, panda.upper))
+    frame = optik.FrameTask(Ts[0], gain=20.0)
+    post = optik.PostureTask(Q[0], weight=1e-2, gain=2.0)
+    ik = optik.DiffIK(panda, [frame, post], damping=1e-8)
+    extra = optik.PostureTask(Q[3], weight=0.3)
+
+    def set_limits_tight():
+        ik.limits = [JointPositionLimit(gain=0.5), JointVelocityLimit(
+            velocity=0.3 * panda.velocity_limits)]
+
+    changes = [
+        ("new target", lambda: setattr(frame, "target", Ts[5])),
+        ("new target, same array refilled", lambda: setattr(frame, "target", Ts[6].copy())),
+        ("new posture reference", lambda: setattr(post, "q_ref", Q[7])),
+        ("posture target alias", lambda: setattr(post, "target", Q[8])),
+        ("frame weights, same rows", lambda: setattr(frame, "weights", [1, 1, 1, .2, .2, .2])),
+        ("frame weights, a row dropped", lambda: setattr(frame, "weights", [1, 1, 0, 1, 1, 1])),
+        ("posture weight", lambda: setattr(post, "weight", 0.5)),
+        ("frame gain", lambda: setattr(frame, "gain", 3.0)),
+        ("posture gain", lambda: setattr(post, "gain", 0.0)),
+        ("damping", lambda: setattr(ik, "damping", 1e-3)),
+        ("W", lambda: setattr(ik, "W", rng.uniform(0, 1e-2, 7))),
+        ("lm_damping", lambda: setattr(ik, "lm_damping", 1e-2)),
+        ("a task appended in place", lambda: ik.tasks.append(extra)),
+        ("a task replaced in place", lambda: ik.tasks.__setitem__(2, optik.PostureTask(
+            Q[9], weight=0.1))),
+        ("a task removed in place", lambda: ik.tasks.pop()),
+        ("the task list assigned", lambda: setattr(ik, "tasks", [frame, post, extra])),
+        ("the task list reordered in place", lambda: ik.tasks.reverse()),
+        ("limits assigned", set_limits_tight),
+        ("a limit added", lambda: setattr(ik, "limits", [*ik.limits.limits, LinearConstraint(
+            rng.normal(size=(2, 7)), [0.3, 0.3])])),
+        ("limits back to the default", lambda: setattr(ik, "limits", None)),
+        ("jacobian", lambda: setattr(ik, "jacobian", "geometric")),
+        ("frame error kind", lambda: setattr(frame, "error", "quaternion")),
+        ("private target write", lambda: frame.__dict__.__setitem__("_T_d", Ts[11].copy())),
+    ]
+    for k, (what, change) in enumerate(changes):
+        q = Q[10 + k % 20]
+        ik.step(q, 0.01)
+        ik.step(q, 0.01)  # (a handle made at this state)
+        change()
+        for j in range(3):  # the first step after the change, and the handle's next ones
+            qj = Q[(k + 3 * j) % 30]
+            ref = _fresh(ik, qj, 0.01)
+            v = ik.step(qj, 0.01)
+            np.testing.assert_allclose(v, ref, rtol=0, atol=1e-12, err_msg=f"{what}, step {j}")
+            np.testing.assert_array_equal(ik.previous_velocity, v)
+            box = ik.limits(qj, 0.01)
+            assert np.all(v >= box.lb - 1e-12) and np.all(v <= box.ub + 1e-12), what
+        if ik._nL == 1 and not ik._equality:
+            assert _handle_used(ik), what  # (the steps after a change run in C again)
+
+
+def test_priorities_and_hard_tasks_set_after_the_handle_leave_it(panda):
+    rng = np.random.default_rng(43)
+    q = panda.random_configurations(1, rng=rng)[0]
+    T = panda.fk(np.clip(q + 0.05, panda.lower, panda.upper))
+    frame, post = optik.FrameTask(T), optik.PostureTask(q[::-1].copy(), weight=1e-2)
+    ik = optik.DiffIK(panda, [frame, post])
+    ik.step(q, 0.01)
+    ik.step(q, 0.01)
+    assert _handle_used(ik)
+    thin = ik._cstep[5]
+    post.priority = 1  # two levels: the C step lets go, the Python path solves both
+    assert thin(ik, q, 0.01) is None
+    twin = optik.DiffIK(panda, [optik.FrameTask(T), optik.PostureTask(q[::-1].copy(),
+                                                                      weight=1e-2)])
+    twin.tasks[1].priority = 1
+    np.testing.assert_array_equal(ik.step(q, 0.01), twin.step(q, 0.01))
+    post.priority = 0
+    ik.step(q, 0.01)
+    ik.equality.append(optik.PostureTask(q, weight=1.0))  # a hard task, added in place
+    assert thin(ik, q, 0.01) is None
+    v = ik.step(q, 0.01)
+    np.testing.assert_allclose(v, 0.0, atol=1e-9)  # (the hard posture holds q)
+
+
+def test_the_thin_step_waits_for_a_lock_another_thread_holds(panda):
+    import threading
+
+    q = panda.random_configurations(1, rng=44)[0]
+    ik = optik.DiffIK(panda, [optik.FrameTask(panda.fk(q + 0.01))])
+    v0 = ik.step(q, 0.01)
+    ik.step(q, 0.01)
+    thin = ik._cstep[5]
+    held, go = threading.Event(), threading.Event()
+
+    def hold():
+        with ik._lock:
+            held.set()
+            go.wait(10)
+
+    t = threading.Thread(target=hold)
+    t.start()
+    held.wait(10)
+    try:
+        assert thin(ik, q, 0.01) is None  # another thread holds it: the Python path waits
+    finally:
+        go.set()
+        t.join()
+    with ik._lock:  # held by this thread: the thin step runs
+        np.testing.assert_array_equal(thin(ik, q, 0.01), v0)
+
+
+def test_the_answers_arrays_are_never_shared(panda):
+    """An answer the caller still holds (or a view of it, a weak reference to it) is never
+    written again; a dropped one may be reused."""
+    import weakref
+
+    rng = np.random.default_rng(45)
+    Q = panda.random_configurations(8, rng=rng)
+    ik = optik.DiffIK(panda, [optik.FrameTask(panda.fk(Q[0])),
+                              optik.PostureTask(Q[1], weight=1e-2)])
+    ik.step(Q[0], 0.01)
+    kept = [ik.step(q, 0.01) for q in Q]
+    copies = [v.copy() for v in kept]
+    view = ik.step(Q[2], 0.01)[:3]
+    vw = view.copy()
+    ref = ik.step(Q[3], 0.01)
+    wr = weakref.ref(ref)
+    rc = ref.copy()
+    for q in Q:
+        ik.step(q, 0.01)  # answers dropped at once: their arrays come back
+    assert all(np.array_equal(a, b) for a, b in zip(kept, copies, strict=True))
+    assert len({id(v) for v in kept}) == len(kept)
+    np.testing.assert_array_equal(view, vw)
+    np.testing.assert_array_equal(wr(), rc)
+    assert ik.previous_velocity is not ik.previous_velocity  # (a copy)
+
+
+def step_c_stub(functions) -> str:
+    """What build() generates before the step's C, for ``functions`` (stubs that do nothing)."""
+    stub = ["#define casadi_real double", "#define casadi_int long long int"]
+    for f in functions:
+        n = f.name()
+        stub += [f"#define {n}_OPTIK_SZ_IW 4", f"#define {n}_OPTIK_SZ_W 4",
+                 f"static int {n}_optik_rm(const casadi_real** in, casadi_real** out, "
+                 "casadi_int* iw, casadi_real* w) { (void)in; (void)out; (void)iw; (void)w; "
+                 "return 0; }"]
+    return "\n".join(stub) + "\n"
+
+
+def lint_step_c(body: str, prefix: str, entries, tmp_path) -> None:
+    """``body`` (the step's header and C) after the extension's prelude, its ``entries``
+    used, compiled with -Wall -Wextra -Werror, Python's, numpy's and DAQP's headers as
+    system headers: no warning."""
+    import subprocess
+    import sysconfig
+    from pathlib import Path
+
+    from optik.build import _codegen, compiler
+
+    inc = sysconfig.get_paths()["include"]
+    if not (Path(inc) / "Python.h").is_file() or compiler() is None:
+        pytest.skip("no Python headers or no compiler")
+    sig = "PyObject* (*const lint_{0})(PyObject*, PyObject* const*, Py_ssize_t) = {1}_{0};\n"
+    src = tmp_path / "cstep_unit.c"
+    src.write_text(_codegen.EXT_PRELUDE + body + "".join(sig.format(x, prefix)
+                                                         for x in entries))
+    proc = subprocess.run([compiler(), "-O2", "-fPIC", "-pthread", "-Wall", "-Wextra",
+                           "-Werror", "-isystem", inc, "-isystem", np.get_include(),
+                           "-isystem", str(cstep._VENDOR / "include"), "-c", str(src),
+                           "-o", str(tmp_path / "c.o")], capture_output=True, text=True,
+                          check=False)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    assert proc.stderr == ""
+
+
+def test_the_step_c_compiles_without_warnings(panda, tmp_path):
+    """cstep.c as the build assembles it for a DiffIK without collision limits (its generated
+    header; the CasADi functions stubbed)."""
+    ik = optik.DiffIK(panda, [optik.FrameTask(panda.fk(panda.q("middle"))),
+                              optik.PostureTask(panda.q("middle"), weight=1e-3)])
+    tasks, box = ik._fn.function, ik._box_fn.function
+    lint_step_c(step_c_stub((tasks, box)) + cstep._header("lint_plain", tasks, box, 0)
+                + cstep.step_c(), "lint_plain", ("step", "thin", "batch", "clock"), tmp_path)

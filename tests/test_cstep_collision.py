@@ -342,7 +342,8 @@ def test_the_collision_step_c_compiles_without_warnings(robot, tmp_path):
     text = (_codegen.EXT_PRELUDE + "\n".join(stub) + "\n"
             + cstep._header(prefix, col.tasks, box, m, col.n) + col.header
             + cstep.step_c("cstep_screen.c") + cstep.step_c() + cstep.step_c("cstep_rows.c")
-            + "".join(sig.format(x, prefix) for x in ("step", "thin", "batch", "screen")))
+            + "".join(sig.format(x, prefix) for x in ("step", "thin", "batch", "clock",
+                                                          "screen")))
     src = tmp_path / "cstep_unit.c"
     src.write_text(text)
     proc = subprocess.run([compiler(), "-O2", "-fPIC", "-pthread", "-Wall", "-Wextra",

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from array import array
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal
@@ -90,6 +91,20 @@ def check_gain(gain: Any, name: str = "gain") -> float:
 
 _UNSET = object()
 
+#: A count of the changes to tasks that the compiled DiffIK step keeps from step to step:
+#: bumped by every setter of a task's gain, gain per step, priority, weights and structure
+#: (see :func:`mutated`). The C step (``optik/solvers/differential/cstep.c``) reads it from
+#: its buffer (:data:`MUTATIONS_ADDRESS`, pinned: the array is never resized) and re-reads
+#: its DiffIK when it moved. A target setter does not count: the step reads targets anew.
+MUTATIONS = array("q", [0])
+_PINNED = memoryview(MUTATIONS)
+MUTATIONS_ADDRESS: int = MUTATIONS.buffer_info()[0]
+
+
+def mutated() -> None:
+    """Count a change of what a bound solver keeps of a task (see :data:`MUTATIONS`)."""
+    MUTATIONS[0] += 1
+
 
 class structural:  # noqa: N801 (used like property)
     """A task attribute that shapes the compiled expressions (a frame, an error kind, ...).
@@ -130,6 +145,7 @@ class structural:  # noqa: N801 (used like property)
         if old is not _UNSET and (type(old) is not type(v) or old != v):
             obj._values_only = None  # a structure change: every bound solver rebuilds
             obj._version = getattr(obj, "_version", 0) + 1
+            mutated()
 
 
 _BIG = 1e300  # the fast paths of the setters take plain numbers below it in magnitude
@@ -192,6 +208,7 @@ def _bump_weights(task: Any, same_rows: bool) -> None:
     else:
         task._values_only = None
     task._version = v + 1
+    mutated()
 
 
 def _scalar_weight(value: Any) -> NDArray[np.float64]:
@@ -230,6 +247,7 @@ class Task(ABC):
 
     _gain: float = 1.0
     _gain_per_step: float | None = None
+    _priority: Any = 0
 
     def __init__(self, *, gain: float = 1.0, gain_per_step: float | None = None) -> None:
         self.gain = gain
@@ -244,6 +262,20 @@ class Task(ABC):
     @gain.setter
     def gain(self, value: Any) -> None:
         self._gain = check_gain(value)
+        mutated()
+
+    @property
+    def priority(self) -> Any:
+        """The task's priority level in a :class:`~optik.DiffIK` (default 0, the highest).
+
+        An integer >= 0 (checked by the DiffIK); set, the DiffIKs of the task rebuild.
+        """
+        return self._priority
+
+    @priority.setter
+    def priority(self, value: Any) -> None:
+        self._priority = value
+        mutated()
 
     @property
     def gain_per_step(self) -> float | None:
@@ -254,6 +286,7 @@ class Task(ABC):
     def gain_per_step(self, value: Any) -> None:
         self._gain_per_step = None if value is None else real_number(
             value, "gain_per_step (a fraction of the error per step)", minimum=0.0, maximum=1.0)
+        mutated()
 
     def gain_at(self, dt: float | None, *, per_step: bool = False) -> float:
         """The gain ``K`` [1/s] of a step of period ``dt`` [s].

@@ -238,7 +238,34 @@ static int cs_batch(const casadi_real* const* in, const casadi_real* Q,
 }
 
 #ifdef OPTIK_EXTENSION
+#include <time.h>
 static cs_work cs_work_1;
+
+/* The kernel's clock (for benchmarks/diffik.py's glue line): while on, the time the thin
+   step spends in cs_solve (and cs_col_step), summed, and the number of such calls. */
+static int cs_clock_on;
+static long long cs_clock_ns, cs_clock_calls;
+
+static long long cs_now(void) {
+  struct timespec t;
+  clock_gettime(CLOCK_MONOTONIC, &t);
+  return (long long)t.tv_sec * 1000000000LL + t.tv_nsec;
+}
+
+/* clock(on: bool) -> (seconds, calls): the kernel's time and calls since the last call (then
+   reset); counts from now on while `on`. */
+static PyObject* CS_CLOCK_CALL(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
+  PyObject* out;
+  (void)self;
+  if (nargs != 1) {
+    PyErr_SetString(PyExc_TypeError, "clock(on) takes one argument");
+    return NULL;
+  }
+  out = Py_BuildValue("(dL)", 1e-9 * (double)cs_clock_ns, cs_clock_calls);
+  cs_clock_ns = cs_clock_calls = 0;
+  cs_clock_on = PyObject_IsTrue(args[0]) > 0;
+  return out;
+}
 
 
 /* A float64, aligned, native, C-contiguous array of n entries: its data, else NULL. */
@@ -265,11 +292,14 @@ static int cs_qp_data(PyObject* hreg, PyObject* g, PyObject* hh, const casadi_re
   return 0;
 }
 
-/* step(inputs: list, dt_inv: float, Hreg, G, h) -> (CS_N,) array, or None (Python path). */
+/* step(inputs: list, dt_inv: float, Hreg, G, h[, lims][, dt: float]) -> (CS_N,) array, or
+   None (Python path). `lims`: the DiffIK's CollisionLimits (with them only); `dt`: the
+   period 1 / dt_inv was computed from, which the collision rows take as it is (default
+   1 / dt_inv, which may differ from it in the last bit). */
 static PyObject* CS_STEP_CALL(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
   const casadi_real* in[CS_NIN];
   const casadi_real *Hreg, *G = 0, *h = 0;
-  double dt_inv;
+  double dt_inv, dt;
   PyObject* out;
   Py_ssize_t i;
   int r;
@@ -277,7 +307,9 @@ static PyObject* CS_STEP_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
   PyObject *clim[CS_NCOL], *cds[CS_NCOL] = {0};
 #endif
   (void)self;
-  if (nargs != 5 + (CS_NCOL > 0) || !PyList_CheckExact(args[0])
+  const Py_ssize_t nfix = 5 + (CS_NCOL > 0);
+  if ((nargs != nfix && (nargs != nfix + 1 || !PyFloat_Check(args[nfix])))
+      || !PyList_CheckExact(args[0])
       || PyList_GET_SIZE(args[0]) != CS_NIN || !PyFloat_CheckExact(args[1]) || !dk_quadprog)
     Py_RETURN_NONE;
   for (i = 0; i < CS_NIN; ++i) {
@@ -285,6 +317,8 @@ static PyObject* CS_STEP_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
     if (!in[i]) Py_RETURN_NONE;
   }
   dt_inv = PyFloat_AS_DOUBLE(args[1]);
+  dt = nargs > nfix ? PyFloat_AS_DOUBLE(args[nfix]) : 1.0 / dt_inv;
+  (void)dt;
   if (cs_qp_data(args[2], args[3], args[4], &Hreg, &G, &h)) Py_RETURN_NONE;
 #if CS_NCOL /* args[5]: the DiffIK's CollisionLimits */
   if (cs_col_limits(args[5], 0, clim, cds) || cs_col_declined(in)) {
@@ -294,7 +328,7 @@ static PyObject* CS_STEP_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
 #endif
   r = cs_solve(in, dt_inv, Hreg, G, h, &cs_work_1);
 #if CS_NCOL
-  if (r == 2) r = cs_col_step(in, 1.0 / dt_inv, Hreg, G, h, &cs_work_1);
+  if (r == 2) r = cs_col_step(in, dt, Hreg, G, h, &cs_work_1);
   if (r) cs_col_release(cds);
 #endif
   if (r) Py_RETURN_NONE;
@@ -315,7 +349,8 @@ static PyObject* CS_STEP_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
 static PyObject *cs_s_cstep, *cs_s_fn, *cs_s_box, *cs_s_tasks, *cs_s_equality, *cs_s_all,
     *cs_s_versions, *cs_s_prio, *cs_s_updaters, *cs_s_w, *cs_s_zero, *cs_s_gains, *cs_s_mus,
     *cs_s_hreg, *cs_s_robot, *cs_s_version, *cs_s_priority, *cs_s_gain, *cs_s_params,
-    *cs_s_per_step, *cs_s_clims, *cs_s_stateful, *cs_s_v_prev, *cs_s_lim_versions;
+    *cs_s_per_step, *cs_s_clims, *cs_s_stateful, *cs_s_v_prev, *cs_s_lim_versions,
+    *cs_s_lock, *cs_s_handle, *cs_s_acquire, *cs_s_release;
 
 static int cs_intern(void) {
 #define CS_INTERN(var, text) if (!(var = PyUnicode_InternFromString(text))) return 1;
@@ -329,7 +364,9 @@ static int cs_intern(void) {
   CS_INTERN(cs_s_gain, "_gain") CS_INTERN(cs_s_params, "_parameter_values")
   CS_INTERN(cs_s_per_step, "_gain_per_step") CS_INTERN(cs_s_clims, "_clims")
   CS_INTERN(cs_s_stateful, "_stateful") CS_INTERN(cs_s_v_prev, "_v_prev")
-  CS_INTERN(cs_s_lim_versions, "_lim_versions")
+  CS_INTERN(cs_s_lim_versions, "_lim_versions") CS_INTERN(cs_s_lock, "_lock")
+  CS_INTERN(cs_s_handle, "_cs_handle") CS_INTERN(cs_s_acquire, "acquire")
+  CS_INTERN(cs_s_release, "release")
 #undef CS_INTERN
   return 0;
 }
@@ -432,30 +469,361 @@ static int cs_set_previous(PyObject* d, const casadi_real* v) {
 }
 
 #define CS_MAXTASKS 64
+#define CS_NOUTS 3
+
+/* An answer's array, (CS_N,) float64, as PyArray_SimpleNew makes it. */
+static PyObject* cs_new_out(void) {
+  npy_intp dim = CS_N;
+  return PyArray_SimpleNew(1, &dim, NPY_DOUBLE);
+}
+
+/* One of the handle's arrays that no one but the handle holds (no reference, no weak
+   reference, no buffer: its refcount is the handle's), still a writeable (CS_N,) float64
+   array, as a new reference; else a new array. What it held is overwritten: nothing can
+   see it. */
+static PyObject* cs_out(PyObject* const* pool) {
+  int j;
+  for (j = 0; j < CS_NOUTS; ++j) {
+    PyObject* o = pool[j];
+    if (o && Py_REFCNT(o) == 1 && cs_vector(o, CS_N) && PyArray_NDIM((PyArrayObject*)o) == 1
+        && PyArray_ISWRITEABLE((PyArrayObject*)o)
+        && !((PyArrayObject_fields*)o)->weakreflist && !PyArray_BASE((PyArrayObject*)o)) {
+      Py_INCREF(o);
+      return o;
+    }
+  }
+  return cs_new_out();
+}
+
+/* ---- the thin step's handle: what it reads of a DiffIK, validated once ----
+
+   The first thin step at a state of the DiffIK (and the first after any change) reads and
+   checks everything as the full path would (cs_thin_read); where the DiffIK has no
+   collision limit it keeps what it read in a handle, the tuple ik._cs_handle = (a bytearray
+   holding a cs_handle, the objects it points into). Later steps use the handle as long as
+   optik.tasks.base.MUTATIONS (cs_epoch: bumped by every attribute assignment of a Task, by
+   DiffIK._refresh, _set_limits and its setters) is the count the handle was made at, and
+   the task lists hold the very tasks they held (a list changed in place: append, [i] = t,
+   del). Per step, the handle re-reads only what a step may change without an assignment to
+   a Task attribute: the tasks' targets (the instance attributes their _parameter_values
+   returns, e.g. FrameTask._T_d, which the target setters write without counting), a task's
+   _parameter_values of another kind (called), and the DiffIK's in-place buffers (weights,
+   lm_damping: read through the pointers). */
+typedef struct cs_handle {
+  long long epoch;             /* *cs_epoch when made */
+  PyObject *dict, *tasks, *eq, *cs, *robot; /* borrowed: the handle's tuple holds them */
+  Py_ssize_t nt;
+  PyObject* task[CS_MAXTASKS];
+  PyObject* pcall[CS_MAXTASKS]; /* the task, where its _parameter_values is called per step */
+  int ncall;                    /* how many such tasks */
+  int pfirst[CS_MAXTASKS];      /* its first input */
+  PyObject* kdict[CS_NIN];      /* per input read per step: the task's __dict__ ... */
+  PyObject* key[CS_NIN];        /* ... and the attribute (NULL: in[k] is fixed) */
+  const casadi_real* in[CS_NIN];
+  casadi_real* gp[CS_MAXTASKS]; /* the DiffIK's gain buffers, and the gains written in */
+  double gv[CS_MAXTASKS];
+  const casadi_real *Hreg, *G, *h;
+  PyObject* out[CS_NOUTS];      /* the answers' arrays, reused once nothing else holds one */
+} cs_handle;
+
+/* optik.tasks.base.MUTATIONS[0] (its buffer), bound by cstep.py; NULL: no handle. */
+static const long long* cs_epoch;
+
+int CS_EPOCH_BIND(const void* epoch) {
+  cs_epoch = (const long long*)epoch;
+  return 0;
+}
+
+/* The DiffIK's lock (a threading.RLock), taken without blocking through its own methods
+   (the descriptors of its type, looked up once): 1 taken, 0 held by another thread (the
+   caller then runs the Python path, which waits for it), -1 not a lock of that type. */
+static PyTypeObject* cs_lock_type;
+static PyObject *cs_lock_acq, *cs_lock_rel;
+
+static int cs_lock(PyObject* lock) {
+  PyObject* a[2];
+  PyObject* r;
+  if (!lock) return -1;
+  if (!cs_lock_type) {
+    PyObject* acq = _PyType_Lookup(Py_TYPE(lock), cs_s_acquire);
+    PyObject* rel = _PyType_Lookup(Py_TYPE(lock), cs_s_release);
+    if (!acq || !rel || !PyObject_TypeCheck(acq, &PyMethodDescr_Type)
+        || !PyObject_TypeCheck(rel, &PyMethodDescr_Type))
+      return -1;
+    Py_INCREF(acq);
+    Py_INCREF(rel);
+    cs_lock_acq = acq, cs_lock_rel = rel;
+    cs_lock_type = Py_TYPE(lock);
+    Py_INCREF(cs_lock_type);
+  }
+  if (Py_TYPE(lock) != cs_lock_type) return -1;
+  a[0] = lock;
+  a[1] = Py_False;
+  r = PyObject_Vectorcall(cs_lock_acq, a, 2, NULL);
+  if (!r) { PyErr_Clear(); return -1; }
+  Py_DECREF(r);
+  return r == Py_True;
+}
+
+/* Whether `lock` is free or held by this thread, read from the RLock itself where its layout
+   is that of CPython 3.11 / 3.12's _thread.RLock (checked on the lock at its first use,
+   cs_peek_check): 1 yes, 0 held by another thread, -1 unknown (then cs_lock). The caller
+   holds the GIL and runs no Python code until it has done: no thread can take it meanwhile. */
+#if PY_VERSION_HEX < 0x030D0000
+typedef struct {
+  PyObject_HEAD
+  PyThread_type_lock rlock_lock;
+  unsigned long rlock_owner;
+  unsigned long rlock_count;
+} cs_rlock_view;
+#endif
+static int cs_peek_ok; /* 1: the layout checked out, -1: it did not */
+
+static int cs_peek(PyObject* lock) {
+#if PY_VERSION_HEX < 0x030D0000
+  const cs_rlock_view* v = (const cs_rlock_view*)lock;
+  if (cs_peek_ok != 1 || !lock || Py_TYPE(lock) != cs_lock_type) return -1;
+  return v->rlock_count == 0 || v->rlock_owner == PyThread_get_thread_ident();
+#else
+  (void)lock;
+  return -1;
+#endif
+}
+
+/* With `lock` just taken by cs_lock (once per process): whether cs_peek reads it right (taken
+   once by this thread now; free after the release, which the caller does right after). */
+static void cs_peek_check(PyObject* lock) {
+#if PY_VERSION_HEX < 0x030D0000
+  const cs_rlock_view* v = (const cs_rlock_view*)lock;
+  if (cs_peek_ok || Py_TYPE(lock) != cs_lock_type) return;
+  cs_peek_ok = (v->rlock_count == 1 && v->rlock_owner == PyThread_get_thread_ident()) ? 2 : -1;
+#else
+  (void)lock;
+#endif
+}
+
+static void cs_peek_after(PyObject* lock) {
+#if PY_VERSION_HEX < 0x030D0000
+  const cs_rlock_view* v = (const cs_rlock_view*)lock;
+  if (cs_peek_ok == 2) cs_peek_ok = v->rlock_count == 0 ? 1 : -1;
+#else
+  (void)lock;
+#endif
+}
+
+static void cs_unlock(PyObject* lock) {
+  PyObject* r = PyObject_Vectorcall(cs_lock_rel, &lock, 1, NULL);
+  if (!r) PyErr_Clear();
+  Py_XDECREF(r);
+}
+
+/* What cs_thin_read gathers beyond in[]: the references to drop after the step. */
+typedef struct {
+  PyObject* keep[2 * CS_MAXTASKS + 2];
+  Py_ssize_t nkeep;
+} cs_refs;
+
+/* The thin step's full read of the DiffIK's state (its __dict__ d), the inputs into in[]:
+   0 when the C step applies as things are, 1 when the full path must run. With `hd`, the
+   handle is filled as well (its objects into `own`, a list). */
+static int cs_thin_read(PyObject* d, const casadi_real** in, const casadi_real** Hreg,
+                        const casadi_real** G, const casadi_real** h, cs_refs* rf,
+                        cs_handle* hd, PyObject* own
+#if CS_NCOL
+                        , PyObject** clim, PyObject** cds
+#endif
+                        ) {
+  PyObject* tds[CS_MAXTASKS];
+  PyObject *cs, *tasks, *all, *versions, *prios, *upd, *ws, *zero, *gains, *mus, *robot;
+  PyObject *eq, *hreg_o, *pattrs, *clims;
+  Py_ssize_t i, j, k = 1, nt;
+  cs = cs_get(d, cs_s_cstep);
+  if (!cs || !PyTuple_CheckExact(cs) || PyTuple_GET_SIZE(cs) < 7
+      || PyTuple_GET_ITEM(cs, 0) != cs_get(d, cs_s_fn)
+      || PyTuple_GET_ITEM(cs, 1) != cs_get(d, cs_s_box))
+    return 1;
+  {
+    PyObject** const keys[10] = {&cs_s_tasks, &cs_s_equality, &cs_s_all, &cs_s_versions,
+                                 &cs_s_prio, &cs_s_updaters, &cs_s_w, &cs_s_zero, &cs_s_gains,
+                                 &cs_s_mus};
+    PyObject* lists[10];
+    for (i = 0; i < 10; ++i)
+      if (!(lists[i] = cs_list(d, *keys[i]))) return 1;
+    tasks = lists[0], eq = lists[1], all = lists[2], versions = lists[3], prios = lists[4];
+    upd = lists[5], ws = lists[6], zero = lists[7], gains = lists[8], mus = lists[9];
+  }
+  {
+    PyObject* stateful = cs_list(d, cs_s_stateful);
+    clims = cs_list(d, cs_s_clims);
+    if (!clims || !stateful || PyList_GET_SIZE(clims) != CS_NCOL || PyList_GET_SIZE(stateful))
+      return 1;
+  }
+  robot = cs_get(d, cs_s_robot);
+  hreg_o = cs_get(d, cs_s_hreg);
+  if (!robot || !hreg_o || cs_get(d, cs_s_per_step) != Py_False) return 1;
+  nt = PyList_GET_SIZE(tasks);
+  if (PyList_GET_SIZE(eq) || PyList_GET_SIZE(upd) || nt > CS_MAXTASKS
+      || PyList_GET_SIZE(all) != nt || PyList_GET_SIZE(versions) != nt
+      || PyList_GET_SIZE(prios) != nt || PyList_GET_SIZE(ws) != nt
+      || PyList_GET_SIZE(zero) != nt || PyList_GET_SIZE(gains) != nt
+      || PyList_GET_SIZE(mus) != nt)
+    return 1;
+  for (i = 0; i < nt; ++i) { /* DiffIK._stale, its common case */
+    PyObject* t = PyList_GET_ITEM(tasks, i);
+    PyObject* td;
+    if (t != PyList_GET_ITEM(all, i)) return 1;
+    td = tds[i] = PyObject_GenericGetDict(t, NULL); /* (NULL: no __dict__, getattr below) */
+    if (!td) PyErr_Clear();
+    else rf->keep[rf->nkeep++] = td;
+    if (!cs_same(t, td, cs_s_version, PyList_GET_ITEM(versions, i), 0)
+        || !cs_same(t, td, cs_s_priority, PyList_GET_ITEM(prios, i), 1)
+        || !cs_same(t, td, cs_s_per_step, Py_None, 0)) /* its gain is gain, not alpha / dt */
+      return 1;
+  }
+  pattrs = PyTuple_GET_ITEM(cs, 6);
+  if (!PyTuple_CheckExact(pattrs) || PyTuple_GET_SIZE(pattrs) != nt) return 1;
+  if (hd) {
+    memset(hd, 0, sizeof(*hd));
+    hd->dict = d, hd->tasks = tasks, hd->eq = eq, hd->cs = cs, hd->robot = robot;
+    hd->nt = nt;
+    if (PyList_Append(own, tasks) || PyList_Append(own, eq) || PyList_Append(own, cs)
+        || PyList_Append(own, robot) || PyList_Append(own, hreg_o))
+      return -1;
+    for (j = 0; j < CS_NOUTS; ++j) {
+      PyObject* o = cs_new_out();
+      if (!o || PyList_Append(own, o)) { Py_XDECREF(o); return -1; }
+      Py_DECREF(o); /* (own holds it) */
+      hd->out[j] = o;
+    }
+  }
+  for (i = 0; i < nt; ++i) { /* DiffIK._args */
+    PyObject* t = PyList_GET_ITEM(tasks, i);
+    PyObject* pa = PyTuple_GET_ITEM(pattrs, i);
+    double gv;
+    casadi_real* gp;
+    if (hd) {
+      hd->task[i] = t;
+      hd->pfirst[i] = (int)k;
+      if (PyList_Append(own, t)) return -1;
+    }
+    if (PyTuple_CheckExact(pa) && PyTuple_GET_SIZE(pa) == 2 && PyTuple_GET_ITEM(pa, 0) == t
+        && PyTuple_CheckExact(PyTuple_GET_ITEM(pa, 1))) {
+      /* the instance attributes its _parameter_values returns as they are */
+      PyObject* names = PyTuple_GET_ITEM(pa, 1);
+      PyObject* td = tds[i];
+      if (!td) return 1;
+      if (hd && PyList_Append(own, td)) return -1;
+      for (j = 0; j < PyTuple_GET_SIZE(names); ++j) {
+        PyObject* x = cs_get(td, PyTuple_GET_ITEM(names, j));
+        if (k >= CS_NIN || !x) return 1;
+        in[k] = cs_vector(x, CS_NUMEL[k]);
+        if (!in[k]) return 1;
+        if (hd) hd->kdict[k] = td, hd->key[k] = PyTuple_GET_ITEM(names, j);
+        ++k;
+      }
+    } else {
+      PyObject* pv = PyObject_CallMethodOneArg(t, cs_s_params, robot);
+      if (!pv) { PyErr_Clear(); return 1; }
+      rf->keep[rf->nkeep++] = pv;
+      if (!PyList_CheckExact(pv)) return 1;
+      if (hd) hd->pcall[i] = t, ++hd->ncall;
+      for (j = 0; j < PyList_GET_SIZE(pv); ++j) {
+        if (k >= CS_NIN) return 1;
+        in[k] = cs_vector(PyList_GET_ITEM(pv, j), CS_NUMEL[k]);
+        if (!in[k]) return 1;
+        ++k;
+      }
+    }
+    if (k + 4 > CS_NIN) return 1;
+    if (cs_float_attr(t, tds[i], cs_s_gain, &gv)) return 1;
+    in[k] = cs_vector(PyList_GET_ITEM(ws, i), CS_NUMEL[k]);
+    in[k + 1] = cs_vector(PyList_GET_ITEM(zero, i), CS_NUMEL[k + 1]);
+    gp = (casadi_real*)cs_vector(PyList_GET_ITEM(gains, i), 1);
+    in[k + 2] = gp;
+    in[k + 3] = cs_vector(PyList_GET_ITEM(mus, i), 1);
+    if (!in[k] || !in[k + 1] || !gp || !in[k + 3]
+        || !PyArray_ISWRITEABLE((PyArrayObject*)PyList_GET_ITEM(gains, i)))
+      return 1;
+    gp[0] = gv; /* as _args: g[0] = t.gain */
+    if (hd) {
+      hd->gp[i] = gp, hd->gv[i] = gv;
+      for (j = 0; j < 4; ++j) {
+        hd->in[k + j] = in[k + j];
+        if (PyList_Append(own, PyList_GET_ITEM(j == 0 ? ws : j == 1 ? zero : j == 2 ? gains
+                                               : mus, i)))
+          return -1;
+      }
+    }
+    k += 4;
+  }
+#if CS_NCOL /* the CollisionLimits' inputs (cstep_rows.c) */
+  if (cs_col_inputs(d, robot, clims, cs_get(d, cs_s_lim_versions), in, &k, clim, cds))
+    return 1;
+#endif
+  if (k != CS_NIN) return 1;
+  if (cs_qp_data(hreg_o, PyTuple_GET_ITEM(cs, 3), PyTuple_GET_ITEM(cs, 4), Hreg, G, h))
+    return 1;
+  if (hd) hd->Hreg = *Hreg, hd->G = *G, hd->h = *h;
+  return 0;
+}
+
+/* The inputs from a handle still valid (see cs_handle): 0, or 1 (then the full read). */
+static int cs_thin_fast(const cs_handle* hd, const casadi_real** in, cs_refs* rf) {
+  Py_ssize_t i, j, k;
+  if (PyList_GET_SIZE(hd->tasks) != hd->nt || PyList_GET_SIZE(hd->eq)) return 1;
+  for (i = 0; i < hd->nt; ++i)
+    if (PyList_GET_ITEM(hd->tasks, i) != hd->task[i]) return 1;
+  memcpy(in + 1, hd->in + 1, sizeof(hd->in) - sizeof(hd->in[0])); /* (in[0]: q) */
+  for (k = 1; k < CS_NIN; ++k)
+    if (hd->key[k]) {
+      in[k] = cs_vector(cs_get(hd->kdict[k], hd->key[k]), CS_NUMEL[k]);
+      if (!in[k]) return 1;
+    }
+  for (i = 0; i < hd->nt; ++i) {
+    *hd->gp[i] = hd->gv[i];
+    if (hd->pcall[i]) { /* its _parameter_values, called as _args calls it */
+      PyObject* pv = PyObject_CallMethodOneArg(hd->pcall[i], cs_s_params, hd->robot);
+      if (!pv) { PyErr_Clear(); return 1; }
+      rf->keep[rf->nkeep++] = pv;
+      k = hd->pfirst[i];
+      if (!PyList_CheckExact(pv) || k + PyList_GET_SIZE(pv) + 4 > CS_NIN) return 1;
+      for (j = 0; j < PyList_GET_SIZE(pv); ++j, ++k) {
+        in[k] = cs_vector(PyList_GET_ITEM(pv, j), CS_NUMEL[k]);
+        if (!in[k] || hd->in[k] || hd->key[k]) return 1; /* (its inputs' count unchanged) */
+      }
+      if (!hd->in[k]) return 1;
+    }
+  }
+  return 0;
+}
 
 /* thin(ik, q, dt) -> (CS_N,) array, or None: the whole DiffIK.step in one call.
 
-   Reads the DiffIK's own state (its __dict__): None unless its C step is this one and still
-   bound to its task function and box, no task changed in structure since the build
-   (identity, _version, priority), no task has an update(q) hook, there are no hard tasks,
-   q is a finite float64 (CS_N,) array and dt a finite float > 0. The task inputs are those
-   DiffIK._args builds (each task's _parameter_values, weights, zero feed-forward, gain, LM
-   damping); the gains are written into the DiffIK's gain buffers as _args writes them. A
-   gain per step (the DiffIK's gain_per_step, a task's gain_per_step), configuration limits
-   (_clims) and velocity-dependent terms (_stateful) go the full way. */
+   Holds ik._lock while it runs (taken without waiting: None when another thread holds it).
+   Reads the DiffIK's own state (its __dict__, through its handle where it has a valid one,
+   see cs_handle): None unless its C step is this one and still bound to its task function
+   and box, no task changed in structure since the build (identity, _version, priority), no
+   task has an update(q) hook, there are no hard tasks, q is a finite float64 (CS_N,) array
+   and dt a finite float > 0. The task inputs are those DiffIK._args builds (each task's
+   _parameter_values, weights, zero feed-forward, gain, LM damping); the gains are written
+   into the DiffIK's gain buffers as _args writes them. A gain per step (the DiffIK's
+   gain_per_step, a task's gain_per_step), velocity-dependent terms (_stateful) and
+   configuration limits other than CollisionLimits go the full way. */
 static PyObject* CS_THIN_CALL(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
   const casadi_real* in[CS_NIN];
-  PyObject *keep[2 * CS_MAXTASKS], *tds[CS_MAXTASKS];
-  PyObject *d = 0, *cs, *tasks, *all, *versions, *prios, *upd, *ws, *zero, *gains, *mus, *robot;
-  PyObject *eq, *hreg_o, *pattrs, *out = 0, *ret = Py_None, *clims = 0;
+  cs_refs rf;
+  PyObject *d = 0, *hobj, *lock = 0, *out = 0, *ret = Py_None, *own = 0;
+  cs_handle* hd = 0;
 #if CS_NCOL
   PyObject *clim[CS_NCOL], *cds[CS_NCOL] = {0};
 #endif
   PyArrayObject* qa;
   const casadi_real *Hreg, *G = 0, *h = 0;
   double dt, acc = 0.0;
-  Py_ssize_t i, j, k = 1, nt = 0, nkeep = 0;
+  Py_ssize_t i;
+  int r, locked = 0;
   (void)self;
+  rf.nkeep = 0;
   if (nargs != 3 || !dk_quadprog || !PyFloat_CheckExact(args[2])) Py_RETURN_NONE;
   if (!cs_s_cstep && cs_intern()) return NULL;
   dt = PyFloat_AS_DOUBLE(args[2]);
@@ -470,124 +838,88 @@ static PyObject* CS_THIN_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
   if (!isfinite(acc)) Py_RETURN_NONE;
   d = PyObject_GenericGetDict(args[0], NULL);
   if (!d) { PyErr_Clear(); Py_RETURN_NONE; }
-  cs = cs_get(d, cs_s_cstep);
-  if (!cs || !PyTuple_CheckExact(cs) || PyTuple_GET_SIZE(cs) < 7
-      || PyTuple_GET_ITEM(cs, 0) != cs_get(d, cs_s_fn)
-      || PyTuple_GET_ITEM(cs, 1) != cs_get(d, cs_s_box))
-    goto done;
+  lock = cs_get(d, cs_s_lock);
+  hobj = cs_get(d, cs_s_handle);
+  if (!CS_NCOL && cs_epoch && hobj && PyTuple_CheckExact(hobj) && PyTuple_GET_SIZE(hobj) == 2
+      && PyByteArray_CheckExact(PyTuple_GET_ITEM(hobj, 0))
+      && PyByteArray_GET_SIZE(PyTuple_GET_ITEM(hobj, 0)) == (Py_ssize_t)sizeof(cs_handle)) {
+    hd = (cs_handle*)PyByteArray_AS_STRING(PyTuple_GET_ITEM(hobj, 0));
+    if (hd->epoch != *cs_epoch || hd->dict != d) hd = 0;
+  }
+  if (hd && cs_get(d, cs_s_tasks) != hd->tasks) hd = 0; /* (ik._tasks assigned) */
   {
-    PyObject** const keys[10] = {&cs_s_tasks, &cs_s_equality, &cs_s_all, &cs_s_versions,
-                                 &cs_s_prio, &cs_s_updaters, &cs_s_w, &cs_s_zero, &cs_s_gains,
-                                 &cs_s_mus};
-    PyObject* lists[10];
-    for (i = 0; i < 10; ++i)
-      if (!(lists[i] = cs_list(d, *keys[i]))) goto done;
-    tasks = lists[0], eq = lists[1], all = lists[2], versions = lists[3], prios = lists[4];
-    upd = lists[5], ws = lists[6], zero = lists[7], gains = lists[8], mus = lists[9];
-  }
-  {
-    PyObject* stateful = cs_list(d, cs_s_stateful);
-    clims = cs_list(d, cs_s_clims);
-    if (!clims || !stateful || PyList_GET_SIZE(clims) != CS_NCOL || PyList_GET_SIZE(stateful))
-      goto done;
-  }
-  robot = cs_get(d, cs_s_robot);
-  hreg_o = cs_get(d, cs_s_hreg);
-  if (!robot || !hreg_o || cs_get(d, cs_s_per_step) != Py_False) goto done;
-  nt = PyList_GET_SIZE(tasks);
-  if (PyList_GET_SIZE(eq) || PyList_GET_SIZE(upd) || nt > CS_MAXTASKS
-      || PyList_GET_SIZE(all) != nt || PyList_GET_SIZE(versions) != nt
-      || PyList_GET_SIZE(prios) != nt || PyList_GET_SIZE(ws) != nt
-      || PyList_GET_SIZE(zero) != nt || PyList_GET_SIZE(gains) != nt
-      || PyList_GET_SIZE(mus) != nt)
-    goto done;
-  for (i = 0; i < nt; ++i) { /* DiffIK._stale, its common case */
-    PyObject* t = PyList_GET_ITEM(tasks, i);
-    PyObject* td;
-    if (t != PyList_GET_ITEM(all, i)) goto done;
-    td = tds[i] = PyObject_GenericGetDict(t, NULL); /* (NULL: no __dict__, getattr below) */
-    if (!td) PyErr_Clear();
-    else keep[nkeep++] = td;
-    if (!cs_same(t, td, cs_s_version, PyList_GET_ITEM(versions, i), 0)
-        || !cs_same(t, td, cs_s_priority, PyList_GET_ITEM(prios, i), 1)
-        || !cs_same(t, td, cs_s_per_step, Py_None, 0)) /* its gain is gain, not alpha / dt */
-      goto done;
-  }
-  pattrs = PyTuple_GET_ITEM(cs, 6);
-  if (!PyTuple_CheckExact(pattrs) || PyTuple_GET_SIZE(pattrs) != nt) goto done;
-  for (i = 0; i < nt; ++i) { /* DiffIK._args */
-    PyObject* t = PyList_GET_ITEM(tasks, i);
-    PyObject* pa = PyTuple_GET_ITEM(pattrs, i);
-    double gv;
-    casadi_real* gp;
-    if (PyTuple_CheckExact(pa) && PyTuple_GET_SIZE(pa) == 2 && PyTuple_GET_ITEM(pa, 0) == t
-        && PyTuple_CheckExact(PyTuple_GET_ITEM(pa, 1))) {
-      /* the instance attributes its _parameter_values returns as they are */
-      PyObject* names = PyTuple_GET_ITEM(pa, 1);
-      PyObject* td = tds[i];
-      if (!td) goto done;
-      for (j = 0; j < PyTuple_GET_SIZE(names); ++j) {
-        PyObject* x = cs_get(td, PyTuple_GET_ITEM(names, j));
-        if (k >= CS_NIN || !x) goto done;
-        in[k] = cs_vector(x, CS_NUMEL[k]);
-        if (!in[k]) goto done;
-        ++k;
-      }
-    } else {
-      PyObject* pv = PyObject_CallMethodOneArg(t, cs_s_params, robot);
-      if (!pv) { PyErr_Clear(); goto done; }
-      keep[nkeep++] = pv;
-      if (!PyList_CheckExact(pv)) goto done;
-      for (j = 0; j < PyList_GET_SIZE(pv); ++j) {
-        if (k >= CS_NIN) goto done;
-        in[k] = cs_vector(PyList_GET_ITEM(pv, j), CS_NUMEL[k]);
-        if (!in[k]) goto done;
-        ++k;
-      }
+    int take = !hd || hd->ncall;
+    if (!take) { /* no Python code runs: the lock free (or ours) is enough */
+      int p = cs_peek(lock);
+      if (p == 0) goto done;
+      take = p < 0;
     }
-    if (k + 4 > CS_NIN) goto done;
-    if (cs_float_attr(t, tds[i], cs_s_gain, &gv)) goto done;
-    in[k] = cs_vector(PyList_GET_ITEM(ws, i), CS_NUMEL[k]);
-    in[k + 1] = cs_vector(PyList_GET_ITEM(zero, i), CS_NUMEL[k + 1]);
-    gp = (casadi_real*)cs_vector(PyList_GET_ITEM(gains, i), 1);
-    in[k + 2] = gp;
-    in[k + 3] = cs_vector(PyList_GET_ITEM(mus, i), 1);
-    if (!in[k] || !in[k + 1] || !gp || !in[k + 3]
-        || !PyArray_ISWRITEABLE((PyArrayObject*)PyList_GET_ITEM(gains, i)))
-      goto done;
-    gp[0] = gv; /* as _args: g[0] = t.gain */
-    k += 4;
+    if (take) {
+      if (cs_lock(lock) != 1) goto done;
+      locked = 1;
+      cs_peek_check(lock);
+    }
   }
-#if CS_NCOL /* the CollisionLimits' inputs (cstep_rows.c) */
-  if (cs_col_inputs(d, robot, clims, cs_get(d, cs_s_lim_versions), in, &k, clim, cds))
-    goto done;
+  if (hd) {
+    if (cs_thin_fast(hd, in, &rf)) goto done; /* (a list changed in place, a bad target) */
+    Hreg = hd->Hreg, G = hd->G, h = hd->h;
+  } else {
+    PyObject* ba = 0;
+    int bad;
+    if (!CS_NCOL && cs_epoch) { /* a new handle (the old one, if any, dropped) */
+      if (hobj && PyDict_DelItem(d, cs_s_handle)) { ret = 0; goto done; }
+      ba = PyByteArray_FromStringAndSize(NULL, (Py_ssize_t)sizeof(cs_handle));
+      own = PyList_New(0);
+      if (!ba || !own) { Py_XDECREF(ba); ret = 0; goto done; }
+      hd = (cs_handle*)PyByteArray_AS_STRING(ba);
+    }
+    bad = cs_thin_read(d, in, &Hreg, &G, &h, &rf, hd, own
+#if CS_NCOL
+                       , clim, cds
 #endif
-  if (k != CS_NIN) goto done;
-  if (cs_qp_data(hreg_o, PyTuple_GET_ITEM(cs, 3), PyTuple_GET_ITEM(cs, 4), &Hreg, &G, &h))
-    goto done;
+                       );
+    if (bad < 0) { Py_XDECREF(ba); ret = 0; goto done; }
+    if (bad) { Py_XDECREF(ba); goto done; }
+    if (hd) {
+      PyObject* tup;
+      hd->epoch = *cs_epoch;
+      tup = PyTuple_Pack(2, ba, own);
+      Py_DECREF(ba);
+      if (!tup || PyDict_SetItem(d, cs_s_handle, tup)) { Py_XDECREF(tup); ret = 0; goto done; }
+      Py_DECREF(tup);
+    }
+  }
+  out = hd ? cs_out(hd->out) : cs_new_out();
+  if (!out) { ret = 0; goto done; }
   {
-    int r = cs_solve(in, 1.0 / dt, Hreg, G, h, &cs_work_1);
+    long long t0 = cs_clock_on ? cs_now() : 0;
+    r = cs_solve(in, 1.0 / dt, Hreg, G, h, &cs_work_1);
 #if CS_NCOL
     if (r == 2) r = cs_col_step(in, dt, Hreg, G, h, &cs_work_1);
 #endif
-    if (r) goto done;
+    if (cs_clock_on) cs_clock_ns += cs_now() - t0, ++cs_clock_calls;
   }
-  {
-    npy_intp dim = CS_N;
-    out = PyArray_SimpleNew(1, &dim, NPY_DOUBLE);
-  }
-  if (!out) { ret = 0; goto done; }
-#if CS_NCOL
-  if (cs_col_finish(clim, cds)) { Py_DECREF(out); ret = 0; goto done; }
-#endif
+  if (r) { Py_CLEAR(out); goto done; }
   memcpy(PyArray_DATA((PyArrayObject*)out), cs_work_1.x, sizeof(cs_work_1.x));
-  if (cs_set_previous(d, cs_work_1.x)) { Py_DECREF(out); ret = 0; goto done; }
+#if CS_NCOL
+  if (cs_col_finish(clim, cds)) { Py_CLEAR(out); ret = 0; goto done; }
+#endif
+  if (cs_set_previous(d, (const casadi_real*)PyArray_DATA((PyArrayObject*)out))) {
+    Py_CLEAR(out);
+    ret = 0;
+    goto done;
+  }
   ret = out;
 done:
 #if CS_NCOL
   cs_col_release(cds);
 #endif
-  for (i = 0; i < nkeep; ++i) Py_DECREF(keep[i]);
+  if (locked) {
+    cs_unlock(lock);
+    cs_peek_after(lock);
+  }
+  for (i = 0; i < rf.nkeep; ++i) Py_DECREF(rf.keep[i]);
+  Py_XDECREF(own);
   Py_XDECREF(d);
   if (ret == Py_None) Py_INCREF(Py_None);
   return ret;

@@ -32,11 +32,12 @@ import casadi as ca
 import numpy as np
 
 from ...build import BuildError, backend, build, compile_source
+from ...tasks.base import MUTATIONS_ADDRESS
 
 if TYPE_CHECKING:  # pragma: no cover
     from ...robot import Robot
 
-__all__ = ["DAQP_VERSION", "compiled_step", "daqp_library", "step_c"]
+__all__ = ["DAQP_VERSION", "compiled_step", "daqp_library", "kernel_clock", "step_c"]
 
 #: The version of the vendored DAQP sources.
 DAQP_VERSION = "0.11.0"
@@ -157,8 +158,9 @@ def _header(prefix: str, tasks: ca.Function, box: ca.Function, m: int, ncol: int
         f"#define CS_TASKS {tasks.name()}", f"#define CS_BOX {box.name()}",
         f"#define CS_STEP_CALL {prefix}_step", f"#define CS_BIND {prefix}_bind",
         f"#define CS_THIN_CALL {prefix}_thin", f"#define CS_BATCH_CALL {prefix}_batch",
-        f"#define CS_SCREEN_CALL {prefix}_screen", f"#define CS_COL_BIND {prefix}_bind_rows",
-        f"#define CS_NCOL {ncol}",
+        f"#define CS_SCREEN_CALL {prefix}_screen",
+        f"#define CS_CLOCK_CALL {prefix}_clock", f"#define CS_COL_BIND {prefix}_bind_rows",
+        f"#define CS_NCOL {ncol}", f"#define CS_EPOCH_BIND {prefix}_bind_epoch",
         "#ifdef OPTIK_EXTENSION",
         f"static const npy_intp CS_NUMEL[{len(numel)}] = {{{', '.join(map(str, numel))}}};",
         "#endif",
@@ -184,14 +186,14 @@ class CompiledStep:
     def __init__(self, tasks: ca.Function, box: ca.Function, m: int,
                  collision: _CollisionParts | None = None) -> None:
         prefix = f"optik_cstep_{tasks.name()}_{box.name()}_{m}"
-        methods = [f"{prefix}_step", f"{prefix}_thin", f"{prefix}_batch"]
+        methods = [f"{prefix}_step", f"{prefix}_thin", f"{prefix}_batch", f"{prefix}_clock"]
         extra = [box]
         ncol = 0
         code = step_c()
         if collision is not None:
             prefix += f"_{collision.digest}"
             methods = [f"{prefix}_step", f"{prefix}_thin", f"{prefix}_batch",
-                       f"{prefix}_screen"]
+                       f"{prefix}_clock", f"{prefix}_screen"]
             ncol = collision.n
             code = collision.header + step_c("cstep_screen.c") + code + step_c("cstep_rows.c")
         lib = build([tasks, *extra], extra_c=_header(prefix, tasks, box, m, ncol) + code,
@@ -206,9 +208,19 @@ class CompiledStep:
         daqp = daqp_library()
         bind = lib.symbol(f"{prefix}_bind", ctypes.c_int, [ctypes.c_void_p] * 7)
         bind(*_entry_points(daqp))
+        # the thin step's handle lives while no Task attribute is assigned (see cstep.c)
+        lib.symbol(f"{prefix}_bind_epoch", ctypes.c_int, [ctypes.c_void_p])(MUTATIONS_ADDRESS)
         self.step: Callable[..., Any] = fn
         self.thin: Callable[..., Any] = thin
         self.batch: Callable[..., Any] = batch
+        #: ``clock(on) -> (seconds, calls)``: the thin steps' time in their compiled kernel
+        #: (the tasks, the box, the QP and its clip: ``cs_solve``) since the last call, reset;
+        #: counted while on (benchmarks/diffik.py: a call's glue is its time less the kernel's)
+        clock = lib.method(f"{prefix}_clock")
+        if clock is None:
+            raise BuildError("the compiled DiffIK step needs the extension backend")
+        self.clock: Callable[..., Any] = clock
+        _CLOCKS[thin] = clock
         #: ``screen(inputs, influences) -> (near, ...)``: the collision screen alone, or None
         self.screen: Callable[..., Any] | None = None
         self.library = lib
@@ -223,6 +235,19 @@ class CompiledStep:
                     raise BuildError("the capsule rows did not compile")
                 bind_rows(j, ctypes.cast(cf._fn, ctypes.c_void_p), cf._iw.ctypes.data,
                           cf._w.ctypes.data)
+
+
+#: thin step -> its library's kernel clock (CompiledStep.clock)
+_CLOCKS: dict[Any, Callable[..., Any]] = {}
+
+
+def kernel_clock(ik: Any) -> Callable[..., Any] | None:
+    """The kernel clock of ``ik``'s thin C step (:attr:`CompiledStep.clock`), or None.
+
+    None before the DiffIK's first step and where no thin C step applies.
+    """
+    cs = getattr(ik, "_cstep", None)
+    return None if cs is None or cs[5] is None else _CLOCKS.get(cs[5])
 
 
 def compiled_step(robot: Robot, tasks: ca.Function, box: ca.Function, m: int,
@@ -276,8 +301,8 @@ _KNOWN: dict[Any, tuple[str, ...]] = {}
 def resolve(ik: Any) -> tuple[Any, ...]:
     """``(task function, box, step, G, h, thin, attrs)`` for a :class:`~optik.DiffIK` as it is.
 
-    The DiffIK keeps it and calls ``step(inputs, 1 / dt, Hreg, G, h)`` (or ``thin(ik, q,
-    dt)``) while its task function and box stay the same objects; ``None`` for both calls
+    The DiffIK keeps it and calls ``step(inputs, 1 / dt, Hreg, G, h, dt)`` (or ``thin(ik,
+    q, dt)``) while its task function and box stay the same objects; ``None`` for both calls
     where the C step does not apply (see the module's docstring). ``attrs``: per task (in
     ``ik._all``'s order), ``(task, names)`` of :func:`_parameter_attributes` (the thin step
     uses it only for the very task object it was made for).
@@ -314,8 +339,8 @@ def resolve(ik: Any) -> tuple[Any, ...]:
         lims = tuple(lim for _, lim in clims)
         fn_step = cs.step
 
-        def step(inputs: list, dt_inv: float, Hreg: Any, G: Any, h: Any) -> Any:
-            return fn_step(inputs, dt_inv, Hreg, G, h, lims)
+        def step(inputs: list, dt_inv: float, Hreg: Any, G: Any, h: Any, *dt: float) -> Any:
+            return fn_step(inputs, dt_inv, Hreg, G, h, lims, *dt)
 
         batch = None  # (step_batch: a row at a time through the thin step)
     return (fn, box, step, G, h, cs.thin, tuple(_parameter_attributes(t) for t in ik._all),

@@ -98,7 +98,7 @@ from ...limits import (
 from ...qp import QPSolution, QPSolver
 from ...spatial import orientation_error
 from ...tasks import FrameTask, Task
-from ...tasks.base import check_jacobian
+from ...tasks.base import check_jacobian, mutated
 from ..linalg import pinv
 from . import cstep as _cstep
 from .schemes import Scheme, StepInfo, _nonneg
@@ -417,6 +417,7 @@ class DiffIK:
         with self._lock:
             self._W = W
             self._Hreg = W + self._damping * np.eye(self._dof)
+            mutated()
 
     @property
     def damping(self) -> float:
@@ -429,6 +430,7 @@ class DiffIK:
         with self._lock:
             self._damping = d
             self._Hreg = self._W + d * np.eye(self._dof)
+            mutated()
 
     @property
     def lm_damping(self) -> float:
@@ -442,6 +444,7 @@ class DiffIK:
             self._lm_damping = mu
             for m in self._mus[:self._n_soft]:
                 m[0] = mu
+            mutated()
 
     @property
     def jacobian(self) -> str:
@@ -525,6 +528,7 @@ class DiffIK:
             LimitSet(robot, [every[i] for i in keep]), {i: j for j, i in enumerate(keep)})
         if self._ready:
             self._refresh()
+        mutated()
 
     # ------------------------------------------------------------------ build
     def _levels(self) -> tuple[int, ...]:
@@ -549,6 +553,12 @@ class DiffIK:
 
         The task lists are checked first (they may have been changed in place).
         """
+        try:
+            self._rebind()
+        finally:
+            mutated()  # the C step's handle re-reads everything (after the writes)
+
+    def _rebind(self) -> None:
         for name, ts in (("tasks", self._tasks), ("equality", self._equality)):
             _task_list(ts, name)
         _need_a_task(self._tasks, self._equality)
@@ -855,9 +865,9 @@ class DiffIK:
         """
         cs = self._cstep
         if cs is not None and feedforward is None and cs[5] is not None:
-            with self._lock:
-                # the whole step in one C call, previous_velocity set (cstep.py); None: below
-                v = cs[5](self, q, dt)
+            # the whole step in one C call holding the lock, previous_velocity set (cstep.c);
+            # None: below
+            v = cs[5](self, q, dt)
             if v is not None:
                 return v  # type: ignore[no-any-return]
         with self._lock:
@@ -903,7 +913,7 @@ class DiffIK:
             if cs is None or cs[0] is not self._fn or cs[1] is not self._box:
                 cs = self._cstep = _cstep.resolve(self)
             if cs[2] is not None:
-                v = cs[2](self._args(qa, ffs, dt), 1.0 / dt, self._Hreg, cs[3], cs[4])
+                v = cs[2](self._args(qa, ffs, dt), 1.0 / dt, self._Hreg, cs[3], cs[4], dt)
                 if v is not None:
                     self._v_prev = v.copy()
                     return v, "optimal", None
@@ -930,8 +940,8 @@ class DiffIK:
                 cs = self._cstep = _cstep.resolve(self)
         if cs[5] is None:
             return None
-        with self._lock:
-            return cs[5](self, q, dt)  # type: ignore[no-any-return]
+        # (it takes the lock)
+        return cs[5](self, q, dt)  # type: ignore[no-any-return]
 
     @_locked
     def step_unchecked(self, q: FArr, dt: float, *,

@@ -366,7 +366,6 @@ def glue(ik: optik.DiffIK, frame: optik.FrameTask, Q: np.ndarray, Ts: np.ndarray
     runs: dict[str, list[float]] = {"fixed": [], "retarget": [], "setter": []}
     load0 = os.getloadavg()[0]
     for _ in range(rounds):
-        # (the new-target runs less the setter's run just before them)
         for name, fn in (("setter", setter), ("retarget", retarget), ("fixed", fixed)):
             if name == "fixed":
                 frame.target = Ts[0]
@@ -377,11 +376,12 @@ def glue(ik: optik.DiffIK, frame: optik.FrameTask, Q: np.ndarray, Ts: np.ndarray
             kernel, calls = clock(False)
             if name != "setter" and calls != len(qs):
                 return None  # (a step went the Python way: no glue to measure)
-            less = runs["setter"][-1] if name == "retarget" else 0.0
-            runs[name].append((wall - kernel) / len(qs) * 1e6 - less)
-    return {name: {"best": float(min(v)), "median": float(np.median(v))}
-            for name, v in runs.items()} | {"rounds": rounds,
-                                            "load": (load0, os.getloadavg()[0])}
+            runs[name].append((wall - kernel) / len(qs) * 1e6)
+    out: dict = {name: {"best": float(min(v)), "median": float(np.median(v))}
+                 for name, v in runs.items()}
+    for key in ("best", "median"):  # the new-target steps less their setter's time
+        out["retarget"][key] -= out["setter"][key]
+    return out | {"rounds": rounds, "load": (load0, os.getloadavg()[0])}
 
 
 def wall_and_cpu(fn: Callable[[], None], calls: int, min_time: float) -> tuple[float, float]:

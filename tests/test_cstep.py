@@ -727,3 +727,19 @@ def test_the_step_c_compiles_without_warnings(panda, tmp_path):
     tasks, box = ik._fn.function, ik._box_fn.function
     lint_step_c(step_c_stub((tasks, box)) + cstep._header("lint_plain", tasks, box, 0)
                 + cstep.step_c(), "lint_plain", ("step", "thin", "batch", "clock"), tmp_path)
+
+
+def test_a_task_class_with_its_own_priority_runs_the_full_step(panda):
+    class Ranked(optik.PostureTask):
+        priority = 0  # (a class attribute: its changes are not counted)
+
+    q = panda.random_configurations(1, rng=46)[0]
+    frame, post = optik.FrameTask(panda.fk(q + 0.01)), Ranked(q, weight=1e-2)
+    ik = optik.DiffIK(panda, [frame, post])
+    ik.step(q, 0.01)
+    assert _uses_c(ik) and ik._cstep[5] is None  # the QP in C, the reads in Python
+    post.priority = 1
+    twin = optik.DiffIK(panda, [optik.FrameTask(panda.fk(q + 0.01)),
+                                optik.PostureTask(q, weight=1e-2)])
+    twin.tasks[1].priority = 1
+    np.testing.assert_array_equal(ik.step(q, 0.01), twin.step(q, 0.01))

@@ -511,7 +511,8 @@ static PyObject* cs_out(PyObject* const* pool) {
    lm_damping: read through the pointers). */
 typedef struct cs_handle {
   long long epoch;             /* *cs_epoch when made */
-  PyObject *dict, *tasks, *eq, *cs, *robot; /* borrowed: the handle's tuple holds them */
+  const void* lib;             /* &cs_work_1: the library that made it */
+  PyObject *dict, *tasks, *eq, *cs, *robot, *lock; /* borrowed: the tuple holds them */
   Py_ssize_t nt;
   PyObject* task[CS_MAXTASKS];
   PyObject* pcall[CS_MAXTASKS]; /* the task, where its _parameter_values is called per step */
@@ -838,15 +839,15 @@ static PyObject* CS_THIN_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
   if (!isfinite(acc)) Py_RETURN_NONE;
   d = PyObject_GenericGetDict(args[0], NULL);
   if (!d) { PyErr_Clear(); Py_RETURN_NONE; }
-  lock = cs_get(d, cs_s_lock);
   hobj = cs_get(d, cs_s_handle);
   if (!CS_NCOL && cs_epoch && hobj && PyTuple_CheckExact(hobj) && PyTuple_GET_SIZE(hobj) == 2
       && PyByteArray_CheckExact(PyTuple_GET_ITEM(hobj, 0))
       && PyByteArray_GET_SIZE(PyTuple_GET_ITEM(hobj, 0)) == (Py_ssize_t)sizeof(cs_handle)) {
     hd = (cs_handle*)PyByteArray_AS_STRING(PyTuple_GET_ITEM(hobj, 0));
-    if (hd->epoch != *cs_epoch || hd->dict != d) hd = 0;
+    if (hd->epoch != *cs_epoch || hd->dict != d || hd->lib != (const void*)&cs_work_1) hd = 0;
   }
   if (hd && cs_get(d, cs_s_tasks) != hd->tasks) hd = 0; /* (ik._tasks assigned) */
+  lock = hd ? hd->lock : cs_get(d, cs_s_lock);
   {
     int take = !hd || hd->ncall;
     if (!take) { /* no Python code runs: the lock free (or ours) is enough */
@@ -882,6 +883,9 @@ static PyObject* CS_THIN_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
     if (bad) { Py_XDECREF(ba); goto done; }
     if (hd) {
       PyObject* tup;
+      hd->lock = lock; /* (not NULL: taken above) */
+      hd->lib = &cs_work_1;
+      if (PyList_Append(own, lock)) { Py_DECREF(ba); ret = 0; goto done; }
       hd->epoch = *cs_epoch;
       tup = PyTuple_Pack(2, ba, own);
       Py_DECREF(ba);

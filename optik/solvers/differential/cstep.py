@@ -343,8 +343,23 @@ def resolve(ik: Any) -> tuple[Any, ...]:
             return fn_step(inputs, dt_inv, Hreg, G, h, lims, *dt)
 
         batch = None  # (step_batch: a row at a time through the thin step)
-    return (fn, box, step, G, h, cs.thin, tuple(_parameter_attributes(t) for t in ik._all),
-            batch)
+    return (fn, box, step, G, h, cs.thin if _counted(ik._all) else None,
+            tuple(_parameter_attributes(t) for t in ik._all), batch)
+
+
+def _counted(tasks: list) -> bool:
+    """Whether every change of what the thin step keeps of ``tasks`` is counted.
+
+    The thin step keeps each task's gain, gain per step and priority from step to step while
+    :data:`optik.tasks.base.MUTATIONS` stands still; :class:`~optik.tasks.Task`'s setters of
+    them count. A task class with its own ``gain``, ``gain_per_step`` or ``priority`` (a
+    property that may not count, a class attribute that shadows Task's) runs the full step.
+    """
+    from ...tasks.base import Task
+
+    own = Task.__dict__
+    return all(getattr(type(t), name, None) is own[name]
+               for t in tasks for name in ("gain", "gain_per_step", "priority"))
 
 
 class _CollisionParts:

@@ -313,7 +313,7 @@ def placo_same_qp(python: str | None, rounds: int, min_time: float) -> dict | No
                          "placo_cpu_us": med["placo_cpu"],
                          "cpu_ratio": med["optik_cpu"] / med["placo_cpu"]}
         out["load"] = (load0, os.getloadavg()[0])
-        out["glue"] = glue(ik, frame, Q, Ts, 51 if rounds > 3 else 21)
+        out["glue"] = glue(ik, frame, Q, Ts, 51 if rounds > 3 else 11)
         print(f"{'scenario':<24} {'optik us':>9} {'PlaCo us':>9} {'optik/PlaCo':>12} "
               f"{'CPU us optik':>13} {'PlaCo':>7} {'CPU ratio':>10}")
         for mode in ("fixed", "retarget"):
@@ -327,7 +327,7 @@ def placo_same_qp(python: str | None, rounds: int, min_time: float) -> dict | No
         g = out["glue"]
         if g:
             print(f"  glue of ik.step (a call's time less its compiled kernel's, measured in the "
-                  f"same calls; best of {g['rounds']} interleaved runs of {len(Q)} steps): "
+                  f"same calls; best of {g['rounds']} interleaved runs of {g['chunk']} steps): "
                   f"fixed target {g['fixed']['best']:.2f} us (median {g['fixed']['median']:.2f}), "
                   f"new target {g['retarget']['best']:.2f} us (median "
                   f"{g['retarget']['median']:.2f}; the target setter apart: "
@@ -336,52 +336,55 @@ def placo_same_qp(python: str | None, rounds: int, min_time: float) -> dict | No
 
 
 def glue(ik: optik.DiffIK, frame: optik.FrameTask, Q: np.ndarray, Ts: np.ndarray,
-         rounds: int) -> dict | None:
+         rounds: int, chunk: int = 16) -> dict | None:
     """The glue of ``ik.step``: its time per call less the time its compiled kernel
     (``cs_solve``: the tasks, the box, the QP, the clip) took in the same calls, by the C step's
     own clock (:func:`optik.solvers.differential.cstep.kernel_clock`); the fixed-target and
-    new-target scenarios and the target setter alone timed in turn, ``rounds`` times; the best
-    and the median run. None where the step does not run in C."""
+    new-target scenarios and the target setter alone timed in turn on runs of ``chunk``
+    states (short runs: on a shared machine, most are not interrupted), ``rounds`` times over
+    every run; the best and the median run. None where the step does not run in C."""
     from optik.solvers.differential import cstep
 
     clock = cstep.kernel_clock(ik)
     if clock is None:
         return None
-    qs = list(Q)
-    pairs = list(zip(qs, list(Ts), strict=True))
+    qs, ts = list(Q), list(Ts)
+    parts = [(qs[i:i + chunk], ts[i:i + chunk]) for i in range(0, len(qs), chunk)]
 
-    def fixed() -> None:
-        for q in qs:
+    def fixed(qp: list, _: list) -> None:
+        for q in qp:
             ik.step(q, DT)
 
-    def retarget() -> None:
-        for q, T in pairs:
+    def retarget(qp: list, tp: list) -> None:
+        for q, T in zip(qp, tp, strict=True):
             frame.target = T
             ik.step(q, DT)
 
-    def setter() -> None:
-        for _, T in pairs:
+    def setter(_: list, tp: list) -> None:
+        for T in tp:
             frame.target = T
 
     runs: dict[str, list[float]] = {"fixed": [], "retarget": [], "setter": []}
     load0 = os.getloadavg()[0]
     for _ in range(rounds):
-        for name, fn in (("setter", setter), ("retarget", retarget), ("fixed", fixed)):
-            if name == "fixed":
-                frame.target = Ts[0]
-            clock(True)
-            t = time.perf_counter()
-            fn()
-            wall = time.perf_counter() - t
-            kernel, calls = clock(False)
-            if name != "setter" and calls != len(qs):
-                return None  # (a step went the Python way: no glue to measure)
-            runs[name].append((wall - kernel) / len(qs) * 1e6)
+        for qp, tp in parts:
+            for name, fn in (("setter", setter), ("retarget", retarget), ("fixed", fixed)):
+                if name == "fixed":
+                    frame.target = Ts[0]
+                clock(True)
+                t = time.perf_counter()
+                fn(qp, tp)
+                wall = time.perf_counter() - t
+                kernel, calls = clock(False)
+                if name != "setter" and calls != len(qp):
+                    return None  # (a step went the Python way: no glue to measure)
+                runs[name].append((wall - kernel) / len(qp) * 1e6)
     out: dict = {name: {"best": float(min(v)), "median": float(np.median(v))}
                  for name, v in runs.items()}
     for key in ("best", "median"):  # the new-target steps less their setter's time
         out["retarget"][key] -= out["setter"][key]
-    return out | {"rounds": rounds, "load": (load0, os.getloadavg()[0])}
+    return out | {"rounds": rounds * len(parts), "chunk": chunk,
+                  "load": (load0, os.getloadavg()[0])}
 
 
 def wall_and_cpu(fn: Callable[[], None], calls: int, min_time: float) -> tuple[float, float]:

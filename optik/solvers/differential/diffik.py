@@ -864,12 +864,14 @@ class DiffIK:
                 has the evidence.
         """
         cs = self._cstep
-        if cs is not None and feedforward is None and cs[5] is not None:
-            # the whole step in one C call holding the lock, previous_velocity set (cstep.c);
-            # None: below
-            v = cs[5](self, q, dt)
-            if v is not None:
-                return v  # type: ignore[no-any-return]
+        if cs is not None and feedforward is None:
+            thin = cs[5]
+            if thin is not None:
+                # the whole step in one C call holding the lock, previous_velocity set
+                # (cstep.c); None: below
+                v = thin(self, q, dt)
+                if v is not None:
+                    return v  # type: ignore[no-any-return]
         with self._lock:
             qa = as_configuration(q, self._dof)
             v, _, res = self._command(qa, period(dt), feedforward)

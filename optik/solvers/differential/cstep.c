@@ -577,8 +577,9 @@ typedef struct {
   unsigned long rlock_owner;
   unsigned long rlock_count;
 } cs_rlock_view;
-#endif
 static int cs_peek_ok; /* 1: the layout checked out, -1: it did not */
+static unsigned long cs_peek_count; /* (the count seen while checking) */
+#endif
 
 static int cs_peek(PyObject* lock) {
 #if PY_VERSION_HEX < 0x030D0000
@@ -591,13 +592,15 @@ static int cs_peek(PyObject* lock) {
 #endif
 }
 
-/* With `lock` just taken by cs_lock (once per process): whether cs_peek reads it right (taken
-   once by this thread now; free after the release, which the caller does right after). */
+/* With `lock` just taken by cs_lock (once per process): whether cs_peek reads it right (held
+   by this thread now, its count one less after the release the caller does right after). */
 static void cs_peek_check(PyObject* lock) {
 #if PY_VERSION_HEX < 0x030D0000
   const cs_rlock_view* v = (const cs_rlock_view*)lock;
   if (cs_peek_ok || Py_TYPE(lock) != cs_lock_type) return;
-  cs_peek_ok = (v->rlock_count == 1 && v->rlock_owner == PyThread_get_thread_ident()) ? 2 : -1;
+  cs_peek_count = v->rlock_count;
+  cs_peek_ok = (v->rlock_count >= 1 && v->rlock_count < 1000
+                && v->rlock_owner == PyThread_get_thread_ident()) ? 2 : -1;
 #else
   (void)lock;
 #endif
@@ -606,7 +609,7 @@ static void cs_peek_check(PyObject* lock) {
 static void cs_peek_after(PyObject* lock) {
 #if PY_VERSION_HEX < 0x030D0000
   const cs_rlock_view* v = (const cs_rlock_view*)lock;
-  if (cs_peek_ok == 2) cs_peek_ok = v->rlock_count == 0 ? 1 : -1;
+  if (cs_peek_ok == 2) cs_peek_ok = v->rlock_count == cs_peek_count - 1 ? 1 : -1;
 #else
   (void)lock;
 #endif

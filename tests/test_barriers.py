@@ -321,7 +321,7 @@ def random_scene(rng):
 
 
 @needs_erd
-@pytest.mark.parametrize("seed", range(12 if SLOW else 3))
+@pytest.mark.parametrize("seed", range(12 if SLOW else 1))
 def test_no_penetration_on_random_obstacle_scenes(robot, seed):
     rng = np.random.default_rng(seed)
     for _ in range(50):

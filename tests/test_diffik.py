@@ -667,3 +667,18 @@ def test_backend_is_the_name_of_the_qp_backend_and_solver_its_old_name():
         optik.DiffIK(PANDA, [optik.FrameTask(PANDA.fk(QG))], backend="daqp", solver="daqp")
     with pytest.raises(optik.OptikError):
         ik.backend = "daqp"
+
+
+def test_a_junk_priority_set_after_a_step_is_refused_by_the_next_step():
+    # (a fuzz draw: frame.priority = np.array([]) made _stale fail on the array's truth value)
+    r = optik.robots.load("panda")
+    q = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8])
+    frame = optik.FrameTask(r.fk(q + 0.1))
+    ik = optik.DiffIK(r, [frame, optik.PostureTask(q, weight=1e-3)])
+    v0 = ik.step(q, 0.01)
+    for bad in (np.array([]), np.array([1, 2]), -1, 1.5, True):
+        frame.priority = bad
+        with pytest.raises(optik.InvalidInputError, match=r"tasks\[0\]\.priority"):
+            ik.step(q, 0.01)
+    frame.priority = np.int64(0)
+    np.testing.assert_array_equal(ik.step(q, 0.01), v0)

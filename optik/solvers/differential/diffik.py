@@ -735,7 +735,10 @@ class DiffIK:
                 versions[i] = tv
         prio = self._prio
         for i, t in enumerate(tasks):
-            if getattr(t, "priority", 0) != prio[i]:
+            p = getattr(t, "priority", 0)
+            # (not ``!=`` alone: a priority set to an array must rebuild, where _levels
+            # refuses it, not fail here on the array's truth value)
+            if p is not prio[i] and not (isinstance(p, (int, np.integer)) and p == prio[i]):
                 return True
         if self._clims:
             for (_, lim), v in zip(self._clims, self._lim_versions, strict=True):

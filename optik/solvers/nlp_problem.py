@@ -572,6 +572,7 @@ class NLPProblem:
         self.manipulability_frame = manipulability_frame
         self._lock = threading.Lock()
         self._compiled = threading.Event()  # set once no compiled program is on its way
+        self._thread: threading.Thread | None = None  # the background compile, if any
         # compiled, not yet used: the library path (or the sqp plugin's loop) and the rows
         self._library: tuple[Any, CompiledFunction] | None = None
         self._sqp: CompiledSQP | None = None  # the sqp plugin's compiled loop, once used
@@ -984,8 +985,10 @@ class NLPProblem:
         else:  # CasADi lets the solving thread run while this one generates the C;
             # not a daemon: a process that ends meanwhile finishes the library (seconds, see
             # _COMPILE_MAX) so that the next one finds it in the cache
-            threading.Thread(target=self._compile, args=(self.nlpsol,), daemon=False,
-                             name="optik-nlp-compile").start()
+            thread = threading.Thread(target=self._compile, args=(self.nlpsol,), daemon=False,
+                                      name="optik-nlp-compile")
+            self._thread = thread
+            thread.start()
 
     def _marker_path(self, nlp: dict[str, Any]) -> Any:
         """Where this structure's built library is noted (``None``: not noted).
@@ -1105,6 +1108,13 @@ class NLPProblem:
             timeout: The longest wait [s] (``None``: until it is done).
         """
         self._compiled.wait(timeout)
+        thread = getattr(self, "_thread", None)
+        if thread is not None and self._compiled.is_set():
+            # its last lines run after the event: joined, the thread no longer holds this
+            # program (and so its robot) once this returns
+            thread.join(timeout)
+            if not thread.is_alive():
+                self._thread = None
         with self._lock:
             self._switch()
         return self.evaluation == "c"

@@ -682,6 +682,12 @@ def test_solve_never_lies_and_never_crashes(method, data):
             if rot is not None:
                 assert res.orientation_error == pytest.approx(rot, rel=1e-6, abs=1e-8)
         again = optik.solve(robot, target, method=method, q0=q0, **opts)
+        if optik.Status.TIMEOUT in (res.status, again.status):
+            # the time budget (a clock) cut one of the two runs: where it stopped them is the
+            # machine's load, not the seed (the CI draw: 76 transpose steps, 0.9 s quiet, over
+            # the 2 s budget loaded)
+            event("solve: timeout, not compared")
+            return
         assert again.q.tobytes() == res.q.tobytes(), "same seed, different answer"
         assert again.status == res.status and again.success == res.success
 

@@ -31,6 +31,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+from unittest import mock
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
@@ -1290,12 +1291,18 @@ def test_clik_arguments_junk_is_an_optik_error_or_a_true_run(data, junk):
     elif arg == "duration":
         kw.pop("steps")
         kw["duration"] = junk
-    res = call(clik.track, robot, scheme, trajectory, **kw)
+    # a junk integer or float for steps / duration is often a valid count of up to a million
+    # steps (one clean-clone run spent 14 minutes in one such draw): the run's size limit is
+    # lowered for the fuzz, so that both sides of it are drawn and a run stays short
+    from optik.solvers.differential import tracking
+
+    with mock.patch.object(tracking, "MAX_STEPS", 300):
+        res = call(clik.track, robot, scheme, trajectory, **kw)
     if res is not None:
         assert res.status in clik.RUN_STATUSES
         assert np.isfinite(res.q).all() and np.isfinite(res.qdot).all()
         assert res.q.shape[0] == res.qdot.shape[0] + 1 == res.t.shape[0]
-        assert res.steps <= clik.MAX_STEPS
+        assert res.steps <= 300
 
 
 # ============================================================================ scenes in solve,

@@ -56,6 +56,7 @@ built); a :class:`LimitSet` goes further and also pre-stacks the constant rows o
 from __future__ import annotations
 
 import math
+import weakref
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -157,6 +158,10 @@ def _vector(x: ArrayLike, dof: int, name: str) -> Array:
 
 
 # ---------------------------------------------------------------------------- base class
+#: The solvers (weakly) that built something from a limit: told of its changes.
+_USERS: weakref.WeakKeyDictionary[Any, weakref.WeakSet[Any]] = weakref.WeakKeyDictionary()
+
+
 class Limit(ABC):
     """What one step must respect: a box and/or inequalities on the step ``x``.
 
@@ -172,11 +177,26 @@ class Limit(ABC):
 
     rate_limit: bool = False
     name: str
+    #: Counts the changes of what a solver built from this limit keeps (a setter bumps it).
+    _version: int = 0
 
     def __init__(self, name: str | None = None) -> None:
         self.name = type(self).__name__ if name is None else str(name)
         self._robot: Robot | None = None
         self._data: Any = None
+
+    def _changed(self) -> None:
+        """Record a change of a value a solver may have built in (its next step re-reads)."""
+        from .tasks.base import mutated
+
+        self._version = self._version + 1
+        for user in list(_USERS.get(self, ())):
+            user._limit_changed()
+        mutated()
+
+    def _used_by(self, solver: Any) -> None:
+        """Let ``solver`` know of this limit's changes (``solver._limit_changed()``)."""
+        _USERS.setdefault(self, weakref.WeakSet()).add(solver)
 
     def _bind(self, robot: Robot) -> Any:
         """The per-robot data (read once per robot; a one-entry cache on the robot object)."""
@@ -227,9 +247,23 @@ class JointPositionLimit(Limit):
     def __init__(self, *, gain: float = 0.5, lower: ArrayLike | None = None,
                  upper: ArrayLike | None = None, name: str | None = None) -> None:
         super().__init__(name)
-        self.gain = _check_gain(gain)
+        self._gain = _check_gain(gain)
         self._lower_arg = None if lower is None else np.array(lower, dtype=float)
         self._upper_arg = None if upper is None else np.array(upper, dtype=float)
+
+    @property
+    def gain(self) -> float:
+        """Fraction in (0, 1] of the distance to a bound that one step may cover.
+
+        Set, it is checked as the constructor checks it, and a :class:`optik.DiffIK` using
+        this limit applies it from its next step.
+        """
+        return self._gain
+
+    @gain.setter
+    def gain(self, value: float) -> None:
+        self._gain = _check_gain(value)
+        self._changed()
 
     def _prepare(self, robot: Robot) -> tuple[Array, Array, bool]:
         n = robot.dof
@@ -367,10 +401,38 @@ class LinearConstraint(Limit):
     def __init__(self, A: ArrayLike, b: ArrayLike, *, name: str | None = None) -> None:
         super().__init__(name)
         A_ = as_array(A, (-1, -1), "A")
-        self.A = A_.copy()
-        self.b = as_array(b, (A_.shape[0],), "b").copy()
-        self.A.flags.writeable = False
-        self.b.flags.writeable = False
+        self._A = A_.copy()
+        self._b = as_array(b, (A_.shape[0],), "b").copy()
+        self._A.flags.writeable = False
+        self._b.flags.writeable = False
+
+    @property
+    def A(self) -> Array:
+        """(m, dof) the rows' matrix, read-only.
+
+        Assign a new one of the same shape to change it: a :class:`optik.DiffIK` using this
+        limit applies it from its next step.
+        """
+        return self._A
+
+    @A.setter
+    def A(self, value: ArrayLike) -> None:
+        A_ = as_array(value, self._A.shape, "A").copy()
+        A_.flags.writeable = False
+        self._A = A_
+        self._changed()
+
+    @property
+    def b(self) -> Array:
+        """(m,) the right-hand side (read-only; assign a new one of the same shape)."""
+        return self._b
+
+    @b.setter
+    def b(self, value: ArrayLike) -> None:
+        b_ = as_array(value, self._b.shape, "b").copy()
+        b_.flags.writeable = False
+        self._b = b_
+        self._changed()
 
     def _prepare(self, robot: Robot) -> None:
         if self.A.shape[1] != robot.dof:
@@ -1131,7 +1193,9 @@ class LimitSet:
     """A list of limits bound once to a robot; call it at every step.
 
     Pre-stacks the constant rows of the :class:`LinearConstraint` s, so a step only evaluates
-    the q-dependent boxes. Measured on Panda with the default limits (2 shared cores): ~4 us
+    the q-dependent boxes. It reads its limits' values once: after setting a limit's
+    ``gain`` or rows, make a new one (:class:`optik.DiffIK` does so itself at its next step).
+    Measured on Panda with the default limits (2 shared cores): ~4 us
     per call with ``evidence=False``, ~22 us with the evidence.
 
     Args:

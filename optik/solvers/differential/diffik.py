@@ -505,6 +505,9 @@ class DiffIK:
         self._box_limits = LimitSet(robot, [lim for lim in every
                                             if not isinstance(lim, ConfigurationLimit)])
         self._lim_versions = [lim._version for _, lim in self._clims]
+        self._box_versions = [lim._version for lim in self._box_limits.limits]
+        for lim in self._box_limits.limits:
+            lim._used_by(self)
         self._box = self._compiled_box()
         self._vmax = self._velocity_limits()
         self._box_bounded = bool(np.all(self._vmax <= _HUGE))
@@ -529,6 +532,14 @@ class DiffIK:
         if self._ready:
             self._refresh()
         mutated()
+
+    def _limit_changed(self) -> None:
+        """One of the box limits changed a value (a gain, rows): the next step rebuilds.
+
+        (The thin C step keeps the compiled box, so it is dropped here; the next step goes
+        through :meth:`_stale`, which sees the limit's version.)
+        """
+        self._cstep = None
 
     # ------------------------------------------------------------------ build
     def _levels(self) -> tuple[int, ...]:
@@ -745,6 +756,10 @@ class DiffIK:
                 if lim._version != v:
                     self._set_limits(list(self._limits.limits))  # (and rebuild)
                     return False
+        for blim, v in zip(self._box_limits.limits, self._box_versions, strict=True):
+            if blim._version != v:  # a gain or rows set: the box and its rows made again
+                self._set_limits(list(self._limits.limits))
+                return False
         return False
 
     # ------------------------------------------------------------------ evaluation

@@ -66,20 +66,29 @@ def clear_cache() -> int:
     return n
 
 
+_compilers: dict[tuple[str | None, ...], str | None] = {}
+
+
 def compiler() -> str | None:
     """The C compiler optik uses, or ``None``.
 
     ``$CC``, else ``cc``, ``gcc``, ``clang``; ``None`` if compilation is disabled
-    (``OPTIK_COMPILE=0``) or no compiler is found.
+    (``OPTIK_COMPILE=0``) or no compiler is found. Looked up once per value of
+    ``OPTIK_COMPILE``, ``CC`` and ``PATH`` (the search is ~14 ``stat`` calls; a solver may ask
+    at every call).
     """
-    if _disabled("OPTIK_COMPILE"):
-        return None
-    cc = os.environ.get("CC")
-    for c in ([cc] if cc else []) + ["cc", "gcc", "clang"]:
-        path = shutil.which(c)
-        if path:
-            return path
-    return None
+    key = tuple(os.environ.get(k) for k in ("OPTIK_COMPILE", "CC", "PATH"))
+    if key in _compilers:
+        return _compilers[key]
+    found = None
+    if not _disabled("OPTIK_COMPILE"):
+        cc = os.environ.get("CC")
+        for c in ([cc] if cc else []) + ["cc", "gcc", "clang"]:
+            found = shutil.which(c)
+            if found:
+                break
+    _compilers[key] = found
+    return found
 
 
 def extension_flags() -> list[str] | None:

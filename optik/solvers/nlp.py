@@ -160,7 +160,6 @@ plugin (``info["plugin"]``) and how the program was evaluated (``info["evaluatio
 from __future__ import annotations
 
 import math
-import os
 import threading
 import time
 import weakref
@@ -748,27 +747,12 @@ def _plugin_and_rescue(robot: Robot, opts: dict[str, Any]) -> tuple[str, bool]:
     default = plugin is None
     if default:
         plugin = "sqp" if (opts["plugin_options"] is None and robot.compiles
-                           and _has_compiler()) else "sqpmethod"
+                           and compiler() is not None) else "sqpmethod"
     if rescue and plugin != "sqp":
         raise InvalidOptionError(
             f"option rescue=True takes plugin 'sqp' (or the default plugin where it is "
             f"'sqp'), got plugin {plugin!r}", option="rescue", valid=["sqp"])
     return plugin, bool(plugin == "sqp" and (default if rescue is None else rescue))
-
-
-_compilers: dict[tuple[str | None, ...], bool] = {}
-
-
-def _has_compiler() -> bool:
-    """Whether :func:`optik.build.compiler` finds one, asked once per environment.
-
-    (Its search of the ``PATH`` is ~14 ``stat`` calls: once, not at every solve.)
-    """
-    key = tuple(os.environ.get(k) for k in ("OPTIK_COMPILE", "CC", "PATH"))
-    got = _compilers.get(key)
-    if got is None:
-        got = _compilers[key] = compiler() is not None
-    return got
 
 
 def _reached(robot: Robot, res: IKResult, cons: Sequence[Constraint], opts: dict[str, Any]

@@ -26,8 +26,9 @@ from optik.build import _codegen, backend, compiler
 from optik.exceptions import NonFiniteError, ShapeError
 from optik.robot import Robot
 from optik.solvers.analytic import closed_form
-from optik.solvers.analytic.method import METHOD, REFERENCE_FIELDS, ClosedFormResult
+from optik.solvers.analytic.method import METHOD, REFERENCE_FIELDS, ClosedFormResult, _results
 from optik.solvers.result import IKResult, finish
+from optik.spatial import pose_distance
 
 H = math.pi / 2
 THIN = ("ur5", "puma560", "planar2r", "rrp_polar", "elbow_offset", "ur_free")
@@ -148,6 +149,54 @@ def test_thin_equals_the_python_path(bots, name):
                 _same(one, ref1)
                 assert _fk_ok(robot, one, target)
     assert fast_hits >= len(starts) * (len(targets) - 2)
+
+
+@pytest.mark.parametrize("name", ["ur5", "puma560", "ur_free"])
+def test_the_compiled_kernel_equals_the_numpy_closed_form(bots, name):
+    """The compiled closed form (every branch, its FK check, the deduplication) against the
+    numpy one (no compiled code): the same solutions in the same order, to 1e-12, the same
+    labels and statuses, on seeded poses, wrist- and elbow-singular ones and an unreachable
+    one; the errors the kernel reports are those of the robot's FK to 1e-12."""
+    robot = bots[name]
+    rng = np.random.default_rng(5)
+    targets, _ = _targets(name, robot, rng)
+    opts = METHOD.validate({}, all_solutions=True)
+    for target in targets:
+        fast = optik.solve_all(robot, target, method="analytic")
+        slow = [finish(robot, r) for r in _results(robot, target, opts)]
+        assert [r.label for r in fast] == [r.label for r in slow]
+        assert [r.status for r in fast] == [r.status for r in slow]
+        assert [r.within_limits for r in fast] == [r.within_limits for r in slow]
+        for a, b in zip(fast, slow, strict=True):
+            assert np.abs(a.q - b.q).max() < 1e-12, a.label
+            pos, ang = pose_distance(robot.fk(a.q), target)
+            assert abs(a.position_error - pos) < 1e-12
+            assert abs(a.orientation_error - ang) < 1e-12
+            if a.status == "converged":
+                assert max(pos, ang) < 1e-9
+
+
+def test_the_rotation_angle_of_the_fk_check():
+    """The kernel's rotation angle (trace and skew part) equals pose_distance's (through the
+    quaternion) from 0 to pi, within 1e-12."""
+    import casadi as ca
+
+    from optik.solvers.analytic.compiled import _rotation_angle
+    from optik.spatial import exp_so3
+
+    F, T = ca.SX.sym("F", 4, 4), ca.SX.sym("T", 4, 4)
+    f = ca.Function("angle", [F, T], [_rotation_angle(F, T)])
+    rng = np.random.default_rng(2)
+    for th in [0.0, 1e-15, 1e-9, 1e-3, 0.5, 2.0, math.pi - 1e-6, math.pi - 1e-12, math.pi]:
+        for _ in range(5):
+            axis = rng.standard_normal(3)
+            A = np.eye(4)
+            A[:3, :3] = exp_so3(rng.standard_normal(3))
+            B = A.copy()
+            B[:3, :3] = A[:3, :3] @ exp_so3(th * axis / np.linalg.norm(axis))
+            got = float(f(A, B))
+            assert abs(got - pose_distance(A, B)[1]) < 1e-12, th
+            assert abs(got - th) < 1e-9
 
 
 def test_the_thin_path_is_what_optik_calls(bots):
@@ -299,7 +348,8 @@ def test_no_thin_path_where_an_option_is_needed_or_nothing_is_compiled():
     assert sols and closed_form(plain).entries is None and "_analytic_all" not in vars(plain)
 
 
-def test_thin_c_compiles_without_warnings(tmp_path):
+@pytest.mark.parametrize("unlimited", [0, 1])
+def test_thin_c_compiles_without_warnings(tmp_path, unlimited):
     """thin.c with a stub header, -Wall -Wextra -Werror, Python's and numpy's headers."""
     inc = sysconfig.get_paths()["include"]
     if not (Path(inc) / "Python.h").is_file():
@@ -311,11 +361,13 @@ def test_thin_c_compiles_without_warnings(tmp_path):
 #define CF_NX 16
 #define CF_NINFO 7
 #define CF_PLANAR 0
+#define CF_ANY_UNLIMITED {unlimited}
 static int stub_eval(const double** in, double** out) { (void)in; (void)out; return 0; }
 #define CF_EVAL_FIRST(in, out) stub_eval(in, out)
 #define CF_EVAL_CLOSEST(in, out) stub_eval(in, out)
-static const int cf_unlimited[6] = {0, 0, 0, 0, 0, 1};
-"""
+""".replace("{unlimited}", str(unlimited))
+    if unlimited:
+        stub += "static const int cf_unlimited[6] = {0, 0, 0, 0, 0, 1};\n"
     sig = "PyObject* (*const {})(PyObject*, PyObject* const*, Py_ssize_t) = {};\n"
     tail = (sig.format("lint_all", "optik_cf_all") + sig.format("lint_one", "optik_cf_one")
             + sig.format("lint_bind", "optik_cf_bind") + sig.format("lint_lazy", "optik_cf_lazy"))

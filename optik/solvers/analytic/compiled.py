@@ -53,7 +53,7 @@ from numpy.typing import ArrayLike
 
 from ...build import BuildError, CompiledFunction, backend, build, named_function
 from ...joints import wrap_angle
-from ...spatial import pose_distance, sym
+from ...spatial import pose_distance
 from ...spatial._generic import CA
 from ..batch import batch_starts, batch_targets, empty_batch
 from ..result import BatchResult, Status, wrap_unlimited
@@ -234,8 +234,8 @@ def _build(robot: Any, structure: Structure, table: DHTable, closest: bool
 
     def errors(q: ca.SX) -> tuple[ca.SX, ca.SX]:
         F = fk(q)
-        if pose:  # the one pose distance (optik.spatial.pose_distance)
-            return sym.pose_distance(F, Tw)
+        if pose:  # the position distance and the rotation angle (see _rotation_angle)
+            return ca.norm_2(F[:3, 3] - Tw[:3, 3]), _rotation_angle(F, Tw)
         if structure.target == "planar":
             return ca.norm_2(F[:2, 3] - x[:2]), ca.SX(0)
         pos = ca.norm_2(F[:3, 3] - x)
@@ -287,6 +287,8 @@ def _build(robot: Any, structure: Structure, table: DHTable, closest: bool
         shifted.append(qsv)
         dist.append(ca.norm_2(qsv - q0) if closest else ca.SX(0))
 
+    # the joints whose values may be shifted out of (-pi, pi] into their limits
+    wide = [bool(rev[k]) and not (lo[k] <= -math.pi and hi[k] >= math.pi) for k in range(dof)]
     valid: list[ca.SX] = []
     for i, b in enumerate(branches):
         pos, ang = errs[i]
@@ -299,9 +301,11 @@ def _build(robot: Any, structure: Structure, table: DHTable, closest: bool
             m = ca.SX(0)
             for k in range(dof):
                 dk = ca.fabs(d[k])
-                if rev[k]:  # both within limits of width <= 4 pi: |d| modulo 2 pi
+                if rev[k] and wide[k]:  # both within limits of width <= 4 pi: |d| mod 2 pi
                     dk = ca.fmin(dk, ca.fmin(ca.fabs(dk - _TWO_PI), ca.fabs(dk - 2 * _TWO_PI)))
-                m = ca.fmax(m, dk)
+                elif rev[k]:  # both in (-pi, pi]: |d| < 2 pi, and |dk - 2 pi| = 2 pi - dk
+                    dk = ca.fmin(dk, _TWO_PI - dk)
+                m = dk if k == 0 else ca.fmax(m, dk)  # (a row of a valid branch is finite)
             ok = ca.logic_and(ok, ca.logic_not(ca.logic_and(valid[j], m <= _DEDUP_TOL)))
         valid.append(ok)
 
@@ -331,6 +335,22 @@ def _build(robot: Any, structure: Structure, table: DHTable, closest: bool
     f = named_function(label, [x, q0, par], [ca.densify(Q), ca.densify(info), ca.densify(best)],
                        ["x", "q0", "par"], ["Q", "info", "best"], {"cse": True})
     return f, labels, tuple(b.stage for b in branches)
+
+
+def _rotation_angle(F: ca.SX, T: ca.SX) -> ca.SX:
+    """The angle [rad] of ``R^T R_d`` (the rotation blocks of ``F`` and ``T``), in [0, pi].
+
+    ``atan2(|vee(M - M^T)| / 2, (tr M - 1) / 2)`` of ``M = R^T R_d``: the same angle as
+    :func:`optik.spatial.pose_distance`'s (through the quaternion), to rounding (its sine and
+    cosine are each exact to ~1e-16 absolute, so the angle is, at 0 and at pi alike), with
+    a fraction of the operations (no four-way case selection of Shepperd's method).
+    """
+    def m(i: int, j: int) -> ca.SX:  # (R^T R_d)[i, j]
+        return F[0, i] * T[0, j] + F[1, i] * T[1, j] + F[2, i] * T[2, j]
+
+    tr = m(0, 0) + m(1, 1) + m(2, 2)
+    v = ca.vertcat(m(2, 1) - m(1, 2), m(0, 2) - m(2, 0), m(1, 0) - m(0, 1))
+    return ca.atan2(0.5 * ca.norm_2(v), 0.5 * (tr - 1.0))
 
 
 def _inside(v: ca.SX, lo: float, hi: float) -> ca.SX:
@@ -414,11 +434,12 @@ def _thin_source(robot: Any, structure: Structure, f0: ca.Function, f1: ca.Funct
         f"#define CF_NX {16 if structure.pose else 3}",
         f"#define CF_NINFO {len(INFO)}",
         f"#define CF_PLANAR {int(structure.target == 'planar')}",
+        f"#define CF_ANY_UNLIMITED {int(any(unlimited))}",
         f"#define CF_EVAL_FIRST(in, out) {a}_optik_rm_(in, out, {a}_optik_iw, {a}_optik_w)",
         f"#define CF_EVAL_CLOSEST(in, out) {b}_optik_rm_(in, out, {b}_optik_iw, {b}_optik_w)",
-        "#ifdef OPTIK_EXTENSION",
-        f"static const int cf_unlimited[{robot.dof}] = {{{', '.join(map(str, unlimited))}}};",
-        "#endif", ""])
+        *(["#ifdef OPTIK_EXTENSION",
+           f"static const int cf_unlimited[{robot.dof}] = {{{', '.join(map(str, unlimited))}}};",
+           "#endif"] if any(unlimited) else []), ""])
     return head + resources.files(__package__).joinpath("thin.c").read_text()
 
 

@@ -24,8 +24,9 @@
  *   CF_PLANAR                1 where a (2,) target is accepted too (z = 0)
  *   CF_EVAL_FIRST(in, out)   the first-solution function on row-major buffers (0: success)
  *   CF_EVAL_CLOSEST(in, out) the closest-solution function
- *   cf_unlimited[CF_DOF]     1 for an unlimited revolute joint (wrapped into (-pi, pi])
  *   CF_NINFO                 columns of the info output
+ *   CF_ANY_UNLIMITED         1 where the robot has an unlimited revolute joint, and then
+ *   cf_unlimited[CF_DOF]     1 for an unlimited revolute joint (wrapped into (-pi, pi])
  */
 #ifdef OPTIK_EXTENSION
 #include <math.h>
@@ -81,6 +82,7 @@ static int cf_start(PyObject* q, double* qb) {
   return 0;
 }
 
+#if CF_ANY_UNLIMITED
 /* optik.joints.wrap_angle of an angle outside (-pi, pi] (numpy's mod, operation by operation) */
 static double cf_wrap(double x) {
   const double two_pi = 2.0 * M_PI;
@@ -96,12 +98,18 @@ static double cf_wrap(double x) {
   if (w <= -M_PI) w += two_pi;
   return w;
 }
+#endif
 
-/* optik.solvers.result.wrap_unlimited of one configuration, in place */
+/* optik.solvers.result.wrap_unlimited of one configuration, in place (nothing to do for a
+   robot without an unlimited revolute joint) */
 static void cf_wrap_unlimited(double* q) {
+#if CF_ANY_UNLIMITED
   int j;
   for (j = 0; j < CF_DOF; ++j)
     if (cf_unlimited[j] && (q[j] <= -M_PI || q[j] > M_PI)) q[j] = cf_wrap(q[j]);
+#else
+  (void)q;
+#endif
 }
 
 /* the offsets of the slots (_s, _i[, _d]) of the result class, from their member

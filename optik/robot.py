@@ -124,7 +124,7 @@ def _unbound(q: Any) -> None:
     return None
 
 
-def _unbound_solve(target: Any, q0: Any, method: Any = None) -> None:
+def _unbound_solve(target: Any, q0: Any, method: Any = None, **options: Any) -> None:
     """A thin solve before its compiled code is built: the full path runs."""
     return None
 
@@ -220,9 +220,11 @@ class Robot:
         self._jacobian_batch_at: dict[str, Callable[[Any], Any]] = {}
         self._fk_jacobian_batch_at: dict[str, Callable[[Any], Any]] = {}
         # the compiled LM solvers of the tip, [position, pose] (optik.solvers.lm.method), and
-        # the thin default solve, _lm_thin(target, q0, method) (lm.method.install_thin)
+        # the thin solve, _lm_thin(target, q0, method, **options) (lm.method.install_thin),
+        # and those of named frames by name (the tip's call hands frame= to them, in C)
         self._default_ik: list[Any] = [None, None]
-        self._lm_thin: Callable[[Any, Any, Any], Any] = _unbound_solve
+        self._lm_thin: Callable[..., Any] = _unbound_solve
+        self._lm_thin_at: dict[str, Callable[..., Any]] = {}
         self._objects: dict[tuple, Any] = {}  # see cached()
         self._object_locks: dict[tuple, threading.Lock] = {}
         self._objects_lock = threading.Lock()

@@ -127,6 +127,19 @@ def _eager(robot, res):
     return out
 
 
+def _targets(robot, rng, scale):
+    """A seeded pose, its position, and (for a bounded reach) the pose moved ``scale`` times
+    the reach from the base: unreachable."""
+    T = robot.fk(robot.random_configurations(1, rng=rng)[0])
+    targets = [T, np.ascontiguousarray(T[:3, 3])]
+    reach = robot.reach()
+    if np.isfinite(reach):
+        far = T.copy()
+        far[:3, 3] *= scale * reach / max(np.linalg.norm(far[:3, 3]), 1e-9)
+        targets.append(far)
+    return targets
+
+
 def test_the_lazy_result_equals_the_eager_one_field_by_field(robot):
     """The thin result (slots set in C, info / history / error norm made on access) against
     the Python path's eager one made from the same loop output, failures included; pickles
@@ -136,14 +149,7 @@ def test_the_lazy_result_equals_the_eager_one_field_by_field(robot):
     seen = set()
     wrapped = 0
     for k in range(10):
-        q = robot.random_configurations(1, rng=rng)[0]
-        T = robot.fk(q)
-        targets = [T, np.ascontiguousarray(T[:3, 3])]
-        if np.isfinite(reach):
-            far = T.copy()
-            far[:3, 3] *= 2.5 * reach / max(np.linalg.norm(far[:3, 3]), 1e-9)
-            targets.append(far)
-        for target in targets:
+        for target in _targets(robot, rng, 2.5):
             for q0 in (None, robot.random_configurations(1, rng=rng)[0] * 3.0):
                 optik.solve(robot, target, q0=q0)  # (the first call may build the solver)
                 a = optik.solve(robot, target, q0=q0, method=("auto", "lm")[k % 2])
@@ -288,9 +294,11 @@ def test_a_robot_and_its_thin_solve_are_freed():
     assert all(r() is None for r in refs)
 
 
-#: The default options, passed explicitly: the same solve down the general path (option
-#: validation, the method's run, finish).
+#: The default options, passed explicitly (the thin C call reads them too).
 _DEFAULTS = {"tol": 1e-6, "tol_angle": 1e-5, "max_iter": 20, "restarts": 500, "seed": 0}
+#: An option the thin C call does not take and that changes nothing: the same solve down the
+#: general path (option validation, the method's run, finish).
+_GENERAL = {"scene": None}
 
 
 def _key(v):
@@ -309,9 +317,10 @@ def _differing(a, b):
 
 
 def test_the_fast_path_and_the_general_path_agree_field_by_field(robot):
-    """``solve(robot, T, q0=q0)`` (the thin C call) against the same call with the default
-    options spelt out (the general path: validation, the method, finish): every field equal,
-    on seeded reachable, unreachable and position targets, strided or not."""
+    """``solve(robot, T, q0=q0)`` (the thin C call) against the same call down the general
+    path (validation, the method, finish): every field equal, on seeded reachable,
+    unreachable and position targets, strided or not; the default options spelt out take
+    the thin call too, with the same answer."""
     rng = np.random.default_rng(11)
     reach = robot.reach()
     T0 = robot.fk(robot.random_configurations(1, rng=rng)[0])
@@ -329,14 +338,17 @@ def test_the_fast_path_and_the_general_path_agree_field_by_field(robot):
             for q0 in (None, q + 0.05, robot.random_configurations(1, rng=rng)[0][::-1][::-1]):
                 for method in ("auto", "lm"):
                     a = optik.solve(robot, target, q0=q0, method=method)
-                    b = optik.solve(robot, target, q0=q0, method=method, **_DEFAULTS)
+                    b = optik.solve(robot, target, q0=q0, method=method, **_GENERAL)
+                    c = optik.solve(robot, target, q0=q0, method=method, **_DEFAULTS)
                     if "timeout" in (a.info.get("run_status"), b.info.get("run_status"),
-                                     a.status, b.status):
-                        continue  # the 5 ms budget ended one of the two: another run
+                                     c.info.get("run_status"), a.status, b.status, c.status):
+                        continue  # the 5 ms budget ended one of them: another run
                     assert type(a) is CompiledLMResult and type(b) is IKResult
+                    assert type(c) is CompiledLMResult
                     kinds.add(a.status.value)
                     assert a.time >= 0.0 and b.time >= 0.0
-                    assert _differing(a, b) == [], (method, target, q0)
+                    assert _differing(a, b) == [] and _differing(c, b) == [], \
+                        (method, target, q0)
     assert "converged" in kinds
     if np.isfinite(reach):
         assert "unreachable" in kinds
@@ -369,12 +381,15 @@ def test_the_fast_path_and_the_general_path_raise_alike(robot):
             fast = _error_of(lambda t=target, s=q0, m=method: optik.solve(robot, t, q0=s,
                                                                          method=m))
             full = _error_of(lambda t=target, s=q0, m=method: optik.solve(
+                robot, t, q0=s, method=m, **_GENERAL))
+            spelt = _error_of(lambda t=target, s=q0, m=method: optik.solve(
                 robot, t, q0=s, method=m, **_DEFAULTS))
-            assert fast == full, (target, q0, method)
-    assert _error_of(lambda: optik.solve("robot", T)) == \
-        _error_of(lambda: optik.solve("robot", T, **_DEFAULTS))
-    assert _error_of(lambda: optik.solve(robot, T, method="nope")) == \
-        _error_of(lambda: optik.solve(robot, T, method="nope", **_DEFAULTS))
+            assert fast == full == spelt, (target, q0, method)
+    for opts in (_GENERAL, _DEFAULTS):
+        assert _error_of(lambda: optik.solve("robot", T)) == \
+            _error_of(lambda o=opts: optik.solve("robot", T, **o))
+        assert _error_of(lambda: optik.solve(robot, T, method="nope")) == \
+            _error_of(lambda o=opts: optik.solve(robot, T, method="nope", **o))
 
 
 def test_strided_and_broadcast_input_is_read_in_c(robot):
@@ -399,6 +414,152 @@ def test_strided_and_broadcast_input_is_read_in_c(robot):
     for target in (p[::-1].copy()[::-1], np.repeat(p, 2)[::2], T[:3, 3]):
         res = optik.solve(robot, target)
         assert type(res) is CompiledLMResult and res.q.tobytes() == ref.q.tobytes()
+
+
+#: The loop's plain options the thin C call reads, in sets whose answers do not depend on the
+#: machine's speed (a time budget that ends a run is skipped where it does).
+_OPTION_SETS = [
+    {"tol": 1e-8}, {"tol": 1e-3}, {"tol": 1}, {"tol_angle": 1e-7}, {"tol_angle": 0.01},
+    {"max_iter": 1}, {"max_iter": 7}, {"max_iterations": 60}, {"restarts": 0},
+    {"restarts": 3}, {"restarts": 2000, "timeout": 0.002}, {"seed": 7}, {"seed": 2**63 - 1},
+    {"timeout": 0.05}, {"timeout": None, "restarts": 20}, {"timeout": 1, "restarts": 4},
+    {"select": "first"}, {"select": "closest", "restarts": 8, "timeout": None},
+    {"select": "manipulability", "restarts": 8, "timeout": None},
+    {"tol": 1e-4, "tol_angle": 1e-3, "max_iter": 30, "restarts": 5, "seed": 3,
+     "timeout": None, "select": "closest", "frame": None},
+]
+
+
+def _timed_out(*results):
+    return any("timeout" in (r.status, r.info.get("run_status")) for r in results)
+
+
+def _verified(robot, res, target, opts, frame=None):
+    """An independent check of a success: the FK of q within the tolerances, q within the
+    limits."""
+    if not res.success:
+        return
+    T = robot.fk(res.q, frame)
+    tol = opts.get("tol", 1e-6)
+    assert np.all(res.q >= robot.lower - 1e-12) and np.all(res.q <= robot.upper + 1e-12)
+    if np.shape(target) == (3,):
+        assert np.linalg.norm(T[:3, 3] - target) <= tol * (1 + 1e-9)
+        return
+    pos, rot = optik.spatial.pose_distance(T, target)
+    assert pos <= tol * (1 + 1e-9) and rot <= opts.get("tol_angle", 1e-5) * (1 + 1e-9)
+
+
+def test_the_loops_options_take_the_thin_call_with_the_general_paths_answer(robot):
+    """Every plain option of the loop (tol, tol_angle, max_iter / max_iterations, restarts,
+    seed, timeout, select, frame=None) is read in C: the thin call's result equals the
+    general path's field by field, on seeded reachable, unreachable and position targets;
+    every success checked by FK."""
+    rng = np.random.default_rng(21)
+    T0 = robot.fk(robot.random_configurations(1, rng=rng)[0])
+    optik.solve(robot, T0), optik.solve(robot, np.ascontiguousarray(T0[:3, 3]))  # both built
+    compared = set()
+    for k, opts in enumerate(_OPTION_SETS):
+        for target in _targets(robot, rng, 1.5):
+            for q0 in (None, robot.random_configurations(1, rng=rng)[0]):
+                method = ("auto", "lm")[k % 2]
+                a = optik.solve(robot, target, q0=q0, method=method, **opts)
+                b = optik.solve(robot, target, q0=q0, method=method, **opts, **_GENERAL)
+                assert type(a) is CompiledLMResult and type(b) is IKResult, opts
+                if _timed_out(a, b):
+                    continue  # the budget ended one of the two: another run
+                assert _differing(a, b) == [], (opts, target, q0)
+                _verified(robot, a, target, opts)
+                compared.add(k)
+    assert len(compared) >= len(_OPTION_SETS) - 1
+
+
+def test_a_named_frame_takes_its_own_thin_call(robot):
+    """frame= a named frame: its solver's thin call (bound when the general path builds it,
+    in robot._lm_thin_at) takes the call from the tip's, pose and position; frame= the tip is
+    the tip's call. The general path's answers, field by field."""
+    rng = np.random.default_rng(23)
+    frame = [f for f in robot.model.frames if f != robot.tip][-1]
+    T0 = robot.fk(robot.random_configurations(1, rng=rng)[0])
+    optik.solve(robot, T0), optik.solve(robot, np.ascontiguousarray(T0[:3, 3]))  # the tip's
+    for name in (frame, robot.tip):
+        for kind in ("pose", "position"):
+            q = robot.random_configurations(1, rng=rng)[0]
+            T = robot.fk(q, name)
+            target = T if kind == "pose" else np.ascontiguousarray(T[:3, 3])
+            optik.solve(robot, target, frame=name)  # (the first call may build the solver)
+            for q0 in (None, q + 0.05):
+                a = optik.solve(robot, target, q0=q0, frame=name, restarts=5, timeout=None)
+                b = optik.solve(robot, target, q0=q0, frame=name, restarts=5, timeout=None,
+                                **_GENERAL)
+                assert type(a) is CompiledLMResult and type(b) is IKResult, (name, kind)
+                assert _differing(a, b) == [], (name, kind)
+                _verified(robot, a, target, {}, name)
+    assert frame in robot._lm_thin_at and robot.tip not in robot._lm_thin_at
+    # a name that is no frame: the general path's error, whichever call is asked
+    assert _error_of(lambda: optik.solve(robot, T, frame="no such frame")) == \
+        _error_of(lambda: optik.solve(robot, T, frame="no such frame", **_GENERAL))
+
+
+#: Values of the loop's options the C call refuses: the general path raises for each.
+_BAD = [("tol", 0), ("tol", -1e-3), ("tol", float("nan")), ("tol", float("inf")),
+        ("tol", "1e-6"), ("tol", True), ("tol", 10**400), ("tol", None), ("tol", [1e-6]),
+        ("tol_angle", None), ("tol_angle", 0), ("tol_angle", -1.0), ("max_iter", 0),
+        ("max_iter", -3), ("max_iter", 1.5), ("max_iter", True), ("max_iter", 2**30 + 1),
+        ("max_iter", "3"), ("max_iter", None), ("max_iterations", 0), ("restarts", -1),
+        ("restarts", 2**30 + 1), ("restarts", 1.0), ("restarts", False), ("seed", -1),
+        ("seed", 2**63), ("seed", 1.5), ("seed", "x"), ("seed", True), ("timeout", 0),
+        ("timeout", -1), ("timeout", float("nan")), ("timeout", float("inf")),
+        ("timeout", "x"), ("timeout", True), ("select", "best"), ("select", 1),
+        ("select", None), ("select", "First"), ("frame", 3), ("frame", b"tip"),
+        ("bogus", 1)]
+
+
+def test_bad_option_values_get_the_general_paths_error(robot):
+    """A value the C checks refuse computes nothing there (the call says None) and reaches
+    the general path's InvalidOptionError, the same class and text as with an option the
+    thin call never reads."""
+    T = robot.fk(np.full(robot.dof, 0.2))
+    optik.solve(robot, T)
+    for name, value in [*_BAD, ("both", None)]:
+        opts = {"max_iter": 5, "max_iterations": 5} if name == "both" else {name: value}
+        for method in ("auto", "lm"):
+            assert robot._lm_thin(T, None, method, **opts) is None, (name, value)
+            fast = _error_of(lambda m=method, o=opts: optik.solve(robot, T, method=m, **o))
+            full = _error_of(lambda m=method, o=opts: optik.solve(robot, T, method=m, **o,
+                                                                  **_GENERAL))
+            assert fast == full, (name, value)
+            assert fast[0] is optik.InvalidOptionError, (name, value)
+            assert (name if name != "both" else "max_iter") in fast[1], fast
+
+
+def test_what_the_c_call_leaves_to_the_general_path_has_its_answer(robot):
+    """numpy scalars, a long solve (run interruptibly on a worker thread) and options of
+    other methods take the general path; its answer equals the thin call's for the same
+    values as Python numbers. seed=None draws a fresh seed in C too."""
+    q = robot.random_configurations(1, rng=np.random.default_rng(2))[0]
+    T = robot.fk(q)
+    optik.solve(robot, T)
+    plain = {"tol": 1e-7, "max_iter": 25, "seed": 4, "restarts": 3, "timeout": 0.01}
+    ref = optik.solve(robot, T, q0=q + 0.1, **plain)
+    assert type(ref) is CompiledLMResult
+    numpy = {"tol": np.float64(1e-7), "max_iter": np.int64(25), "seed": np.uint8(4),
+             "restarts": np.int32(3), "timeout": np.float32(0.01).item()}
+    for k in numpy:
+        opts = {**plain, k: numpy[k]}
+        res = optik.solve(robot, T, q0=q + 0.1, **opts)
+        assert type(res) is (CompiledLMResult if k == "timeout" else IKResult), k
+        if not _timed_out(res, ref):
+            assert _differing(res, ref) == [], k
+    for long in ({"timeout": None, "restarts": 10**6}, {"timeout": 0.2, "restarts": 10**5},
+                 {"timeout": 100, "max_iter": 10**5}):
+        assert robot._lm_thin(T, None, "auto", **long) is None, long
+    assert robot._lm_thin(T, None, "auto", timeout=0.1) is not None
+    assert robot._lm_thin(T, None, "auto", task="pose") is None
+    assert robot._lm_thin(T, None, "lm", scene=None) is None
+    for _ in range(2):
+        res = optik.solve(robot, T, seed=None)
+        assert type(res) is CompiledLMResult
+        _verified(robot, res, T, {})
 
 
 @pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="needs sched_setaffinity")

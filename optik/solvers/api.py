@@ -64,7 +64,7 @@ def _no_thin(target: Any, q0: Any) -> None:
     return None
 
 
-def _no_thin_solve(target: Any, q0: Any, method: Any) -> None:
+def _no_thin_solve(target: Any, q0: Any, method: Any, **options: Any) -> None:
     """The thin default solve of an object that is not a robot: nothing (the full path)."""
     return None
 
@@ -177,6 +177,14 @@ def solve(robot: Robot, target: ArrayLike, *, method: str = "auto",
             res = thin(target, q0, method)
             if res is not None:
                 return res  # type: ignore[no-any-return]
+    elif method != "analytic":  # "auto" / "lm" with the loop's plain options: C too
+        try:
+            thin = robot._lm_thin
+        except AttributeError:
+            thin = _no_thin_solve
+        res = thin(target, q0, method, **options)
+        if res is not None:
+            return res  # type: ignore[no-any-return]
     m = registry.get(method)
     if options and not COLLISION_KEYS.isdisjoint(options) and "scene" not in m.options:
         options = refuse(method, options)

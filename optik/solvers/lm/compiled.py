@@ -379,12 +379,18 @@ def compiled_ik(robot: Robot, frame: str | None = None, kind: str = "pose") -> C
         robot._default_ik[kind == "pose"] = solver
         for hook in ON_DEFAULT:  # the default solve's thin path (lm.method.install_thin)
             hook(robot, solver)
+    elif frame is not None and solver._thin is None and solver._bind_thin is not None:
+        for frame_hook in ON_FRAME:  # a named frame's thin path (lm.method.install_thin)
+            frame_hook(robot, solver, frame)
     return solver
 
 
 #: Called as ``hook(robot, solver)`` when the tip's solver of a kind is first handed out by
 #: :func:`compiled_ik` (:mod:`.method` adds the install of the thin default solve).
 ON_DEFAULT: list[Callable[[Robot, CompiledIK], None]] = []
+#: Called as ``hook(robot, solver, frame)`` when a named frame's solver is handed out by
+#: :func:`compiled_ik` before its thin call is bound (:mod:`.method`: the same install).
+ON_FRAME: list[Callable[[Robot, CompiledIK, str], None]] = []
 
 
 def cached(robot: Robot, frame: str | None, kind: str) -> CompiledIK | None:

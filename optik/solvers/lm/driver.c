@@ -640,28 +640,43 @@ fail:
 
 #if defined(OPTIK_EXTENSION) && defined(LM_RESULT) && !defined(LM_COLLISION)
 #include <structmember.h>
-/* The thin default solve: optik.solve(robot, target, q0=q0) without options (method "auto"
-   or "lm") in one C call from Python. LM_RESULT(state) returns thin(target, q0, method)
-   bound to state, which robot._lm_thin holds (optik.solvers.lm.method.install_thin).
+/* The thin solve: optik.solve(robot, target, q0=q0, **options) (method "auto" or "lm", the
+   loop's plain options) in one C call from Python. LM_RESULT(state) returns
+   thin(target, q0, method, **options) bound to state, which robot._lm_thin holds (the tip's;
+   a named frame's in the dict robot._lm_thin_at: optik.solvers.lm.method.install_thin).
 
    thin takes a float64 ndarray target ((4, 4) pose or (3,) position, any strides), q0 None or
-   a float64 (LM_N,) ndarray, and method "auto" or "lm"; it checks them, runs LM_SOLVE with the
-   default options and builds the result: an instance of state's class (CompiledLMResult)
-   whose slots are set here (its info dict, history and error norm are made from them on
-   first access). It returns None for anything else -- another type, shape, dtype or method,
-   a target or start the C check refuses (status 3), errors that overflowed -- and the Python
-   path then answers (and says what is wrong). A target of the other kind goes to the partner
-   (the other kind's thin call, in the list state[6]) when there is one. A failed solve, or
-   an answer with an unlimited revolute joint outside (-pi, pi], is handed to
-   state[7](result, target), which finishes it (the reach bound, the wrapping) and returns it.
+   a float64 (LM_N,) ndarray, method "auto" or "lm", and as keywords the options tol,
+   tol_angle (exact floats or ints, finite, > 0), max_iter (or max_iterations; an int from 1
+   to 2**30), restarts (an int from 0 to 2**30), timeout (None, or as tol), seed (None: a
+   fresh one from state's fresh_seed(); or an int from 0 to 2**63 - 1), select ("first",
+   "closest", "manipulability") and frame (None or a name: another frame's thin call, found in
+   the dict state[14], takes the call); it checks them, runs LM_SOLVE and builds the result:
+   an instance of state's class (CompiledLMResult) whose slots are set here (its info dict,
+   history and error norm are made from them on first access). It returns None for anything
+   else -- another type, shape, dtype, method or option, a value outside those (the Python
+   path then raises its precise error), a solve long enough to run interruptibly on a worker
+   thread (neither a budget within DIRECT_BUDGET nor work within DIRECT_WORK), a frame without
+   a thin call yet, a target or start the C check refuses (status 3), errors that overflowed
+   -- and the Python path then answers. A target of the other kind goes to the partner (the
+   other kind's thin call, in the list state[6]) when there is one. A failed solve, or an
+   answer with an unlimited revolute joint outside (-pi, pi], is handed to
+   state[7](result, target, tol), which finishes it (the reach bound, the wrapping) and
+   returns it.
 
    state = (cls, the member descriptors of its slots (LMT_NSLOTS, in the order of the enum),
-            default start (LM_N,), par (LM_NPARAMS,), (max_iter, starts, tol_p, tol_r, budget,
-            seed, mode), ((status, success, message) of the codes 0, 1, 2), [partner or None],
-            finish, (indices of the unlimited revolute joints), "auto", "lm") */
+            default start (LM_N,), par (LM_NPARAMS,), the defaults (max_iter, starts, tol_p,
+            tol_r, budget, seed, mode), ((status, success, message) of the codes 0, 1, 2),
+            [partner or None], finish, (indices of the unlimited revolute joints), "auto",
+            "lm", the option names (LMT_NOPT, in the order of the enum below), the select
+            names (3, in the order of the modes), this solver's frame name, the dict of the
+            other frames' thin calls (or None: this is a named frame's own call), fresh_seed,
+            (DIRECT_BUDGET, DIRECT_WORK)) */
 enum { LMT_Q, LMT_SUCCESS, LMT_STATUS, LMT_ITERATIONS, LMT_POS, LMT_ANG, LMT_TIME, LMT_STARTS,
        LMT_Q0, LMT_MESSAGE, LMT_RAW, LMT_X, LMT_NSLOTS };
-#define LMT_NSTATE 11
+#define LMT_NSTATE 17
+enum { LMO_FRAME, LMO_TOL, LMO_TOL_ANGLE, LMO_MAX_ITER, LMO_MAX_ITERATIONS, LMO_RESTARTS,
+       LMO_TIMEOUT, LMO_SEED, LMO_SELECT, LMT_NOPT };
 #define LMT_NX (LM_NSTATS + 1) /* the doubles of slot _x: the stats, then 1.0 for "auto" */
 #define LMT_CAPSULE "optik.lm.thin"
 
@@ -669,13 +684,22 @@ typedef struct {
   PyObject* state; /* owns everything below */
   PyTypeObject* cls;
   Py_ssize_t off[LMT_NSLOTS];
-  PyObject *start, *partner, *finish, *auto_str, *lm_str;
+  PyObject *start, *partner, *finish, *auto_str, *lm_str, *own, *frames, *fresh_seed;
   PyObject* outcome[3][3];
+  PyObject* names[LMT_NOPT];
+  PyObject* selects[3];
   const double* par;
   int max_iter, starts, mode, nfree, free[LM_N];
-  double tol_p, tol_r, budget;
+  double tol_p, tol_r, budget, direct_budget, direct_work;
   lm_u64 seed;
 } lmt_state;
+
+/* the loop's arguments of one call */
+typedef struct {
+  int max_iter, starts, mode;
+  double tol_p, tol_r, budget;
+  lm_u64 seed;
+} lmt_opts;
 
 static void lmt_free(PyObject* capsule) {
   lmt_state* s = (lmt_state*)PyCapsule_GetPointer(capsule, LMT_CAPSULE);
@@ -738,15 +762,131 @@ static PyObject* lmt_borrowed(PyObject* v) {
   return v;
 }
 
-static PyObject* lmt_call(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
+
+/* whether a and b are the same str (a by identity first: keywords are interned) */
+static int lmt_same(PyObject* a, PyObject* b) {
+  return a == b || (PyUnicode_CheckExact(a) && PyUnicode_Compare(a, b) == 0);
+}
+
+/* v, an exact int in [lo, hi], into out: 0, or 1 when it is anything else */
+static int lmt_int(PyObject* v, long long lo, long long hi, long long* out) {
+  int overflow = 0;
+  long long x;
+  if (!PyLong_CheckExact(v)) return 1;
+  x = PyLong_AsLongLongAndOverflow(v, &overflow);
+  if (overflow || (x == -1 && PyErr_Occurred())) {
+    PyErr_Clear();
+    return 1;
+  }
+  if (x < lo || x > hi) return 1;
+  *out = x;
+  return 0;
+}
+
+/* v, an exact float or int, finite and > 0, into out: 0, or 1 when it is anything else */
+static int lmt_real(PyObject* v, double* out) {
+  double x;
+  if (PyFloat_CheckExact(v)) x = PyFloat_AS_DOUBLE(v);
+  else if (PyLong_CheckExact(v)) {
+    x = PyLong_AsDouble(v);
+    if (x == -1.0 && PyErr_Occurred()) {
+      PyErr_Clear();
+      return 1;
+    }
+  } else return 1;
+  if (!isfinite(x) || !(x > 0)) return 1;
+  *out = x;
+  return 0;
+}
+
+/* The keyword options of a call (values after args[nargs]) into o, and the frame asked for
+   (*frame: borrowed, NULL when not given): 0; 1 for an option or a value the C path does not
+   take (the Python path answers); -1 with an error set. */
+static int lmt_options(const lmt_state* s, PyObject* const* vals, PyObject* kwnames,
+                       lmt_opts* o, PyObject** frame) {
+  Py_ssize_t i, n = kwnames ? PyTuple_GET_SIZE(kwnames) : 0;
+  long long x;
+  int k, seen = 0;
+  o->max_iter = s->max_iter; o->starts = s->starts; o->mode = s->mode;
+  o->tol_p = s->tol_p; o->tol_r = s->tol_r; o->budget = s->budget; o->seed = s->seed;
+  *frame = NULL;
+  for (i = 0; i < n; ++i) {
+    PyObject *key = PyTuple_GET_ITEM(kwnames, i), *v = vals[i];
+    for (k = 0; k < LMT_NOPT && key != s->names[k]; ++k) {}
+    if (k == LMT_NOPT)
+      for (k = 0; k < LMT_NOPT && !lmt_same(key, s->names[k]); ++k) {}
+    if (k == LMT_NOPT) return 1;
+    if (k == LMO_MAX_ITERATIONS) k = LMO_MAX_ITER;
+    if (seen & (1 << k)) return 1; /* max_iter and max_iterations: the Python path says so */
+    seen |= 1 << k;
+    switch (k) {
+      case LMO_FRAME:
+        if (v != Py_None && !PyUnicode_CheckExact(v)) return 1;
+        *frame = v;
+        break;
+      case LMO_TOL:
+        if (lmt_real(v, &o->tol_p)) return 1;
+        break;
+      case LMO_TOL_ANGLE:
+        if (lmt_real(v, &o->tol_r)) return 1;
+        break;
+      case LMO_MAX_ITER:
+        if (lmt_int(v, 1, 1LL << 30, &x)) return 1;
+        o->max_iter = (int)x;
+        break;
+      case LMO_RESTARTS:
+        if (lmt_int(v, 0, 1LL << 30, &x)) return 1;
+        o->starts = (int)x + 1;
+        break;
+      case LMO_TIMEOUT:
+        if (v == Py_None) o->budget = 0.0;
+        else if (lmt_real(v, &o->budget)) return 1;
+        break;
+      case LMO_SEED:
+        if (v == Py_None) { /* a fresh seed, as the Python path draws it */
+          PyObject* fresh = PyObject_CallNoArgs(s->fresh_seed);
+          if (!fresh) return -1;
+          k = lmt_int(fresh, 0, 0x7FFFFFFFFFFFFFFFLL, &x);
+          Py_DECREF(fresh);
+          if (k) return 1;
+        } else if (lmt_int(v, 0, 0x7FFFFFFFFFFFFFFFLL, &x)) return 1;
+        o->seed = (lm_u64)x;
+        break;
+      default: /* LMO_SELECT */
+        if (!PyUnicode_CheckExact(v)) return 1;
+        for (k = 0; k < 3 && !lmt_same(v, s->selects[k]); ++k) {}
+        if (k == 3) return 1;
+        o->mode = k;
+        break;
+    }
+  }
+  /* a long solve runs interruptibly on a worker thread: the Python path */
+  if (!((o->budget > 0 && o->budget <= s->direct_budget)
+        || (double)o->starts * ((double)o->max_iter + 1.0) * LM_N <= s->direct_work))
+    return 1;
+  return 0;
+}
+
+static PyObject* lmt_forward(PyObject* fn, PyObject* const* args, Py_ssize_t nargs,
+                             PyObject* kwnames) {
+  PyObject* out;
+  Py_INCREF(fn);
+  out = PyObject_Vectorcall(fn, args, (size_t)nargs, kwnames);
+  Py_DECREF(fn);
+  return out;
+}
+
+static PyObject* lmt_call(PyObject* self, PyObject* const* args, Py_ssize_t nargs,
+                          PyObject* kwnames) {
   double td[LM_TDIM], qb[LM_N], st[LM_NSTATS], *xd;
   const double* q0p;
   /* the state is the capsule's context too (no check of its name per call: the capsule is
      this function's own, made by LM_RESULT) */
   lmt_state* s = (lmt_state*)PyCapsule_GetContext(self);
-  PyObject *m, *q, *x, *r, *q0, *const* out;
+  PyObject *m, *q, *x, *r, *q0, *frame, *const* out;
   npy_intp nq = LM_N;
   int code, i, want_auto, finish;
+  lmt_opts o;
   if (!s) {
     if (!PyErr_Occurred()) PyErr_SetString(PyExc_SystemError, "the thin solve lost its state");
     return NULL;
@@ -758,10 +898,25 @@ static PyObject* lmt_call(PyObject* self, PyObject* const* args, Py_ssize_t narg
   else if (PyUnicode_CheckExact(m) && PyUnicode_Compare(m, s->auto_str) == 0) want_auto = 1;
   else if (PyUnicode_CheckExact(m) && PyUnicode_Compare(m, s->lm_str) == 0) want_auto = 0;
   else Py_RETURN_NONE;
+  code = lmt_options(s, args + nargs, kwnames, &o, &frame);
+  if (code < 0) return NULL;
+  if (code) Py_RETURN_NONE;
+  if (frame == NULL || frame == Py_None) {
+    if (s->frames == Py_None) Py_RETURN_NONE; /* a named frame's call, asked for the tip */
+  } else if (!lmt_same(frame, s->own)) { /* another frame: its own thin call, if built */
+    PyObject* other;
+    if (s->frames == Py_None) Py_RETURN_NONE;
+    other = PyDict_GetItemWithError(s->frames, frame);
+    if (!other) {
+      if (PyErr_Occurred()) return NULL;
+      Py_RETURN_NONE;
+    }
+    return lmt_forward(other, args, nargs, kwnames);
+  }
   if (lmt_array(args[0], LMT_D0, LMT_D1, td)) {
     PyObject* partner = PyList_GET_ITEM(s->partner, 0);
     if (partner == Py_None || !lmt_other_kind(args[0])) Py_RETURN_NONE;
-    return PyObject_Vectorcall(partner, args, (size_t)nargs, NULL);
+    return lmt_forward(partner, args, nargs, kwnames);
   }
   q0 = args[1];
   if (q0 == Py_None) {
@@ -773,8 +928,8 @@ static PyObject* lmt_call(PyObject* self, PyObject* const* args, Py_ssize_t narg
   }
   q = PyArray_SimpleNew(1, &nq, NPY_DOUBLE);
   if (!q) return NULL;
-  LM_SOLVE(td, q0p, s->max_iter, s->starts, s->tol_p, s->tol_r, s->budget, s->seed, s->mode,
-           s->par, NULL, (double*)PyArray_DATA((PyArrayObject*)q), st);
+  LM_SOLVE(td, q0p, o.max_iter, o.starts, o.tol_p, o.tol_r, o.budget, o.seed, o.mode, s->par,
+           NULL, (double*)PyArray_DATA((PyArrayObject*)q), st);
   code = (int)st[0];
   if (code < 0 || code > 2 || !isfinite(st[3] + st[4])) {
     Py_DECREF(q);
@@ -811,7 +966,9 @@ static PyObject* lmt_call(PyObject* self, PyObject* const* args, Py_ssize_t narg
     if (v <= -0.5 * LM_TWO_PI || v > 0.5 * LM_TWO_PI) finish = 1;
   }
   if (finish) { /* a failure (the reach bound) or an angle to wrap: the Python side */
-    PyObject* done = PyObject_CallFunctionObjArgs(s->finish, r, args[0], NULL);
+    PyObject *done = NULL, *tol = PyFloat_FromDouble(o.tol_p);
+    if (tol) done = PyObject_CallFunctionObjArgs(s->finish, r, args[0], tol, NULL);
+    Py_XDECREF(tol);
     Py_DECREF(r);
     return done;
   }
@@ -819,8 +976,8 @@ static PyObject* lmt_call(PyObject* self, PyObject* const* args, Py_ssize_t narg
 }
 
 static PyMethodDef lmt_def = {
-    "thin_solve", (PyCFunction)(void (*)(void))lmt_call, METH_FASTCALL,
-    "thin_solve(target, q0, method): the default solve's IKResult, or None"};
+    "thin_solve", (PyCFunction)(void (*)(void))lmt_call, METH_FASTCALL | METH_KEYWORDS,
+    "thin_solve(target, q0, method, **options): the solve's IKResult, or None"};
 
 /* the byte offset of the object slot of member descriptor d: 0, or -1 when it is not one */
 static int lmt_offset(PyObject* d, Py_ssize_t* off) {
@@ -834,7 +991,7 @@ static int lmt_offset(PyObject* d, Py_ssize_t* off) {
 
 /* state's fields into s (borrowed: s->state owns them); 0, or -1 (not an error set) */
 static int lmt_read(PyObject* state, lmt_state* s) {
-  PyObject *slots, *a, *outs, *fr;
+  PyObject *slots, *a, *outs, *fr, *names, *sel, *direct;
   PyArrayObject *st0, *par;
   Py_ssize_t i, j;
   if (!PyTuple_CheckExact(state) || PyTuple_GET_SIZE(state) != LMT_NSTATE) return -1;
@@ -848,6 +1005,28 @@ static int lmt_read(PyObject* state, lmt_state* s) {
   fr = PyTuple_GET_ITEM(state, 8);
   s->auto_str = PyTuple_GET_ITEM(state, 9);
   s->lm_str = PyTuple_GET_ITEM(state, 10);
+  names = PyTuple_GET_ITEM(state, 11);
+  sel = PyTuple_GET_ITEM(state, 12);
+  s->own = PyTuple_GET_ITEM(state, 13);
+  s->frames = PyTuple_GET_ITEM(state, 14);
+  s->fresh_seed = PyTuple_GET_ITEM(state, 15);
+  direct = PyTuple_GET_ITEM(state, 16);
+  if (!PyTuple_CheckExact(names) || PyTuple_GET_SIZE(names) != LMT_NOPT
+      || !PyTuple_CheckExact(sel) || PyTuple_GET_SIZE(sel) != 3
+      || !PyUnicode_CheckExact(s->own) || (s->frames != Py_None && !PyDict_CheckExact(s->frames))
+      || !PyCallable_Check(s->fresh_seed) || !PyTuple_CheckExact(direct)
+      || PyTuple_GET_SIZE(direct) != 2)
+    return -1;
+  for (i = 0; i < LMT_NOPT; ++i) {
+    s->names[i] = PyTuple_GET_ITEM(names, i);
+    if (!PyUnicode_CheckExact(s->names[i])) return -1;
+  }
+  for (i = 0; i < 3; ++i) {
+    s->selects[i] = PyTuple_GET_ITEM(sel, i);
+    if (!PyUnicode_CheckExact(s->selects[i])) return -1;
+  }
+  s->direct_budget = PyFloat_AsDouble(PyTuple_GET_ITEM(direct, 0));
+  s->direct_work = PyFloat_AsDouble(PyTuple_GET_ITEM(direct, 1));
   if (!PyType_Check((PyObject*)s->cls) || !PyTuple_CheckExact(slots)
       || PyTuple_GET_SIZE(slots) != LMT_NSLOTS || !PyArray_CheckExact(s->start)
       || !PyArray_CheckExact(PyTuple_GET_ITEM(state, 3)) || !PyTuple_CheckExact(a)

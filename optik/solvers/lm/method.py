@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import os
 import struct
+import sys
 import time
 import weakref
 from collections.abc import Callable
@@ -33,7 +34,16 @@ from ..collision import COLLISION_OPTIONS, INFEASIBLE_AFTER, judge, requirement
 from ..reach import settle_unreachable_at
 from ..registry import Method, register
 from ..result import BatchResult, History, IKResult, Status, finish, made_on_access
-from .compiled import _N_STATS, DIRECT_BUDGET, ON_DEFAULT, CompiledIK, cached, compiled_ik
+from .compiled import (
+    _N_STATS,
+    DIRECT_BUDGET,
+    DIRECT_WORK,
+    ON_DEFAULT,
+    ON_FRAME,
+    CompiledIK,
+    cached,
+    compiled_ik,
+)
 
 if TYPE_CHECKING:
     from ...collision import Clearance, CollisionCheck
@@ -211,53 +221,81 @@ _THIN_SLOTS = tuple(getattr(CompiledLMResult, n) for n in (
     "starts", "q0", "message", "_raw", "_x"))
 
 
-def install_thin(robot: Robot, solver: CompiledIK) -> None:
-    """Bind the thin default solve of ``solver`` (the tip's, one kind) and put it on the robot.
+#: The keyword options the thin C call reads (driver.c's LMO_* enum, in its order), and the
+#: names of ``select`` (in the order of :data:`MODES`).
+_THIN_OPTIONS = tuple(sys.intern(n) for n in (
+    "frame", "tol", "tol_angle", "max_iter", "max_iterations", "restarts", "timeout", "seed",
+    "select"))
+_THIN_SELECTS = tuple(sys.intern(n) for n in MODES)
 
-    ``robot._lm_thin(target, q0, method)`` is what :func:`optik.solve` without options calls
-    first (``driver.c``'s thin entry: the checks, the loop and the result in one C call, no
-    lookup); it returns ``None`` for what it does not take, and the full path answers. The
-    first kind built is the robot's attribute and the second its partner (a target of the
-    other shape is handed to it in C). Nothing on the ctypes backend, nor for a subclass of
-    :class:`~optik.Robot` (what a solve does may be changed there: the full path runs).
+
+def _fresh_seed() -> int:
+    """A fresh seed, as ``seed=None`` draws it on the Python path."""
+    return op.seed("seed", None)  # type: ignore[no-any-return]
+
+
+def install_thin(robot: Robot, solver: CompiledIK, frame: str | None = None) -> None:
+    """Bind the thin solve of ``solver`` (one frame, one kind) and put it on the robot.
+
+    ``robot._lm_thin(target, q0, method, **options)`` is what :func:`optik.solve` of
+    ``"auto"`` / ``"lm"`` calls first (``driver.c``'s thin entry: the checks of the input and
+    of the loop's plain options, the loop and the result in one C call, no lookup); it
+    returns ``None`` for what it does not take, and the full path answers. The tip's solvers
+    (``frame`` None) are the robot's attribute; a named frame's are in
+    ``robot._lm_thin_at[frame]``, which the tip's call consults for ``frame=``. The first kind
+    built is the entry and the second its partner (a target of the other shape is handed to
+    it in C). Nothing on the ctypes backend, nor for a subclass of :class:`~optik.Robot` (what
+    a solve does may be changed there: the full path runs).
     """
-    if solver._bind_thin is None or solver._thin is not None or type(robot) is not Robot:
+    if solver._bind_thin is None or solver._thin is not None or type(robot) is not Robot \
+            or (frame is not None and frame == robot.tip):  # (the tip's call takes that)
         return
     if solver._default_start is None:
         solver._default_start = default_start(robot)
-    tol = _default_args()[2]
     pose = solver.tdim == 16
-    frame = solver.frame
+    frame_name = solver.frame
 
     # (weakly: the solver holds the bound call, whose state holds this function, and the
     # capsule between them is invisible to the garbage collector)
     ref = weakref.ref(solver)
     free = solver._free
 
-    def finish_thin(res: IKResult, target: FArr) -> IKResult:
+    def finish_thin(res: IKResult, target: FArr, tol: float) -> IKResult:
         """A failed thin solve (the reach bound) or one with an angle to wrap."""
         owner = ref()
         if owner is None:  # pragma: no cover - the solver's call outlived it
             return res
         r = owner.robot
         if not res.success:  # a target beyond the reach bound: unreachable, proven
-            settle_unreachable_at(r, res, target[:3, 3] if pose else target, frame=frame,
+            settle_unreachable_at(r, res, target[:3, 3] if pose else target, frame=frame_name,
                                   tol=tol)
         return res if free is None else finish(r, res)
 
     unlimited = tuple(int(i) for i in np.flatnonzero(robot._free_revolute))
     state = (CompiledLMResult, _THIN_SLOTS, solver._default_start, solver.params,
              _default_args(), tuple(_OUTCOME[c] for c in range(3)), solver._partner,
-             finish_thin, unlimited, "auto", "lm")
+             finish_thin, unlimited, "auto", "lm", _THIN_OPTIONS, _THIN_SELECTS,
+             sys.intern(frame_name if frame is None else frame),
+             robot._lm_thin_at if frame is None else None, _fresh_seed,
+             (float(DIRECT_BUDGET), float(DIRECT_WORK)))
     solver._thin = solver._bind_thin(state)
-    other = robot._default_ik[not pose]
-    if other is not None and other._thin is not None and robot._lm_thin is other._thin:
-        other._partner[0] = solver._thin
+    entry: Callable[..., Any] | None
+    if frame is None:
+        other = robot._default_ik[not pose]
+        entry = robot._lm_thin
     else:
+        other = cached(robot, frame, "position" if pose else "pose")
+        entry = robot._lm_thin_at.get(frame)
+    if other is not None and other._thin is not None and entry is other._thin:
+        other._partner[0] = solver._thin
+    elif frame is None:
         robot._lm_thin = solver._thin
+    else:
+        robot._lm_thin_at[frame] = solver._thin
 
 
 ON_DEFAULT.append(install_thin)
+ON_FRAME.append(install_thin)
 
 
 def solve_default(robot: Robot, target: Any, q0: Any, requested: str) -> IKResult | None:

@@ -11,9 +11,10 @@ call within 10 us, a batch within 1 us per configuration.
 The glue table (issue 23) says per entry point -- ``robot.fk``, ``robot.jacobian``,
 ``robot.fk_jacobian``, the first two for a named frame, ``robot.fk_batch`` and
 ``robot.jacobian_batch`` (1000 configurations, per row) and the default ``optik.solve``
-(on a pose target, from a start 0.05 rad away) -- the time of a call, the time of its
-compiled kernel, their difference (the glue; goal: <= 1 us), Pinocchio's time for the same
-and the ratio of the call to it, all in one interleaved run, with the machine's load. The
+(on a pose target, from a start 0.05 rad away; also with the loop's default options spelt
+out: the options path, goal <= 1.5 us) -- the time of a call, the time of its compiled
+kernel, their difference (the glue; goal: <= 1 us), Pinocchio's time for the same and the
+ratio of the call to it, all in one interleaved run, with the machine's load. The
 kernel of a single evaluation is the per-row time of the same function's C batch loop (the
 evaluation alone: no argument checks, no result array); the kernel of a batch its C loop over
 the rows; the kernel of ``solve`` the per-target time of the compiled LM loop's C batch over
@@ -141,7 +142,8 @@ GLUE_ENTRIES = {"fk": "robot.fk(q)", "jacobian": "robot.jacobian(q)",
                 "jacobian_named": "robot.jacobian(q, frame)",
                 "fk_batch": "robot.fk_batch(Q) (per row, N=1000)",
                 "jacobian_batch": "robot.jacobian_batch(Q) (per row)",
-                "solve": "optik.solve(robot, T, q0=q0)"}
+                "solve": "optik.solve(robot, T, q0=q0)",
+                "solve_options": "the same, tol=1e-6, max_iter=20, timeout=0.005"}
 
 
 def pin_glue(pin: object, model: object, data: object, fids: tuple[int, int], qp: np.ndarray,
@@ -225,6 +227,8 @@ def glue(robot: optik.Robot, q: np.ndarray, Q: np.ndarray, min_time: float, pin_
                  "call_fk_batch": lambda: robot.fk_batch(Q),
                  "call_jacobian_batch": lambda: robot.jacobian_batch(Q),
                  "call_solve": lambda: solve(robot, T, q0=q0), "kernel_solve": solve_kernel,
+                 "call_solve_options": lambda: solve(robot, T, q0=q0, tol=1e-6, max_iter=20,
+                                                     timeout=0.005),
                  **pin_fns}
     for entry, kind, at in (("fk", "fk", None), ("jacobian", "jacobian", None),
                             ("fk_jacobian", "fk_jacobian", None), ("fk_named", "fk", frame),
@@ -241,6 +245,7 @@ def glue(robot: optik.Robot, q: np.ndarray, Q: np.ndarray, min_time: float, pin_
                 "call_fk_batch", "call_jacobian_batch", "pin_fk_batch", "pin_jacobian_batch"):
             t[key] /= rows
     t["kernel_solve"] /= n
+    t["kernel_solve_options"] = t["kernel_solve"]  # (the defaults spelt out: the same loop)
     return t
 
 

@@ -124,7 +124,7 @@ def _unbound(q: Any) -> None:
     return None
 
 
-def _unbound_solve(target: Any, q0: Any, method: Any = None, **options: Any) -> None:
+def _unbound_solve(target: Any, q0: Any = None, method: Any = None, **options: Any) -> None:
     """A thin solve before its compiled code is built: the full path runs."""
     return None
 

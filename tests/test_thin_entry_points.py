@@ -593,3 +593,107 @@ def test_the_budget_is_cpu_time_counted_after_its_window():
         os.sched_setaffinity(0, mask)
         busy.kill()
         busy.wait()
+
+
+# ---------------------------------------------------------------------------- the C entry
+def test_optik_solve_is_the_c_entry_and_still_reads_as_the_function():
+    """optik.solve is entry.c's callable standing for the Python function: the same
+    signature (inspect, help), docstring, name and module; pickled and copied by name; bound
+    like a function when it is a class attribute; the function's own errors for a bad
+    call."""
+    import inspect
+    import pydoc
+
+    from optik.solvers import api
+
+    entry, impl = optik.solve, optik.solve.__wrapped__
+    assert type(entry).__name__ == "CEntry" and inspect.isfunction(impl)
+    assert api.solve is entry and impl.__code__.co_name == "solve"
+    assert inspect.signature(entry) == inspect.signature(impl)
+    assert (entry.__doc__, entry.__name__, entry.__qualname__, entry.__module__) == \
+        (impl.__doc__, "solve", "solve", "optik.solvers.api")
+    text = pydoc.render_doc(entry, renderer=pydoc.plaintext)
+    assert f"solve{inspect.signature(impl)}" in text and "Solve one IK problem." in text
+    for c in (pickle.loads(pickle.dumps(entry)), copy.copy(entry), copy.deepcopy(entry)):
+        assert c is entry
+
+    class Holder:
+        run = entry
+
+    robot = optik.robots.load("ur5")
+    T = robot.fk(np.full(6, 0.3))
+    with pytest.raises(TypeError) as fast:
+        entry(robot, T, None)
+    with pytest.raises(TypeError) as slow:
+        impl(robot, T, None)
+    assert str(fast.value) == str(slow.value)
+    with pytest.raises(optik.InvalidInputError, match=r"robot must be an optik\.Robot"):
+        Holder().run(T)  # bound: the Holder is the robot
+    assert Holder.run is entry
+
+
+def test_the_c_entry_answers_as_the_function(robot):
+    """Through the C entry (thin calls handed on with their keywords as given) and through
+    the Python function: the same results field by field, default and with options, both
+    kinds, any keyword order, other methods and keyword robots included; a subclass of
+    Robot takes the function."""
+    impl = optik.solve.__wrapped__
+    rng = np.random.default_rng(31)
+    T0 = robot.fk(robot.random_configurations(1, rng=rng)[0])
+    optik.solve(robot, T0), optik.solve(robot, np.ascontiguousarray(T0[:3, 3]))
+    for target in _targets(robot, rng, 1.5):
+        q0 = robot.random_configurations(1, rng=rng)[0]
+        calls = [((robot, target), {}), ((robot, target), {"q0": q0}),
+                 ((robot, target), {"tol": 1e-7, "q0": q0, "method": "lm", "restarts": 3}),
+                 ((robot, target), {"method": "auto", "seed": 5, "timeout": None,
+                                    "restarts": 2, "q0": q0}),
+                 ((robot, target), {"method": "dls", "q0": q0}),
+                 ((), {"robot": robot, "target": target, "q0": q0}),
+                 ((robot, target), {"q0": q0.tolist(), "max_iter": 9})]
+        for args, kw in calls:
+            a, b = optik.solve(*args, **kw), impl(*args, **kw)
+            if _timed_out(a, b):
+                continue
+            assert type(a) is type(b) and _differing(a, b) == [], kw
+            if kw.get("method", "auto") != "dls" and type(kw.get("q0")) is not list:
+                assert type(a) is CompiledLMResult, kw
+
+    class Mine(optik.Robot):
+        pass
+
+    mine = Mine(robot.model)
+    assert type(optik.solve(mine, T0)) is IKResult
+
+
+def test_the_c_entry_compiles_without_warnings(tmp_path):
+    """entry.c after the build layer's prelude, -Wall -Wextra -Werror, optik's compiler."""
+    import sysconfig
+
+    from optik.build import _codegen
+    from optik.solvers._entry import entry_c
+
+    inc = sysconfig.get_paths()["include"]
+    src = tmp_path / "entry_unit.c"
+    src.write_text(_codegen.EXT_PRELUDE + entry_c()
+                   + "\nPyObject* (*const optik_lint_make)(PyObject*, PyObject* const*, "
+                     "Py_ssize_t) = optik_entry_make;\n")
+    proc = subprocess.run([optik.build.compiler(), "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror",
+                           "-isystem", inc, "-isystem", np.get_include(), "-c", str(src), "-o",
+                           str(tmp_path / "e.o")], capture_output=True, text=True, check=False)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == ""
+
+
+def test_without_the_extension_optik_solve_is_the_function():
+    """OPTIK_EXTENSION=0: no C entry, optik.solve is the Python function, same answers."""
+    code = ("import inspect, numpy as np, optik\n"
+            "r = optik.robots.load('planar2r')\n"
+            "assert inspect.isfunction(optik.solve), optik.solve\n"
+            "print(optik.solve(r, r.fk(np.array([0.3, 0.4]))[:3, 3]).q.tobytes().hex())\n")
+    env = {**os.environ, "OPTIK_EXTENSION": "0"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=False, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    robot = optik.robots.load("planar2r")
+    want = optik.solve(robot, robot.fk(np.array([0.3, 0.4]))[:3, 3])
+    assert out.stdout.strip().splitlines()[-1] == want.q.tobytes().hex()

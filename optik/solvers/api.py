@@ -19,6 +19,7 @@ from ..exceptions import InvalidInputError, InvalidOptionError
 from ..joints import default_start
 from ..robot import Robot
 from . import registry
+from ._entry import c_entry
 from .analytic import solve_batch_analytic
 from .batch import batch_starts, batch_targets, check_workers, empty_batch
 from .collision import COLLISION_KEYS, refuse
@@ -319,3 +320,7 @@ def _batch(robot: Robot, targets: ArrayLike, q0: ArrayLike | None, method: str,
         np.array([r.orientation_error for r in results]),
         np.array([r.starts for r in results], dtype=np.int64), time.perf_counter() - t0,
         results[0].method)
+
+
+if not TYPE_CHECKING:  # a call the thin LM solve answers skips the Python frame (_entry.py)
+    solve = c_entry(solve, Robot)

@@ -646,7 +646,9 @@ fail:
    a named frame's in the dict robot._lm_thin_at: optik.solvers.lm.method.install_thin).
 
    thin takes a float64 ndarray target ((4, 4) pose or (3,) position, any strides), q0 None or
-   a float64 (LM_N,) ndarray, method "auto" or "lm", and as keywords the options tol,
+   a float64 (LM_N,) ndarray, method "auto" or "lm" (positional, or as keywords after the
+   target alone: thin(target, q0=..., method=..., **options), how optik.solve's C entry
+   hands a call on: entry.c), and as keywords the options tol,
    tol_angle (exact floats or ints, finite, > 0), max_iter (or max_iterations; an int from 1
    to 2**30), restarts (an int from 0 to 2**30), timeout (None, or as tol), seed (None: a
    fresh one from state's fresh_seed(); or an int from 0 to 2**63 - 1), select ("first",
@@ -676,7 +678,7 @@ enum { LMT_Q, LMT_SUCCESS, LMT_STATUS, LMT_ITERATIONS, LMT_POS, LMT_ANG, LMT_TIM
        LMT_Q0, LMT_MESSAGE, LMT_RAW, LMT_X, LMT_NSLOTS };
 #define LMT_NSTATE 17
 enum { LMO_FRAME, LMO_TOL, LMO_TOL_ANGLE, LMO_MAX_ITER, LMO_MAX_ITERATIONS, LMO_RESTARTS,
-       LMO_TIMEOUT, LMO_SEED, LMO_SELECT, LMT_NOPT };
+       LMO_TIMEOUT, LMO_SEED, LMO_SELECT, LMO_Q0, LMO_METHOD, LMT_NOPT };
 #define LMT_NX (LM_NSTATS + 1) /* the doubles of slot _x: the stats, then 1.0 for "auto" */
 #define LMT_CAPSULE "optik.lm.thin"
 
@@ -763,9 +765,11 @@ static PyObject* lmt_borrowed(PyObject* v) {
 }
 
 
-/* whether a and b are the same str (a by identity first: keywords are interned) */
+/* whether a is the interned str b (by identity; keywords and literals are interned, and two
+   interned strs that differ in identity differ) */
 static int lmt_same(PyObject* a, PyObject* b) {
-  return a == b || (PyUnicode_CheckExact(a) && PyUnicode_Compare(a, b) == 0);
+  return a == b || (PyUnicode_CheckExact(a) && !PyUnicode_CHECK_INTERNED(a)
+                    && PyUnicode_Compare(a, b) == 0);
 }
 
 /* v, an exact int in [lo, hi], into out: 0, or 1 when it is anything else */
@@ -799,11 +803,14 @@ static int lmt_real(PyObject* v, double* out) {
   return 0;
 }
 
-/* The keyword options of a call (values after args[nargs]) into o, and the frame asked for
-   (*frame: borrowed, NULL when not given): 0; 1 for an option or a value the C path does not
-   take (the Python path answers); -1 with an error set. */
+/* The keyword options of a call (values after args[nargs]) into o, the frame asked for
+   (*frame: borrowed, NULL when not given), and q0 and the method when they come as keywords
+   too (a call with the target alone; *q0 and *method keep what they are otherwise): 0; 1 for
+   an option or a value the C path does not take (the Python path answers); -1 with an error
+   set. */
 static int lmt_options(const lmt_state* s, PyObject* const* vals, PyObject* kwnames,
-                       lmt_opts* o, PyObject** frame) {
+                       int keywords, lmt_opts* o, PyObject** frame, PyObject** q0,
+                       PyObject** method) {
   Py_ssize_t i, n = kwnames ? PyTuple_GET_SIZE(kwnames) : 0;
   long long x;
   int k, seen = 0;
@@ -813,7 +820,7 @@ static int lmt_options(const lmt_state* s, PyObject* const* vals, PyObject* kwna
   for (i = 0; i < n; ++i) {
     PyObject *key = PyTuple_GET_ITEM(kwnames, i), *v = vals[i];
     for (k = 0; k < LMT_NOPT && key != s->names[k]; ++k) {}
-    if (k == LMT_NOPT)
+    if (k == LMT_NOPT && !PyUnicode_CHECK_INTERNED(key))
       for (k = 0; k < LMT_NOPT && !lmt_same(key, s->names[k]); ++k) {}
     if (k == LMT_NOPT) return 1;
     if (k == LMO_MAX_ITERATIONS) k = LMO_MAX_ITER;
@@ -823,6 +830,14 @@ static int lmt_options(const lmt_state* s, PyObject* const* vals, PyObject* kwna
       case LMO_FRAME:
         if (v != Py_None && !PyUnicode_CheckExact(v)) return 1;
         *frame = v;
+        break;
+      case LMO_Q0:
+        if (!keywords) return 1;
+        *q0 = v;
+        break;
+      case LMO_METHOD:
+        if (!keywords) return 1;
+        *method = v;
         break;
       case LMO_TOL:
         if (lmt_real(v, &o->tol_p)) return 1;
@@ -891,16 +906,21 @@ static PyObject* lmt_call(PyObject* self, PyObject* const* args, Py_ssize_t narg
     if (!PyErr_Occurred()) PyErr_SetString(PyExc_SystemError, "the thin solve lost its state");
     return NULL;
   }
-  if (nargs != 3) Py_RETURN_NONE;
-  m = args[2];
-  if (m == s->auto_str) want_auto = 1;
-  else if (m == s->lm_str) want_auto = 0;
-  else if (PyUnicode_CheckExact(m) && PyUnicode_Compare(m, s->auto_str) == 0) want_auto = 1;
-  else if (PyUnicode_CheckExact(m) && PyUnicode_Compare(m, s->lm_str) == 0) want_auto = 0;
-  else Py_RETURN_NONE;
-  code = lmt_options(s, args + nargs, kwnames, &o, &frame);
+  if (nargs == 3) { /* thin(target, q0, method, **options) */
+    q0 = args[1];
+    m = args[2];
+  } else if (nargs == 1) { /* thin(target, **options), q0= and method= among them */
+    q0 = Py_None;
+    m = s->auto_str;
+  } else Py_RETURN_NONE;
+  code = lmt_options(s, args + nargs, kwnames, nargs == 1, &o, &frame, &q0, &m);
   if (code < 0) return NULL;
   if (code) Py_RETURN_NONE;
+  if (m == s->auto_str) want_auto = 1;
+  else if (m == s->lm_str) want_auto = 0;
+  else if (lmt_same(m, s->auto_str)) want_auto = 1;
+  else if (lmt_same(m, s->lm_str)) want_auto = 0;
+  else Py_RETURN_NONE;
   if (frame == NULL || frame == Py_None) {
     if (s->frames == Py_None) Py_RETURN_NONE; /* a named frame's call, asked for the tip */
   } else if (!lmt_same(frame, s->own)) { /* another frame: its own thin call, if built */
@@ -918,7 +938,6 @@ static PyObject* lmt_call(PyObject* self, PyObject* const* args, Py_ssize_t narg
     if (partner == Py_None || !lmt_other_kind(args[0])) Py_RETURN_NONE;
     return lmt_forward(partner, args, nargs, kwnames);
   }
-  q0 = args[1];
   if (q0 == Py_None) {
     q0 = s->start;
     q0p = (const double*)PyArray_DATA((PyArrayObject*)q0);

@@ -225,7 +225,7 @@ _THIN_SLOTS = tuple(getattr(CompiledLMResult, n) for n in (
 #: names of ``select`` (in the order of :data:`MODES`).
 _THIN_OPTIONS = tuple(sys.intern(n) for n in (
     "frame", "tol", "tol_angle", "max_iter", "max_iterations", "restarts", "timeout", "seed",
-    "select"))
+    "select", "q0", "method"))
 _THIN_SELECTS = tuple(sys.intern(n) for n in MODES)
 
 

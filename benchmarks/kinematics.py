@@ -12,7 +12,8 @@ The glue table (issue 23) says per entry point -- ``robot.fk``, ``robot.jacobian
 ``robot.fk_jacobian``, the first two for a named frame, ``robot.fk_batch`` and
 ``robot.jacobian_batch`` (1000 configurations, per row) and the default ``optik.solve``
 (on a pose target, from a start 0.05 rad away; also with the loop's default options spelt
-out: the options path, goal <= 1.5 us) -- the time of a call, the time of its compiled
+out: the options path, goal <= 1.5 us; and through the Python function behind its C entry,
+for comparison) -- the time of a call, the time of its compiled
 kernel, their difference (the glue; goal: <= 1 us), Pinocchio's time for the same and the
 ratio of the call to it, all in one interleaved run, with the machine's load. The
 kernel of a single evaluation is the per-row time of the same function's C batch loop (the
@@ -117,14 +118,14 @@ def main(argv: list[str] | None = None) -> dict:
           "and the call against Pinocchio's equivalent (best of 41 interleaved runs; load "
           f"average {out['load'][0]:.1f} before, {out['load'][1]:.1f} after, "
           f"{os.cpu_count()} cores)")
-    print(f"{'robot':8s} {'entry point':36s} {'call':>9s} {'kernel':>9s} {'glue':>7s} "
+    print(f"{'robot':8s} {'entry point':48s} {'call':>9s} {'kernel':>9s} {'glue':>7s} "
           f"{'pinocchio':>10s} {'ratio':>6s}")
     for name in ("panda", "ur5"):
         for entry, label in GLUE_ENTRIES.items():
             c, k = out[name][f"call_{entry}"], out[name][f"kernel_{entry}"]
             p = out[name].get(f"pin_{entry}")
             peer = f"{p * 1e6:10.3f} {c / p:6.2f}" if p else f"{'--':>10s} {'--':>6s}"
-            print(f"{name:8s} {label:36s} {c * 1e6:9.3f} {k * 1e6:9.3f} {(c - k) * 1e6:7.3f} "
+            print(f"{name:8s} {label:48s} {c * 1e6:9.3f} {k * 1e6:9.3f} {(c - k) * 1e6:7.3f} "
                   f"{peer}")
     print("(kernel: fk / jacobian / fk_jacobian and their named-frame and batch forms, the "
           "per-row time of the function's C batch loop; solve, the per-target time of the "
@@ -143,7 +144,8 @@ GLUE_ENTRIES = {"fk": "robot.fk(q)", "jacobian": "robot.jacobian(q)",
                 "fk_batch": "robot.fk_batch(Q) (per row, N=1000)",
                 "jacobian_batch": "robot.jacobian_batch(Q) (per row)",
                 "solve": "optik.solve(robot, T, q0=q0)",
-                "solve_options": "the same, tol=1e-6, max_iter=20, timeout=0.005"}
+                "solve_options": "the same, tol=1e-6, max_iter=20, timeout=0.005",
+                "solve_python": "optik.solve's Python function (no C entry)"}
 
 
 def pin_glue(pin: object, model: object, data: object, fids: tuple[int, int], qp: np.ndarray,
@@ -220,6 +222,7 @@ def glue(robot: optik.Robot, q: np.ndarray, Q: np.ndarray, min_time: float, pin_
     robot.fk_batch(Q), robot.jacobian_batch(Q)
     solve_kernel, n = lm_kernel(robot, T, q0)
     solve = optik.solve
+    python_solve = getattr(solve, "__wrapped__", solve)  # (the function behind the C entry)
     fns: dict = {"call_fk": lambda: robot.fk(q), "call_jacobian": lambda: robot.jacobian(q),
                  "call_fk_jacobian": lambda: robot.fk_jacobian(q),
                  "call_fk_named": lambda: robot.fk(q, frame),
@@ -229,6 +232,7 @@ def glue(robot: optik.Robot, q: np.ndarray, Q: np.ndarray, min_time: float, pin_
                  "call_solve": lambda: solve(robot, T, q0=q0), "kernel_solve": solve_kernel,
                  "call_solve_options": lambda: solve(robot, T, q0=q0, tol=1e-6, max_iter=20,
                                                      timeout=0.005),
+                 "call_solve_python": lambda: python_solve(robot, T, q0=q0),
                  **pin_fns}
     for entry, kind, at in (("fk", "fk", None), ("jacobian", "jacobian", None),
                             ("fk_jacobian", "fk_jacobian", None), ("fk_named", "fk", frame),
@@ -246,6 +250,7 @@ def glue(robot: optik.Robot, q: np.ndarray, Q: np.ndarray, min_time: float, pin_
             t[key] /= rows
     t["kernel_solve"] /= n
     t["kernel_solve_options"] = t["kernel_solve"]  # (the defaults spelt out: the same loop)
+    t["kernel_solve_python"] = t["kernel_solve"]
     return t
 
 

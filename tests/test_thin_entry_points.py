@@ -9,7 +9,6 @@ input the C checks refuse must reach the Python path's precise error.
 import copy
 import os
 import pickle
-import struct
 import subprocess
 import sys
 import time
@@ -115,7 +114,8 @@ def test_the_default_solve_is_the_full_path_bit_for_bit(robot):
 def _eager(robot, res):
     """The result the Python path builds (lm.method._result, then what solve does after it)
     from the statistics of the thin result ``res``: the reference, field by field."""
-    stats = list(struct.unpack(f"{len(res._x) // 8}d", res._x))
+    stats = list(lm_method.thin_stats(res))
+    assert len(res._x) == 8 * (robot.dof + len(stats)) and res._raw.base is res._x
     out = lm_method._result(res._raw.copy(), stats[:-1], res.q0, 0.0)
     if stats[-1]:
         out.info["requested"] = "auto"

@@ -679,7 +679,8 @@ enum { LMT_Q, LMT_SUCCESS, LMT_STATUS, LMT_ITERATIONS, LMT_POS, LMT_ANG, LMT_TIM
 #define LMT_NSTATE 17
 enum { LMO_FRAME, LMO_TOL, LMO_TOL_ANGLE, LMO_MAX_ITER, LMO_MAX_ITERATIONS, LMO_RESTARTS,
        LMO_TIMEOUT, LMO_SEED, LMO_SELECT, LMO_Q0, LMO_METHOD, LMT_NOPT };
-#define LMT_NX (LM_NSTATS + 1) /* the doubles of slot _x: the stats, then 1.0 for "auto" */
+/* the doubles of slot _x after q's LM_N: the stats, then 1.0 for "auto" */
+#define LMT_NX (LM_NSTATS + 1)
 #define LMT_CAPSULE "optik.lm.thin"
 
 typedef struct {
@@ -945,25 +946,39 @@ static PyObject* lmt_call(PyObject* self, PyObject* const* args, Py_ssize_t narg
     if (lmt_array(q0, LM_N, 0, qb)) Py_RETURN_NONE;
     q0p = qb;
   }
-  q = PyArray_SimpleNew(1, &nq, NPY_DOUBLE);
-  if (!q) return NULL;
+  /* one block for q and the statistics (slot _x): q an array over its first LM_N doubles,
+     the block its base (no allocation of numpy's own per call) */
+  x = PyBytes_FromStringAndSize(NULL, (Py_ssize_t)((LM_N + LMT_NX) * sizeof(double)));
+  if (!x) return NULL;
+  xd = (double*)PyBytes_AS_STRING(x);
+  q = PyArray_NewFromDescr(&PyArray_Type, PyArray_DescrFromType(NPY_DOUBLE), 1, &nq, NULL, xd,
+                           NPY_ARRAY_CARRAY, NULL);
+  if (!q) {
+    Py_DECREF(x);
+    return NULL;
+  }
+  Py_INCREF(x);
+  if (PyArray_SetBaseObject((PyArrayObject*)q, x) < 0) { /* (x's reference: taken) */
+    Py_DECREF(q);
+    Py_DECREF(x);
+    return NULL;
+  }
   LM_SOLVE(td, q0p, o.max_iter, o.starts, o.tol_p, o.tol_r, o.budget, o.seed, o.mode, s->par,
-           NULL, (double*)PyArray_DATA((PyArrayObject*)q), st);
+           NULL, xd, st);
   code = (int)st[0];
   if (code < 0 || code > 2 || !isfinite(st[3] + st[4])) {
     Py_DECREF(q);
+    Py_DECREF(x);
     Py_RETURN_NONE; /* refused (the Python path raises precisely) or huge: the Python path */
   }
-  x = PyBytes_FromStringAndSize(NULL, (Py_ssize_t)(LMT_NX * sizeof(double)));
-  r = x ? s->cls->tp_alloc(s->cls, 0) : NULL;
+  r = s->cls->tp_alloc(s->cls, 0);
   if (!r) {
     Py_DECREF(q);
-    Py_XDECREF(x);
+    Py_DECREF(x);
     return NULL;
   }
-  xd = (double*)PyBytes_AS_STRING(x);
-  for (i = 0; i < LM_NSTATS; ++i) xd[i] = st[i];
-  xd[LM_NSTATS] = want_auto ? 1.0 : 0.0;
+  for (i = 0; i < LM_NSTATS; ++i) xd[LM_N + i] = st[i];
+  xd[LM_N + LM_NSTATS] = want_auto ? 1.0 : 0.0;
   out = s->outcome[code];
   Py_INCREF(q);
   if (lmt_put(s, r, LMT_Q, q) || lmt_put(s, r, LMT_RAW, q) || lmt_put(s, r, LMT_X, x)

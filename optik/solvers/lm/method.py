@@ -169,13 +169,21 @@ def solve_with(solver: CompiledIK, target: ArrayLike, td: FArr, start: FArr,
 
 
 _DEFAULT_ARGS: tuple | None = None  # the C loop's arguments of the default options
-_unpack = struct.Struct(f"{_N_STATS + 1}d").unpack
+_STATS_TAIL = struct.Struct(f"{_N_STATS + 1}d")  # the end of a thin result's _x
+
+
+def thin_stats(res: CompiledLMResult) -> tuple[float, ...]:
+    """The loop's statistics of a thin result (:data:`STATS`), then 1.0 or 0.0.
+
+    The last number is 1.0 when ``"auto"`` was asked for; they are the end of its ``_x``.
+    """
+    return _STATS_TAIL.unpack_from(res._x, len(res._x) - _STATS_TAIL.size)
 
 
 def _lm_info(res: CompiledLMResult) -> dict[str, Any]:
     """The info of a thin result (as :func:`_result` makes it), from its statistics."""
-    st = _unpack(res._x)
-    info = {"solutions": int(st[5]), "manipulability_log": st[7],
+    st = thin_stats(res)
+    info: dict[str, Any] = {"solutions": int(st[5]), "manipulability_log": st[7],
             "solution_iteration": int(st[8]), "compiled": True}
     if st[_N_STATS]:
         info["requested"] = "auto"
@@ -194,8 +202,9 @@ class CompiledLMResult(IKResult):
 
     __slots__ = ("_raw", "_x", "iterations", "message", "orientation_error", "position_error",
                  "q", "q0", "starts", "status", "success", "time")
-    # _raw: q as the loop returned it (before any wrapping: the history's); _x: the loop's
-    # statistics (STATS) and 1.0 when "auto" was asked for, as float64 bytes
+    # _raw: q as the loop returned it (before any wrapping: the history's); _x: float64 bytes,
+    # _raw's own memory (its base), then the loop's statistics (STATS) and 1.0 when "auto"
+    # was asked for (thin_stats)
     _raw: NDArray[np.float64]
     _x: bytes
     within_limits = True

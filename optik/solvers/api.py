@@ -15,11 +15,11 @@ from typing import TYPE_CHECKING, Any, Literal, overload
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..build._entry import c_entry
 from ..exceptions import InvalidInputError, InvalidOptionError
 from ..joints import default_start
 from ..robot import Robot
 from . import registry
-from ._entry import c_entry
 from .analytic import solve_batch_analytic
 from .batch import batch_starts, batch_targets, check_workers, empty_batch
 from .collision import COLLISION_KEYS, refuse
@@ -322,5 +322,5 @@ def _batch(robot: Robot, targets: ArrayLike, q0: ArrayLike | None, method: str,
         results[0].method)
 
 
-if not TYPE_CHECKING:  # a call the thin LM solve answers skips the Python frame (_entry.py)
+if not TYPE_CHECKING:  # a call the thin LM solve answers skips the Python frame (build._entry)
     solve = c_entry(solve, Robot)

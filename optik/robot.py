@@ -20,7 +20,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from ._validate import as_configuration, as_configurations
 from .build import CompiledFunction, named_function
-from .build._entry import c_method
 from .exceptions import InvalidInputError, InvalidOptionError, NonFiniteError
 from .model import Joint, KinematicModel
 
@@ -1176,9 +1175,3 @@ class Robot:
             f"reference must be 'world' or 'local', got {reference!r}",
             option="reference", valid=("world", "local"),
         )
-
-
-if not TYPE_CHECKING:  # robot.fk(q) & co. of the tip: the checked C call, no Python frame
-    for _name in ("fk", "jacobian", "fk_jacobian"):
-        setattr(Robot, _name, c_method(getattr(Robot, _name), Robot, f"_{_name}_tip"))
-    del _name

@@ -698,36 +698,3 @@ def test_without_the_extension_optik_solve_is_the_function():
     want = optik.solve(robot, robot.fk(np.array([0.3, 0.4]))[:3, 3])
     assert out.stdout.strip().splitlines()[-1] == want.q.tobytes().hex()
 
-
-def test_the_kinematics_methods_are_c_entries_with_the_functions_answers(robot):
-    """Robot.fk / jacobian / fk_jacobian are C entries of the checked calls: the function's
-    signature and docstring; for q alone the checked C call's answer, for everything else
-    (a frame, a reference, a batch, a list, bad input) the function's, bit for bit and
-    error for error; a subclass's override and super() keep working."""
-    import inspect
-
-    q = robot.random_configurations(1, rng=np.random.default_rng(8))[0]
-    frame = [f for f in robot.model.frames if f != robot.tip][-1]
-    for name in ("fk", "jacobian", "fk_jacobian"):
-        entry = getattr(optik.Robot, name)
-        impl = entry.__wrapped__
-        assert type(entry).__name__ == "CEntry" and inspect.isfunction(impl), name
-        assert inspect.signature(entry) == inspect.signature(impl)
-        assert inspect.signature(getattr(robot, name)) == inspect.signature(
-            impl.__get__(robot))
-        assert entry.__doc__ == impl.__doc__ and entry.__qualname__ == f"Robot.{name}"
-        for args in ((q,), (q, frame), (q.tolist(),), (np.stack([q, q]),), (q, None)):
-            a, b = getattr(robot, name)(*args), impl(robot, *args)
-            a, b = (a, b) if isinstance(a, tuple) else ((a,), (b,))
-            assert all(x.tobytes() == y.tobytes() for x, y in zip(a, b, strict=True)), name
-        for bad in (np.full(robot.dof, np.nan), np.zeros(robot.dof + 1), "q"):
-            assert _error_of(lambda e=entry, x=bad: e(robot, x)) == \
-                _error_of(lambda i=impl, x=bad: i(robot, x))
-
-    class Mine(optik.Robot):
-        def fk(self, q, frame=None):
-            return super().fk(q, frame) + 1.0
-
-    mine = Mine(robot.model)
-    np.testing.assert_array_equal(mine.fk(q), robot.fk(q) + 1.0)
-    np.testing.assert_array_equal(mine.jacobian(q), robot.jacobian(q))

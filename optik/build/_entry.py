@@ -1,17 +1,17 @@
-"""C entries: a Python function's common call handed straight to a robot's thin C call.
+"""optik.solve's C entry: a call the thin LM solve answers costs no Python frame.
 
-:func:`c_entry` wraps :func:`optik.solvers.api.solve`, :func:`c_method` the methods
-``Robot.fk`` / ``jacobian`` / ``fk_jacobian``, in the callable of ``c/entry.c`` (compiled once,
-cached like every library; on the extension backend only). A call it recognises -- ``solve``
-with the robot and the target positional and ``method`` ``"auto"`` / ``"lm"``; a method
-called with ``q`` alone -- goes straight to the robot's thin C call (``robot._lm_thin`` with
-the call's keywords as given; ``robot._fk_tip`` and the like), and everything else, and
-whatever the thin call leaves (``None``), to the Python function with the same arguments: a
-call the thin call answers costs no Python frame. The object carries the function's
-attributes (``__doc__``, ``__wrapped__``, ``__name__``, ``__qualname__``, ``__module__``), so
-``inspect.signature``, ``help()`` and pickling by name see the function, and binds as a
-method like a function; the type checker reads the functions themselves (the wraps happen
-outside ``TYPE_CHECKING``).
+:func:`c_entry` wraps :func:`optik.solvers.api.solve` in the callable of ``c/entry.c``
+(compiled once, cached like every library; on the extension backend only): a call with the
+robot and the target positional and ``method`` ``"auto"`` / ``"lm"`` goes straight to the
+robot's thin C call (``robot._lm_thin``, :func:`optik.solvers.lm.method.install_thin`) with
+the call's keywords as given, and everything else -- and whatever the thin call leaves
+(``None``) -- to the Python function with the same arguments. The object carries the
+function's attributes (``__doc__``, ``__wrapped__``, ``__name__``, ``__qualname__``,
+``__module__``), so ``inspect.signature``, ``help()`` and pickling by name see the function,
+and it binds as a method like a function; the type checker reads the function's overloads
+(the wrap happens outside ``TYPE_CHECKING``). Methods such as ``Robot.fk`` stay Python
+functions: the interpreter's specialised calls of them cost what such an entry saves
+(measured: ``robot.fk(q)`` no faster, a named frame 0.2 us slower).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from typing import Any
 from ._library import build
 from ._toolchain import BuildError, backend
 
-__all__ = ["c_entry", "c_method", "entry_c"]
+__all__ = ["c_entry", "entry_c"]
 
 
 @functools.cache
@@ -46,29 +46,15 @@ def _make() -> Callable[..., Any] | None:
     return lib.method("optik_entry_make")
 
 
-def _wrapped(impl: Callable[..., Any], *args: Any) -> Callable[..., Any]:
-    make = _make()
-    if make is None:
-        return impl
-    entry = make(impl, *args)
-    functools.update_wrapper(entry, impl)
-    return entry  # type: ignore[no-any-return]
-
-
 def c_entry(impl: Callable[..., Any], robot_type: type) -> Callable[..., Any]:
     """``impl`` (``solve``) behind the C pre-dispatch of the thin LM solve, or ``impl``.
 
     ``impl`` itself where the extension backend is not this process's or the library does not
     build (no compiler, ``OPTIK_COMPILE=0``, ``OPTIK_EXTENSION=0``, an unwritable cache).
     """
-    return _wrapped(impl, robot_type)
-
-
-def c_method(impl: Callable[..., Any], robot_type: type, fast: str) -> Callable[..., Any]:
-    """The method ``impl`` behind the C call of ``getattr(robot, fast)(q)``, or ``impl``.
-
-    A call ``robot.meth(q)`` (nothing else) of an exact ``robot_type`` is that attribute's
-    call; ``impl`` runs when it answers ``None`` and for every other call. ``impl`` itself
-    where :func:`c_entry` gives its ``impl``.
-    """
-    return _wrapped(impl, robot_type, fast)
+    make = _make()
+    if make is None:
+        return impl
+    entry = make(impl, robot_type)
+    functools.update_wrapper(entry, impl)
+    return entry  # type: ignore[no-any-return]

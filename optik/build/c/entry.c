@@ -1,23 +1,18 @@
-/* optik's C entries: a Python function's call handed straight to a robot's thin C call
-   (optik/build/_entry.py).
+/* optik.solve's C entry: the pre-dispatch of the thin LM solve (optik/build/_entry.py).
 
-   optik_entry_make(impl, robot_type[, fast]) returns a callable object that stands for the
-   Python function impl (its attributes -- __doc__, __wrapped__, __name__, ... -- are set on
-   it from Python, so inspect.signature, help() and pickling by name work as for impl; it
-   binds as a method like a function, and the interpreter calls it unbound as it does a
-   function: Py_TPFLAGS_METHOD_DESCRIPTOR). Its calls whose first argument is an exact
-   robot_type:
+   optik_entry_make(impl, robot_type) returns a callable object that stands for the Python
+   function impl (optik.solvers.api.solve; its attributes -- __doc__, __wrapped__, __name__,
+   ... -- are set on it from Python, so inspect.signature, help() and pickling by name work as
+   for impl; it binds as a method like a function). A call solve(robot, target, method=...,
+   q0=..., **options) whose robot is an exact robot_type, with two positional arguments and
+   method "auto" (the default) or "lm", is handed to robot._lm_thin(target, **keywords) --
+   q0=, method= and the options as the call gave them, no copy (driver.c's thin call: the
+   checks, the loop and the result in C); every other call, and one the thin call answers
+   None, is impl's, with the very same arguments (impl tries the thin call again: its answer
+   is the same None). A call thus costs no Python frame when the thin call answers it.
 
-   - without fast (optik.solve): a call solve(robot, target, method=..., q0=..., **options)
-     with two positional arguments and method "auto" (the default) or "lm" is handed to
-     robot._lm_thin(target, **keywords) -- q0=, method= and the options as the call gave
-     them, no copy (driver.c's thin call: the checks, the loop and the result in C);
-   - with fast (a method name, e.g. "_fk_tip" for Robot.fk): a call meth(robot, q) with
-     nothing else is handed to getattr(robot, fast)(q) (the checked C call of the build).
-
-   Every other call, and one the thin call answers None, is impl's, with the very same
-   arguments (impl tries the thin call again: its answer is the same None). A call thus
-   costs no Python frame when the thin call answers it.
+   (Not for methods such as Robot.fk: there the interpreter's own specialised call of a
+   Python method and its attribute reads cost what this entry saves.)
 
    Kept warning-free under -Wall -Wextra (tests/test_thin_entry_points.py compiles it so). */
 #ifdef OPTIK_EXTENSION
@@ -30,7 +25,6 @@ typedef struct {
   PyObject* impl;
   PyObject* robot_type;
   PyObject *s_method, *s_auto, *s_lm, *s_thin; /* interned */
-  int method; /* 1: fast's call of (robot, q) alone; 0: the solve's thin call */
 } oe_entry;
 
 /* whether k is the interned str s (by identity; two interned strs that differ in identity
@@ -47,19 +41,6 @@ static PyObject* oe_call(PyObject* self, PyObject* const* args, size_t nargsf,
   PyObject *thin, *res;
   if (PyVectorcall_NARGS(nargsf) != 2 || (PyObject*)Py_TYPE(args[0]) != e->robot_type)
     goto full;
-  if (e->method) { /* meth(robot, q): getattr(robot, fast)(q) */
-    if (nkw) goto full;
-    thin = PyObject_GetAttr(args[0], e->s_thin);
-    if (!thin) {
-      PyErr_Clear();
-      goto full;
-    }
-    res = PyObject_Vectorcall(thin, args + 1, 1, NULL);
-    Py_DECREF(thin);
-    if (res != Py_None) return res;
-    Py_DECREF(res);
-    goto full;
-  }
   for (i = 0; i < nkw; ++i) /* another method: impl at once */
     if (oe_same(PyTuple_GET_ITEM(kwnames, i), e->s_method)) {
       PyObject* m = args[2 + i];
@@ -144,9 +125,8 @@ static PyTypeObject oe_type = {
     .tp_call = PyVectorcall_Call,
     .tp_getattro = PyObject_GenericGetAttr,
     .tp_setattro = PyObject_GenericSetAttr,
-    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC | Py_TPFLAGS_HAVE_VECTORCALL
-                | Py_TPFLAGS_METHOD_DESCRIPTOR,
-    .tp_doc = "a C entry of optik (optik/build/c/entry.c)",
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC | Py_TPFLAGS_HAVE_VECTORCALL,
+    .tp_doc = "optik.solve's C entry (optik/build/c/entry.c)",
     .tp_traverse = oe_traverse,
     .tp_clear = oe_clear,
     .tp_methods = oe_methods,
@@ -155,13 +135,12 @@ static PyTypeObject oe_type = {
     .tp_dictoffset = offsetof(oe_entry, dict),
 };
 
-/* optik_entry_make(impl, robot_type[, fast]): the entry standing for impl (see above) */
+/* optik_entry_make(impl, robot_type): the entry standing for impl (see above) */
 static PyObject* optik_entry_make(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
   oe_entry* e;
   (void)self;
-  if (nargs < 2 || nargs > 3 || !PyCallable_Check(args[0]) || !PyType_Check(args[1])
-      || (nargs == 3 && !PyUnicode_CheckExact(args[2]))) {
-    PyErr_SetString(PyExc_TypeError, "optik_entry_make(impl, robot_type[, fast])");
+  if (nargs != 2 || !PyCallable_Check(args[0]) || !PyType_Check(args[1])) {
+    PyErr_SetString(PyExc_TypeError, "optik_entry_make(impl, robot_type)");
     return NULL;
   }
   if (!(oe_type.tp_flags & Py_TPFLAGS_READY) && PyType_Ready(&oe_type) < 0) return NULL;
@@ -176,12 +155,7 @@ static PyObject* optik_entry_make(PyObject* self, PyObject* const* args, Py_ssiz
   e->s_method = PyUnicode_InternFromString("method");
   e->s_auto = PyUnicode_InternFromString("auto");
   e->s_lm = PyUnicode_InternFromString("lm");
-  e->method = nargs == 3;
-  if (e->method) {
-    Py_INCREF(args[2]);
-    e->s_thin = args[2];
-    PyUnicode_InternInPlace(&e->s_thin);
-  } else e->s_thin = PyUnicode_InternFromString("_lm_thin");
+  e->s_thin = PyUnicode_InternFromString("_lm_thin");
   PyObject_GC_Track((PyObject*)e);
   if (!e->s_method || !e->s_auto || !e->s_lm || !e->s_thin) {
     Py_DECREF(e);

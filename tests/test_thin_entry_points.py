@@ -698,3 +698,17 @@ def test_without_the_extension_optik_solve_is_the_function():
     want = optik.solve(robot, robot.fk(np.array([0.3, 0.4]))[:3, 3])
     assert out.stdout.strip().splitlines()[-1] == want.q.tobytes().hex()
 
+
+
+def test_a_junk_method_is_an_unknown_method_through_every_path():
+    """A method that is no str (an empty or structured array, a number, None), with and
+    without options, through the C entry and the function: SolverNotFoundError (an empty
+    array once raised numpy's ValueError comparing it with "analytic")."""
+    robot = optik.robots.load("ur5")
+    T = robot.fk(np.full(6, 0.3))
+    optik.solve(robot, T)
+    for junk in (np.array([]), np.zeros(3, dtype=[("x", "<f8")]), 3, None):
+        for opts in ({}, {"tol": 1e-6}):
+            for fn in (optik.solve, optik.solve.__wrapped__):
+                with pytest.raises(optik.SolverNotFoundError):
+                    fn(robot, T, method=junk, **opts)

@@ -165,7 +165,7 @@ def solve(robot: Robot, target: ArrayLike, *, method: str = "auto",
             collision geometry asked for collision avoidance).
     """
     if not options:  # the thin paths: one C call each, None for what they do not take
-        if method == "analytic":  # (analytic.method)
+        if type(method) is str and method == "analytic":  # (analytic.method)
             res = (robot._analytic_one if type(robot) is Robot else
                    getattr(robot, "_analytic_one", _no_thin))(target, q0)
             if res is not None:
@@ -178,7 +178,7 @@ def solve(robot: Robot, target: ArrayLike, *, method: str = "auto",
             res = thin(target, q0, method)
             if res is not None:
                 return res  # type: ignore[no-any-return]
-    elif method != "analytic":  # "auto" / "lm" with the loop's plain options: C too
+    elif type(method) is str and method != "analytic":  # "auto" / "lm", plain options: C
         try:
             thin = robot._lm_thin
         except AttributeError:

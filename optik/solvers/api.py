@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any, Literal, overload
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..build._entry import c_entry
 from ..exceptions import InvalidInputError, InvalidOptionError
 from ..joints import default_start
 from ..robot import Robot
@@ -64,7 +65,7 @@ def _no_thin(target: Any, q0: Any) -> None:
     return None
 
 
-def _no_thin_solve(target: Any, q0: Any, method: Any) -> None:
+def _no_thin_solve(target: Any, q0: Any, method: Any, **options: Any) -> None:
     """The thin default solve of an object that is not a robot: nothing (the full path)."""
     return None
 
@@ -164,7 +165,7 @@ def solve(robot: Robot, target: ArrayLike, *, method: str = "auto",
             collision geometry asked for collision avoidance).
     """
     if not options:  # the thin paths: one C call each, None for what they do not take
-        if method == "analytic":  # (analytic.method)
+        if type(method) is str and method == "analytic":  # (analytic.method)
             res = (robot._analytic_one if type(robot) is Robot else
                    getattr(robot, "_analytic_one", _no_thin))(target, q0)
             if res is not None:
@@ -177,6 +178,14 @@ def solve(robot: Robot, target: ArrayLike, *, method: str = "auto",
             res = thin(target, q0, method)
             if res is not None:
                 return res  # type: ignore[no-any-return]
+    elif type(method) is str and method != "analytic":  # "auto" / "lm", plain options: C
+        try:
+            thin = robot._lm_thin
+        except AttributeError:
+            thin = _no_thin_solve
+        res = thin(target, q0, method, **options)
+        if res is not None:
+            return res  # type: ignore[no-any-return]
     m = registry.get(method)
     if options and not COLLISION_KEYS.isdisjoint(options) and "scene" not in m.options:
         options = refuse(method, options)
@@ -311,3 +320,7 @@ def _batch(robot: Robot, targets: ArrayLike, q0: ArrayLike | None, method: str,
         np.array([r.orientation_error for r in results]),
         np.array([r.starts for r in results], dtype=np.int64), time.perf_counter() - t0,
         results[0].method)
+
+
+if not TYPE_CHECKING:  # a call the thin LM solve answers skips the Python frame (build._entry)
+    solve = c_entry(solve, Robot)

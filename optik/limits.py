@@ -905,8 +905,15 @@ class CollisionLimit(ConfigurationLimit):
         return self._data
 
     def structure_key(self, robot: Robot) -> tuple:
-        """``("CollisionLimit", the proximity's structure)``."""
-        return ("CollisionLimit", self._bind(robot).structure)
+        """``("CollisionLimit", the proximity's compiled structure)``.
+
+        What the compiled C step's collision data and the capsule rows depend on
+        (:attr:`Proximity.compiled_structure <optik.collision.proximity.Proximity.
+        compiled_structure>`: the robot, the self pairs, the geometry, the obstacle slots):
+        not the obstacles' kinds, sizes, poses or allowed links, which the step reads at
+        run time, so a new scene of at most that many objects compiles nothing.
+        """
+        return ("CollisionLimit", self._bind(robot).compiled_structure)
 
     def max_rows(self, robot: Robot) -> int:
         """One per checked shape pair (or capsule pair, ``geometry="capsules"``)."""
@@ -920,10 +927,8 @@ class CollisionLimit(ConfigurationLimit):
     def _expressions(self, robot: Robot, prefix: str) -> LimitExpressions:
         import casadi as ca
 
-        from .collision.proximity import OBSTACLE_SIZE
-
         px = self._bind(robot)
-        p = ca.SX.sym(prefix + "obstacles", OBSTACLE_SIZE * len(px.kinds))
+        p = ca.SX.sym(prefix + "obstacles", px.parameter_size)
         lb = px.screen(p)
         low = ca.mmin(lb) if lb.shape[0] else ca.SX(np.inf)
         return LimitExpressions(("CollisionLimit", px.structure), [p], [prefix + "obstacles"],

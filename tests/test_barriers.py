@@ -334,6 +334,73 @@ def test_no_penetration_on_random_obstacle_scenes(robot, seed):
     assert dmin.min() >= 0.01 - 1e-3, (seed, dmin.min())
 
 
+def library_loads(monkeypatch):
+    """The libraries built (compiled, or loaded from the cache) from now on: their paths.
+
+    Every library new to this process goes through the build layer's one load; one it
+    already has is not loaded again. A new scene's own library would show here however
+    warm the cache directory is.
+    """
+    from optik.build import _library
+
+    loads = []
+    load = _library._load_verified
+
+    def counted(path, *args, **kw):
+        loads.append(path.name)
+        return load(path, *args, **kw)
+
+    monkeypatch.setattr(_library, "_load_verified", counted)
+    return loads
+
+
+@needs_erd
+def test_a_new_scene_builds_nothing(robot, monkeypatch):
+    """Issue 22: a CollisionLimit's compiled step and rows serve every scene of at most
+    Proximity.slots objects. Once scene A ran, scene B -- resized, one more obstacle of
+    another kind, other kinds and allowed links, A's own limit given B -- builds no
+    library; its steps are those of a DiffIK built for B alone and of the Python step
+    (the twin without the C step), to the bit, and keep the margin by coal."""
+    from .test_cstep_collision import python_only
+
+    start = robot.fk(QC)[:3, 3]
+    goal = start + np.array([0.0, 0.0, -0.3])
+    low = start + np.array([0.0, 0.0, -0.17])
+
+    def limit(sc):
+        return CollisionLimit(sc, margin=0.01, influence=0.05, geometry="capsules")
+
+    A = scene_of(Sphere(0.05, center=low, name="ball"))
+    lim_a = limit(A)
+    _, _, ik_a = track_line(robot, A, start, goal, 30, limit=lim_a)  # (everything built)
+    loads = library_loads(monkeypatch)
+    scenes = [scene_of(Sphere(0.07, center=low, name="ball")),
+              scene_of(Sphere(0.05, center=low, name="ball"),
+                       Box([0.12, 0.12, 0.06], low + [0.12, 0.0, 0.02], name="block")),
+              optik.Scene([Plane(offset=-0.2, name="ground", allow=["panda_link0"]),
+                           Capsule(0.03, 0.3, make_transform(exp_so3([np.pi / 2, 0.0, 0.0]),
+                                                             low), name="bar")])]
+    runs = []
+    for B in scenes:
+        lim = limit(B)
+        qs, dmin, ik = track_line(robot, B, start, goal, 150, limit=lim)
+        assert dmin.min() >= 0.01 - 1e-3
+        runs.append((B, qs, ik, lim))
+    lim_a.scene = scenes[1]  # (another structure: A's DiffIK rebuilt, nothing compiled)
+    ik_a.step(QC, DT)
+    assert loads == []
+    for B, qs, ik, lim in runs:  # (the twin's Python screen is compiled per scene: after)
+        twin = python_only(optik.DiffIK(robot, ik.tasks, limits=[*joint_limits(), limit(B)]))
+        near = 0
+        for q in qs[::5]:
+            v = ik.step(q, DT)
+            near += lim.last is not None
+            assert np.array_equal(v, twin.step(q, DT))
+            if B is scenes[1]:
+                assert np.array_equal(v, ik_a.step(q, DT))
+        assert near >= 3  # (rows were in the QP)
+
+
 @needs_erd
 def test_rows_come_and_go_without_a_rebuild_and_far_away_nothing_changes(robot):
     start = robot.fk(QC)[:3, 3]

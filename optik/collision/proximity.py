@@ -67,6 +67,15 @@ IArr = NDArray[np.int64]
 GEOMETRIES = ("exact", "spheres", "capsules")
 #: Numbers per obstacle in the screen's input: rotation (9, column-major), origin (3), size (3).
 OBSTACLE_SIZE = 15
+#: Obstacle slots the compiled functions of a :class:`Proximity` are built for, at least (a
+#: scene with more objects: the next power of two). Every scene of at most that many objects
+#: -- any kinds, sizes, allowed links -- shares them (:attr:`Proximity.compiled_structure`).
+SLOTS = 4
+#: The screen's kinds as the compiled functions number them (an unused slot: -1).
+KIND_CODES = {"plane": 0, "sphere": 1, "capsule": 2, "box": 3}
+#: Numbers of the table's head in :meth:`Proximity.screen_parameters`, after the slots: its
+#: stamp, the objects, the obstacle pairs, the capsule pairs, whether some pair is inexact.
+_HEAD = 5
 #: Pieces of a capsule's segment in its bound to a box (tighter with more, each a few flops).
 BOX_PIECES = 4
 #: How far [m] a cylinder's end ball may be off its end and radius for the link to count as
@@ -429,6 +438,51 @@ def _gradient_helper(kind: str) -> ca.Function:
     return f
 
 
+def _wrench(g: Any, arms: list[Any]) -> Any:
+    """(24,) the wrenches ``[g_e; (e - o) x g_e]`` of a bound's gradient in four ends.
+
+    ``arms``: per end its arm ``e - o`` (None: an obstacle's end, zero); ``g[3 k: 3 k + 3]``
+    is the gradient in end ``k``.
+    """
+    w = []
+    for k, arm in enumerate(arms):
+        if arm is None:
+            w.append(ca.SX.zeros(6, 1))
+            continue
+        gs = g[3 * k:3 * k + 3]
+        w.append(ca.vertcat(gs, ca.cross(arm, gs)))
+    return ca.vertcat(*w)
+
+
+def _row_switch(what: str) -> ca.Function:
+    """The row of a capsule or an end ball against an obstacle whose kind is an input.
+
+    ``what="capsule"``: ``(kind, a, b, o_a, o_b, r, p)``; ``"ball"``: ``(kind, e, o_e, r,
+    p)``; ``kind`` of :data:`KIND_CODES`. Returns ``(v, w (24,))``, the bound and its ends'
+    wrenches (:meth:`Proximity.capsule_rows_function`); another kind (an unused slot):
+    zeros. A switch: only the kind's formula is evaluated.
+    """
+    key = "row_switch_" + what
+    f = _HELPERS.get(key)
+    if f is None:
+        a, b, oa, ob = (ca.SX.sym(x, 3) for x in ("a", "b", "oa", "ob"))
+        r, p = ca.SX.sym("r"), ca.SX.sym("p", OBSTACLE_SIZE)
+        ins = [a, b, oa, ob, r, p] if what == "capsule" else [a, oa, r, p]
+        cases = []
+        for kind in KIND_CODES:
+            if what == "capsule":
+                name = "capsule_box_exact" if kind == "box" else "capsule_" + kind
+                v, g = _gradient_helper(name)(a, b, r, p)
+                w = _wrench(g, [a - oa, b - ob, None, None])
+            else:
+                v, g = _gradient_helper("ball_" + kind)(a, r, p)
+                w = _wrench(g, [a - oa, None, None, None])
+            cases.append(ca.Function(f"optik_row_{what}_{kind}", ins, [v, w]))
+        none = ca.Function(f"optik_row_{what}_none", ins, [ca.SX(0.0), ca.SX.zeros(24, 1)])
+        f = _HELPERS[key] = ca.Function.conditional(f"optik_row_{what}", cases, none)
+    return f
+
+
 def _enclosing_capsule(centres: FArr, radii: FArr) -> tuple[FArr, FArr, float]:
     """A capsule ``(a, b, r)`` containing the balls ``(centres[i], radii[i])``.
 
@@ -705,6 +759,11 @@ class Proximity:
         self.kinds = tuple(kinds)
         self._structure = (robot.name, self.links, self.self_collision, geometry,
                            tuple(zip(kinds, allows, strict=True)))
+        #: the obstacle slots of the compiled functions (:data:`SLOTS` or the next power of
+        #: two above the scene's objects)
+        self.slots = max(SLOTS, 1 << max(0, len(kinds) - 1).bit_length())
+        self._n_self = int(np.count_nonzero(self.is_self))
+        self._cap_out: IArr | None = None
         self.scene = scene
         self._set_exact_pairs()
         self._kin: CompiledFunction | None = None
@@ -727,6 +786,17 @@ class Proximity:
     def structure(self) -> tuple:
         """What shapes the screen (robot, links, self pairs, obstacle kinds and allows)."""
         return self._structure
+
+    @property
+    def compiled_structure(self) -> tuple:
+        """What the compiled capsule rows and the C step's collision data depend on.
+
+        The robot, its links, the self pairs, the geometry and the obstacle :attr:`slots`:
+        the obstacles' kinds, sizes, poses, names and allowed links are runtime data
+        (:meth:`screen_parameters`), so every scene of at most :attr:`slots` objects shares
+        the compiled functions.
+        """
+        return (self.robot.name, self.links, self.self_collision, self.geometry, self.slots)
 
     def same_structure(self, scene: Scene | None) -> bool:
         """Whether ``scene`` has the kinds and allowed links of this one (same pairs)."""
@@ -767,19 +837,59 @@ class Proximity:
                                        for a, b in self._body.tolist()], dtype=bool)
 
     # ------------------------------------------------------------------ the screen
-    def screen_parameters(self) -> FArr:
-        """(15 n_objects,) the obstacles' poses and sizes, the input of :meth:`screen`.
+    @property
+    def parameter_size(self) -> int:
+        """The length of :meth:`screen_parameters` (fixed by :attr:`compiled_structure`)."""
+        K, nl = self.slots, len(self.links)
+        return (OBSTACLE_SIZE * K + _HEAD + K + 2 * nl * K + self._n_self + nl * K
+                + 6 * self._capsule_capacity())
 
-        Computed once per scene (scenes do not change; a new one is rebound).
+    def screen_parameters(self) -> FArr:
+        """(:attr:`parameter_size`,) the obstacles' data, the input of the compiled functions.
+
+        Per slot (:attr:`slots`; the scene's objects first, the others zero) its 15 numbers
+        (:func:`obstacle_parameters`: pose and size), then the table of the scene's structure
+        that the compiled C step reads (``cstep_screen.c``): a stamp (a hash of the table),
+        the numbers of objects, obstacle pairs and capsule pairs, whether some pair's capsule
+        bound is not its exact distance; per slot its kind (:data:`KIND_CODES`, -1 unused);
+        the obstacle pairs (link, object); per body pair whether its capsule bounds are taken
+        as its distance; per capsule pair (:meth:`capsule_pairs`) its body pair, its four
+        ends and its row in :meth:`capsule_rows_function`. Computed once per scene (scenes
+        do not change; a new one is rebound).
         """
         got = self._param_cache
         if got is None or got[0] is not self.scene:
-            if self.scene is None or not len(self.scene):
-                arr = np.zeros(0)
-            else:
-                arr = np.concatenate([obstacle_parameters(o)[1] for o in self.scene])
-            got = self._param_cache = (self.scene, arr)
+            got = self._param_cache = (self.scene, self._parameters())
         return got[1]
+
+    def _parameters(self) -> FArr:
+        import hashlib
+
+        K, nl, ns = self.slots, len(self.links), self._n_self
+        slots = np.zeros((K, OBSTACLE_SIZE))
+        for o, obj in enumerate(self.scene if self.scene is not None else []):
+            slots[o] = obstacle_parameters(obj)[1]
+        kinds = np.full(K, -1.0)
+        kinds[:len(self.kinds)] = [KIND_CODES[k] for k in self.kinds]
+        pairs = np.zeros((nl * K, 2))
+        obs = self._body[ns:]
+        pairs[:len(obs)] = np.column_stack([obs[:, 0], -1 - obs[:, 1]]) if len(obs) else 0.0
+        take = np.zeros(ns + nl * K)
+        if self.geometry == "capsules":
+            take[:len(self._body)] = 1.0
+        else:
+            take[:len(self._body)] = self.capsule_exact
+        pair, ends, _ = self.capsule_pairs()
+        cp = np.zeros((self._capsule_capacity(), 6))
+        cp[:len(pair), 0] = pair
+        cp[:len(pair), 1:5] = ends
+        cp[:len(pair), 5] = self.capsule_outputs()
+        mixed = float(not take[:len(self._body)].all())
+        table = np.concatenate([[len(self.kinds), len(obs), len(pair), mixed], kinds,
+                                pairs.reshape(-1), take, cp.reshape(-1)])
+        # (the stamp: the C step's certificates start afresh when it changes)
+        stamp = float(int(hashlib.sha256(table.tobytes()).hexdigest()[:13], 16))
+        return np.concatenate([slots.reshape(-1), [stamp], table])
 
     def screen(self, p: ca.SX) -> ca.SX:
         """(n_pairs, 1) lower bounds of every pair's distance [m], in ``robot.q_sym`` and ``p``.
@@ -789,7 +899,8 @@ class Proximity:
         capsule to the obstacle (:func:`_capsule_obstacle`).
 
         Args:
-            p: (15 n_objects, 1) symbol of :meth:`screen_parameters`.
+            p: (:attr:`parameter_size`, 1) symbol of :meth:`screen_parameters` (the screen
+                reads the first 15 n_objects).
         """
         robot = self.robot
         caps = []  # per link: (end 0, end 1, radius) of each capsule, base frame
@@ -847,7 +958,7 @@ class Proximity:
         """:meth:`screen` compiled on its own: ``(q, p) -> lb`` (cached on the robot)."""
         if self._screen_fn is None:
             robot = self.robot
-            p = ca.SX.sym("obstacles", OBSTACLE_SIZE * len(self.kinds))
+            p = ca.SX.sym("obstacles", self.parameter_size)
             fn = named_function("optik_collision_screen", [robot.q_sym, p],
                                 [ca.densify(self.screen(p))], ["q", "obstacles"], ["lb"],
                                 {"cse": True})
@@ -855,8 +966,36 @@ class Proximity:
                                                     lambda: fn)
         return self._screen_fn
 
+    def _capsule_ends(self) -> tuple[list[int], list[int], list[bool]]:
+        """The robot's part of the rows' layout.
+
+        Per link the index of its first capsule end, per end its collision frame, per capsule
+        whether it is long (:data:`END_BALLS`: it has end balls).
+        """
+        start, frame_of = [], []
+        n = 0
+        for li, caps in enumerate(self._link_caps):
+            start.append(n)
+            f = self.frames.index(self.robot.collision[self.links[li]].frame)
+            frame_of += [f] * (2 * len(caps))
+            n += 2 * len(caps)
+        long = [float(np.linalg.norm(b - a)) > END_BALLS for caps in self._link_caps
+                for a, b, _ in caps]
+        return start, frame_of, long
+
+    def _capsule_capacity(self) -> int:
+        """The number of rows of :meth:`capsule_rows_function`.
+
+        The self pairs' capsule pairs, then per obstacle slot every capsule and every end
+        ball of a long capsule.
+        """
+        _, _, long = self._capsule_ends()
+        self.capsule_pairs()
+        n_self = int(np.count_nonzero(self._cap_pairs[0] < self._n_self))  # type: ignore[index]
+        return n_self + self.slots * (len(long) + 2 * sum(long))
+
     def capsule_pairs(self) -> tuple[IArr, IArr, IArr]:
-        """The capsule pairs of :meth:`capsule_rows_function` (built once).
+        """The capsule pairs of :meth:`capsule_rows` (built once).
 
         Every two capsules of a body pair, then the *end balls* of its capsules (the ball of
         a capsule's radius at each end of a segment longer than :data:`END_BALLS`) against
@@ -874,103 +1013,153 @@ class Proximity:
             frame each end moves with (index into :attr:`frames`).
         """
         if self._cap_pairs is None:
-            start, frame_of = [], []
-            n = 0
-            for li, caps in enumerate(self._link_caps):
-                start.append(n)
-                f = self.frames.index(self.robot.collision[self.links[li]].frame)
-                frame_of += [f] * (2 * len(caps))
-                n += 2 * len(caps)
-            long = [[float(np.linalg.norm(b - a)) > END_BALLS for a, b, _ in caps]
-                    for caps in self._link_caps]
-            pair, ends, balls = [], [], []
+            start, frame_of, long_cap = self._capsule_ends()
+            first = np.cumsum([0, *map(len, self._link_caps)]).tolist()
+            nc = len(long_cap)
+            lidx = np.cumsum([0, *long_cap]).tolist()  # each capsule's first end ball
+            # (rows of capsule_rows_function: the self entries in order, then per slot o
+            # its capsules, then its end balls)
+            pair, ends, outs, balls = [], [], [], []
             for i, (ia, ib) in enumerate(self._body.tolist()):
                 for ka in range(len(self._link_caps[ia])):
+                    c = first[ia] + ka
                     ea = [start[ia] + 2 * ka, start[ia] + 2 * ka + 1]
                     if ib >= 0:
                         for kb in range(len(self._link_caps[ib])):
                             eb = [start[ib] + 2 * kb, start[ib] + 2 * kb + 1]
                             pair.append(i)
                             ends.append([*ea, *eb])
-                            balls += [(i, [e, -1, *eb]) for e in ea if long[ia][ka]]
-                            balls += [(i, [e, -1, *ea]) for e in eb if long[ib][kb]]
+                            outs.append(-1)
+                            balls += [(i, [e, -1, *eb], -1) for e in ea if long_cap[c]]
+                            balls += [(i, [e, -1, *ea], -1) for e in eb
+                                      if long_cap[first[ib] + kb]]
                     else:
+                        o = -1 - ib
                         pair.append(i)
                         ends.append([*ea, -1, -1])
-                        balls += [(i, [e, -1, -1, -1]) for e in ea if long[ia][ka]]
+                        outs.append(o * nc + c)
+                        balls += [(i, [e, -1, -1, -1], o * 2 * lidx[-1] + 2 * lidx[c] + s)
+                                  for s, e in enumerate(ea) if long_cap[c]]
             pair += [b[0] for b in balls]
             ends += [b[1] for b in balls]
+            outs += [b[2] for b in balls]
+            out = np.array(outs, dtype=np.int64)
+            own = out < 0
+            base_o = int(np.count_nonzero(own))
+            is_ball = np.zeros(len(out), dtype=bool)
+            is_ball[len(pair) - len(balls):] = True
+            out[own] = np.arange(base_o)
+            out[~own & ~is_ball] += base_o
+            out[~own & is_ball] += base_o + self.slots * nc
+            self._cap_out = out
             self._cap_pairs = (np.array(pair, dtype=np.int64),
                                np.array(ends, dtype=np.int64).reshape(-1, 4),
                                np.array(frame_of, dtype=np.int64))
         return self._cap_pairs
 
+    def capsule_outputs(self) -> IArr:
+        """(n_cp,) the row of each capsule pair (:meth:`capsule_pairs`) in the rows' outputs.
+
+        The rows of :meth:`capsule_rows_function`, which covers every scene of at most
+        :attr:`slots` objects.
+        """
+        self.capsule_pairs()
+        return self._cap_out  # type: ignore[return-value]
+
     def capsule_rows_function(self) -> CompiledFunction:
         """The compiled ``(q, p) -> (v, W, J)``: the data of ``geometry="capsules"``'s rows.
 
-        Per capsule pair (:meth:`capsule_pairs`) its bound ``v`` (n_cp,) and, per end ``e``
-        of its two segments (world frame), the wrench ``w_e = [g_e; (e - o) x g_e]`` of the
-        bound's gradient ``g_e`` in that end about the origin ``o`` of its frame: ``W``
-        (n_cp, 24), zero for an obstacle's; and the collision frames' world Jacobians ``J``
-        (6 n_frames, dof). A row is ``sum_e w_e^T J_frame(e)`` (:meth:`capsule_rows`): the
-        derivative of the bound, since ``d e = (J_v - [e - o]_x J_w) dq``. One call; cached
-        on the robot.
+        Per row (the self pairs' capsule pairs, then per obstacle slot of ``p``, the
+        :meth:`screen_parameters`, each capsule of the robot and each end ball of its long
+        capsules against that slot's object, of the kind the slot gives; an unused slot's
+        rows are zero; :meth:`capsule_outputs` says which row is which capsule pair of
+        :meth:`capsule_pairs`) its bound ``v`` and, per end ``e`` of its two segments (world
+        frame), the wrench ``w_e = [g_e; (e - o) x g_e]`` of the bound's gradient ``g_e`` in
+        that end about the origin ``o`` of its frame: ``W`` (n_rows, 24), zero for an
+        obstacle's; and the collision frames' world Jacobians ``J`` (6 n_frames, dof). A row
+        is ``sum_e w_e^T J_frame(e)`` (:meth:`capsule_rows`): the derivative of the bound,
+        since ``d e = (J_v - [e - o]_x J_w) dq``. One call; built once per
+        :attr:`compiled_structure` (cached on the robot): every scene of at most
+        :attr:`slots` objects uses the same compiled function.
         """
         if self._cap_fn is None:
             robot = self.robot
-            p = ca.SX.sym("obstacles", OBSTACLE_SIZE * len(self.kinds))
-            E, Orig = [], []
-            for li, link in enumerate(self.links):
-                T = robot.fk_expr(robot.collision[link].frame)
-                for e0, e1, _ in self._link_caps[li]:
-                    E += [T[:3, 3] + ca.mtimes(T[:3, :3], ca.DM(e0)),
-                          T[:3, 3] + ca.mtimes(T[:3, :3], ca.DM(e1))]
-                    Orig += [T[:3, 3], T[:3, 3]]
-            radius = [r for caps in self._link_caps for _, _, r in caps for _ in (0, 1)]
-            pair, ends, _ = self.capsule_pairs()
-            vals, wrenches = [], []
-            seg = _gradient_helper("segments")
-            zero6 = ca.SX.zeros(6, 1)
-            for i, e in zip(pair.tolist(), ends.tolist(), strict=True):
-                ib = int(self._body[i, 1])
-                if e[1] < 0:  # an end ball: the gradient in its centre (and the segment's)
-                    if e[2] >= 0:
-                        v, g = _gradient_helper("ball_segment")(
-                            E[e[0]], E[e[2]], E[e[3]], radius[e[0]] + radius[e[2]])
-                        g = ca.vertcat(g[0:3], ca.SX.zeros(3, 1), g[3:9])
-                    else:
-                        o = -1 - ib
-                        v, g = _gradient_helper("ball_" + self.kinds[o])(
-                            E[e[0]], radius[e[0]], p[OBSTACLE_SIZE * o: OBSTACLE_SIZE * (o + 1)])
-                elif ib >= 0:
-                    v, g = seg(E[e[0]], E[e[1]], E[e[2]], E[e[3]],
-                               radius[e[0]] + radius[e[2]])
-                else:
-                    o = -1 - ib
-                    kind = "box_exact" if self.kinds[o] == "box" else self.kinds[o]
-                    v, g = _gradient_helper("capsule_" + kind)(
-                        E[e[0]], E[e[1]], radius[e[0]],
-                        p[OBSTACLE_SIZE * o: OBSTACLE_SIZE * (o + 1)])
-                w = []
-                for slot, x in enumerate(e):
-                    if x < 0:
-                        w.append(zero6)
-                        continue
-                    gs = g[3 * slot:3 * slot + 3]
-                    w.append(ca.vertcat(gs, ca.cross(E[x] - Orig[x], gs)))
-                vals.append(v)
-                wrenches.append(ca.vertcat(*w).T)
-            _, _, J = self._kinematics_expr()
-            k = len(vals)
-            fn = named_function(
-                "optik_collision_capsule_rows", [robot.q_sym, p],
-                [ca.densify(ca.vertcat(*vals)) if k else ca.SX.zeros(0, 1),
-                 ca.densify(ca.vertcat(*wrenches)) if k else ca.SX.zeros(0, 24),
-                 ca.densify(J)],
-                ["q", "obstacles"], ["v", "W", "J"], {"cse": True})
-            self._cap_fn = robot.cached_function(("collision_capsule_rows", fn.name()),
-                                                 lambda: fn, matrix_outputs=("W", "J"))
+            key = ("collision_capsule_rows", self.compiled_structure)
+            self._cap_fn = robot.cached_function(key, self._capsule_rows_expr,
+                                                 matrix_outputs=("W", "J"))
         return self._cap_fn
+
+    def _capsule_rows_expr(self) -> ca.Function:
+        robot = self.robot
+        E, Orig = [], []
+        for li, link in enumerate(self.links):
+            T = robot.fk_expr(robot.collision[link].frame)
+            for e0, e1, _ in self._link_caps[li]:
+                E += [T[:3, 3] + ca.mtimes(T[:3, :3], ca.DM(e0)),
+                      T[:3, 3] + ca.mtimes(T[:3, :3], ca.DM(e1))]
+                Orig += [T[:3, 3], T[:3, 3]]
+        radius = [r for caps in self._link_caps for _, _, r in caps for _ in (0, 1)]
+        pair, ends, _ = self.capsule_pairs()
+        vals, wrenches = [], []
+        seg = _gradient_helper("segments")
+        for i, e in zip(pair.tolist(), ends.tolist(), strict=True):
+            if i >= self._n_self:  # (the obstacles' rows: per slot, below)
+                continue
+            if e[1] < 0:  # an end ball: the gradient in its centre (and the segment's)
+                v, g = _gradient_helper("ball_segment")(
+                    E[e[0]], E[e[2]], E[e[3]], radius[e[0]] + radius[e[2]])
+                g = ca.vertcat(g[0:3], ca.SX.zeros(3, 1), g[3:9])
+            else:
+                v, g = seg(E[e[0]], E[e[1]], E[e[2]], E[e[3]], radius[e[0]] + radius[e[2]])
+            vals.append(v)
+            wrenches.append(_wrench(g, [E[x] - Orig[x] if x >= 0 else None for x in e]).T)
+        _, _, J = self._kinematics_expr()
+        k = len(vals)
+        n_e = len(E)
+        own = ca.Function("optik_collision_capsule_rows_robot", [robot.q_sym], [
+            ca.densify(ca.horzcat(*E)) if n_e else ca.SX.zeros(3, 0),
+            ca.densify(ca.horzcat(*Orig)) if n_e else ca.SX.zeros(3, 0),
+            ca.densify(ca.vertcat(*vals)) if k else ca.SX.zeros(0, 1),
+            ca.densify(ca.vertcat(*wrenches)) if k else ca.SX.zeros(0, 24),
+            ca.densify(J)], {"cse": True})
+        # the obstacles' rows: per slot, each capsule and each end ball of a long capsule
+        # against the slot's object, by a switch on its kind (one formula each, called per
+        # row; an unused slot's rows: zero)
+        K = self.slots
+        q = ca.MX.sym("q", robot.dof)
+        p = ca.MX.sym("obstacles", self.parameter_size)
+        Em, Om, v_own, W_own, Jm = own(q)
+        P = ca.reshape(p[:OBSTACLE_SIZE * K], OBSTACLE_SIZE, K)
+        kind = p[OBSTACLE_SIZE * K + _HEAD: OBSTACLE_SIZE * K + _HEAD + K].T
+        _, _, long_cap = self._capsule_ends()
+        nc = len(long_cap)
+        balls = [e for c in range(nc) if long_cap[c] for e in (2 * c, 2 * c + 1)]
+
+        def slots_of(x: Any, n: int) -> Any:  # each slot's column repeated n times
+            return ca.horzcat(*[ca.repmat(x[:, s], 1, n) for s in range(K)])
+
+        v_rows, W_rows = [v_own], [W_own]
+        if nc:
+            cap = _row_switch("capsule")
+            rc = ca.DM(radius[0::2]).T
+            out = cap.map(K * nc)(slots_of(kind, nc), ca.repmat(Em[:, 0::2], 1, K),
+                                  ca.repmat(Em[:, 1::2], 1, K), ca.repmat(Om[:, 0::2], 1, K),
+                                  ca.repmat(Om[:, 1::2], 1, K), ca.repmat(rc, 1, K),
+                                  slots_of(P, nc))
+            v_rows.append(out[0].T)
+            W_rows.append(out[1].T)
+        if balls:
+            ball = _row_switch("ball")
+            rb = ca.DM([radius[e] for e in balls]).T
+            nb = len(balls)
+            out = ball.map(K * nb)(slots_of(kind, nb), ca.repmat(Em[:, balls], 1, K),
+                                   ca.repmat(Om[:, balls], 1, K), ca.repmat(rb, 1, K),
+                                   slots_of(P, nb))
+            v_rows.append(out[0].T)
+            W_rows.append(out[1].T)
+        return named_function("optik_collision_capsule_rows", [q, p],
+                              [ca.vertcat(*v_rows), ca.vertcat(*W_rows), Jm],
+                              ["q", "obstacles"], ["v", "W", "J"])
 
     def capsule_rows(self, q: FArr, influence: float, parameters: FArr | None = None
                      ) -> tuple[IArr, FArr, FArr]:
@@ -992,7 +1181,8 @@ class Proximity:
         """
         p = self.screen_parameters() if parameters is None else parameters
         v, W, J = self.capsule_rows_function()(q, p)
-        v = v.reshape(-1)
+        out = self.capsule_outputs()
+        v, W = v.reshape(-1)[out], W[out]
         act = np.flatnonzero(v < influence)
         k = act.shape[0]
         dof = J.shape[1]

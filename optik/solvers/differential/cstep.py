@@ -387,9 +387,6 @@ class _CollisionParts:
         self.digest = hashlib.sha256((tasks.name() + header).encode()).hexdigest()[:12]
 
 
-_KINDS = {"plane": 0, "sphere": 1, "capsule": 2, "box": 3}
-
-
 def _up(x: float) -> float:
     """``x`` [m] rounded up (by a relative 1e-12 and 1e-12 m): a radius that stays one."""
     return x * (1 + 1e-12) + 1e-12
@@ -447,28 +444,23 @@ def _build_collision_parts(robot: Robot, tasks: ca.Function, lims: list, ne: int
         outs.append(ca.densify(frames(ins[0])))
         onames.append(f"l{j}_frames")
         # the compiled capsule rows: every pair's (geometry="capsules"), or those of the pairs
-        # they measure exactly (geometry="exact", Proximity.capsule_exact; a step with
-        # another pair near goes the Python way)
+        # they measure exactly (geometry="exact", Proximity.capsule_exact, a table of the
+        # scene's, read at run time; a step with another pair near goes the Python way)
         rows = lim.geometry == "capsules" or (lim.geometry == "exact"
-                                              and bool(px.capsule_exact.any()))
-        data, entry = _limit_data(robot, px, j, off, names_in.index(f"l{j}_obstacles"), rows)
+                                              and any(px._link_exact))
+        data, entry = _limit_data(robot, px, j, off, names_in.index(f"l{j}_obstacles"))
         code += data
         table.append(entry)
         off += 12 * len(px.frames)
-        ncp = len(px.capsule_pairs()[0]) if rows else 0
+        ncp = px._capsule_capacity() if rows else 0
         for name, v in (("MAXL", len(px.links)), ("MAXC", sum(map(len, px._link_caps))),
-                        ("MAXO", len(px.kinds)), ("MAXF", len(px.frames)),
-                        ("MAXP", len(px._body)), ("MAXCP", ncp),
+                        ("MAXO", px.slots), ("MAXF", len(px.frames)),
+                        ("MAXP", px._n_self + len(px.links) * px.slots), ("MAXCP", ncp),
                         ("MAXJ", 6 * len(px.frames) * robot.dof), ("MAXR", ncp)):
             size[name] = max(size[name], v) if name != "MAXR" else size[name] + v
         if rows:
             rows_fns[j] = px.capsule_rows_function()
-        take = (np.ones(len(px._body), dtype=int) if lim.geometry == "capsules"
-                else np.asarray(px.capsule_exact, dtype=int))
-        code += [f"#define CS_COL_ROWS_{j} {int(rows)}", f"#define CS_COL_NCP_{j} {ncp}",
-                 f"#define CS_COL_MIXED_{j} {int(rows and not take.all())}",
-                 _c_array("int", f"cs_col_take_{j}", take),
-                 _c_array("int", f"cs_col_cpair_{j}", px.capsule_pairs()[0] if rows else [0])]
+        code += [f"#define CS_COL_ROWS_{j} {int(rows)}"]
     n = len(lims)
 
     def table_of(ctype: str, name: str, entry: str) -> str:
@@ -480,24 +472,20 @@ def _build_collision_parts(robot: Robot, tasks: ca.Function, lims: list, ne: int
         *(f"#define CS_COL_{k} {v}" for k, v in size.items()),
         "#define CS_COL_TABLE {" + ", ".join(table) + "}", *code,
         table_of("int", "CS_COL_ROWS", "CS_COL_ROWS_{j}"),
-        table_of("int", "CS_COL_NCP", "CS_COL_NCP_{j}"),
-        table_of("int", "CS_COL_MIXED", "CS_COL_MIXED_{j}"),
-        table_of("int* const", "CS_COL_TAKE", "cs_col_take_{j}"),
-        table_of("int* const", "CS_COL_CPAIR", "cs_col_cpair_{j}"),
-        table_of("int* const", "CS_COL_CENDS", "cs_col_cends_{j}"),
         table_of("int* const", "CS_COL_EFRAME", "cs_col_eframe_{j}"), ""])
     derived = named_function("optik_cstep_tasks", ins, outs, names_in, onames, {"cse": True})
     return _CollisionParts(derived, header, rows_fns, n)
 
 
-def _limit_data(robot: Robot, px: Any, j: int, off: int, pin: int, rows: bool
-                ) -> tuple[list[str], str]:
+def _limit_data(robot: Robot, px: Any, j: int, off: int, pin: int) -> tuple[list[str], str]:
     """The C arrays of limit ``j``'s screen (``cs_col_t`` in ``cstep_screen.c``) and rows.
 
-    Returns the arrays' definitions and the limit's ``cs_col_t`` initializer (``off``: the
-    offset of its frames' poses in the tasks' outputs; ``pin``: its obstacles' input).
+    The robot's part only (its links' capsules and balls, the self pairs, the frame of each
+    capsule end): the obstacles' come with their poses (``Proximity.screen_parameters``).
+    Returns the arrays' definitions and the limit's ``cs_col_fixed_t`` initializer (``off``:
+    the offset of its frames' poses in the tasks' outputs; ``pin``: its obstacles' input).
     """
-    from ...collision.proximity import BOX_PIECES
+    from ...collision.proximity import _HEAD, BOX_PIECES, OBSTACLE_SIZE
 
     lf = [px.frames.index(robot.collision[ln].frame) for ln in px.links]
     ball, lcap, cap = [], [0], []
@@ -512,29 +500,23 @@ def _limit_data(robot: Robot, px: Any, j: int, off: int, pin: int, rows: bool
             half = 0.5 * float(np.linalg.norm(b - a))
             cap += [*a, *b, r, _up(half + r), _up(1.5 * half + r)]
         lcap.append(lcap[-1] + len(caps))
-    kinds = [_KINDS[k] for k in px.kinds]
-    _, cends, eframe = px.capsule_pairs()
-    body = np.asarray(px._body, dtype=int).reshape(-1, 2)
-    nl = len(px.links)
-    groups = [np.flatnonzero(body[:, 0] == ln) for ln in range(nl)]  # by first link
-    members = [np.flatnonzero((body[:, 0] == ln) | (body[:, 1] == ln)) for ln in range(nl)]
+    _, _, eframe = px.capsule_pairs()
+    ns, K, nl = px._n_self, px.slots, len(px.links)
     data = [_c_array("int", f"cs_col_lf_{j}", lf),
             _c_array("casadi_real", f"cs_col_ball_{j}", ball),
             _c_array("int", f"cs_col_lcap_{j}", lcap),
             _c_array("casadi_real", f"cs_col_cap_{j}", cap),
-            _c_array("int", f"cs_col_pair_{j}", px._body),
-            _c_array("int", f"cs_col_kind_{j}", kinds),
-            _c_array("int", f"cs_col_cends_{j}", cends if rows else [0]),
-            _c_array("int", f"cs_col_eframe_{j}", eframe if rows else [0]),
-            _c_array("int", f"cs_col_gstart_{j}", np.cumsum([0, *map(len, groups)])),
-            _c_array("int", f"cs_col_gpair_{j}", np.concatenate([[0], *groups])[1:]),
-            _c_array("int", f"cs_col_lstart_{j}", np.cumsum([0, *map(len, members)])),
-            _c_array("int", f"cs_col_lpair_{j}", np.concatenate([[0], *members])[1:])]
-    entry = (f"{{{len(px.links)}, {len(px._body)}, {len(kinds)}, {len(px.frames)}, {off}, "
-             f"{pin}, "
-             + ", ".join(f"cs_col_{x}_{j}" for x in ("lf", "ball", "lcap", "cap", "pair",
-                                                      "kind", "gstart", "gpair", "lstart",
-                                                      "lpair")) + "}")
+            _c_array("int", f"cs_col_spair_{j}", px._body[:ns]),
+            _c_array("int", f"cs_col_eframe_{j}", eframe)]
+    head = OBSTACLE_SIZE * K  # (the stamp, then the table: Proximity.screen_parameters)
+    o_kind = head + _HEAD
+    o_pair = o_kind + K
+    o_take = o_pair + 2 * nl * K
+    o_cp = o_take + ns + nl * K
+    entry = (f"{{{nl}, {ns}, {K}, {len(px.frames)}, {off}, {pin}, {head}, {o_kind}, "
+             f"{o_pair}, {o_take}, {o_cp}, "
+             + ", ".join(f"cs_col_{x}_{j}" for x in ("lf", "ball", "lcap", "cap", "spair"))
+             + "}")
     return data, entry
 
 

@@ -38,22 +38,23 @@ static int cs_col_rows_eval(int j, const casadi_real** in, casadi_real** out, cs
   return cs_col_rows_fn[j] ? cs_col_rows_fn[j](in, out, b->iw[j], b->w[j]) : 1;
 }
 
-/* Whether a pair of limit j that its capsule rows do not measure exactly (CS_COL_TAKE[j]
+/* Whether a pair of a limit that its capsule rows do not measure exactly (its table's take
    false: a cylinder or a mesh obstacle, a link of boxes, ... with geometry="exact"; a box
    obstacle is measured exactly, Proximity's exact capsule-box distance) is closer than
    the influence by the screen's
-   bound (cs_col_pair): its step then goes the Python way (coal's distances). F: the
-   frames' poses of the limit, p: its obstacles' parameters. */
-static int cs_col_inexact_near(int j, const casadi_real* F, const casadi_real* p,
-                               casadi_real influence) {
-  const cs_col_t* c = CS_COL + j;
+   bound (cs_col_pair): its step then goes the Python way (coal's distances). cert: the
+   limit's certificate (its scene's table, as its screen just read it), F: the frames' poses
+   of the limit, p: its obstacles' parameters. */
+static int cs_col_inexact_near(const cs_col_cert_t* cert, const casadi_real* F,
+                               const casadi_real* p, casadi_real influence) {
+  const cs_col_t* c = &cert->c;
   casadi_real centre[3 * CS_COL_MAXL], ends[6 * CS_COL_MAXC], obj[4 * CS_COL_MAXO];
   signed char have[CS_COL_MAXL];
   int i, near = 0;
   for (i = 0; i < c->nl; ++i) have[i] = 0;
   cs_col_objects(c, p, obj);
   for (i = 0; i < c->npair; ++i) {
-    if (CS_COL_TAKE[j][i]) continue;
+    if (cert->take[i]) continue;
     cs_col_pair(c, i, F, p, obj, centre, ends, have, influence, &near);
     if (near) return 1;
   }
@@ -63,7 +64,8 @@ static int cs_col_inexact_near(int j, const casadi_real* F, const casadi_real* p
 /* The state at which cs_col_step last handed a step to the Python path: its q, each limit's
    influence and obstacles. That decision depends on nothing else (the screen's and
    cs_col_inexact_near's bounds), so the step call that follows a declined thin step at the
-   same state (DiffIK.step: the thin step, then _command's step call) declines at once
+   same state (DiffIK.step: the thin step, then _command's step call; the obstacles: their
+   slots and the stamp of their table) declines at once
    instead of evaluating the tasks and the screen a second time (cs_col_declined). */
 static struct {
   int set;
@@ -75,7 +77,7 @@ static void cs_col_remember(const casadi_real** in) {
   memcpy(cs_col_memo.q, in[0], sizeof(cs_col_memo.q));
   for (j = 0; j < CS_NCOL; ++j) {
     cs_col_memo.influence[j] = cs_col_set.influence[j];
-    memcpy(cs_col_memo.p[j], in[CS_COL[j].pin], sizeof(casadi_real) * CS_COL_OBST * CS_COL[j].nobj);
+    memcpy(cs_col_memo.p[j], in[CS_COL[j].pin], sizeof(casadi_real) * (CS_COL[j].head + 1));
   }
   cs_col_memo.set = 1;
 }
@@ -89,8 +91,7 @@ static int cs_col_declined(const casadi_real** in) {
   if (memcmp(cs_col_memo.q, in[0], sizeof(cs_col_memo.q))) return 0;
   for (j = 0; j < CS_NCOL; ++j)
     if (!(cs_col_memo.influence[j] == cs_col_set.influence[j])
-        || memcmp(cs_col_memo.p[j], in[CS_COL[j].pin],
-                  sizeof(casadi_real) * CS_COL_OBST * CS_COL[j].nobj))
+        || memcmp(cs_col_memo.p[j], in[CS_COL[j].pin], sizeof(casadi_real) * (CS_COL[j].head + 1)))
       return 0;
   return 1;
 }
@@ -108,12 +109,14 @@ static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real
   cs_col_buf* b = k->buf ? k->buf : &cs_col_buf_1;
   const cs_col_settings* set = k->col.set ? k->col.set : &cs_col_set;
   int i, j, m = CS_M;
-  for (j = 0; j < CS_NCOL; ++j) /* coal's distances: Python */
-    if (k->col.near[j] && (!CS_COL_ROWS[j] || (CS_COL_MIXED[j] && cs_col_inexact_near(
-            j, k->e + CS_COL[j].fout, in[CS_COL[j].pin], set->influence[j])))) {
+  for (j = 0; j < CS_NCOL; ++j) { /* coal's distances (or a table not taken): Python */
+    const cs_col_cert_t* ct = k->col.cert + j;
+    if (k->col.near[j] && (!CS_COL_ROWS[j] || !ct->valid || (ct->mixed && cs_col_inexact_near(
+            ct, k->e + CS_COL[j].fout, in[CS_COL[j].pin], set->influence[j])))) {
       if (b == &cs_col_buf_1) cs_col_remember(in); /* (a batch thread: nothing kept) */
       return 1;
     }
+  }
   /* (k->H, k->c and k->e: the tasks as cs_solve evaluated them, just before its screen) */
   arg[0] = in[0];
   arg[1] = &dt_inv;
@@ -127,12 +130,10 @@ static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real
   for (i = 0; i < CS_M; ++i) b->bu[CS_N + i] = h[i];
   for (j = 0; j < CS_NCOL; ++j) {
     const cs_col_form_t* f = set->form + j;
+    const cs_col_cert_t* ct = k->col.cert + j;
     casadi_real infl = set->influence[j];
-    int ncp = CS_COL_NCP[j], p, e, s, d;
-    const int* ends = CS_COL_CENDS[j];
+    int ncp = ct->ncp, p, e, s, d;
     const int* frame = CS_COL_EFRAME[j];
-    const int* take = CS_COL_TAKE[j];
-    const int* cpair = CS_COL_CPAIR[j];
     casadi_real rate = f->barrier ? f->gain / dt : 0.0;
     b->nact[j] = 0;
     if (!k->col.near[j]) continue;
@@ -143,24 +144,25 @@ static int cs_col_step(const casadi_real** in, casadi_real dt, const casadi_real
     res[2] = b->J;
     if (cs_col_rows_eval(j, arg, res, b)) return 1;
     for (p = 0; p < ncp; ++p) {
+      const int* cp = ct->cp + 6 * p; /* (body pair, its 4 ends, its row of the function) */
       casadi_real* row;
-      casadi_real gap;
-      if (!(b->v[p] < infl) || !take[cpair[p]]) continue; /* (as _exact_rows keeps) */
+      casadi_real gap, v = b->v[cp[5]];
+      if (!(v < infl) || !ct->take[cp[0]]) continue; /* (as _exact_rows keeps) */
       row = b->A + (long)m * CS_N;
       for (d = 0; d < CS_N; ++d) row[d] = 0.0;
       for (s = 0; s < 4; ++s) { /* sum over its ends of w_e^T J_frame(e) */
-        const casadi_real* w = b->W + 24 * p + 6 * s;
+        const casadi_real* w = b->W + 24 * cp[5] + 6 * s;
         const casadi_real* J;
-        if (ends[4 * p + s] < 0) continue;
-        J = b->J + 6 * CS_N * frame[ends[4 * p + s]];
+        if (cp[1 + s] < 0) continue;
+        J = b->J + 6 * CS_N * frame[cp[1 + s]];
         for (e = 0; e < 6; ++e)
           for (d = 0; d < CS_N; ++d) row[d] += w[e] * J[e * CS_N + d];
       }
       for (d = 0; d < CS_N; ++d) row[d] = -row[d];
-      gap = b->v[p] - f->margin;
+      gap = v - f->margin;
       b->bu[CS_N + m] = f->barrier ? rate * gap : f->gain * gap / (infl - f->margin);
       b->act[j][b->nact[j]] = p;
-      b->bound[j][b->nact[j]++] = b->v[p];
+      b->bound[j][b->nact[j]++] = v;
       ++m;
     }
   }

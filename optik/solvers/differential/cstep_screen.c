@@ -1,11 +1,13 @@
 /* The collision screen of the compiled DiffIK step (optik.CollisionLimit, issue 22).
  *
  * Precedes cstep.c in the translation unit when the DiffIK has CollisionLimits; cstep.py
- * writes, per limit j, its data (cs_col_t CS_COL[j]: the links' capsules in their frames, a
- * bounding ball per link, the body pairs, the obstacles' kinds) and CS_NCOL, CS_COL_MAXL,
- * CS_COL_MAXC, CS_COL_MAXO. The step's task function then also returns, per limit, the
- * poses of its collision frames (12 numbers each: R row-major, then t), from the FK the
- * tasks compute anyway.
+ * writes, per limit j, the robot's data (cs_col_fixed_t CS_COL[j]: the links' capsules in
+ * their frames, a bounding ball per link, the self pairs) and CS_NCOL, CS_COL_MAXL,
+ * CS_COL_MAXC, CS_COL_MAXO (the obstacle slots). The obstacles -- per slot its pose, size
+ * and kind, the obstacle pairs, what the rows take -- come at run time in the limit's
+ * parameters (cs_col_scene): one library serves every scene of the robot. The step's task
+ * function then also returns, per limit, the poses of its collision frames (12 numbers
+ * each: R row-major, then t), from the FK the tasks compute anyway.
  *
  * cs_col_screen decides per limit whether some pair is within its influence distance: a
  * pair whose links' bounding balls (or a link's ball and the obstacle: a plane, a ball about
@@ -20,10 +22,20 @@
 #include <stdlib.h>
 #include <string.h>
 
+/* What cstep.py writes of limit j: the robot's part (CS_COL[j]). The scene's part -- the
+   obstacles' kinds, their pairs, what the rows take -- is a table in the limit's obstacle
+   parameters p (after the slots' poses and sizes: Proximity.screen_parameters), so that one
+   compiled step serves every scene of at most `slots` objects. */
 typedef struct {
-  int nl, npair, nobj, nf;
+  int nl, nself, slots, nf;
   int fout;                /* offset of the frames' poses in the tasks' outputs (k->e) */
   int pin;                 /* index of the obstacles' parameters among the tasks' inputs */
+  int head;                /* index in p of the table's stamp (CS_COL_OBST slots before it),
+                              then of its number of objects, obstacle pairs, capsule pairs
+                              and whether some pair is not taken (the rows: inexact) */
+  int o_kind, o_pair, o_take, o_cp; /* the table's parts in p: per slot its kind; per
+                              obstacle pair (link, object); per body pair whether the rows
+                              take it; per capsule pair its body pair, ends, row */
   const int* lf;           /* (nl,) collision frame of each link */
   const casadi_real* ball; /* (nl, 6) a ball containing each link's capsules (frame: centre,
                               radius), its longest segment / CS_COL_PIECES, and the largest
@@ -32,16 +44,21 @@ typedef struct {
   const casadi_real* cap;  /* (ncap, 9) capsule ends a, b (frame coordinates), radius r,
                               h + r (h: half its length; a ball about its middle) and
                               1.5 h + r (the box bound's slack about its middle) */
+  const int* spair;        /* (nself, 2) the self pairs' links */
+} cs_col_fixed_t;
+
+static const cs_col_fixed_t CS_COL[CS_NCOL] = CS_COL_TABLE;
+
+/* A limit as the screen reads it: the robot's part and the scene's (cs_col_scene). */
+typedef struct {
+  int nl, npair, nobj, nf;
+  const int* lf;
+  const casadi_real* ball;
+  const int* lcap;
+  const casadi_real* cap;
   const int* pair;         /* (npair, 2) link, other link or -1 - obstacle */
   const int* kind;         /* (nobj,) 0 plane, 1 sphere, 2 capsule, 3 box */
-  const int* gstart;       /* (nl + 1,) the pairs of link l's group (its pairs whose first
-                              link it is): gpair[gstart[l] .. gstart[l + 1]) */
-  const int* gpair;        /* (npair,) */
-  const int* lstart;       /* (nl + 1,) every pair link l is in: lpair[lstart[l] ..) */
-  const int* lpair;        /* (<= 2 npair,) */
 } cs_col_t;
-
-static const cs_col_t CS_COL[CS_NCOL] = CS_COL_TABLE;
 
 #define CS_COL_OBST 15   /* numbers per obstacle: R (column-major), t, size */
 #define CS_COL_SLACK 1e-9 /* a ball test skips a pair only this far beyond the influence */
@@ -202,12 +219,65 @@ static const casadi_real* cs_col_ends(const cs_col_t* c, const casadi_real* F, i
 typedef struct {
   int valid;
   casadi_real F[12 * CS_COL_MAXL]; /* each link's pose at the last screen */
-  casadi_real p[CS_COL_OBST * CS_COL_MAXO > 0 ? CS_COL_OBST * CS_COL_MAXO : 1];
+  casadi_real p[CS_COL_OBST * CS_COL_MAXO + 1]; /* the slots and the table's stamp */
   casadi_real obj[4 * CS_COL_MAXO]; /* cs_col_objects of p */
   casadi_real lam[CS_COL_MAXP];
   casadi_real D[CS_COL_MAXL + 1];
   int pb[CS_COL_MAXP]; /* each pair's second link, nl for an obstacle */
+  /* the scene's table as read from p (cs_col_scene): */
+  cs_col_t c;
+  int pair[2 * CS_COL_MAXP], kind[CS_COL_MAXO], take[CS_COL_MAXP];
+  int ncp, mixed;           /* capsule pairs (0 without compiled rows), some pair not taken */
+  int cp[6 * CS_COL_MAXCP]; /* per capsule pair: body pair, its 4 ends, its row */
 } cs_col_cert_t;
+
+/* Whether x (a number of the table) is an integer in [lo, hi). */
+static int cs_col_in(casadi_real x, int lo, int hi) {
+  return x >= lo && x < hi && x == (casadi_real)(int)x;
+}
+
+/* The scene's table of limit j read from its parameters p into cert (its cs_col_t view
+   set): 0, or 1 for a table the step does not take (its steps then go the Python way). */
+static int cs_col_scene(int j, const casadi_real* p, cs_col_cert_t* cert) {
+  const cs_col_fixed_t* f = CS_COL + j;
+  cs_col_t* c = &cert->c;
+  const casadi_real* t = p + f->head;
+  int i, e, nl = f->nl, npo, np_, ncp = 0;
+  if (!cs_col_in(t[1], 0, f->slots + 1) || !cs_col_in(t[2], 0, nl * f->slots + 1)) return 1;
+  c->nl = nl, c->nf = f->nf, c->lf = f->lf, c->ball = f->ball, c->lcap = f->lcap;
+  c->cap = f->cap;
+  c->nobj = (int)t[1];
+  npo = (int)t[2];
+  c->npair = np_ = f->nself + npo;
+  for (i = 0; i < c->nobj; ++i) {
+    if (!cs_col_in(p[f->o_kind + i], 0, 4)) return 1;
+    cert->kind[i] = (int)p[f->o_kind + i];
+  }
+  for (i = 0; i < 2 * f->nself; ++i) cert->pair[i] = f->spair[i];
+  for (i = 0; i < npo; ++i) {
+    const casadi_real* x = p + f->o_pair + 2 * i;
+    if (!cs_col_in(x[0], 0, nl) || !cs_col_in(x[1], 0, c->nobj)) return 1;
+    cert->pair[2 * (f->nself + i)] = (int)x[0];
+    cert->pair[2 * (f->nself + i) + 1] = -1 - (int)x[1];
+  }
+  for (i = 0; i < np_; ++i) cert->take[i] = p[f->o_take + i] != 0.0;
+  if (CS_COL_ROWS[j]) {
+    if (!cs_col_in(t[3], 0, CS_COL_MAXCP + 1)) return 1;
+    ncp = (int)t[3];
+    for (i = 0; i < ncp; ++i) {
+      const casadi_real* x = p + f->o_cp + 6 * i;
+      if (!cs_col_in(x[0], 0, np_) || !cs_col_in(x[5], 0, CS_COL_MAXCP)) return 1;
+      for (e = 1; e < 5; ++e)
+        if (!cs_col_in(x[e], -1, 2 * CS_COL_MAXC)) return 1;
+      for (e = 0; e < 6; ++e) cert->cp[6 * i + e] = (int)x[e];
+    }
+  }
+  cert->ncp = ncp;
+  cert->mixed = t[4] != 0.0;
+  c->pair = cert->pair;
+  c->kind = cert->kind;
+  return 0;
+}
 
 /* What a worker's screens keep: per limit its certificate and whether a pair was near at
    its last screen. */
@@ -369,16 +439,18 @@ static void cs_col_objects(const cs_col_t* c, const casadi_real* p, casadi_real*
    look at every pair). */
 static int cs_col_screen1(int j, const casadi_real* F, const casadi_real* p,
                           casadi_real influence, cs_col_cert_t* cert) {
-  const cs_col_t* c = CS_COL + j;
+  const cs_col_t* c = &cert->c;
   casadi_real centre[3 * CS_COL_MAXL], ends[6 * CS_COL_MAXC];
   casadi_real* D = cert->D;
   const casadi_real reach = influence + CS_COL_SLACK;
   signed char have[CS_COL_MAXL];
   int i, l, near = 0, rebase = 0, looked = 0;
-  size_t np_ = sizeof(casadi_real) * CS_COL_OBST * c->nobj;
-  if (!cert->valid || (c->nobj && memcmp(p, cert->p, np_))) { /* afresh */
+  size_t np_ = sizeof(casadi_real) * (CS_COL[j].head + 1); /* the slots and the stamp */
+  if (!cert->valid || memcmp(p, cert->p, np_)) { /* afresh */
+    cert->valid = 0;
+    if (cs_col_scene(j, p, cert)) return 1; /* (a table it does not take: Python) */
     for (l = 0; l < c->nl; ++l) memcpy(cert->F + 12 * l, F + 12 * c->lf[l], sizeof(casadi_real) * 12);
-    if (c->nobj) memcpy(cert->p, p, np_);
+    memcpy(cert->p, p, np_);
     cs_col_objects(c, p, cert->obj);
     for (i = 0; i < c->npair; ++i) {
       cert->lam[i] = -INFINITY;

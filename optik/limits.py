@@ -905,15 +905,16 @@ class CollisionLimit(ConfigurationLimit):
         return self._data
 
     def structure_key(self, robot: Robot) -> tuple:
-        """``("CollisionLimit", the proximity's compiled structure)``.
+        """``("CollisionLimit", the proximity's structure)``: the key of the DiffIK's tasks.
 
-        What the compiled C step's collision data and the capsule rows depend on
-        (:attr:`Proximity.compiled_structure <optik.collision.proximity.Proximity.
-        compiled_structure>`: the robot, the self pairs, the geometry, the obstacle slots):
-        not the obstacles' kinds, sizes, poses or allowed links, which the step reads at
-        run time, so a new scene of at most that many objects compiles nothing.
+        The task function holds the screen's bound of each pair (the obstacles' kinds and
+        allowed links: :attr:`Proximity.structure
+        <optik.collision.proximity.Proximity.structure>`). The compiled C step and the
+        capsule rows depend on less (:attr:`Proximity.compiled_structure
+        <optik.collision.proximity.Proximity.compiled_structure>`: the obstacles are run-time
+        data), so a new scene of at most that many objects compiles nothing for them.
         """
-        return ("CollisionLimit", self._bind(robot).compiled_structure)
+        return ("CollisionLimit", self._bind(robot).structure)
 
     def max_rows(self, robot: Robot) -> int:
         """One per checked shape pair (or capsule pair, ``geometry="capsules"``)."""

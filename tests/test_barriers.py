@@ -376,7 +376,7 @@ def test_a_new_scene_builds_nothing(robot, monkeypatch):
     loads = library_loads(monkeypatch)
     scenes = [scene_of(Sphere(0.07, center=low, name="ball")),
               scene_of(Sphere(0.05, center=low, name="ball"),
-                       Box([0.12, 0.12, 0.06], low + [0.12, 0.0, 0.02], name="block")),
+                       Box([0.12, 0.12, 0.06], low + np.array([0.12, 0.0, 0.02]), name="block")),
               optik.Scene([Plane(offset=-0.2, name="ground", allow=["panda_link0"]),
                            Capsule(0.03, 0.3, make_transform(exp_so3([np.pi / 2, 0.0, 0.0]),
                                                              low), name="bar")])]

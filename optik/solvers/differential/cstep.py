@@ -416,7 +416,7 @@ def _collision_parts(ik: Any, tasks: ca.Function) -> _CollisionParts | None:
     if tasks.name_out()[ne:] != [f"l{j}_{x}" for j in range(len(lims)) for x in ("lb", "min")]:
         return None
     key = ("diffik_cstep_collision", tasks.name(), ne,
-           tuple((lim.structure_key(robot), lim.geometry) for lim in lims))
+           tuple(lim._bind(robot).compiled_structure for lim in lims))
     return robot.cached(key, lambda: _build_collision_parts(robot, tasks, lims, ne))
 
 

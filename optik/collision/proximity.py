@@ -1086,7 +1086,7 @@ class Proximity:
             robot = self.robot
             key = ("collision_capsule_rows", self.compiled_structure)
             self._cap_fn = robot.cached_function(key, self._capsule_rows_expr,
-                                                 matrix_outputs=("W", "J"))
+                                                 matrix_outputs=("J",))
         return self._cap_fn
 
     def _capsule_rows_expr(self) -> ca.Function:
@@ -1112,15 +1112,20 @@ class Proximity:
             else:
                 v, g = seg(E[e[0]], E[e[1]], E[e[2]], E[e[3]], radius[e[0]] + radius[e[2]])
             vals.append(v)
-            wrenches.append(_wrench(g, [E[x] - Orig[x] if x >= 0 else None for x in e]).T)
+            wrenches.append(_wrench(g, [E[x] - Orig[x] if x >= 0 else None for x in e]))
         _, _, J = self._kinematics_expr()
-        k = len(vals)
-        n_e = len(E)
+        _, _, long_cap = self._capsule_ends()
+        nc = len(long_cap)
+        balls = [e for c in range(nc) if long_cap[c] for e in (2 * c, 2 * c + 1)]
+
+        def cols(xs: list) -> Any:
+            return ca.densify(ca.horzcat(*xs)) if xs else ca.SX.zeros(3, 0)
+
         own = ca.Function("optik_collision_capsule_rows_robot", [robot.q_sym], [
-            ca.densify(ca.horzcat(*E)) if n_e else ca.SX.zeros(3, 0),
-            ca.densify(ca.horzcat(*Orig)) if n_e else ca.SX.zeros(3, 0),
-            ca.densify(ca.vertcat(*vals)) if k else ca.SX.zeros(0, 1),
-            ca.densify(ca.vertcat(*wrenches)) if k else ca.SX.zeros(0, 24),
+            cols(E[0::2]), cols(E[1::2]), cols(Orig[0::2]), cols(Orig[1::2]),
+            cols([E[e] for e in balls]), cols([Orig[e] for e in balls]),
+            ca.densify(ca.horzcat(*vals)) if vals else ca.SX.zeros(1, 0),
+            ca.densify(ca.horzcat(*wrenches)) if wrenches else ca.SX.zeros(24, 0),
             ca.densify(J)], {"cse": True})
         # the obstacles' rows: per slot, each capsule and each end ball of a long capsule
         # against the slot's object, by a switch on its kind (one formula each, called per
@@ -1128,37 +1133,25 @@ class Proximity:
         K = self.slots
         q = ca.MX.sym("q", robot.dof)
         p = ca.MX.sym("obstacles", self.parameter_size)
-        Em, Om, v_own, W_own, Jm = own(q)
-        P = ca.reshape(p[:OBSTACLE_SIZE * K], OBSTACLE_SIZE, K)
-        kind = p[OBSTACLE_SIZE * K + _HEAD: OBSTACLE_SIZE * K + _HEAD + K].T
-        _, _, long_cap = self._capsule_ends()
-        nc = len(long_cap)
-        balls = [e for c in range(nc) if long_cap[c] for e in (2 * c, 2 * c + 1)]
-
-        def slots_of(x: Any, n: int) -> Any:  # each slot's column repeated n times
-            return ca.horzcat(*[ca.repmat(x[:, s], 1, n) for s in range(K)])
-
+        A, B, OA, OB, EB, OB_, v_own, W_own, Jm = own(q)
+        kind0 = OBSTACLE_SIZE * K + _HEAD
         v_rows, W_rows = [v_own], [W_own]
-        if nc:
-            cap = _row_switch("capsule")
-            rc = ca.DM(radius[0::2]).T
-            out = cap.map(K * nc)(slots_of(kind, nc), ca.repmat(Em[:, 0::2], 1, K),
-                                  ca.repmat(Em[:, 1::2], 1, K), ca.repmat(Om[:, 0::2], 1, K),
-                                  ca.repmat(Om[:, 1::2], 1, K), ca.repmat(rc, 1, K),
-                                  slots_of(P, nc))
-            v_rows.append(out[0].T)
-            W_rows.append(out[1].T)
-        if balls:
-            ball = _row_switch("ball")
-            rb = ca.DM([radius[e] for e in balls]).T
-            nb = len(balls)
-            out = ball.map(K * nb)(slots_of(kind, nb), ca.repmat(Em[:, balls], 1, K),
-                                   ca.repmat(Om[:, balls], 1, K), ca.repmat(rb, 1, K),
-                                   slots_of(P, nb))
-            v_rows.append(out[0].T)
-            W_rows.append(out[1].T)
+        parts: list[tuple[str, int, list[Any]]] = [
+            ("capsule", nc, [A, B, OA, OB, ca.DM(radius[0::2]).T]),
+            ("ball", len(balls), [EB, OB_, ca.DM([radius[e] for e in balls]).T])]
+        for what, n, args in parts:
+            if not n:
+                continue
+            rows = _row_switch(what).map(n)
+            for slot in range(K):  # (the slot's kind and numbers shared by its n rows)
+                v, W = rows(p[kind0 + slot], *args,
+                            p[OBSTACLE_SIZE * slot:OBSTACLE_SIZE * (slot + 1)])
+                v_rows.append(v)
+                W_rows.append(W)
+        # (W: the (24, n) wrenches column by column, i.e. the (n, 24) rows row-major, as
+        # the C step reads them; no transposition)
         return named_function("optik_collision_capsule_rows", [q, p],
-                              [ca.vertcat(*v_rows), ca.vertcat(*W_rows), Jm],
+                              [ca.horzcat(*v_rows).T, ca.vec(ca.horzcat(*W_rows)), Jm],
                               ["q", "obstacles"], ["v", "W", "J"])
 
     def capsule_rows(self, q: FArr, influence: float, parameters: FArr | None = None
@@ -1182,7 +1175,7 @@ class Proximity:
         p = self.screen_parameters() if parameters is None else parameters
         v, W, J = self.capsule_rows_function()(q, p)
         out = self.capsule_outputs()
-        v, W = v.reshape(-1)[out], W[out]
+        v, W = v.reshape(-1)[out], W.reshape(-1, 24)[out]
         act = np.flatnonzero(v < influence)
         k = act.shape[0]
         dof = J.shape[1]

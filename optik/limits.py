@@ -967,7 +967,15 @@ class CollisionLimit(ConfigurationLimit):
         return self._data
 
     def structure_key(self, robot: Robot) -> tuple:
-        """``("CollisionLimit", the proximity's structure)``."""
+        """``("CollisionLimit", the proximity's structure)``: the key of the DiffIK's tasks.
+
+        The task function holds the screen's bound of each pair (the obstacles' kinds and
+        allowed links: :attr:`Proximity.structure
+        <optik.collision.proximity.Proximity.structure>`). The compiled C step and the
+        capsule rows depend on less (:attr:`Proximity.compiled_structure
+        <optik.collision.proximity.Proximity.compiled_structure>`: the obstacles are run-time
+        data), so a new scene of at most that many objects compiles nothing for them.
+        """
         return ("CollisionLimit", self._bind(robot).structure)
 
     def max_rows(self, robot: Robot) -> int:
@@ -982,10 +990,8 @@ class CollisionLimit(ConfigurationLimit):
     def _expressions(self, robot: Robot, prefix: str) -> LimitExpressions:
         import casadi as ca
 
-        from .collision.proximity import OBSTACLE_SIZE
-
         px = self._bind(robot)
-        p = ca.SX.sym(prefix + "obstacles", OBSTACLE_SIZE * len(px.kinds))
+        p = ca.SX.sym(prefix + "obstacles", px.parameter_size)
         lb = px.screen(p)
         low = ca.mmin(lb) if lb.shape[0] else ca.SX(np.inf)
         return LimitExpressions(("CollisionLimit", px.structure), [p], [prefix + "obstacles"],

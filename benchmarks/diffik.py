@@ -24,12 +24,13 @@ position limits (gain 1) and velocity limits, PlaCo's 1e-8 regularisation as opt
 1 / dt``. The joint velocities of both are compared on 200 seeded states before any timing
 (they must agree to 1e-6), then ``ik.step(q, dt)`` and PlaCo's step (joint positions set,
 ``update_kinematics()``, ``solve(False)``) are timed in turn, round-robin, with a fixed target
-and with a new target each step; the table gives the medians and optik / PlaCo, in wall time
-and in each side's thread CPU time (which the other processes of a loaded machine do not
-inflate; the load average is printed). Then the steps per second of ``ik.step_batch`` for
-N = 1, 100 and 10,000 on 1 and 2 threads, wall and per CPU second (each row first checked
-equal to a single step, and 1 worker equal to 2), and of ``ik.track_batch`` (2,000 runs of
-50 steps).
+and with a new target each step (its setter included, as a control loop runs it: optik's
+``frame.target = T``, PlaCo's ``T_world_frame = T``); the table gives the medians and
+optik / PlaCo, in wall time and in each side's thread CPU time (which the other processes of
+a loaded machine do not inflate; the load average is printed). Then the steps per second of
+``ik.step_batch`` for N = 1, 100 and 10,000 on 1 and 2 threads, wall and per CPU second
+(each row first checked equal to a single step, and 1 worker equal to 2), and of
+``ik.track_batch`` (2,000 runs of 50 steps).
 
 Part 2, IK to convergence: ``optik.solve(robot, T, method="qp", backend=b, restarts=20)`` on
 N seeded reachable Panda poses (the FK of random configurations within the limits), tight
@@ -329,8 +330,8 @@ def placo_same_qp(python: str | None, rounds: int, min_time: float) -> dict | No
             print(f"  glue of ik.step (a call's time less its compiled kernel's, measured in the "
                   f"same calls; best of {g['rounds']} interleaved runs of {g['chunk']} steps): "
                   f"fixed target {g['fixed']['best']:.2f} us (median {g['fixed']['median']:.2f}), "
-                  f"new target {g['retarget']['best']:.2f} us (median "
-                  f"{g['retarget']['median']:.2f}; the target setter apart: "
+                  f"new target, the setter included {g['retarget']['best']:.2f} us (median "
+                  f"{g['retarget']['median']:.2f}; the target setter alone "
                   f"{g['setter']['best']:.2f} us); load {g['load'][0]:.2f} -> {g['load'][1]:.2f}")
         return out
 
@@ -342,7 +343,8 @@ def glue(ik: optik.DiffIK, frame: optik.FrameTask, Q: np.ndarray, Ts: np.ndarray
     own clock (:func:`optik.solvers.differential.cstep.kernel_clock`); the fixed-target and
     new-target scenarios and the target setter alone timed in turn on runs of ``chunk``
     states (short runs: on a shared machine, most are not interrupted), ``rounds`` times over
-    every run; the best and the median run. None where the step does not run in C."""
+    every run; the best and the median run (the new-target steps with their setter: what a
+    control loop pays a tick). None where the step does not run in C."""
     from optik.solvers.differential import cstep
 
     clock = cstep.kernel_clock(ik)
@@ -381,8 +383,6 @@ def glue(ik: optik.DiffIK, frame: optik.FrameTask, Q: np.ndarray, Ts: np.ndarray
                 runs[name].append((wall - kernel) / len(qp) * 1e6)
     out: dict = {name: {"best": float(min(v)), "median": float(np.median(v))}
                  for name, v in runs.items()}
-    for key in ("best", "median"):  # the new-target steps less their setter's time
-        out["retarget"][key] -= out["setter"][key]
     return out | {"rounds": rounds * len(parts), "chunk": chunk,
                   "load": (load0, os.getloadavg()[0])}
 

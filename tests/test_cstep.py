@@ -667,6 +667,10 @@ def test_the_answers_arrays_are_never_shared(panda):
     ik.step(Q[0], 0.01)
     kept = [ik.step(q, 0.01) for q in Q]
     copies = [v.copy() for v in kept]
+    a = ik.step(Q[0], 0.01)  # every array of the pool held: a new one joins it ...
+    ia = id(a)
+    del a
+    assert id(ik.step(Q[0], 0.01)) == ia  # ... and comes back once dropped
     view = ik.step(Q[2], 0.01)[:3]
     vw = view.copy()
     ref = ik.step(Q[3], 0.01)
@@ -726,7 +730,8 @@ def test_the_step_c_compiles_without_warnings(panda, tmp_path):
                               optik.PostureTask(panda.q("middle"), weight=1e-3)])
     tasks, box = ik._fn.function, ik._box_fn.function
     lint_step_c(step_c_stub((tasks, box)) + cstep._header("lint_plain", tasks, box, 0)
-                + cstep.step_c(), "lint_plain", ("step", "thin", "batch", "clock"), tmp_path)
+                + cstep.step_c(), "lint_plain", ("step", "thin", "batch", "clock", *cstep._GLUE),
+                tmp_path)
 
 
 def test_a_task_class_with_its_own_priority_runs_the_full_step(panda):
@@ -743,3 +748,204 @@ def test_a_task_class_with_its_own_priority_runs_the_full_step(panda):
                                 optik.PostureTask(q, weight=1e-2)])
     twin.tasks[1].priority = 1
     np.testing.assert_array_equal(ik.step(q, 0.01), twin.step(q, 0.01))
+
+
+# ---------------------------------------------------------------- the target setter in C
+def _c_setter_installed(panda) -> None:
+    """A step library loaded (its set_target is the pose tasks' target setter from then on)."""
+    q = panda.q("middle")
+    ik = optik.DiffIK(panda, [optik.FrameTask(panda.fk(q))])
+    ik.step(q, 0.01)
+    assert type(optik.FrameTask.target.fset).__name__ == "builtin_function_or_method"
+
+
+def _poses(panda) -> list:
+    """Inputs of every kind the setter sees: valid poses as arrays of every layout, poses near
+    the rigidity tolerance, -0.0 and 1e-300 in the last row, bad poses, other shapes and types."""
+    rng = np.random.default_rng(60)
+    T = panda.fk_batch(panda.random_configurations(12, rng=rng))
+    out: list = [T[0], T[1].copy(), np.asfortranarray(T[2]), T[3].T.copy().T,  # (strides)
+                 T[4].astype(">f8"), T[5].astype(np.float32), T[6].tolist(),
+                 np.ascontiguousarray(np.broadcast_to(T[7], (2, 4, 4))[1])]
+    for k in range(8):  # columns off orthonormal by 2e-7 ... 1.1e-6: both sides of 0.999e-6
+        S = T[8].copy()
+        S[:3, :3] *= 1.0 + (k + 1) * 1.4e-7
+        out.append(S)
+    S = T[9].copy()
+    S[3, :3] = -0.0
+    out.append(S)
+    S = T[9].copy()
+    S[3, 1] = 1e-300
+    out.append(S)
+    for bad in (np.nan, np.inf, -np.inf):
+        for at in ((0, 0), (1, 3), (3, 3)):
+            S = T[10].copy()
+            S[at] = bad
+            out.append(S)
+    S = T[11].copy()
+    S[:3, 0] *= -1.0  # a reflection: det R < 0
+    out.append(S)
+    S = T[11].copy()
+    S[:3, 3] = 1e308  # finite, its sum is not
+    out.append(S)
+    out += [np.eye(3), np.zeros(3), np.zeros(2), np.array([0.1, 0.2, 0.3]), np.zeros((4, 4)),
+            np.eye(4, dtype=int), np.eye(4, dtype=complex), np.eye(4).astype(object), "pose",
+            None, 3.0, [[1, 0, 0, 0]] * 4, np.eye(4)[None], np.eye(4)[:, :3]]
+    return out
+
+
+def _outcome(task, value):
+    try:
+        task.target = value
+    except Exception as exc:  # (compared between both setters)
+        return type(exc), str(exc)
+    T = task._T_d
+    return T.copy(), np.signbit(T).tolist(), task.target.tolist()
+
+
+def test_the_c_target_setter_stores_or_refuses_as_the_python_setter(panda):
+    """Every input, for every kind of pose task: the same stored target (bit for bit, the
+    signs of its zeros too) or the same error, type and message, as the Python setter."""
+    from optik.tasks.frame import _set_target
+
+    _c_setter_installed(panda)
+    c_set = optik.FrameTask.target.fset
+    T0 = panda.fk(panda.q("middle"))
+    makes = [lambda: optik.FrameTask(T0), lambda: optik.FrameTask(T0, kind="position"),
+             lambda: optik.FrameTask(T0, kind="orientation"),
+             lambda: optik.FrameTask(T0[:3, 3]), lambda: optik.FrameTask(T0[:2, 3]),
+             lambda: optik.RelativeFrameTask(T0, "panda_link8", "panda_link0")]
+    n = 0
+    for make in makes:
+        for value in _poses(panda):
+            a, b = make(), make()
+            try:
+                ra = _outcome(a, value)  # (the C setter on a, the Python one on b)
+                type.__setattr__(optik.tasks.frame._PoseTask, "target", property(
+                    optik.tasks.frame._PoseTask.__dict__["target"].fget, _set_target))
+                rb = _outcome(b, value)
+            finally:
+                optik.tasks.frame.use_c_setter(c_set)
+            if isinstance(ra[0], type):
+                assert ra == rb, (make().__repr__(), value)
+            else:
+                assert not isinstance(rb[0], type), (ra, rb)
+                np.testing.assert_array_equal(ra[0], rb[0])
+                assert ra[1:] == rb[1:]
+                n += 1
+    assert n >= 6 * 10  # (the valid inputs were taken)
+
+
+def test_the_c_target_setter_writes_in_place_only_what_no_one_holds(panda):
+    """The stored target is written into the task's own array when nothing else holds it
+    (the step's parameter buffer: no new array per tick), never into an array someone
+    holds (a value of _parameter_values, a bound task's parameters, a view, a weak
+    reference, the pose given to the setter); the count of mutations does not move."""
+    import weakref
+
+    from optik.tasks.base import MUTATIONS
+
+    _c_setter_installed(panda)
+    rng = np.random.default_rng(61)
+    T = panda.fk_batch(panda.random_configurations(8, rng=rng))
+    frame = optik.FrameTask(T[0])
+    frame.target = T[1]
+    kept = frame._T_d
+    del kept
+    buf = frame._T_d
+    addr = buf.ctypes.data
+    del buf
+    m0 = MUTATIONS[0]
+    frame.target = T[2]
+    assert frame._T_d.ctypes.data == addr  # (in place)
+    np.testing.assert_array_equal(frame._T_d, T[2])
+    holders = [lambda: frame._parameter_values(panda)[0],
+               lambda: frame.bind(panda).parameters()[0], lambda: frame._T_d[:2],
+               lambda: weakref.ref(frame._T_d)]
+    for k, hold in enumerate(holders):
+        h = hold()
+        before = (h() if isinstance(h, weakref.ref) else h).copy()
+        frame.target = T[3 + k]
+        if isinstance(h, weakref.ref):
+            assert h() is None  # (replaced, not written: then freed)
+        else:
+            np.testing.assert_array_equal(h, before)
+        np.testing.assert_array_equal(frame._T_d, T[3 + k])
+        del h
+    given = T[7].copy()
+    frame.target = given
+    assert frame._T_d is not given
+    frame.target = T[0]
+    np.testing.assert_array_equal(given, T[7])
+    assert MUTATIONS[0] == m0  # (the step reads the target anew: nothing counted)
+
+
+# ---------------------------------------------------------------- ik.step bound in C
+def test_the_bound_step_is_the_step_with_its_arguments_and_errors(panda):
+    """After its first thin step a DiffIK's ``step`` is its own C function: the same answers
+    as the Python path, ``feedforward=`` and every error as :meth:`DiffIK.step`'s, the same
+    signature; a copy steps itself; a dropped DiffIK is freed."""
+    import copy
+    import gc
+    import inspect
+    import pickle
+    import weakref
+
+    rng = np.random.default_rng(62)
+    Q = panda.random_configurations(6, rng=rng)
+    T = panda.fk(np.clip(Q[0] + 0.05, panda.lower, panda.upper))
+
+    def make():
+        return optik.DiffIK(panda, [optik.FrameTask(T, gain=10.0),
+                                    optik.PostureTask(Q[1], weight=1e-2)])
+
+    ik, ref = make(), _python_only(make())
+    for q in Q:
+        _close(ik.step(q, 0.01), ref.step(q, 0.01), "step")
+    assert type(ik.__dict__["step"]).__name__ == "builtin_function_or_method"
+    assert "step" not in ref.__dict__ or ref._cstep[5] is None
+    assert [(p.name, p.kind, p.default) for p in inspect.signature(ik.step).parameters.values()
+            ] == [(p.name, p.kind, p.default)
+                  for p in inspect.signature(ref.step).parameters.values()]
+    assert "feedforward" in ik.step.__doc__
+    ff = [np.array([0.01, 0, 0, 0, 0, 0.02]), None]
+    _close(ik.step(Q[2], 0.01, feedforward=ff), ref.step(Q[2], 0.01, feedforward=ff), "ff")
+    _close(ik.step(q=Q[3], dt=0.01), ref.step(q=Q[3], dt=0.01), "keywords")
+    _close(ik.step(list(Q[4]), 0.01), ref.step(list(Q[4]), 0.01), "a list")
+    for args, kw in [((Q[0],), {}), ((Q[0], 0.01, None), {}), ((), {"q": Q[0]}),
+                     ((Q[0], 0.01), {"junk": 1}), ((Q[0],) * 9, {}),
+                     ((Q[0][:3], 0.01), {}), ((np.full(7, np.nan), 0.01), {}),
+                     ((Q[0], -0.01), {}), ((Q[0], "0.01"), {}), ((Q[0], np.inf), {})]:
+        with pytest.raises(Exception) as a:
+            ik.step(*args, **kw)
+        with pytest.raises(Exception) as b:
+            ref.step(*args, **kw)
+        assert (a.type, str(a.value)) == (b.type, str(b.value)), (args, kw)
+    del a, b  # (their tracebacks hold the DiffIK)
+    for dup in (copy.deepcopy(ik), copy.copy(ik), pickle.loads(pickle.dumps(ik))):
+        before = ik.previous_velocity
+        v = dup.step(Q[5], 0.01)
+        dup.step(Q[5], 0.01)
+        np.testing.assert_array_equal(dup.previous_velocity, v)
+        np.testing.assert_array_equal(ik.previous_velocity, before)
+    _python_only(ik)  # (its C step switched off: the bound step runs the Python path)
+    _close(ik.step(Q[0], 0.01), ref.step(Q[0], 0.01), "after the C step went")
+    wr = weakref.ref(ik)
+    del ik
+    gc.collect()
+    assert wr() is None
+
+
+def test_a_subclass_step_is_never_shadowed(panda):
+    class Counted(optik.DiffIK):
+        calls = 0
+
+        def step(self, q, dt, *, feedforward=None):
+            type(self).calls += 1
+            return super().step(q, dt, feedforward=feedforward)
+
+    q = panda.random_configurations(1, rng=63)[0]
+    ik = Counted(panda, [optik.FrameTask(panda.fk(q + 0.01))])
+    for _ in range(4):
+        ik.step(q, 0.01)
+    assert Counted.calls == 4 and "step" not in ik.__dict__

@@ -260,28 +260,7 @@ class _PoseTask(Task):
 
     @target.setter
     def target(self, value: ArrayLike) -> None:
-        # fast path: a float64 array already valid (checked cheaply, see _fast_pose)
-        T = _fast_pose(value)
-        if T is not None:
-            self._T_d = T
-            return
-        if self.kind == "position" and type(value) is np.ndarray and value.dtype.char == "d" \
-                and value.shape == ((2,) if self.planar else (3,)):
-            xs = value.tolist()
-            if math.isfinite(sum(xs)):
-                T = _EYE4.copy()
-                T[: len(xs), 3] = xs
-                self._T_d = T
-                return
-        T_d, default_kind, planar = _parse_target_full(value)
-        if self.kind != "position" and default_kind == "position":
-            raise InvalidInputError(f"a {self.kind} task needs a (4, 4) pose target, got "
-                                    f"shape {np.shape(value)}")
-        if default_kind == "position" and planar != self.planar:
-            raise InvalidInputError(
-                f"this task takes a ({2 if self.planar else 3},) position or a (4, 4) pose, got "
-                f"shape {np.shape(value)}")
-        self._T_d = T_d
+        _set_target(self, value)  # (the property's fset is _set_target itself: use_c_setter)
 
     @property
     def target_pose(self) -> NDArray[np.float64]:
@@ -393,6 +372,47 @@ class _PoseTask(Task):
 
     def _repr_fields(self) -> str:
         return f"kind={self.kind!r}, error={self.error!r}, weights={self._w_full.tolist()}"
+
+
+def _set_target(self: _PoseTask, value: ArrayLike) -> None:
+    """The Python setter of ``_PoseTask.target`` (also the C setter's fallback: every error)."""
+    # fast path: a float64 array already valid (checked cheaply, see _fast_pose)
+    T = _fast_pose(value)
+    if T is not None:
+        self._T_d = T
+        return
+    if self.kind == "position" and type(value) is np.ndarray and value.dtype.char == "d" \
+            and value.shape == ((2,) if self.planar else (3,)):
+        xs = value.tolist()
+        if math.isfinite(sum(xs)):
+            T = _EYE4.copy()
+            T[: len(xs), 3] = xs
+            self._T_d = T
+            return
+    T_d, default_kind, planar = _parse_target_full(value)
+    if self.kind != "position" and default_kind == "position":
+        raise InvalidInputError(f"a {self.kind} task needs a (4, 4) pose target, got "
+                                f"shape {np.shape(value)}")
+    if default_kind == "position" and planar != self.planar:
+        raise InvalidInputError(
+            f"this task takes a ({2 if self.planar else 3},) position or a (4, 4) pose, got "
+            f"shape {np.shape(value)}")
+    self._T_d = T_d
+
+
+def use_c_setter(setter: Any) -> None:
+    """Make ``setter`` (``cstep.c``'s ``set_target``) the ``fset`` of the pose tasks' target.
+
+    The C setter stores what the Python fast path (:func:`_fast_pose`) takes -- checked as it
+    checks, the same stored value, written into the task's own array where no one else holds
+    it -- and hands everything else to :func:`_set_target`. Installed by the first compiled
+    DiffIK step loaded (:mod:`optik.solvers.differential.cstep`).
+    """
+    prop = _PoseTask.__dict__["target"]
+    type.__setattr__(_PoseTask, "target", property(prop.fget, setter, None, prop.__doc__))
+
+
+use_c_setter(_set_target)  # (the Python setter without a frame of its own in between)
 
 
 class FrameTask(_PoseTask):

@@ -508,12 +508,16 @@ static PyObject* cs_new_out(void) {
 
 /* One of the handle's arrays that no one but the handle holds (no reference, no weak
    reference, no buffer: its refcount is the handle's), still a writeable (CS_N,) float64
-   array, as a new reference; else a new array. What it held is overwritten: nothing can
-   see it. */
-static PyObject* cs_out(PyObject* const* pool) {
+   array, as a new reference; else a new array, which takes the place of one of the held
+   ones in the pool (in turn: `own`, the handle's list, holds the pool's arrays at the
+   indices `at`), so that a caller who keeps answers for a while (a list of them) makes the
+   pool follow its latest: the next answer it drops is reused. What a reused array held is
+   overwritten: nothing can see it. */
+static PyObject* cs_out(PyObject** pool, const Py_ssize_t* at, int* next, PyObject* own) {
+  PyObject* o;
   int j;
   for (j = 0; j < CS_NOUTS; ++j) {
-    PyObject* o = pool[j];
+    o = pool[j];
     if (o && Py_REFCNT(o) == 1 && cs_vector(o, CS_N) && PyArray_NDIM((PyArrayObject*)o) == 1
         && PyArray_ISWRITEABLE((PyArrayObject*)o)
         && !((PyArrayObject_fields*)o)->weakreflist && !PyArray_BASE((PyArrayObject*)o)) {
@@ -521,7 +525,16 @@ static PyObject* cs_out(PyObject* const* pool) {
       return o;
     }
   }
-  return cs_new_out();
+  o = cs_new_out();
+  j = *next;
+  if (o && own && PyList_CheckExact(own) && at[j] < PyList_GET_SIZE(own)
+      && PyList_GET_ITEM(own, at[j]) == pool[j]) {
+    Py_INCREF(o);
+    PyList_SetItem(own, at[j], o); /* (drops the list's reference to the held one) */
+    pool[j] = o;
+    *next = (j + 1) % CS_NOUTS;
+  }
+  return o;
 }
 
 /* ---- the thin step's handle: what it reads of a DiffIK, validated once ----
@@ -554,6 +567,8 @@ typedef struct cs_handle {
   double gv[CS_MAXTASKS];
   const casadi_real *Hreg, *G, *h;
   PyObject* out[CS_NOUTS];      /* the answers' arrays, reused once nothing else holds one */
+  Py_ssize_t out_at[CS_NOUTS];  /* their indices in the handle's list */
+  int out_next;                 /* the one a new array replaces next (see cs_out) */
 } cs_handle;
 
 /* optik.tasks.base.MUTATIONS[0] (its buffer), bound by cstep.py; NULL: no handle. */
@@ -727,6 +742,7 @@ static int cs_thin_read(PyObject* d, const casadi_real** in, const casadi_real**
       if (!o || PyList_Append(own, o)) { Py_XDECREF(o); return -1; }
       Py_DECREF(o); /* (own holds it) */
       hd->out[j] = o;
+      hd->out_at[j] = PyList_GET_SIZE(own) - 1;
     }
   }
   for (i = 0; i < nt; ++i) { /* DiffIK._args */
@@ -925,7 +941,8 @@ static PyObject* CS_THIN_CALL(PyObject* self, PyObject* const* args, Py_ssize_t 
       Py_DECREF(tup);
     }
   }
-  out = hd ? cs_out(hd->out) : cs_new_out();
+  out = hd ? cs_out(hd->out, hd->out_at, &hd->out_next, own ? own : PyTuple_GET_ITEM(hobj, 1))
+           : cs_new_out();
   if (!out) { ret = 0; goto done; }
   {
     long long t0 = cs_clock_on ? cs_now() : 0;
@@ -1031,5 +1048,164 @@ static PyObject* CS_BATCH_CALL(PyObject* self, PyObject* const* args, Py_ssize_t
            (signed char*)PyArray_DATA((PyArrayObject*)S), (int)workers, setp);
   Py_END_ALLOW_THREADS
   return Py_BuildValue("(NN)", V, S);
+}
+/* ---- the pose tasks' target setter and the DiffIK's own step, in C ----
+
+   Python functions these entry points fall back to (CS_PY_BIND, once per library): the
+   Python setter of _PoseTask.target (tasks/frame.py _set_target), which checks every other
+   input and raises its errors. */
+static PyObject *cs_py_set_target, *cs_s_T_d;
+
+PyObject* CS_PY_BIND(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
+  (void)self;
+  if (nargs != 1 || !PyCallable_Check(args[0])) {
+    PyErr_SetString(PyExc_TypeError, "bind_python(set_target) takes the Python setter");
+    return NULL;
+  }
+  if (!cs_s_T_d && !(cs_s_T_d = PyUnicode_InternFromString("_T_d"))) return NULL;
+  Py_INCREF(args[0]);
+  Py_XSETREF(cs_py_set_target, args[0]);
+  Py_RETURN_NONE;
+}
+
+/* set_target(task, value): _PoseTask.target's setter (cstep.py installs it as the property's
+   fset). A float64 (4, 4) array (any strides, native byte order) that cs_rigid takes -- the
+   check of the Python setter's fast path, _fast_pose, the same products in the same order --
+   is stored as task._T_d: written into the array _T_d holds where no one else can see it (the
+   task's __dict__ holds the only reference to a (4, 4) float64 array owning its data, no
+   view, no weak reference), else as a new array. Everything else (lists, other dtypes or
+   shapes, a position, a -0.0 in the last row, a pose the check does not take, a task
+   whose _T_d is not a plain instance attribute) goes to the Python setter: its check in full,
+   its errors. Like the Python setter, it does not count in MUTATIONS (the step reads the
+   target anew). */
+PyObject* CS_SET_TARGET_CALL(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
+  (void)self;
+  if (!cs_py_set_target) {
+    PyErr_SetString(PyExc_RuntimeError, "set_target: bind_python was not called");
+    return NULL;
+  }
+  if (nargs == 2 && PyArray_CheckExact(args[1])) {
+    PyArrayObject* a = (PyArrayObject*)args[1];
+    double T[16];
+    if (PyArray_TYPE(a) == NPY_DOUBLE && PyArray_NDIM(a) == 2 && PyArray_DIM(a, 0) == 4
+        && PyArray_DIM(a, 1) == 4 && PyArray_ISALIGNED(a) && PyArray_ISNOTSWAPPED(a)) {
+      const char* p = (const char*)PyArray_DATA(a);
+      npy_intp s0 = PyArray_STRIDE(a, 0), s1 = PyArray_STRIDE(a, 1);
+      int i, j;
+      for (i = 0; i < 4; ++i)
+        for (j = 0; j < 4; ++j) T[4 * i + j] = *(const double*)(p + i * s0 + j * s1);
+      if (cs_rigid(T) && !_PyType_Lookup(Py_TYPE(args[0]), cs_s_T_d)) {
+        PyObject* d = PyObject_GenericGetDict(args[0], NULL);
+        PyObject* old;
+        if (!d) {
+          PyErr_Clear();
+        } else {
+          old = cs_get(d, cs_s_T_d);
+          if (old && Py_REFCNT(old) == 1 && cs_vector(old, 16)
+              && PyArray_NDIM((PyArrayObject*)old) == 2
+              && PyArray_DIM((PyArrayObject*)old, 0) == 4
+              && PyArray_CHKFLAGS((PyArrayObject*)old, NPY_ARRAY_OWNDATA | NPY_ARRAY_WRITEABLE)
+              && !PyArray_BASE((PyArrayObject*)old)
+              && !((PyArrayObject_fields*)old)->weakreflist) {
+            memcpy(PyArray_DATA((PyArrayObject*)old), T, sizeof(T));
+          } else {
+            npy_intp dims[2] = {4, 4};
+            PyObject* arr = PyArray_SimpleNew(2, dims, NPY_DOUBLE);
+            int err;
+            if (!arr) { Py_DECREF(d); return NULL; }
+            memcpy(PyArray_DATA((PyArrayObject*)arr), T, sizeof(T));
+            err = PyDict_SetItem(d, cs_s_T_d, arr);
+            Py_DECREF(arr);
+            if (err) { Py_DECREF(d); return NULL; }
+          }
+          Py_DECREF(d);
+          Py_RETURN_NONE;
+        }
+      }
+    }
+  }
+  return PyObject_Vectorcall(cs_py_set_target, args, (size_t)nargs, NULL);
+}
+
+/* ik.step as an attribute of the DiffIK itself (cstep.py bound_step): `self` is the tuple
+   (ik, DiffIK.step, DiffIK._step_full). step(q, dt) calls ik._cstep's thin step (the fifth
+   entry, whichever library it is in: the DiffIK may have changed since) and, where it says
+   None, ik._step_full(q, dt) -- DiffIK.step's own path after its thin step; any other call
+   (feedforward=, other arguments) is DiffIK.step's, as it is, with its errors. */
+static PyObject* cs_bound_step(PyObject* self, PyObject* const* args, size_t nargsf,
+                               PyObject* kwnames) {
+  PyObject* ik = PyTuple_GET_ITEM(self, 0);
+  Py_ssize_t n = PyVectorcall_NARGS(nargsf);
+  Py_ssize_t nk = kwnames ? PyTuple_GET_SIZE(kwnames) : 0, i;
+  PyObject* a[8];
+  PyObject* r;
+  if (n == 2 && !nk) {
+    PyObject* d = PyObject_GenericGetDict(ik, NULL);
+    PyObject* thin = 0;
+    a[0] = ik, a[1] = args[0], a[2] = args[1];
+    if (!d) return NULL;
+    if (!cs_s_cstep && cs_intern()) { Py_DECREF(d); return NULL; }
+    {
+      PyObject* cs = cs_get(d, cs_s_cstep);
+      if (cs && PyTuple_CheckExact(cs) && PyTuple_GET_SIZE(cs) > 5) {
+        thin = PyTuple_GET_ITEM(cs, 5);
+        Py_INCREF(thin); /* (the step may replace ik._cstep) */
+      }
+    }
+    Py_DECREF(d);
+    if (thin && thin != Py_None) {
+      r = PyObject_Vectorcall(thin, a, 3, NULL);
+      Py_DECREF(thin);
+      if (r != Py_None) return r; /* the answer, or NULL: an error */
+      Py_DECREF(r);
+    } else {
+      Py_XDECREF(thin);
+    }
+    return PyObject_Vectorcall(PyTuple_GET_ITEM(self, 2), a, 3, NULL);
+  }
+  if (n + nk + 1 > 8) { /* (no step takes that many: DiffIK.step says so) */
+    PyObject* t = PyTuple_New(n + 1);
+    if (!t) return NULL;
+    Py_INCREF(ik);
+    PyTuple_SET_ITEM(t, 0, ik);
+    for (i = 0; i < n; ++i) {
+      Py_INCREF(args[i]);
+      PyTuple_SET_ITEM(t, i + 1, args[i]);
+    }
+    r = PyObject_Call(PyTuple_GET_ITEM(self, 1), t, NULL);
+    Py_DECREF(t);
+    return r;
+  }
+  a[0] = ik;
+  for (i = 0; i < n + nk; ++i) a[i + 1] = args[i];
+  return PyObject_Vectorcall(PyTuple_GET_ITEM(self, 1), a, (size_t)(n + 1), kwnames);
+}
+
+static PyMethodDef cs_bound_def = {"step", (PyCFunction)(void (*)(void))cs_bound_step,
+                                   METH_FASTCALL | METH_KEYWORDS, NULL};
+static PyObject* cs_bound_doc; /* (kept: cs_bound_def's doc points into it) */
+
+/* bound(ik, step, step_full, doc: str) -> the builtin step of ik (see cs_bound_step); `doc`
+   (its text signature and docstring) is read at the first call of the library. */
+PyObject* CS_BOUND_CALL(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
+  PyObject *t, *f;
+  (void)self;
+  if (nargs != 4 || !PyCallable_Check(args[1]) || !PyCallable_Check(args[2])
+      || !PyUnicode_Check(args[3])) {
+    PyErr_SetString(PyExc_TypeError, "bound(ik, step, step_full, doc)");
+    return NULL;
+  }
+  if (!cs_bound_doc) {
+    const char* doc = PyUnicode_AsUTF8(args[3]);
+    if (!doc) return NULL;
+    Py_INCREF(args[3]);
+    cs_bound_doc = args[3];
+    cs_bound_def.ml_doc = doc;
+  }
+  t = PyTuple_Pack(3, args[0], args[1], args[2]);
+  if (!t) return NULL;
+  f = PyCFunction_NewEx(&cs_bound_def, t, NULL);
+  Py_DECREF(t);
+  return f;
 }
 #endif

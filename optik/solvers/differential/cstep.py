@@ -161,6 +161,8 @@ def _header(prefix: str, tasks: ca.Function, box: ca.Function, m: int, ncol: int
         f"#define CS_SCREEN_CALL {prefix}_screen",
         f"#define CS_CLOCK_CALL {prefix}_clock", f"#define CS_COL_BIND {prefix}_bind_rows",
         f"#define CS_NCOL {ncol}", f"#define CS_EPOCH_BIND {prefix}_bind_epoch",
+        f"#define CS_PY_BIND {prefix}_bind_python",
+        f"#define CS_SET_TARGET_CALL {prefix}_set_target", f"#define CS_BOUND_CALL {prefix}_bound",
         "#ifdef OPTIK_EXTENSION",
         f"static const npy_intp CS_NUMEL[{len(numel)}] = {{{', '.join(map(str, numel))}}};",
         "#endif",
@@ -196,6 +198,7 @@ class CompiledStep:
                        f"{prefix}_clock", f"{prefix}_screen"]
             ncol = collision.n
             code = collision.header + step_c("cstep_screen.c") + code + step_c("cstep_rows.c")
+        methods += [f"{prefix}_{x}" for x in _GLUE]
         lib = build([tasks, *extra], extra_c=_header(prefix, tasks, box, m, ncol) + code,
                     name="diffik_step", methods=methods,
                     matrix_outputs=("H0",), flags=[_include_flag(), "-pthread"],
@@ -210,6 +213,11 @@ class CompiledStep:
         bind(*_entry_points(daqp))
         # the thin step's handle lives while no Task attribute is assigned (see cstep.c)
         lib.symbol(f"{prefix}_bind_epoch", ctypes.c_int, [ctypes.c_void_p])(MUTATIONS_ADDRESS)
+        glue = [lib.method(f"{prefix}_{x}") for x in _GLUE]
+        bind_python, set_target, bound = glue
+        if bind_python is None or set_target is None or bound is None:
+            raise BuildError("the compiled DiffIK step needs the extension backend")
+        _install_glue(bind_python, set_target, bound)
         self.step: Callable[..., Any] = fn
         self.thin: Callable[..., Any] = thin
         self.batch: Callable[..., Any] = batch
@@ -237,6 +245,60 @@ class CompiledStep:
                 # (the sizes: a batch thread allocates work arrays of its own)
                 bind_rows(j, ctypes.cast(cf._fn, ctypes.c_void_p), cf._iw.ctypes.data,
                           cf._w.ctypes.data, int(cf._iw.size), int(cf._w.size))
+
+
+#: The entry points of cstep.c's glue: the Python fallbacks' binding, the pose tasks' target
+#: setter, the DiffIK's own step (see _install_glue).
+_GLUE = ("bind_python", "set_target", "bound")
+#: ``bound(ik, step, step_full, doc)`` of the first step library loaded (see bound_step)
+_BOUND: list[Callable[..., Any]] = []
+
+
+def _install_glue(bind_python: Callable[..., Any], set_target: Callable[..., Any],
+                  bound: Callable[..., Any]) -> None:
+    """A step library's glue bound to its Python fallbacks; the first one's installed.
+
+    The C setter becomes the ``fset`` of the pose tasks' ``target`` (``FrameTask``,
+    ``RelativeFrameTask``: see :func:`optik.tasks.frame.use_c_setter`), and its ``bound``
+    makes the DiffIKs' own steps (:func:`bound_step`). Every step library has them (the same
+    code); the first loaded serves the process.
+    """
+    from ...tasks import frame
+
+    bind_python(frame._set_target)
+    with _lock:
+        if _BOUND:
+            return
+        _BOUND.append(bound)
+    frame.use_c_setter(set_target)
+
+
+def bound_step(ik: Any) -> Any:
+    """``ik.step`` as a C function bound to ``ik`` (``cstep.c`` ``cs_bound_step``), or None.
+
+    It runs ``ik._cstep``'s thin step (one C call from Python's call to the answer) and,
+    where the thin step says None, the rest of :meth:`~optik.DiffIK.step`; any other call
+    (``feedforward=``) is :meth:`~optik.DiffIK.step` itself. None before a step library is
+    loaded and for a subclass with its own ``step``.
+    """
+    from .diffik import DiffIK
+
+    if not _BOUND or type(ik).step is not DiffIK.step:
+        return None
+    return _BOUND[0](ik, DiffIK.step, DiffIK._step_full, _STEP_DOC[0] if _STEP_DOC else
+                     _step_doc(DiffIK.step))
+
+
+_STEP_DOC: list[str] = []
+
+
+def _step_doc(step: Any) -> str:
+    """The bound step's ``__doc__`` with its text signature (for ``inspect.signature``)."""
+    import inspect
+
+    doc = "step($self, q, dt, *, feedforward=None)\n--\n\n" + (inspect.getdoc(step) or "")
+    _STEP_DOC.append(doc)
+    return doc
 
 
 #: thin step -> its library's kernel clock (CompiledStep.clock)

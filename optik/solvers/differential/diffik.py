@@ -874,7 +874,28 @@ class DiffIK:
                 # (cstep.c); None: below
                 v = thin(self, q, dt)
                 if v is not None:
+                    if not self._bound_tried:  # ik.step itself in C from now on
+                        self._bind_step()
                     return v  # type: ignore[no-any-return]
+        return self._step_full(q, dt, feedforward)
+
+    #: whether :meth:`_bind_step` ran (then ``step`` may be the DiffIK's own attribute)
+    _bound_tried = False
+
+    def _bind_step(self) -> None:
+        """``self.step``: the C function of :func:`.cstep.bound_step`, where there is one.
+
+        Set as the DiffIK's own attribute once a thin C step has answered: a call
+        ``ik.step(q, dt)`` then runs C from Python's call to the answer (the thin step, else
+        :meth:`_step_full`); with ``feedforward=`` it is this method.
+        """
+        self._bound_tried = True
+        f = _cstep.bound_step(self)
+        if f is not None:
+            self.__dict__["step"] = f
+
+    def _step_full(self, q: ArrayLike, dt: float, feedforward: Any = None) -> FArr:
+        """:meth:`step` after its thin C step (which did not apply): the full path."""
         with self._lock:
             qa = as_configuration(q, self._dof)
             v, _, res = self._command(qa, period(dt), feedforward)

@@ -949,3 +949,55 @@ def test_a_subclass_step_is_never_shadowed(panda):
     for _ in range(4):
         ik.step(q, 0.01)
     assert Counted.calls == 4 and "step" not in ik.__dict__
+
+
+def test_the_c_posture_setter_stores_or_refuses_as_the_python_setter(panda):
+    """``PostureTask.q_ref`` (and its alias ``target``) in C: the same stored reference or
+    the same error as the Python setter, on every kind of input; in place where no one
+    holds the task's array."""
+    from optik.tasks.joint import _set_q_ref, use_c_setter
+
+    _c_setter_installed(panda)
+    c_set = optik.PostureTask.q_ref.fset
+    assert optik.PostureTask.target is optik.PostureTask.q_ref
+    assert type(c_set).__name__ == "builtin_function_or_method"
+    q = panda.random_configurations(3, rng=64)
+    big = np.full(7, 1e308)
+    values = [q[0], q[1].copy(), q[2][::-1], np.repeat(q[0], 2)[::2], q[0].astype(">f8"),
+              q[0].astype(np.float32), q[0].tolist(), np.array([-0.0, 0.0, 1e-300]), big,
+              np.array([np.nan] * 7), np.array([np.inf] + [0.0] * 6), np.zeros(0),
+              np.zeros(65), np.zeros((7, 1)), np.eye(3), "q", None, 1.5, np.arange(7),
+              np.zeros(7, dtype=complex)]
+    for attr in ("q_ref", "target"):
+        for value in values:
+            a, b = optik.PostureTask(q[1]), optik.PostureTask(q[1])
+            ra = _outcome_attr(a, attr, value)
+            try:
+                use_c_setter(_set_q_ref)
+                rb = _outcome_attr(b, attr, value)
+            finally:
+                use_c_setter(c_set)
+            if isinstance(ra[0], type):
+                assert ra == rb, value
+            else:
+                assert not isinstance(rb[0], type), (ra, rb)
+                np.testing.assert_array_equal(ra[0], rb[0])
+                assert ra[1:] == rb[1:]
+    post = optik.PostureTask(q[0])
+    post.q_ref = q[1]
+    addr = post._q_ref.ctypes.data
+    post.q_ref = q[2]
+    assert post._q_ref.ctypes.data == addr  # (in place)
+    held = post._parameter_values(panda)[0]
+    post.target = q[0]
+    np.testing.assert_array_equal(held, q[2])  # (held: a new array instead)
+    np.testing.assert_array_equal(post.q_ref, q[0])
+
+
+def _outcome_attr(task, attr, value):
+    try:
+        setattr(task, attr, value)
+    except Exception as exc:  # (compared between both setters)
+        return type(exc), str(exc)
+    r = task._q_ref
+    return r.copy(), np.signbit(r).tolist(), r.dtype.str, task.q_ref.tolist()

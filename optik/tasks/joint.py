@@ -86,6 +86,8 @@ class PostureTask(_PerJointWeights):
             convention; see :class:`optik.FrameTask`), or ``None``.
     """
 
+    _q_ref: NDArray[np.float64]  # (set by the q_ref setter)
+
     def __init__(self, q_ref: ArrayLike, *, weight: ArrayLike = 1.0, gain: float = 1.0,
                  gain_per_step: float | None = None) -> None:
         super().__init__(gain=gain, gain_per_step=gain_per_step)
@@ -99,11 +101,7 @@ class PostureTask(_PerJointWeights):
 
     @q_ref.setter
     def q_ref(self, value: ArrayLike) -> None:
-        if type(value) is np.ndarray and value.dtype.char == "d" and value.ndim == 1 \
-                and math.isfinite(sum(value.tolist())):
-            self._q_ref = value.copy()  # fast path (an overflowing sum is checked in full)
-            return
-        self._q_ref = np.array(as_array(value, (-1,), "q_ref"), dtype=float)
+        _set_q_ref(self, value)  # (the property's fset is _set_q_ref itself: use_c_setter)
 
     target = q_ref
 
@@ -130,6 +128,31 @@ class PostureTask(_PerJointWeights):
 
     def __repr__(self) -> str:
         return f"PostureTask(weight={self._w.tolist()})"
+
+
+def _set_q_ref(self: PostureTask, value: ArrayLike) -> None:
+    """The Python setter of ``PostureTask.q_ref`` (also the C setter's fallback: every error)."""
+    if type(value) is np.ndarray and value.dtype.char == "d" and value.ndim == 1 \
+            and math.isfinite(sum(value.tolist())):
+        self._q_ref = value.copy()  # fast path (an overflowing sum is checked in full)
+        return
+    self._q_ref = np.array(as_array(value, (-1,), "q_ref"), dtype=float)
+
+
+def use_c_setter(setter: Any) -> None:
+    """Make ``setter`` the ``fset`` of ``PostureTask.q_ref`` and of its alias ``target``.
+
+    ``cstep.c``'s ``set_q_ref`` (installed by the first compiled DiffIK step loaded) stores
+    what the fast path of :func:`_set_q_ref` takes, the same value, written into the task's
+    own array where no one else holds it, and hands everything else to :func:`_set_q_ref`.
+    """
+    prop = PostureTask.__dict__["q_ref"]
+    new = property(prop.fget, setter, None, prop.__doc__)
+    type.__setattr__(PostureTask, "q_ref", new)
+    type.__setattr__(PostureTask, "target", new)
+
+
+use_c_setter(_set_q_ref)  # (the Python setter without a frame of its own in between)
 
 
 def _check_joint(task: Any, joint: Any, name: str) -> str | int:

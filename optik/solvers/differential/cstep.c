@@ -1052,32 +1052,71 @@ static PyObject* CS_BATCH_CALL(PyObject* self, PyObject* const* args, Py_ssize_t
 /* ---- the pose tasks' target setter and the DiffIK's own step, in C ----
 
    Python functions these entry points fall back to (CS_PY_BIND, once per library): the
-   Python setter of _PoseTask.target (tasks/frame.py _set_target), which checks every other
-   input and raises its errors. */
-static PyObject *cs_py_set_target, *cs_s_T_d;
+   Python setters of _PoseTask.target (tasks/frame.py _set_target) and PostureTask.q_ref
+   (tasks/joint.py _set_q_ref), which check every other input and raise their errors. */
+static PyObject *cs_py_set_target, *cs_py_set_q_ref, *cs_s_T_d, *cs_s_q_ref;
 
+/* bind_python(set_target, set_q_ref): the Python setters the C ones fall back to. */
 PyObject* CS_PY_BIND(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
   (void)self;
-  if (nargs != 1 || !PyCallable_Check(args[0])) {
-    PyErr_SetString(PyExc_TypeError, "bind_python(set_target) takes the Python setter");
+  if (nargs != 2 || !PyCallable_Check(args[0]) || !PyCallable_Check(args[1])) {
+    PyErr_SetString(PyExc_TypeError, "bind_python(set_target, set_q_ref): the Python setters");
     return NULL;
   }
   if (!cs_s_T_d && !(cs_s_T_d = PyUnicode_InternFromString("_T_d"))) return NULL;
+  if (!cs_s_q_ref && !(cs_s_q_ref = PyUnicode_InternFromString("_q_ref"))) return NULL;
   Py_INCREF(args[0]);
   Py_XSETREF(cs_py_set_target, args[0]);
+  Py_INCREF(args[1]);
+  Py_XSETREF(cs_py_set_q_ref, args[1]);
   Py_RETURN_NONE;
+}
+
+/* task.<key> = a float64 array of the given shape holding v (n entries), as a setter stores
+   it: written into the array the task's __dict__ holds under `key` where no one else can see
+   it (the dict holds its only reference; a float64 C-contiguous array of that shape owning
+   its data, writeable, no view, no weak reference), else as a new array. 0, 1 when the task
+   has no plain __dict__ entry for it (then the Python setter runs), -1 with an exception
+   set (no memory). */
+static int cs_store(PyObject* task, PyObject* key, const double* v, int nd,
+                    const npy_intp* dims) {
+  npy_intp n = nd == 2 ? dims[0] * dims[1] : dims[0];
+  PyObject *d, *old;
+  int err = 0;
+  if (_PyType_Lookup(Py_TYPE(task), key)) return 1; /* (a class attribute of that name) */
+  d = PyObject_GenericGetDict(task, NULL);
+  if (!d) {
+    PyErr_Clear();
+    return 1;
+  }
+  old = cs_get(d, key);
+  if (old && Py_REFCNT(old) == 1 && cs_vector(old, n) && PyArray_NDIM((PyArrayObject*)old) == nd
+      && PyArray_DIM((PyArrayObject*)old, 0) == dims[0]
+      && PyArray_CHKFLAGS((PyArrayObject*)old, NPY_ARRAY_OWNDATA | NPY_ARRAY_WRITEABLE)
+      && !PyArray_BASE((PyArrayObject*)old) && !((PyArrayObject_fields*)old)->weakreflist) {
+    if (n) memcpy(PyArray_DATA((PyArrayObject*)old), v, (size_t)n * sizeof(double));
+  } else {
+    PyObject* arr = PyArray_SimpleNew(nd, (npy_intp*)dims, NPY_DOUBLE);
+    if (!arr) {
+      err = -1;
+    } else {
+      if (n) memcpy(PyArray_DATA((PyArrayObject*)arr), v, (size_t)n * sizeof(double));
+      err = PyDict_SetItem(d, key, arr) ? -1 : 0;
+      Py_DECREF(arr);
+    }
+  }
+  Py_DECREF(d);
+  return err;
 }
 
 /* set_target(task, value): _PoseTask.target's setter (cstep.py installs it as the property's
    fset). A float64 (4, 4) array (any strides, native byte order) that cs_rigid takes -- the
    check of the Python setter's fast path, _fast_pose, the same products in the same order --
-   is stored as task._T_d: written into the array _T_d holds where no one else can see it (the
-   task's __dict__ holds the only reference to a (4, 4) float64 array owning its data, no
-   view, no weak reference), else as a new array. Everything else (lists, other dtypes or
-   shapes, a position, a -0.0 in the last row, a pose the check does not take, a task
-   whose _T_d is not a plain instance attribute) goes to the Python setter: its check in full,
-   its errors. Like the Python setter, it does not count in MUTATIONS (the step reads the
-   target anew). */
+   is stored as task._T_d (cs_store: in place where no one else can see it). Everything else
+   (lists, other dtypes or shapes, a position, a -0.0 in the last row, a pose the check does
+   not take, a task whose _T_d is not a plain instance attribute) goes to the Python setter:
+   its check in full, its errors. Like the Python setter, it does not count in MUTATIONS (the
+   step reads the target anew). */
 PyObject* CS_SET_TARGET_CALL(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
   (void)self;
   if (!cs_py_set_target) {
@@ -1091,40 +1130,47 @@ PyObject* CS_SET_TARGET_CALL(PyObject* self, PyObject* const* args, Py_ssize_t n
         && PyArray_DIM(a, 1) == 4 && PyArray_ISALIGNED(a) && PyArray_ISNOTSWAPPED(a)) {
       const char* p = (const char*)PyArray_DATA(a);
       npy_intp s0 = PyArray_STRIDE(a, 0), s1 = PyArray_STRIDE(a, 1);
-      int i, j;
+      const npy_intp dims[2] = {4, 4};
+      int i, j, r;
       for (i = 0; i < 4; ++i)
         for (j = 0; j < 4; ++j) T[4 * i + j] = *(const double*)(p + i * s0 + j * s1);
-      if (cs_rigid(T) && !_PyType_Lookup(Py_TYPE(args[0]), cs_s_T_d)) {
-        PyObject* d = PyObject_GenericGetDict(args[0], NULL);
-        PyObject* old;
-        if (!d) {
-          PyErr_Clear();
-        } else {
-          old = cs_get(d, cs_s_T_d);
-          if (old && Py_REFCNT(old) == 1 && cs_vector(old, 16)
-              && PyArray_NDIM((PyArrayObject*)old) == 2
-              && PyArray_DIM((PyArrayObject*)old, 0) == 4
-              && PyArray_CHKFLAGS((PyArrayObject*)old, NPY_ARRAY_OWNDATA | NPY_ARRAY_WRITEABLE)
-              && !PyArray_BASE((PyArrayObject*)old)
-              && !((PyArrayObject_fields*)old)->weakreflist) {
-            memcpy(PyArray_DATA((PyArrayObject*)old), T, sizeof(T));
-          } else {
-            npy_intp dims[2] = {4, 4};
-            PyObject* arr = PyArray_SimpleNew(2, dims, NPY_DOUBLE);
-            int err;
-            if (!arr) { Py_DECREF(d); return NULL; }
-            memcpy(PyArray_DATA((PyArrayObject*)arr), T, sizeof(T));
-            err = PyDict_SetItem(d, cs_s_T_d, arr);
-            Py_DECREF(arr);
-            if (err) { Py_DECREF(d); return NULL; }
-          }
-          Py_DECREF(d);
-          Py_RETURN_NONE;
-        }
+      if (cs_rigid(T)) {
+        r = cs_store(args[0], cs_s_T_d, T, 2, dims);
+        if (r < 0) return NULL;
+        if (!r) Py_RETURN_NONE;
       }
     }
   }
   return PyObject_Vectorcall(cs_py_set_target, args, (size_t)nargs, NULL);
+}
+
+/* set_q_ref(task, value): PostureTask.q_ref's (and .target's) setter. A float64 1-D array
+   (any stride, native byte order) of finite entries whose sum is finite (the Python fast
+   path's check) is stored as task._q_ref (cs_store); everything else goes to the Python
+   setter. */
+PyObject* CS_SET_QREF_CALL(PyObject* self, PyObject* const* args, Py_ssize_t nargs) {
+  (void)self;
+  if (!cs_py_set_q_ref) {
+    PyErr_SetString(PyExc_RuntimeError, "set_q_ref: bind_python was not called");
+    return NULL;
+  }
+  if (nargs == 2 && PyArray_CheckExact(args[1])) {
+    PyArrayObject* a = (PyArrayObject*)args[1];
+    if (PyArray_TYPE(a) == NPY_DOUBLE && PyArray_NDIM(a) == 1 && PyArray_DIM(a, 0) >= 1
+        && PyArray_DIM(a, 0) <= 64 && PyArray_ISALIGNED(a) && PyArray_ISNOTSWAPPED(a)) {
+      double v[64], sum = 0.0;
+      const char* p = (const char*)PyArray_DATA(a);
+      npy_intp n = PyArray_DIM(a, 0), st = PyArray_STRIDE(a, 0), i;
+      int r;
+      for (i = 0; i < n; ++i) sum += v[i] = *(const double*)(p + i * st);
+      if (isfinite(sum)) { /* (NaN for a NaN or inf entry, or an overflow: checked in full) */
+        r = cs_store(args[0], cs_s_q_ref, v, 1, &n);
+        if (r < 0) return NULL;
+        if (!r) Py_RETURN_NONE;
+      }
+    }
+  }
+  return PyObject_Vectorcall(cs_py_set_q_ref, args, (size_t)nargs, NULL);
 }
 
 /* ik.step as an attribute of the DiffIK itself (cstep.py bound_step): `self` is the tuple

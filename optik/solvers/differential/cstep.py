@@ -163,6 +163,7 @@ def _header(prefix: str, tasks: ca.Function, box: ca.Function, m: int, ncol: int
         f"#define CS_NCOL {ncol}", f"#define CS_EPOCH_BIND {prefix}_bind_epoch",
         f"#define CS_PY_BIND {prefix}_bind_python",
         f"#define CS_SET_TARGET_CALL {prefix}_set_target", f"#define CS_BOUND_CALL {prefix}_bound",
+        f"#define CS_SET_QREF_CALL {prefix}_set_q_ref",
         "#ifdef OPTIK_EXTENSION",
         f"static const npy_intp CS_NUMEL[{len(numel)}] = {{{', '.join(map(str, numel))}}};",
         "#endif",
@@ -214,10 +215,10 @@ class CompiledStep:
         # the thin step's handle lives while no Task attribute is assigned (see cstep.c)
         lib.symbol(f"{prefix}_bind_epoch", ctypes.c_int, [ctypes.c_void_p])(MUTATIONS_ADDRESS)
         glue = [lib.method(f"{prefix}_{x}") for x in _GLUE]
-        bind_python, set_target, bound = glue
-        if bind_python is None or set_target is None or bound is None:
+        bind_python, set_target, set_q_ref, bound = glue
+        if bind_python is None or set_target is None or set_q_ref is None or bound is None:
             raise BuildError("the compiled DiffIK step needs the extension backend")
-        _install_glue(bind_python, set_target, bound)
+        _install_glue(bind_python, set_target, set_q_ref, bound)
         self.step: Callable[..., Any] = fn
         self.thin: Callable[..., Any] = thin
         self.batch: Callable[..., Any] = batch
@@ -249,28 +250,30 @@ class CompiledStep:
 
 #: The entry points of cstep.c's glue: the Python fallbacks' binding, the pose tasks' target
 #: setter, the DiffIK's own step (see _install_glue).
-_GLUE = ("bind_python", "set_target", "bound")
+_GLUE = ("bind_python", "set_target", "set_q_ref", "bound")
 #: ``bound(ik, step, step_full, doc)`` of the first step library loaded (see bound_step)
 _BOUND: list[Callable[..., Any]] = []
 
 
 def _install_glue(bind_python: Callable[..., Any], set_target: Callable[..., Any],
-                  bound: Callable[..., Any]) -> None:
+                  set_q_ref: Callable[..., Any], bound: Callable[..., Any]) -> None:
     """A step library's glue bound to its Python fallbacks; the first one's installed.
 
-    The C setter becomes the ``fset`` of the pose tasks' ``target`` (``FrameTask``,
-    ``RelativeFrameTask``: see :func:`optik.tasks.frame.use_c_setter`), and its ``bound``
-    makes the DiffIKs' own steps (:func:`bound_step`). Every step library has them (the same
-    code); the first loaded serves the process.
+    The C setters become the ``fset`` of the pose tasks' ``target`` (``FrameTask``,
+    ``RelativeFrameTask``: see :func:`optik.tasks.frame.use_c_setter`) and of
+    ``PostureTask.q_ref`` (:func:`optik.tasks.joint.use_c_setter`), and its ``bound`` makes
+    the DiffIKs' own steps (:func:`bound_step`). Every step library has them (the same code);
+    the first loaded serves the process.
     """
-    from ...tasks import frame
+    from ...tasks import frame, joint
 
-    bind_python(frame._set_target)
+    bind_python(frame._set_target, joint._set_q_ref)
     with _lock:
         if _BOUND:
             return
         _BOUND.append(bound)
     frame.use_c_setter(set_target)
+    joint.use_c_setter(set_q_ref)
 
 
 def bound_step(ik: Any) -> Any:

@@ -232,8 +232,10 @@ def test_processes_sharing_a_cache_compile_a_library_once(tmp_path):
 
     calls = tmp_path / "calls"
     wrapper = tmp_path / "cc"
-    wrapper.write_text(f"#!/bin/sh\necho x >> {calls}\nexec {shutil.which('cc') or 'gcc'} "
-                       '"$@"\n')
+    # (only the probe's compiles count: importing optik builds optik.solve's C entry once)
+    wrapper.write_text("#!/bin/sh\nfor a in \"$@\"; do case \"$a\" in *.c) grep -q lock_probe "
+                       f"\"$a\" && echo x >> {calls};; esac; done\n"
+                       f"exec {shutil.which('cc') or 'gcc'} " '"$@"\n')
     wrapper.chmod(0o755)
     cache = tmp_path / "cache"
     env = {**_env(cache), "CC": str(wrapper)}

@@ -66,6 +66,10 @@ def test_classical_budget_within_the_first_start_counts_one(ur5, method, monkeyp
 @pytest.mark.parametrize("method", CLASSICAL)
 def test_classical_starts_count_the_runs_when_the_budget_ends_the_restarts(ur5, method,
                                                                            monkeypatch):
+    # the budget is the whole solve's: a first solve of this task structure builds its
+    # expressions (~0.1 s, more than the budget) -- built here first, so that the restarts
+    # are what the budget ends (the test failed when run alone)
+    optik.solve(ur5, _far(), method=method, max_iter=1)
     runs = _counting(monkeypatch, iterative, "iterate")
     res = optik.solve(ur5, _far(), method=method, max_iter=5, restarts=10**6, timeout=0.05)
     assert 1 < len(runs) < 10**6

@@ -555,6 +555,37 @@ def test_tape_is_bit_identical_to_casadi(path, tape_everything, monkeypatch, tmp
 
 
 @needs_cc
+def test_opt_level_changes_no_answer(monkeypatch, tmp_path):
+    """OPTIK_OPT_LEVEL (the suite compiles at 1) changes build time and speed, no value."""
+    from optik.build import _cache
+
+    monkeypatch.setenv("OPTIK_CACHE_DIR", str(tmp_path))
+    f = _every_operation()
+    ref = ob.CompiledFunction(f, compile=False, matrix_outputs=("M",))(*_OPS_IN)
+    rng = np.random.default_rng(7)
+    vm = optik.robots.load("panda", compile=False)
+    Q = rng.uniform(vm.lower, vm.upper, (200, 7))
+    T_ref, J_ref = vm.fk_batch(Q), vm.jacobian_batch(Q)
+    paths = set()
+    for level in ("0", "1", "2", "3"):
+        monkeypatch.setenv("OPTIK_OPT_LEVEL", level)
+        assert _cache.base_flags()[0] == f"-O{level}"
+        lib = ob.build([f], backend="ctypes")
+        paths.add(lib.path)
+        got = lib.function("bt_ops", matrix_outputs=("M",))(*_OPS_IN)
+        for a, b in zip(got, ref, strict=True):
+            np.testing.assert_array_equal(a, b)
+        robot = optik.robots.load("panda")
+        assert robot.backend == "c"
+        np.testing.assert_array_equal(robot.fk_batch(Q), T_ref)
+        np.testing.assert_array_equal(robot.jacobian_batch(Q), J_ref)
+    assert len(paths) == 4  # the level is part of the cache key
+    monkeypatch.setenv("OPTIK_OPT_LEVEL", "fast")
+    with pytest.raises(ob.BuildError, match=r"OPTIK_OPT_LEVEL must be one of 0, 1, 2"):
+        ob.build([f])
+
+
+@needs_cc
 def test_tape_evaluator_compiles_clean_both_ways(tmp_path):
     """c/tape.c: no warning with -Wall -Wextra, the jump table and the switch agree."""
     from optik.build import _tape

@@ -124,7 +124,8 @@ def test_with_limits_refuses_what_makes_no_sense(panda):
 # ---------------------------------------------------------------------------- configurations
 @pytest.mark.parametrize("name", optik.robots.names())
 def test_every_built_in_robot_has_a_ready_configuration_away_from_singularities(name):
-    robot = optik.robots.load(name)
+    # CasADi's VM: the same Jacobians bit for bit, and no library compiled for each robot
+    robot = optik.robots.load(name, compile=False)
     confs = robot.configurations
     assert {"zero", "middle", "ready"} <= set(confs)
     ready = robot.q("ready")

@@ -77,16 +77,30 @@ def _run_block(k: int) -> dict:
     return namespace
 
 
-@pytest.mark.parametrize("k", range(len(PY)), ids=[f"{k}-{h}" for k, (h, _) in enumerate(PY)])
-def test_python_blocks_run_as_written(k):
-    head, code = PY[k]
-    if "urdf_path" in code and head not in NEEDS_URDF_PATH:
-        assert "urdf_path = " in code, "a block that uses urdf_path says where it comes from"
-    _run_block(k)
-
-
 def _block(head: str) -> int:
     return next(k for k, (h, _) in enumerate(PY) if h == head)
+
+
+#: Blocks a test below runs as written and then checks what their comments say: the
+#: parametrized test leaves them out (running each block once keeps a cold-cache run short).
+CHECKED = {_block(h) for h in ("Robot models", "Solving IK", "Per-step QP differential IK",
+                               "Configuration-dependent limits: collisions, barriers, "
+                               "directions, accelerations",
+                               "Reachability maps and base placement")}
+CHECKED.add(next(k for k, (_, c) in enumerate(PY) if "print(report)" in c))
+
+
+def test_every_block_a_reader_can_copy_says_where_its_urdf_comes_from():
+    for head, code in PY:
+        if "urdf_path" in code and head not in NEEDS_URDF_PATH:
+            assert "urdf_path = " in code, f"{head}: a block that uses urdf_path says where " \
+                                           "it comes from"
+
+
+@pytest.mark.parametrize("k", [k for k in range(len(PY)) if k not in CHECKED],
+                         ids=[f"{k}-{h}" for k, (h, _) in enumerate(PY) if k not in CHECKED])
+def test_python_blocks_run_as_written(k):
+    _run_block(k)
 
 
 def test_robot_models_block_returns_what_its_comments_say():

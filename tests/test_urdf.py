@@ -9,6 +9,13 @@ import pytest
 import optik
 
 
+@pytest.fixture(autouse=True)
+def _on_the_vm(monkeypatch):
+    """The parser is under test: CasADi's VM evaluates (bit-identical to the compiled path,
+    which tests/test_robot.py and the URDF sweep cover), no small library compiled per test."""
+    monkeypatch.setenv("OPTIK_COMPILE", "0")
+
+
 def urdf(joints: str, links=None) -> str:
     if links is None:  # every link the joints name
         links = sorted(set(re.findall(r'link="([^"]+)"', joints)))

@@ -25,12 +25,35 @@ from .. import _log
 from ._names import content_name
 from ._toolchain import BuildError, cache_dir, compiler
 
-__all__ = ["FLAGS", "VERSION", "compile_source"]
+__all__ = ["FLAGS", "OPT_LEVELS", "VERSION", "base_flags", "compile_source"]
 
 # -ffp-contract=off: no fused multiply-adds, so the compiled code rounds exactly as CasADi's
 # virtual machine does (bit-identical results on every evaluation path and machine).
 #: The compiler flags of every library (before a library's own).
 FLAGS = ("-O2", "-fPIC", "-shared", "-ffp-contract=off")
+#: The values ``$OPTIK_OPT_LEVEL`` may take (``-O<level>``).
+OPT_LEVELS = ("0", "1", "2", "3", "s", "g")
+
+
+def base_flags() -> tuple[str, ...]:
+    """:data:`FLAGS` with the optimisation level of ``$OPTIK_OPT_LEVEL`` (default ``2``).
+
+    The level applies to every library whose own flags name none (those that do, e.g. the
+    tapes' ``-O1`` and DAQP's ``-O3``, keep theirs: their flags come later and win). Without
+    ``-ffast-math`` every level rounds exactly alike, so a lower level (``1``: about half the
+    compile time of ``2``) changes how long a first build takes and how fast the code runs,
+    never an answer. The test suite compiles at ``1``. The level is part of the cache key.
+
+    Raises:
+        BuildError: ``OPTIK_OPT_LEVEL`` is none of :data:`OPT_LEVELS`.
+    """
+    level = os.environ.get("OPTIK_OPT_LEVEL", "2").strip() or "2"
+    if level not in OPT_LEVELS:
+        raise BuildError(f"OPTIK_OPT_LEVEL must be one of {', '.join(OPT_LEVELS)} (-O<level>), "
+                         f"got {level!r}")
+    return (f"-O{level}", *FLAGS[1:])
+
+
 #: Part of every cache key: bump it when the generated code changes meaning.
 VERSION = "2"
 
@@ -131,7 +154,7 @@ def compile_into(cc: str, src: str, lib: Path, flags: Sequence[str]) -> None:
             c_file.write_text(src)
             out = Path(tmp) / "lib.so"
             t0 = time.perf_counter()
-            proc = subprocess.run([cc, *FLAGS, *flags, str(c_file), "-o", str(out), "-lm"],
+            proc = subprocess.run([cc, *base_flags(), *flags, str(c_file), "-o", str(out), "-lm"],
                                   capture_output=True, text=True, timeout=600, check=False)
             if proc.returncode != 0:
                 raise BuildError(f"{Path(cc).name} failed on {lib.stem} (exit code "
@@ -181,7 +204,8 @@ def compile_source(source: str, *, name: str, flags: Sequence[str] = ()) -> Path
     if cc is None:
         raise BuildError("no C compiler: install cc/gcc/clang (or set CC), and do not set "
                          "OPTIK_COMPILE=0")
-    path = library_path(name, cache_key("source", cc, " ".join(FLAGS), " ".join(flags), source))
+    path = library_path(name, cache_key("source", cc, " ".join(base_flags()), " ".join(flags),
+                                               source))
     with build_lock:
         if not verified(path):
             discard(path)

@@ -194,7 +194,8 @@ def build(functions: ca.Function | Sequence[ca.Function], *, extra_c: str = "",
     else:
         body = code + "\n" + extra_c + "\n"
         tag = ""
-    material = _cache.cache_key(b, cc, " ".join(_cache.FLAGS), " ".join(cflags), tag, body)
+    material = _cache.cache_key(b, cc, " ".join(_cache.base_flags()), " ".join(cflags), tag,
+                                body)
     key = content_digest(material, digits=24)
     with _cache.build_lock:
         module = f"_optik_{key}"

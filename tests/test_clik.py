@@ -561,8 +561,14 @@ def _spin(robot, q0, rate, axis=(0.3, -0.5, 0.8)):
 UR10_Q0 = np.array([0.4, -1.1, 1.3, -0.6, 1.0, 0.2])
 
 
-@pytest.mark.parametrize("jacobian", ["geometric", "exact"])
-@pytest.mark.parametrize("error", ERROR_KINDS)
+#: Every error with the geometric Jacobian, and the quaternion with the exact one (the pairing
+#: where the raw twist's feed-forward turns wrong); the rest of the grid with OPTIK_SLOW=1.
+_SPIN_SAMPLE = {(e, "geometric") for e in ERROR_KINDS} | {("quaternion", "exact")}
+
+
+@pytest.mark.parametrize(("error", "jacobian"), [
+    (e, j) if (e, j) in _SPIN_SAMPLE else pytest.param(e, j, marks=pytest.mark.slow)
+    for e in ERROR_KINDS for j in ("geometric", "exact")])
 def test_clik_tracks_a_rotating_target_with_every_error(ur10, error, jacobian):
     """0.6 rad/s, K = 20: the error's own feed-forward leaves the integration error, O(dt)."""
     ref = _spin(ur10, UR10_Q0, 0.6)

@@ -318,11 +318,12 @@ def test_symbolic_centres_equal_the_numeric_kinematics(robot):
     sm = c.spheres()
     f = ca.Function("centres", [robot.q_sym], [c.sphere_centers_expr(sm)])
     rng = np.random.default_rng(7)
+    vm = optik.Robot(robot.model, compile=False)  # the reference: no library per link frame
     for q in robot.random_configurations(5, rng=rng):
         ref = np.empty((len(sm), 3))
         for i, g in enumerate(c):
             m = sm.link_index == i
-            T = robot.fk(q, g.frame) @ g.offset
+            T = vm.fk(q, g.frame) @ g.offset
             ref[m] = sm.centers[m] @ T[:3, :3].T + T[:3, 3]
         np.testing.assert_allclose(np.array(f(q)), ref, atol=1e-12)
         np.testing.assert_allclose(c.sphere_centers(q, sm), ref, atol=1e-12)

@@ -60,8 +60,16 @@ def _check_figures(result, out):
 
 #: Scripts whose command line is run in the default test run; every script's main() runs there
 #: in-process (the tests below), so the command line of the others (the same main() behind an
-#: argument parser) runs with OPTIK_SLOW=1, saving ~2 minutes of repeated solving.
-COMMAND_LINE_SAMPLE = {"01_rrp_polar", "08_priorities", "15_weighted_min_norm"}
+#: argument parser) runs with OPTIK_SLOW=1, saving ~2 minutes of repeated solving. The command
+#: lines of 01 (its full run) and 02 are examples/README.md's: tests/test_readme.py runs them.
+COMMAND_LINE_SAMPLE = {"08_priorities", "15_weighted_min_norm"}
+README_COMMANDS = {"01_rrp_polar", "02_planar2r_basins"}
+
+
+def test_the_readme_runs_the_command_lines_left_out_here():
+    text = (EXAMPLES / "README.md").read_text()
+    for stem in README_COMMANDS:
+        assert f"python3 examples/{stem}.py" in text, stem
 
 
 def _in_process_tested() -> set[str]:
@@ -70,7 +78,7 @@ def _in_process_tested() -> set[str]:
 
 
 @pytest.mark.parametrize("stem", [
-    s if s in COMMAND_LINE_SAMPLE or s not in _in_process_tested()
+    s if s in COMMAND_LINE_SAMPLE or s not in _in_process_tested() | README_COMMANDS
     else pytest.param(s, marks=pytest.mark.slow) for s in SCRIPTS])
 def test_command_line(stem, tmp_path):
     env = {**os.environ, "MPLBACKEND": "Agg"}

@@ -50,35 +50,38 @@ def test_solve_prints_every_result():
     assert "converged" in lines[0] and "singular" in lines[1] and "singular" in lines[2]
 
 
-def test_malformed_file_exit_2_with_file_key_and_valid_names(tmp_path):
+# In-process (main() is what `python3 -m optik` calls; an uncaught exception fails the test as
+# a traceback would): the exit codes and messages without an interpreter start each.
+def test_malformed_file_exit_2_with_file_key_and_valid_names(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(ROOT)
     bad = tmp_path / "bad.toml"
     text = (ROOT / "problems" / "rrp_polar.toml").read_text()
     bad.write_text(text.replace("singular_tol = 1e-4", "singular_toll = 1e-4"))
-    r = optik_cmd("compare", str(bad))
-    assert r.returncode == 2
-    assert "Traceback" not in r.stderr and r.stdout == ""
-    assert str(bad) in r.stderr and "solvers[1].options.singular_toll" in r.stderr
-    assert "singular_tol" in r.stderr.replace("singular_toll", "")
+    assert main(["compare", str(bad)]) == 2
+    r = capsys.readouterr()
+    assert r.out == "" and "Traceback" not in r.err
+    assert str(bad) in r.err and "solvers[1].options.singular_toll" in r.err
+    assert "singular_tol" in r.err.replace("singular_toll", "")
     # a bad file among good ones: nothing runs
-    r = optik_cmd("compare", "problems/rrp_polar.toml", str(bad))
-    assert r.returncode == 2 and "| solver |" not in r.stdout
-    r = optik_cmd("compare", str(tmp_path / "missing.toml"))
-    assert r.returncode == 2 and "tour" in r.stderr  # lists the shipped problems
+    assert main(["compare", "problems/rrp_polar.toml", str(bad)]) == 2
+    assert "| solver |" not in capsys.readouterr().out
+    assert main(["compare", str(tmp_path / "missing.toml")]) == 2
+    assert "tour" in capsys.readouterr().err  # lists the shipped problems
 
 
-def test_exit_1_when_an_expectation_fails_or_a_run_raises(tmp_path):
+def test_exit_1_when_an_expectation_fails_or_a_run_raises(tmp_path, capsys):
     f = tmp_path / "p.toml"
     f.write_text('[robot]\nname = "planar2r"\n[targets]\nkind = "planar"\n'
                  'positions = [[1.0, 1.0]]\n[[solvers]]\nmethod = "analytic"\nall = true\n'
                  'expect = { solutions = 3 }\n')
-    r = optik_cmd("compare", str(f))
-    assert r.returncode == 1 and "expectation not met" in r.stderr
+    assert main(["compare", str(f)]) == 1
+    assert "expectation not met" in capsys.readouterr().err
     # a closed form asked of a robot without one: an error in the run, reported
     f.write_text('[robot]\nname = "panda"\n[targets]\nrandom = 1\n'
                  '[[solvers]]\nmethod = "analytic"\n')
-    r = optik_cmd("compare", str(f))
-    assert r.returncode == 1 and "NoClosedFormError" in r.stdout
-    assert "Traceback" not in r.stderr
+    assert main(["compare", str(f)]) == 1
+    r = capsys.readouterr()
+    assert "NoClosedFormError" in r.out and "Traceback" not in r.err
 
 
 def test_problems_robots_fk_and_usage(capsys):

@@ -17,6 +17,8 @@ from hypothesis import strategies as st
 import optik
 from optik import build as ob
 
+from .conftest import SLOW
+
 ROOT = Path(__file__).resolve().parent.parent
 needs_cc = pytest.mark.skipif(ob.compiler() is None, reason="no C compiler")
 
@@ -565,9 +567,10 @@ def test_opt_level_changes_no_answer(monkeypatch, tmp_path):
     rng = np.random.default_rng(7)
     vm = optik.robots.load("panda", compile=False)
     Q = rng.uniform(vm.lower, vm.upper, (200, 7))
-    T_ref, J_ref = vm.fk_batch(Q), vm.jacobian_batch(Q)
+    T_ref, J_ref = vm.fk_jacobian_batch(Q)
     paths = set()
-    for level in ("0", "1", "2", "3"):
+    levels = ("1", "2", "0", "3") if SLOW else ("1", "2")  # the suite's, the users' default
+    for level in levels:
         monkeypatch.setenv("OPTIK_OPT_LEVEL", level)
         assert _cache.base_flags()[0] == f"-O{level}"
         lib = ob.build([f], backend="ctypes")
@@ -577,9 +580,10 @@ def test_opt_level_changes_no_answer(monkeypatch, tmp_path):
             np.testing.assert_array_equal(a, b)
         robot = optik.robots.load("panda")
         assert robot.backend == "c"
-        np.testing.assert_array_equal(robot.fk_batch(Q), T_ref)
-        np.testing.assert_array_equal(robot.jacobian_batch(Q), J_ref)
-    assert len(paths) == 4  # the level is part of the cache key
+        T, J = robot.fk_jacobian_batch(Q)
+        np.testing.assert_array_equal(T, T_ref)
+        np.testing.assert_array_equal(J, J_ref)
+    assert len(paths) == len(levels)  # the level is part of the cache key
     monkeypatch.setenv("OPTIK_OPT_LEVEL", "fast")
     with pytest.raises(ob.BuildError, match=r"OPTIK_OPT_LEVEL must be one of 0, 1, 2"):
         ob.build([f])

@@ -557,11 +557,10 @@ def test_tape_is_bit_identical_to_casadi(path, tape_everything, monkeypatch, tmp
 
 
 @needs_cc
-def test_opt_level_changes_no_answer(monkeypatch, tmp_path):
+def test_opt_level_changes_no_answer(monkeypatch):
     """OPTIK_OPT_LEVEL (the suite compiles at 1) changes build time and speed, no value."""
     from optik.build import _cache
 
-    monkeypatch.setenv("OPTIK_CACHE_DIR", str(tmp_path))
     f = _every_operation()
     ref = ob.CompiledFunction(f, compile=False, matrix_outputs=("M",))(*_OPS_IN)
     rng = np.random.default_rng(7)
@@ -638,7 +637,8 @@ def test_taped_step_solves_as_before(monkeypatch, tmp_path):
         monkeypatch.setattr(_tape, "STRAIGHT_BUDGET", budget)
         monkeypatch.setattr(_tape, "REST_BUDGET", budget)
         monkeypatch.setattr(_tape, "MIN_INSTRUCTIONS", 1)
-        monkeypatch.setenv("OPTIK_CACHE_DIR", str(tmp_path / str(budget)))
+        if budget == 0:  # the straight-line loop is the suite's shared one (a cache hit)
+            monkeypatch.setenv("OPTIK_CACHE_DIR", str(tmp_path / str(budget)))
         r = optik.robots.load("panda")  # a new robot: its own compiled loop
         if not runs:
             targets = r.fk_batch(r.random_configurations(12, rng=rng))

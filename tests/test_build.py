@@ -17,6 +17,8 @@ from hypothesis import strategies as st
 import optik
 from optik import build as ob
 
+from .conftest import SLOW
+
 ROOT = Path(__file__).resolve().parent.parent
 needs_cc = pytest.mark.skipif(ob.compiler() is None, reason="no C compiler")
 
@@ -557,6 +559,38 @@ def test_tape_is_bit_identical_to_casadi(path, tape_everything, monkeypatch, tmp
 
 
 @needs_cc
+def test_opt_level_changes_no_answer(monkeypatch):
+    """OPTIK_OPT_LEVEL (the suite compiles at 1) changes build time and speed, no value."""
+    from optik.build import _cache
+
+    f = _every_operation()
+    ref = ob.CompiledFunction(f, compile=False, matrix_outputs=("M",))(*_OPS_IN)
+    rng = np.random.default_rng(7)
+    vm = optik.robots.load("panda", compile=False)
+    Q = rng.uniform(vm.lower, vm.upper, (200, 7))
+    T_ref, J_ref = vm.fk_jacobian_batch(Q)
+    paths = set()
+    levels = ("1", "2", "0", "3") if SLOW else ("1", "2")  # the suite's, the users' default
+    for level in levels:
+        monkeypatch.setenv("OPTIK_OPT_LEVEL", level)
+        assert _cache.base_flags()[0] == f"-O{level}"
+        lib = ob.build([f], backend="ctypes")
+        paths.add(lib.path)
+        got = lib.function("bt_ops", matrix_outputs=("M",))(*_OPS_IN)
+        for a, b in zip(got, ref, strict=True):
+            np.testing.assert_array_equal(a, b)
+        robot = optik.robots.load("panda")
+        assert robot.backend == "c"
+        T, J = robot.fk_jacobian_batch(Q)
+        np.testing.assert_array_equal(T, T_ref)
+        np.testing.assert_array_equal(J, J_ref)
+    assert len(paths) == len(levels)  # the level is part of the cache key
+    monkeypatch.setenv("OPTIK_OPT_LEVEL", "fast")
+    with pytest.raises(ob.BuildError, match=r"OPTIK_OPT_LEVEL must be one of 0, 1, 2"):
+        ob.build([f])
+
+
+@needs_cc
 def test_tape_evaluator_compiles_clean_both_ways(tmp_path):
     """c/tape.c: no warning with -Wall -Wextra, the jump table and the switch agree."""
     from optik.build import _tape
@@ -605,7 +639,8 @@ def test_taped_step_solves_as_before(monkeypatch, tmp_path):
         monkeypatch.setattr(_tape, "STRAIGHT_BUDGET", budget)
         monkeypatch.setattr(_tape, "REST_BUDGET", budget)
         monkeypatch.setattr(_tape, "MIN_INSTRUCTIONS", 1)
-        monkeypatch.setenv("OPTIK_CACHE_DIR", str(tmp_path / str(budget)))
+        if budget == 0:  # the straight-line loop is the suite's shared one (a cache hit)
+            monkeypatch.setenv("OPTIK_CACHE_DIR", str(tmp_path / str(budget)))
         r = optik.robots.load("panda")  # a new robot: its own compiled loop
         if not runs:
             targets = r.fk_batch(r.random_configurations(12, rng=rng))

@@ -9,9 +9,10 @@ from hypothesis import settings
 SLOW = os.environ.get("OPTIK_SLOW", "0") == "1"
 
 # ---------------------------------------------------------------- suite time (helper "suite")
-# The suite compiles its libraries at -O1 (optik.build.base_flags): about two thirds of the
-# compile time of the default -O2, bit-identical answers (no -ffast-math at any level; checked
-# in tests/test_build.py::test_opt_level_changes_no_answer), the compiled code nearly as fast.
+# The suite compiles its libraries at -O1 (optik.build.base_flags): 55-75 % of the compile
+# time of the default -O2 for a large library (a small one: about the same, header parsing
+# dominates), bit-identical answers (no -ffast-math at any level; checked in
+# tests/test_build.py::test_opt_level_changes_no_answer), the compiled code nearly as fast.
 # Subprocesses (the CLI, examples, README commands) inherit it; set OPTIK_OPT_LEVEL=2 to test
 # exactly what users build by default.
 os.environ.setdefault("OPTIK_OPT_LEVEL", "1")

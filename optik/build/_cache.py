@@ -40,9 +40,10 @@ def base_flags() -> tuple[str, ...]:
 
     The level applies to every library whose own flags name none (those that do, e.g. the
     tapes' ``-O1`` and DAQP's ``-O3``, keep theirs: their flags come later and win). Without
-    ``-ffast-math`` every level rounds exactly alike, so a lower level (``1``: about half the
-    compile time of ``2``) changes how long a first build takes and how fast the code runs,
-    never an answer. The test suite compiles at ``1``. The level is part of the cache key.
+    ``-ffast-math`` every level rounds exactly alike, so a lower level (``1``: 55-75 % of the
+    compile time of ``2`` for a large library, about the same for a small one) changes how
+    long a first build takes and how fast the code runs, never an answer. The test suite
+    compiles at ``1``. The level is part of the cache key.
 
     Raises:
         BuildError: ``OPTIK_OPT_LEVEL`` is none of :data:`OPT_LEVELS`.

@@ -386,6 +386,7 @@ def _compare(args: argparse.Namespace) -> int:
               + (" (their JSON is written)" if done and args.json else ""), file=sys.stderr)
         if done and args.json:
             _write_json(_merged(done), args.json)
+        _abandon_compiles()
         return EXIT_INTERRUPTED
     report = _merged(done)
     if json_out is not None or args.json == "-":
@@ -700,6 +701,13 @@ def _quiet_stdout() -> None:
         pass
 
 
+def _abandon_compiles() -> None:
+    """An interrupted command ends at once: the NLP libraries still compiling are left."""
+    from .solvers.nlp_problem import abandon_background_compiles
+
+    abandon_background_compiles()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status.
 
@@ -732,4 +740,5 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_BROKEN_PIPE
     except KeyboardInterrupt:
         print("optik: interrupted", file=sys.stderr)
+        _abandon_compiles()
         return EXIT_INTERRUPTED

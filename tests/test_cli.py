@@ -443,3 +443,32 @@ def test_a_json_path_that_cannot_be_written_stops_before_the_run(capsys):
     out = capsys.readouterr()
     assert ("cannot write there" in out.err or "not writable" in out.err)
     assert "| solver |" not in out.out
+
+
+def test_an_interrupted_command_does_not_wait_for_background_compiles(monkeypatch):
+    """At exit a process waits for the NLP libraries compiling in the background (so that
+    the next finds them cached) -- but not after a Ctrl-C: `optik compare`, interrupted under
+    load, waited minutes for one (CI: no exit within 120 s of the SIGINT)."""
+    import threading
+
+    from optik.solvers import nlp_problem as npb
+
+    release = threading.Event()
+    slow = threading.Thread(target=release.wait, daemon=True)
+    slow.start()
+    monkeypatch.setattr(npb, "_BACKGROUND", [slow])
+    monkeypatch.setattr(npb, "_ABANDONED", [False])
+    done = threading.Event()
+    waiter = threading.Thread(target=lambda: (npb._finish_compiles(), done.set()), daemon=True)
+    waiter.start()
+    assert not done.wait(0.2)  # by default: it waits for the compile
+    npb.abandon_background_compiles()
+    release.set()
+    assert done.wait(5.0)
+    release.clear()
+    slow2 = threading.Thread(target=release.wait, daemon=True)
+    slow2.start()
+    monkeypatch.setattr(npb, "_BACKGROUND", [slow2])
+    npb._finish_compiles()  # abandoned: returns at once although slow2 still runs
+    assert slow2.is_alive()
+    release.set()

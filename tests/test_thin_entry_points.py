@@ -337,9 +337,14 @@ def test_the_fast_path_and_the_general_path_agree_field_by_field(robot):
         for target in targets:
             for q0 in (None, q + 0.05, robot.random_configurations(1, rng=rng)[0][::-1][::-1]):
                 for method in ("auto", "lm"):
-                    a = optik.solve(robot, target, q0=q0, method=method)
-                    b = optik.solve(robot, target, q0=q0, method=method, **_GENERAL)
-                    c = optik.solve(robot, target, q0=q0, method=method, **_DEFAULTS)
+                    # (an unreachable target runs all 500 restarts: ~3.7 ms of the 5 ms
+                    # budget at -O2, over it in a loaded CI run at -O1; 50 keep it in)
+                    few = {"restarts": 50} if target is targets[-1] and np.isfinite(reach) \
+                        else {}
+                    a = optik.solve(robot, target, q0=q0, method=method, **few)
+                    b = optik.solve(robot, target, q0=q0, method=method, **_GENERAL, **few)
+                    c = optik.solve(robot, target, q0=q0, method=method,
+                                    **{**_DEFAULTS, **few})
                     if "timeout" in (a.info.get("run_status"), b.info.get("run_status"),
                                      c.info.get("run_status"), a.status, b.status, c.status):
                         continue  # the 5 ms budget ended one of them: another run

@@ -47,6 +47,7 @@ The building block of ``method="nlp"`` (:mod:`optik.solvers.nlp`), usable direct
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import io
 import math
@@ -184,6 +185,27 @@ _NLP_FLAGS = ("-O1",)
 #: largest functions as instruction tapes (optik.build._tape), so that the 170,000 of a
 #: 100-joint arm's program compile in ~3 s of CPU (as straight-line code: 80 s).
 _COMPILE_MAX = 2_000_000
+#: The background compile threads started (see _finish_compiles).
+_BACKGROUND: list[threading.Thread] = []
+_ABANDONED = [False]
+
+
+def abandon_background_compiles() -> None:
+    """Let the process end without waiting for the NLP libraries still compiling.
+
+    For an interrupted program (the command line's Ctrl-C): by default a process waits at
+    exit for them, so that the next one finds them in the cache.
+    """
+    _ABANDONED[0] = True
+
+
+@atexit.register
+def _finish_compiles() -> None:
+    """At exit: wait for the background compiles (unless abandoned; Ctrl-C stops the wait)."""
+    for thread in list(_BACKGROUND):
+        if _ABANDONED[0]:
+            return
+        thread.join()
 #: A program of at most this many instructions whose library is in the disk cache already
 #: (built by an earlier process) is generated and loaded in the constructor (the Panda's
 #: pose program, 10,900: ~0.3 s of CPU) instead of in the background: its solves then all
@@ -983,11 +1005,14 @@ class NLPProblem:
             self._compile(self.nlpsol)
             self._switch()
         else:  # CasADi lets the solving thread run while this one generates the C;
-            # not a daemon: a process that ends meanwhile finishes the library (seconds, see
-            # _COMPILE_MAX) so that the next one finds it in the cache
-            thread = threading.Thread(target=self._compile, args=(self.nlpsol,), daemon=False,
+            # a process that ends meanwhile finishes the library (seconds, see _COMPILE_MAX)
+            # so that the next one finds it in the cache -- unless it was interrupted
+            # (abandon_background_compiles): a daemon, waited for at exit (_finish_compiles)
+            thread = threading.Thread(target=self._compile, args=(self.nlpsol,), daemon=True,
                                       name="optik-nlp-compile")
             self._thread = thread
+            _BACKGROUND[:] = [t for t in _BACKGROUND if t.is_alive()]
+            _BACKGROUND.append(thread)
             thread.start()
 
     def _marker_path(self, nlp: dict[str, Any]) -> Any:

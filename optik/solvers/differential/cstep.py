@@ -276,16 +276,15 @@ def _install_glue(bind_python: Callable[..., Any], set_target: Callable[..., Any
     joint.use_c_setter(set_q_ref)
 
 
-def bound_step(ik: Any) -> Any:
+def bound_step(ik: Any, DiffIK: Any) -> Any:
     """``ik.step`` as a C function bound to ``ik`` (``cstep.c`` ``cs_bound_step``), or None.
 
     It runs ``ik._cstep``'s thin step (one C call from Python's call to the answer) and,
     where the thin step says None, the rest of :meth:`~optik.DiffIK.step`; any other call
     (``feedforward=``) is :meth:`~optik.DiffIK.step` itself. None before a step library is
-    loaded and for a subclass with its own ``step``.
+    loaded and for a subclass with its own ``step``. ``DiffIK``: the class (passed by it:
+    this module is below :mod:`.diffik` in the import graph).
     """
-    from .diffik import DiffIK
-
     if not _BOUND or type(ik).step is not DiffIK.step:
         return None
     return _BOUND[0](ik, DiffIK.step, DiffIK._step_full, _STEP_DOC[0] if _STEP_DOC else

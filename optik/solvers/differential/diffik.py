@@ -905,7 +905,7 @@ class DiffIK:
         :meth:`_step_full`); with ``feedforward=`` it is this method.
         """
         self._bound_tried = True
-        f = _cstep.bound_step(self)
+        f = _cstep.bound_step(self, DiffIK)
         if f is not None:
             self.__dict__["step"] = f
 

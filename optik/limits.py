@@ -382,6 +382,13 @@ class JointVelocityLimit(Limit):
         return None
 
 
+def _frozen(value: ArrayLike, shape: tuple[int, ...], name: str) -> Array:
+    """A read-only copy of ``value`` checked as ``shape`` (``-1``: any length)."""
+    out = as_array(value, shape, name).copy()
+    out.flags.writeable = False
+    return out
+
+
 class LinearConstraint(Limit):
     """A user's linear inequalities ``A x <= b`` on the step (``v`` or ``dq``).
 
@@ -400,11 +407,8 @@ class LinearConstraint(Limit):
 
     def __init__(self, A: ArrayLike, b: ArrayLike, *, name: str | None = None) -> None:
         super().__init__(name)
-        A_ = as_array(A, (-1, -1), "A")
-        self._A = A_.copy()
-        self._b = as_array(b, (A_.shape[0],), "b").copy()
-        self._A.flags.writeable = False
-        self._b.flags.writeable = False
+        self._A = _frozen(A, (-1, -1), "A")
+        self._b = _frozen(b, (self._A.shape[0],), "b")
 
     @property
     def A(self) -> Array:
@@ -417,9 +421,7 @@ class LinearConstraint(Limit):
 
     @A.setter
     def A(self, value: ArrayLike) -> None:
-        A_ = as_array(value, self._A.shape, "A").copy()
-        A_.flags.writeable = False
-        self._A = A_
+        self._A = _frozen(value, self._A.shape, "A")
         self._changed()
 
     @property
@@ -429,9 +431,7 @@ class LinearConstraint(Limit):
 
     @b.setter
     def b(self, value: ArrayLike) -> None:
-        b_ = as_array(value, self._b.shape, "b").copy()
-        b_.flags.writeable = False
-        self._b = b_
+        self._b = _frozen(value, self._b.shape, "b")
         self._changed()
 
     def _prepare(self, robot: Robot) -> None:
